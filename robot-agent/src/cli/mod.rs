@@ -1,0 +1,5 @@
+//! The `aros-agent` sub-commands' pure parts: request parsing, solving and
+//! response formatting. `main.rs` only wires them to stdin/stdout.
+
+pub mod demo;
+pub mod ocp;

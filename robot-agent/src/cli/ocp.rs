@@ -1,0 +1,221 @@
+//! `aros-agent ocp`: one NMPC optimal control problem per JSON line in, one
+//! solution per JSON line out, solved to convergence, so that any other
+//! solver (CasADi + IPOPT in `scripts/casadi_ocp.py`) can check the result.
+//!
+//! Input (unknown fields ignored):
+//! ```json
+//! {"horizon": 10, "dt": 0.2,
+//!  "weights": {"q": [1,1,1.3], "r": [0.5,0.5], "p": [1,1,1.3]},
+//!  "limits": {"v_max": 1, "w_max": 1},
+//!  "state": [x, y, theta],
+//!  "reference": {"states": [[x,y,theta], ...N+1], "inputs": [[v,w], ...N]}}
+//! ```
+//! Output: `{"inputs", "states", "cost", "iterations", "status", "solve_us"}`,
+//! or `{"error": "..."}` for a line that cannot be solved.
+//! The cost is Σ‖q_k − q_r,k‖²_Q + ‖u_k − u_r,k‖²_R + ‖q_N − q_r,N‖²_P,
+//! heading errors wrapped; reference headings may carry any multiple of 2π.
+
+use crate::control::nmpc::{validate_common, Weights};
+use crate::control::params::{check, ParamError};
+use crate::control::Limits;
+use crate::ocp::{OcpData, OcpStructure, SqpMode, SqpSettings, SqpSolver};
+use crate::reference::{ReferenceSample, ReferenceWindow};
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Reference trajectory of an OCP request.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+pub struct OcpReference {
+    pub states: Vec<[f64; 3]>,
+    pub inputs: Vec<[f64; 2]>,
+}
+
+/// Limits as the request spells them (unknown fields ignored).
+#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+pub struct OcpLimits {
+    pub v_max: f64,
+    pub w_max: f64,
+}
+
+/// One OCP request line.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+pub struct OcpRequest {
+    pub horizon: usize,
+    pub dt: f64,
+    pub weights: Weights,
+    pub limits: OcpLimits,
+    pub state: [f64; 3],
+    pub reference: OcpReference,
+}
+
+/// One OCP solution line.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+pub struct OcpResponse {
+    pub inputs: Vec<[f64; 2]>,
+    pub states: Vec<[f64; 3]>,
+    pub cost: f64,
+    pub iterations: u32,
+    pub status: String,
+    pub solve_us: f64,
+}
+
+/// Either a solution or an error line.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum OcpLine {
+    Solved(OcpResponse),
+    Error { error: String },
+}
+
+// `Weights` denies unknown fields for controller params; requests ignore them.
+#[derive(Deserialize)]
+struct LenientWeights {
+    q: [f64; 3],
+    r: [f64; 2],
+    #[serde(default)]
+    p: Option<[f64; 3]>,
+}
+
+#[derive(Deserialize)]
+struct LenientRequest {
+    horizon: usize,
+    dt: f64,
+    weights: LenientWeights,
+    limits: OcpLimits,
+    state: [f64; 3],
+    reference: OcpReference,
+}
+
+/// Parses and validates one request line.
+pub fn parse_request(line: &str) -> Result<OcpRequest, String> {
+    let r: LenientRequest =
+        serde_json::from_str(line).map_err(|e| format!("invalid OCP request: {e}"))?;
+    let req = OcpRequest {
+        horizon: r.horizon,
+        dt: r.dt,
+        weights: Weights {
+            q: r.weights.q,
+            r: r.weights.r,
+            p: r.weights.p,
+        },
+        limits: r.limits,
+        state: r.state,
+        reference: r.reference,
+    };
+    validate(&req).map_err(|e| e.to_string())?;
+    Ok(req)
+}
+
+fn validate(r: &OcpRequest) -> Result<(), ParamError> {
+    let limits = Limits {
+        v_max: r.limits.v_max,
+        w_max: r.limits.w_max,
+    };
+    validate_common(r.horizon, r.dt, &limits, &SqpSettings::default())?;
+    r.weights.validate("weights.")?;
+    for (i, v) in r.state.iter().enumerate() {
+        check::finite(&format!("state[{i}]"), *v)?;
+    }
+    let n = r.horizon;
+    if r.reference.states.len() != n + 1 {
+        return Err(ParamError::Invalid {
+            name: "reference.states".into(),
+            message: format!(
+                "expected horizon + 1 = {} states, got {}",
+                n + 1,
+                r.reference.states.len()
+            ),
+        });
+    }
+    if r.reference.inputs.len() != n {
+        return Err(ParamError::Invalid {
+            name: "reference.inputs".into(),
+            message: format!(
+                "expected horizon = {n} inputs, got {}",
+                r.reference.inputs.len()
+            ),
+        });
+    }
+    for (k, s) in r.reference.states.iter().enumerate() {
+        for v in s {
+            check::finite(&format!("reference.states[{k}]"), *v)?;
+        }
+    }
+    for (k, u) in r.reference.inputs.iter().enumerate() {
+        for v in u {
+            check::finite(&format!("reference.inputs[{k}]"), *v)?;
+        }
+    }
+    Ok(())
+}
+
+/// Solves a validated request to convergence.
+pub fn solve_request(r: &OcpRequest) -> OcpResponse {
+    let started = Instant::now();
+    let n = r.horizon;
+    // Unwrap the reference headings next to the initial heading.
+    let window = ReferenceWindow::new(
+        (0..=n)
+            .map(|k| {
+                let s = r.reference.states[k];
+                let u = if k < n {
+                    r.reference.inputs[k]
+                } else {
+                    [0.0, 0.0]
+                };
+                ReferenceSample {
+                    t: k as f64 * r.dt,
+                    x: s[0],
+                    y: s[1],
+                    theta: s[2],
+                    v: u[0],
+                    omega: u[1],
+                }
+            })
+            .collect(),
+    );
+    let (xr, ur) = crate::control::nmpc::references_from_window(&window, n, r.state[2]);
+    let structure = OcpStructure {
+        horizon: n,
+        dt: r.dt,
+        cost: r.weights.cost(),
+        state_box: None,
+        terminal_box: None,
+    };
+    let settings = SqpSettings {
+        mode: SqpMode::Converged,
+        max_iterations: 50,
+        step_tolerance: 1e-10,
+        ..Default::default()
+    };
+    let data = OcpData::new(
+        &structure,
+        Vector3::from(r.state),
+        xr,
+        ur,
+        Vector2::new(r.limits.v_max, r.limits.w_max),
+    );
+    let mut sqp = SqpSolver::new(structure, settings);
+    let res = sqp.solve(&data);
+    let status = serde_json::to_value(res.status)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default();
+    OcpResponse {
+        inputs: sqp.inputs().iter().map(|u| [u[0], u[1]]).collect(),
+        states: sqp.states().iter().map(|x| [x[0], x[1], x[2]]).collect(),
+        cost: res.cost,
+        iterations: res.iterations,
+        status,
+        solve_us: started.elapsed().as_secs_f64() * 1e6,
+    }
+}
+
+/// Handles one input line end to end.
+pub fn handle_line(line: &str) -> OcpLine {
+    match parse_request(line) {
+        Ok(req) => OcpLine::Solved(solve_request(&req)),
+        Err(error) => OcpLine::Error { error },
+    }
+}

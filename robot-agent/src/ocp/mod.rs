@@ -1,0 +1,22 @@
+//! The optimal control problem behind the NMPC, TBNMPC and MPSMC
+//! controllers (Sections 4.5–4.7), and its SQP solver on Clarabel.
+//!
+//! * [`problem`]: problem *structure* (horizon, which bounds exist, cost kind)
+//!   is fixed when a solver is built; problem *data* (initial state,
+//!   references, bound values) changes every step. This split is what lets
+//!   one Clarabel solver live for the whole run with a fixed sparsity pattern.
+//! * [`cost`]: least-squares stage costs, tracking (Eq. 32/35/37) and sliding
+//!   surface (Eq. 39), as residuals with Jacobians for Gauss–Newton.
+//! * [`sqp`]: multiple shooting, one RK4 step per interval, Gauss–Newton SQP,
+//!   real-time-iteration or converged mode. Linearisation (preparation) and
+//!   the QP solve with the new initial state (feedback) are separate phases.
+//! * [`pattern`]: fixed CSC patterns with explicit structural zeros.
+
+pub mod cost;
+pub mod pattern;
+pub mod problem;
+pub mod sqp;
+
+pub use cost::{SlidingCost, StageCost, TrackingCost};
+pub use problem::{Bound, OcpData, OcpStructure, StateBox};
+pub use sqp::{QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};
