@@ -18,7 +18,7 @@
 use crate::control::nmpc::{validate_common, Weights};
 use crate::control::params::{check, ParamError};
 use crate::control::Limits;
-use crate::ocp::{OcpData, OcpStructure, SqpMode, SqpSettings, SqpSolver};
+use crate::ocp::{OcpData, OcpStructure, QpSettings, SqpMode, SqpSettings, SqpSolver};
 use crate::reference::{ReferenceSample, ReferenceWindow};
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -185,8 +185,9 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
     };
     let settings = SqpSettings {
         mode: SqpMode::Converged,
-        max_iterations: 50,
+        max_iterations: 100,
         step_tolerance: 1e-10,
+        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, ..Default::default() },
         ..Default::default()
     };
     let data = OcpData::new(

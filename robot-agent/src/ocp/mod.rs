@@ -19,4 +19,4 @@ pub mod sqp;
 
 pub use cost::{SlidingCost, StageCost, TrackingCost};
 pub use problem::{Bound, OcpData, OcpStructure, StateBox};
-pub use sqp::{QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};
+pub use sqp::{QpForm, QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};

@@ -22,7 +22,8 @@ use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
     ZeroConeT,
 };
-use nalgebra::{Matrix3, Matrix3x2, Vector2, Vector3};
+use crate::ocp::cost::StageModel;
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// How many QPs a call solves.
@@ -36,19 +37,22 @@ pub enum SqpMode {
 }
 
 /// Clarabel settings used for every QP. Defaults are tuned for this problem
-/// size; see `nmpc-solvers.md` for the measurements behind them.
+/// size: with equilibration and iterative refinement off, a QP of the
+/// paper's NMPC (N = 10) solves about 30 % faster at the same IPM iteration
+/// count and the same solution to 1e-9 (measured with `examples/diag.rs`);
+/// the problem is well scaled (unit weights, metres, m/s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
     /// Interior-point iteration cap. Default 50.
     pub max_iter: u32,
-    /// Absolute and relative duality-gap tolerance. Default 1e-9.
+    /// Absolute and relative duality-gap tolerance. Default 1e-8.
     pub tol_gap: f64,
-    /// Feasibility tolerance. Default 1e-9.
+    /// Feasibility tolerance. Default 1e-8.
     pub tol_feas: f64,
-    /// Ruiz equilibration (computed once at setup, reused by updates). Default true.
+    /// Ruiz equilibration (computed once at setup, reused by updates). Default false.
     pub equilibrate: bool,
-    /// Iterative refinement of the KKT solves. Default true.
+    /// Iterative refinement of the KKT solves. Default false.
     pub iterative_refinement: bool,
 }
 
@@ -89,9 +93,29 @@ pub struct SqpSettings {
     pub mode: SqpMode,
     /// QP cap in converged mode. Default 20.
     pub max_iterations: u32,
-    /// ∞-norm of the step below which the SQP has converged. Default 1e-8.
+    /// ∞-norm of the step below which the SQP has converged. Default 1e-6:
+    /// Gauss–Newton converges linearly here (about two digits per QP), and a
+    /// step of 1e-6 leaves the cost within ~1e-10 of its optimum, since the
+    /// cost error is second order in the step. `aros-agent ocp` uses 1e-10.
     pub step_tolerance: f64,
+    /// How the QP is posed to Clarabel. Default condensed.
+    pub qp_form: QpForm,
     pub qp: QpSettings,
+}
+
+/// How each SQP subproblem is posed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpForm {
+    /// The multiple-shooting QP as it is: variables `[Δq_0, Δu_0, …, Δq_N]`,
+    /// dynamics as equality rows. 5N+3 variables, 3(N+1) equalities.
+    Sparse,
+    /// The same QP with the state deviations eliminated through the
+    /// linearised dynamics (full condensing, as acados' `cond_N = N`): 2N
+    /// variables, a dense Hessian, inequalities only. The NLP is still
+    /// multiple shooting: defects enter the condensed QP and the state
+    /// steps are recovered by forward substitution.
+    Condensed,
 }
 
 impl Default for SqpSettings {
@@ -99,7 +123,8 @@ impl Default for SqpSettings {
         Self {
             mode: SqpMode::Converged,
             max_iterations: 20,
-            step_tolerance: 1e-8,
+            step_tolerance: 1e-6,
+            qp_form: QpForm::Condensed,
             qp: QpSettings::default(),
         }
     }
@@ -152,13 +177,25 @@ pub struct SqpSolver {
     settings: SqpSettings,
     p_pattern: Pattern,
     a_pattern: Pattern,
+    /// Equality rows (0 in the condensed form).
     m_eq: usize,
     m_ineq: usize,
+    n_qp: usize,
+    path_rows: Vec<(usize, bool)>,
+    term_rows: Vec<(usize, bool)>,
     solver: Option<DefaultSolver<f64>>,
     xs: Vec<Vector3<f64>>,
     us: Vec<Vector2<f64>>,
     has_iterate: bool,
     lin: Vec<StepJacobians>,
+    models: Vec<StageModel>,
+    /// Dynamics defects d_{k+1} = F(q̄_k, ū_k) − q̄_{k+1}.
+    defects: Vec<Vector3<f64>>,
+    /// Condensing: Δq_k = S_k Δu + c_k, S stacked as 3(N+1) × 2N.
+    sens: DMatrix<f64>,
+    offsets: Vec<Vector3<f64>>,
+    hess: DMatrix<f64>,
+    grad: DVector<f64>,
     vals: Vec<f64>,
     p_nz: Vec<f64>,
     a_nz: Vec<f64>,
@@ -180,44 +217,60 @@ fn box_rows(b: &Option<StateBox>) -> Vec<(usize, bool)> {
     rows
 }
 
+/// Inequality margin `hi − v` for an upper row, `v − lo` for a lower one.
+fn margin(upper: bool, v: f64, lo: f64, hi: f64) -> f64 {
+    if upper {
+        hi - v
+    } else {
+        v - lo
+    }
+}
+
 impl SqpSolver {
     pub fn new(structure: OcpStructure, settings: SqpSettings) -> Self {
         assert!(structure.horizon >= 1, "horizon must be at least 1");
         let n = structure.horizon;
-        let m_eq = 3 * (n + 1);
-        let m_ineq = 4 * n
-            + n * box_rows(&structure.state_box).len()
-            + box_rows(&structure.terminal_box).len();
-        let nv = structure.n_vars();
-        let dummy = StepJacobians {
-            next: Vector3::zeros(),
-            a: Matrix3::zeros(),
-            b: Matrix3x2::zeros(),
+        let path_rows = box_rows(&structure.state_box);
+        let term_rows = box_rows(&structure.terminal_box);
+        let (m_eq, n_qp) = match settings.qp_form {
+            QpForm::Sparse => (3 * (n + 1), structure.n_vars()),
+            QpForm::Condensed => (0, 2 * n),
         };
+        let m_ineq = 4 * n + n * path_rows.len() + term_rows.len();
+        let dummy = StepJacobians { next: Vector3::zeros(), a: Matrix3::zeros(), b: Matrix3x2::zeros() };
         let mut s = Self {
             p_pattern: Pattern::new(0, 0, &[]),
             a_pattern: Pattern::new(0, 0, &[]),
             m_eq,
             m_ineq,
+            n_qp,
+            path_rows,
+            term_rows,
             solver: None,
             xs: vec![Vector3::zeros(); n + 1],
             us: vec![Vector2::zeros(); n],
             has_iterate: false,
             lin: vec![dummy; n],
+            models: vec![StageModel::default(); n + 1],
+            defects: vec![Vector3::zeros(); n],
+            sens: DMatrix::zeros(3 * (n + 1), 2 * n),
+            offsets: vec![Vector3::zeros(); n + 1],
+            hess: DMatrix::zeros(2 * n, 2 * n),
+            grad: DVector::zeros(2 * n),
             vals: Vec::new(),
             p_nz: Vec::new(),
             a_nz: Vec::new(),
-            q: vec![0.0; nv],
+            q: vec![0.0; n_qp],
             b: vec![0.0; m_eq + m_ineq],
             structure,
             settings,
         };
         let mut entries = Vec::new();
-        s.emit_p(&mut |r, c, _| entries.push((r, c)), None);
-        s.p_pattern = Pattern::new(nv, nv, &entries);
+        s.emit_p(&mut |r, c, _| entries.push((r, c)));
+        s.p_pattern = Pattern::new(n_qp, n_qp, &entries);
         entries.clear();
         s.emit_a(&mut |r, c, _| entries.push((r, c)));
-        s.a_pattern = Pattern::new(m_eq + m_ineq, nv, &entries);
+        s.a_pattern = Pattern::new(m_eq + m_ineq, n_qp, &entries);
         s
     }
 
@@ -229,9 +282,9 @@ impl SqpSolver {
         &self.settings
     }
 
-    /// Number of QP constraint rows (equalities, inequalities).
-    pub fn rows(&self) -> (usize, usize) {
-        (self.m_eq, self.m_ineq)
+    /// QP size: (variables, equality rows, inequality rows).
+    pub fn qp_size(&self) -> (usize, usize, usize) {
+        (self.n_qp, self.m_eq, self.m_ineq)
     }
 
     /// Planned states q_0..q_N.
@@ -261,9 +314,7 @@ impl SqpSolver {
             let (lo, hi) = data.input_bounds[k];
             let u = data.input_ref[k].zip_zip_map(&lo, &hi, |u, l, h| u.clamp(l, h));
             self.us[k] = u;
-            self.xs[k + 1] =
-                rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt)
-                    .next;
+            self.xs[k + 1] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
         }
         self.has_iterate = true;
     }
@@ -276,11 +327,9 @@ impl SqpSolver {
         let n = self.structure.horizon;
         self.xs.rotate_left(1);
         self.us.rotate_left(1);
-        self.us[n - 1] = self.us[n.saturating_sub(2).min(n - 1)];
+        self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
-        self.xs[n] =
-            rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt)
-                .next;
+        self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
     }
 
     /// Overwrites the iterate (e.g. to restore a fallback plan).
@@ -336,49 +385,169 @@ impl SqpSolver {
         result
     }
 
-    /// Preparation phase: linearise dynamics and cost around the iterate and
-    /// write P, q, A and the dynamics rows of b.
+    /// Preparation phase: linearise the dynamics and the cost around the
+    /// iterate; in the sparse form also write P, q, A and all of b but the
+    /// initial-state rows, which need the measurement.
     pub fn prepare(&mut self, data: &OcpData) {
         let n = self.structure.horizon;
         let dt = self.structure.dt;
+        let cost = self.structure.cost;
         for k in 0..n {
             let u = self.us[k];
             self.lin[k] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), dt);
+            self.defects[k] = self.lin[k].next - self.xs[k + 1];
+            self.models[k] = cost.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]);
         }
-        // Cost model and gradient.
-        let cost = self.structure.cost;
-        let mut models = Vec::with_capacity(n + 1);
-        for k in 0..n {
-            let m = cost.stage(
-                &self.xs[k],
-                &self.us[k],
-                &data.state_ref[k],
-                &data.input_ref[k],
-            );
-            let (xi, ui) = (OcpStructure::x_index(k), OcpStructure::u_index(k));
-            self.q[xi..xi + 3].copy_from_slice(m.gx.as_slice());
-            self.q[ui..ui + 2].copy_from_slice(m.gu.as_slice());
-            models.push(m);
+        self.models[n] = cost.terminal(&self.xs[n], &data.state_ref[n]);
+        if self.settings.qp_form == QpForm::Sparse {
+            for k in 0..=n {
+                let xi = OcpStructure::x_index(k);
+                self.q[xi..xi + 3].copy_from_slice(self.models[k].gx.as_slice());
+                if k < n {
+                    let ui = OcpStructure::u_index(k);
+                    self.q[ui..ui + 2].copy_from_slice(self.models[k].gu.as_slice());
+                }
+                if k < n {
+                    self.b[3 + 3 * k..6 + 3 * k].copy_from_slice(self.defects[k].as_slice());
+                }
+            }
+            let zero = vec![Vector3::zeros(); n + 1];
+            self.write_inequality_margins(data, &zero);
+            self.assemble_values();
         }
-        let mt = cost.terminal(&self.xs[n], &data.state_ref[n]);
-        let xi = OcpStructure::x_index(n);
-        self.q[xi..xi + 3].copy_from_slice(mt.gx.as_slice());
-        models.push(mt);
+    }
 
-        let mut vals = std::mem::take(&mut self.vals);
-        vals.clear();
-        self.emit_p(&mut |_, _, v| vals.push(v), Some(&models));
-        self.p_pattern.scatter(&vals, &mut self.p_nz);
-        vals.clear();
-        self.emit_a(&mut |_, _, v| vals.push(v));
-        self.a_pattern.scatter(&vals, &mut self.a_nz);
-        self.vals = vals;
-
-        // b: dynamics defects and inequality margins.
-        for k in 0..n {
-            let d = self.lin[k].next - self.xs[k + 1];
-            self.b[3 + 3 * k..6 + 3 * k].copy_from_slice(d.as_slice());
+    /// Feedback phase: embed the initial state, (condense,) solve the QP and
+    /// take the full step. Returns Clarabel's status, its iterations and the
+    /// step's ∞-norm.
+    pub fn feedback(&mut self, data: &OcpData) -> (SolverStatus, u32, Result<f64, SqpStatus>) {
+        let d0 = data.x0 - self.xs[0];
+        match self.settings.qp_form {
+            QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
+            QpForm::Condensed => self.condense(data, d0),
         }
+        if !(self.b.iter().all(|v| v.is_finite()) && self.q.iter().all(|v| v.is_finite()) && self.a_nz.iter().all(|v| v.is_finite()) && self.p_nz.iter().all(|v| v.is_finite())) {
+            return (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite));
+        }
+        let (status, iters) = match self.solve_qp() {
+            Ok(x) => x,
+            Err(()) => return (SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)),
+        };
+        let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
+        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return (status, iters, Err(SqpStatus::QpFailed));
+        }
+        if !sol.x.iter().all(|v| v.is_finite()) {
+            return (status, iters, Err(SqpStatus::NonFinite));
+        }
+        let n = self.structure.horizon;
+        let mut step: f64 = 0.0;
+        let mut dx = d0;
+        for k in 0..=n {
+            let du = match self.settings.qp_form {
+                QpForm::Sparse => {
+                    let xi = OcpStructure::x_index(k);
+                    dx = Vector3::new(sol.x[xi], sol.x[xi + 1], sol.x[xi + 2]);
+                    (k < n).then(|| {
+                        let ui = OcpStructure::u_index(k);
+                        Vector2::new(sol.x[ui], sol.x[ui + 1])
+                    })
+                }
+                QpForm::Condensed => (k < n).then(|| Vector2::new(sol.x[2 * k], sol.x[2 * k + 1])),
+            };
+            self.xs[k] += dx;
+            step = step.max(dx.amax());
+            if let Some(du) = du {
+                self.us[k] += du;
+                step = step.max(du.amax());
+                // Forward substitution of the linearised dynamics (condensed form).
+                dx = self.lin[k].a * dx + self.lin[k].b * du + self.defects[k];
+            }
+        }
+        (status, iters, Ok(step))
+    }
+
+    /// Creates the Clarabel solver on first use, otherwise updates its data,
+    /// then solves.
+    fn solve_qp(&mut self) -> Result<(SolverStatus, u32), ()> {
+        let solver = match self.solver.as_mut() {
+            Some(s) => {
+                s.update_P(&self.p_nz).map_err(|_| ())?;
+                s.update_A(&self.a_nz).map_err(|_| ())?;
+                s.update_q(&self.q).map_err(|_| ())?;
+                s.update_b(&self.b).map_err(|_| ())?;
+                s
+            }
+            None => {
+                let p: CscMatrix<f64> = self.p_pattern.matrix(self.p_nz.clone());
+                let a: CscMatrix<f64> = self.a_pattern.matrix(self.a_nz.clone());
+                let mut cones: Vec<SupportedConeT<f64>> = Vec::with_capacity(2);
+                if self.m_eq > 0 {
+                    cones.push(ZeroConeT(self.m_eq));
+                }
+                cones.push(NonnegativeConeT(self.m_ineq));
+                let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, self.settings.qp.clarabel()).map_err(|_| ())?;
+                self.solver.insert(s)
+            }
+        };
+        solver.solve();
+        Ok((solver.solution.status, solver.solution.iterations))
+    }
+
+    /// Full condensing: Δq_k = S_k Δu + c_k with S_0 = 0, c_0 = d_0,
+    /// S_{k+1} = A_k S_k + B_k E_k, c_{k+1} = A_k c_k + d_k; then
+    /// H = Σ S_kᵀ H_k S_k + diag(R), g = Σ S_kᵀ (H_k c_k + g_k) + g_u.
+    fn condense(&mut self, data: &OcpData, d0: Vector3<f64>) {
+        let n = self.structure.horizon;
+        self.sens.fill(0.0);
+        self.offsets[0] = d0;
+        for k in 0..n {
+            let l = self.lin[k];
+            for c in 0..2 * k {
+                let col = Vector3::new(self.sens[(3 * k, c)], self.sens[(3 * k + 1, c)], self.sens[(3 * k + 2, c)]);
+                let nc = l.a * col;
+                for r in 0..3 {
+                    self.sens[(3 * k + 3 + r, c)] = nc[r];
+                }
+            }
+            for c in 0..2 {
+                for r in 0..3 {
+                    self.sens[(3 * k + 3 + r, 2 * k + c)] = l.b[(r, c)];
+                }
+            }
+            self.offsets[k + 1] = l.a * self.offsets[k] + self.defects[k];
+        }
+        self.hess.fill(0.0);
+        self.grad.fill(0.0);
+        for k in 0..n {
+            let m = &self.models[k];
+            for i in 0..2 {
+                self.hess[(2 * k + i, 2 * k + i)] += m.huu[i];
+                self.grad[2 * k + i] += m.gu[i];
+            }
+        }
+        for k in 1..=n {
+            let m = &self.models[k];
+            let cols = 2 * k;
+            let sk = self.sens.view((3 * k, 0), (3, cols));
+            let hs = m.hxx * sk;
+            let mut hv = self.hess.view_mut((0, 0), (cols, cols));
+            hv.gemm_tr(1.0, &sk, &hs, 1.0);
+            let gk = m.hxx * self.offsets[k] + m.gx;
+            let mut gv = self.grad.rows_mut(0, cols);
+            gv.gemv_tr(1.0, &sk, &gk, 1.0);
+        }
+        self.q.copy_from_slice(self.grad.as_slice());
+        let offsets = std::mem::take(&mut self.offsets);
+        self.write_inequality_margins(data, &offsets);
+        self.offsets = offsets;
+        self.assemble_values();
+    }
+
+    /// Writes the inequality part of b. `offsets[k]` is the part of Δq_k
+    /// that does not depend on the QP variables (zero in the sparse form).
+    fn write_inequality_margins(&mut self, data: &OcpData, offsets: &[Vector3<f64>]) {
+        let n = self.structure.horizon;
         let mut r = self.m_eq;
         for k in 0..n {
             let (lo, hi) = data.input_bounds[k];
@@ -388,101 +557,37 @@ impl SqpSolver {
                 r += 2;
             }
         }
-        let path_rows = box_rows(&self.structure.state_box);
-        for k in 1..=n {
-            if path_rows.is_empty() {
-                break;
-            }
-            let (lo, hi) = data.state_bounds[k - 1].vectors();
-            for &(i, upper) in &path_rows {
-                self.b[r] = if upper {
-                    hi[i] - self.xs[k][i]
-                } else {
-                    self.xs[k][i] - lo[i]
-                };
-                r += 1;
+        if !self.path_rows.is_empty() {
+            for k in 1..=n {
+                let (lo, hi) = data.state_bounds[k - 1].vectors();
+                let x = self.xs[k] + offsets[k];
+                for &(i, upper) in &self.path_rows {
+                    self.b[r] = margin(upper, x[i], lo[i], hi[i]);
+                    r += 1;
+                }
             }
         }
-        let term_rows = box_rows(&self.structure.terminal_box);
-        if let Some(tb) = data.terminal_bound.filter(|_| !term_rows.is_empty()) {
+        if let Some(tb) = data.terminal_bound.filter(|_| !self.term_rows.is_empty()) {
             let (lo, hi) = tb.vectors();
-            for &(i, upper) in &term_rows {
-                self.b[r] = if upper {
-                    hi[i] - self.xs[n][i]
-                } else {
-                    self.xs[n][i] - lo[i]
-                };
+            let x = self.xs[n] + offsets[n];
+            for &(i, upper) in &self.term_rows {
+                self.b[r] = margin(upper, x[i], lo[i], hi[i]);
                 r += 1;
             }
         }
         debug_assert_eq!(r, self.m_eq + self.m_ineq);
     }
 
-    /// Feedback phase: embed x0, solve the QP, take the full step.
-    /// Returns Clarabel's status, its iterations, and the step's ∞-norm.
-    fn feedback(&mut self, data: &OcpData) -> (SolverStatus, u32, Result<f64, SqpStatus>) {
-        let d0 = data.x0 - self.xs[0];
-        self.b[0..3].copy_from_slice(d0.as_slice());
-        if !(self.b.iter().all(|v| v.is_finite())
-            && self.q.iter().all(|v| v.is_finite())
-            && self.a_nz.iter().all(|v| v.is_finite()))
-        {
-            return (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite));
-        }
-        let solver = match self.solver.as_mut() {
-            Some(s) => {
-                let ok = s.update_P(&self.p_nz).is_ok()
-                    && s.update_A(&self.a_nz).is_ok()
-                    && s.update_q(&self.q).is_ok()
-                    && s.update_b(&self.b).is_ok();
-                if !ok {
-                    return (SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed));
-                }
-                s
-            }
-            None => {
-                let p: CscMatrix<f64> = self.p_pattern.matrix(self.p_nz.clone());
-                let a: CscMatrix<f64> = self.a_pattern.matrix(self.a_nz.clone());
-                let cones: [SupportedConeT<f64>; 2] =
-                    [ZeroConeT(self.m_eq), NonnegativeConeT(self.m_ineq)];
-                match DefaultSolver::new(
-                    &p,
-                    &self.q,
-                    &a,
-                    &self.b,
-                    &cones,
-                    self.settings.qp.clarabel(),
-                ) {
-                    Ok(s) => self.solver.insert(s),
-                    Err(_) => return (SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)),
-                }
-            }
-        };
-        solver.solve();
-        let sol = &solver.solution;
-        let status = sol.status;
-        let iters = sol.iterations;
-        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-            return (status, iters, Err(SqpStatus::QpFailed));
-        }
-        if !sol.x.iter().all(|v| v.is_finite()) {
-            return (status, iters, Err(SqpStatus::NonFinite));
-        }
-        let mut step: f64 = 0.0;
-        let n = self.structure.horizon;
-        for k in 0..=n {
-            let xi = OcpStructure::x_index(k);
-            let dx = Vector3::new(sol.x[xi], sol.x[xi + 1], sol.x[xi + 2]);
-            self.xs[k] += dx;
-            step = step.max(dx.amax());
-            if k < n {
-                let ui = OcpStructure::u_index(k);
-                let du = Vector2::new(sol.x[ui], sol.x[ui + 1]);
-                self.us[k] += du;
-                step = step.max(du.amax());
-            }
-        }
-        (status, iters, Ok(step))
+    /// Emits P and A values in pattern order and scatters them into CSC order.
+    fn assemble_values(&mut self) {
+        let mut vals = std::mem::take(&mut self.vals);
+        vals.clear();
+        self.emit_p(&mut |_, _, v| vals.push(v));
+        self.p_pattern.scatter(&vals, &mut self.p_nz);
+        vals.clear();
+        self.emit_a(&mut |_, _, v| vals.push(v));
+        self.a_pattern.scatter(&vals, &mut self.a_nz);
+        self.vals = vals;
     }
 
     /// The OCP cost at the current iterate.
@@ -490,15 +595,7 @@ impl SqpSolver {
         let n = self.structure.horizon;
         let c = self.structure.cost;
         (0..n)
-            .map(|k| {
-                c.stage(
-                    &self.xs[k],
-                    &self.us[k],
-                    &data.state_ref[k],
-                    &data.input_ref[k],
-                )
-                .value
-            })
+            .map(|k| c.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]).value)
             .sum::<f64>()
             + c.terminal(&self.xs[n], &data.state_ref[n]).value
     }
@@ -508,28 +605,27 @@ impl SqpSolver {
         (0..self.structure.horizon)
             .map(|k| {
                 let u = self.us[k];
-                let f = rk4_step_with_jacobians(
-                    &self.xs[k],
-                    &Twist::new(u[0], u[1]),
-                    self.structure.dt,
-                )
-                .next;
+                let f = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
                 (f - self.xs[k + 1]).amax()
             })
             .fold(0.0, f64::max)
     }
 
-    /// Emits P's upper-triangular entries in a fixed order. With `models`
-    /// None, values are placeholders (pattern building).
-    fn emit_p(
-        &self,
-        emit: &mut impl FnMut(usize, usize, f64),
-        models: Option<&[crate::ocp::cost::StageModel]>,
-    ) {
+    /// Emits P's upper-triangular entries in a fixed order, with the current
+    /// values (placeholders while the pattern is built).
+    fn emit_p(&self, emit: &mut impl FnMut(usize, usize, f64)) {
         let n = self.structure.horizon;
+        if self.settings.qp_form == QpForm::Condensed {
+            for c in 0..2 * n {
+                for r in 0..=c {
+                    emit(r, c, self.hess[(r, c)]);
+                }
+            }
+            return;
+        }
         let dense = self.structure.cost.dense_state_hessian();
         for k in 0..=n {
-            let m = models.map(|m| m[k]).unwrap_or_default();
+            let m = &self.models[k];
             let xi = OcpStructure::x_index(k);
             for c in 0..3 {
                 if dense {
@@ -549,62 +645,62 @@ impl SqpSolver {
         }
     }
 
-    /// Emits A's entries in a fixed order (rows: x0, dynamics, input box,
-    /// path box, terminal box).
+    /// Emits A's entries in a fixed order. Sparse rows: initial state,
+    /// dynamics, input box, path box, terminal box. Condensed rows: input
+    /// box, path box and terminal box, the state rows dense in Δu through S.
     fn emit_a(&self, emit: &mut impl FnMut(usize, usize, f64)) {
         let n = self.structure.horizon;
-        for i in 0..3 {
-            emit(i, i, 1.0);
-        }
-        for k in 0..n {
-            let row = 3 + 3 * k;
-            let (xi, ui, xn) = (
-                OcpStructure::x_index(k),
-                OcpStructure::u_index(k),
-                OcpStructure::x_index(k + 1),
-            );
-            let l = &self.lin[k];
-            for c in 0..3 {
-                for r in 0..3 {
-                    emit(row + r, xi + c, -l.a[(r, c)]);
-                }
-            }
-            for c in 0..2 {
-                for r in 0..3 {
-                    emit(row + r, ui + c, -l.b[(r, c)]);
-                }
-            }
+        let sparse = self.settings.qp_form == QpForm::Sparse;
+        let u_col = |k: usize| if sparse { OcpStructure::u_index(k) } else { 2 * k };
+        if sparse {
             for i in 0..3 {
-                emit(row + i, xn + i, 1.0);
+                emit(i, i, 1.0);
+            }
+            for k in 0..n {
+                let row = 3 + 3 * k;
+                let (xi, ui, xn) = (OcpStructure::x_index(k), OcpStructure::u_index(k), OcpStructure::x_index(k + 1));
+                let l = &self.lin[k];
+                for c in 0..3 {
+                    for r in 0..3 {
+                        emit(row + r, xi + c, -l.a[(r, c)]);
+                    }
+                }
+                for c in 0..2 {
+                    for r in 0..3 {
+                        emit(row + r, ui + c, -l.b[(r, c)]);
+                    }
+                }
+                for i in 0..3 {
+                    emit(row + i, xn + i, 1.0);
+                }
             }
         }
         let mut r = self.m_eq;
         for k in 0..n {
-            let ui = OcpStructure::u_index(k);
             for i in 0..2 {
-                emit(r, ui + i, 1.0);
-                emit(r + 1, ui + i, -1.0);
+                emit(r, u_col(k) + i, 1.0);
+                emit(r + 1, u_col(k) + i, -1.0);
                 r += 2;
             }
         }
-        let path_rows = box_rows(&self.structure.state_box);
+        let mut state_row = |r: &mut usize, k: usize, i: usize, upper: bool| {
+            let sgn = if upper { 1.0 } else { -1.0 };
+            if sparse {
+                emit(*r, OcpStructure::x_index(k) + i, sgn);
+            } else {
+                for c in 0..2 * k {
+                    emit(*r, c, sgn * self.sens[(3 * k + i, c)]);
+                }
+            }
+            *r += 1;
+        };
         for k in 1..=n {
-            for &(i, upper) in &path_rows {
-                emit(
-                    r,
-                    OcpStructure::x_index(k) + i,
-                    if upper { 1.0 } else { -1.0 },
-                );
-                r += 1;
+            for &(i, upper) in &self.path_rows {
+                state_row(&mut r, k, i, upper);
             }
         }
-        for &(i, upper) in &box_rows(&self.structure.terminal_box) {
-            emit(
-                r,
-                OcpStructure::x_index(n) + i,
-                if upper { 1.0 } else { -1.0 },
-            );
-            r += 1;
+        for &(i, upper) in &self.term_rows {
+            state_row(&mut r, n, i, upper);
         }
     }
 }
