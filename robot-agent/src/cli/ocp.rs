@@ -187,7 +187,11 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
         mode: SqpMode::Converged,
         max_iterations: 100,
         step_tolerance: 1e-10,
-        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, ..Default::default() },
+        qp: QpSettings {
+            tol_gap: 1e-10,
+            tol_feas: 1e-10,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let data = OcpData::new(

@@ -4,12 +4,17 @@
 //! V  = ½x_e² + ½y_e² + (1 − cos θ_e)/K_y                     (15)
 //! v  = v_r cos θ_e + K_x x_e                                  (17)
 //! ω  = ω_r + K_y v_r y_e + K_θ sin θ_e                        (18)
-//! V̇  = −K_x x_e² − v_r K_θ sin² θ_e / K_y ≤ 0                 (19)
+//! V̇  = −K_x x_e² − K_θ sin² θ_e / K_y ≤ 0         (19, as derived here)
 //! ```
-//! Eq. (16) as printed has the sign of its last two terms flipped; with
-//! θ̇_e = ω_r − ω from Eq. (6) the derivative of (1 − cos θ_e)/K_y is
-//! sin θ_e (ω_r − ω)/K_y, and with that sign Eqs. (17)–(18) give Eq. (19).
-//! [`lyapunov`] and [`lyapunov_rate`] expose Eqs. (15) and (19) for tests.
+//! **Two corrections to the printed derivation.** Eq. (16) has the sign of
+//! its last two terms flipped: with θ̇_e = ω_r − ω from Eq. (6) the
+//! derivative of (1 − cos θ_e)/K_y is sin θ_e (ω_r − ω)/K_y. And Eq. (19)'s
+//! factor v_r on the heading term belongs to Kanayama's original law
+//! ω = ω_r + v_r(K_y y_e + K_θ sin θ_e); with Eq. (18) as printed (K_θ not
+//! multiplied by v_r), substituting (17)–(18) into the corrected (16) gives
+//! V̇ = −K_x x_e² − K_θ sin² θ_e / K_y. We implement the law of Eq. (18) as
+//! printed, whose V̇ is negative semi-definite even at v_r = 0.
+//! [`lyapunov`] and [`lyapunov_rate`] expose Eq. (15) and this V̇ for tests.
 
 use crate::control::params::{check, ParamError};
 use crate::control::pd::validate_limits;
@@ -57,9 +62,10 @@ pub fn lyapunov(e: &TrackingError, k_y: f64) -> f64 {
     0.5 * e.x * e.x + 0.5 * e.y * e.y + (1.0 - e.theta.cos()) / k_y
 }
 
-/// Eq. (19): V̇ under the unsaturated law.
-pub fn lyapunov_rate(e: &TrackingError, v_r: f64, p: &ClfParams) -> f64 {
-    -p.k_x * e.x * e.x - v_r * p.k_theta * e.theta.sin().powi(2) / p.k_y
+/// V̇ under the unsaturated law of Eqs. (17)–(18) (see the module doc for
+/// why there is no v_r factor).
+pub fn lyapunov_rate(e: &TrackingError, p: &ClfParams) -> f64 {
+    -p.k_x * e.x * e.x - p.k_theta * e.theta.sin().powi(2) / p.k_y
 }
 
 /// The CLF controller.

@@ -226,16 +226,14 @@ pub struct Mpsmc {
 
 impl Mpsmc {
     pub fn new(p: MpsmcParams) -> Self {
-        let nominal = NominalPlanner::new(
-            p.horizon,
-            p.dt,
-            p.nominal.cost(),
-            p.state_box,
-            p.terminal_box,
-            p.solver,
-            p.max_failures,
-            p.reinit,
-        );
+        let nominal_ocp = OcpStructure {
+            horizon: p.horizon,
+            dt: p.dt,
+            cost: p.nominal.cost(),
+            state_box: p.state_box,
+            terminal_box: p.terminal_box,
+        };
+        let nominal = NominalPlanner::new(nominal_ocp, p.solver, p.max_failures, p.reinit);
         let cost = StageCost::Sliding(SlidingCost {
             f: Vector2::from(p.f_aux),
             r: Vector2::from(p.r_aux),

@@ -108,16 +108,14 @@ pub struct Tbnmpc {
 
 impl Tbnmpc {
     pub fn new(p: TbnmpcParams) -> Self {
-        let nominal = NominalPlanner::new(
-            p.horizon,
-            p.dt,
-            p.nominal.cost(),
-            p.state_box.map(|b| b.scaled(p.alpha)),
-            p.terminal_box.map(|b| b.scaled(p.alpha)),
-            p.solver,
-            p.max_failures,
-            p.reinit,
-        );
+        let nominal_ocp = OcpStructure {
+            horizon: p.horizon,
+            dt: p.dt,
+            cost: p.nominal.cost(),
+            state_box: p.state_box.map(|b| b.scaled(p.alpha)),
+            terminal_box: p.terminal_box.map(|b| b.scaled(p.alpha)),
+        };
+        let nominal = NominalPlanner::new(nominal_ocp, p.solver, p.max_failures, p.reinit);
         let ancillary = MpcCore::new(
             OcpStructure {
                 horizon: p.horizon,

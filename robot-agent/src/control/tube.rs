@@ -16,7 +16,7 @@
 use crate::control::nmpc::{references_from_window, CoreOutcome, MpcCore};
 use crate::control::params::{check, ParamError};
 use crate::geometry::{wrap_angle, Pose};
-use crate::ocp::{OcpData, OcpStructure, SqpSettings, StageCost, StateBox};
+use crate::ocp::{OcpData, OcpStructure, SqpSettings};
 use crate::reference::ReferenceWindow;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -66,22 +66,12 @@ pub struct NominalOutcome {
 
 impl NominalPlanner {
     pub fn new(
-        horizon: usize,
-        dt: f64,
-        cost: StageCost,
-        state_box: Option<StateBox>,
-        terminal_box: Option<StateBox>,
+        structure: OcpStructure,
         solver: SqpSettings,
         max_failures: u32,
         policy: ReinitPolicy,
     ) -> Self {
-        let structure = OcpStructure {
-            horizon,
-            dt,
-            cost,
-            state_box,
-            terminal_box,
-        };
+        let dt = structure.dt;
         Self {
             core: MpcCore::new(structure, solver, max_failures),
             policy,

@@ -15,6 +15,7 @@
 
 use crate::geometry::Twist;
 use crate::model::{rk4_step_with_jacobians, StepJacobians};
+use crate::ocp::cost::StageModel;
 use crate::ocp::pattern::Pattern;
 use crate::ocp::problem::{OcpData, OcpStructure, StateBox};
 use clarabel::algebra::CscMatrix;
@@ -22,7 +23,6 @@ use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
     ZeroConeT,
 };
-use crate::ocp::cost::StageModel;
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -237,7 +237,11 @@ impl SqpSolver {
             QpForm::Condensed => (0, 2 * n),
         };
         let m_ineq = 4 * n + n * path_rows.len() + term_rows.len();
-        let dummy = StepJacobians { next: Vector3::zeros(), a: Matrix3::zeros(), b: Matrix3x2::zeros() };
+        let dummy = StepJacobians {
+            next: Vector3::zeros(),
+            a: Matrix3::zeros(),
+            b: Matrix3x2::zeros(),
+        };
         let mut s = Self {
             p_pattern: Pattern::new(0, 0, &[]),
             a_pattern: Pattern::new(0, 0, &[]),
@@ -314,7 +318,9 @@ impl SqpSolver {
             let (lo, hi) = data.input_bounds[k];
             let u = data.input_ref[k].zip_zip_map(&lo, &hi, |u, l, h| u.clamp(l, h));
             self.us[k] = u;
-            self.xs[k + 1] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
+            self.xs[k + 1] =
+                rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt)
+                    .next;
         }
         self.has_iterate = true;
     }
@@ -329,7 +335,9 @@ impl SqpSolver {
         self.us.rotate_left(1);
         self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
-        self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
+        self.xs[n] =
+            rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt)
+                .next;
     }
 
     /// Overwrites the iterate (e.g. to restore a fallback plan).
@@ -396,7 +404,12 @@ impl SqpSolver {
             let u = self.us[k];
             self.lin[k] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), dt);
             self.defects[k] = self.lin[k].next - self.xs[k + 1];
-            self.models[k] = cost.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]);
+            self.models[k] = cost.stage(
+                &self.xs[k],
+                &self.us[k],
+                &data.state_ref[k],
+                &data.input_ref[k],
+            );
         }
         self.models[n] = cost.terminal(&self.xs[n], &data.state_ref[n]);
         if self.settings.qp_form == QpForm::Sparse {
@@ -426,14 +439,22 @@ impl SqpSolver {
             QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
             QpForm::Condensed => self.condense(data, d0),
         }
-        if !(self.b.iter().all(|v| v.is_finite()) && self.q.iter().all(|v| v.is_finite()) && self.a_nz.iter().all(|v| v.is_finite()) && self.p_nz.iter().all(|v| v.is_finite())) {
+        if !(self.b.iter().all(|v| v.is_finite())
+            && self.q.iter().all(|v| v.is_finite())
+            && self.a_nz.iter().all(|v| v.is_finite())
+            && self.p_nz.iter().all(|v| v.is_finite()))
+        {
             return (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite));
         }
         let (status, iters) = match self.solve_qp() {
             Ok(x) => x,
             Err(()) => return (SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)),
         };
-        let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
+        let sol = &self
+            .solver
+            .as_ref()
+            .expect("solver exists after solve_qp")
+            .solution;
         if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return (status, iters, Err(SqpStatus::QpFailed));
         }
@@ -486,7 +507,15 @@ impl SqpSolver {
                     cones.push(ZeroConeT(self.m_eq));
                 }
                 cones.push(NonnegativeConeT(self.m_ineq));
-                let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, self.settings.qp.clarabel()).map_err(|_| ())?;
+                let s = DefaultSolver::new(
+                    &p,
+                    &self.q,
+                    &a,
+                    &self.b,
+                    &cones,
+                    self.settings.qp.clarabel(),
+                )
+                .map_err(|_| ())?;
                 self.solver.insert(s)
             }
         };
@@ -504,7 +533,11 @@ impl SqpSolver {
         for k in 0..n {
             let l = self.lin[k];
             for c in 0..2 * k {
-                let col = Vector3::new(self.sens[(3 * k, c)], self.sens[(3 * k + 1, c)], self.sens[(3 * k + 2, c)]);
+                let col = Vector3::new(
+                    self.sens[(3 * k, c)],
+                    self.sens[(3 * k + 1, c)],
+                    self.sens[(3 * k + 2, c)],
+                );
                 let nc = l.a * col;
                 for r in 0..3 {
                     self.sens[(3 * k + 3 + r, c)] = nc[r];
@@ -558,8 +591,13 @@ impl SqpSolver {
             }
         }
         if !self.path_rows.is_empty() {
-            for k in 1..=n {
-                let (lo, hi) = data.state_bounds[k - 1].vectors();
+            for (k, bound) in data
+                .state_bounds
+                .iter()
+                .enumerate()
+                .map(|(i, b)| (i + 1, b))
+            {
+                let (lo, hi) = bound.vectors();
                 let x = self.xs[k] + offsets[k];
                 for &(i, upper) in &self.path_rows {
                     self.b[r] = margin(upper, x[i], lo[i], hi[i]);
@@ -595,7 +633,15 @@ impl SqpSolver {
         let n = self.structure.horizon;
         let c = self.structure.cost;
         (0..n)
-            .map(|k| c.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]).value)
+            .map(|k| {
+                c.stage(
+                    &self.xs[k],
+                    &self.us[k],
+                    &data.state_ref[k],
+                    &data.input_ref[k],
+                )
+                .value
+            })
             .sum::<f64>()
             + c.terminal(&self.xs[n], &data.state_ref[n]).value
     }
@@ -605,7 +651,12 @@ impl SqpSolver {
         (0..self.structure.horizon)
             .map(|k| {
                 let u = self.us[k];
-                let f = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
+                let f = rk4_step_with_jacobians(
+                    &self.xs[k],
+                    &Twist::new(u[0], u[1]),
+                    self.structure.dt,
+                )
+                .next;
                 (f - self.xs[k + 1]).amax()
             })
             .fold(0.0, f64::max)
@@ -651,14 +702,24 @@ impl SqpSolver {
     fn emit_a(&self, emit: &mut impl FnMut(usize, usize, f64)) {
         let n = self.structure.horizon;
         let sparse = self.settings.qp_form == QpForm::Sparse;
-        let u_col = |k: usize| if sparse { OcpStructure::u_index(k) } else { 2 * k };
+        let u_col = |k: usize| {
+            if sparse {
+                OcpStructure::u_index(k)
+            } else {
+                2 * k
+            }
+        };
         if sparse {
             for i in 0..3 {
                 emit(i, i, 1.0);
             }
             for k in 0..n {
                 let row = 3 + 3 * k;
-                let (xi, ui, xn) = (OcpStructure::x_index(k), OcpStructure::u_index(k), OcpStructure::x_index(k + 1));
+                let (xi, ui, xn) = (
+                    OcpStructure::x_index(k),
+                    OcpStructure::u_index(k),
+                    OcpStructure::x_index(k + 1),
+                );
                 let l = &self.lin[k];
                 for c in 0..3 {
                     for r in 0..3 {
