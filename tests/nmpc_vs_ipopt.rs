@@ -143,6 +143,7 @@ fn sparse_and_condensed_qps_agree_with_ipopt() {
                 max_iterations: 100,
                 step_tolerance: 1e-10,
                 qp_form: form,
+                active_set_termination: true,
                 qp: QpSettings {
                     tol_gap: 1e-10,
                     tol_feas: 1e-10,

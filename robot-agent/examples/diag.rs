@@ -1,3 +1,6 @@
+//! NMPC solver settings compared in closed loop on the figure-eight: SQP mode,
+//! QP form, Clarabel equilibration/refinement/tolerance. Env: DUR (s), ONLY
+//! (row index), STEP (step tolerance).
 use aros_agent::closed_loop::run_closed_loop;
 use aros_agent::control::{build, nmpc::NmpcParams, ControllerParams};
 use aros_agent::geometry::Pose;

@@ -100,6 +100,12 @@ pub struct SqpSettings {
     pub step_tolerance: f64,
     /// How the QP is posed to Clarabel. Default condensed.
     pub qp_form: QpForm,
+    /// Converged mode, condensed form: answer the final, confirming QP by
+    /// an active-set KKT check when the previous Clarabel solution's active
+    /// set still holds (see `SqpSolver::active_set_step`). It saves one
+    /// Clarabel solve per control step and changes no result beyond the QP
+    /// tolerance. Default true.
+    pub active_set_termination: bool,
     pub qp: QpSettings,
 }
 
@@ -125,6 +131,7 @@ impl Default for SqpSettings {
             max_iterations: 20,
             step_tolerance: 1e-6,
             qp_form: QpForm::Condensed,
+            active_set_termination: true,
             qp: QpSettings::default(),
         }
     }
@@ -169,6 +176,8 @@ pub struct SqpResult {
     pub last_step: f64,
     /// Largest dynamics defect ‖q_{k+1} − F(q_k, u_k)‖∞ at the returned iterate.
     pub max_defect: f64,
+    /// True when the last QP was answered by the active-set check instead of Clarabel.
+    pub active_set_termination: bool,
 }
 
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
@@ -365,10 +374,14 @@ impl SqpSolver {
             cost: f64::NAN,
             last_step: f64::INFINITY,
             max_defect: f64::NAN,
+            active_set_termination: false,
         };
-        for _ in 0..max_it {
+        let check =
+            self.settings.mode == SqpMode::Converged && self.settings.active_set_termination;
+        for it in 0..max_it {
             self.prepare(data);
-            let (qp_status, qp_iters, step) = self.feedback(data);
+            let ((qp_status, qp_iters, step), by_check) = self.feedback_with(data, check && it > 0);
+            result.active_set_termination |= by_check;
             result.iterations += 1;
             result.qp_iterations += qp_iters;
             result.qp_status = qp_status;
@@ -432,8 +445,17 @@ impl SqpSolver {
 
     /// Feedback phase: embed the initial state, (condense,) solve the QP and
     /// take the full step. Returns Clarabel's status, its iterations and the
-    /// step's ∞-norm.
+    /// step's ∞-norm. With `try_active_set`, a converged solve may answer
+    /// its last QP by the active-set check of [`Self::active_set_step`].
     pub fn feedback(&mut self, data: &OcpData) -> (SolverStatus, u32, Result<f64, SqpStatus>) {
+        self.feedback_with(data, false).0
+    }
+
+    fn feedback_with(
+        &mut self,
+        data: &OcpData,
+        try_active_set: bool,
+    ) -> ((SolverStatus, u32, Result<f64, SqpStatus>), bool) {
         let d0 = data.x0 - self.xs[0];
         match self.settings.qp_form {
             QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
@@ -444,11 +466,20 @@ impl SqpSolver {
             && self.a_nz.iter().all(|v| v.is_finite())
             && self.p_nz.iter().all(|v| v.is_finite()))
         {
-            return (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite));
+            return (
+                (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)),
+                false,
+            );
+        }
+        if try_active_set && self.settings.qp_form == QpForm::Condensed {
+            if let Some(du) = self.active_set_step() {
+                let step = self.apply_step(d0, du.as_slice());
+                return ((SolverStatus::Solved, 0, Ok(step)), true);
+            }
         }
         let (status, iters) = match self.solve_qp() {
             Ok(x) => x,
-            Err(()) => return (SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)),
+            Err(()) => return ((SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)), false),
         };
         let sol = &self
             .solver
@@ -456,11 +487,21 @@ impl SqpSolver {
             .expect("solver exists after solve_qp")
             .solution;
         if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-            return (status, iters, Err(SqpStatus::QpFailed));
+            return ((status, iters, Err(SqpStatus::QpFailed)), false);
         }
         if !sol.x.iter().all(|v| v.is_finite()) {
-            return (status, iters, Err(SqpStatus::NonFinite));
+            return ((status, iters, Err(SqpStatus::NonFinite)), false);
         }
+        let x = std::mem::take(&mut self.solver.as_mut().expect("solver exists").solution.x);
+        let step = self.apply_step(d0, &x);
+        self.solver.as_mut().expect("solver exists").solution.x = x;
+        ((status, iters, Ok(step)), false)
+    }
+
+    /// Adds a QP solution to the iterate; returns the step's ∞-norm. In the
+    /// condensed form `x` holds only Δu and the state steps follow by forward
+    /// substitution of the linearised dynamics.
+    fn apply_step(&mut self, d0: Vector3<f64>, x: &[f64]) -> f64 {
         let n = self.structure.horizon;
         let mut step: f64 = 0.0;
         let mut dx = d0;
@@ -468,24 +509,61 @@ impl SqpSolver {
             let du = match self.settings.qp_form {
                 QpForm::Sparse => {
                     let xi = OcpStructure::x_index(k);
-                    dx = Vector3::new(sol.x[xi], sol.x[xi + 1], sol.x[xi + 2]);
+                    dx = Vector3::new(x[xi], x[xi + 1], x[xi + 2]);
                     (k < n).then(|| {
                         let ui = OcpStructure::u_index(k);
-                        Vector2::new(sol.x[ui], sol.x[ui + 1])
+                        Vector2::new(x[ui], x[ui + 1])
                     })
                 }
-                QpForm::Condensed => (k < n).then(|| Vector2::new(sol.x[2 * k], sol.x[2 * k + 1])),
+                QpForm::Condensed => (k < n).then(|| Vector2::new(x[2 * k], x[2 * k + 1])),
             };
             self.xs[k] += dx;
             step = step.max(dx.amax());
             if let Some(du) = du {
                 self.us[k] += du;
                 step = step.max(du.amax());
-                // Forward substitution of the linearised dynamics (condensed form).
                 dx = self.lin[k].a * dx + self.lin[k].b * du + self.defects[k];
             }
         }
-        (status, iters, Ok(step))
+        step
+    }
+
+    /// Termination test of a converged solve, condensed form. Takes the
+    /// active set of the previous Clarabel solution (rows with z > s), solves
+    /// the equality-constrained QP `[H Aₐᵀ; Aₐ 0][Δu; z] = [−g; bₐ]` densely,
+    /// and returns Δu only if it is the exact QP solution (z ≥ 0 and every
+    /// inactive row satisfied: the QP is convex, so these KKT conditions are
+    /// sufficient) **and** it is below the step tolerance. Anything else
+    /// returns None and the QP goes to Clarabel.
+    fn active_set_step(&self) -> Option<DVector<f64>> {
+        let sol = &self.solver.as_ref()?.solution;
+        if sol.z.len() != self.m_ineq || !matches!(sol.status, SolverStatus::Solved) {
+            return None;
+        }
+        let nv = self.n_qp;
+        let mut a = DMatrix::<f64>::zeros(self.m_ineq, nv);
+        self.emit_a(&mut |r, c, v| a[(r, c)] = v);
+        let active: Vec<usize> = (0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect();
+        let na = active.len();
+        let mut kkt = DMatrix::<f64>::zeros(nv + na, nv + na);
+        kkt.view_mut((0, 0), (nv, nv)).copy_from(&self.hess);
+        let mut rhs = DVector::<f64>::zeros(nv + na);
+        rhs.rows_mut(0, nv).copy_from(&(-&self.grad));
+        for (j, &i) in active.iter().enumerate() {
+            for c in 0..nv {
+                kkt[(nv + j, c)] = a[(i, c)];
+                kkt[(c, nv + j)] = a[(i, c)];
+            }
+            rhs[nv + j] = self.b[i];
+        }
+        let sol_kkt = kkt.lu().solve(&rhs)?;
+        let du = sol_kkt.rows(0, nv).into_owned();
+        let tol = self.settings.qp.tol_feas.max(1e-12) * 10.0;
+        let duals_ok = sol_kkt.rows(nv, na).iter().all(|&z| z >= -tol);
+        let ax = &a * &du;
+        let primal_ok = (0..self.m_ineq).all(|i| ax[i] <= self.b[i] + tol);
+        let small = du.amax() <= self.settings.step_tolerance;
+        (duals_ok && primal_ok && small && du.iter().all(|v| v.is_finite())).then_some(du)
     }
 
     /// Creates the Clarabel solver on first use, otherwise updates its data,
