@@ -1,0 +1,70 @@
+//! The motor interface the agent drives, and its mock implementation.
+//!
+//! The agent commands (v, ω) at 25 Hz and reads wheel encoder counts. Real
+//! motors (four Falcon 500s behind their CAN speed loops) implement the same
+//! trait; [`SimMotors`] puts a simulated plant behind it.
+
+use crate::geometry::{Pose, Twist};
+use crate::sim::icr::IcrPlant;
+use crate::sim::{DynamicPlant, Plant, PlantKind, PlantState, PlatformParams, Terrain};
+
+/// Cumulative encoder counts of the left and right wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EncoderCounts {
+    pub left: i64,
+    pub right: i64,
+}
+
+/// What the agent needs from its motors.
+pub trait Motors: Send {
+    /// Sends a body command; the motors hold it until the next one.
+    fn command(&mut self, cmd: Twist);
+    /// Reads the cumulative encoder counts.
+    fn encoders(&self) -> EncoderCounts;
+    /// Encoder counts per wheel revolution and wheel radius [m].
+    fn encoder_geometry(&self) -> (f64, f64);
+}
+
+/// Mock motors: a simulated robot on simulated ground.
+pub struct SimMotors {
+    plant: Box<dyn Plant>,
+    pub terrain: Terrain,
+}
+
+impl SimMotors {
+    pub fn new(kind: PlantKind, params: PlatformParams, start: Pose, terrain: Terrain) -> Self {
+        let plant: Box<dyn Plant> = match kind {
+            PlantKind::Dynamic => Box::new(DynamicPlant::new(params, start)),
+            PlantKind::Icr => Box::new(IcrPlant::new(params, start)),
+        };
+        Self { plant, terrain }
+    }
+
+    /// Advances the simulated physics (the simulator's clock, not the agent's).
+    pub fn advance(&mut self, dt: f64) {
+        self.plant.step(dt, &self.terrain);
+    }
+
+    /// Ground truth.
+    pub fn truth(&self) -> &PlantState {
+        self.plant.state()
+    }
+}
+
+impl Motors for SimMotors {
+    fn command(&mut self, cmd: Twist) {
+        self.plant.set_command(cmd);
+    }
+
+    fn encoders(&self) -> EncoderCounts {
+        let p = self.plant.params();
+        let per_rad = p.counts_per_wheel_rev() / std::f64::consts::TAU;
+        let a = self.plant.state().wheel_angle;
+        EncoderCounts { left: (a[0] * per_rad).floor() as i64, right: (a[1] * per_rad).floor() as i64 }
+    }
+
+    fn encoder_geometry(&self) -> (f64, f64) {
+        let p = self.plant.params();
+        (p.counts_per_wheel_rev(), p.wheel_radius)
+    }
+}
