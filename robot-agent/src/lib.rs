@@ -16,6 +16,7 @@ pub mod model;
 pub mod motors;
 pub mod ocp;
 pub mod reference;
+pub mod sensors;
 pub mod sim;
 pub mod sliding;
 pub mod tracking;

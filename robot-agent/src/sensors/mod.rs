@@ -1,0 +1,12 @@
+//! The robot's sensors, simulated in their own output formats, and the
+//! agent-side decoding that would run unchanged on the robot.
+//!
+//! * [`encoder`]: wheel encoder counts → wheel odometry (rim speed, not ground speed).
+//! * [`imu`]: a UM7-like yaw and yaw-rate sensor with noise, bias random walk, quantisation.
+//! * [`gnss`]: an RTK receiver emitting NMEA 0183 GGA at 5 Hz with a fix-quality
+//!   Markov chain; the agent parses it with the `nmea` crate and projects to
+//!   the local `map` frame through UTM (`utm` crate).
+
+pub mod encoder;
+pub mod gnss;
+pub mod imu;
