@@ -11,10 +11,12 @@
 pub mod cli;
 pub mod closed_loop;
 pub mod control;
+pub mod estimation;
 pub mod geometry;
 pub mod model;
 pub mod motors;
 pub mod ocp;
+pub mod orchard;
 pub mod reference;
 pub mod sensors;
 pub mod sim;
