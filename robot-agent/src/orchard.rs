@@ -105,7 +105,7 @@ impl Default for PathSpec {
     fn default() -> Self {
         Self {
             straight_speed: 0.8,
-            turn_speed: 0.4,
+            turn_speed: 0.3,
             accel: 0.3,
             headland: 1.5,
             small_turn_radius: 1.0,

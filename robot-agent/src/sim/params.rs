@@ -38,7 +38,9 @@ pub struct PlatformParams {
     /// Tyre vertical stiffness per wheel [N/m], for load modulation by
     /// ground unevenness (unsourced; soft agricultural tread).
     pub tyre_stiffness: f64,
-    /// Regularisation speed of the friction laws [m/s].
+    /// Regularisation speed of the friction laws [m/s]: the contact speed
+    /// at which lateral friction reaches 76 % of Coulomb's, standing in for
+    /// the lateral compliance of soft agricultural tread.
     pub friction_eps: f64,
 }
 
@@ -57,7 +59,7 @@ impl Default for PlatformParams {
             motor_accel_max: 1.5,
             rim_speed_max: 2.2,
             tyre_stiffness: 4000.0,
-            friction_eps: 0.02,
+            friction_eps: 0.05,
         }
     }
 }

@@ -49,9 +49,9 @@ pub struct Traction {
 impl TerrainKind {
     pub fn traction(&self) -> Traction {
         match self {
-            Self::Firm => Traction { mu_peak: 0.8, slip0: 0.05, mu_lateral: 0.5, rolling: 0.015 },
-            Self::Soft => Traction { mu_peak: 0.55, slip0: 0.12, mu_lateral: 0.4, rolling: 0.08 },
-            Self::Snowmelt => Traction { mu_peak: 0.45, slip0: 0.15, mu_lateral: 0.25, rolling: 0.1 },
+            Self::Firm => Traction { mu_peak: 0.8, slip0: 0.05, mu_lateral: 0.45, rolling: 0.015 },
+            Self::Soft => Traction { mu_peak: 0.6, slip0: 0.12, mu_lateral: 0.3, rolling: 0.06 },
+            Self::Snowmelt => Traction { mu_peak: 0.45, slip0: 0.15, mu_lateral: 0.22, rolling: 0.09 },
         }
     }
 }

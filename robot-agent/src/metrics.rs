@@ -1,0 +1,233 @@
+//! The paper's metrics, computed from a trial's 25 Hz records.
+//!
+//! * RMSE of x, y, θ (wrapped), v and ω against the reference, and their
+//!   sum (Table 2). States are the localization estimate (as the paper
+//!   reports) or ground truth; inputs are the commands.
+//! * IAC = ∫|v| dt and ∫|ω| dt of the commands, and their sum (Table 3).
+//! * Improvement over a baseline: (baseline / controller − 1) × 100 %.
+//! * T-turn analysis: the RMSE sum over small and over large T-turn
+//!   sections, and how much worse large is, in %.
+//! * Signed cross-track error, maximum errors, solver-time statistics.
+
+use crate::cli::demo::median_p99;
+use crate::geometry::wrap_angle;
+use crate::orchard::Segment;
+use crate::trial::TickRecord;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Rmse {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub omega: f64,
+    pub sum: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Iac {
+    pub v: f64,
+    pub omega: f64,
+    pub sum: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TTurn {
+    /// RMSE sum over the small T-turn sections.
+    pub small: f64,
+    /// RMSE sum over the large T-turn sections.
+    pub large: f64,
+    /// (large / small − 1) × 100.
+    pub change_pct: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Localization {
+    /// RMS of the estimate's position error against ground truth [m].
+    pub position_rms_m: f64,
+    /// The same, over samples in RTK fix.
+    pub position_rms_rtk_m: f64,
+    pub position_max_m: f64,
+    pub heading_rms_rad: f64,
+    /// Fraction of the trial in RTK fix.
+    pub rtk_fraction: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct CrossTrack {
+    /// RMS of the signed cross-track error (left of the path positive) [m].
+    pub rms_m: f64,
+    pub max_abs_m: f64,
+    /// Mean signed error: a bias to one side [m].
+    pub mean_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SolverStats {
+    pub median_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    /// Control steps whose status was not nominal (fallback, safe stop, …).
+    pub non_nominal_steps: usize,
+    pub control_steps: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MaxErrors {
+    pub position_m: f64,
+    pub theta_rad: f64,
+}
+
+/// Everything a trial is judged by.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrialMetrics {
+    /// Table 2 against the EKF estimate (the paper's way).
+    pub rmse: Rmse,
+    /// Table 2 against ground truth.
+    pub rmse_truth: Rmse,
+    pub iac: Iac,
+    pub tturn: TTurn,
+    pub tturn_truth: TTurn,
+    pub localization: Localization,
+    pub cross_track: CrossTrack,
+    pub cross_track_truth: CrossTrack,
+    pub max_errors: MaxErrors,
+    pub solver: SolverStats,
+    pub duration_s: f64,
+}
+
+/// (baseline / value − 1) × 100, the paper's improvement.
+pub fn improvement_pct(baseline: f64, value: f64) -> f64 {
+    (baseline / value - 1.0) * 100.0
+}
+
+struct Acc {
+    sq: [f64; 5],
+    n: usize,
+}
+
+impl Acc {
+    fn new() -> Self {
+        Self { sq: [0.0; 5], n: 0 }
+    }
+    fn add(&mut self, e: [f64; 5]) {
+        for i in 0..5 {
+            self.sq[i] += e[i] * e[i];
+        }
+        self.n += 1;
+    }
+    fn rmse(&self) -> Rmse {
+        let r = self.sq.map(|s| if self.n > 0 { (s / self.n as f64).sqrt() } else { 0.0 });
+        Rmse { x: r[0], y: r[1], theta: r[2], v: r[3], omega: r[4], sum: r.iter().sum() }
+    }
+}
+
+fn errors(r: &TickRecord, truth: bool) -> [f64; 5] {
+    let p = if truth { r.truth } else { r.estimate };
+    [p.x - r.reference.x, p.y - r.reference.y, wrap_angle(p.theta - r.reference.theta), r.command.v - r.reference.v, r.command.omega - r.reference.omega]
+}
+
+fn cross_track(r: &TickRecord, truth: bool) -> f64 {
+    let p = if truth { r.truth } else { r.estimate };
+    let (s, c) = r.reference.theta.sin_cos();
+    -s * (p.x - r.reference.x) + c * (p.y - r.reference.y)
+}
+
+fn tturn(records: &[TickRecord], truth: bool) -> TTurn {
+    let (mut s, mut l) = (Acc::new(), Acc::new());
+    for r in records {
+        match r.segment {
+            Segment::SmallTTurn => s.add(errors(r, truth)),
+            Segment::LargeTTurn => l.add(errors(r, truth)),
+            Segment::Straight => {}
+        }
+    }
+    let (small, large) = (s.rmse().sum, l.rmse().sum);
+    TTurn { small, large, change_pct: if small > 0.0 { improvement_pct(large, small) } else { 0.0 } }
+}
+
+fn cross(records: &[TickRecord], truth: bool) -> CrossTrack {
+    let e: Vec<f64> = records.iter().map(|r| cross_track(r, truth)).collect();
+    let n = e.len().max(1) as f64;
+    CrossTrack {
+        rms_m: (e.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
+        max_abs_m: e.iter().map(|v| v.abs()).fold(0.0, f64::max),
+        mean_m: e.iter().sum::<f64>() / n,
+    }
+}
+
+/// Computes all metrics from 25 Hz records with their sample period `dt`.
+pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
+    let (mut est, mut tru) = (Acc::new(), Acc::new());
+    let mut iac = Iac::default();
+    let (mut loc_sq, mut loc_rtk_sq, mut n_rtk, mut loc_max, mut head_sq) = (0.0, 0.0, 0usize, 0.0f64, 0.0);
+    let mut max = MaxErrors::default();
+    for r in records {
+        est.add(errors(r, false));
+        let et = errors(r, true);
+        tru.add(et);
+        iac.v += r.command.v.abs() * dt;
+        iac.omega += r.command.omega.abs() * dt;
+        let d = r.estimate.distance_to(&r.truth);
+        loc_sq += d * d;
+        loc_max = loc_max.max(d);
+        head_sq += wrap_angle(r.estimate.theta - r.truth.theta).powi(2);
+        if r.fix == 4 {
+            loc_rtk_sq += d * d;
+            n_rtk += 1;
+        }
+        max.position_m = max.position_m.max(et[0].hypot(et[1]));
+        max.theta_rad = max.theta_rad.max(et[2].abs());
+    }
+    iac.sum = iac.v + iac.omega;
+    let n = records.len().max(1) as f64;
+    let control: Vec<&TickRecord> = records.iter().filter(|r| r.control_step).collect();
+    let (median_us, p99_us) = median_p99(control.iter().map(|r| r.solve_us).collect());
+    TrialMetrics {
+        rmse: est.rmse(),
+        rmse_truth: tru.rmse(),
+        iac,
+        tturn: tturn(records, false),
+        tturn_truth: tturn(records, true),
+        localization: Localization {
+            position_rms_m: (loc_sq / n).sqrt(),
+            position_rms_rtk_m: if n_rtk > 0 { (loc_rtk_sq / n_rtk as f64).sqrt() } else { f64::NAN },
+            position_max_m: loc_max,
+            heading_rms_rad: (head_sq / n).sqrt(),
+            rtk_fraction: n_rtk as f64 / n,
+        },
+        cross_track: cross(records, false),
+        cross_track_truth: cross(records, true),
+        max_errors: max,
+        solver: SolverStats {
+            median_us,
+            p99_us,
+            max_us: control.iter().map(|r| r.solve_us).fold(0.0, f64::max),
+            non_nominal_steps: control.iter().filter(|r| !r.status.is_nominal()).count(),
+            control_steps: control.len(),
+        },
+        duration_s: records.last().map(|r| r.t).unwrap_or(0.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's improvement percentages follow from its own tables with
+    /// (baseline / controller − 1) × 100.
+    #[test]
+    fn paper_improvements_are_reproduced_from_its_tables() {
+        let rmse_sum = [("clf", 0.6070, 26.49), ("smc", 0.5836, 31.56), ("mpsmc", 0.4580, 67.64), ("nmpc", 0.3083, 149.04), ("tbnmpc", 0.2479, 209.72)];
+        for (name, v, paper) in rmse_sum {
+            let ours = improvement_pct(0.7678, v);
+            assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
+        }
+        let iac_sum = [("clf", 1379.7139, 3.90), ("smc", 1375.9871, 4.18), ("mpsmc", 1358.9696, 5.48), ("nmpc", 1365.8429, 4.95), ("tbnmpc", 1360.1218, 5.39)];
+        for (name, v, paper) in iac_sum {
+            let ours = improvement_pct(1433.4725, v);
+            assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
+        }
+    }
+}
