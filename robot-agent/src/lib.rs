@@ -23,5 +23,5 @@ pub mod sensors;
 pub mod sim;
 pub mod sliding;
 pub mod tracking;
-pub mod trial;
 pub mod trajectories;
+pub mod trial;

@@ -3,10 +3,16 @@
 //! * `aros-agent ocp` reads NMPC problems as JSON lines on stdin and writes
 //!   solutions as JSON lines on stdout.
 //! * `aros-agent demo` runs the controllers in closed loop on the nominal model.
+//! * `aros-agent trial` runs one field trial against the mock motors.
+//! * `aros-agent compare` runs all six and prints the paper's tables.
 
-use aros_agent::cli::{demo, ocp};
+use aros_agent::cli::{compare, demo, ocp, output};
 use aros_agent::control::ControllerKind;
+use aros_agent::control::ControllerParams;
 use aros_agent::geometry::Pose;
+use aros_agent::orchard::Path;
+use aros_agent::sim::{PlantKind, TerrainKind};
+use aros_agent::trial::TrialConfig;
 use clap::{Parser, Subcommand};
 use std::io::{BufRead, Write};
 use std::process::ExitCode;
@@ -18,8 +24,51 @@ struct Cli {
     command: Command,
 }
 
+/// Options shared by `trial` and `compare`.
+#[derive(clap::Args, Clone)]
+struct FieldArgs {
+    /// Ground: firm, soft or snowmelt (the paper's March trial: soft).
+    #[arg(long, default_value = "soft")]
+    terrain: TerrainKind,
+    /// Plant: dynamic (force-based) or icr (ICR-kinematic).
+    #[arg(long, default_value = "dynamic")]
+    plant: PlantKind,
+    /// Target trial length [s] (the paper's: 1538).
+    #[arg(long, default_value_t = 1538.0)]
+    duration: f64,
+    /// Write CSV time series and SVG figures into this directory.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// Print one JSON document instead of tables.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// One field trial against the mock motors.
+    Trial {
+        #[arg(long)]
+        controller: String,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Controller parameters as a JSON object of overrides of Table 1.
+        #[arg(long)]
+        params: Option<String>,
+        #[command(flatten)]
+        field: FieldArgs,
+    },
+    /// All six controllers on the same path, in parallel, with the paper's tables.
+    Compare {
+        /// Seeds per controller; figures then show mean ± σ.
+        #[arg(long, default_value_t = 1)]
+        seeds: u64,
+        /// Comma-separated controllers (default: all six).
+        #[arg(long)]
+        controllers: Option<String>,
+        #[command(flatten)]
+        field: FieldArgs,
+    },
     /// Solve NMPC optimal control problems, one JSON object per stdin line.
     Ocp,
     /// Run controllers in closed loop on the nominal kinematic model.
@@ -69,10 +118,115 @@ fn run_ocp() -> ExitCode {
     ExitCode::SUCCESS
 }
 
+fn fail(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("aros-agent: {msg}");
+    ExitCode::from(2)
+}
+
+fn run_field(
+    kinds: Vec<ControllerKind>,
+    seeds: Vec<u64>,
+    params: Option<ControllerParams>,
+    field: FieldArgs,
+) -> ExitCode {
+    if !(field.duration.is_finite() && (10.0..=20000.0).contains(&field.duration)) {
+        return fail(format!(
+            "--duration must be between 10 and 20000 s, got {}",
+            field.duration
+        ));
+    }
+    let mut template = TrialConfig {
+        terrain: field.terrain,
+        plant: field.plant,
+        ..Default::default()
+    };
+    template.path.target_duration = field.duration;
+    let path = Path::orchard(&template.orchard, &template.path);
+    let configs = compare::configs_for(&template, &kinds, &seeds, params.as_ref());
+    let show = !field.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let results = match compare::run_parallel(configs, &path, show) {
+        Ok(r) => r,
+        Err(e) => return fail(e),
+    };
+    if let Some(dir) = &field.out {
+        if let Err(e) = output::write_csv(dir, &results) {
+            return fail(format!("cannot write CSV to {}: {e}", dir.display()));
+        }
+        if let Err(e) = output::write_figures(dir, &results, &template.orchard) {
+            return fail(format!("cannot write figures to {}: {e}", dir.display()));
+        }
+    }
+    let summaries = compare::summarize(&results, &kinds);
+    if field.json {
+        let doc = compare::json_document(&summaries, seeds.len(), &template, &path);
+        println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+    } else {
+        println!(
+            "{} on {:?} ground, {:?} plant: path {:.0} m, {:.0} s, {} seed(s)\n",
+            kinds
+                .iter()
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+            field.terrain,
+            field.plant,
+            path.length(),
+            path.duration(),
+            seeds.len()
+        );
+        print!("{}", compare::tables(&summaries, seeds.len()));
+        if let Some(dir) = &field.out {
+            println!("\nCSV and SVG figures written to {}", dir.display());
+        }
+    }
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
+        Command::Trial {
+            controller,
+            seed,
+            params,
+            field,
+        } => {
+            let kind: ControllerKind = match controller.parse() {
+                Ok(k) => k,
+                Err(e) => return fail(e),
+            };
+            let overrides = match params
+                .as_deref()
+                .map(serde_json::from_str::<serde_json::Value>)
+                .transpose()
+            {
+                Ok(v) => v.unwrap_or(serde_json::Value::Null),
+                Err(e) => return fail(format!("--params is not valid JSON: {e}")),
+            };
+            let p = match ControllerParams::from_json(kind, &overrides) {
+                Ok(p) => p,
+                Err(e) => return fail(e),
+            };
+            run_field(vec![kind], vec![seed], Some(p), field)
+        }
+        Command::Compare {
+            seeds,
+            controllers,
+            field,
+        } => {
+            if !(1..=100).contains(&seeds) {
+                return fail(format!("--seeds must be between 1 and 100, got {seeds}"));
+            }
+            let kinds: Result<Vec<ControllerKind>, _> = match controllers {
+                Some(list) => list.split(',').map(|s| s.trim().parse()).collect(),
+                None => Ok(ControllerKind::ALL.to_vec()),
+            };
+            match kinds {
+                Ok(k) => run_field(k, (1..=seeds).collect(), None, field),
+                Err(e) => fail(e),
+            }
+        }
         Command::Demo {
             controller,
             trajectory,

@@ -96,7 +96,11 @@ pub const EKF_RATE_HZ: f64 = 14.0;
 
 /// Runs a trial on `path` (generate it once with [`Path::orchard`] and share
 /// it between controllers). `progress` receives the completed fraction.
-pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
+pub fn run_trial_on(
+    cfg: &TrialConfig,
+    path: &Path,
+    progress: &mut dyn FnMut(f64),
+) -> Result<TrialResult, ParamError> {
     let mut controller: Box<dyn Controller> = build(&cfg.controller)?;
     let horizon = match &cfg.controller {
         ControllerParams::Nmpc(p) => p.horizon,
@@ -106,7 +110,11 @@ pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64
     };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let (x0, x1, y0, y1) = cfg.orchard.extent();
-    let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
+    let terrain = Terrain::orchard(
+        cfg.terrain,
+        cfg.seed,
+        (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0),
+    );
     let start = path.samples[0].pose();
     let mut motors = SimMotors::new(cfg.plant, cfg.platform.clone(), start, terrain);
     let (cpr, radius) = motors.encoder_geometry();
@@ -179,7 +187,11 @@ pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64
                 estimate: ekf.pose(),
                 reference: path.sample(t),
                 command,
-                segment: if t <= path.duration() { path.segment_at(t) } else { Segment::Straight },
+                segment: if t <= path.duration() {
+                    path.segment_at(t)
+                } else {
+                    Segment::Straight
+                },
                 fix,
                 control_step: std::mem::take(&mut control_ran),
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
@@ -195,11 +207,19 @@ pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64
     }
     progress(1.0);
     let metrics = metrics::compute(&records, MOTOR_DT);
-    Ok(TrialResult { controller: cfg.controller.kind().name().to_string(), seed: cfg.seed, records, metrics })
+    Ok(TrialResult {
+        controller: cfg.controller.kind().name().to_string(),
+        seed: cfg.seed,
+        records,
+        metrics,
+    })
 }
 
 /// Generates the configured path and runs the trial.
-pub fn run_trial(cfg: &TrialConfig, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
+pub fn run_trial(
+    cfg: &TrialConfig,
+    progress: &mut dyn FnMut(f64),
+) -> Result<TrialResult, ParamError> {
     let path = Path::orchard(&cfg.orchard, &cfg.path);
     run_trial_on(cfg, &path, progress)
 }

@@ -1,5 +1,7 @@
 //! The `aros-agent` sub-commands' pure parts: request parsing, solving and
 //! response formatting. `main.rs` only wires them to stdin/stdout.
 
+pub mod compare;
 pub mod demo;
 pub mod ocp;
+pub mod output;
