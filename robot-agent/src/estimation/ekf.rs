@@ -138,18 +138,21 @@ impl Ekf {
         &self.x
     }
 
-    /// Prediction over dt.
+    /// Prediction over dt: the unicycle integrated at the mid-point
+    /// heading (second-order accurate on arcs).
     pub fn predict(&mut self, dt: f64) {
-        let (s, c) = self.x[2].sin_cos();
         let (v, w) = (self.x[3], self.x[4]);
+        let (s, c) = (self.x[2] + 0.5 * w * dt).sin_cos();
         self.x[0] += v * c * dt;
         self.x[1] += v * s * dt;
         self.x[2] += w * dt;
         let mut f = M6::identity();
         f[(0, 2)] = -v * s * dt;
         f[(0, 3)] = c * dt;
+        f[(0, 4)] = -0.5 * v * s * dt * dt;
         f[(1, 2)] = v * c * dt;
         f[(1, 3)] = s * dt;
+        f[(1, 4)] = 0.5 * v * c * dt * dt;
         f[(2, 4)] = dt;
         let q = M6::from_diagonal(&V6::from_column_slice(&[
             self.p.q_xy,
