@@ -36,23 +36,23 @@ pub enum SqpMode {
     Converged,
 }
 
-/// Clarabel settings used for every QP. Defaults are tuned for this problem
-/// size: with equilibration and iterative refinement off, a QP of the
-/// paper's NMPC (N = 10) solves about 30 % faster at the same IPM iteration
-/// count and the same solution to 1e-9 (measured with `examples/diag.rs`);
-/// the problem is well scaled (unit weights, metres, m/s).
+/// Clarabel settings used for every QP. Clarabel's own tolerances are
+/// tightened to 1e-9 and equilibration and iterative refinement stay on:
+/// switching the last two off makes one QP ~30 % cheaper, but the less
+/// accurate steps cost the SQP 1.5 more iterations per control step and a
+/// p99 of several ms (measured with the benchmark, 2026-12-15), a net loss.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
     /// Interior-point iteration cap. Default 50.
     pub max_iter: u32,
-    /// Absolute and relative duality-gap tolerance. Default 1e-8.
+    /// Absolute and relative duality-gap tolerance. Default 1e-9.
     pub tol_gap: f64,
-    /// Feasibility tolerance. Default 1e-8.
+    /// Feasibility tolerance. Default 1e-9.
     pub tol_feas: f64,
-    /// Ruiz equilibration (computed once at setup, reused by updates). Default false.
+    /// Ruiz equilibration (computed once at setup, reused by updates). Default true.
     pub equilibrate: bool,
-    /// Iterative refinement of the KKT solves. Default false.
+    /// Iterative refinement of the KKT solves. Default true.
     pub iterative_refinement: bool,
 }
 
