@@ -1,0 +1,57 @@
+//! The REST API under `/api/v1`, JSON in and out.
+
+pub mod comparisons;
+pub mod orchards;
+pub mod paths;
+pub mod robots;
+pub mod trials;
+
+use crate::error::{ApiError, ApiJson};
+use crate::state::AppState;
+use axum::extract::DefaultBodyLimit;
+use axum::routing::{get, post};
+use axum::Router;
+use serde_json::{json, Value};
+
+/// Largest request body in general, and for path uploads.
+pub const BODY_LIMIT: usize = 1 << 20;
+pub const PATH_BODY_LIMIT: usize = 16 << 20;
+
+async fn health() -> ApiJson<Value> {
+    ApiJson(json!({"status": "ok", "service": "aros-server", "version": env!("CARGO_PKG_VERSION")}))
+}
+
+async fn not_found(uri: axum::http::Uri) -> ApiError {
+    ApiError::NotFound(format!("no endpoint at {}", uri.path()))
+}
+
+pub fn router(state: AppState) -> Router {
+    let paths = Router::new()
+        .route("/api/v1/paths", post(paths::create).get(paths::list))
+        .layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
+    Router::new()
+        .route("/api/v1/health", get(health))
+        .route(
+            "/api/v1/orchards",
+            post(orchards::create).get(orchards::list),
+        )
+        .route("/api/v1/orchards/{id}", get(orchards::get_one))
+        .route("/api/v1/paths/{id}", get(paths::get_one))
+        .route("/api/v1/robots", get(robots::list).post(robots::register))
+        .route("/api/v1/robots/{id}", get(robots::get_one))
+        .route("/api/v1/trials", get(trials::list))
+        .route("/api/v1/trials/{id}", get(trials::get_one))
+        .route("/api/v1/trials/{id}/stop", post(trials::stop))
+        .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))
+        .route("/api/v1/simulations", post(crate::sim::create))
+        .route("/api/v1/comparisons", post(comparisons::create))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .merge(paths)
+        .fallback(not_found)
+        .with_state(state)
+}
+
+/// Parses a stored JSON column.
+pub(crate) fn parse_json(text: &str) -> Value {
+    serde_json::from_str(text).unwrap_or(Value::Null)
+}

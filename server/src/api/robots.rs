@@ -1,0 +1,97 @@
+//! Robots: registered by an operator, which returns the robot's token
+//! (shown once, stored hashed). The agent link that reports live status
+//! arrives with `/api/v1/agent`.
+
+use crate::api::parse_json;
+use crate::auth::{generate, hash, Operator};
+use crate::db::now;
+use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::state::AppState;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Register {
+    pub name: String,
+}
+
+pub async fn register(
+    _: Operator,
+    State(st): State<AppState>,
+    ApiJson(r): ApiJson<Register>,
+) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+    let name = r.name.trim();
+    if name.is_empty()
+        || name.len() > 100
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+    {
+        return Err(ApiError::Invalid(
+            "`name`: 1–100 characters of letters, digits, - _ .".into(),
+        ));
+    }
+    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+    let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = ?")
+        .bind(name)
+        .fetch_optional(&mut *tx)
+        .await?;
+    if exists.is_some() {
+        return Err(ApiError::Conflict(format!(
+            "a robot named `{name}` is already registered"
+        )));
+    }
+    let id = sqlx::query("INSERT INTO robots (name, created_at) VALUES (?, ?)")
+        .bind(name)
+        .bind(now())
+        .execute(&mut *tx)
+        .await?
+        .last_insert_rowid();
+    let token = generate("aros_robot");
+    sqlx::query(
+        "INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, 'robot', ?, ?, ?)",
+    )
+    .bind(hash(&token))
+    .bind(id)
+    .bind(name)
+    .bind(now())
+    .execute(&mut *tx)
+    .await?;
+    tx.commit().await?;
+    Ok((
+        StatusCode::CREATED,
+        ApiJson(json!({"id": id, "name": name, "token": token})),
+    ))
+}
+
+fn robot_json(id: i64, name: String, last_seen: Option<f64>, estop: i64, status: String) -> Value {
+    json!({"id": id, "name": name, "last_seen": last_seen, "estop": estop != 0, "status": parse_json(&status)})
+}
+
+pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+    let rows: Vec<(i64, String, Option<f64>, i64, String)> =
+        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id")
+            .fetch_all(&st.pool)
+            .await?;
+    Ok(ApiJson(json!(rows
+        .into_iter()
+        .map(|(a, b, c, d, e)| robot_json(a, b, c, d, e))
+        .collect::<Vec<_>>())))
+}
+
+pub async fn get_one(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<ApiJson<Value>> {
+    let row: Option<(i64, String, Option<f64>, i64, String)> =
+        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&st.pool)
+            .await?;
+    let (a, b, c, d, e) = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
+    Ok(ApiJson(robot_json(a, b, c, d, e)))
+}

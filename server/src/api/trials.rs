@@ -1,0 +1,204 @@
+//! Trials: list with filters, read, stop, and telemetry export.
+
+use crate::api::parse_json;
+use crate::auth::Operator;
+use crate::db::now;
+use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::state::AppState;
+use axum::extract::{Path, Query, State};
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+
+type TrialRow = (
+    i64,
+    String,
+    Option<i64>,
+    i64,
+    String,
+    String,
+    String,
+    String,
+    Option<String>,
+    Option<String>,
+    f64,
+    Option<f64>,
+    Option<f64>,
+);
+
+macro_rules! columns {
+    () => {
+        "id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created_at, started_at, finished_at"
+    };
+}
+
+fn trial_json(r: TrialRow, with_params: bool) -> Value {
+    let (
+        id,
+        kind,
+        robot_id,
+        path_id,
+        controller,
+        params,
+        config,
+        status,
+        error,
+        metrics,
+        created,
+        started,
+        finished,
+    ) = r;
+    let mut v = json!({
+        "id": id, "kind": kind, "robot_id": robot_id, "path_id": path_id, "controller": controller,
+        "config": parse_json(&config), "status": status, "error": error,
+        "metrics": metrics.as_deref().map(parse_json), "created_at": created, "started_at": started, "finished_at": finished,
+    });
+    if with_params {
+        v["params"] = parse_json(&params);
+    }
+    v
+}
+
+#[derive(Debug, Deserialize)]
+pub struct ListQuery {
+    pub robot_id: Option<i64>,
+    pub controller: Option<String>,
+    pub status: Option<String>,
+    pub limit: Option<i64>,
+}
+
+pub async fn list(
+    _: Operator,
+    State(st): State<AppState>,
+    Query(q): Query<ListQuery>,
+) -> ApiResult<ApiJson<Value>> {
+    let limit = q.limit.unwrap_or(200).clamp(1, 1000);
+    let rows: Vec<TrialRow> = sqlx::query_as(concat!(
+        "SELECT ",
+        columns!(),
+        " FROM trials WHERE (?1 IS NULL OR robot_id = ?1) AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR status = ?3) ORDER BY id DESC LIMIT ?4"
+    ))
+    .bind(q.robot_id)
+    .bind(q.controller)
+    .bind(q.status)
+    .bind(limit)
+    .fetch_all(&st.pool)
+    .await?;
+    Ok(ApiJson(json!(rows
+        .into_iter()
+        .map(|r| trial_json(r, false))
+        .collect::<Vec<_>>())))
+}
+
+pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
+    let row: Option<TrialRow> =
+        sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = ?"))
+            .bind(id)
+            .fetch_optional(&st.pool)
+            .await?;
+    Ok(trial_json(
+        row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?,
+        true,
+    ))
+}
+
+pub async fn get_one(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<ApiJson<Value>> {
+    let mut v = load(&st, id).await?;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?")
+        .bind(id)
+        .fetch_one(&st.pool)
+        .await?;
+    v["telemetry_samples"] = json!(n);
+    Ok(ApiJson(v))
+}
+
+/// Stops a queued or running trial; a finished one is a conflict.
+pub async fn stop(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<ApiJson<Value>> {
+    let t = load(&st, id).await?;
+    let status = t["status"].as_str().unwrap_or_default();
+    if !matches!(status, "queued" | "running") {
+        return Err(ApiError::Conflict(format!(
+            "trial {id} is already {status}"
+        )));
+    }
+    sqlx::query("UPDATE trials SET status = 'stopped', finished_at = ? WHERE id = ? AND status IN ('queued', 'running')").bind(now()).bind(id).execute(&st.pool).await?;
+    Ok(ApiJson(load(&st, id).await?))
+}
+
+#[derive(Debug, Deserialize)]
+pub struct TelemetryQuery {
+    pub format: Option<String>,
+}
+
+pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
+
+pub async fn telemetry(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+    Query(q): Query<TelemetryQuery>,
+) -> ApiResult<Response> {
+    load(&st, id).await?;
+    let fmt = q.format.as_deref().unwrap_or("csv");
+    if fmt != "csv" {
+        return Err(ApiError::Invalid(format!(
+            "`format`: `{fmt}` is not supported; use csv"
+        )));
+    }
+    let rows: Vec<(i64, String)> =
+        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq")
+            .bind(id)
+            .fetch_all(&st.pool)
+            .await?;
+    let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
+    out.push_str(CSV_HEADER);
+    for (seq, text) in rows {
+        let s = parse_json(&text);
+        let f = |p: &[&str]| {
+            p.iter()
+                .fold(&s, |v, k| &v[*k])
+                .as_f64()
+                .unwrap_or(f64::NAN)
+        };
+        let _ = writeln!(
+            out,
+            "{seq},{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
+            f(&["t"]),
+            f(&["truth", "x"]),
+            f(&["truth", "y"]),
+            f(&["truth", "theta"]),
+            f(&["estimate", "x"]),
+            f(&["estimate", "y"]),
+            f(&["estimate", "theta"]),
+            f(&["reference", "x"]),
+            f(&["reference", "y"]),
+            f(&["reference", "theta"]),
+            f(&["reference", "v"]),
+            f(&["reference", "omega"]),
+            f(&["command", "v"]),
+            f(&["command", "omega"]),
+            s["segment"].as_str().unwrap_or(""),
+            s["fix"],
+            s["status"].as_str().unwrap_or(""),
+            f(&["solve_us"])
+        );
+    }
+    Ok((
+        [
+            (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
+            (header::CONTENT_DISPOSITION, "attachment"),
+        ],
+        out,
+    )
+        .into_response())
+}

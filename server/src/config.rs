@@ -1,0 +1,18 @@
+//! Configuration from flags, or from the environment.
+
+use clap::Parser;
+
+/// `aros-server` settings.
+#[derive(Debug, Clone, Parser)]
+#[command(name = "aros-server", version, about = "AROS fleet service")]
+pub struct Config {
+    /// SQLite database file.
+    #[arg(long, env = "AROS_DB", default_value = "./aros.db")]
+    pub db: String,
+    /// Address to listen on.
+    #[arg(long, env = "AROS_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: String,
+    /// Admin operator token; if unset, one is generated and printed at first start.
+    #[arg(long, env = "AROS_ADMIN_TOKEN", hide_env_values = true)]
+    pub admin_token: Option<String>,
+}

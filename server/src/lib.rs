@@ -1,0 +1,38 @@
+//! AROS fleet service: the control plane and logbook.
+//!
+//! * [`config`]: flags and environment (`AROS_DB`, `AROS_LISTEN`, `AROS_ADMIN_TOKEN`).
+//! * [`db`]: SQLite through sqlx in WAL mode; migrations from `migrations/`.
+//! * [`auth`]: hashed bearer tokens with roles (operator, robot).
+//! * [`error`]: every failure as a 4xx JSON body `{"error", "message"}`.
+//! * [`api`]: the REST resources under `/api/v1`.
+//! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
+//!
+//! The functional core (controllers, plant, metrics) is `aros_agent`; this
+//! crate is the imperative shell around it.
+
+pub mod api;
+pub mod auth;
+pub mod config;
+pub mod db;
+pub mod error;
+pub mod sim;
+pub mod state;
+
+pub use config::Config;
+pub use state::AppState;
+
+/// Builds the app on `config`, applying migrations; returns the router and
+/// the admin token if one was created now.
+pub async fn build_app(
+    config: &Config,
+) -> Result<(axum::Router, Option<String>, AppState), String> {
+    let pool = db::connect(&config.db).await?;
+    let created = auth::ensure_admin(&pool, config.admin_token.as_deref())
+        .await
+        .map_err(|e| e.to_string())?;
+    let state = AppState::new(pool);
+    sim::recover_interrupted(&state)
+        .await
+        .map_err(|e| e.to_string())?;
+    Ok((api::router(state.clone()), created, state))
+}

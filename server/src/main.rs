@@ -1,0 +1,45 @@
+//! `aros-server`: the AROS fleet service.
+
+use aros_server::{build_app, Config};
+use clap::Parser;
+use std::process::ExitCode;
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    let config = Config::parse();
+    let (app, created, _state) = match build_app(&config).await {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("aros-server: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let listener = match tokio::net::TcpListener::bind(&config.listen).await {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("aros-server: cannot listen on {}: {e}", config.listen);
+            return ExitCode::FAILURE;
+        }
+    };
+    let addr = listener
+        .local_addr()
+        .map(|a| a.to_string())
+        .unwrap_or_else(|_| config.listen.clone());
+    println!(
+        "aros-server listening on http://{addr} (database {})",
+        config.db
+    );
+    if let Some(t) = created {
+        println!("admin token (shown once; store it): {t}");
+    }
+    if let Err(e) = axum::serve(listener, app)
+        .with_graceful_shutdown(async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+        .await
+    {
+        eprintln!("aros-server: {e}");
+        return ExitCode::FAILURE;
+    }
+    ExitCode::SUCCESS
+}
