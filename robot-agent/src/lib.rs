@@ -8,12 +8,14 @@
 //! control problem and SQP solver on Clarabel ([`ocp`]). Everything here is
 //! pure and deterministic; clocks, sockets and files live in the binary.
 
+pub mod agent;
 pub mod cli;
 pub mod closed_loop;
 pub mod control;
 pub mod estimation;
 pub mod geometry;
 pub mod metrics;
+pub mod link;
 pub mod model;
 pub mod motors;
 pub mod ocp;

@@ -144,7 +144,7 @@ impl Default for PathSpec {
 }
 
 /// A time-parameterised path with segment labels.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Path {
     pub samples: Vec<ReferenceSample>,
     pub segments: Vec<Segment>,

@@ -61,6 +61,7 @@ pub struct TrialConfig {
     pub odometry_chi: f64,
     /// Seconds simulated after the path ends.
     pub settle_s: f64,
+    pub safety: SafetyParams,
 }
 
 impl Default for TrialConfig {
@@ -76,6 +77,7 @@ impl Default for TrialConfig {
             ekf: EkfParams::default(),
             odometry_chi: 1.5,
             settle_s: 5.0,
+            safety: SafetyParams::default(),
         }
     }
 }
@@ -94,125 +96,285 @@ pub const CONTROL_DT: f64 = 0.2;
 pub const MOTOR_DT: f64 = 0.04;
 pub const EKF_RATE_HZ: f64 = 14.0;
 
-/// Runs a trial on `path` (generate it once with [`Path::orchard`] and share
-/// it between controllers). `progress` receives the completed fraction.
-pub fn run_trial_on(
-    cfg: &TrialConfig,
-    path: &Path,
-    progress: &mut dyn FnMut(f64),
-) -> Result<TrialResult, ParamError> {
-    let mut controller: Box<dyn Controller> = build(&cfg.controller)?;
-    let horizon = match &cfg.controller {
-        ControllerParams::Nmpc(p) => p.horizon,
-        ControllerParams::Tbnmpc(p) => p.horizon,
-        ControllerParams::Mpsmc(p) => p.horizon,
-        _ => 10,
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let (x0, x1, y0, y1) = cfg.orchard.extent();
-    let terrain = Terrain::orchard(
-        cfg.terrain,
-        cfg.seed,
-        (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0),
-    );
-    let start = path.samples[0].pose();
-    let mut motors = SimMotors::new(cfg.plant, cfg.platform.clone(), start, terrain);
-    let (cpr, radius) = motors.encoder_geometry();
-    let mut odom = WheelOdometry::new(cpr, radius, cfg.odometry_chi * cfg.platform.track);
-    let mut imu = ImuModel::new(&mut rng);
-    let frame = LocalFrame::simcoe();
-    let mut gnss = GnssReceiver::new(frame);
-    let mut ekf = Ekf::new(cfg.ekf.clone(), start);
-    let duration = path.duration() + cfg.settle_s;
-    let steps = (duration * 1000.0).round() as u64;
-    let mut records = Vec::with_capacity((duration / MOTOR_DT) as usize + 2);
-    let mut command = Twist::ZERO;
-    let mut last_out = None;
-    let mut pending_gga: Option<String> = None;
-    let mut fix = 4u8;
-    let mut next_ekf = 0.0f64;
-    let mut last_ekf = 0.0f64;
-    let ekf_dt = 1.0 / EKF_RATE_HZ;
-    let mut control_ran = false;
-    let report_every = (steps / 100).max(1);
-    for k in 0..steps {
-        let t = k as f64 * 1e-3;
-        // GNSS, 5 Hz, offset half a period from the controller.
-        if k % 200 == 100 {
-            let s = motors.truth().pose;
-            pending_gga = Some(gnss.epoch(t, s.x, s.y, &mut rng));
+/// Why the agent stopped the robot on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyStop {
+    /// The latching e-stop.
+    Estop,
+    /// No controller command for longer than the watchdog timeout.
+    Watchdog,
+    /// The estimate left the geofence.
+    Geofence,
+    /// No GNSS fix for longer than the allowed outage.
+    GnssLoss,
+}
+
+/// Onboard safety settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SafetyParams {
+    /// Motors are zeroed when the last command is older than this [s]
+    /// (like ros2_control's `cmd_vel_timeout`). Default 0.5.
+    pub watchdog_s: f64,
+    /// Margin around the orchard's trees [m]. Default 6.
+    pub geofence_margin_m: f64,
+    /// Longest tolerated GNSS outage (fix quality 0) [s]. Default 60.
+    pub gnss_loss_s: f64,
+}
+
+impl Default for SafetyParams {
+    fn default() -> Self {
+        Self { watchdog_s: 0.5, geofence_margin_m: 6.0, gnss_loss_s: 60.0 }
+    }
+}
+
+/// A trial in progress, advanced by whoever owns the clock: [`run_trial_on`]
+/// as fast as it can, the agent's link loop at a time scale.
+pub struct TrialRunner {
+    cfg: TrialConfig,
+    path: std::sync::Arc<Path>,
+    controller: Box<dyn Controller>,
+    horizon: usize,
+    rng: ChaCha8Rng,
+    motors: SimMotors,
+    odom: WheelOdometry,
+    imu: ImuModel,
+    frame: LocalFrame,
+    gnss: GnssReceiver,
+    ekf: Ekf,
+    fence: (f64, f64, f64, f64),
+    k: u64,
+    steps: u64,
+    command: Twist,
+    last_command_t: f64,
+    last_out: Option<crate::control::ControlOutput>,
+    pending_gga: Option<String>,
+    fix: u8,
+    last_fix_t: f64,
+    next_ekf: f64,
+    last_ekf: f64,
+    control_ran: bool,
+    estop: bool,
+    stall_controller: bool,
+    stopped: Option<SafetyStop>,
+    records: Vec<TickRecord>,
+}
+
+impl TrialRunner {
+    pub fn new(cfg: TrialConfig, path: std::sync::Arc<Path>) -> Result<Self, ParamError> {
+        let controller: Box<dyn Controller> = build(&cfg.controller)?;
+        let horizon = match &cfg.controller {
+            ControllerParams::Nmpc(p) => p.horizon,
+            ControllerParams::Tbnmpc(p) => p.horizon,
+            ControllerParams::Mpsmc(p) => p.horizon,
+            _ => 10,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let (x0, x1, y0, y1) = cfg.orchard.extent();
+        let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
+        let start = path.samples[0].pose();
+        let motors = SimMotors::new(cfg.plant, cfg.platform.clone(), start, terrain);
+        let (cpr, radius) = motors.encoder_geometry();
+        let odom = WheelOdometry::new(cpr, radius, cfg.odometry_chi * cfg.platform.track);
+        let imu = ImuModel::new(&mut rng);
+        let frame = LocalFrame::simcoe();
+        let gnss = GnssReceiver::new(frame);
+        let ekf = Ekf::new(cfg.ekf.clone(), start);
+        let m = cfg.safety.geofence_margin_m;
+        // The fence covers the trees and the path, plus the margin.
+        let (mut fx0, mut fx1, mut fy0, mut fy1) = (x0, x1, y0, y1);
+        for s in &path.samples {
+            fx0 = fx0.min(s.x);
+            fx1 = fx1.max(s.x);
+            fy0 = fy0.min(s.y);
+            fy1 = fy1.max(s.y);
         }
-        // EKF, 14 Hz.
-        if t + 1e-9 >= next_ekf {
-            let dt = t - last_ekf;
+        let steps = ((path.duration() + cfg.settle_s) * 1000.0).round() as u64;
+        Ok(Self {
+            horizon,
+            rng,
+            motors,
+            odom,
+            imu,
+            frame,
+            gnss,
+            ekf,
+            fence: (fx0 - m, fx1 + m, fy0 - m, fy1 + m),
+            k: 0,
+            steps,
+            command: Twist::ZERO,
+            last_command_t: 0.0,
+            last_out: None,
+            pending_gga: None,
+            fix: 4,
+            last_fix_t: 0.0,
+            next_ekf: 0.0,
+            last_ekf: 0.0,
+            control_ran: false,
+            estop: false,
+            stall_controller: false,
+            stopped: None,
+            records: Vec::with_capacity(steps as usize / 40 + 2),
+            controller,
+            cfg,
+            path,
+        })
+    }
+
+    /// Simulated time [s].
+    pub fn time(&self) -> f64 {
+        self.k as f64 * 1e-3
+    }
+
+    /// Fraction of the trial done.
+    pub fn progress(&self) -> f64 {
+        self.k as f64 / self.steps.max(1) as f64
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.motors.truth().twist().v.abs() < 1e-3
+    }
+
+    /// Latches the e-stop: the next motor tick (≤ 40 ms) commands zero.
+    pub fn estop(&mut self) {
+        self.estop = true;
+    }
+
+    /// Releases the e-stop latch (the trial itself stays stopped).
+    pub fn release(&mut self) {
+        self.estop = false;
+    }
+
+    /// Makes the controller stop producing commands (watchdog tests).
+    pub fn stall_controller(&mut self, stall: bool) {
+        self.stall_controller = stall;
+    }
+
+    /// Why the robot was stopped, if it was.
+    pub fn safety_stop(&self) -> Option<SafetyStop> {
+        self.stopped
+    }
+
+    /// The latest estimate, fix quality and truth (for live status).
+    pub fn live(&self) -> (Pose, u8, Pose) {
+        (self.ekf.pose(), self.fix, self.motors.truth().pose)
+    }
+
+    pub fn records(&self) -> &[TickRecord] {
+        &self.records
+    }
+
+    /// Advances the simulated clock to `t_end` (or the end of the trial).
+    pub fn advance_to(&mut self, t_end: f64) {
+        let k_end = ((t_end * 1000.0).round() as u64).min(self.steps);
+        while self.k < k_end {
+            self.step_ms();
+        }
+    }
+
+    fn step_ms(&mut self) {
+        let k = self.k;
+        let t = k as f64 * 1e-3;
+        if k % 200 == 100 {
+            let s = self.motors.truth().pose;
+            self.pending_gga = Some(self.gnss.epoch(t, s.x, s.y, &mut self.rng));
+        }
+        let ekf_dt = 1.0 / EKF_RATE_HZ;
+        if t + 1e-9 >= self.next_ekf {
+            let dt = t - self.last_ekf;
             if dt > 0.0 {
-                ekf.predict(dt);
+                self.ekf.predict(dt);
             }
-            last_ekf = t;
-            next_ekf += ekf_dt;
-            if let Some(o) = odom.update(t, motors.encoders()) {
-                ekf.update_wheels(o);
+            self.last_ekf = t;
+            self.next_ekf += ekf_dt;
+            if let Some(o) = self.odom.update(t, self.motors.encoders()) {
+                self.ekf.update_wheels(o);
             }
-            let truth = *motors.truth();
-            let sample = imu.sample(truth.pose.theta, truth.omega, ekf_dt, &mut rng);
-            ekf.update_gyro(sample.yaw_rate);
-            ekf.update_yaw(sample.yaw);
-            if let Some(s) = pending_gga.take() {
-                match parse_gga(&s, &frame) {
+            let truth = *self.motors.truth();
+            let sample = self.imu.sample(truth.pose.theta, truth.omega, ekf_dt, &mut self.rng);
+            self.ekf.update_gyro(sample.yaw_rate);
+            self.ekf.update_yaw(sample.yaw);
+            if let Some(s) = self.pending_gga.take() {
+                match parse_gga(&s, &self.frame) {
                     Ok(f) => {
-                        fix = f.quality;
-                        ekf.update_gnss(f.x, f.y, f.quality);
+                        self.fix = f.quality;
+                        self.last_fix_t = t;
+                        self.ekf.update_gnss(f.x, f.y, f.quality);
                     }
-                    Err(_) => fix = 0,
+                    Err(_) => self.fix = 0,
                 }
             }
         }
-        // Controller, 5 Hz.
-        if k % 200 == 0 {
-            let window = path.window(t, horizon, CONTROL_DT);
-            let out = controller.step(t, &ekf.pose(), &window);
-            command = out.command;
-            last_out = Some(out);
-            control_ran = true;
+        if k % 200 == 0 && !self.stall_controller && self.stopped.is_none() {
+            let window = self.path.window(t, self.horizon, CONTROL_DT);
+            let out = self.controller.step(t, &self.ekf.pose(), &window);
+            self.command = out.command;
+            self.last_command_t = t;
+            self.last_out = Some(out);
+            self.control_ran = true;
         }
-        // Motors, 25 Hz: command and record.
         if k % 40 == 0 {
-            motors.command(command);
-            let truth = *motors.truth();
-            let d = last_out.map(|o| o.diagnostics);
-            records.push(TickRecord {
+            // Safety, checked every motor period.
+            let est = self.ekf.pose();
+            let (x0, x1, y0, y1) = self.fence;
+            if self.estop {
+                self.stopped.get_or_insert(SafetyStop::Estop);
+            } else if !(x0..=x1).contains(&est.x) || !(y0..=y1).contains(&est.y) {
+                self.stopped.get_or_insert(SafetyStop::Geofence);
+            } else if t - self.last_fix_t > self.cfg.safety.gnss_loss_s {
+                self.stopped.get_or_insert(SafetyStop::GnssLoss);
+            } else if t - self.last_command_t > self.cfg.safety.watchdog_s {
+                self.stopped.get_or_insert(SafetyStop::Watchdog);
+            } else if self.stopped == Some(SafetyStop::Watchdog) {
+                self.stopped = None; // commands flow again
+            }
+            let cmd = if self.stopped.is_some() { Twist::ZERO } else { self.command };
+            self.motors.command(cmd);
+            let truth = *self.motors.truth();
+            let d = self.last_out.map(|o| o.diagnostics);
+            self.records.push(TickRecord {
                 t,
                 truth: truth.pose,
                 truth_twist: truth.twist(),
-                estimate: ekf.pose(),
-                reference: path.sample(t),
-                command,
-                segment: if t <= path.duration() {
-                    path.segment_at(t)
-                } else {
-                    Segment::Straight
-                },
-                fix,
-                control_step: std::mem::take(&mut control_ran),
+                estimate: est,
+                reference: self.path.sample(t),
+                command: cmd,
+                segment: if t <= self.path.duration() { self.path.segment_at(t) } else { Segment::Straight },
+                fix: self.fix,
+                control_step: std::mem::take(&mut self.control_ran),
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
                 solve_us: d.map(|d| d.solve_time_us).unwrap_or(0.0),
                 iterations: d.map(|d| d.iterations).unwrap_or(0),
                 slip: truth.slip,
             });
         }
-        motors.advance(1e-3);
-        if k % report_every == 0 {
-            progress(k as f64 / steps as f64);
-        }
+        self.motors.advance(1e-3);
+        self.k += 1;
+    }
+
+    /// Ends the trial and computes its metrics.
+    pub fn finish(self) -> TrialResult {
+        let metrics = metrics::compute(&self.records, MOTOR_DT);
+        TrialResult { controller: self.cfg.controller.kind().name().to_string(), seed: self.cfg.seed, records: self.records, metrics }
+    }
+}
+
+/// Runs a trial on `path` as fast as possible (generate the path once with
+/// [`Path::orchard`] and share it between controllers). `progress` receives
+/// the completed fraction.
+pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
+    let mut r = TrialRunner::new(cfg.clone(), std::sync::Arc::new(path.clone()))?;
+    let total = path.duration() + cfg.settle_s;
+    let chunk = (total / 100.0).max(1.0);
+    let mut t = 0.0;
+    while !r.is_done() {
+        t += chunk;
+        r.advance_to(t);
+        progress(r.progress());
     }
     progress(1.0);
-    let metrics = metrics::compute(&records, MOTOR_DT);
-    Ok(TrialResult {
-        controller: cfg.controller.kind().name().to_string(),
-        seed: cfg.seed,
-        records,
-        metrics,
-    })
+    Ok(r.finish())
 }
 
 /// Generates the configured path and runs the trial.

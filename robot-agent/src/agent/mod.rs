@@ -1,0 +1,12 @@
+//! The onboard agent: the imperative shell that runs trials against the
+//! motors on the robot's clock and talks to the server.
+//!
+//! * [`spool`]: the durable telemetry spool (nothing is lost).
+//! * [`onboard`]: the control loop thread: trials, e-stop, safety.
+//! * [`runtime`]: the WebSocket link with reconnects.
+
+pub mod onboard;
+pub mod runtime;
+pub mod spool;
+
+pub use runtime::{run_agent, AgentConfig};

@@ -1,0 +1,133 @@
+//! The agent's link to the server: connect, say hello, stream the spool,
+//! obey commands; on any failure wait and reconnect (1 s doubling to 10 s).
+//! The onboard loop never waits for the link.
+
+use crate::agent::onboard::{self, Command, Onboard};
+use crate::agent::spool::Spool;
+use crate::control::ControllerKind;
+use crate::link::{AgentMsg, Capabilities, ServerMsg, PROTOCOL_VERSION};
+use crate::trial::TrialConfig;
+use futures_util::{SinkExt, StreamExt};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::Notify;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// Server base URL, e.g. `http://127.0.0.1:8080`.
+    pub server: String,
+    pub token: String,
+    pub name: String,
+    /// Simulated seconds per wall second.
+    pub time_scale: f64,
+    /// Spool directory (None: memory only).
+    pub spool_dir: Option<PathBuf>,
+}
+
+fn ws_url(base: &str) -> String {
+    let b = base.trim_end_matches('/');
+    let b = b.strip_prefix("http://").map(|r| format!("ws://{r}")).or_else(|| b.strip_prefix("https://").map(|r| format!("wss://{r}"))).unwrap_or_else(|| b.to_string());
+    format!("{b}/api/v1/agent")
+}
+
+/// Runs the agent until `shutdown` is notified.
+pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), String> {
+    let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
+    let wake = Arc::new(Notify::new());
+    let w = wake.clone();
+    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, Arc::new(move || w.notify_one()));
+    let mut backoff = Duration::from_secs(1);
+    loop {
+        tokio::select! {
+            _ = shutdown.notified() => return Ok(()),
+            r = session(&cfg, &onboard, &wake) => {
+                match r {
+                    Ok(()) => backoff = Duration::from_secs(1),
+                    Err(e) => eprintln!("aros-agent {}: link: {e}; retrying in {:?}", cfg.name, backoff),
+                }
+            }
+        }
+        tokio::select! {
+            _ = shutdown.notified() => return Ok(()),
+            _ = tokio::time::sleep(backoff) => {}
+        }
+        backoff = (backoff * 2).min(Duration::from_secs(10));
+    }
+}
+
+async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<(), String> {
+    let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
+    req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
+    let (ws, _) = tokio_tungstenite::connect_async(req).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let (mut tx, mut rx) = ws.split();
+    let hello = AgentMsg::Hello {
+        protocol: PROTOCOL_VERSION,
+        robot: cfg.name.clone(),
+        capabilities: Capabilities { controllers: ControllerKind::ALL.iter().map(|k| k.name().to_string()).collect(), motors: "sim".into(), time_scale: cfg.time_scale },
+    };
+    send(&mut tx, &hello).await?;
+    onboard.spool.lock().expect("spool lock").rewind();
+    let mut status_tick = tokio::time::interval(Duration::from_millis(250));
+    loop {
+        // Drain the spool: telemetry first, then end-of-trial reports.
+        loop {
+            let batches = onboard.spool.lock().expect("spool lock").next_batches(500);
+            if batches.is_empty() {
+                break;
+            }
+            for (trial_id, samples) in batches {
+                send(&mut tx, &AgentMsg::Telemetry { trial_id, samples }).await?;
+            }
+        }
+        let reports = onboard.spool.lock().expect("spool lock").reports_to_send();
+        for r in reports {
+            let live = onboard.live.lock().expect("live lock").clone();
+            send(&mut tx, &AgentMsg::Status { live, trial: Some(r) }).await?;
+        }
+        tokio::select! {
+            _ = wake.notified() => {}
+            _ = status_tick.tick() => {
+                let live = onboard.live.lock().expect("live lock").clone();
+                send(&mut tx, &AgentMsg::Status { live, trial: None }).await?;
+            }
+            msg = rx.next() => {
+                let msg = match msg {
+                    None => return Err("server closed the link".into()),
+                    Some(Err(e)) => return Err(format!("link error: {e}")),
+                    Some(Ok(m)) => m,
+                };
+                let text = match msg {
+                    Message::Text(t) => t.to_string(),
+                    Message::Close(_) => return Err("server closed the link".into()),
+                    _ => continue,
+                };
+                match serde_json::from_str::<ServerMsg>(&text) {
+                    Ok(ServerMsg::Ack { trial_id, upto }) => {
+                        let _ = onboard.spool.lock().expect("spool lock").ack(trial_id, upto);
+                    }
+                    Ok(ServerMsg::StartTrial { trial_id, path, controller, seed, terrain, plant }) => {
+                        let cfg = TrialConfig { controller, seed, terrain, plant, ..Default::default() };
+                        let _ = onboard.tx.send(Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(*path) });
+                    }
+                    Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }
+                    Ok(ServerMsg::Estop) => { let _ = onboard.tx.send(Command::Estop); }
+                    Ok(ServerMsg::Release) => { let _ = onboard.tx.send(Command::Release); }
+                    Ok(ServerMsg::Error { message }) => return Err(format!("server refused the link: {message}")),
+                    Err(e) => eprintln!("aros-agent {}: ignoring a message the agent does not understand: {e}", cfg.name),
+                }
+            }
+        }
+    }
+}
+
+async fn send<S>(tx: &mut S, msg: &AgentMsg) -> Result<(), String>
+where
+    S: futures_util::Sink<Message> + Unpin,
+    S::Error: std::fmt::Display,
+{
+    let text = serde_json::to_string(msg).map_err(|e| e.to_string())?;
+    tx.send(Message::Text(text.into())).await.map_err(|e| format!("send failed: {e}"))
+}

@@ -1,0 +1,95 @@
+//! The agent link protocol, version 1: JSON text frames over a WebSocket at
+//! `/api/v1/agent`, authenticated with the robot's token.
+//!
+//! Agent → server: [`AgentMsg`]: `hello`, `telemetry` batches with sequence
+//! numbers, `status`. Server → agent: [`ServerMsg`]: `ack`, `start_trial`,
+//! `stop`, `estop`, `release`.
+//!
+//! **Nothing is lost.** Every sample of a trial has a sequence number from 0.
+//! The agent keeps every sample the server has not acknowledged in its
+//! on-disk spool and resends them after reconnecting; the server stores
+//! (trial, seq) once and acknowledges the highest seq below which it holds
+//! everything. A trial runs onboard and keeps running while the link is down.
+
+use crate::control::ControllerParams;
+use crate::orchard::Path;
+use crate::trial::TickRecord;
+use serde::{Deserialize, Serialize};
+
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// One telemetry sample on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    pub seq: u64,
+    pub record: TickRecord,
+}
+
+/// The agent's live state, sent with every status.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveStatus {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub fix: u8,
+    pub estop: bool,
+    pub trial_id: Option<i64>,
+    /// Fraction of the current trial done.
+    pub progress: f64,
+    /// Latest tracking errors (x_e, y_e, θ_e) and command, for dashboards.
+    pub error: [f64; 3],
+    pub command: [f64; 2],
+    pub reference: [f64; 2],
+    pub solve_us: f64,
+}
+
+/// Lifecycle state of a trial as the agent reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialState {
+    Running,
+    Completed,
+    Stopped,
+    Failed,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum AgentMsg {
+    Hello { protocol: u32, robot: String, capabilities: Capabilities },
+    Telemetry { trial_id: i64, samples: Vec<Sample> },
+    Status {
+        live: LiveStatus,
+        /// Set when a trial changed state.
+        trial: Option<TrialReport>,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Capabilities {
+    pub controllers: Vec<String>,
+    pub motors: String,
+    pub time_scale: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialReport {
+    pub trial_id: i64,
+    pub state: TrialState,
+    /// Total samples of the trial (set when it ended).
+    pub total_samples: Option<u64>,
+    pub reason: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMsg {
+    /// Every sample with seq ≤ `upto` of `trial_id` is stored.
+    Ack { trial_id: i64, upto: u64 },
+    StartTrial { trial_id: i64, path: Box<Path>, controller: ControllerParams, seed: u64, terrain: crate::sim::TerrainKind, plant: crate::sim::PlantKind },
+    Stop { trial_id: i64 },
+    Estop,
+    Release,
+    /// The server refuses the link (bad protocol, unknown robot).
+    Error { message: String },
+}
