@@ -56,8 +56,15 @@ pub enum TrialState {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum AgentMsg {
-    Hello { protocol: u32, robot: String, capabilities: Capabilities },
-    Telemetry { trial_id: i64, samples: Vec<Sample> },
+    Hello {
+        protocol: u32,
+        robot: String,
+        capabilities: Capabilities,
+    },
+    Telemetry {
+        trial_id: i64,
+        samples: Vec<Sample>,
+    },
     Status {
         live: LiveStatus,
         /// Set when a trial changed state.
@@ -85,11 +92,25 @@ pub struct TrialReport {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerMsg {
     /// Every sample with seq ≤ `upto` of `trial_id` is stored.
-    Ack { trial_id: i64, upto: u64 },
-    StartTrial { trial_id: i64, path: Box<Path>, controller: ControllerParams, seed: u64, terrain: crate::sim::TerrainKind, plant: crate::sim::PlantKind },
-    Stop { trial_id: i64 },
+    Ack {
+        trial_id: i64,
+        upto: u64,
+    },
+    StartTrial {
+        trial_id: i64,
+        path: Box<Path>,
+        controller: Box<ControllerParams>,
+        seed: u64,
+        terrain: crate::sim::TerrainKind,
+        plant: crate::sim::PlantKind,
+    },
+    Stop {
+        trial_id: i64,
+    },
     Estop,
     Release,
     /// The server refuses the link (bad protocol, unknown robot).
-    Error { message: String },
+    Error {
+        message: String,
+    },
 }

@@ -58,6 +58,27 @@ enum Command {
         #[command(flatten)]
         field: FieldArgs,
     },
+    /// Connect to an aros-server and run the trials it starts, onboard.
+    Run {
+        /// Server base URL, e.g. http://127.0.0.1:8080.
+        #[arg(long)]
+        server: String,
+        /// The robot's token (from POST /api/v1/robots).
+        #[arg(long, env = "AROS_ROBOT_TOKEN", hide_env_values = true)]
+        token: String,
+        /// Robot name reported in hello.
+        #[arg(long, default_value = "aros")]
+        name: String,
+        /// Motors: sim (the mock motors; hardware drivers plug in behind the same trait).
+        #[arg(long, default_value = "sim")]
+        motors: String,
+        /// Simulated seconds per wall second (mock motors only).
+        #[arg(long, default_value_t = 1.0)]
+        time_scale: f64,
+        /// Directory of the telemetry spool (survives agent restarts).
+        #[arg(long, default_value = "./aros-spool")]
+        spool: std::path::PathBuf,
+    },
     /// All six controllers on the same path, in parallel, with the paper's tables.
     Compare {
         /// Seeds per controller; figures then show mean ± σ.
@@ -186,6 +207,48 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
+        Command::Run {
+            server,
+            token,
+            name,
+            motors,
+            time_scale,
+            spool,
+        } => {
+            if motors != "sim" {
+                return fail(format!(
+                    "--motors `{motors}`: only `sim` (the mock motors) is available in this build"
+                ));
+            }
+            if !(time_scale.is_finite() && (0.01..=1000.0).contains(&time_scale)) {
+                return fail(format!(
+                    "--time-scale must be between 0.01 and 1000, got {time_scale}"
+                ));
+            }
+            let rt = match tokio::runtime::Runtime::new() {
+                Ok(rt) => rt,
+                Err(e) => return fail(format!("cannot start the runtime: {e}")),
+            };
+            let cfg = aros_agent::agent::AgentConfig {
+                server,
+                token,
+                name,
+                time_scale,
+                spool_dir: Some(spool),
+            };
+            let shutdown = std::sync::Arc::new(tokio::sync::Notify::new());
+            let s2 = shutdown.clone();
+            rt.block_on(async move {
+                tokio::spawn(async move {
+                    let _ = tokio::signal::ctrl_c().await;
+                    s2.notify_waiters();
+                });
+                match aros_agent::agent::run_agent(cfg, shutdown).await {
+                    Ok(()) => ExitCode::SUCCESS,
+                    Err(e) => fail(e),
+                }
+            })
+        }
         Command::Trial {
             controller,
             seed,

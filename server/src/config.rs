@@ -15,4 +15,13 @@ pub struct Config {
     /// Admin operator token; if unset, one is generated and printed at first start.
     #[arg(long, env = "AROS_ADMIN_TOKEN", hide_env_values = true)]
     pub admin_token: Option<String>,
+    /// Start a simulated fleet of agents with mock motors, connected over loopback.
+    #[arg(long)]
+    pub demo: bool,
+    /// Number of simulated robots with --demo.
+    #[arg(long, default_value_t = 3)]
+    pub demo_robots: usize,
+    /// Simulated seconds per wall second for the demo agents (25: a 1538 s trial in ~1 min).
+    #[arg(long, default_value_t = 25.0)]
+    pub time_scale: f64,
 }

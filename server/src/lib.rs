@@ -14,7 +14,9 @@ pub mod api;
 pub mod auth;
 pub mod config;
 pub mod db;
+pub mod demo;
 pub mod error;
+pub mod link;
 pub mod sim;
 pub mod state;
 

@@ -1,13 +1,13 @@
 //! `aros-server`: the AROS fleet service.
 
-use aros_server::{build_app, Config};
+use aros_server::{build_app, demo, Config};
 use clap::Parser;
 use std::process::ExitCode;
 
 #[tokio::main]
 async fn main() -> ExitCode {
     let config = Config::parse();
-    let (app, created, _state) = match build_app(&config).await {
+    let (app, created, state) = match build_app(&config).await {
         Ok(x) => x,
         Err(e) => {
             eprintln!("aros-server: {e}");
@@ -29,17 +29,46 @@ async fn main() -> ExitCode {
         "aros-server listening on http://{addr} (database {})",
         config.db
     );
-    if let Some(t) = created {
+    if let Some(t) = &created {
         println!("admin token (shown once; store it): {t}");
     }
-    if let Err(e) = axum::serve(listener, app)
-        .with_graceful_shutdown(async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
+    let server = tokio::spawn(async move {
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async {
+                let _ = tokio::signal::ctrl_c().await;
+            })
+            .await
+    });
+    if config.demo {
+        let spool = std::path::PathBuf::from(format!("{}-spool", config.db));
+        match demo::start(
+            &state,
+            &format!("http://{addr}"),
+            config.demo_robots,
+            config.time_scale,
+            spool,
+        )
         .await
-    {
-        eprintln!("aros-server: {e}");
-        return ExitCode::FAILURE;
+        {
+            Ok(_) => println!(
+                "demo fleet: {} simulated robots with mock motors at {}× real time",
+                config.demo_robots, config.time_scale
+            ),
+            Err(e) => {
+                eprintln!("aros-server: cannot start the demo fleet: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
     }
-    ExitCode::SUCCESS
+    match server.await {
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(e)) => {
+            eprintln!("aros-server: {e}");
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("aros-server: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

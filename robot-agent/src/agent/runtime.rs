@@ -29,16 +29,27 @@ pub struct AgentConfig {
 
 fn ws_url(base: &str) -> String {
     let b = base.trim_end_matches('/');
-    let b = b.strip_prefix("http://").map(|r| format!("ws://{r}")).or_else(|| b.strip_prefix("https://").map(|r| format!("wss://{r}"))).unwrap_or_else(|| b.to_string());
+    let b = b
+        .strip_prefix("http://")
+        .map(|r| format!("ws://{r}"))
+        .or_else(|| b.strip_prefix("https://").map(|r| format!("wss://{r}")))
+        .unwrap_or_else(|| b.to_string());
     format!("{b}/api/v1/agent")
 }
 
 /// Runs the agent until `shutdown` is notified.
 pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), String> {
-    let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
+    let spool = Arc::new(Mutex::new(
+        Spool::open(cfg.spool_dir.clone(), 2_000_000)
+            .map_err(|e| format!("cannot open spool: {e}"))?,
+    ));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
-    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, Arc::new(move || w.notify_one()));
+    let onboard = onboard::spawn(
+        spool.clone(),
+        cfg.time_scale,
+        Arc::new(move || w.notify_one()),
+    );
     let mut backoff = Duration::from_secs(1);
     loop {
         tokio::select! {
@@ -59,14 +70,30 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
 }
 
 async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<(), String> {
-    let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
-    req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
-    let (ws, _) = tokio_tungstenite::connect_async(req).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let mut req = ws_url(&cfg.server)
+        .into_client_request()
+        .map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
+    req.headers_mut().insert(
+        "Authorization",
+        format!("Bearer {}", cfg.token)
+            .parse()
+            .map_err(|_| "token is not a valid header value".to_string())?,
+    );
+    let (ws, _) = tokio_tungstenite::connect_async(req)
+        .await
+        .map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,
         robot: cfg.name.clone(),
-        capabilities: Capabilities { controllers: ControllerKind::ALL.iter().map(|k| k.name().to_string()).collect(), motors: "sim".into(), time_scale: cfg.time_scale },
+        capabilities: Capabilities {
+            controllers: ControllerKind::ALL
+                .iter()
+                .map(|k| k.name().to_string())
+                .collect(),
+            motors: "sim".into(),
+            time_scale: cfg.time_scale,
+        },
     };
     send(&mut tx, &hello).await?;
     onboard.spool.lock().expect("spool lock").rewind();
@@ -85,7 +112,14 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
         let reports = onboard.spool.lock().expect("spool lock").reports_to_send();
         for r in reports {
             let live = onboard.live.lock().expect("live lock").clone();
-            send(&mut tx, &AgentMsg::Status { live, trial: Some(r) }).await?;
+            send(
+                &mut tx,
+                &AgentMsg::Status {
+                    live,
+                    trial: Some(r),
+                },
+            )
+            .await?;
         }
         tokio::select! {
             _ = wake.notified() => {}
@@ -109,7 +143,7 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
                         let _ = onboard.spool.lock().expect("spool lock").ack(trial_id, upto);
                     }
                     Ok(ServerMsg::StartTrial { trial_id, path, controller, seed, terrain, plant }) => {
-                        let cfg = TrialConfig { controller, seed, terrain, plant, ..Default::default() };
+                        let cfg = TrialConfig { controller: *controller, seed, terrain, plant, ..Default::default() };
                         let _ = onboard.tx.send(Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(*path) });
                     }
                     Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }
@@ -129,5 +163,7 @@ where
     S::Error: std::fmt::Display,
 {
     let text = serde_json::to_string(msg).map_err(|e| e.to_string())?;
-    tx.send(Message::Text(text.into())).await.map_err(|e| format!("send failed: {e}"))
+    tx.send(Message::Text(text.into()))
+        .await
+        .map_err(|e| format!("send failed: {e}"))
 }

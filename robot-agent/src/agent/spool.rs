@@ -30,16 +30,37 @@ pub struct Spool {
 impl Spool {
     /// Opens the spool, reloading unacknowledged samples from `dir`.
     pub fn open(dir: Option<PathBuf>, capacity: usize) -> std::io::Result<Self> {
-        let mut s = Self { dir: dir.clone(), trials: BTreeMap::new(), capacity };
+        let mut s = Self {
+            dir: dir.clone(),
+            trials: BTreeMap::new(),
+            capacity,
+        };
         if let Some(d) = &dir {
             std::fs::create_dir_all(d)?;
             for e in std::fs::read_dir(d)? {
                 let p = e?.path();
-                let Some(id) = p.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("trial-")).and_then(|n| n.strip_suffix(".jsonl")).and_then(|n| n.parse::<i64>().ok()) else { continue };
-                let acked = std::fs::read_to_string(d.join(format!("trial-{id}.ack"))).ok().and_then(|t| t.trim().parse::<u64>().ok());
-                let report = std::fs::read_to_string(d.join(format!("trial-{id}.end"))).ok().and_then(|t| serde_json::from_str(&t).ok());
+                let Some(id) = p
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .and_then(|n| n.strip_prefix("trial-"))
+                    .and_then(|n| n.strip_suffix(".jsonl"))
+                    .and_then(|n| n.parse::<i64>().ok())
+                else {
+                    continue;
+                };
+                let acked = std::fs::read_to_string(d.join(format!("trial-{id}.ack")))
+                    .ok()
+                    .and_then(|t| t.trim().parse::<u64>().ok());
+                let report = std::fs::read_to_string(d.join(format!("trial-{id}.end")))
+                    .ok()
+                    .and_then(|t| serde_json::from_str(&t).ok());
                 let text = std::fs::read_to_string(&p)?;
-                let mut t = TrialSpool { acked, sent_upto: acked, report, ..Default::default() };
+                let mut t = TrialSpool {
+                    acked,
+                    sent_upto: acked,
+                    report,
+                    ..Default::default()
+                };
                 for line in text.lines() {
                     if let Ok(sm) = serde_json::from_str::<Sample>(line) {
                         t.next_seq = t.next_seq.max(sm.seq + 1);
@@ -55,7 +76,9 @@ impl Spool {
     }
 
     fn file(&self, id: i64, ext: &str) -> Option<PathBuf> {
-        self.dir.as_ref().map(|d| d.join(format!("trial-{id}.{ext}")))
+        self.dir
+            .as_ref()
+            .map(|d| d.join(format!("trial-{id}.{ext}")))
     }
 
     pub fn pending(&self) -> usize {
@@ -70,10 +93,16 @@ impl Spool {
     pub fn push(&mut self, trial_id: i64, record: TickRecord) -> std::io::Result<u64> {
         let path = self.file(trial_id, "jsonl");
         let t = self.trials.entry(trial_id).or_default();
-        let s = Sample { seq: t.next_seq, record };
+        let s = Sample {
+            seq: t.next_seq,
+            record,
+        };
         t.next_seq += 1;
         if let Some(p) = path {
-            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)?;
             writeln!(f, "{}", serde_json::to_string(&s).unwrap_or_default())?;
         }
         let seq = s.seq;
@@ -99,7 +128,9 @@ impl Spool {
     /// The server stored everything up to `upto`.
     pub fn ack(&mut self, trial_id: i64, upto: u64) -> std::io::Result<()> {
         let ack_file = self.file(trial_id, "ack");
-        let Some(t) = self.trials.get_mut(&trial_id) else { return Ok(()) };
+        let Some(t) = self.trials.get_mut(&trial_id) else {
+            return Ok(());
+        };
         if t.acked.is_some_and(|a| a >= upto) {
             return Ok(());
         }
@@ -108,7 +139,9 @@ impl Spool {
         if let Some(p) = ack_file {
             std::fs::write(p, upto.to_string())?;
         }
-        let finished = t.report.is_some() && t.samples.is_empty() && t.next_seq.checked_sub(1).is_none_or(|last| upto >= last);
+        let finished = t.report.is_some()
+            && t.samples.is_empty()
+            && t.next_seq.checked_sub(1).is_none_or(|last| upto >= last);
         if finished {
             self.trials.remove(&trial_id);
             for ext in ["jsonl", "ack", "end"] {
@@ -132,7 +165,13 @@ impl Spool {
     pub fn next_batches(&mut self, max: usize) -> Vec<(i64, Vec<Sample>)> {
         let mut out = Vec::new();
         for (&id, t) in self.trials.iter_mut() {
-            let batch: Vec<Sample> = t.samples.iter().filter(|s| t.sent_upto.is_none_or(|u| s.seq > u)).take(max).cloned().collect();
+            let batch: Vec<Sample> = t
+                .samples
+                .iter()
+                .filter(|s| t.sent_upto.is_none_or(|u| s.seq > u))
+                .take(max)
+                .cloned()
+                .collect();
             if let Some(last) = batch.last() {
                 t.sent_upto = Some(last.seq);
                 out.push((id, batch));

@@ -1,6 +1,7 @@
 //! The REST API under `/api/v1`, JSON in and out.
 
 pub mod comparisons;
+pub mod live;
 pub mod orchards;
 pub mod paths;
 pub mod robots;
@@ -39,7 +40,11 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/paths/{id}", get(paths::get_one))
         .route("/api/v1/robots", get(robots::list).post(robots::register))
         .route("/api/v1/robots/{id}", get(robots::get_one))
-        .route("/api/v1/trials", get(trials::list))
+        .route("/api/v1/robots/{id}/estop", post(robots::estop))
+        .route("/api/v1/robots/{id}/release", post(robots::release))
+        .route("/api/v1/agent", get(crate::link::agent_ws))
+        .route("/api/v1/live", get(live::live_ws))
+        .route("/api/v1/trials", get(trials::list).post(trials::create))
         .route("/api/v1/trials/{id}", get(trials::get_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))
         .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))

@@ -67,8 +67,59 @@ pub async fn register(
     ))
 }
 
-fn robot_json(id: i64, name: String, last_seen: Option<f64>, estop: i64, status: String) -> Value {
-    json!({"id": id, "name": name, "last_seen": last_seen, "estop": estop != 0, "status": parse_json(&status)})
+fn robot_json(
+    st: &AppState,
+    id: i64,
+    name: String,
+    last_seen: Option<f64>,
+    estop: i64,
+    status: String,
+) -> Value {
+    json!({"id": id, "name": name, "link": if st.online(id) { "online" } else { "offline" }, "last_seen": last_seen, "estop": estop != 0, "status": parse_json(&status)})
+}
+
+/// Latching e-stop: stored, sent to the agent (which stops the motors within
+/// one motor period and ends its trial), and re-sent when it reconnects.
+pub async fn estop(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<ApiJson<Value>> {
+    let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = ?")
+        .bind(id)
+        .execute(&st.pool)
+        .await?
+        .rows_affected();
+    if n == 0 {
+        return Err(ApiError::NotFound(format!("no robot {id}")));
+    }
+    let delivered = st.send_to(id, aros_agent::link::ServerMsg::Estop);
+    let _ = st
+        .live
+        .send(json!({"type": "estop", "robot_id": id, "estop": true}));
+    let mut v = get_one(Operator, State(st), Path(id)).await?.0;
+    v["delivered"] = json!(delivered);
+    Ok(ApiJson(v))
+}
+
+pub async fn release(
+    _: Operator,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+) -> ApiResult<ApiJson<Value>> {
+    let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = ?")
+        .bind(id)
+        .execute(&st.pool)
+        .await?
+        .rows_affected();
+    if n == 0 {
+        return Err(ApiError::NotFound(format!("no robot {id}")));
+    }
+    st.send_to(id, aros_agent::link::ServerMsg::Release);
+    let _ = st
+        .live
+        .send(json!({"type": "estop", "robot_id": id, "estop": false}));
+    Ok(get_one(Operator, State(st), Path(id)).await?)
 }
 
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
@@ -78,7 +129,7 @@ pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<
             .await?;
     Ok(ApiJson(json!(rows
         .into_iter()
-        .map(|(a, b, c, d, e)| robot_json(a, b, c, d, e))
+        .map(|(a, b, c, d, e)| robot_json(&st, a, b, c, d, e))
         .collect::<Vec<_>>())))
 }
 
@@ -93,5 +144,5 @@ pub async fn get_one(
             .fetch_optional(&st.pool)
             .await?;
     let (a, b, c, d, e) = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
-    Ok(ApiJson(robot_json(a, b, c, d, e)))
+    Ok(ApiJson(robot_json(&st, a, b, c, d, e)))
 }

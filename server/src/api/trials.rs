@@ -118,6 +118,117 @@ pub async fn get_one(
     Ok(ApiJson(v))
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateTrial {
+    pub robot_id: i64,
+    pub path_id: i64,
+    pub controller: String,
+    #[serde(default)]
+    pub params: Value,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub terrain: Option<String>,
+    #[serde(default)]
+    pub plant: Option<String>,
+}
+
+/// Starts a trial on a robot: validated first, 409 when the robot is
+/// offline, busy or e-stopped; the agent runs it onboard.
+pub async fn create(
+    _: Operator,
+    State(st): State<AppState>,
+    ApiJson(req): ApiJson<CreateTrial>,
+) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
+    use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
+    use aros_agent::link::ServerMsg;
+    let kind: ControllerKind = req
+        .controller
+        .parse()
+        .map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
+    let params = ControllerParams::from_json(kind, &req.params)
+        .map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    let terrain: aros_agent::sim::TerrainKind = req
+        .terrain
+        .as_deref()
+        .unwrap_or("soft")
+        .parse()
+        .map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
+    let plant: aros_agent::sim::PlantKind = req
+        .plant
+        .as_deref()
+        .unwrap_or("dynamic")
+        .parse()
+        .map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
+    let seed = req.seed.unwrap_or(1);
+    let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?")
+        .bind(req.robot_id)
+        .fetch_optional(&st.pool)
+        .await?;
+    let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
+    let (_, _, _, path) = crate::api::paths::load(&st, req.path_id).await?;
+    if estop != 0 {
+        return Err(ApiError::Conflict(format!(
+            "robot {} is e-stopped; release it first",
+            req.robot_id
+        )));
+    }
+    if !st.online(req.robot_id) {
+        return Err(ApiError::Conflict(format!(
+            "robot {} is offline",
+            req.robot_id
+        )));
+    }
+    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+    let busy: Option<(i64,)> = sqlx::query_as(
+        "SELECT id FROM trials WHERE robot_id = ? AND status IN ('queued', 'running') LIMIT 1",
+    )
+    .bind(req.robot_id)
+    .fetch_optional(&mut *tx)
+    .await?;
+    if let Some((other,)) = busy {
+        return Err(ApiError::Conflict(format!(
+            "robot {} is busy with trial {other}",
+            req.robot_id
+        )));
+    }
+    let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
+    let id = sqlx::query("INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', ?, ?, ?, ?, ?, 'queued', ?)")
+        .bind(req.robot_id)
+        .bind(req.path_id)
+        .bind(kind.name())
+        .bind(serde_json::to_string(&params).unwrap_or_default())
+        .bind(config.to_string())
+        .bind(now())
+        .execute(&mut *tx)
+        .await?
+        .last_insert_rowid();
+    tx.commit().await?;
+    let sent = st.send_to(
+        req.robot_id,
+        ServerMsg::StartTrial {
+            trial_id: id,
+            path: Box::new(path),
+            controller: Box::new(params),
+            seed,
+            terrain,
+            plant,
+        },
+    );
+    if !sent {
+        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start' WHERE id = ?").bind(id).execute(&st.pool).await?;
+        return Err(ApiError::Conflict(format!(
+            "robot {} went offline",
+            req.robot_id
+        )));
+    }
+    Ok((
+        axum::http::StatusCode::CREATED,
+        ApiJson(load(&st, id).await?),
+    ))
+}
+
 /// Stops a queued or running trial; a finished one is a conflict.
 pub async fn stop(
     _: Operator,
@@ -130,6 +241,9 @@ pub async fn stop(
         return Err(ApiError::Conflict(format!(
             "trial {id} is already {status}"
         )));
+    }
+    if let Some(robot) = t["robot_id"].as_i64() {
+        st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
     }
     sqlx::query("UPDATE trials SET status = 'stopped', finished_at = ? WHERE id = ? AND status IN ('queued', 'running')").bind(now()).bind(id).execute(&st.pool).await?;
     Ok(ApiJson(load(&st, id).await?))
