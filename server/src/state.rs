@@ -8,13 +8,16 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, mpsc, Semaphore};
 
+/// Connected agents: robot id → (connection number, outbox).
+pub type AgentMap = Arc<Mutex<HashMap<i64, (u64, mpsc::UnboundedSender<ServerMsg>)>>>;
+
 #[derive(Clone)]
 pub struct AppState {
     pub pool: SqlitePool,
     /// Bounds concurrent in-process simulations to the cores.
     pub sim_slots: Arc<Semaphore>,
     /// Connected agents by robot id, with a connection number.
-    pub agents: Arc<Mutex<HashMap<i64, (u64, mpsc::UnboundedSender<ServerMsg>)>>>,
+    pub agents: AgentMap,
     /// Events for `/api/v1/live`.
     pub live: broadcast::Sender<Value>,
 }

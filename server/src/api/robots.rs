@@ -119,7 +119,7 @@ pub async fn release(
     let _ = st
         .live
         .send(json!({"type": "estop", "robot_id": id, "estop": false}));
-    Ok(get_one(Operator, State(st), Path(id)).await?)
+    get_one(Operator, State(st), Path(id)).await
 }
 
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
