@@ -30,6 +30,9 @@ async fn start() -> Server {
         db: dir.join("aros.db").to_string_lossy().into(),
         listen: "127.0.0.1:0".into(),
         admin_token: None,
+        demo: false,
+        demo_robots: 0,
+        time_scale: 1.0,
     };
     let (app, token, _) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
