@@ -240,3 +240,68 @@ fn default_trial_tracks_the_path_and_localizes_within_5_cm_in_rtk_fix() {
         m.duration_s
     );
 }
+
+mod safety {
+    use aros_agent::control::{ControllerKind, ControllerParams};
+    use aros_agent::orchard::{Orchard, Path, PathSpec};
+    use aros_agent::trial::{SafetyStop, TrialConfig, TrialRunner};
+    use std::sync::Arc;
+
+    fn runner(cfg: TrialConfig) -> TrialRunner {
+        let path = Arc::new(Path::orchard(&Orchard::simcoe(), &PathSpec { target_duration: 200.0, ..Default::default() }));
+        TrialRunner::new(cfg, path).unwrap()
+    }
+
+    fn cfg() -> TrialConfig {
+        TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), ..Default::default() }
+    }
+
+    #[test]
+    fn estop_zeroes_the_motors_within_one_motor_period() {
+        let mut r = runner(cfg());
+        r.advance_to(20.0);
+        assert!(r.records().last().unwrap().command.v > 0.3);
+        let n = r.records().len();
+        r.estop();
+        r.advance_to(20.04);
+        assert_eq!(r.safety_stop(), Some(SafetyStop::Estop));
+        let after = &r.records()[n..];
+        assert!(!after.is_empty() && after.iter().all(|k| k.command == aros_agent::geometry::Twist::ZERO), "{after:?}");
+    }
+
+    #[test]
+    fn watchdog_zeroes_the_motors_when_the_controller_stalls_and_recovers() {
+        let mut r = runner(cfg());
+        r.advance_to(20.0);
+        // The last command came at t = 19.8 s (the 5 Hz tick before 20 s).
+        r.stall_controller(true);
+        r.advance_to(20.25);
+        assert!(r.records().last().unwrap().command.v > 0.0, "within 0.5 s the held command stands");
+        r.advance_to(20.8);
+        assert_eq!(r.safety_stop(), Some(SafetyStop::Watchdog));
+        assert_eq!(r.records().last().unwrap().command, aros_agent::geometry::Twist::ZERO);
+        r.stall_controller(false);
+        r.advance_to(21.5);
+        assert_eq!(r.safety_stop(), None, "commands flow again");
+        assert!(r.records().last().unwrap().command.v > 0.0);
+    }
+
+    #[test]
+    fn geofence_stops_a_robot_that_leaves_the_orchard() {
+        let mut c = cfg();
+        c.safety.geofence_margin_m = -20.0; // a fence smaller than the path itself
+        let mut r = runner(c);
+        r.advance_to(60.0);
+        assert_eq!(r.safety_stop(), Some(SafetyStop::Geofence));
+        assert_eq!(r.records().last().unwrap().command, aros_agent::geometry::Twist::ZERO);
+    }
+
+    #[test]
+    fn gnss_loss_longer_than_allowed_stops_the_robot() {
+        let mut c = cfg();
+        c.safety.gnss_loss_s = 0.1; // shorter than the 0.2 s GNSS period
+        let mut r = runner(c);
+        r.advance_to(2.0);
+        assert_eq!(r.safety_stop(), Some(SafetyStop::GnssLoss));
+    }
+}
