@@ -318,7 +318,7 @@ impl TrialRunner {
                 }
             }
         }
-        if k.is_multiple_of(200) && !self.stall_controller && self.stopped.is_none() {
+        if k.is_multiple_of(200) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
             let window = self.path.window(t, self.horizon, CONTROL_DT);
             let out = self.controller.step(t, &self.ekf.pose(), &window);
             self.command = out.command;
