@@ -23,8 +23,7 @@ impl Drop for TempDir {
 }
 
 async fn start() -> Server {
-    let dir =
-        std::env::temp_dir().join(format!("aros-e2e-{}-{}", std::process::id(), rand_suffix()));
+    let dir = std::env::temp_dir().join(format!("aros-e2e-{}-{}", std::process::id(), rand_suffix()));
     std::fs::create_dir_all(&dir).unwrap();
     let config = Config {
         db: dir.join("aros.db").to_string_lossy().into(),
@@ -38,32 +37,17 @@ async fn start() -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
-    Server {
-        base: format!("http://{addr}"),
-        token: token.expect("first start creates an admin token"),
-        _dir: TempDir(dir),
-    }
+    Server { base: format!("http://{addr}"), token: token.expect("first start creates an admin token"), _dir: TempDir(dir) }
 }
 
 fn rand_suffix() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64
 }
 
 impl Server {
-    async fn call(
-        &self,
-        method: &str,
-        path: &str,
-        body: Option<Value>,
-        token: Option<&str>,
-    ) -> (u16, Value) {
+    async fn call(&self, method: &str, path: &str, body: Option<Value>, token: Option<&str>) -> (u16, Value) {
         let c = reqwest::Client::new();
-        let mut r = c
-            .request(method.parse().unwrap(), format!("{}{path}", self.base))
-            .timeout(Duration::from_secs(30));
+        let mut r = c.request(method.parse().unwrap(), format!("{}{path}", self.base)).timeout(Duration::from_secs(30));
         if let Some(t) = token {
             r = r.bearer_auth(t);
         }
@@ -73,14 +57,10 @@ impl Server {
         let resp = r.send().await.unwrap();
         let status = resp.status().as_u16();
         let text = resp.text().await.unwrap();
-        (
-            status,
-            serde_json::from_str(&text).unwrap_or(Value::String(text)),
-        )
+        (status, serde_json::from_str(&text).unwrap_or(Value::String(text)))
     }
     async fn op(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-        self.call(method, path, body, Some(&self.token.clone()))
-            .await
+        self.call(method, path, body, Some(&self.token.clone())).await
     }
 }
 
@@ -93,31 +73,20 @@ async fn auth_is_required_and_roles_are_enforced() {
     let s = start().await;
     let (code, body) = s.call("GET", "/api/v1/health", None, None).await;
     assert_eq!((code, body["status"].as_str()), (200, Some("ok")));
-    for (m, p) in [
-        ("GET", "/api/v1/orchards"),
-        ("GET", "/api/v1/trials"),
-        ("POST", "/api/v1/simulations"),
-        ("GET", "/api/v1/robots"),
-    ] {
+    for (m, p) in [("GET", "/api/v1/orchards"), ("GET", "/api/v1/trials"), ("POST", "/api/v1/simulations"), ("GET", "/api/v1/robots")] {
         let (code, body) = s.call(m, p, None, None).await;
         assert_eq!(code, 401, "{m} {p}");
         assert_eq!(body["error"], "unauthorized");
         let (code, _) = s.call(m, p, None, Some("aros_op_wrong")).await;
         assert_eq!(code, 401);
     }
-    let (code, robot) = s
-        .op("POST", "/api/v1/robots", Some(json!({"name": "aros-1"})))
-        .await;
+    let (code, robot) = s.op("POST", "/api/v1/robots", Some(json!({"name": "aros-1"}))).await;
     assert_eq!(code, 201);
     let robot_token = robot["token"].as_str().unwrap().to_string();
-    let (code, body) = s
-        .call("GET", "/api/v1/trials", None, Some(&robot_token))
-        .await;
+    let (code, body) = s.call("GET", "/api/v1/trials", None, Some(&robot_token)).await;
     assert_eq!(code, 403);
     assert!(body["message"].as_str().unwrap().contains("agent link"));
-    let (code, _) = s
-        .op("POST", "/api/v1/robots", Some(json!({"name": "aros-1"})))
-        .await;
+    let (code, _) = s.op("POST", "/api/v1/robots", Some(json!({"name": "aros-1"}))).await;
     assert_eq!(code, 409);
     let (code, body) = s.op("GET", "/api/v1/nothing/here", None).await;
     assert_eq!((code, body["error"].as_str()), (404, Some("not_found")));
@@ -128,49 +97,22 @@ async fn bad_input_gets_a_4xx_naming_the_field() {
     let s = start().await;
     let (code, body) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "x", "rows": [{"y": 0.0, "x_start": 5.0, "x_end": 1.0, "spacing": 1.0}]}))).await;
     assert_eq!(code, 422);
-    assert!(
-        body["message"].as_str().unwrap().contains("rows[0]"),
-        "{body}"
-    );
-    let (code, body) = s
-        .op(
-            "POST",
-            "/api/v1/orchards",
-            Some(json!({"name": "x", "rowz": []})),
-        )
-        .await;
+    assert!(body["message"].as_str().unwrap().contains("rows[0]"), "{body}");
+    let (code, body) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "x", "rowz": []}))).await;
     assert_eq!(code, 400);
     assert!(body["message"].as_str().unwrap().contains("rowz"), "{body}");
-    let (_, o) = s
-        .op(
-            "POST",
-            "/api/v1/orchards",
-            Some(json!({"name": "Simcoe", "rows": simcoe_rows()})),
-        )
-        .await;
+    let (_, o) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": simcoe_rows()}))).await;
     // Uploaded path whose time goes backwards.
-    let samples = json!([{"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}, {"t": 0.0, "x": 0.1, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}]);
-    let (code, body) = s
-        .op(
-            "POST",
-            "/api/v1/paths",
-            Some(json!({"name": "bad", "samples": samples})),
-        )
-        .await;
+    let samples =
+        json!([{"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}, {"t": 0.0, "x": 0.1, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}]);
+    let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"name": "bad", "samples": samples}))).await;
     assert_eq!(code, 422);
-    assert!(
-        body["message"].as_str().unwrap().contains("samples[1].t"),
-        "{body}"
-    );
-    let fast = json!([{"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 1.5, "omega": 0.0}, {"t": 0.1, "x": 0.1, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}]);
-    let (code, body) = s
-        .op("POST", "/api/v1/paths", Some(json!({"samples": fast})))
-        .await;
+    assert!(body["message"].as_str().unwrap().contains("samples[1].t"), "{body}");
+    let fast =
+        json!([{"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 1.5, "omega": 0.0}, {"t": 0.1, "x": 0.1, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0}]);
+    let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"samples": fast}))).await;
     assert_eq!(code, 422);
-    assert!(
-        body["message"].as_str().unwrap().contains("limits"),
-        "{body}"
-    );
+    assert!(body["message"].as_str().unwrap().contains("limits"), "{body}");
     // CSV upload with a bad number.
     let c = reqwest::Client::new();
     let r = c
@@ -184,87 +126,37 @@ async fn bad_input_gets_a_4xx_naming_the_field() {
     assert_eq!(r.status().as_u16(), 422);
     assert!(r.text().await.unwrap().contains("row 3"));
     // Unknown controller and invalid parameters are refused before anything starts.
-    let (_, p) = s
-        .op(
-            "POST",
-            "/api/v1/paths",
-            Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 60.0}})),
-        )
-        .await;
-    let (code, body) = s
-        .op(
-            "POST",
-            "/api/v1/simulations",
-            Some(json!({"path_id": p["id"], "controllers": ["pd", "lqr"]})),
-        )
-        .await;
+    let (_, p) = s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 60.0}}))).await;
+    let (code, body) = s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": ["pd", "lqr"]}))).await;
     assert_eq!(code, 422);
     assert!(body["message"].as_str().unwrap().contains("controllers[1]"));
-    let (code, body) = s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "smc", "params": {"lambda_y": 3}}]}))).await;
+    let (code, body) =
+        s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "smc", "params": {"lambda_y": 3}}]}))).await;
     assert_eq!(code, 422);
     assert!(body["message"].as_str().unwrap().contains("lambda_y"));
     let (_, trials) = s.op("GET", "/api/v1/trials", None).await;
-    assert_eq!(
-        trials.as_array().unwrap().len(),
-        0,
-        "nothing may start when a request is refused"
-    );
+    assert_eq!(trials.as_array().unwrap().len(), 0, "nothing may start when a request is refused");
     // Oversized body.
     let big = "x".repeat(2 << 20);
-    let (code, body) = s
-        .op("POST", "/api/v1/orchards", Some(json!({"name": big})))
-        .await;
+    let (code, body) = s.op("POST", "/api/v1/orchards", Some(json!({"name": big}))).await;
     assert_eq!(code, 413, "{body}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
     let s = start().await;
-    let (code, o) = s
-        .op(
-            "POST",
-            "/api/v1/orchards",
-            Some(json!({"name": "Simcoe", "rows": simcoe_rows()})),
-        )
-        .await;
+    let (code, o) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": simcoe_rows()}))).await;
     assert_eq!(code, 201);
     assert_eq!(o["type"], "FeatureCollection");
-    let trees = o["features"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["properties"]["kind"] == "tree")
-        .count();
+    let trees = o["features"].as_array().unwrap().iter().filter(|f| f["properties"]["kind"] == "tree").count();
     assert_eq!(trees, 76);
     let lonlat = &o["features"][0]["geometry"]["coordinates"][0];
-    assert!(
-        (lonlat[1].as_f64().unwrap() - 42.858).abs() < 0.01
-            && (lonlat[0].as_f64().unwrap() + 80.266).abs() < 0.01
-    );
-    let (code, p) = s
-        .op(
-            "POST",
-            "/api/v1/paths",
-            Some(
-                json!({"orchard_id": o["id"], "name": "short", "spec": {"target_duration": 120.0}}),
-            ),
-        )
-        .await;
+    assert!((lonlat[1].as_f64().unwrap() - 42.858).abs() < 0.01 && (lonlat[0].as_f64().unwrap() + 80.266).abs() < 0.01);
+    let (code, p) = s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "name": "short", "spec": {"target_duration": 120.0}}))).await;
     assert_eq!(code, 201, "{p}");
-    let (code, sim) = s
-        .op(
-            "POST",
-            "/api/v1/simulations",
-            Some(json!({"path_id": p["id"], "controllers": ["pd", "clf"], "seed": 4})),
-        )
-        .await;
+    let (code, sim) = s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": ["pd", "clf"], "seed": 4}))).await;
     assert_eq!(code, 202, "{sim}");
-    let ids: Vec<i64> = sim["trial_ids"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_i64().unwrap())
-        .collect();
+    let ids: Vec<i64> = sim["trial_ids"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
     let mut done = Vec::new();
     for id in &ids {
         let mut t = Value::Null;
@@ -280,41 +172,17 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         done.push(t);
     }
     // The stored metrics equal what the agent's own trial runner computes.
-    let orchard = Orchard {
-        name: "Simcoe".into(),
-        rows: serde_json::from_value(simcoe_rows()).unwrap(),
-    };
-    let path = Path::orchard(
-        &orchard,
-        &PathSpec {
-            target_duration: 120.0,
-            ..Default::default()
-        },
-    );
-    let local = run_trial_on(
-        &TrialConfig {
-            controller: ControllerParams::default_for(ControllerKind::Pd),
-            seed: 4,
-            ..Default::default()
-        },
-        &path,
-        &mut |_| {},
-    )
-    .unwrap();
-    let stored: aros_agent::metrics::TrialMetrics =
-        serde_json::from_value(done[0]["metrics"].clone()).unwrap();
+    let orchard = Orchard { name: "Simcoe".into(), rows: serde_json::from_value(simcoe_rows()).unwrap() };
+    let path = Path::orchard(&orchard, &PathSpec { target_duration: 120.0, ..Default::default() });
+    let local = run_trial_on(&TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), seed: 4, ..Default::default() }, &path, &mut |_| {})
+        .unwrap();
+    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done[0]["metrics"].clone()).unwrap();
     assert_eq!(stored.rmse, local.metrics.rmse);
     assert_eq!(stored.iac, local.metrics.iac);
-    assert_eq!(
-        done[0]["telemetry_samples"].as_u64().unwrap() as usize,
-        local.records.len()
-    );
+    assert_eq!(done[0]["telemetry_samples"].as_u64().unwrap() as usize, local.records.len());
     // Telemetry as CSV: one row per sample, no gaps, no duplicates.
     let csv = reqwest::Client::new()
-        .get(format!(
-            "{}/api/v1/trials/{}/telemetry?format=csv",
-            s.base, ids[0]
-        ))
+        .get(format!("{}/api/v1/trials/{}/telemetry?format=csv", s.base, ids[0]))
         .bearer_auth(&s.token)
         .send()
         .await
@@ -322,61 +190,38 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         .text()
         .await
         .unwrap();
-    let seqs: Vec<usize> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect();
+    let seqs: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(seqs, (0..local.records.len()).collect::<Vec<_>>());
-    let (code, _) = s
-        .op(
-            "GET",
-            &format!("/api/v1/trials/{}/telemetry?format=xlsx", ids[0]),
-            None,
-        )
-        .await;
+    // MCAP for Foxglove: six JSON-schema channels, one message each per sample.
+    let bytes = reqwest::Client::new().get(format!("{}/api/v1/trials/{}/telemetry?format=mcap", s.base, ids[0])).bearer_auth(&s.token).send().await.unwrap().bytes().await.unwrap();
+    let mut topics = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+        serde_json::from_slice::<Value>(&m.data).unwrap();
+        *topics.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    assert_eq!(topics.len(), 6, "{topics:?}");
+    assert!(topics.values().all(|&n| n == local.records.len()));
+    let (code, _) = s.op("GET", &format!("/api/v1/trials/{}/telemetry?format=xlsx", ids[0]), None).await;
     assert_eq!(code, 422);
     // Filters.
-    let (_, list) = s
-        .op(
-            "GET",
-            "/api/v1/trials?controller=clf&status=completed",
-            None,
-        )
-        .await;
+    let (_, list) = s.op("GET", "/api/v1/trials?controller=clf&status=completed", None).await;
     assert_eq!(list.as_array().unwrap().len(), 1);
     // Comparison against the PD baseline.
-    let (code, cmp) = s
-        .op(
-            "POST",
-            "/api/v1/comparisons",
-            Some(json!({"trial_ids": ids, "baseline": ids[0]})),
-        )
-        .await;
+    let (code, cmp) = s.op("POST", "/api/v1/comparisons", Some(json!({"trial_ids": ids, "baseline": ids[0]}))).await;
     assert_eq!(code, 200, "{cmp}");
     let rows = cmp["trials"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0]["improvement_pct"]["rmse_sum"], 0.0);
     let clf_sum = rows[1]["rmse"]["sum"].as_f64().unwrap();
     let pd_sum = rows[0]["rmse"]["sum"].as_f64().unwrap();
-    assert!(
-        (rows[1]["improvement_pct"]["rmse_sum"].as_f64().unwrap()
-            - (pd_sum / clf_sum - 1.0) * 100.0)
-            .abs()
-            < 1e-9
-    );
+    assert!((rows[1]["improvement_pct"]["rmse_sum"].as_f64().unwrap() - (pd_sum / clf_sum - 1.0) * 100.0).abs() < 1e-9);
     assert!(rows[1]["tturn"]["small"].is_number());
     // Stopping a finished trial is a conflict; comparing an unknown one is a 404.
-    let (code, _) = s
-        .op("POST", &format!("/api/v1/trials/{}/stop", ids[0]), None)
-        .await;
+    let (code, _) = s.op("POST", &format!("/api/v1/trials/{}/stop", ids[0]), None).await;
     assert_eq!(code, 409);
-    let (code, _) = s
-        .op(
-            "POST",
-            "/api/v1/comparisons",
-            Some(json!({"trial_ids": [999]})),
-        )
-        .await;
+    let (code, _) = s.op("POST", "/api/v1/comparisons", Some(json!({"trial_ids": [999]}))).await;
     assert_eq!(code, 404);
 }

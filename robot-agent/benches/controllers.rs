@@ -27,21 +27,8 @@ struct Run {
 
 /// Closed loop for `steps` control periods on each trajectory; times each step.
 fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool) -> Run {
-    let trajs: [Box<dyn Trajectory>; 2] = [
-        Box::new(FigureEight {
-            size: 3.0,
-            rate: 0.1,
-        }),
-        Box::new(Circle {
-            radius: 1.35,
-            speed: 0.5,
-        }),
-    ];
-    let mut run = Run {
-        times_us: Vec::new(),
-        iterations: 0.0,
-        requests: Vec::new(),
-    };
+    let trajs: [Box<dyn Trajectory>; 2] = [Box::new(FigureEight { size: 3.0, rate: 0.1 }), Box::new(Circle { radius: 1.35, speed: 0.5 })];
+    let mut run = Run { times_us: Vec::new(), iterations: 0.0, requests: Vec::new() };
     let w = NmpcParams::default().weights;
     for traj in &trajs {
         c.reset();
@@ -53,22 +40,12 @@ fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool) -> Run {
                 run.requests.push(OcpRequest {
                     horizon: 10,
                     dt: 0.2,
-                    weights: Weights {
-                        q: w.q,
-                        r: w.r,
-                        p: Some(w.q),
-                    },
-                    limits: OcpLimits {
-                        v_max: 1.0,
-                        w_max: 1.0,
-                    },
+                    weights: Weights { q: w.q, r: w.r, p: Some(w.q) },
+                    limits: OcpLimits { v_max: 1.0, w_max: 1.0 },
                     state: pose.to_array(),
                     reference: OcpReference {
                         states: window.samples.iter().map(|s| [s.x, s.y, s.theta]).collect(),
-                        inputs: window.samples[..10]
-                            .iter()
-                            .map(|s| [s.v, s.omega])
-                            .collect(),
+                        inputs: window.samples[..10].iter().map(|s| [s.v, s.omega]).collect(),
                     },
                 });
             }
@@ -123,12 +100,7 @@ struct Row {
 
 impl Row {
     fn new(name: &str) -> Self {
-        Self {
-            name: name.to_string(),
-            times: Vec::new(),
-            round_medians: Vec::new(),
-            iterations: 0.0,
-        }
+        Self { name: name.to_string(), times: Vec::new(), round_medians: Vec::new(), iterations: 0.0 }
     }
 
     fn add(&mut self, times: &[f64], iterations: f64) {
@@ -143,40 +115,23 @@ fn main() {
     let (steps, rounds) = if quick { (100, 2) } else { (300, 5) };
     println!("AROS controller benchmark: closed loop on the nominal model, T = 0.2 s, N = 10,");
     println!("{} steps per round (figure-eight + circle from a 0.5 m / 0.3 rad offset), {rounds} interleaved rounds.", 2 * steps);
-    println!(
-        "Ratios are medians over rounds of (peer median / ours median) within the same round.\n"
-    );
+    println!("Ratios are medians over rounds of (peer median / ours median) within the same round.\n");
     type Make = fn() -> Box<dyn Controller>;
     let mut configs: Vec<(String, Make)> = vec![
         ("pd (Table 1)".into(), || build_default("pd").unwrap()),
         ("clf (Table 1)".into(), || build_default("clf").unwrap()),
         ("smc (Table 1)".into(), || build_default("smc").unwrap()),
-        ("nmpc (Table 1): converged, condensed".into(), || {
-            build_default("nmpc").unwrap()
-        }),
-        ("tbnmpc (Table 1)".into(), || {
-            build_default("tbnmpc").unwrap()
-        }),
+        ("nmpc (Table 1): converged, condensed".into(), || build_default("nmpc").unwrap()),
+        ("tbnmpc (Table 1)".into(), || build_default("tbnmpc").unwrap()),
         ("mpsmc (Table 1)".into(), || build_default("mpsmc").unwrap()),
     ];
-    configs.push(("nmpc converged, sparse QP".into(), || {
-        nmpc_variant(SqpMode::Converged, QpForm::Sparse, true)
-    }));
-    configs.push(("nmpc converged, no active-set check".into(), || {
-        nmpc_variant(SqpMode::Converged, QpForm::Condensed, false)
-    }));
-    configs.push(("nmpc RTI, condensed QP".into(), || {
-        nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true)
-    }));
-    configs.push(("nmpc RTI, sparse QP".into(), || {
-        nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true)
-    }));
+    configs.push(("nmpc converged, sparse QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Sparse, true)));
+    configs.push(("nmpc converged, no active-set check".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false)));
+    configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true)));
+    configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true)));
     let _ = ControllerKind::ALL;
     let mut rows: Vec<Row> = configs.iter().map(|(n, _)| Row::new(n)).collect();
-    let mut peers = [
-        Row::new("casadi ipopt (via Python)"),
-        Row::new("casadi sqpmethod+qrqp (via Python)"),
-    ];
+    let mut peers = [Row::new("casadi ipopt (via Python)"), Row::new("casadi sqpmethod+qrqp (via Python)")];
     let mut peer_errors = [None, None];
     let mut problems = 0;
     for _ in 0..rounds {
@@ -197,18 +152,13 @@ fn main() {
                     peers[j].round_medians.push(m);
                     peers[j].times.push(m);
                     peers[j].iterations = v["failures"].as_f64().unwrap_or(f64::NAN);
-                    peers[j]
-                        .times
-                        .push(v["p99_us"].as_f64().unwrap_or(f64::NAN));
+                    peers[j].times.push(v["p99_us"].as_f64().unwrap_or(f64::NAN));
                 }
                 Err(e) => peer_errors[j] = Some(e),
             }
         }
     }
-    println!(
-        "{:<40} {:>11} {:>11} {:>9}",
-        "controller", "median µs", "p99 µs", "SQP its"
-    );
+    println!("{:<40} {:>11} {:>11} {:>9}", "controller", "median µs", "p99 µs", "SQP its");
     for r in &rows {
         let (m, p) = median_p99(r.times.clone());
         println!("{:<40} {m:>11.1} {p:>11.1} {:>9.2}", r.name, r.iterations);
@@ -222,23 +172,7 @@ fn main() {
             continue;
         }
         let med = median_p99(peer.round_medians.clone()).0;
-        let ratio = |mine: &Vec<f64>| {
-            median_p99(
-                peer.round_medians
-                    .iter()
-                    .zip(mine)
-                    .map(|(p, o)| p / o)
-                    .collect(),
-            )
-            .0
-        };
-        println!(
-            "{:<40} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x (failures {})",
-            peer.name,
-            "",
-            ratio(ours),
-            ratio(rti),
-            peer.iterations
-        );
+        let ratio = |mine: &Vec<f64>| median_p99(peer.round_medians.iter().zip(mine).map(|(p, o)| p / o).collect()).0;
+        println!("{:<40} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x (failures {})", peer.name, "", ratio(ours), ratio(rti), peer.iterations);
     }
 }

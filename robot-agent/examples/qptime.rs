@@ -13,11 +13,7 @@ fn main() {
     for c in 0..n {
         for r in 0..=c {
             row.push(r);
-            val.push(if r == c {
-                3.0
-            } else {
-                0.1 / (1.0 + (c - r) as f64)
-            });
+            val.push(if r == c { 3.0 } else { 0.1 / (1.0 + (c - r) as f64) });
         }
         col.push(row.len());
     }
@@ -48,10 +44,7 @@ fn main() {
     let mut s = DefaultSolver::new(&p, &q, &a, &b, &[NonnegativeConeT(2 * n)], settings).unwrap();
     let mut times = vec![];
     for k in 0..2000 {
-        let qq: Vec<f64> = q
-            .iter()
-            .map(|v| v * (1.0 + 0.01 * (k % 7) as f64))
-            .collect();
+        let qq: Vec<f64> = q.iter().map(|v| v * (1.0 + 0.01 * (k % 7) as f64)).collect();
         let t = Instant::now();
         s.update_P(&val).unwrap();
         s.update_A(&aval).unwrap();
@@ -61,8 +54,5 @@ fn main() {
         times.push(t.elapsed().as_secs_f64() * 1e6);
     }
     times.sort_by(f64::total_cmp);
-    println!(
-        "median {:.1} us, iters {}, status {:?}",
-        times[1000], s.solution.iterations, s.solution.status
-    );
+    println!("median {:.1} us, iters {}, status {:?}", times[1000], s.solution.iterations, s.solution.status);
 }

@@ -7,10 +7,7 @@ fn main() {
         if !which.is_empty() && !which.iter().any(|w| w == kind.name()) {
             continue;
         }
-        let mut cfg = TrialConfig {
-            controller: ControllerParams::default_for(kind),
-            ..Default::default()
-        };
+        let mut cfg = TrialConfig { controller: ControllerParams::default_for(kind), ..Default::default() };
         if let Ok(t) = std::env::var("TERRAIN") {
             cfg.terrain = t.parse().unwrap();
         }

@@ -38,12 +38,7 @@ pub fn run_closed_loop(
         let window = trajectory.window(t, horizon, dt);
         let error = TrackingError::between(&pose, &window.samples[0].pose());
         let output = controller.step(t, &pose, &window);
-        out.push(LoopSample {
-            t,
-            pose,
-            error,
-            output,
-        });
+        out.push(LoopSample { t, pose, error, output });
         let h = dt / substeps as f64;
         for _ in 0..substeps {
             pose = rk4_step(&pose, &output.command, h);

@@ -130,8 +130,7 @@ fn run_ocp() -> ExitCode {
             continue;
         }
         let reply = ocp::handle_line(&line);
-        let text = serde_json::to_string(&reply)
-            .unwrap_or_else(|e| format!("{{\"error\":\"cannot encode solution: {e}\"}}"));
+        let text = serde_json::to_string(&reply).unwrap_or_else(|e| format!("{{\"error\":\"cannot encode solution: {e}\"}}"));
         if writeln!(out, "{text}").and_then(|_| out.flush()).is_err() {
             return ExitCode::FAILURE;
         }
@@ -144,23 +143,11 @@ fn fail(msg: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(2)
 }
 
-fn run_field(
-    kinds: Vec<ControllerKind>,
-    seeds: Vec<u64>,
-    params: Option<ControllerParams>,
-    field: FieldArgs,
-) -> ExitCode {
+fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<ControllerParams>, field: FieldArgs) -> ExitCode {
     if !(field.duration.is_finite() && (10.0..=20000.0).contains(&field.duration)) {
-        return fail(format!(
-            "--duration must be between 10 and 20000 s, got {}",
-            field.duration
-        ));
+        return fail(format!("--duration must be between 10 and 20000 s, got {}", field.duration));
     }
-    let mut template = TrialConfig {
-        terrain: field.terrain,
-        plant: field.plant,
-        ..Default::default()
-    };
+    let mut template = TrialConfig { terrain: field.terrain, plant: field.plant, ..Default::default() };
     template.path.target_duration = field.duration;
     let path = Path::orchard(&template.orchard, &template.path);
     let configs = compare::configs_for(&template, &kinds, &seeds, params.as_ref());
@@ -184,11 +171,7 @@ fn run_field(
     } else {
         println!(
             "{} on {:?} ground, {:?} plant: path {:.0} m, {:.0} s, {} seed(s)\n",
-            kinds
-                .iter()
-                .map(|k| k.name())
-                .collect::<Vec<_>>()
-                .join(", "),
+            kinds.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "),
             field.terrain,
             field.plant,
             path.length(),
@@ -207,35 +190,18 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run {
-            server,
-            token,
-            name,
-            motors,
-            time_scale,
-            spool,
-        } => {
+        Command::Run { server, token, name, motors, time_scale, spool } => {
             if motors != "sim" {
-                return fail(format!(
-                    "--motors `{motors}`: only `sim` (the mock motors) is available in this build"
-                ));
+                return fail(format!("--motors `{motors}`: only `sim` (the mock motors) is available in this build"));
             }
             if !(time_scale.is_finite() && (0.01..=1000.0).contains(&time_scale)) {
-                return fail(format!(
-                    "--time-scale must be between 0.01 and 1000, got {time_scale}"
-                ));
+                return fail(format!("--time-scale must be between 0.01 and 1000, got {time_scale}"));
             }
             let rt = match tokio::runtime::Runtime::new() {
                 Ok(rt) => rt,
                 Err(e) => return fail(format!("cannot start the runtime: {e}")),
             };
-            let cfg = aros_agent::agent::AgentConfig {
-                server,
-                token,
-                name,
-                time_scale,
-                spool_dir: Some(spool),
-            };
+            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool) };
             let shutdown = std::sync::Arc::new(tokio::sync::Notify::new());
             let s2 = shutdown.clone();
             rt.block_on(async move {
@@ -249,21 +215,12 @@ fn main() -> ExitCode {
                 }
             })
         }
-        Command::Trial {
-            controller,
-            seed,
-            params,
-            field,
-        } => {
+        Command::Trial { controller, seed, params, field } => {
             let kind: ControllerKind = match controller.parse() {
                 Ok(k) => k,
                 Err(e) => return fail(e),
             };
-            let overrides = match params
-                .as_deref()
-                .map(serde_json::from_str::<serde_json::Value>)
-                .transpose()
-            {
+            let overrides = match params.as_deref().map(serde_json::from_str::<serde_json::Value>).transpose() {
                 Ok(v) => v.unwrap_or(serde_json::Value::Null),
                 Err(e) => return fail(format!("--params is not valid JSON: {e}")),
             };
@@ -273,11 +230,7 @@ fn main() -> ExitCode {
             };
             run_field(vec![kind], vec![seed], Some(p), field)
         }
-        Command::Compare {
-            seeds,
-            controllers,
-            field,
-        } => {
+        Command::Compare { seeds, controllers, field } => {
             if !(1..=100).contains(&seeds) {
                 return fail(format!("--seeds must be between 1 and 100, got {seeds}"));
             }
@@ -290,14 +243,7 @@ fn main() -> ExitCode {
                 Err(e) => fail(e),
             }
         }
-        Command::Demo {
-            controller,
-            trajectory,
-            duration,
-            offset_y,
-            offset_theta,
-            json,
-        } => {
+        Command::Demo { controller, trajectory, duration, offset_y, offset_theta, json } => {
             let kinds: Vec<ControllerKind> = if controller == "all" {
                 ControllerKind::ALL.to_vec()
             } else {
@@ -313,35 +259,20 @@ fn main() -> ExitCode {
                 eprintln!("aros-agent demo: --duration must be in (0, 3600] s, got {duration}");
                 return ExitCode::from(2);
             }
-            match demo::run_demo(
-                &kinds,
-                &trajectory,
-                duration,
-                Pose::new(0.0, offset_y, offset_theta),
-            ) {
+            match demo::run_demo(&kinds, &trajectory, duration, Pose::new(0.0, offset_y, offset_theta)) {
                 Err(e) => {
                     eprintln!("aros-agent demo: {e}");
                     ExitCode::from(2)
                 }
                 Ok(rows) if json => {
-                    println!(
-                        "{}",
-                        serde_json::to_string_pretty(&rows).unwrap_or_default()
-                    );
+                    println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
                     ExitCode::SUCCESS
                 }
                 Ok(rows) => {
                     println!("closed loop on the nominal model, {trajectory}, {duration} s, start offset y={offset_y} m θ={offset_theta} rad");
                     println!(
                         "{:<8} {:>12} {:>12} {:>7} {:>7} {:>8} {:>11} {:>9}",
-                        "ctrl",
-                        "final |e_p|",
-                        "final |θe|",
-                        "max|v|",
-                        "max|ω|",
-                        "failures",
-                        "median µs",
-                        "p99 µs"
+                        "ctrl", "final |e_p|", "final |θe|", "max|v|", "max|ω|", "failures", "median µs", "p99 µs"
                     );
                     for r in rows {
                         println!(

@@ -118,33 +118,14 @@ impl Acc {
         self.n += 1;
     }
     fn rmse(&self) -> Rmse {
-        let r = self.sq.map(|s| {
-            if self.n > 0 {
-                (s / self.n as f64).sqrt()
-            } else {
-                0.0
-            }
-        });
-        Rmse {
-            x: r[0],
-            y: r[1],
-            theta: r[2],
-            v: r[3],
-            omega: r[4],
-            sum: r.iter().sum(),
-        }
+        let r = self.sq.map(|s| if self.n > 0 { (s / self.n as f64).sqrt() } else { 0.0 });
+        Rmse { x: r[0], y: r[1], theta: r[2], v: r[3], omega: r[4], sum: r.iter().sum() }
     }
 }
 
 fn errors(r: &TickRecord, truth: bool) -> [f64; 5] {
     let p = if truth { r.truth } else { r.estimate };
-    [
-        p.x - r.reference.x,
-        p.y - r.reference.y,
-        wrap_angle(p.theta - r.reference.theta),
-        r.command.v - r.reference.v,
-        r.command.omega - r.reference.omega,
-    ]
+    [p.x - r.reference.x, p.y - r.reference.y, wrap_angle(p.theta - r.reference.theta), r.command.v - r.reference.v, r.command.omega - r.reference.omega]
 }
 
 fn cross_track(r: &TickRecord, truth: bool) -> f64 {
@@ -163,15 +144,7 @@ fn tturn(records: &[TickRecord], truth: bool) -> TTurn {
         }
     }
     let (small, large) = (s.rmse().sum, l.rmse().sum);
-    TTurn {
-        small,
-        large,
-        change_pct: if small > 0.0 {
-            improvement_pct(large, small)
-        } else {
-            0.0
-        },
-    }
+    TTurn { small, large, change_pct: if small > 0.0 { improvement_pct(large, small) } else { 0.0 } }
 }
 
 fn cross(records: &[TickRecord], truth: bool) -> CrossTrack {
@@ -188,8 +161,7 @@ fn cross(records: &[TickRecord], truth: bool) -> CrossTrack {
 pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
     let (mut est, mut tru) = (Acc::new(), Acc::new());
     let mut iac = Iac::default();
-    let (mut loc_sq, mut loc_rtk_sq, mut n_rtk, mut loc_max, mut head_sq) =
-        (0.0, 0.0, 0usize, 0.0f64, 0.0);
+    let (mut loc_sq, mut loc_rtk_sq, mut n_rtk, mut loc_max, mut head_sq) = (0.0, 0.0, 0usize, 0.0f64, 0.0);
     let mut max = MaxErrors::default();
     for r in records {
         est.add(errors(r, false));
@@ -220,11 +192,7 @@ pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
         tturn_truth: tturn(records, true),
         localization: Localization {
             position_rms_m: (loc_sq / n).sqrt(),
-            position_rms_rtk_m: if n_rtk > 0 {
-                (loc_rtk_sq / n_rtk as f64).sqrt()
-            } else {
-                f64::NAN
-            },
+            position_rms_rtk_m: if n_rtk > 0 { (loc_rtk_sq / n_rtk as f64).sqrt() } else { f64::NAN },
             position_max_m: loc_max,
             heading_rms_rad: (head_sq / n).sqrt(),
             rtk_fraction: n_rtk as f64 / n,
@@ -251,33 +219,15 @@ mod tests {
     /// (baseline / controller − 1) × 100.
     #[test]
     fn paper_improvements_are_reproduced_from_its_tables() {
-        let rmse_sum = [
-            ("clf", 0.6070, 26.49),
-            ("smc", 0.5836, 31.56),
-            ("mpsmc", 0.4580, 67.64),
-            ("nmpc", 0.3083, 149.04),
-            ("tbnmpc", 0.2479, 209.72),
-        ];
+        let rmse_sum = [("clf", 0.6070, 26.49), ("smc", 0.5836, 31.56), ("mpsmc", 0.4580, 67.64), ("nmpc", 0.3083, 149.04), ("tbnmpc", 0.2479, 209.72)];
         for (name, v, paper) in rmse_sum {
             let ours = improvement_pct(0.7678, v);
-            assert!(
-                (ours - paper).abs() < 0.006,
-                "{name}: {ours:.3} vs paper {paper}"
-            );
+            assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
-        let iac_sum = [
-            ("clf", 1379.7139, 3.90),
-            ("smc", 1375.9871, 4.18),
-            ("mpsmc", 1358.9696, 5.48),
-            ("nmpc", 1365.8429, 4.95),
-            ("tbnmpc", 1360.1218, 5.39),
-        ];
+        let iac_sum = [("clf", 1379.7139, 3.90), ("smc", 1375.9871, 4.18), ("mpsmc", 1358.9696, 5.48), ("nmpc", 1365.8429, 4.95), ("tbnmpc", 1360.1218, 5.39)];
         for (name, v, paper) in iac_sum {
             let ours = improvement_pct(1433.4725, v);
-            assert!(
-                (ours - paper).abs() < 0.006,
-                "{name}: {ours:.3} vs paper {paper}"
-            );
+            assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
     }
 }

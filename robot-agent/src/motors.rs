@@ -60,10 +60,7 @@ impl Motors for SimMotors {
         let p = self.plant.params();
         let per_rad = p.counts_per_wheel_rev() / std::f64::consts::TAU;
         let a = self.plant.state().wheel_angle;
-        EncoderCounts {
-            left: (a[0] * per_rad).floor() as i64,
-            right: (a[1] * per_rad).floor() as i64,
-        }
+        EncoderCounts { left: (a[0] * per_rad).floor() as i64, right: (a[1] * per_rad).floor() as i64 }
     }
 
     fn encoder_geometry(&self) -> (f64, f64) {

@@ -37,9 +37,7 @@ pub struct TreeRow {
 impl TreeRow {
     pub fn trees(&self) -> Vec<(f64, f64)> {
         let n = ((self.x_end - self.x_start) / self.spacing).floor() as usize;
-        (0..=n)
-            .map(|i| (self.x_start + i as f64 * self.spacing, self.y))
-            .collect()
+        (0..=n).map(|i| (self.x_start + i as f64 * self.spacing, self.y)).collect()
     }
 }
 
@@ -53,16 +51,8 @@ pub struct Orchard {
 impl Orchard {
     /// Simcoe: two rows 2.7 m apart, 37 m long, trees at 1 m.
     pub fn simcoe() -> Self {
-        let row = |y| TreeRow {
-            y,
-            x_start: 0.0,
-            x_end: 37.0,
-            spacing: 1.0,
-        };
-        Self {
-            name: "Simcoe research station".into(),
-            rows: vec![row(1.35), row(-1.35)],
-        }
+        let row = |y| TreeRow { y, x_start: 0.0, x_end: 37.0, spacing: 1.0 };
+        Self { name: "Simcoe research station".into(), rows: vec![row(1.35), row(-1.35)] }
     }
 
     pub fn trees(&self) -> Vec<(f64, f64)> {
@@ -84,23 +74,9 @@ impl Orchard {
     /// (x_min, x_max, y_min, y_max) of the trees.
     pub fn extent(&self) -> (f64, f64, f64, f64) {
         let t = self.trees();
-        let f = |g: fn(&(f64, f64)) -> f64, max: bool| {
-            t.iter()
-                .map(g)
-                .fold(if max { f64::MIN } else { f64::MAX }, |a, b| {
-                    if max {
-                        a.max(b)
-                    } else {
-                        a.min(b)
-                    }
-                })
-        };
-        (
-            f(|p| p.0, false),
-            f(|p| p.0, true),
-            f(|p| p.1, false),
-            f(|p| p.1, true),
-        )
+        let f =
+            |g: fn(&(f64, f64)) -> f64, max: bool| t.iter().map(g).fold(if max { f64::MIN } else { f64::MAX }, |a, b| if max { a.max(b) } else { a.min(b) });
+        (f(|p| p.0, false), f(|p| p.0, true), f(|p| p.1, false), f(|p| p.1, true))
     }
 }
 
@@ -222,23 +198,11 @@ impl Path {
                 let next = cycle[(i + 1) % 3];
                 let shift = next - lane;
                 let large = shift.abs() > 1.5 * (lanes[1] - lanes[0]).abs().max(0.1);
-                let r = if large {
-                    spec.large_turn_radius
-                } else {
-                    spec.small_turn_radius
-                };
-                let label = if large {
-                    Segment::LargeTTurn
-                } else {
-                    Segment::SmallTTurn
-                };
+                let r = if large { spec.large_turn_radius } else { spec.small_turn_radius };
+                let label = if large { Segment::LargeTTurn } else { Segment::SmallTTurn };
                 // Turn direction: towards `next`, relative to the heading.
                 let left = (shift > 0.0) == heading_pos;
-                let a = if left {
-                    std::f64::consts::FRAC_PI_2
-                } else {
-                    -std::f64::consts::FRAC_PI_2
-                };
+                let a = if left { std::f64::consts::FRAC_PI_2 } else { -std::f64::consts::FRAC_PI_2 };
                 prims.push((Prim::Arc(r, a), label));
                 prims.push((Prim::Line((shift.abs() - 2.0 * r).max(0.0)), label));
                 prims.push((Prim::Arc(r, a), label));
@@ -275,11 +239,7 @@ impl Path {
     }
 
     fn count_passes(p: &Path) -> usize {
-        1 + p
-            .segments
-            .windows(2)
-            .filter(|w| w[0] != Segment::Straight && w[1] == Segment::Straight)
-            .count()
+        1 + p.segments.windows(2).filter(|w| w[0] != Segment::Straight && w[1] == Segment::Straight).count()
     }
 
     fn time_parameterise(g: &Geometry, origin: (f64, f64), spec: &PathSpec, cruise: f64) -> Path {
@@ -291,11 +251,7 @@ impl Path {
             .pts
             .iter()
             .map(|p| {
-                let lim = if p.3 == 0.0 {
-                    cruise
-                } else {
-                    spec.turn_speed.min(spec.max_yaw_rate / p.3.abs())
-                };
+                let lim = if p.3 == 0.0 { cruise } else { spec.turn_speed.min(spec.max_yaw_rate / p.3.abs()) };
                 lim.min(spec.max_speed)
             })
             .collect();
@@ -311,12 +267,7 @@ impl Path {
         let mut t = vec![0.0; n];
         for i in 1..n {
             let vm = 0.5 * (v[i] + v[i - 1]);
-            t[i] = t[i - 1]
-                + if vm > 1e-6 {
-                    ds / vm
-                } else {
-                    (2.0 * ds / spec.accel).sqrt()
-                };
+            t[i] = t[i - 1] + if vm > 1e-6 { ds / vm } else { (2.0 * ds / spec.accel).sqrt() };
         }
         // Resample at dt.
         let total = t[n - 1];
@@ -329,11 +280,7 @@ impl Path {
             while j + 1 < n - 1 && t[j + 1] < tk {
                 j += 1;
             }
-            let a = if t[j + 1] > t[j] {
-                ((tk - t[j]) / (t[j + 1] - t[j])).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
+            let a = if t[j + 1] > t[j] { ((tk - t[j]) / (t[j + 1] - t[j])).clamp(0.0, 1.0) } else { 0.0 };
             let (p0, p1) = (g.pts[j], g.pts[j + 1]);
             let vk = v[j] + a * (v[j + 1] - v[j]);
             let kappa = p1.3;
@@ -356,10 +303,7 @@ impl Path {
 
     /// Path length [m].
     pub fn length(&self) -> f64 {
-        self.samples
-            .windows(2)
-            .map(|w| w[0].pose().distance_to(&w[1].pose()))
-            .sum()
+        self.samples.windows(2).map(|w| w[0].pose().distance_to(&w[1].pose())).sum()
     }
 
     /// Segment label at time t.
@@ -369,11 +313,7 @@ impl Path {
     }
 
     fn index_at(&self, t: f64) -> usize {
-        let dt = if self.samples.len() > 1 {
-            self.samples[1].t - self.samples[0].t
-        } else {
-            1.0
-        };
+        let dt = if self.samples.len() > 1 { self.samples[1].t - self.samples[0].t } else { 1.0 };
         ((t / dt).floor().max(0.0) as usize).min(self.samples.len() - 1)
     }
 }
@@ -384,29 +324,14 @@ impl Trajectory for Path {
     fn sample(&self, t: f64) -> ReferenceSample {
         let last = *self.samples.last().expect("a path has samples");
         if t >= last.t {
-            return ReferenceSample {
-                t,
-                v: 0.0,
-                omega: 0.0,
-                ..last
-            };
+            return ReferenceSample { t, v: 0.0, omega: 0.0, ..last };
         }
         if t <= 0.0 {
-            return ReferenceSample {
-                t,
-                ..self.samples[0]
-            };
+            return ReferenceSample { t, ..self.samples[0] };
         }
         let i = self.index_at(t);
-        let (a, b) = (
-            self.samples[i],
-            self.samples[(i + 1).min(self.samples.len() - 1)],
-        );
-        let f = if b.t > a.t {
-            (t - a.t) / (b.t - a.t)
-        } else {
-            0.0
-        };
+        let (a, b) = (self.samples[i], self.samples[(i + 1).min(self.samples.len() - 1)]);
+        let f = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 0.0 };
         ReferenceSample {
             t,
             x: a.x + f * (b.x - a.x),
@@ -427,59 +352,22 @@ mod tests {
         let o = Orchard::simcoe();
         assert_eq!(o.lanes(), vec![-2.7, 0.0, 2.7]);
         let p = Path::orchard(&o, &PathSpec::default());
-        assert!(
-            (p.duration() - 1538.0).abs() < 10.0,
-            "duration {}",
-            p.duration()
-        );
+        assert!((p.duration() - 1538.0).abs() < 10.0, "duration {}", p.duration());
         let (first, last) = (p.samples[0], *p.samples.last().unwrap());
-        assert!(
-            first.pose().distance_to(&last.pose()) < 0.05,
-            "returns to the start: {first:?} → {last:?}"
-        );
-        assert!(p
-            .samples
-            .iter()
-            .all(|s| s.v.abs() <= 1.0 + 1e-9 && s.omega.abs() <= 1.0 + 1e-9));
-        assert!(
-            p.segments.contains(&Segment::SmallTTurn) && p.segments.contains(&Segment::LargeTTurn)
-        );
+        assert!(first.pose().distance_to(&last.pose()) < 0.05, "returns to the start: {first:?} → {last:?}");
+        assert!(p.samples.iter().all(|s| s.v.abs() <= 1.0 + 1e-9 && s.omega.abs() <= 1.0 + 1e-9));
+        assert!(p.segments.contains(&Segment::SmallTTurn) && p.segments.contains(&Segment::LargeTTurn));
         // Continuity: no position or heading jumps between samples.
         for w in p.samples.windows(2) {
-            assert!(
-                w[0].pose().distance_to(&w[1].pose()) < 0.05
-                    && (w[1].theta - w[0].theta).abs() < 0.05
-            );
+            assert!(w[0].pose().distance_to(&w[1].pose()) < 0.05 && (w[1].theta - w[0].theta).abs() < 0.05);
         }
         // Never through a tree row: lanes are 1.35 m from the rows.
         let trees = o.trees();
-        let min_clear = p
-            .samples
-            .iter()
-            .step_by(5)
-            .map(|s| {
-                trees
-                    .iter()
-                    .map(|t| (t.0 - s.x).hypot(t.1 - s.y))
-                    .fold(f64::MAX, f64::min)
-            })
-            .fold(f64::MAX, f64::min);
+        let min_clear =
+            p.samples.iter().step_by(5).map(|s| trees.iter().map(|t| (t.0 - s.x).hypot(t.1 - s.y)).fold(f64::MAX, f64::min)).fold(f64::MAX, f64::min);
         assert!(min_clear > 1.0, "path passes {min_clear} m from a tree");
-        let iac_w: f64 = p
-            .samples
-            .windows(2)
-            .map(|w| w[0].omega.abs() * (w[1].t - w[0].t))
-            .sum();
-        let iac_v: f64 = p
-            .samples
-            .windows(2)
-            .map(|w| w[0].v.abs() * (w[1].t - w[0].t))
-            .sum();
-        eprintln!(
-            "path: {:.0} s, {:.0} m, {} passes, IAC v {iac_v:.0} ω {iac_w:.0}",
-            p.duration(),
-            p.length(),
-            Path::count_passes(&p)
-        );
+        let iac_w: f64 = p.samples.windows(2).map(|w| w[0].omega.abs() * (w[1].t - w[0].t)).sum();
+        let iac_v: f64 = p.samples.windows(2).map(|w| w[0].v.abs() * (w[1].t - w[0].t)).sum();
+        eprintln!("path: {:.0} s, {:.0} m, {} passes, IAC v {iac_v:.0} ω {iac_w:.0}", p.duration(), p.length(), Path::count_passes(&p));
     }
 }

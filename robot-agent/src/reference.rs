@@ -37,9 +37,7 @@ impl ReferenceSample {
     }
 
     pub fn is_finite(&self) -> bool {
-        [self.t, self.x, self.y, self.theta, self.v, self.omega]
-            .iter()
-            .all(|v| v.is_finite())
+        [self.t, self.x, self.y, self.theta, self.v, self.omega].iter().all(|v| v.is_finite())
     }
 }
 

@@ -43,10 +43,7 @@ pub struct Smoothing {
 
 impl Default for Smoothing {
     fn default() -> Self {
-        Self {
-            sign_width: 0.02,
-            abs_width: 0.01,
-        }
+        Self { sign_width: 0.02, abs_width: 0.01 }
     }
 }
 
@@ -60,12 +57,7 @@ pub struct SlidingSurface {
 impl SlidingSurface {
     /// Eq. (20), exact.
     pub fn eval(&self, e: &TrackingError) -> [f64; 2] {
-        [
-            e.x,
-            e.theta
-                + 0.5 * self.lambda_y * e.y.atan()
-                + 0.5 * self.lambda_theta * e.theta.abs() * sign(e.y),
-        ]
+        [e.x, e.theta + 0.5 * self.lambda_y * e.y.atan() + 0.5 * self.lambda_theta * e.theta.abs() * sign(e.y)]
     }
 
     /// Eq. (20) with smooth sign and |·|, and ∂s/∂(x_e, y_e, θ_e).
@@ -77,8 +69,7 @@ impl SlidingSurface {
         let th = (e.y / sm.sign_width).tanh();
         let dsign = (1.0 - th * th) / sm.sign_width;
         let s2 = e.theta + 0.5 * self.lambda_y * e.y.atan() + 0.5 * self.lambda_theta * abs * th;
-        let ds2_dy =
-            0.5 * self.lambda_y / (1.0 + e.y * e.y) + 0.5 * self.lambda_theta * abs * dsign;
+        let ds2_dy = 0.5 * self.lambda_y / (1.0 + e.y * e.y) + 0.5 * self.lambda_theta * abs * dsign;
         let ds2_dth = 1.0 + 0.5 * self.lambda_theta * dabs * th;
         let jac = Matrix2x3::new(1.0, 0.0, 0.0, 0.0, ds2_dy, ds2_dth);
         (Vector2::new(e.x, s2), jac)
@@ -91,50 +82,23 @@ mod tests {
 
     #[test]
     fn smooth_surface_approaches_the_exact_one_away_from_kinks() {
-        let s = SlidingSurface {
-            lambda_y: 0.6,
-            lambda_theta: 0.7,
-        };
-        let e = TrackingError {
-            x: 0.2,
-            y: 0.4,
-            theta: -0.3,
-        };
-        let (sm, _) = s.smooth(
-            &e,
-            &Smoothing {
-                sign_width: 1e-4,
-                abs_width: 1e-6,
-            },
-        );
+        let s = SlidingSurface { lambda_y: 0.6, lambda_theta: 0.7 };
+        let e = TrackingError { x: 0.2, y: 0.4, theta: -0.3 };
+        let (sm, _) = s.smooth(&e, &Smoothing { sign_width: 1e-4, abs_width: 1e-6 });
         let ex = s.eval(&e);
         assert!((sm[0] - ex[0]).abs() < 1e-9 && (sm[1] - ex[1]).abs() < 1e-5);
     }
 
     #[test]
     fn smooth_jacobian_matches_finite_differences() {
-        let s = SlidingSurface {
-            lambda_y: 0.6,
-            lambda_theta: 0.7,
-        };
+        let s = SlidingSurface { lambda_y: 0.6, lambda_theta: 0.7 };
         let sm = Smoothing::default();
-        let e = TrackingError {
-            x: 0.1,
-            y: 0.015,
-            theta: 0.004,
-        };
+        let e = TrackingError { x: 0.1, y: 0.015, theta: 0.004 };
         let (_, j) = s.smooth(&e, &sm);
         let h = 1e-7;
         let f = |e: TrackingError| s.smooth(&e, &sm).0;
-        let dy = (f(TrackingError { y: e.y + h, ..e }) - f(TrackingError { y: e.y - h, ..e }))
-            / (2.0 * h);
-        let dt = (f(TrackingError {
-            theta: e.theta + h,
-            ..e
-        }) - f(TrackingError {
-            theta: e.theta - h,
-            ..e
-        })) / (2.0 * h);
+        let dy = (f(TrackingError { y: e.y + h, ..e }) - f(TrackingError { y: e.y - h, ..e })) / (2.0 * h);
+        let dt = (f(TrackingError { theta: e.theta + h, ..e }) - f(TrackingError { theta: e.theta - h, ..e })) / (2.0 * h);
         assert!((dy[1] - j[(1, 1)]).abs() < 1e-5);
         assert!((dt[1] - j[(1, 2)]).abs() < 1e-5);
     }

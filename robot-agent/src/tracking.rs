@@ -29,11 +29,7 @@ impl TrackingError {
         let (s, c) = pose.theta.sin_cos();
         let dx = reference.x - pose.x;
         let dy = reference.y - pose.y;
-        Self {
-            x: c * dx + s * dy,
-            y: -s * dx + c * dy,
-            theta: wrap_angle(reference.theta - pose.theta),
-        }
+        Self { x: c * dx + s * dy, y: -s * dx + c * dy, theta: wrap_angle(reference.theta - pose.theta) }
     }
 
     /// Eq. (6): the error rates under command `u` while the reference moves
@@ -60,10 +56,7 @@ mod tests {
     #[test]
     fn error_is_expressed_in_the_robot_frame() {
         // Robot at origin facing +y; reference 1 m ahead of it (at y=1).
-        let e = TrackingError::between(
-            &Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
-            &Pose::new(0.0, 1.0, std::f64::consts::FRAC_PI_2),
-        );
+        let e = TrackingError::between(&Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), &Pose::new(0.0, 1.0, std::f64::consts::FRAC_PI_2));
         assert!((e.x - 1.0).abs() < 1e-12 && e.y.abs() < 1e-12 && e.theta.abs() < 1e-12);
     }
 
@@ -71,10 +64,7 @@ mod tests {
     fn heading_error_never_breaks_at_pi() {
         let e = TrackingError::between(&Pose::new(0.0, 0.0, 3.1), &Pose::new(0.0, 0.0, -3.1));
         assert!((e.theta - (2.0 * std::f64::consts::PI - 6.2)).abs() < 1e-12);
-        let e = TrackingError::between(
-            &Pose::new(0.0, 0.0, 4.0 * std::f64::consts::PI),
-            &Pose::new(0.0, 0.0, 0.1),
-        );
+        let e = TrackingError::between(&Pose::new(0.0, 0.0, 4.0 * std::f64::consts::PI), &Pose::new(0.0, 0.0, 0.1));
         assert!((e.theta - 0.1).abs() < 1e-9);
     }
 

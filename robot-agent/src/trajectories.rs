@@ -18,14 +18,7 @@ pub struct Line {
 impl Trajectory for Line {
     fn sample(&self, t: f64) -> ReferenceSample {
         let (s, c) = self.heading.sin_cos();
-        ReferenceSample {
-            t,
-            x: self.speed * t * c,
-            y: self.speed * t * s,
-            theta: self.heading,
-            v: self.speed,
-            omega: 0.0,
-        }
+        ReferenceSample { t, x: self.speed * t * c, y: self.speed * t * s, theta: self.heading, v: self.speed, omega: 0.0 }
     }
 }
 
@@ -41,14 +34,7 @@ impl Trajectory for Circle {
     fn sample(&self, t: f64) -> ReferenceSample {
         let w = self.speed / self.radius;
         let th = w * t;
-        ReferenceSample {
-            t,
-            x: self.radius * th.sin(),
-            y: self.radius * (1.0 - th.cos()),
-            theta: th,
-            v: self.speed,
-            omega: w,
-        }
+        ReferenceSample { t, x: self.radius * th.sin(), y: self.radius * (1.0 - th.cos()), theta: th, v: self.speed, omega: w }
     }
 }
 
@@ -72,14 +58,7 @@ impl Trajectory for FigureEight {
         let ddx = -a * w * w * p.sin();
         let ddy = -2.0 * a * w * w * (2.0 * p).sin();
         let v2 = dx * dx + dy * dy;
-        ReferenceSample {
-            t,
-            x,
-            y,
-            theta: dy.atan2(dx),
-            v: v2.sqrt(),
-            omega: (dx * ddy - dy * ddx) / v2,
-        }
+        ReferenceSample { t, x, y, theta: dy.atan2(dx), v: v2.sqrt(), omega: (dx * ddy - dy * ddx) / v2 }
     }
 }
 
@@ -96,26 +75,14 @@ mod tests {
 
     #[test]
     fn test_trajectories_respect_the_command_limits() {
-        check_within_limits(&Line {
-            speed: 0.5,
-            heading: 0.3,
-        });
-        check_within_limits(&Circle {
-            radius: 2.0,
-            speed: 0.5,
-        });
-        check_within_limits(&FigureEight {
-            size: 3.0,
-            rate: 0.1,
-        });
+        check_within_limits(&Line { speed: 0.5, heading: 0.3 });
+        check_within_limits(&Circle { radius: 2.0, speed: 0.5 });
+        check_within_limits(&FigureEight { size: 3.0, rate: 0.1 });
     }
 
     #[test]
     fn figure_eight_feedforward_is_consistent_with_positions() {
-        let f = FigureEight {
-            size: 3.0,
-            rate: 0.1,
-        };
+        let f = FigureEight { size: 3.0, rate: 0.1 };
         let (a, b) = (f.sample(10.0), f.sample(10.001));
         let v = a.pose().distance_to(&b.pose()) / 0.001;
         assert!((v - a.v).abs() < 1e-3);

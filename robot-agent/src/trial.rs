@@ -125,11 +125,7 @@ pub struct SafetyParams {
 
 impl Default for SafetyParams {
     fn default() -> Self {
-        Self {
-            watchdog_s: 0.5,
-            geofence_margin_m: 6.0,
-            gnss_loss_s: 60.0,
-        }
+        Self { watchdog_s: 0.5, geofence_margin_m: 6.0, gnss_loss_s: 60.0 }
     }
 }
 
@@ -176,11 +172,7 @@ impl TrialRunner {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let (x0, x1, y0, y1) = cfg.orchard.extent();
-        let terrain = Terrain::orchard(
-            cfg.terrain,
-            cfg.seed,
-            (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0),
-        );
+        let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
         let start = path.samples[0].pose();
         let motors = SimMotors::new(cfg.plant, cfg.platform.clone(), start, terrain);
         let (cpr, radius) = motors.encoder_geometry();
@@ -241,9 +233,7 @@ impl TrialRunner {
     }
 
     pub fn is_done(&self) -> bool {
-        self.k >= self.steps
-            || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog)
-                && self.motors.truth().twist().v.abs() < 1e-3
+        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.motors.truth().twist().v.abs() < 1e-3
     }
 
     /// Latches the e-stop: the next motor tick (≤ 40 ms) commands zero.
@@ -302,9 +292,7 @@ impl TrialRunner {
                 self.ekf.update_wheels(o);
             }
             let truth = *self.motors.truth();
-            let sample = self
-                .imu
-                .sample(truth.pose.theta, truth.omega, ekf_dt, &mut self.rng);
+            let sample = self.imu.sample(truth.pose.theta, truth.omega, ekf_dt, &mut self.rng);
             self.ekf.update_gyro(sample.yaw_rate);
             self.ekf.update_yaw(sample.yaw);
             if let Some(s) = self.pending_gga.take() {
@@ -341,11 +329,7 @@ impl TrialRunner {
             } else if self.stopped == Some(SafetyStop::Watchdog) {
                 self.stopped = None; // commands flow again
             }
-            let cmd = if self.stopped.is_some() {
-                Twist::ZERO
-            } else {
-                self.command
-            };
+            let cmd = if self.stopped.is_some() { Twist::ZERO } else { self.command };
             self.motors.command(cmd);
             let truth = *self.motors.truth();
             let d = self.last_out.map(|o| o.diagnostics);
@@ -356,11 +340,7 @@ impl TrialRunner {
                 estimate: est,
                 reference: self.path.sample(t),
                 command: cmd,
-                segment: if t <= self.path.duration() {
-                    self.path.segment_at(t)
-                } else {
-                    Segment::Straight
-                },
+                segment: if t <= self.path.duration() { self.path.segment_at(t) } else { Segment::Straight },
                 fix: self.fix,
                 control_step: std::mem::take(&mut self.control_ran),
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
@@ -376,23 +356,14 @@ impl TrialRunner {
     /// Ends the trial and computes its metrics.
     pub fn finish(self) -> TrialResult {
         let metrics = metrics::compute(&self.records, MOTOR_DT);
-        TrialResult {
-            controller: self.cfg.controller.kind().name().to_string(),
-            seed: self.cfg.seed,
-            records: self.records,
-            metrics,
-        }
+        TrialResult { controller: self.cfg.controller.kind().name().to_string(), seed: self.cfg.seed, records: self.records, metrics }
     }
 }
 
 /// Runs a trial on `path` as fast as possible (generate the path once with
 /// [`Path::orchard`] and share it between controllers). `progress` receives
 /// the completed fraction.
-pub fn run_trial_on(
-    cfg: &TrialConfig,
-    path: &Path,
-    progress: &mut dyn FnMut(f64),
-) -> Result<TrialResult, ParamError> {
+pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
     let mut r = TrialRunner::new(cfg.clone(), std::sync::Arc::new(path.clone()))?;
     let total = path.duration() + cfg.settle_s;
     let chunk = (total / 100.0).max(1.0);
@@ -407,10 +378,7 @@ pub fn run_trial_on(
 }
 
 /// Generates the configured path and runs the trial.
-pub fn run_trial(
-    cfg: &TrialConfig,
-    progress: &mut dyn FnMut(f64),
-) -> Result<TrialResult, ParamError> {
+pub fn run_trial(cfg: &TrialConfig, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
     let path = Path::orchard(&cfg.orchard, &cfg.path);
     run_trial_on(cfg, &path, progress)
 }

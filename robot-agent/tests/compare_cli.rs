@@ -3,32 +3,14 @@
 use std::process::Command;
 
 fn agent(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_aros-agent"))
-        .args(args)
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_aros-agent")).args(args).output().unwrap()
 }
 
 #[test]
 fn compare_json_has_every_metric_for_every_controller() {
     let dir = std::env::temp_dir().join(format!("aros-compare-{}", std::process::id()));
-    let out = agent(&[
-        "compare",
-        "--controllers",
-        "pd,nmpc",
-        "--duration",
-        "120",
-        "--seeds",
-        "2",
-        "--json",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = agent(&["compare", "--controllers", "pd,nmpc", "--duration", "120", "--seeds", "2", "--json", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(doc["seeds"], 2);
     for c in ["pd", "nmpc"] {
@@ -46,25 +28,10 @@ fn compare_json_has_every_metric_for_every_controller() {
         assert!(m["duration_s"].as_f64().unwrap() > 100.0);
         assert!(m["std"]["rmse"]["sum"].is_number());
     }
-    assert_eq!(
-        doc["controllers"]["pd"]["improvement_over_pd_pct"]["rmse_sum"],
-        0.0
-    );
-    for f in [
-        "pd_seed1.csv",
-        "nmpc_seed2.csv",
-        "tracking_error.svg",
-        "xy_paths.svg",
-        "control_inputs.svg",
-    ] {
+    assert_eq!(doc["controllers"]["pd"]["improvement_over_pd_pct"]["rmse_sum"], 0.0);
+    for f in ["pd_seed1.csv", "nmpc_seed2.csv", "tracking_error.svg", "xy_paths.svg", "control_inputs.svg"] {
         let p = dir.join(f);
-        assert!(
-            std::fs::metadata(&p)
-                .map(|m| m.len() > 1000)
-                .unwrap_or(false),
-            "{} missing",
-            p.display()
-        );
+        assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{} missing", p.display());
     }
     let svg = std::fs::read_to_string(dir.join("xy_paths.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("NMPC"));
@@ -73,39 +40,14 @@ fn compare_json_has_every_metric_for_every_controller() {
 
 #[test]
 fn trial_prints_the_tables_and_refuses_bad_arguments() {
-    let out = agent(&[
-        "trial",
-        "--controller",
-        "clf",
-        "--duration",
-        "60",
-        "--terrain",
-        "firm",
-        "--plant",
-        "icr",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = agent(&["trial", "--controller", "clf", "--duration", "60", "--terrain", "firm", "--plant", "icr"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(
-        text.contains("Table 2")
-            && text.contains("Table 3")
-            && text.contains("T-turns")
-            && text.contains("CLF")
-    );
+    assert!(text.contains("Table 2") && text.contains("Table 3") && text.contains("T-turns") && text.contains("CLF"));
     let bad = agent(&["trial", "--controller", "lqr"]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown controller `lqr`"));
-    let bad = agent(&[
-        "trial",
-        "--controller",
-        "smc",
-        "--params",
-        "{\"lambda_y\": 2}",
-    ]);
+    let bad = agent(&["trial", "--controller", "smc", "--params", "{\"lambda_y\": 2}"]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("lambda_y"));
     let bad = agent(&["trial", "--controller", "pd", "--terrain", "ice"]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("ice"));

@@ -34,22 +34,14 @@ fn slip_appears_on_soft_ground_and_nearly_vanishes_on_firm() {
     let soft = drive(TerrainKind::Soft, Twist::new(0.8, 0.0), 8.0);
     let melt = drive(TerrainKind::Snowmelt, Twist::new(0.8, 0.0), 8.0);
     assert!(firm.state().slip < 0.005, "firm slip {}", firm.state().slip);
-    assert!(
-        soft.state().slip > 3.0 * firm.state().slip,
-        "soft {} vs firm {}",
-        soft.state().slip,
-        firm.state().slip
-    );
+    assert!(soft.state().slip > 3.0 * firm.state().slip, "soft {} vs firm {}", soft.state().slip, firm.state().slip);
     assert!(melt.state().slip > soft.state().slip);
     // The ground speed falls short of the rim speed by the slip.
     assert!(a_and_chi(&firm).0 > 0.995 && a_and_chi(&soft).0 < 0.995);
     // In a turn the ICR expands beyond the track (χ > 1), more on soft ground.
     let (_, chi_firm) = a_and_chi(&drive(TerrainKind::Firm, Twist::new(0.4, 0.4), 8.0));
     let (_, chi_soft) = a_and_chi(&drive(TerrainKind::Soft, Twist::new(0.4, 0.4), 8.0));
-    assert!(
-        chi_firm > 1.0 && chi_soft > chi_firm,
-        "χ firm {chi_firm}, soft {chi_soft}"
-    );
+    assert!(chi_firm > 1.0 && chi_soft > chi_firm, "χ firm {chi_firm}, soft {chi_soft}");
 }
 
 #[test]
@@ -63,10 +55,7 @@ fn plant_kinematic_sanity() {
     // A left turn is the mirror image of a right turn.
     let l = drive(TerrainKind::Soft, Twist::new(0.4, 0.3), 5.0);
     let r = drive(TerrainKind::Soft, Twist::new(0.4, -0.3), 5.0);
-    assert!(
-        (l.state().omega + r.state().omega).abs() < 1e-9
-            && (l.state().pose.y + r.state().pose.y).abs() < 1e-9
-    );
+    assert!((l.state().omega + r.state().omega).abs() < 1e-9 && (l.state().pose.y + r.state().pose.y).abs() < 1e-9);
     // Motor lag: the rims do not reach a step command instantly.
     let early = drive(TerrainKind::Firm, Twist::new(1.0, 0.0), 0.1);
     assert!(early.state().rim[0] < 0.5);
@@ -77,31 +66,17 @@ fn plant_energy_balance() {
     for kind in [TerrainKind::Firm, TerrainKind::Soft] {
         let mut p = DynamicPlant::new(PlatformParams::default(), Pose::default());
         let t = Terrain::flat(kind);
-        for (k, cmd) in [
-            Twist::new(0.8, 0.0),
-            Twist::new(0.4, 0.5),
-            Twist::new(0.0, -0.6),
-            Twist::ZERO,
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        for (k, cmd) in [Twist::new(0.8, 0.0), Twist::new(0.4, 0.5), Twist::new(0.0, -0.6), Twist::ZERO].into_iter().enumerate() {
             p.set_command(cmd);
             for _ in 0..3000 {
                 p.step(0.001, &t);
             }
             let s = p.state();
-            let ke = 0.5 * p.p.mass * (s.u * s.u + s.w * s.w)
-                + 0.5 * p.p.yaw_inertia * s.omega * s.omega;
+            let ke = 0.5 * p.p.mass * (s.u * s.u + s.w * s.w) + 0.5 * p.p.yaw_inertia * s.omega * s.omega;
             assert!(s.dissipated >= 0.0, "{kind:?}: negative dissipation");
             // Work in = kinetic energy + dissipation, on flat ground.
             let err = (s.drive_work - s.dissipated - ke).abs();
-            assert!(
-                err <= 0.02 * s.drive_work.abs().max(1.0),
-                "{kind:?} phase {k}: work {} vs KE {ke} + dissipated {}",
-                s.drive_work,
-                s.dissipated
-            );
+            assert!(err <= 0.02 * s.drive_work.abs().max(1.0), "{kind:?} phase {k}: work {} vs KE {ke} + dissipated {}", s.drive_work, s.dissipated);
         }
     }
 }
@@ -110,14 +85,7 @@ fn plant_energy_balance() {
 /// the filter's model: the average must lie within its 95 % χ² bounds.
 #[test]
 fn ekf_is_consistent_nees_within_chi_square_bounds() {
-    let p = EkfParams {
-        q_xy: 1e-8,
-        q_theta: 1e-8,
-        q_v: 1e-4,
-        q_w: 1e-4,
-        gnss_sigma_fixed: 0.015,
-        ..Default::default()
-    };
+    let p = EkfParams { q_xy: 1e-8, q_theta: 1e-8, q_v: 1e-4, q_w: 1e-4, gnss_sigma_fixed: 0.015, ..Default::default() };
     let runs = 30;
     let steps = 14 * 40;
     let mut nees_sum = 0.0;
@@ -134,27 +102,14 @@ fn ekf_is_consistent_nees_within_chi_square_bounds() {
             truth = rk4_step(&truth, &u, 1.0 / 14.0);
             f.predict(1.0 / 14.0);
             let (sv, sw) = (0.03 + 0.1 * u.v, 0.05 + 0.5 * u.omega);
-            f.update_wheels(Twist::new(
-                u.v + sv * n.sample(&mut rng),
-                u.omega + sw * n.sample(&mut rng),
-            ));
+            f.update_wheels(Twist::new(u.v + sv * n.sample(&mut rng), u.omega + sw * n.sample(&mut rng)));
             f.update_gyro(u.omega + bias + p.gyro_sigma * n.sample(&mut rng));
-            f.update_yaw(aros_agent::geometry::wrap_angle(
-                truth.theta + p.yaw_sigma * n.sample(&mut rng),
-            ));
+            f.update_yaw(aros_agent::geometry::wrap_angle(truth.theta + p.yaw_sigma * n.sample(&mut rng)));
             if k % 3 == 0 {
-                f.update_gnss(
-                    truth.x + 0.015 * n.sample(&mut rng),
-                    truth.y + 0.015 * n.sample(&mut rng),
-                    4,
-                );
+                f.update_gnss(truth.x + 0.015 * n.sample(&mut rng), truth.y + 0.015 * n.sample(&mut rng), 4);
             }
             if k > 14 * 10 {
-                let e = nalgebra::Vector3::new(
-                    f.pose().x - truth.x,
-                    f.pose().y - truth.y,
-                    aros_agent::geometry::wrap_angle(f.pose().theta - truth.theta),
-                );
+                let e = nalgebra::Vector3::new(f.pose().x - truth.x, f.pose().y - truth.y, aros_agent::geometry::wrap_angle(f.pose().theta - truth.theta));
                 let pinv = f.pose_covariance().try_inverse().unwrap();
                 nees_sum += (e.transpose() * pinv * e)[(0, 0)];
                 let cov = f.pose_covariance();
@@ -168,24 +123,13 @@ fn ekf_is_consistent_nees_within_chi_square_bounds() {
     // independent draws): mean NEES · runs ~ χ²(3 · runs). 95 % bounds for
     // 90 DoF: [65.6, 118.1].
     let mean = nees_sum / count as f64;
-    eprintln!(
-        "NEES {mean:.3}: x+y {:.3}, θ {:.3}",
-        pos_nees / count as f64,
-        th_nees / count as f64
-    );
+    eprintln!("NEES {mean:.3}: x+y {:.3}, θ {:.3}", pos_nees / count as f64, th_nees / count as f64);
     let (lo, hi) = (65.6 / runs as f64, 118.1 / runs as f64);
-    assert!(
-        mean > lo && mean < hi,
-        "mean NEES {mean:.3} outside [{lo:.3}, {hi:.3}] (3 DoF)"
-    );
+    assert!(mean > lo && mean < hi, "mean NEES {mean:.3} outside [{lo:.3}, {hi:.3}] (3 DoF)");
 }
 
 fn short_trial(kind: ControllerKind, seed: u64) -> aros_agent::trial::TrialResult {
-    let mut cfg = TrialConfig {
-        controller: ControllerParams::default_for(kind),
-        seed,
-        ..Default::default()
-    };
+    let mut cfg = TrialConfig { controller: ControllerParams::default_for(kind), seed, ..Default::default() };
     cfg.path.target_duration = 200.0;
     run_trial(&cfg, &mut |_| {}).unwrap()
 }
@@ -201,44 +145,21 @@ fn trials_are_deterministic_per_seed() {
 
 #[test]
 fn default_trial_tracks_the_path_and_localizes_within_5_cm_in_rtk_fix() {
-    let cfg = TrialConfig {
-        controller: ControllerParams::default_for(ControllerKind::Pd),
-        ..Default::default()
-    };
+    let cfg = TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), ..Default::default() };
     let r = run_trial(&cfg, &mut |_| {}).unwrap();
     let m = r.metrics;
-    assert!(
-        (m.duration_s - 1543.0).abs() < 15.0,
-        "duration {}",
-        m.duration_s
-    );
-    assert!(
-        m.localization.position_rms_rtk_m <= 0.05,
-        "EKF RMS in RTK fix {:.4} m",
-        m.localization.position_rms_rtk_m
-    );
+    assert!((m.duration_s - 1543.0).abs() < 15.0, "duration {}", m.duration_s);
+    assert!(m.localization.position_rms_rtk_m <= 0.05, "EKF RMS in RTK fix {:.4} m", m.localization.position_rms_rtk_m);
     assert!(m.localization.rtk_fraction > 0.5);
     // It tracks the whole path: never more than 1.5 m off, and ends at the start.
-    assert!(
-        m.max_errors.position_m < 1.5,
-        "max error {}",
-        m.max_errors.position_m
-    );
+    assert!(m.max_errors.position_m < 1.5, "max error {}", m.max_errors.position_m);
     let last = r.records.last().unwrap();
     assert!(last.truth.distance_to(&r.records[0].truth) < 0.3);
     // Records at 25 Hz with reference, estimate and command.
     assert!((r.records[1].t - r.records[0].t - 0.04).abs() < 1e-9);
-    assert!(r
-        .records
-        .iter()
-        .all(|k| k.command.v.abs() <= 1.0 && k.command.omega.abs() <= 1.0));
+    assert!(r.records.iter().all(|k| k.command.v.abs() <= 1.0 && k.command.omega.abs() <= 1.0));
     let expected = (m.duration_s / 0.2) as usize;
-    assert!(
-        m.solver.control_steps.abs_diff(expected) <= 2,
-        "{} control steps for {} s",
-        m.solver.control_steps,
-        m.duration_s
-    );
+    assert!(m.solver.control_steps.abs_diff(expected) <= 2, "{} control steps for {} s", m.solver.control_steps, m.duration_s);
 }
 
 mod safety {

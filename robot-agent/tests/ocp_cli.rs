@@ -5,36 +5,16 @@ use std::io::Write;
 use std::process::{Command, Stdio};
 
 fn run(input: &str) -> Vec<serde_json::Value> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_aros-agent"))
-        .arg("ocp")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_aros-agent")).arg("ocp").stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 fn straight_line_request(theta_offset: f64) -> serde_json::Value {
-    let states: Vec<_> = (0..=10)
-        .map(|k| serde_json::json!([0.1 * k as f64, 0.0, theta_offset]))
-        .collect();
+    let states: Vec<_> = (0..=10).map(|k| serde_json::json!([0.1 * k as f64, 0.0, theta_offset])).collect();
     serde_json::json!({
         "horizon": 10, "dt": 0.2,
         "weights": {"q": [1, 1, 1.3], "r": [0.5, 0.5], "p": [1, 1, 1.3]},
@@ -53,10 +33,7 @@ fn solves_each_line_and_survives_bad_ones() {
     short["reference"]["inputs"] = serde_json::json!([[0.5, 0.0]]);
     let mut neg = straight_line_request(0.0);
     neg["weights"]["r"] = serde_json::json!([0.5, -1.0]);
-    let input = format!(
-        "{good}\nthis is not json\n{}\n\n{}\n{wrapped}\n",
-        short, neg
-    );
+    let input = format!("{good}\nthis is not json\n{}\n\n{}\n{wrapped}\n", short, neg);
     let out = run(&input);
     assert_eq!(out.len(), 5, "{out:?}");
     assert_eq!(out[0]["status"], "converged");
@@ -64,23 +41,9 @@ fn solves_each_line_and_survives_bad_ones() {
     assert_eq!(out[0]["states"].as_array().unwrap().len(), 11);
     assert!(out[0]["cost"].as_f64().unwrap() > 0.0 && out[0]["solve_us"].as_f64().unwrap() > 0.0);
     assert!(out[0]["iterations"].as_u64().unwrap() >= 1);
-    assert!(out[1]["error"]
-        .as_str()
-        .unwrap()
-        .contains("invalid OCP request"));
-    assert!(
-        out[2]["error"]
-            .as_str()
-            .unwrap()
-            .contains("reference.inputs"),
-        "{}",
-        out[2]
-    );
-    assert!(
-        out[3]["error"].as_str().unwrap().contains("weights.r"),
-        "{}",
-        out[3]
-    );
+    assert!(out[1]["error"].as_str().unwrap().contains("invalid OCP request"));
+    assert!(out[2]["error"].as_str().unwrap().contains("reference.inputs"), "{}", out[2]);
+    assert!(out[3]["error"].as_str().unwrap().contains("weights.r"), "{}", out[3]);
     // Two full turns in the reference heading change nothing.
     assert!((out[4]["cost"].as_f64().unwrap() - out[0]["cost"].as_f64().unwrap()).abs() < 1e-9);
     // The robot starts 0.3 m left of the line: it steers right first.

@@ -17,10 +17,7 @@ fn slipping(pose: &Pose, u: &Twist) -> Pose {
 fn nominal_state_is_its_own_prediction_and_the_tube_holds() {
     for name in ["tbnmpc", "mpsmc"] {
         let mut c = build_default(name).unwrap();
-        let circle = Circle {
-            radius: 2.0,
-            speed: 0.5,
-        };
+        let circle = Circle { radius: 2.0, speed: 0.5 };
         let mut pose = Pose::new(0.0, 0.2, 0.1);
         let mut prev_nominal: Option<(Pose, Twist)> = None;
         let mut reinits = 0;
@@ -30,9 +27,7 @@ fn nominal_state_is_its_own_prediction_and_the_tube_holds() {
             let out = c.step(t, &pose, &circle.window(t, 10, 0.2));
             let d = out.diagnostics;
             assert!(d.status.is_nominal(), "{name}: {:?}", d.status);
-            let z = d
-                .nominal
-                .expect("tube controllers report the nominal state");
+            let z = d.nominal.expect("tube controllers report the nominal state");
             if d.reinitialised {
                 reinits += 1;
                 assert_eq!(z, pose, "{name}: re-initialisation uses the estimate");
@@ -45,18 +40,9 @@ fn nominal_state_is_its_own_prediction_and_the_tube_holds() {
             prev_nominal = Some((z, out.command));
             pose = slipping(&pose, &out.command);
         }
-        assert_eq!(
-            reinits, 1,
-            "{name}: only the first step should re-initialise under mild slip"
-        );
-        assert!(
-            max_gap > 0.005,
-            "{name}: the slip must separate robot and nominal ({max_gap})"
-        );
-        assert!(
-            max_gap < 0.5,
-            "{name}: the ancillary keeps the robot in the tube ({max_gap})"
-        );
+        assert_eq!(reinits, 1, "{name}: only the first step should re-initialise under mild slip");
+        assert!(max_gap > 0.005, "{name}: the slip must separate robot and nominal ({max_gap})");
+        assert!(max_gap < 0.5, "{name}: the ancillary keeps the robot in the tube ({max_gap})");
     }
 }
 
@@ -64,10 +50,7 @@ fn nominal_state_is_its_own_prediction_and_the_tube_holds() {
 fn leaving_the_tube_reinitialises_the_nominal() {
     for name in ["tbnmpc", "mpsmc"] {
         let mut c = build_default(name).unwrap();
-        let circle = Circle {
-            radius: 2.0,
-            speed: 0.5,
-        };
+        let circle = Circle { radius: 2.0, speed: 0.5 };
         let mut pose = Pose::new(0.0, 0.0, 0.0);
         for k in 0..40 {
             let t = k as f64 * 0.2;
@@ -75,11 +58,7 @@ fn leaving_the_tube_reinitialises_the_nominal() {
                 pose.y += 1.0; // kidnapped by a metre
             }
             let out = c.step(t, &pose, &circle.window(t, 10, 0.2));
-            assert_eq!(
-                out.diagnostics.reinitialised,
-                k == 0 || k == 20,
-                "{name} at step {k}"
-            );
+            assert_eq!(out.diagnostics.reinitialised, k == 0 || k == 20, "{name} at step {k}");
             assert_ne!(out.diagnostics.status, ControlStatus::SafeStop);
             pose = rk4_step(&pose, &out.command, 0.2);
         }

@@ -25,10 +25,7 @@ pub fn generate(prefix: &str) -> String {
 
 /// Makes sure an operator token exists. Returns the token if it was
 /// generated now (to be printed).
-pub async fn ensure_admin(
-    pool: &SqlitePool,
-    given: Option<&str>,
-) -> Result<Option<String>, sqlx::Error> {
+pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Option<String>, sqlx::Error> {
     if let Some(t) = given {
         sqlx::query("INSERT OR IGNORE INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', 'admin (AROS_ADMIN_TOKEN)', ?)")
             .bind(hash(t))
@@ -37,20 +34,12 @@ pub async fn ensure_admin(
             .await?;
         return Ok(None);
     }
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM tokens WHERE role = 'operator'")
-        .fetch_one(pool)
-        .await?;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM tokens WHERE role = 'operator'").fetch_one(pool).await?;
     if n > 0 {
         return Ok(None);
     }
     let t = generate("aros_op");
-    sqlx::query(
-        "INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', 'admin', ?)",
-    )
-    .bind(hash(&t))
-    .bind(now())
-    .execute(pool)
-    .await?;
+    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', 'admin', ?)").bind(hash(&t)).bind(now()).execute(pool).await?;
     Ok(Some(t))
 }
 
@@ -62,23 +51,11 @@ pub enum Principal {
 }
 
 pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
-    let header = parts
-        .headers
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok());
-    let query_token = parts
-        .uri
-        .query()
-        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
-    let token = header
-        .and_then(|h| h.strip_prefix("Bearer "))
-        .or(query_token)
-        .ok_or(ApiError::Unauthorized)?;
+    let header = parts.headers.get(axum::http::header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    let query_token = parts.uri.query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
+    let token = header.and_then(|h| h.strip_prefix("Bearer ")).or(query_token).ok_or(ApiError::Unauthorized)?;
     let row: Option<(String, Option<i64>)> =
-        sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?")
-            .bind(hash(token.trim()))
-            .fetch_optional(&state.pool)
-            .await?;
+        sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token.trim())).fetch_optional(&state.pool).await?;
     match row {
         Some((role, _)) if role == "operator" => Ok(Principal::Operator),
         Some((_, Some(id))) => Ok(Principal::Robot(id)),
@@ -94,9 +71,7 @@ impl FromRequestParts<AppState> for Operator {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         match principal(state, parts).await? {
             Principal::Operator => Ok(Operator),
-            Principal::Robot(_) => Err(ApiError::Forbidden(
-                "robot tokens may only use the agent link".into(),
-            )),
+            Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
         }
     }
 }

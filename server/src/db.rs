@@ -14,22 +14,12 @@ pub async fn connect(path: &str) -> Result<SqlitePool, String> {
         .synchronous(SqliteSynchronous::Normal)
         .foreign_keys(true)
         .busy_timeout(Duration::from_secs(5));
-    let pool = SqlitePoolOptions::new()
-        .max_connections(8)
-        .connect_with(opts)
-        .await
-        .map_err(|e| format!("cannot open database `{path}`: {e}"))?;
-    sqlx::migrate!("../migrations")
-        .run(&pool)
-        .await
-        .map_err(|e| format!("cannot migrate database `{path}`: {e}"))?;
+    let pool = SqlitePoolOptions::new().max_connections(8).connect_with(opts).await.map_err(|e| format!("cannot open database `{path}`: {e}"))?;
+    sqlx::migrate!("../migrations").run(&pool).await.map_err(|e| format!("cannot migrate database `{path}`: {e}"))?;
     Ok(pool)
 }
 
 /// Seconds since the UNIX epoch.
 pub fn now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }

@@ -12,18 +12,9 @@ use aros_agent::orchard::{Orchard, Path, PathSpec};
 use std::sync::Arc;
 use tokio::sync::Notify;
 
-pub async fn start(
-    st: &AppState,
-    base_url: &str,
-    robots: usize,
-    time_scale: f64,
-    spool_root: std::path::PathBuf,
-) -> Result<Arc<Notify>, String> {
+pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64, spool_root: std::path::PathBuf) -> Result<Arc<Notify>, String> {
     let e = |e: sqlx::Error| e.to_string();
-    let (orchards,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM orchards")
-        .fetch_one(&st.pool)
-        .await
-        .map_err(e)?;
+    let (orchards,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM orchards").fetch_one(&st.pool).await.map_err(e)?;
     if orchards == 0 {
         let o = Orchard::simcoe();
         let oid = sqlx::query("INSERT INTO orchards (name, spec, created_at) VALUES (?, ?, ?)")
@@ -34,18 +25,10 @@ pub async fn start(
             .await
             .map_err(e)?
             .last_insert_rowid();
-        for (name, dur) in [
-            ("Simcoe trial (1538 s, the paper's)", 1538.0),
-            ("Simcoe short (5 min)", 300.0),
-        ] {
-            let spec = PathSpec {
-                target_duration: dur,
-                ..Default::default()
-            };
+        for (name, dur) in [("Simcoe trial (1538 s, the paper's)", 1538.0), ("Simcoe short (5 min)", 300.0)] {
+            let spec = PathSpec { target_duration: dur, ..Default::default() };
             let oc = o.clone();
-            let p = tokio::task::spawn_blocking(move || Path::orchard(&oc, &spec))
-                .await
-                .map_err(|e| e.to_string())?;
+            let p = tokio::task::spawn_blocking(move || Path::orchard(&oc, &spec)).await.map_err(|e| e.to_string())?;
             sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES (?, ?, 'generated', ?, ?, ?, ?)")
                 .bind(oid)
                 .bind(name)
@@ -61,11 +44,7 @@ pub async fn start(
     let shutdown = Arc::new(Notify::new());
     for i in 1..=robots {
         let name = format!("demo-{i}");
-        let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = ?")
-            .bind(&name)
-            .fetch_optional(&st.pool)
-            .await
-            .map_err(e)?;
+        let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = ?").bind(&name).fetch_optional(&st.pool).await.map_err(e)?;
         let id = match existing {
             Some((id,)) => id,
             None => sqlx::query("INSERT INTO robots (name, created_at) VALUES (?, ?)")
@@ -76,20 +55,17 @@ pub async fn start(
                 .map_err(e)?
                 .last_insert_rowid(),
         };
-        sqlx::query("DELETE FROM tokens WHERE role = 'robot' AND robot_id = ?")
+        sqlx::query("DELETE FROM tokens WHERE role = 'robot' AND robot_id = ?").bind(id).execute(&st.pool).await.map_err(e)?;
+        let token = generate("aros_robot");
+        sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, 'robot', ?, ?, ?)")
+            .bind(hash(&token))
             .bind(id)
+            .bind(&name)
+            .bind(now())
             .execute(&st.pool)
             .await
             .map_err(e)?;
-        let token = generate("aros_robot");
-        sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, 'robot', ?, ?, ?)").bind(hash(&token)).bind(id).bind(&name).bind(now()).execute(&st.pool).await.map_err(e)?;
-        let cfg = AgentConfig {
-            server: base_url.to_string(),
-            token,
-            name: name.clone(),
-            time_scale,
-            spool_dir: Some(spool_root.join(&name)),
-        };
+        let cfg = AgentConfig { server: base_url.to_string(), token, name: name.clone(), time_scale, spool_dir: Some(spool_root.join(&name)) };
         let sd = shutdown.clone();
         tokio::spawn(async move {
             if let Err(e) = run_agent(cfg, sd).await {

@@ -46,11 +46,7 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.parts();
-        (
-            status,
-            Json(json!({"error": code, "message": self.to_string()})),
-        )
-            .into_response()
+        (status, Json(json!({"error": code, "message": self.to_string()}))).into_response()
     }
 }
 
@@ -67,9 +63,7 @@ impl From<JsonRejection> for ApiError {
     fn from(r: JsonRejection) -> Self {
         match r {
             JsonRejection::BytesRejection(b) => Self::TooLarge(b.body_text()),
-            JsonRejection::MissingJsonContentType(_) => {
-                Self::BadRequest("expected Content-Type: application/json".into())
-            }
+            JsonRejection::MissingJsonContentType(_) => Self::BadRequest("expected Content-Type: application/json".into()),
             other => Self::BadRequest(format!("invalid JSON body: {}", other.body_text())),
         }
     }

@@ -17,6 +17,7 @@ pub mod db;
 pub mod demo;
 pub mod error;
 pub mod link;
+pub mod mcap_export;
 pub mod sim;
 pub mod state;
 
@@ -25,16 +26,10 @@ pub use state::AppState;
 
 /// Builds the app on `config`, applying migrations; returns the router and
 /// the admin token if one was created now.
-pub async fn build_app(
-    config: &Config,
-) -> Result<(axum::Router, Option<String>, AppState), String> {
+pub async fn build_app(config: &Config) -> Result<(axum::Router, Option<String>, AppState), String> {
     let pool = db::connect(&config.db).await?;
-    let created = auth::ensure_admin(&pool, config.admin_token.as_deref())
-        .await
-        .map_err(|e| e.to_string())?;
+    let created = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
     let state = AppState::new(pool);
-    sim::recover_interrupted(&state)
-        .await
-        .map_err(|e| e.to_string())?;
+    sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
     Ok((api::router(state.clone()), created, state))
 }

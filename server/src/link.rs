@@ -29,33 +29,21 @@ impl FromRequestParts<AppState> for Robot {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         match principal(state, parts).await? {
             Principal::Robot(id) => Ok(Robot(id)),
-            Principal::Operator => Err(ApiError::Forbidden(
-                "the agent link takes a robot token".into(),
-            )),
+            Principal::Operator => Err(ApiError::Forbidden("the agent link takes a robot token".into())),
         }
     }
 }
 
-pub async fn agent_ws(
-    Robot(robot_id): Robot,
-    State(st): State<AppState>,
-    ws: WebSocketUpgrade,
-) -> Response {
-    ws.max_message_size(MAX_MESSAGE)
-        .on_upgrade(move |socket| handle(st, robot_id, socket))
+pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(MAX_MESSAGE).on_upgrade(move |socket| handle(st, robot_id, socket))
 }
 
 async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     let (mut tx, mut rx) = socket.split();
     let (out, mut out_rx) = tokio::sync::mpsc::unbounded_channel::<ServerMsg>();
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
-    st.agents
-        .lock()
-        .expect("agents lock")
-        .insert(robot_id, (conn, out.clone()));
-    let _ = st
-        .live
-        .send(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
+    st.agents.lock().expect("agents lock").insert(robot_id, (conn, out.clone()));
+    let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
     let writer = tokio::spawn(async move {
         while let Some(m) = out_rx.recv().await {
             let Ok(text) = serde_json::to_string(&m) else {
@@ -80,9 +68,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
                 }
             }
             Err(e) => {
-                let _ = out.send(ServerMsg::Error {
-                    message: format!("cannot parse message: {e}"),
-                });
+                let _ = out.send(ServerMsg::Error { message: format!("cannot parse message: {e}") });
             }
         }
     }
@@ -93,20 +79,11 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
         }
     }
     writer.abort();
-    let _ = st
-        .live
-        .send(json!({"type": "robot", "robot_id": robot_id, "link": "offline"}));
+    let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "offline"}));
 }
 
-async fn trial_owner(
-    st: &AppState,
-    trial_id: i64,
-) -> Result<Option<(Option<i64>, String)>, String> {
-    sqlx::query_as("SELECT robot_id, status FROM trials WHERE id = ?")
-        .bind(trial_id)
-        .fetch_optional(&st.pool)
-        .await
-        .map_err(|e| e.to_string())
+async fn trial_owner(st: &AppState, trial_id: i64) -> Result<Option<(Option<i64>, String)>, String> {
+    sqlx::query_as("SELECT robot_id, status FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&st.pool).await.map_err(|e| e.to_string())
 }
 
 /// Highest seq such that 0..=seq are all stored.
@@ -119,47 +96,24 @@ async fn contiguous_upto(st: &AppState, trial_id: i64) -> Result<Option<u64>, St
     .await
     .map_err(|e| e.to_string())?;
     let (has_zero,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq = 0")
-            .bind(trial_id)
-            .fetch_one(&st.pool)
-            .await
-            .map_err(|e| e.to_string())?;
+        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq = 0").bind(trial_id).fetch_one(&st.pool).await.map_err(|e| e.to_string())?;
     Ok(match (has_zero, first_gap) {
         (0, _) | (_, None) => None,
         (_, Some(g)) => Some((g - 1) as u64),
     })
 }
 
-async fn on_message(
-    st: &AppState,
-    robot_id: i64,
-    m: AgentMsg,
-    out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>,
-) -> Result<(), String> {
+async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>) -> Result<(), String> {
     match m {
-        AgentMsg::Hello {
-            protocol,
-            robot,
-            capabilities,
-        } => {
+        AgentMsg::Hello { protocol, robot, capabilities } => {
             if protocol != PROTOCOL_VERSION {
-                return Err(format!(
-                    "protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}"
-                ));
+                return Err(format!("protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}"));
             }
-            sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?")
-                .bind(now())
-                .bind(robot_id)
-                .execute(&st.pool)
-                .await
-                .map_err(|e| e.to_string())?;
+            sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?").bind(now()).bind(robot_id).execute(&st.pool).await.map_err(|e| e.to_string())?;
             let _ = st.live.send(json!({"type": "hello", "robot_id": robot_id, "robot": robot, "capabilities": capabilities}));
             // A robot that reconnects while e-stopped gets the latch again.
-            let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = ?")
-                .bind(robot_id)
-                .fetch_one(&st.pool)
-                .await
-                .map_err(|e| e.to_string())?;
+            let (estop,): (i64,) =
+                sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(robot_id).fetch_one(&st.pool).await.map_err(|e| e.to_string())?;
             if estop != 0 {
                 let _ = out.send(ServerMsg::Estop);
             }
@@ -169,11 +123,7 @@ async fn on_message(
                 Some((Some(owner), _)) if owner == robot_id => {}
                 _ => return Err(format!("trial {trial_id} is not a trial of this robot")),
             }
-            let mut tx = st
-                .pool
-                .begin_with("BEGIN IMMEDIATE")
-                .await
-                .map_err(|e| e.to_string())?;
+            let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await.map_err(|e| e.to_string())?;
             for s in &samples {
                 sqlx::query("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
                     .bind(trial_id)
@@ -204,9 +154,7 @@ async fn on_message(
                 .execute(&st.pool)
                 .await
                 .map_err(|e| e.to_string())?;
-            let _ = st
-                .live
-                .send(json!({"type": "status", "robot_id": robot_id, "live": live}));
+            let _ = st.live.send(json!({"type": "status", "robot_id": robot_id, "live": live}));
             if let Some(r) = trial {
                 on_report(st, robot_id, r, out).await?;
             }
@@ -215,12 +163,7 @@ async fn on_message(
     Ok(())
 }
 
-async fn on_report(
-    st: &AppState,
-    robot_id: i64,
-    r: TrialReport,
-    out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>,
-) -> Result<(), String> {
+async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>) -> Result<(), String> {
     let Some((Some(owner), status)) = trial_owner(st, r.trial_id).await? else {
         return Err(format!("unknown trial {}", r.trial_id));
     };
@@ -234,24 +177,12 @@ async fn on_report(
     let upto = contiguous_upto(st, r.trial_id).await?;
     let complete = total == 0 || upto == Some(total - 1);
     if !complete {
-        return Err(format!(
-            "trial {} ended with {total} samples but the server holds 0..={upto:?}; resend",
-            r.trial_id
-        ));
+        return Err(format!("trial {} ended with {total} samples but the server holds 0..={upto:?}; resend", r.trial_id));
     }
     let rows: Vec<(String,)> =
-        sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq")
-            .bind(r.trial_id)
-            .fetch_all(&st.pool)
-            .await
-            .map_err(|e| e.to_string())?;
-    let records: Vec<TickRecord> = rows
-        .iter()
-        .filter_map(|(t,)| serde_json::from_str(t).ok())
-        .collect();
-    let metrics = (!records.is_empty()).then(|| {
-        serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default()
-    });
+        sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(r.trial_id).fetch_all(&st.pool).await.map_err(|e| e.to_string())?;
+    let records: Vec<TickRecord> = rows.iter().filter_map(|(t,)| serde_json::from_str(t).ok()).collect();
+    let metrics = (!records.is_empty()).then(|| serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default());
     let new_status = match (status.as_str(), r.state) {
         ("stopped", _) => "stopped",
         (_, TrialState::Completed) => "completed",
@@ -269,9 +200,6 @@ async fn on_report(
         .map_err(|e| e.to_string())?;
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": new_status, "reason": r.reason}));
     // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
-    let _ = out.send(ServerMsg::Ack {
-        trial_id: r.trial_id,
-        upto: total.saturating_sub(1),
-    });
+    let _ = out.send(ServerMsg::Ack { trial_id: r.trial_id, upto: total.saturating_sub(1) });
     Ok(())
 }

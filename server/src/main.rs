@@ -21,14 +21,8 @@ async fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let addr = listener
-        .local_addr()
-        .map(|a| a.to_string())
-        .unwrap_or_else(|_| config.listen.clone());
-    println!(
-        "aros-server listening on http://{addr} (database {})",
-        config.db
-    );
+    let addr = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| config.listen.clone());
+    println!("aros-server listening on http://{addr} (database {})", config.db);
     if let Some(t) = &created {
         println!("admin token (shown once; store it): {t}");
     }
@@ -41,19 +35,8 @@ async fn main() -> ExitCode {
     });
     if config.demo {
         let spool = std::path::PathBuf::from(format!("{}-spool", config.db));
-        match demo::start(
-            &state,
-            &format!("http://{addr}"),
-            config.demo_robots,
-            config.time_scale,
-            spool,
-        )
-        .await
-        {
-            Ok(_) => println!(
-                "demo fleet: {} simulated robots with mock motors at {}× real time",
-                config.demo_robots, config.time_scale
-            ),
+        match demo::start(&state, &format!("http://{addr}"), config.demo_robots, config.time_scale, spool).await {
+            Ok(_) => println!("demo fleet: {} simulated robots with mock motors at {}× real time", config.demo_robots, config.time_scale),
             Err(e) => {
                 eprintln!("aros-server: cannot start the demo fleet: {e}");
                 return ExitCode::FAILURE;

@@ -46,89 +46,52 @@ pub struct CreateSimulation {
     pub plant: Option<String>,
 }
 
-pub async fn create(
-    _: Operator,
-    State(st): State<AppState>,
-    ApiJson(req): ApiJson<CreateSimulation>,
-) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     if req.controllers.is_empty() || req.controllers.len() > 12 {
-        return Err(ApiError::Invalid(format!(
-            "`controllers`: 1 to 12 entries, got {}",
-            req.controllers.len()
-        )));
+        return Err(ApiError::Invalid(format!("`controllers`: 1 to 12 entries, got {}", req.controllers.len())));
     }
-    let terrain: TerrainKind = req
-        .terrain
-        .as_deref()
-        .unwrap_or("soft")
-        .parse()
-        .map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
-    let plant: PlantKind = req
-        .plant
-        .as_deref()
-        .unwrap_or("dynamic")
-        .parse()
-        .map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
+    let terrain: TerrainKind = req.terrain.as_deref().unwrap_or("soft").parse().map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
+    let plant: PlantKind = req.plant.as_deref().unwrap_or("dynamic").parse().map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
     let seed = req.seed.unwrap_or(1);
     let mut params = Vec::new();
     for (i, c) in req.controllers.iter().enumerate() {
         let (name, overrides) = match c {
             ControllerSpec::Name(n) => (n.as_str(), Value::Null),
-            ControllerSpec::WithParams { controller, params } => {
-                (controller.as_str(), params.clone())
-            }
+            ControllerSpec::WithParams { controller, params } => (controller.as_str(), params.clone()),
         };
-        let kind: ControllerKind = name.parse().map_err(|e: aros_agent::control::ParamError| {
-            ApiError::Invalid(format!("`controllers[{i}]`: {e}"))
-        })?;
-        params.push(
-            ControllerParams::from_json(kind, &overrides)
-                .map_err(|e| ApiError::Invalid(format!("`controllers[{i}].params`: {e}")))?,
-        );
+        let kind: ControllerKind = name.parse().map_err(|e: aros_agent::control::ParamError| ApiError::Invalid(format!("`controllers[{i}]`: {e}")))?;
+        params.push(ControllerParams::from_json(kind, &overrides).map_err(|e| ApiError::Invalid(format!("`controllers[{i}].params`: {e}")))?);
     }
     let (_, _, _, path) = paths::load(&st, req.path_id).await?;
     let path = Arc::new(path);
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
     let mut ids = Vec::new();
     for p in &params {
-        let id = sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
-            .bind(req.path_id)
-            .bind(p.kind().name())
-            .bind(serde_json::to_string(p).unwrap_or_default())
-            .bind(config.to_string())
-            .bind(now())
-            .execute(&st.pool)
-            .await?
-            .last_insert_rowid();
+        let id =
+            sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
+                .bind(req.path_id)
+                .bind(p.kind().name())
+                .bind(serde_json::to_string(p).unwrap_or_default())
+                .bind(config.to_string())
+                .bind(now())
+                .execute(&st.pool)
+                .await?
+                .last_insert_rowid();
         ids.push(id);
     }
     for (id, p) in ids.iter().copied().zip(params) {
-        let cfg = TrialConfig {
-            controller: p,
-            seed,
-            terrain,
-            plant,
-            ..Default::default()
-        };
+        let cfg = TrialConfig { controller: p, seed, terrain, plant, ..Default::default() };
         tokio::spawn(run_one(st.clone(), id, cfg, path.clone()));
     }
-    Ok((
-        StatusCode::ACCEPTED,
-        ApiJson(json!({"trial_ids": ids, "status": "queued"})),
-    ))
+    Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "status": "queued"}))))
 }
 
 async fn run_one(st: AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) {
     let Ok(_slot) = st.sim_slots.clone().acquire_owned().await else {
         return;
     };
-    let started = sqlx::query(
-        "UPDATE trials SET status = 'running', started_at = ? WHERE id = ? AND status = 'queued'",
-    )
-    .bind(now())
-    .bind(id)
-    .execute(&st.pool)
-    .await;
+    let started =
+        sqlx::query("UPDATE trials SET status = 'running', started_at = ? WHERE id = ? AND status = 'queued'").bind(now()).bind(id).execute(&st.pool).await;
     if !matches!(started, Ok(r) if r.rows_affected() == 1) {
         return; // stopped before it started
     }
@@ -139,7 +102,12 @@ async fn run_one(st: AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) 
         Err(e) => Err(format!("simulation task failed: {e}")),
     };
     if let Err(e) = outcome {
-        let _ = sqlx::query("UPDATE trials SET status = 'failed', error = ?, finished_at = ? WHERE id = ? AND status = 'running'").bind(e).bind(now()).bind(id).execute(&st.pool).await;
+        let _ = sqlx::query("UPDATE trials SET status = 'failed', error = ?, finished_at = ? WHERE id = ? AND status = 'running'")
+            .bind(e)
+            .bind(now())
+            .bind(id)
+            .execute(&st.pool)
+            .await;
     }
 }
 
@@ -148,32 +116,25 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
     // IMMEDIATE: take the write lock up front, so two writers never both
     // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = ?")
-        .bind(id)
-        .fetch_one(&mut *tx)
-        .await?;
+    let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = ?").bind(id).fetch_one(&mut *tx).await?;
     if status != "running" {
         return Ok(());
     }
     for (seq, rec) in r.records.iter().enumerate() {
-        sqlx::query(
-            "INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)",
-        )
+        sqlx::query("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
+            .bind(id)
+            .bind(seq as i64)
+            .bind(rec.t)
+            .bind(serde_json::to_string(rec).unwrap_or_default())
+            .execute(&mut *tx)
+            .await?;
+    }
+    sqlx::query("UPDATE trials SET status = 'completed', metrics = ?, finished_at = ? WHERE id = ?")
+        .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
+        .bind(now())
         .bind(id)
-        .bind(seq as i64)
-        .bind(rec.t)
-        .bind(serde_json::to_string(rec).unwrap_or_default())
         .execute(&mut *tx)
         .await?;
-    }
-    sqlx::query(
-        "UPDATE trials SET status = 'completed', metrics = ?, finished_at = ? WHERE id = ?",
-    )
-    .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
-    .bind(now())
-    .bind(id)
-    .execute(&mut *tx)
-    .await?;
     tx.commit().await
 }
 
@@ -187,17 +148,11 @@ pub async fn recover_interrupted(st: &AppState) -> Result<(), sqlx::Error> {
 }
 
 /// Waits until a trial leaves queued/running (for tests and scripts).
-pub async fn wait_finished(
-    st: &AppState,
-    id: i64,
-    timeout: std::time::Duration,
-) -> ApiResult<Value> {
+pub async fn wait_finished(st: &AppState, id: i64, timeout: std::time::Duration) -> ApiResult<Value> {
     let deadline = tokio::time::Instant::now() + timeout;
     loop {
         let t = trials::load(st, id).await?;
-        if !matches!(t["status"].as_str(), Some("queued" | "running"))
-            || tokio::time::Instant::now() > deadline
-        {
+        if !matches!(t["status"].as_str(), Some("queued" | "running")) || tokio::time::Instant::now() > deadline {
             return Ok(t);
         }
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;

@@ -24,30 +24,16 @@ pub struct AppState {
 
 impl AppState {
     pub fn new(pool: SqlitePool) -> Self {
-        let cores = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(2);
-        Self {
-            pool,
-            sim_slots: Arc::new(Semaphore::new(cores)),
-            agents: Arc::default(),
-            live: broadcast::channel(1024).0,
-        }
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        Self { pool, sim_slots: Arc::new(Semaphore::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0 }
     }
 
     /// Sends a message to a robot's agent; false when it is offline.
     pub fn send_to(&self, robot_id: i64, msg: ServerMsg) -> bool {
-        self.agents
-            .lock()
-            .expect("agents lock")
-            .get(&robot_id)
-            .is_some_and(|(_, tx)| tx.send(msg).is_ok())
+        self.agents.lock().expect("agents lock").get(&robot_id).is_some_and(|(_, tx)| tx.send(msg).is_ok())
     }
 
     pub fn online(&self, robot_id: i64) -> bool {
-        self.agents
-            .lock()
-            .expect("agents lock")
-            .contains_key(&robot_id)
+        self.agents.lock().expect("agents lock").contains_key(&robot_id)
     }
 }

@@ -23,37 +23,22 @@ impl Drop for Proc {
 }
 
 fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "aros-fleet-{tag}-{}-{}",
-        std::process::id(),
-        Instant::now().elapsed().as_nanos()
-    ));
+    let d = std::env::temp_dir().join(format!("aros-fleet-{tag}-{}-{}", std::process::id(), Instant::now().elapsed().as_nanos()));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 /// Starts aros-server and waits for its listening line.
 fn server(db: &std::path::Path, port: u16, demo: usize, scale: f64) -> Proc {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_aros-server"));
-    cmd.args([
-        "--db",
-        db.to_str().unwrap(),
-        "--listen",
-        &format!("127.0.0.1:{port}"),
-        "--time-scale",
-        &scale.to_string(),
-    ])
-    .env("AROS_ADMIN_TOKEN", TOKEN)
-    .stdout(Stdio::piped())
-    .stderr(Stdio::null());
+    cmd.args(["--db", db.to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
+        .env("AROS_ADMIN_TOKEN", TOKEN)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
     if demo > 0 {
         cmd.args(["--demo", "--demo-robots", &demo.to_string()]);
     }
@@ -68,23 +53,13 @@ fn server(db: &std::path::Path, port: u16, demo: usize, scale: f64) -> Proc {
 
 fn agent_binary() -> std::path::PathBuf {
     let p = std::path::Path::new(env!("CARGO_BIN_EXE_aros-server")).with_file_name("aros-agent");
-    assert!(
-        p.exists(),
-        "{} is missing: run `cargo test --workspace` (it builds the agent too)",
-        p.display()
-    );
+    assert!(p.exists(), "{} is missing: run `cargo test --workspace` (it builds the agent too)", p.display());
     p
 }
 
 async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
     let c = reqwest::Client::new();
-    let mut r = c
-        .request(
-            method.parse().unwrap(),
-            format!("http://127.0.0.1:{port}{path}"),
-        )
-        .bearer_auth(TOKEN)
-        .timeout(Duration::from_secs(20));
+    let mut r = c.request(method.parse().unwrap(), format!("http://127.0.0.1:{port}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(20));
     if let Some(b) = body {
         r = r.json(&b);
     }
@@ -98,31 +73,21 @@ async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16,
     }
 }
 
-async fn wait_for(
-    port: u16,
-    path: &str,
-    timeout: Duration,
-    pred: impl Fn(&Value) -> bool,
-) -> Value {
+async fn wait_for(port: u16, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
     let deadline = Instant::now() + timeout;
     loop {
         let (code, v) = call(port, "GET", path, None).await;
         if code == 200 && pred(&v) {
             return v;
         }
-        assert!(
-            Instant::now() < deadline,
-            "timed out waiting on {path}: last {code} {v}"
-        );
+        assert!(Instant::now() < deadline, "timed out waiting on {path}: last {code} {v}");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
 
 async fn csv_seqs(port: u16, trial: i64) -> Vec<(u64, f64)> {
     let text = reqwest::Client::new()
-        .get(format!(
-            "http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv"
-        ))
+        .get(format!("http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv"))
         .bearer_auth(TOKEN)
         .send()
         .await
@@ -140,13 +105,7 @@ async fn csv_seqs(port: u16, trial: i64) -> Vec<(u64, f64)> {
 }
 
 fn short_path() -> Path {
-    Path::orchard(
-        &Orchard::simcoe(),
-        &PathSpec {
-            target_duration: 300.0,
-            ..Default::default()
-        },
-    )
+    Path::orchard(&Orchard::simcoe(), &PathSpec { target_duration: 300.0, ..Default::default() })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -154,68 +113,30 @@ async fn trial_via_rest_runs_onboard_and_matches_the_agents_own_metrics() {
     let dir = temp_dir("rest");
     let port = free_port();
     let _s = server(&dir.join("aros.db"), port, 2, 200.0);
-    let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| {
-        v.as_array()
-            .is_some_and(|a| a.len() == 2 && a.iter().all(|r| r["link"] == "online"))
-    })
-    .await;
+    let robots =
+        wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v.as_array().is_some_and(|a| a.len() == 2 && a.iter().all(|r| r["link"] == "online")))
+            .await;
     let robot = robots[0]["id"].as_i64().unwrap();
     let (_, paths) = call(port, "GET", "/api/v1/paths", None).await;
-    let short = paths
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["name"].as_str().unwrap().contains("short"))
-        .unwrap()["id"]
-        .as_i64()
-        .unwrap();
-    let (code, t) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3})),
-    )
-    .await;
+    let short = paths.as_array().unwrap().iter().find(|p| p["name"].as_str().unwrap().contains("short")).unwrap()["id"].as_i64().unwrap();
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
     // A second trial on the same robot is refused while it runs.
-    let (code, _) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": short, "controller": "pd"})),
-    )
-    .await;
+    let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "pd"}))).await;
     assert_eq!(code, 409);
-    let done = wait_for(
-        port,
-        &format!("/api/v1/trials/{id}"),
-        Duration::from_secs(120),
-        |v| v["status"] != "queued" && v["status"] != "running",
-    )
-    .await;
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
     let local = run_trial_on(
-        &TrialConfig {
-            controller: ControllerParams::default_for(ControllerKind::Clf),
-            seed: 3,
-            ..Default::default()
-        },
+        &TrialConfig { controller: ControllerParams::default_for(ControllerKind::Clf), seed: 3, ..Default::default() },
         &short_path(),
         &mut |_| {},
     )
     .unwrap();
-    let stored: aros_agent::metrics::TrialMetrics =
-        serde_json::from_value(done["metrics"].clone()).unwrap();
-    assert_eq!(
-        stored, local.metrics,
-        "server-side metrics from stored telemetry equal the agent's"
-    );
+    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
+    assert_eq!(stored, local.metrics, "server-side metrics from stored telemetry equal the agent's");
     let seqs = csv_seqs(port, id).await;
-    assert_eq!(
-        seqs.iter().map(|s| s.0).collect::<Vec<_>>(),
-        (0..local.records.len() as u64).collect::<Vec<_>>()
-    );
+    assert_eq!(seqs.iter().map(|s| s.0).collect::<Vec<_>>(), (0..local.records.len() as u64).collect::<Vec<_>>());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -223,43 +144,20 @@ async fn estop_stops_the_run_and_latches_until_released() {
     let dir = temp_dir("estop");
     let port = free_port();
     let _s = server(&dir.join("aros.db"), port, 1, 50.0);
-    let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| {
-        v[0]["link"] == "online"
-    })
-    .await;
+    let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
-    let (code, t) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": 1, "controller": "pd"})),
-    )
-    .await;
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 1, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
-    wait_for(
-        port,
-        &format!("/api/v1/robots/{robot}"),
-        Duration::from_secs(20),
-        |v| v["status"]["progress"].as_f64().unwrap_or(0.0) > 0.02,
-    )
-    .await;
+    wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["status"]["progress"].as_f64().unwrap_or(0.0) > 0.02).await;
     let (code, r) = call(port, "POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
     assert_eq!((code, r["estop"].as_bool()), (200, Some(true)));
-    let done = wait_for(
-        port,
-        &format!("/api/v1/trials/{id}"),
-        Duration::from_secs(30),
-        |v| v["status"] != "running" && v["status"] != "queued",
-    )
-    .await;
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["status"] != "running" && v["status"] != "queued").await;
     assert_eq!(done["status"], "stopped", "{done}");
     assert!(done["error"].as_str().unwrap_or("").contains("e-stop"));
     // The motors were commanded zero from the e-stop on: the last record's command is 0.
     let text = reqwest::Client::new()
-        .get(format!(
-            "http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry"
-        ))
+        .get(format!("http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry"))
         .bearer_auth(TOKEN)
         .send()
         .await
@@ -269,29 +167,11 @@ async fn estop_stops_the_run_and_latches_until_released() {
         .unwrap();
     let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
     assert_eq!((last[13], last[14]), ("0.0000", "0.0000"), "{text:.200}");
-    let (code, _) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"})),
-    )
-    .await;
+    let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 409, "an e-stopped robot refuses trials");
-    let (code, _) = call(
-        port,
-        "POST",
-        &format!("/api/v1/robots/{robot}/release"),
-        None,
-    )
-    .await;
+    let (code, _) = call(port, "POST", &format!("/api/v1/robots/{robot}/release"), None).await;
     assert_eq!(code, 200);
-    let (code, t2) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"})),
-    )
-    .await;
+    let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t2}");
 }
 
@@ -301,29 +181,11 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     let db = dir.join("aros.db");
     let port = free_port();
     let mut srv = server(&db, port, 0, 1.0);
-    let (code, r) = call(
-        port,
-        "POST",
-        "/api/v1/robots",
-        Some(json!({"name": "field-1"})),
-    )
-    .await;
+    let (code, r) = call(port, "POST", "/api/v1/robots", Some(json!({"name": "field-1"}))).await;
     assert_eq!(code, 201);
     let robot = r["id"].as_i64().unwrap();
-    let (_, o) = call(
-        port,
-        "POST",
-        "/api/v1/orchards",
-        Some(json!({"name": "Simcoe", "rows": Orchard::simcoe().rows})),
-    )
-    .await;
-    let (code, p) = call(
-        port,
-        "POST",
-        "/api/v1/paths",
-        Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}})),
-    )
-    .await;
+    let (_, o) = call(port, "POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": Orchard::simcoe().rows}))).await;
+    let (code, p) = call(port, "POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
     assert_eq!(code, 201, "{p}");
     let _agent = Proc(
         Command::new(agent_binary())
@@ -344,77 +206,35 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
             .spawn()
             .unwrap(),
     );
-    wait_for(
-        port,
-        &format!("/api/v1/robots/{robot}"),
-        Duration::from_secs(20),
-        |v| v["link"] == "online",
-    )
-    .await;
-    let (code, t) = call(
-        port,
-        "POST",
-        "/api/v1/trials",
-        Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9})),
-    )
-    .await;
+    wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
-    wait_for(
-        port,
-        &format!("/api/v1/trials/{id}"),
-        Duration::from_secs(20),
-        |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 200,
-    )
-    .await;
+    wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 200).await;
     // SIGKILL the server mid-trial; the agent keeps driving and spools.
     srv.0.kill().unwrap();
     srv.0.wait().unwrap();
     tokio::time::sleep(Duration::from_secs(2)).await;
     srv = server(&db, port, 0, 1.0);
     // A second outage: kill again shortly after the agent is back.
-    wait_for(
-        port,
-        &format!("/api/v1/robots/{robot}"),
-        Duration::from_secs(30),
-        |v| v["link"] == "online",
-    )
-    .await;
+    wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(30), |v| v["link"] == "online").await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     srv.0.kill().unwrap();
     srv.0.wait().unwrap();
     tokio::time::sleep(Duration::from_secs(1)).await;
     let _srv = server(&db, port, 0, 1.0);
-    let done = wait_for(
-        port,
-        &format!("/api/v1/trials/{id}"),
-        Duration::from_secs(120),
-        |v| v["status"] != "queued" && v["status"] != "running",
-    )
-    .await;
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
     let local = run_trial_on(
-        &TrialConfig {
-            controller: ControllerParams::default_for(ControllerKind::Smc),
-            seed: 9,
-            ..Default::default()
-        },
+        &TrialConfig { controller: ControllerParams::default_for(ControllerKind::Smc), seed: 9, ..Default::default() },
         &short_path(),
         &mut |_| {},
     )
     .unwrap();
     let seqs = csv_seqs(port, id).await;
-    assert_eq!(
-        seqs.len(),
-        local.records.len(),
-        "no sample lost, none duplicated"
-    );
-    assert!(
-        seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64),
-        "no gap"
-    );
+    assert_eq!(seqs.len(), local.records.len(), "no sample lost, none duplicated");
+    assert!(seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "no gap");
     assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
-    let stored: aros_agent::metrics::TrialMetrics =
-        serde_json::from_value(done["metrics"].clone()).unwrap();
+    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
     assert_eq!(stored, local.metrics);
 }

@@ -14,11 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 pub enum Command {
-    Start {
-        trial_id: i64,
-        cfg: Box<TrialConfig>,
-        path: Arc<Path>,
-    },
+    Start { trial_id: i64, cfg: Box<TrialConfig>, path: Arc<Path> },
     Stop(i64),
     Estop,
     Release,
@@ -58,24 +54,12 @@ fn idle_live() -> LiveStatus {
     }
 }
 
-pub fn spawn(
-    spool: Arc<Mutex<Spool>>,
-    time_scale: f64,
-    on_data: Arc<dyn Fn() + Send + Sync>,
-) -> Onboard {
+pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
     let (tx, rx) = std::sync::mpsc::channel();
     let live = Arc::new(Mutex::new(idle_live()));
     let (l, s) = (live.clone(), spool.clone());
-    let thread = std::thread::Builder::new()
-        .name("aros-onboard".into())
-        .spawn(move || run(rx, l, s, time_scale.max(0.01), on_data))
-        .ok();
-    Onboard {
-        tx,
-        live,
-        spool,
-        thread,
-    }
+    let thread = std::thread::Builder::new().name("aros-onboard".into()).spawn(move || run(rx, l, s, time_scale.max(0.01), on_data)).ok();
+    Onboard { tx, live, spool, thread }
 }
 
 struct Current {
@@ -93,21 +77,10 @@ fn end(cur: Current, spool: &Mutex<Spool>, state: TrialState, reason: Option<Str
         let _ = sp.push(id, *r);
     }
     let total = sp.total(id);
-    let _ = sp.end(TrialReport {
-        trial_id: id,
-        state,
-        total_samples: Some(total),
-        reason,
-    });
+    let _ = sp.end(TrialReport { trial_id: id, state, total_samples: Some(total), reason });
 }
 
-fn run(
-    rx: Receiver<Command>,
-    live: Arc<Mutex<LiveStatus>>,
-    spool: Arc<Mutex<Spool>>,
-    scale: f64,
-    on_data: Arc<dyn Fn() + Send + Sync>,
-) {
+fn run(rx: Receiver<Command>, live: Arc<Mutex<LiveStatus>>, spool: Arc<Mutex<Spool>>, scale: f64, on_data: Arc<dyn Fn() + Send + Sync>) {
     let mut estop = false;
     let mut cur: Option<Current> = None;
     loop {
@@ -122,23 +95,17 @@ fn run(
                 estop = true;
                 if let Some(c) = cur.as_mut() {
                     c.runner.estop();
-                    c.stop_reason
-                        .get_or_insert((TrialState::Stopped, "e-stop".into()));
+                    c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
                 }
             }
             Some(Command::Release) => estop = false,
             Some(Command::Stop(id)) => {
                 if let Some(c) = cur.as_mut().filter(|c| c.id == id) {
                     c.runner.estop();
-                    c.stop_reason
-                        .get_or_insert((TrialState::Stopped, "stopped by the operator".into()));
+                    c.stop_reason.get_or_insert((TrialState::Stopped, "stopped by the operator".into()));
                 }
             }
-            Some(Command::Start {
-                trial_id,
-                cfg,
-                path,
-            }) => {
+            Some(Command::Start { trial_id, cfg, path }) => {
                 let refuse = |why: &str| {
                     let _ = spool.lock().expect("spool lock").end(TrialReport {
                         trial_id,
@@ -155,15 +122,7 @@ fn run(
                     refuse("the telemetry spool is full; reconnect to the server to drain it");
                 } else {
                     match TrialRunner::new(*cfg, path) {
-                        Ok(runner) => {
-                            cur = Some(Current {
-                                id: trial_id,
-                                runner,
-                                sent: 0,
-                                last_wall: Instant::now(),
-                                stop_reason: None,
-                            })
-                        }
+                        Ok(runner) => cur = Some(Current { id: trial_id, runner, sent: 0, last_wall: Instant::now(), stop_reason: None }),
                         Err(e) => refuse(&e.to_string()),
                     }
                 }
@@ -202,19 +161,14 @@ fn run(
                 };
             }
             on_data();
-            let safety = c
-                .runner
-                .safety_stop()
-                .filter(|s| *s != SafetyStop::Watchdog && *s != SafetyStop::Estop);
+            let safety = c.runner.safety_stop().filter(|s| *s != SafetyStop::Watchdog && *s != SafetyStop::Estop);
             if c.stop_reason.is_some() || safety.is_some() || c.runner.is_done() {
                 let stopped_now = c.runner.is_done() || c.stop_reason.is_some();
                 if stopped_now || safety.is_some() {
                     let c = cur.take().expect("current trial");
                     let (state, reason) = match (&c.stop_reason, safety) {
                         (Some((s, r)), _) => (*s, Some(r.clone())),
-                        (None, Some(s)) => {
-                            (TrialState::Failed, Some(format!("safety stop: {s:?}")))
-                        }
+                        (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {s:?}"))),
                         (None, None) => (TrialState::Completed, None),
                     };
                     end(c, &spool, state, reason);

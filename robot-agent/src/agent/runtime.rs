@@ -39,17 +39,10 @@ fn ws_url(base: &str) -> String {
 
 /// Runs the agent until `shutdown` is notified.
 pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), String> {
-    let spool = Arc::new(Mutex::new(
-        Spool::open(cfg.spool_dir.clone(), 2_000_000)
-            .map_err(|e| format!("cannot open spool: {e}"))?,
-    ));
+    let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
-    let onboard = onboard::spawn(
-        spool.clone(),
-        cfg.time_scale,
-        Arc::new(move || w.notify_one()),
-    );
+    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, Arc::new(move || w.notify_one()));
     let mut backoff = Duration::from_secs(1);
     loop {
         tokio::select! {
@@ -70,27 +63,15 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
 }
 
 async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<(), String> {
-    let mut req = ws_url(&cfg.server)
-        .into_client_request()
-        .map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
-    req.headers_mut().insert(
-        "Authorization",
-        format!("Bearer {}", cfg.token)
-            .parse()
-            .map_err(|_| "token is not a valid header value".to_string())?,
-    );
-    let (ws, _) = tokio_tungstenite::connect_async(req)
-        .await
-        .map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
+    req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
+    let (ws, _) = tokio_tungstenite::connect_async(req).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,
         robot: cfg.name.clone(),
         capabilities: Capabilities {
-            controllers: ControllerKind::ALL
-                .iter()
-                .map(|k| k.name().to_string())
-                .collect(),
+            controllers: ControllerKind::ALL.iter().map(|k| k.name().to_string()).collect(),
             motors: "sim".into(),
             time_scale: cfg.time_scale,
         },
@@ -112,14 +93,7 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
         let reports = onboard.spool.lock().expect("spool lock").reports_to_send();
         for r in reports {
             let live = onboard.live.lock().expect("live lock").clone();
-            send(
-                &mut tx,
-                &AgentMsg::Status {
-                    live,
-                    trial: Some(r),
-                },
-            )
-            .await?;
+            send(&mut tx, &AgentMsg::Status { live, trial: Some(r) }).await?;
         }
         tokio::select! {
             _ = wake.notified() => {}
@@ -163,7 +137,5 @@ where
     S::Error: std::fmt::Display,
 {
     let text = serde_json::to_string(msg).map_err(|e| e.to_string())?;
-    tx.send(Message::Text(text.into()))
-        .await
-        .map_err(|e| format!("send failed: {e}"))
+    tx.send(Message::Text(text.into())).await.map_err(|e| format!("send failed: {e}"))
 }

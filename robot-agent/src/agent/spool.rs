@@ -30,11 +30,7 @@ pub struct Spool {
 impl Spool {
     /// Opens the spool, reloading unacknowledged samples from `dir`.
     pub fn open(dir: Option<PathBuf>, capacity: usize) -> std::io::Result<Self> {
-        let mut s = Self {
-            dir: dir.clone(),
-            trials: BTreeMap::new(),
-            capacity,
-        };
+        let mut s = Self { dir: dir.clone(), trials: BTreeMap::new(), capacity };
         if let Some(d) = &dir {
             std::fs::create_dir_all(d)?;
             for e in std::fs::read_dir(d)? {
@@ -48,19 +44,10 @@ impl Spool {
                 else {
                     continue;
                 };
-                let acked = std::fs::read_to_string(d.join(format!("trial-{id}.ack")))
-                    .ok()
-                    .and_then(|t| t.trim().parse::<u64>().ok());
-                let report = std::fs::read_to_string(d.join(format!("trial-{id}.end")))
-                    .ok()
-                    .and_then(|t| serde_json::from_str(&t).ok());
+                let acked = std::fs::read_to_string(d.join(format!("trial-{id}.ack"))).ok().and_then(|t| t.trim().parse::<u64>().ok());
+                let report = std::fs::read_to_string(d.join(format!("trial-{id}.end"))).ok().and_then(|t| serde_json::from_str(&t).ok());
                 let text = std::fs::read_to_string(&p)?;
-                let mut t = TrialSpool {
-                    acked,
-                    sent_upto: acked,
-                    report,
-                    ..Default::default()
-                };
+                let mut t = TrialSpool { acked, sent_upto: acked, report, ..Default::default() };
                 for line in text.lines() {
                     if let Ok(sm) = serde_json::from_str::<Sample>(line) {
                         t.next_seq = t.next_seq.max(sm.seq + 1);
@@ -76,9 +63,7 @@ impl Spool {
     }
 
     fn file(&self, id: i64, ext: &str) -> Option<PathBuf> {
-        self.dir
-            .as_ref()
-            .map(|d| d.join(format!("trial-{id}.{ext}")))
+        self.dir.as_ref().map(|d| d.join(format!("trial-{id}.{ext}")))
     }
 
     pub fn pending(&self) -> usize {
@@ -93,16 +78,10 @@ impl Spool {
     pub fn push(&mut self, trial_id: i64, record: TickRecord) -> std::io::Result<u64> {
         let path = self.file(trial_id, "jsonl");
         let t = self.trials.entry(trial_id).or_default();
-        let s = Sample {
-            seq: t.next_seq,
-            record,
-        };
+        let s = Sample { seq: t.next_seq, record };
         t.next_seq += 1;
         if let Some(p) = path {
-            let mut f = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(p)?;
+            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
             writeln!(f, "{}", serde_json::to_string(&s).unwrap_or_default())?;
         }
         let seq = s.seq;
@@ -139,9 +118,7 @@ impl Spool {
         if let Some(p) = ack_file {
             std::fs::write(p, upto.to_string())?;
         }
-        let finished = t.report.is_some()
-            && t.samples.is_empty()
-            && t.next_seq.checked_sub(1).is_none_or(|last| upto >= last);
+        let finished = t.report.is_some() && t.samples.is_empty() && t.next_seq.checked_sub(1).is_none_or(|last| upto >= last);
         if finished {
             self.trials.remove(&trial_id);
             for ext in ["jsonl", "ack", "end"] {
@@ -165,13 +142,7 @@ impl Spool {
     pub fn next_batches(&mut self, max: usize) -> Vec<(i64, Vec<Sample>)> {
         let mut out = Vec::new();
         for (&id, t) in self.trials.iter_mut() {
-            let batch: Vec<Sample> = t
-                .samples
-                .iter()
-                .filter(|s| t.sent_upto.is_none_or(|u| s.seq > u))
-                .take(max)
-                .cloned()
-                .collect();
+            let batch: Vec<Sample> = t.samples.iter().filter(|s| t.sent_upto.is_none_or(|u| s.seq > u)).take(max).cloned().collect();
             if let Some(last) = batch.last() {
                 t.sent_upto = Some(last.seq);
                 out.push((id, batch));

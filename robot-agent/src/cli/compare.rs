@@ -17,29 +17,14 @@ use std::collections::VecDeque;
 use std::sync::Mutex;
 
 /// Runs `configs` on `path` on all cores; results in input order.
-pub fn run_parallel(
-    configs: Vec<TrialConfig>,
-    path: &Path,
-    show_progress: bool,
-) -> Result<Vec<TrialResult>, String> {
+pub fn run_parallel(configs: Vec<TrialConfig>, path: &Path, show_progress: bool) -> Result<Vec<TrialResult>, String> {
     let n = configs.len();
-    let bar = if show_progress {
-        ProgressBar::new(n as u64 * 1000)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = if show_progress { ProgressBar::new(n as u64 * 1000) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{n} trials"));
     let queue = Mutex::new(configs.into_iter().enumerate().collect::<VecDeque<_>>());
-    let results: Mutex<Vec<Option<Result<TrialResult, String>>>> =
-        Mutex::new((0..n).map(|_| None).collect());
-    let workers = std::thread::available_parallelism()
-        .map(|p| p.get())
-        .unwrap_or(2)
-        .min(n.max(1));
+    let results: Mutex<Vec<Option<Result<TrialResult, String>>>> = Mutex::new((0..n).map(|_| None).collect());
+    let workers = std::thread::available_parallelism().map(|p| p.get()).unwrap_or(2).min(n.max(1));
     std::thread::scope(|s| {
         for _ in 0..workers {
             s.spawn(|| loop {
@@ -60,32 +45,15 @@ pub fn run_parallel(
         }
     });
     bar.finish_and_clear();
-    results
-        .into_inner()
-        .expect("results lock")
-        .into_iter()
-        .map(|r| r.expect("every job ran"))
-        .collect()
+    results.into_inner().expect("results lock").into_iter().map(|r| r.expect("every job ran")).collect()
 }
 
 /// Mean and standard deviation of metrics over seeds, as JSON trees.
 fn mean_std(ms: &[TrialMetrics]) -> (Value, Value) {
-    let vals: Vec<Value> = ms
-        .iter()
-        .map(|m| serde_json::to_value(m).unwrap_or(Value::Null))
-        .collect();
+    let vals: Vec<Value> = ms.iter().map(|m| serde_json::to_value(m).unwrap_or(Value::Null)).collect();
     fn walk(vs: &[&Value], std: bool) -> Value {
         match vs.first() {
-            Some(Value::Object(o)) => Value::Object(
-                o.keys()
-                    .map(|k| {
-                        (
-                            k.clone(),
-                            walk(&vs.iter().map(|v| &v[k]).collect::<Vec<_>>(), std),
-                        )
-                    })
-                    .collect(),
-            ),
+            Some(Value::Object(o)) => Value::Object(o.keys().map(|k| (k.clone(), walk(&vs.iter().map(|v| &v[k]).collect::<Vec<_>>(), std))).collect()),
             Some(Value::Number(_)) => {
                 let xs: Vec<f64> = vs.iter().filter_map(|v| v.as_f64()).collect();
                 let n = xs.len().max(1) as f64;
@@ -113,35 +81,19 @@ pub fn summarize(results: &[TrialResult], kinds: &[ControllerKind]) -> Vec<Contr
     kinds
         .iter()
         .map(|k| {
-            let ms: Vec<TrialMetrics> = results
-                .iter()
-                .filter(|r| r.controller == k.name())
-                .map(|r| r.metrics)
-                .collect();
+            let ms: Vec<TrialMetrics> = results.iter().filter(|r| r.controller == k.name()).map(|r| r.metrics).collect();
             let (mean, std) = mean_std(&ms);
-            ControllerSummary {
-                controller: k.name().to_string(),
-                mean,
-                std,
-            }
+            ControllerSummary { controller: k.name().to_string(), mean, std }
         })
         .collect()
 }
 
 fn f(v: &Value, path: &[&str]) -> f64 {
-    path.iter()
-        .fold(v, |v, k| &v[*k])
-        .as_f64()
-        .unwrap_or(f64::NAN)
+    path.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN)
 }
 
 /// The JSON document of `--json`.
-pub fn json_document(
-    summaries: &[ControllerSummary],
-    seeds: usize,
-    cfg: &TrialConfig,
-    path: &Path,
-) -> Value {
+pub fn json_document(summaries: &[ControllerSummary], seeds: usize, cfg: &TrialConfig, path: &Path) -> Value {
     let baseline = summaries.iter().find(|s| s.controller == "pd");
     let mut ctrls = serde_json::Map::new();
     for s in summaries {
@@ -177,25 +129,11 @@ pub fn json_document(
 /// localization and solver time, with improvements over PD.
 pub fn tables(summaries: &[ControllerSummary], seeds: usize) -> String {
     let mut out = String::new();
-    let b = summaries
-        .iter()
-        .find(|s| s.controller == "pd")
-        .map(|s| s.mean.clone());
-    let imp = |m: &Value, key: &str| {
-        b.as_ref()
-            .map(|b| improvement_pct(f(b, &[key, "sum"]), f(m, &[key, "sum"])))
-            .unwrap_or(f64::NAN)
-    };
-    let note = if seeds > 1 {
-        format!(" (mean of {seeds} seeds)")
-    } else {
-        String::new()
-    };
+    let b = summaries.iter().find(|s| s.controller == "pd").map(|s| s.mean.clone());
+    let imp = |m: &Value, key: &str| b.as_ref().map(|b| improvement_pct(f(b, &[key, "sum"]), f(m, &[key, "sum"]))).unwrap_or(f64::NAN);
+    let note = if seeds > 1 { format!(" (mean of {seeds} seeds)") } else { String::new() };
     out += &format!("Table 2: RMSE against the EKF estimate{note}\n");
-    out += &format!(
-        "{:<8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}\n",
-        "", "x", "y", "θ", "v", "ω", "sum", "vs PD"
-    );
+    out += &format!("{:<8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}\n", "", "x", "y", "θ", "v", "ω", "sum", "vs PD");
     for s in summaries {
         let m = &s.mean;
         let r = |k| f(m, &["rmse", k]);
@@ -211,10 +149,7 @@ pub fn tables(summaries: &[ControllerSummary], seeds: usize) -> String {
             imp(m, "rmse")
         );
     }
-    out += &format!(
-        "\nTable 3: IAC{note}\n{:<8} {:>10} {:>10} {:>10} {:>10}\n",
-        "", "v", "ω", "sum", "vs PD"
-    );
+    out += &format!("\nTable 3: IAC{note}\n{:<8} {:>10} {:>10} {:>10} {:>10}\n", "", "v", "ω", "sum", "vs PD");
     for s in summaries {
         let m = &s.mean;
         out += &format!(
@@ -237,7 +172,10 @@ pub fn tables(summaries: &[ControllerSummary], seeds: usize) -> String {
             f(m, &["tturn", "change_pct"])
         );
     }
-    out += &format!("\nGround truth, localization and solver{note}\n{:<8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n", "", "RMSE sum", "xtrack rms", "xtrack max", "EKF rms", "EKF RTK", "solve p50");
+    out += &format!(
+        "\nGround truth, localization and solver{note}\n{:<8} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
+        "", "RMSE sum", "xtrack rms", "xtrack max", "EKF rms", "EKF RTK", "solve p50"
+    );
     for s in summaries {
         let m = &s.mean;
         out += &format!(
@@ -255,24 +193,12 @@ pub fn tables(summaries: &[ControllerSummary], seeds: usize) -> String {
 }
 
 /// Builds one config per controller × seed from a template.
-pub fn configs_for(
-    template: &TrialConfig,
-    kinds: &[ControllerKind],
-    seeds: &[u64],
-    params: Option<&ControllerParams>,
-) -> Vec<TrialConfig> {
+pub fn configs_for(template: &TrialConfig, kinds: &[ControllerKind], seeds: &[u64], params: Option<&ControllerParams>) -> Vec<TrialConfig> {
     let mut v = Vec::new();
     for &k in kinds {
         for &seed in seeds {
-            let controller = params
-                .filter(|p| p.kind() == k)
-                .cloned()
-                .unwrap_or_else(|| ControllerParams::default_for(k));
-            v.push(TrialConfig {
-                controller,
-                seed,
-                ..template.clone()
-            });
+            let controller = params.filter(|p| p.kind() == k).cloned().unwrap_or_else(|| ControllerParams::default_for(k));
+            v.push(TrialConfig { controller, seed, ..template.clone() });
         }
     }
     v

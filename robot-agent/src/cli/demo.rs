@@ -13,21 +13,10 @@ use serde::Serialize;
 /// The named test trajectories.
 pub fn trajectory_by_name(name: &str) -> Result<Box<dyn Trajectory>, String> {
     match name {
-        "line" => Ok(Box::new(Line {
-            speed: 0.5,
-            heading: 0.0,
-        })),
-        "circle" => Ok(Box::new(Circle {
-            radius: 2.0,
-            speed: 0.5,
-        })),
-        "figure8" | "figure-eight" => Ok(Box::new(FigureEight {
-            size: 3.0,
-            rate: 0.1,
-        })),
-        other => Err(format!(
-            "unknown trajectory `{other}`; expected line, circle or figure8"
-        )),
+        "line" => Ok(Box::new(Line { speed: 0.5, heading: 0.0 })),
+        "circle" => Ok(Box::new(Circle { radius: 2.0, speed: 0.5 })),
+        "figure8" | "figure-eight" => Ok(Box::new(FigureEight { size: 3.0, rate: 0.1 })),
+        other => Err(format!("unknown trajectory `{other}`; expected line, circle or figure8")),
     }
 }
 
@@ -56,40 +45,21 @@ pub fn median_p99(mut xs: Vec<f64>) -> (f64, f64) {
 
 pub fn summarize(name: &str, trace: &[LoopSample]) -> DemoSummary {
     let last = trace.last().expect("a run has at least one step");
-    let (med, p99) = median_p99(
-        trace
-            .iter()
-            .map(|s| s.output.diagnostics.solve_time_us)
-            .collect(),
-    );
+    let (med, p99) = median_p99(trace.iter().map(|s| s.output.diagnostics.solve_time_us).collect());
     DemoSummary {
         controller: name.to_string(),
         final_position_error_m: last.error.position_norm(),
         final_heading_error_rad: last.error.theta.abs(),
-        max_abs_v: trace
-            .iter()
-            .map(|s| s.output.command.v.abs())
-            .fold(0.0, f64::max),
-        max_abs_omega: trace
-            .iter()
-            .map(|s| s.output.command.omega.abs())
-            .fold(0.0, f64::max),
-        non_nominal_steps: trace
-            .iter()
-            .filter(|s| !s.output.diagnostics.status.is_nominal())
-            .count(),
+        max_abs_v: trace.iter().map(|s| s.output.command.v.abs()).fold(0.0, f64::max),
+        max_abs_omega: trace.iter().map(|s| s.output.command.omega.abs()).fold(0.0, f64::max),
+        non_nominal_steps: trace.iter().filter(|s| !s.output.diagnostics.status.is_nominal()).count(),
         median_step_us: med,
         p99_step_us: p99,
     }
 }
 
 /// Runs the demo for the given controllers.
-pub fn run_demo(
-    controllers: &[ControllerKind],
-    trajectory: &str,
-    duration: f64,
-    offset: Pose,
-) -> Result<Vec<DemoSummary>, String> {
+pub fn run_demo(controllers: &[ControllerKind], trajectory: &str, duration: f64, offset: Pose) -> Result<Vec<DemoSummary>, String> {
     let traj = trajectory_by_name(trajectory)?;
     controllers
         .iter()

@@ -89,16 +89,11 @@ struct LenientRequest {
 
 /// Parses and validates one request line.
 pub fn parse_request(line: &str) -> Result<OcpRequest, String> {
-    let r: LenientRequest =
-        serde_json::from_str(line).map_err(|e| format!("invalid OCP request: {e}"))?;
+    let r: LenientRequest = serde_json::from_str(line).map_err(|e| format!("invalid OCP request: {e}"))?;
     let req = OcpRequest {
         horizon: r.horizon,
         dt: r.dt,
-        weights: Weights {
-            q: r.weights.q,
-            r: r.weights.r,
-            p: r.weights.p,
-        },
+        weights: Weights { q: r.weights.q, r: r.weights.r, p: r.weights.p },
         limits: r.limits,
         state: r.state,
         reference: r.reference,
@@ -108,10 +103,7 @@ pub fn parse_request(line: &str) -> Result<OcpRequest, String> {
 }
 
 fn validate(r: &OcpRequest) -> Result<(), ParamError> {
-    let limits = Limits {
-        v_max: r.limits.v_max,
-        w_max: r.limits.w_max,
-    };
+    let limits = Limits { v_max: r.limits.v_max, w_max: r.limits.w_max };
     validate_common(r.horizon, r.dt, &limits, &SqpSettings::default())?;
     r.weights.validate("weights.")?;
     for (i, v) in r.state.iter().enumerate() {
@@ -121,20 +113,13 @@ fn validate(r: &OcpRequest) -> Result<(), ParamError> {
     if r.reference.states.len() != n + 1 {
         return Err(ParamError::Invalid {
             name: "reference.states".into(),
-            message: format!(
-                "expected horizon + 1 = {} states, got {}",
-                n + 1,
-                r.reference.states.len()
-            ),
+            message: format!("expected horizon + 1 = {} states, got {}", n + 1, r.reference.states.len()),
         });
     }
     if r.reference.inputs.len() != n {
         return Err(ParamError::Invalid {
             name: "reference.inputs".into(),
-            message: format!(
-                "expected horizon = {n} inputs, got {}",
-                r.reference.inputs.len()
-            ),
+            message: format!("expected horizon = {n} inputs, got {}", r.reference.inputs.len()),
         });
     }
     for (k, s) in r.reference.states.iter().enumerate() {
@@ -159,54 +144,24 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
         (0..=n)
             .map(|k| {
                 let s = r.reference.states[k];
-                let u = if k < n {
-                    r.reference.inputs[k]
-                } else {
-                    [0.0, 0.0]
-                };
-                ReferenceSample {
-                    t: k as f64 * r.dt,
-                    x: s[0],
-                    y: s[1],
-                    theta: s[2],
-                    v: u[0],
-                    omega: u[1],
-                }
+                let u = if k < n { r.reference.inputs[k] } else { [0.0, 0.0] };
+                ReferenceSample { t: k as f64 * r.dt, x: s[0], y: s[1], theta: s[2], v: u[0], omega: u[1] }
             })
             .collect(),
     );
     let (xr, ur) = crate::control::nmpc::references_from_window(&window, n, r.state[2]);
-    let structure = OcpStructure {
-        horizon: n,
-        dt: r.dt,
-        cost: r.weights.cost(),
-        state_box: None,
-        terminal_box: None,
-    };
+    let structure = OcpStructure { horizon: n, dt: r.dt, cost: r.weights.cost(), state_box: None, terminal_box: None };
     let settings = SqpSettings {
         mode: SqpMode::Converged,
         max_iterations: 100,
         step_tolerance: 1e-10,
-        qp: QpSettings {
-            tol_gap: 1e-10,
-            tol_feas: 1e-10,
-            ..Default::default()
-        },
+        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, ..Default::default() },
         ..Default::default()
     };
-    let data = OcpData::new(
-        &structure,
-        Vector3::from(r.state),
-        xr,
-        ur,
-        Vector2::new(r.limits.v_max, r.limits.w_max),
-    );
+    let data = OcpData::new(&structure, Vector3::from(r.state), xr, ur, Vector2::new(r.limits.v_max, r.limits.w_max));
     let mut sqp = SqpSolver::new(structure, settings);
     let res = sqp.solve(&data);
-    let status = serde_json::to_value(res.status)
-        .ok()
-        .and_then(|v| v.as_str().map(String::from))
-        .unwrap_or_default();
+    let status = serde_json::to_value(res.status).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
     OcpResponse {
         inputs: sqp.inputs().iter().map(|u| [u[0], u[1]]).collect(),
         states: sqp.states().iter().map(|x| [x[0], x[1], x[2]]).collect(),

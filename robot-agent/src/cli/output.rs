@@ -46,25 +46,15 @@ pub fn write_csv(dir: &FsPath, results: &[TrialResult]) -> std::io::Result<()> {
     Ok(())
 }
 
-const COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
+const COLORS: [RGBColor; 6] =
+    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 const STRIDE: usize = 10;
 
 /// Per controller: (name, times, mean, std) of a series over seeds.
 type Series = Vec<(String, Vec<f64>, Vec<f64>, Vec<f64>)>;
 
 /// Mean and σ over seeds of `f`, per controller, every `STRIDE`-th record.
-fn series(
-    results: &[TrialResult],
-    names: &[String],
-    f: &dyn Fn(&crate::trial::TickRecord) -> f64,
-) -> Series {
+fn series(results: &[TrialResult], names: &[String], f: &dyn Fn(&crate::trial::TickRecord) -> f64) -> Series {
     names
         .iter()
         .map(|n| {
@@ -75,11 +65,7 @@ fn series(
                 let xs: Vec<f64> = runs.iter().map(|r| f(&r.records[i])).collect();
                 let k = xs.len() as f64;
                 let mean = xs.iter().sum::<f64>() / k;
-                let sd = if xs.len() > 1 {
-                    (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (k - 1.0)).sqrt()
-                } else {
-                    0.0
-                };
+                let sd = if xs.len() > 1 { (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (k - 1.0)).sqrt() } else { 0.0 };
                 t.push(runs[0].records[i].t);
                 m.push(mean);
                 s.push(sd);
@@ -97,10 +83,7 @@ fn panel(
     reference: Option<(&[f64], &[f64])>,
 ) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
-    let tmax = data
-        .iter()
-        .flat_map(|d| d.1.last().copied())
-        .fold(1.0, f64::max);
+    let tmax = data.iter().flat_map(|d| d.1.last().copied()).fold(1.0, f64::max);
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     for d in data {
         for (m, s) in d.2.iter().zip(&d.3) {
@@ -125,18 +108,10 @@ fn panel(
         .y_label_area_size(50)
         .build_cartesian_2d(0.0..tmax, (lo - pad)..(hi + pad))
         .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc("time [s]")
-        .y_desc(ylabel)
-        .draw()
-        .map_err(|x| e(&x))?;
+    chart.configure_mesh().x_desc("time [s]").y_desc(ylabel).draw().map_err(|x| e(&x))?;
     if let Some((t, r)) = reference {
         chart
-            .draw_series(LineSeries::new(
-                t.iter().copied().zip(r.iter().copied()),
-                BLACK.stroke_width(1),
-            ))
+            .draw_series(LineSeries::new(t.iter().copied().zip(r.iter().copied()), BLACK.stroke_width(1)))
             .map_err(|x| e(&x))?
             .label("reference")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
@@ -144,48 +119,22 @@ fn panel(
     for (i, (name, t, m, s)) in data.iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
         if s.iter().any(|v| *v > 0.0) {
-            let upper: Vec<(f64, f64)> = t
-                .iter()
-                .zip(m.iter().zip(s))
-                .map(|(t, (m, s))| (*t, m + s))
-                .collect();
-            let lower: Vec<(f64, f64)> = t
-                .iter()
-                .zip(m.iter().zip(s))
-                .rev()
-                .map(|(t, (m, s))| (*t, m - s))
-                .collect();
-            chart
-                .draw_series(std::iter::once(Polygon::new(
-                    [upper, lower].concat(),
-                    c.mix(0.2).filled(),
-                )))
-                .map_err(|x| e(&x))?;
+            let upper: Vec<(f64, f64)> = t.iter().zip(m.iter().zip(s)).map(|(t, (m, s))| (*t, m + s)).collect();
+            let lower: Vec<(f64, f64)> = t.iter().zip(m.iter().zip(s)).rev().map(|(t, (m, s))| (*t, m - s)).collect();
+            chart.draw_series(std::iter::once(Polygon::new([upper, lower].concat(), c.mix(0.2).filled()))).map_err(|x| e(&x))?;
         }
         chart
-            .draw_series(LineSeries::new(
-                t.iter().copied().zip(m.iter().copied()),
-                c.stroke_width(1),
-            ))
+            .draw_series(LineSeries::new(t.iter().copied().zip(m.iter().copied()), c.stroke_width(1)))
             .map_err(|x| e(&x))?
             .label(name.to_uppercase())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(&x))?;
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|x| e(&x))?;
     Ok(())
 }
 
 /// Writes `tracking_error.svg` (Fig. 7), `xy_paths.svg` (Fig. 8) and `control_inputs.svg` (Fig. 9).
-pub fn write_figures(
-    dir: &FsPath,
-    results: &[TrialResult],
-    orchard: &Orchard,
-) -> Result<(), String> {
+pub fn write_figures(dir: &FsPath, results: &[TrialResult], orchard: &Orchard) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
     let mut names: Vec<String> = Vec::new();
     for r in results {
@@ -201,18 +150,10 @@ pub fn write_figures(
     let areas = root.split_evenly((3, 1));
     let ex = series(results, &names, &|k| k.truth.x - k.reference.x);
     let ey = series(results, &names, &|k| k.truth.y - k.reference.y);
-    let et = series(results, &names, &|k| {
-        crate::geometry::wrap_angle(k.truth.theta - k.reference.theta)
-    });
+    let et = series(results, &names, &|k| crate::geometry::wrap_angle(k.truth.theta - k.reference.theta));
     panel(&areas[0], "x − x_r (ground truth)", "[m]", &ex, None)?;
     panel(&areas[1], "y − y_r (ground truth)", "[m]", &ey, None)?;
-    panel(
-        &areas[2],
-        "θ − θ_r (ground truth, wrapped)",
-        "[rad]",
-        &et,
-        None,
-    )?;
+    panel(&areas[2], "θ − θ_r (ground truth, wrapped)", "[rad]", &et, None)?;
     root.present().map_err(|x| e(&x))?;
     // Fig. 9: control inputs against the reference.
     let path = dir.join("control_inputs.svg");
@@ -221,30 +162,10 @@ pub fn write_figures(
     let areas = root.split_evenly((2, 1));
     let first = &results[0].records;
     let rt: Vec<f64> = first.iter().step_by(STRIDE).map(|k| k.t).collect();
-    let rv: Vec<f64> = first
-        .iter()
-        .step_by(STRIDE)
-        .map(|k| k.reference.v)
-        .collect();
-    let rw: Vec<f64> = first
-        .iter()
-        .step_by(STRIDE)
-        .map(|k| k.reference.omega)
-        .collect();
-    panel(
-        &areas[0],
-        "v command",
-        "[m/s]",
-        &series(results, &names, &|k| k.command.v),
-        Some((&rt, &rv)),
-    )?;
-    panel(
-        &areas[1],
-        "ω command",
-        "[rad/s]",
-        &series(results, &names, &|k| k.command.omega),
-        Some((&rt, &rw)),
-    )?;
+    let rv: Vec<f64> = first.iter().step_by(STRIDE).map(|k| k.reference.v).collect();
+    let rw: Vec<f64> = first.iter().step_by(STRIDE).map(|k| k.reference.omega).collect();
+    panel(&areas[0], "v command", "[m/s]", &series(results, &names, &|k| k.command.v), Some((&rt, &rv)))?;
+    panel(&areas[1], "ω command", "[rad/s]", &series(results, &names, &|k| k.command.omega), Some((&rt, &rw)))?;
     root.present().map_err(|x| e(&x))?;
     // Fig. 8: XY paths over the orchard.
     let path = dir.join("xy_paths.svg");
@@ -252,37 +173,16 @@ pub fn write_figures(
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let (x0, x1, y0, y1) = orchard.extent();
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "XY paths (ground truth) over the orchard",
-            ("sans-serif", 16),
-        )
+        .caption("XY paths (ground truth) over the orchard", ("sans-serif", 16))
         .margin(8)
         .x_label_area_size(30)
         .y_label_area_size(40)
         .build_cartesian_2d((x0 - 5.0)..(x1 + 5.0), (y0 - 3.5)..(y1 + 3.5))
         .map_err(|x| e(&x))?;
+    chart.configure_mesh().x_desc("x (east) [m]").y_desc("y (north) [m]").draw().map_err(|x| e(&x))?;
+    chart.draw_series(orchard.trees().into_iter().map(|(x, y)| Circle::new((x, y), 2, RGBColor(60, 120, 60).filled()))).map_err(|x| e(&x))?;
     chart
-        .configure_mesh()
-        .x_desc("x (east) [m]")
-        .y_desc("y (north) [m]")
-        .draw()
-        .map_err(|x| e(&x))?;
-    chart
-        .draw_series(
-            orchard
-                .trees()
-                .into_iter()
-                .map(|(x, y)| Circle::new((x, y), 2, RGBColor(60, 120, 60).filled())),
-        )
-        .map_err(|x| e(&x))?;
-    chart
-        .draw_series(LineSeries::new(
-            first
-                .iter()
-                .step_by(STRIDE)
-                .map(|k| (k.reference.x, k.reference.y)),
-            BLACK.stroke_width(1),
-        ))
+        .draw_series(LineSeries::new(first.iter().step_by(STRIDE).map(|k| (k.reference.x, k.reference.y)), BLACK.stroke_width(1)))
         .map_err(|x| e(&x))?
         .label("reference")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
@@ -291,20 +191,12 @@ pub fn write_figures(
     for (i, (n, sx)) in names.iter().zip(&xs).enumerate() {
         let c = COLORS[i % COLORS.len()];
         chart
-            .draw_series(LineSeries::new(
-                sx.2.iter().copied().zip(ys[i].2.iter().copied()),
-                c.stroke_width(1),
-            ))
+            .draw_series(LineSeries::new(sx.2.iter().copied().zip(ys[i].2.iter().copied()), c.stroke_width(1)))
             .map_err(|x| e(&x))?
             .label(n.to_uppercase())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(&x))?;
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|x| e(&x))?;
     root.present().map_err(|x| e(&x))?;
     Ok(())
 }

@@ -39,12 +39,7 @@ pub struct ClfParams {
 
 impl Default for ClfParams {
     fn default() -> Self {
-        Self {
-            k_x: 1.0,
-            k_y: 0.7,
-            k_theta: 0.9,
-            limits: Limits::default(),
-        }
+        Self { k_x: 1.0, k_y: 0.7, k_theta: 0.9, limits: Limits::default() }
     }
 }
 
@@ -80,10 +75,7 @@ impl Clf {
 
     /// Eqs. (17)–(18), unsaturated.
     pub fn law(&self, e: &TrackingError, u_r: &Twist) -> Twist {
-        Twist::new(
-            u_r.v * e.theta.cos() + self.p.k_x * e.x,
-            u_r.omega + self.p.k_y * u_r.v * e.y + self.p.k_theta * e.theta.sin(),
-        )
+        Twist::new(u_r.v * e.theta.cos() + self.p.k_x * e.x, u_r.omega + self.p.k_y * u_r.v * e.y + self.p.k_theta * e.theta.sin())
     }
 }
 
@@ -99,10 +91,7 @@ impl Controller for Clf {
         let r = reference.samples[0];
         let e = TrackingError::between(state, &r.pose());
         let command = self.p.limits.enforce(self.law(&e, &r.twist()));
-        ControlOutput {
-            command,
-            diagnostics: Diagnostics::closed_form(),
-        }
+        ControlOutput { command, diagnostics: Diagnostics::closed_form() }
     }
 
     fn reset(&mut self) {}

@@ -16,10 +16,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self {
-            v_max: 1.0,
-            w_max: 1.0,
-        }
+        Self { v_max: 1.0, w_max: 1.0 }
     }
 }
 
@@ -37,10 +34,7 @@ impl Limits {
 
     /// The box scaled by `factor` (used for constraint tightening).
     pub fn scaled(&self, factor: f64) -> Limits {
-        Limits {
-            v_max: self.v_max * factor,
-            w_max: self.w_max * factor,
-        }
+        Limits { v_max: self.v_max * factor, w_max: self.w_max * factor }
     }
 }
 
@@ -52,9 +46,6 @@ mod tests {
     fn enforce_saturates_and_kills_nan() {
         let l = Limits::default();
         assert_eq!(l.enforce(Twist::new(3.0, -2.0)), Twist::new(1.0, -1.0));
-        assert_eq!(
-            l.enforce(Twist::new(f64::NAN, f64::INFINITY)),
-            Twist::new(0.0, 0.0)
-        );
+        assert_eq!(l.enforce(Twist::new(f64::NAN, f64::INFINITY)), Twist::new(0.0, 0.0));
     }
 }

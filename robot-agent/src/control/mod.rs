@@ -51,10 +51,7 @@ pub enum ControlStatus {
 impl ControlStatus {
     /// True when the command came from a fresh, successful computation.
     pub fn is_nominal(&self) -> bool {
-        matches!(
-            self,
-            Self::Ok | Self::Converged | Self::RealTimeIteration | Self::MaxIterations
-        )
+        matches!(self, Self::Ok | Self::Converged | Self::RealTimeIteration | Self::MaxIterations)
     }
 }
 
@@ -96,10 +93,7 @@ impl Diagnostics {
     }
 
     pub fn with_status(status: ControlStatus) -> Self {
-        Self {
-            status,
-            ..Self::closed_form()
-        }
+        Self { status, ..Self::closed_form() }
     }
 }
 
@@ -113,10 +107,7 @@ pub struct ControlOutput {
 impl ControlOutput {
     /// A zero command with the given status (used on invalid input and safe stop).
     pub fn stop(status: ControlStatus) -> Self {
-        Self {
-            command: Twist::ZERO,
-            diagnostics: Diagnostics::with_status(status),
-        }
+        Self { command: Twist::ZERO, diagnostics: Diagnostics::with_status(status) }
     }
 }
 

@@ -62,13 +62,7 @@ pub struct BoundaryLayer {
 
 impl Default for BoundaryLayer {
     fn default() -> Self {
-        Self {
-            phi0: [0.1, 0.1],
-            gamma: [0.05, 0.05],
-            lambda: 1.0,
-            rho: 2.0,
-            s0: [0.0, 0.0],
-        }
+        Self { phi0: [0.1, 0.1], gamma: [0.05, 0.05], lambda: 1.0, rho: 2.0, s0: [0.0, 0.0] }
     }
 }
 
@@ -90,11 +84,7 @@ impl BoundaryLayer {
             let d = self.phi0[i] - phi_inf;
             let s_inf = phi_inf / r;
             // Particular response to d·e^{−λτ}.
-            let (part, part0) = if (r - l).abs() > 1e-9 {
-                (d / (r - l) * (-l * tau).exp(), d / (r - l))
-            } else {
-                (d * tau * (-l * tau).exp(), 0.0)
-            };
+            let (part, part0) = if (r - l).abs() > 1e-9 { (d / (r - l) * (-l * tau).exp(), d / (r - l)) } else { (d * tau * (-l * tau).exp(), 0.0) };
             s_inf + part + (self.s0[i] - s_inf - part0) * (-r * tau).exp()
         })
     }
@@ -191,22 +181,15 @@ impl MpsmcParams {
     }
 
     pub fn surface(&self) -> SlidingSurface {
-        SlidingSurface {
-            lambda_y: self.lambda_y,
-            lambda_theta: self.lambda_theta,
-        }
+        SlidingSurface { lambda_y: self.lambda_y, lambda_theta: self.lambda_theta }
     }
 
     /// Nominal input bounds at tube time τ (Eqs. 46–47).
     pub fn nominal_input_max(&self, tau: f64) -> Vector2<f64> {
         let phi = self.boundary_layer.phi(tau);
         let vv = self.reaching_p[0] * phi[0] + self.reaching_q[0];
-        let vw =
-            (self.reaching_p[1] * phi[1] + self.reaching_q[1]) / (1.0 - 0.5 * self.lambda_theta);
-        Vector2::new(
-            (self.limits.v_max - vv).max(0.1 * self.limits.v_max),
-            (self.limits.w_max - vw).max(0.1 * self.limits.w_max),
-        )
+        let vw = (self.reaching_p[1] * phi[1] + self.reaching_q[1]) / (1.0 - 0.5 * self.lambda_theta);
+        Vector2::new((self.limits.v_max - vv).max(0.1 * self.limits.v_max), (self.limits.w_max - vw).max(0.1 * self.limits.w_max))
     }
 
     /// Nominal state-box margin at tube time τ (Eq. 42).
@@ -226,13 +209,7 @@ pub struct Mpsmc {
 
 impl Mpsmc {
     pub fn new(p: MpsmcParams) -> Self {
-        let nominal_ocp = OcpStructure {
-            horizon: p.horizon,
-            dt: p.dt,
-            cost: p.nominal.cost(),
-            state_box: p.state_box,
-            terminal_box: p.terminal_box,
-        };
+        let nominal_ocp = OcpStructure { horizon: p.horizon, dt: p.dt, cost: p.nominal.cost(), state_box: p.state_box, terminal_box: p.terminal_box };
         let nominal = NominalPlanner::new(nominal_ocp, p.solver, p.max_failures, p.reinit);
         let cost = StageCost::Sliding(SlidingCost {
             f: Vector2::from(p.f_aux),
@@ -241,23 +218,9 @@ impl Mpsmc {
             surface: p.surface(),
             smoothing: p.smoothing,
         });
-        let ancillary = MpcCore::new(
-            OcpStructure {
-                horizon: p.horizon,
-                dt: p.dt,
-                cost,
-                state_box: p.state_box,
-                terminal_box: p.terminal_box,
-            },
-            p.solver,
-            p.max_failures,
-        );
-        Self {
-            p,
-            nominal,
-            ancillary,
-            t0: None,
-        }
+        let ancillary =
+            MpcCore::new(OcpStructure { horizon: p.horizon, dt: p.dt, cost, state_box: p.state_box, terminal_box: p.terminal_box }, p.solver, p.max_failures);
+        Self { p, nominal, ancillary, t0: None }
     }
 }
 
@@ -292,17 +255,13 @@ impl Controller for Mpsmc {
         }
         let data = ancillary_data(&self.ancillary, state, self.nominal.plan(), &self.p.limits);
         let anc = self.ancillary.solve(&data);
-        let mut diagnostics =
-            diagnostics_from(&[&nom.outcome, &anc], started, self.ancillary.failures());
+        let mut diagnostics = diagnostics_from(&[&nom.outcome, &anc], started, self.ancillary.failures());
         let z = Pose::new(nom.z0[0], nom.z0[1], nom.z0[2]);
         diagnostics.nominal = Some(z);
         diagnostics.reinitialised = nom.reinitialised;
         diagnostics.surfaces = Some(self.p.surface().eval(&TrackingError::between(state, &z)));
         let command = self.p.limits.enforce(Twist::new(anc.u0[0], anc.u0[1]));
-        ControlOutput {
-            command,
-            diagnostics,
-        }
+        ControlOutput { command, diagnostics }
     }
 
     fn reset(&mut self) {

@@ -12,10 +12,7 @@ use crate::control::params::{check, ParamError};
 use crate::control::pd::validate_limits;
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Diagnostics, Limits};
 use crate::geometry::{Pose, Twist};
-use crate::ocp::{
-    OcpData, OcpStructure, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus, StageCost,
-    StateBox, TrackingCost,
-};
+use crate::ocp::{OcpData, OcpStructure, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus, StageCost, StateBox, TrackingCost};
 use crate::reference::ReferenceWindow;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -46,11 +43,7 @@ impl Weights {
     }
 
     pub fn cost(&self) -> StageCost {
-        StageCost::Tracking(TrackingCost {
-            q: Vector3::from(self.q),
-            r: Vector2::from(self.r),
-            p: Vector3::from(self.p.unwrap_or(self.q)),
-        })
+        StageCost::Tracking(TrackingCost { q: Vector3::from(self.q), r: Vector2::from(self.r), p: Vector3::from(self.p.unwrap_or(self.q)) })
     }
 }
 
@@ -63,10 +56,7 @@ pub(crate) fn validate_box(name: &str, b: &Option<StateBox>) -> Result<(), Param
                 check::finite(&n, lo)?;
                 check::finite(&n, hi)?;
                 if lo > hi {
-                    return Err(ParamError::Invalid {
-                        name: n,
-                        message: format!("lower bound {lo} exceeds upper bound {hi}"),
-                    });
+                    return Err(ParamError::Invalid { name: n, message: format!("lower bound {lo} exceeds upper bound {hi}") });
                 }
             }
         }
@@ -75,20 +65,12 @@ pub(crate) fn validate_box(name: &str, b: &Option<StateBox>) -> Result<(), Param
 }
 
 /// Validates the horizon, period and solver settings every MPC shares.
-pub(crate) fn validate_common(
-    horizon: usize,
-    dt: f64,
-    limits: &Limits,
-    solver: &SqpSettings,
-) -> Result<(), ParamError> {
+pub(crate) fn validate_common(horizon: usize, dt: f64, limits: &Limits, solver: &SqpSettings) -> Result<(), ParamError> {
     check::horizon("horizon", horizon)?;
     check::positive("dt", dt)?;
     validate_limits(limits)?;
     if solver.max_iterations == 0 {
-        return Err(ParamError::ZeroHorizon {
-            name: "solver.max_iterations".into(),
-            value: 0,
-        });
+        return Err(ParamError::ZeroHorizon { name: "solver.max_iterations".into(), value: 0 });
     }
     check::positive("solver.step_tolerance", solver.step_tolerance)?;
     check::positive("solver.qp.tol_gap", solver.qp.tol_gap)?;
@@ -141,20 +123,10 @@ impl NmpcParams {
 
 /// Reference states (N+1, headings unwrapped next to `theta`) and inputs (N)
 /// from a window.
-pub fn references_from_window(
-    w: &ReferenceWindow,
-    n: usize,
-    theta: f64,
-) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
+pub fn references_from_window(w: &ReferenceWindow, n: usize, theta: f64) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
     let w = w.unwrapped_near(theta);
-    let xs = w.samples[..=n]
-        .iter()
-        .map(|s| Vector3::new(s.x, s.y, s.theta))
-        .collect();
-    let us = w.samples[..n]
-        .iter()
-        .map(|s| Vector2::new(s.v, s.omega))
-        .collect();
+    let xs = w.samples[..=n].iter().map(|s| Vector3::new(s.x, s.y, s.theta)).collect();
+    let us = w.samples[..n].iter().map(|s| Vector2::new(s.v, s.omega)).collect();
     (xs, us)
 }
 
@@ -213,51 +185,23 @@ impl MpcCore {
                 SqpStatus::RealTimeIteration => ControlStatus::RealTimeIteration,
                 _ => ControlStatus::MaxIterations,
             };
-            return CoreOutcome {
-                status,
-                result,
-                u0: self.sqp.inputs()[0],
-            };
+            return CoreOutcome { status, result, u0: self.sqp.inputs()[0] };
         }
         self.failures += 1;
         if had_plan && self.failures < self.max_failures {
             self.sqp.set_iterate(&self.backup_x, &self.backup_u);
-            CoreOutcome {
-                status: ControlStatus::FallbackPlan,
-                result,
-                u0: self.backup_u[0],
-            }
+            CoreOutcome { status: ControlStatus::FallbackPlan, result, u0: self.backup_u[0] }
         } else {
             self.sqp.reset();
-            CoreOutcome {
-                status: ControlStatus::SafeStop,
-                result,
-                u0: Vector2::zeros(),
-            }
+            CoreOutcome { status: ControlStatus::SafeStop, result, u0: Vector2::zeros() }
         }
     }
 }
 
 /// Merges solver outcomes into diagnostics for the controller's output.
-pub(crate) fn diagnostics_from(
-    outcomes: &[&CoreOutcome],
-    started: Instant,
-    failures: u32,
-) -> Diagnostics {
-    let status = outcomes
-        .iter()
-        .map(|o| o.status)
-        .find(|s| !s.is_nominal())
-        .unwrap_or_else(|| {
-            outcomes
-                .last()
-                .map(|o| o.status)
-                .unwrap_or(ControlStatus::Ok)
-        });
-    let last = outcomes
-        .last()
-        .map(|o| o.result.cost)
-        .filter(|c| c.is_finite());
+pub(crate) fn diagnostics_from(outcomes: &[&CoreOutcome], started: Instant, failures: u32) -> Diagnostics {
+    let status = outcomes.iter().map(|o| o.status).find(|s| !s.is_nominal()).unwrap_or_else(|| outcomes.last().map(|o| o.status).unwrap_or(ControlStatus::Ok));
+    let last = outcomes.last().map(|o| o.result.cost).filter(|c| c.is_finite());
     Diagnostics {
         status,
         iterations: outcomes.iter().map(|o| o.result.iterations).sum(),
@@ -279,13 +223,7 @@ pub struct Nmpc {
 
 impl Nmpc {
     pub fn new(p: NmpcParams) -> Self {
-        let structure = OcpStructure {
-            horizon: p.horizon,
-            dt: p.dt,
-            cost: p.weights.cost(),
-            state_box: p.state_box,
-            terminal_box: p.terminal_box,
-        };
+        let structure = OcpStructure { horizon: p.horizon, dt: p.dt, cost: p.weights.cost(), state_box: p.state_box, terminal_box: p.terminal_box };
         let core = MpcCore::new(structure, p.solver, p.max_failures);
         Self { p, core }
     }
@@ -318,10 +256,7 @@ impl Controller for Nmpc {
         let data = OcpData::new(self.core.sqp.structure(), x0, xr, ur, u_max);
         let out = self.core.solve(&data);
         let command = self.p.limits.enforce(Twist::new(out.u0[0], out.u0[1]));
-        ControlOutput {
-            command,
-            diagnostics: diagnostics_from(&[&out], started, self.core.failures()),
-        }
+        ControlOutput { command, diagnostics: diagnostics_from(&[&out], started, self.core.failures()) }
     }
 
     fn reset(&mut self) {

@@ -5,10 +5,7 @@
 //! paper's Table 1 defaults. [`ControllerParams::validate`] refuses anything
 //! a controller could not run with and names the offending parameter.
 
-use crate::control::{
-    clf::ClfParams, mpsmc::MpsmcParams, nmpc::NmpcParams, pd::PdParams, smc::SmcParams,
-    tbnmpc::TbnmpcParams,
-};
+use crate::control::{clf::ClfParams, mpsmc::MpsmcParams, nmpc::NmpcParams, pd::PdParams, smc::SmcParams, tbnmpc::TbnmpcParams};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -27,14 +24,7 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 6] = [
-        Self::Pd,
-        Self::Clf,
-        Self::Smc,
-        Self::Nmpc,
-        Self::Tbnmpc,
-        Self::Mpsmc,
-    ];
+    pub const ALL: [ControllerKind; 6] = [Self::Pd, Self::Clf, Self::Smc, Self::Nmpc, Self::Tbnmpc, Self::Mpsmc];
 
     pub fn name(&self) -> &'static str {
         match self {
@@ -57,10 +47,7 @@ impl fmt::Display for ControllerKind {
 impl FromStr for ControllerKind {
     type Err = ParamError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.name() == s.to_ascii_lowercase())
-            .ok_or_else(|| ParamError::UnknownController(s.to_string()))
+        Self::ALL.into_iter().find(|k| k.name() == s.to_ascii_lowercase()).ok_or_else(|| ParamError::UnknownController(s.to_string()))
     }
 }
 
@@ -93,39 +80,27 @@ pub(crate) mod check {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(ParamError::NotFinite {
-                name: name.into(),
-                value: v,
-            })
+            Err(ParamError::NotFinite { name: name.into(), value: v })
         }
     }
 
     pub fn non_negative(name: &str, v: f64) -> Result<(), ParamError> {
         if finite(name, v)? < 0.0 {
-            return Err(ParamError::Negative {
-                name: name.into(),
-                value: v,
-            });
+            return Err(ParamError::Negative { name: name.into(), value: v });
         }
         Ok(())
     }
 
     pub fn positive(name: &str, v: f64) -> Result<(), ParamError> {
         if finite(name, v)? <= 0.0 {
-            return Err(ParamError::NotPositive {
-                name: name.into(),
-                value: v,
-            });
+            return Err(ParamError::NotPositive { name: name.into(), value: v });
         }
         Ok(())
     }
 
     pub fn unit_interval(name: &str, v: f64) -> Result<(), ParamError> {
         if !(finite(name, v)? > 0.0 && v <= 1.0) {
-            return Err(ParamError::OutOfUnitInterval {
-                name: name.into(),
-                value: v,
-            });
+            return Err(ParamError::OutOfUnitInterval { name: name.into(), value: v });
         }
         Ok(())
     }
@@ -135,26 +110,17 @@ pub(crate) mod check {
             finite(name, v)?;
         }
         if w.iter().any(|&v| v <= 0.0) {
-            return Err(ParamError::NotPositiveDefinite {
-                name: name.into(),
-                values: w.to_vec(),
-            });
+            return Err(ParamError::NotPositiveDefinite { name: name.into(), values: w.to_vec() });
         }
         Ok(())
     }
 
     pub fn horizon(name: &str, n: usize) -> Result<(), ParamError> {
         if n == 0 {
-            return Err(ParamError::ZeroHorizon {
-                name: name.into(),
-                value: n,
-            });
+            return Err(ParamError::ZeroHorizon { name: name.into(), value: n });
         }
         if n > 200 {
-            return Err(ParamError::Invalid {
-                name: name.into(),
-                message: format!("at most 200 intervals, got {n}"),
-            });
+            return Err(ParamError::Invalid { name: name.into(), message: format!("at most 200 intervals, got {n}") });
         }
         Ok(())
     }
@@ -187,27 +153,15 @@ impl ControllerParams {
 
     /// Parses parameters for a named controller from a JSON object of
     /// overrides (`{}` or null gives Table 1).
-    pub fn from_json(
-        kind: ControllerKind,
-        overrides: &serde_json::Value,
-    ) -> Result<Self, ParamError> {
+    pub fn from_json(kind: ControllerKind, overrides: &serde_json::Value) -> Result<Self, ParamError> {
         let mut obj = match overrides {
             serde_json::Value::Null => serde_json::Map::new(),
             serde_json::Value::Object(m) => m.clone(),
-            other => {
-                return Err(ParamError::Invalid {
-                    name: "params".into(),
-                    message: format!("expected a JSON object, got {other}"),
-                })
-            }
+            other => return Err(ParamError::Invalid { name: "params".into(), message: format!("expected a JSON object, got {other}") }),
         };
         obj.insert("controller".into(), kind.name().into());
-        let p: Self = serde_json::from_value(serde_json::Value::Object(obj)).map_err(|e| {
-            ParamError::Invalid {
-                name: "params".into(),
-                message: e.to_string(),
-            }
-        })?;
+        let p: Self =
+            serde_json::from_value(serde_json::Value::Object(obj)).map_err(|e| ParamError::Invalid { name: "params".into(), message: e.to_string() })?;
         p.validate()?;
         Ok(p)
     }

@@ -42,15 +42,7 @@ pub struct PdParams {
 
 impl Default for PdParams {
     fn default() -> Self {
-        Self {
-            k_px: 0.8,
-            k_py: 0.3,
-            k_ptheta: 0.6,
-            k_dx: 0.1,
-            k_dtheta: 0.1,
-            feedforward: true,
-            limits: Limits::default(),
-        }
+        Self { k_px: 0.8, k_py: 0.3, k_ptheta: 0.6, k_dx: 0.1, k_dtheta: 0.1, feedforward: true, limits: Limits::default() }
     }
 }
 
@@ -78,10 +70,7 @@ pub struct Pd {
 
 impl Pd {
     pub fn new(p: PdParams) -> Self {
-        Self {
-            p,
-            last: Twist::ZERO,
-        }
+        Self { p, last: Twist::ZERO }
     }
 }
 
@@ -99,16 +88,10 @@ impl Controller for Pd {
         let de = e.rates(&self.last, &r.twist());
         let ff = if self.p.feedforward { 1.0 } else { 0.0 };
         let v = ff * r.v * e.theta.cos() + self.p.k_px * e.x + self.p.k_dx * de.x;
-        let w = ff * r.omega
-            + self.p.k_ptheta * e.theta
-            + self.p.k_py * e.y.atan()
-            + self.p.k_dtheta * de.theta;
+        let w = ff * r.omega + self.p.k_ptheta * e.theta + self.p.k_py * e.y.atan() + self.p.k_dtheta * de.theta;
         let command = self.p.limits.enforce(Twist::new(v, w));
         self.last = command;
-        ControlOutput {
-            command,
-            diagnostics: Diagnostics::closed_form(),
-        }
+        ControlOutput { command, diagnostics: Diagnostics::closed_form() }
     }
 
     fn reset(&mut self) {

@@ -51,15 +51,7 @@ pub struct SmcParams {
 
 impl Default for SmcParams {
     fn default() -> Self {
-        Self {
-            lambda_y: 0.6,
-            lambda_theta: 0.9,
-            p: [0.5, 0.1],
-            q: [0.1, 0.1],
-            phi: [0.05, 0.05],
-            min_denominator: 0.25,
-            limits: Limits::default(),
-        }
+        Self { lambda_y: 0.6, lambda_theta: 0.9, p: [0.5, 0.1], q: [0.1, 0.1], phi: [0.05, 0.05], min_denominator: 0.25, limits: Limits::default() }
     }
 }
 
@@ -77,10 +69,7 @@ impl SmcParams {
     }
 
     pub fn surface(&self) -> SlidingSurface {
-        SlidingSurface {
-            lambda_y: self.lambda_y,
-            lambda_theta: self.lambda_theta,
-        }
+        SlidingSurface { lambda_y: self.lambda_y, lambda_theta: self.lambda_theta }
     }
 }
 
@@ -103,18 +92,11 @@ pub fn smc_law(p: &SmcParams, e: &TrackingError, u_r: &Twist) -> SmcLaw {
     let s = p.surface().eval(e);
     let sigma = sign(e.theta) * sign(e.y);
     let ky = 2.0 * (1.0 + e.y * e.y);
-    let num = p.p[1] * s[1]
-        + p.q[1] * sat(s[1], p.phi[1])
-        + u_r.omega * (1.0 + 0.5 * p.lambda_theta * sigma)
-        + p.lambda_y * u_r.v * e.theta.sin() / ky;
+    let num = p.p[1] * s[1] + p.q[1] * sat(s[1], p.phi[1]) + u_r.omega * (1.0 + 0.5 * p.lambda_theta * sigma) + p.lambda_y * u_r.v * e.theta.sin() / ky;
     // ω is saturated before it enters Eq. (30): ẋ_e depends on the ω actually applied.
-    let omega = (num / omega_denominator(e, p.lambda_y, p.lambda_theta, p.min_denominator))
-        .clamp(-p.limits.w_max, p.limits.w_max);
+    let omega = (num / omega_denominator(e, p.lambda_y, p.lambda_theta, p.min_denominator)).clamp(-p.limits.w_max, p.limits.w_max);
     let v = p.p[0] * s[0] + p.q[0] * sat(s[0], p.phi[0]) + e.y * omega + u_r.v * e.theta.cos();
-    SmcLaw {
-        command: Twist::new(v, omega),
-        surfaces: s,
-    }
+    SmcLaw { command: Twist::new(v, omega), surfaces: s }
 }
 
 /// The SMC controller.
@@ -142,10 +124,7 @@ impl Controller for Smc {
         let law = smc_law(&self.p, &e, &r.twist());
         let mut diagnostics = Diagnostics::closed_form();
         diagnostics.surfaces = Some(law.surfaces);
-        ControlOutput {
-            command: self.p.limits.enforce(law.command),
-            diagnostics,
-        }
+        ControlOutput { command: self.p.limits.enforce(law.command), diagnostics }
     }
 
     fn reset(&mut self) {}

@@ -82,21 +82,10 @@ impl TbnmpcParams {
 
 /// Builds the ancillary OCP data: track the nominal plan from the estimate
 /// under the full input box.
-pub(crate) fn ancillary_data(
-    core: &MpcCore,
-    state: &Pose,
-    nominal: (&[Vector3<f64>], &[Vector2<f64>]),
-    limits: &Limits,
-) -> OcpData {
+pub(crate) fn ancillary_data(core: &MpcCore, state: &Pose, nominal: (&[Vector3<f64>], &[Vector2<f64>]), limits: &Limits) -> OcpData {
     let x0 = Vector3::new(state.x, state.y, state.theta);
     let u_max = Vector2::new(limits.v_max, limits.w_max);
-    OcpData::new(
-        core.sqp.structure(),
-        x0,
-        nominal.0.to_vec(),
-        nominal.1.to_vec(),
-        u_max,
-    )
+    OcpData::new(core.sqp.structure(), x0, nominal.0.to_vec(), nominal.1.to_vec(), u_max)
 }
 
 /// The TBNMPC controller.
@@ -117,21 +106,11 @@ impl Tbnmpc {
         };
         let nominal = NominalPlanner::new(nominal_ocp, p.solver, p.max_failures, p.reinit);
         let ancillary = MpcCore::new(
-            OcpStructure {
-                horizon: p.horizon,
-                dt: p.dt,
-                cost: p.ancillary.cost(),
-                state_box: p.state_box,
-                terminal_box: p.terminal_box,
-            },
+            OcpStructure { horizon: p.horizon, dt: p.dt, cost: p.ancillary.cost(), state_box: p.state_box, terminal_box: p.terminal_box },
             p.solver,
             p.max_failures,
         );
-        Self {
-            p,
-            nominal,
-            ancillary,
-        }
+        Self { p, nominal, ancillary }
     }
 
     /// The nominal plan in force.
@@ -159,15 +138,11 @@ impl Controller for Tbnmpc {
         }
         let data = ancillary_data(&self.ancillary, state, self.nominal.plan(), &self.p.limits);
         let anc = self.ancillary.solve(&data);
-        let mut diagnostics =
-            diagnostics_from(&[&nom.outcome, &anc], started, self.ancillary.failures());
+        let mut diagnostics = diagnostics_from(&[&nom.outcome, &anc], started, self.ancillary.failures());
         diagnostics.nominal = Some(Pose::new(nom.z0[0], nom.z0[1], nom.z0[2]));
         diagnostics.reinitialised = nom.reinitialised;
         let command = self.p.limits.enforce(Twist::new(anc.u0[0], anc.u0[1]));
-        ControlOutput {
-            command,
-            diagnostics,
-        }
+        ControlOutput { command, diagnostics }
     }
 
     fn reset(&mut self) {

@@ -33,10 +33,7 @@ pub struct ReinitPolicy {
 
 impl Default for ReinitPolicy {
     fn default() -> Self {
-        Self {
-            reinit_position: 0.5,
-            reinit_heading: 0.5,
-        }
+        Self { reinit_position: 0.5, reinit_heading: 0.5 }
     }
 }
 
@@ -65,20 +62,9 @@ pub struct NominalOutcome {
 }
 
 impl NominalPlanner {
-    pub fn new(
-        structure: OcpStructure,
-        solver: SqpSettings,
-        max_failures: u32,
-        policy: ReinitPolicy,
-    ) -> Self {
+    pub fn new(structure: OcpStructure, solver: SqpSettings, max_failures: u32, policy: ReinitPolicy) -> Self {
         let dt = structure.dt;
-        Self {
-            core: MpcCore::new(structure, solver, max_failures),
-            policy,
-            dt,
-            next_z: None,
-            last_t: None,
-        }
+        Self { core: MpcCore::new(structure, solver, max_failures), policy, dt, next_z: None, last_t: None }
     }
 
     pub fn reset(&mut self) {
@@ -94,23 +80,11 @@ impl NominalPlanner {
 
     /// Chooses z_0 (prediction or re-initialisation) and solves the nominal OCP.
     /// `bounds` fills the tightened constraint values into the data.
-    pub fn step(
-        &mut self,
-        t: f64,
-        state: &Pose,
-        reference: &ReferenceWindow,
-        bounds: impl FnOnce(&mut OcpData),
-    ) -> NominalOutcome {
+    pub fn step(&mut self, t: f64, state: &Pose, reference: &ReferenceWindow, bounds: impl FnOnce(&mut OcpData)) -> NominalOutcome {
         let q = Vector3::new(state.x, state.y, state.theta);
-        let on_time = self
-            .last_t
-            .is_some_and(|lt| ((t - lt) - self.dt).abs() <= 0.5 * self.dt);
+        let on_time = self.last_t.is_some_and(|lt| ((t - lt) - self.dt).abs() <= 0.5 * self.dt);
         let (z0, reinit) = match self.next_z {
-            Some(z)
-                if on_time
-                    && (q.xy() - z.xy()).norm() <= self.policy.reinit_position
-                    && wrap_angle(q[2] - z[2]).abs() <= self.policy.reinit_heading =>
-            {
+            Some(z) if on_time && (q.xy() - z.xy()).norm() <= self.policy.reinit_position && wrap_angle(q[2] - z[2]).abs() <= self.policy.reinit_heading => {
                 (z, false)
             }
             _ => (q, true),
@@ -128,10 +102,6 @@ impl NominalPlanner {
             crate::control::ControlStatus::SafeStop => None,
             _ => Some(self.core.sqp.states()[1]),
         };
-        NominalOutcome {
-            outcome,
-            z0,
-            reinitialised: reinit,
-        }
+        NominalOutcome { outcome, z0, reinitialised: reinit }
     }
 }

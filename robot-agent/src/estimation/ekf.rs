@@ -96,21 +96,8 @@ impl Ekf {
     /// Starts at `pose` at rest with modest uncertainty.
     pub fn new(p: EkfParams, pose: Pose) -> Self {
         let x = V6::from_column_slice(&[pose.x, pose.y, pose.theta, 0.0, 0.0, 0.0]);
-        let cov = M6::from_diagonal(&V6::from_column_slice(&[
-            0.05f64.powi(2),
-            0.05f64.powi(2),
-            0.05f64.powi(2),
-            0.01,
-            0.01,
-            0.005f64.powi(2),
-        ]));
-        Self {
-            p,
-            x,
-            cov,
-            rejections: 0,
-            last_nis: None,
-        }
+        let cov = M6::from_diagonal(&V6::from_column_slice(&[0.05f64.powi(2), 0.05f64.powi(2), 0.05f64.powi(2), 0.01, 0.01, 0.005f64.powi(2)]));
+        Self { p, x, cov, rejections: 0, last_nis: None }
     }
 
     pub fn pose(&self) -> Pose {
@@ -154,26 +141,13 @@ impl Ekf {
         f[(1, 3)] = s * dt;
         f[(1, 4)] = 0.5 * v * c * dt * dt;
         f[(2, 4)] = dt;
-        let q = M6::from_diagonal(&V6::from_column_slice(&[
-            self.p.q_xy,
-            self.p.q_xy,
-            self.p.q_theta,
-            self.p.q_v,
-            self.p.q_w,
-            self.p.q_b,
-        ])) * dt;
+        let q = M6::from_diagonal(&V6::from_column_slice(&[self.p.q_xy, self.p.q_xy, self.p.q_theta, self.p.q_v, self.p.q_w, self.p.q_b])) * dt;
         self.cov = f * self.cov * f.transpose() + q;
     }
 
     /// Generic linear update with Joseph form; `wrap` marks innovation rows
     /// that are angles. Returns the NIS.
-    fn update<const M: usize>(
-        &mut self,
-        h: SMatrix<f64, M, 6>,
-        mut nu: SVector<f64, M>,
-        r: SMatrix<f64, M, M>,
-        wrap: [bool; M],
-    ) -> f64 {
+    fn update<const M: usize>(&mut self, h: SMatrix<f64, M, 6>, mut nu: SVector<f64, M>, r: SMatrix<f64, M, M>, wrap: [bool; M]) -> f64 {
         for i in 0..M {
             if wrap[i] {
                 nu[i] = wrap_angle(nu[i]);
@@ -198,12 +172,7 @@ impl Ekf {
         let nu = SVector::<f64, 2>::new(odom.v - self.x[3], odom.omega - self.x[4]);
         let sv = 0.03 + 0.1 * odom.v.abs();
         let sw = 0.05 + 0.5 * odom.omega.abs();
-        self.update(
-            h,
-            nu,
-            SMatrix::<f64, 2, 2>::from_diagonal(&SVector::<f64, 2>::new(sv * sv, sw * sw)),
-            [false; 2],
-        );
+        self.update(h, nu, SMatrix::<f64, 2, 2>::from_diagonal(&SVector::<f64, 2>::new(sv * sv, sw * sw)), [false; 2]);
     }
 
     /// Gyro yaw rate (bias included).
@@ -212,12 +181,7 @@ impl Ekf {
         h[(0, 4)] = 1.0;
         h[(0, 5)] = 1.0;
         let nu = SVector::<f64, 1>::new(rate - self.x[4] - self.x[5]);
-        self.update(
-            h,
-            nu,
-            SMatrix::<f64, 1, 1>::new(self.p.gyro_sigma.powi(2)),
-            [false],
-        );
+        self.update(h, nu, SMatrix::<f64, 1, 1>::new(self.p.gyro_sigma.powi(2)), [false]);
     }
 
     /// IMU yaw, wrapped; the innovation is wrapped, θ stays continuous.
@@ -225,12 +189,7 @@ impl Ekf {
         let mut h = SMatrix::<f64, 1, 6>::zeros();
         h[(0, 2)] = 1.0;
         let nu = SVector::<f64, 1>::new(yaw - self.x[2]);
-        self.update(
-            h,
-            nu,
-            SMatrix::<f64, 1, 1>::new(self.p.yaw_sigma.powi(2)),
-            [true],
-        );
+        self.update(h, nu, SMatrix::<f64, 1, 1>::new(self.p.yaw_sigma.powi(2)), [true]);
     }
 
     /// GNSS position in `map` with its GGA quality; gated.
@@ -247,10 +206,7 @@ impl Ekf {
         let r = SMatrix::<f64, 2, 2>::identity() * sigma * sigma;
         let nu = SVector::<f64, 2>::new(x - self.x[0], y - self.x[1]);
         let s = h * self.cov * h.transpose() + r;
-        let d2 = s
-            .try_inverse()
-            .map(|si| (nu.transpose() * si * nu)[(0, 0)])
-            .unwrap_or(f64::INFINITY);
+        let d2 = s.try_inverse().map(|si| (nu.transpose() * si * nu)[(0, 0)]).unwrap_or(f64::INFINITY);
         if d2 > self.p.gate {
             self.rejections += 1;
             if self.rejections < self.p.max_rejections {
@@ -303,15 +259,9 @@ mod tests {
 
     #[test]
     fn yaw_update_never_breaks_at_pi() {
-        let mut f = Ekf::new(
-            EkfParams::default(),
-            Pose::new(0.0, 0.0, 3.1 + 2.0 * std::f64::consts::PI),
-        );
+        let mut f = Ekf::new(EkfParams::default(), Pose::new(0.0, 0.0, 3.1 + 2.0 * std::f64::consts::PI));
         f.update_yaw(-3.1);
         let th = f.pose().theta;
-        assert!(
-            (th - (2.0 * std::f64::consts::PI + 3.1)).abs() < 0.1,
-            "θ = {th}"
-        );
+        assert!((th - (2.0 * std::f64::consts::PI + 3.1)).abs() < 0.1, "θ = {th}");
     }
 }

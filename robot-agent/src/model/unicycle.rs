@@ -122,10 +122,8 @@ mod tests {
             let fd = (f(q + d, u) - f(q - d, u)) / (2.0 * e);
             assert!((fd - j.a.column(i)).norm() < 1e-8, "A col {i}");
         }
-        let fdv =
-            (f(q, Twist::new(u.v + e, u.omega)) - f(q, Twist::new(u.v - e, u.omega))) / (2.0 * e);
-        let fdw =
-            (f(q, Twist::new(u.v, u.omega + e)) - f(q, Twist::new(u.v, u.omega - e))) / (2.0 * e);
+        let fdv = (f(q, Twist::new(u.v + e, u.omega)) - f(q, Twist::new(u.v - e, u.omega))) / (2.0 * e);
+        let fdw = (f(q, Twist::new(u.v, u.omega + e)) - f(q, Twist::new(u.v, u.omega - e))) / (2.0 * e);
         assert!((fdv - j.b.column(0)).norm() < 1e-8);
         assert!((fdw - j.b.column(1)).norm() < 1e-8);
     }

@@ -55,11 +55,7 @@ fn tracking_error_vec(x: &Vector3<f64>, xr: &Vector3<f64>) -> Vector3<f64> {
 
 /// s(q; z) and ∂s/∂q for the sliding cost: Eq. (5) error of z seen from q,
 /// then Eq. (20).
-fn surface_and_jacobian(
-    c: &SlidingCost,
-    x: &Vector3<f64>,
-    z: &Vector3<f64>,
-) -> (Vector2<f64>, Matrix2x3<f64>) {
+fn surface_and_jacobian(c: &SlidingCost, x: &Vector3<f64>, z: &Vector3<f64>) -> (Vector2<f64>, Matrix2x3<f64>) {
     let e = TrackingError::between(&Pose::new(x[0], x[1], x[2]), &Pose::new(z[0], z[1], z[2]));
     let (s, ds_de) = c.surface.smooth(&e, &c.smoothing);
     let (sn, cs) = x[2].sin_cos();
@@ -75,13 +71,7 @@ impl StageCost {
     }
 
     /// Quadratic model of stage k < N.
-    pub fn stage(
-        &self,
-        x: &Vector3<f64>,
-        u: &Vector2<f64>,
-        xr: &Vector3<f64>,
-        ur: &Vector2<f64>,
-    ) -> StageModel {
+    pub fn stage(&self, x: &Vector3<f64>, u: &Vector2<f64>, xr: &Vector3<f64>, ur: &Vector2<f64>) -> StageModel {
         let (r_w, du) = match self {
             StageCost::Tracking(c) => (c.r, u - ur),
             StageCost::Sliding(c) => (c.r, u - ur),
@@ -90,32 +80,16 @@ impl StageCost {
         let gu = r_w.component_mul(&du);
         let uval = du.dot(&gu);
         let (value, hxx, gx) = self.state_part(x, xr, false);
-        StageModel {
-            value: value + uval,
-            hxx,
-            gx,
-            huu,
-            gu,
-        }
+        StageModel { value: value + uval, hxx, gx, huu, gu }
     }
 
     /// Quadratic model of the terminal cost.
     pub fn terminal(&self, x: &Vector3<f64>, xr: &Vector3<f64>) -> StageModel {
         let (value, hxx, gx) = self.state_part(x, xr, true);
-        StageModel {
-            value,
-            hxx,
-            gx,
-            ..Default::default()
-        }
+        StageModel { value, hxx, gx, ..Default::default() }
     }
 
-    fn state_part(
-        &self,
-        x: &Vector3<f64>,
-        xr: &Vector3<f64>,
-        terminal: bool,
-    ) -> (f64, Matrix3<f64>, Vector3<f64>) {
+    fn state_part(&self, x: &Vector3<f64>, xr: &Vector3<f64>, terminal: bool) -> (f64, Matrix3<f64>, Vector3<f64>) {
         match self {
             StageCost::Tracking(c) => {
                 let w = if terminal { c.p } else { c.q };
@@ -144,10 +118,7 @@ mod tests {
             f: Vector2::new(1.0, 2.0),
             r: Vector2::new(1.0, 1.0),
             p: Vector2::new(1.0, 1.0),
-            surface: SlidingSurface {
-                lambda_y: 0.6,
-                lambda_theta: 0.7,
-            },
+            surface: SlidingSurface { lambda_y: 0.6, lambda_theta: 0.7 },
             smoothing: Smoothing::default(),
         });
         let x = Vector3::new(0.1, -0.2, 0.3);
@@ -159,11 +130,7 @@ mod tests {
             d[i] = h;
             let fd = (c.terminal(&(x + d), &z).value - c.terminal(&(x - d), &z).value) / (2.0 * h);
             // value = Σ w s², gradient of value = 2 Jᵀ W s = 2 g.
-            assert!(
-                (fd - 2.0 * m.gx[i]).abs() < 1e-5,
-                "component {i}: {fd} vs {}",
-                2.0 * m.gx[i]
-            );
+            assert!((fd - 2.0 * m.gx[i]).abs() < 1e-5, "component {i}: {fd} vs {}", 2.0 * m.gx[i]);
         }
     }
 }

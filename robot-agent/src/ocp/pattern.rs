@@ -32,10 +32,7 @@ impl Pattern {
             let (r, c) = entries[slot];
             assert!(r < m && c < n, "entry ({r},{c}) outside {m}x{n}");
             if nz > 0 {
-                assert!(
-                    entries[order[nz - 1]] != (r, c),
-                    "duplicate entry ({r},{c})"
-                );
+                assert!(entries[order[nz - 1]] != (r, c), "duplicate entry ({r},{c})");
             }
             colptr[c + 1] += 1;
             rowval.push(r);
@@ -44,13 +41,7 @@ impl Pattern {
         for c in 0..n {
             colptr[c + 1] += colptr[c];
         }
-        Self {
-            m,
-            n,
-            colptr,
-            rowval,
-            slot_to_nz,
-        }
+        Self { m, n, colptr, rowval, slot_to_nz }
     }
 
     pub fn nnz(&self) -> usize {
@@ -68,13 +59,7 @@ impl Pattern {
 
     /// A CSC matrix with this pattern and the given CSC-ordered values.
     pub fn matrix(&self, nzval: Vec<f64>) -> CscMatrix<f64> {
-        CscMatrix::new(
-            self.m,
-            self.n,
-            self.colptr.clone(),
-            self.rowval.clone(),
-            nzval,
-        )
+        CscMatrix::new(self.m, self.n, self.colptr.clone(), self.rowval.clone(), nzval)
     }
 }
 

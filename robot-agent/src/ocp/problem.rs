@@ -51,11 +51,7 @@ impl StateBox {
                 [m - h, m + h]
             })
         };
-        StateBox {
-            x: s(self.x),
-            y: s(self.y),
-            theta: s(self.theta),
-        }
+        StateBox { x: s(self.x), y: s(self.y), theta: s(self.theta) }
     }
 
     /// The box shrunk by `margin` on every side (Z = X ⊖ S, Eq. 42); an
@@ -67,11 +63,7 @@ impl StateBox {
                 [(lo + d).min(m), (hi - d).max(m)]
             })
         };
-        StateBox {
-            x: s(self.x, margin[0]),
-            y: s(self.y, margin[1]),
-            theta: s(self.theta, margin[2]),
-        }
+        StateBox { x: s(self.x, margin[0]), y: s(self.y, margin[1]), theta: s(self.theta, margin[2]) }
     }
 }
 
@@ -130,13 +122,7 @@ pub struct OcpData {
 impl OcpData {
     /// Data with symmetric input limits on every stage and the structure's
     /// boxes as they are.
-    pub fn new(
-        structure: &OcpStructure,
-        x0: Vector3<f64>,
-        state_ref: Vec<Vector3<f64>>,
-        input_ref: Vec<Vector2<f64>>,
-        u_max: Vector2<f64>,
-    ) -> Self {
+    pub fn new(structure: &OcpStructure, x0: Vector3<f64>, state_ref: Vec<Vector3<f64>>, input_ref: Vec<Vector2<f64>>, u_max: Vector2<f64>) -> Self {
         let n = structure.horizon;
         Self {
             x0,

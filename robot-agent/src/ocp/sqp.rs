@@ -19,10 +19,7 @@ use crate::ocp::cost::StageModel;
 use crate::ocp::pattern::Pattern;
 use crate::ocp::problem::{OcpData, OcpStructure, StateBox};
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
-    ZeroConeT,
-};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT, ZeroConeT};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -58,13 +55,7 @@ pub struct QpSettings {
 
 impl Default for QpSettings {
     fn default() -> Self {
-        Self {
-            max_iter: 50,
-            tol_gap: 1e-9,
-            tol_feas: 1e-9,
-            equilibrate: true,
-            iterative_refinement: true,
-        }
+        Self { max_iter: 50, tol_gap: 1e-9, tol_feas: 1e-9, equilibrate: true, iterative_refinement: true }
     }
 }
 
@@ -152,10 +143,7 @@ pub enum SqpStatus {
 
 impl SqpStatus {
     pub fn is_success(&self) -> bool {
-        matches!(
-            self,
-            Self::Converged | Self::RealTimeIteration | Self::MaxIterations
-        )
+        matches!(self, Self::Converged | Self::RealTimeIteration | Self::MaxIterations)
     }
 }
 
@@ -246,11 +234,7 @@ impl SqpSolver {
             QpForm::Condensed => (0, 2 * n),
         };
         let m_ineq = 4 * n + n * path_rows.len() + term_rows.len();
-        let dummy = StepJacobians {
-            next: Vector3::zeros(),
-            a: Matrix3::zeros(),
-            b: Matrix3x2::zeros(),
-        };
+        let dummy = StepJacobians { next: Vector3::zeros(), a: Matrix3::zeros(), b: Matrix3x2::zeros() };
         let mut s = Self {
             p_pattern: Pattern::new(0, 0, &[]),
             a_pattern: Pattern::new(0, 0, &[]),
@@ -327,9 +311,7 @@ impl SqpSolver {
             let (lo, hi) = data.input_bounds[k];
             let u = data.input_ref[k].zip_zip_map(&lo, &hi, |u, l, h| u.clamp(l, h));
             self.us[k] = u;
-            self.xs[k + 1] =
-                rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt)
-                    .next;
+            self.xs[k + 1] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
         }
         self.has_iterate = true;
     }
@@ -344,9 +326,7 @@ impl SqpSolver {
         self.us.rotate_left(1);
         self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
-        self.xs[n] =
-            rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt)
-                .next;
+        self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
     }
 
     /// Overwrites the iterate (e.g. to restore a fallback plan).
@@ -376,8 +356,7 @@ impl SqpSolver {
             max_defect: f64::NAN,
             active_set_termination: false,
         };
-        let check =
-            self.settings.mode == SqpMode::Converged && self.settings.active_set_termination;
+        let check = self.settings.mode == SqpMode::Converged && self.settings.active_set_termination;
         for it in 0..max_it {
             self.prepare(data);
             let ((qp_status, qp_iters, step), by_check) = self.feedback_with(data, check && it > 0);
@@ -417,12 +396,7 @@ impl SqpSolver {
             let u = self.us[k];
             self.lin[k] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), dt);
             self.defects[k] = self.lin[k].next - self.xs[k + 1];
-            self.models[k] = cost.stage(
-                &self.xs[k],
-                &self.us[k],
-                &data.state_ref[k],
-                &data.input_ref[k],
-            );
+            self.models[k] = cost.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]);
         }
         self.models[n] = cost.terminal(&self.xs[n], &data.state_ref[n]);
         if self.settings.qp_form == QpForm::Sparse {
@@ -451,11 +425,7 @@ impl SqpSolver {
         self.feedback_with(data, false).0
     }
 
-    fn feedback_with(
-        &mut self,
-        data: &OcpData,
-        try_active_set: bool,
-    ) -> ((SolverStatus, u32, Result<f64, SqpStatus>), bool) {
+    fn feedback_with(&mut self, data: &OcpData, try_active_set: bool) -> ((SolverStatus, u32, Result<f64, SqpStatus>), bool) {
         let d0 = data.x0 - self.xs[0];
         match self.settings.qp_form {
             QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
@@ -466,10 +436,7 @@ impl SqpSolver {
             && self.a_nz.iter().all(|v| v.is_finite())
             && self.p_nz.iter().all(|v| v.is_finite()))
         {
-            return (
-                (SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)),
-                false,
-            );
+            return ((SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)), false);
         }
         if try_active_set && self.settings.qp_form == QpForm::Condensed {
             if let Some(du) = self.active_set_step() {
@@ -481,11 +448,7 @@ impl SqpSolver {
             Ok(x) => x,
             Err(()) => return ((SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)), false),
         };
-        let sol = &self
-            .solver
-            .as_ref()
-            .expect("solver exists after solve_qp")
-            .solution;
+        let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
         if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return ((status, iters, Err(SqpStatus::QpFailed)), false);
         }
@@ -585,15 +548,7 @@ impl SqpSolver {
                     cones.push(ZeroConeT(self.m_eq));
                 }
                 cones.push(NonnegativeConeT(self.m_ineq));
-                let s = DefaultSolver::new(
-                    &p,
-                    &self.q,
-                    &a,
-                    &self.b,
-                    &cones,
-                    self.settings.qp.clarabel(),
-                )
-                .map_err(|_| ())?;
+                let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, self.settings.qp.clarabel()).map_err(|_| ())?;
                 self.solver.insert(s)
             }
         };
@@ -611,11 +566,7 @@ impl SqpSolver {
         for k in 0..n {
             let l = self.lin[k];
             for c in 0..2 * k {
-                let col = Vector3::new(
-                    self.sens[(3 * k, c)],
-                    self.sens[(3 * k + 1, c)],
-                    self.sens[(3 * k + 2, c)],
-                );
+                let col = Vector3::new(self.sens[(3 * k, c)], self.sens[(3 * k + 1, c)], self.sens[(3 * k + 2, c)]);
                 let nc = l.a * col;
                 for r in 0..3 {
                     self.sens[(3 * k + 3 + r, c)] = nc[r];
@@ -669,12 +620,7 @@ impl SqpSolver {
             }
         }
         if !self.path_rows.is_empty() {
-            for (k, bound) in data
-                .state_bounds
-                .iter()
-                .enumerate()
-                .map(|(i, b)| (i + 1, b))
-            {
+            for (k, bound) in data.state_bounds.iter().enumerate().map(|(i, b)| (i + 1, b)) {
                 let (lo, hi) = bound.vectors();
                 let x = self.xs[k] + offsets[k];
                 for &(i, upper) in &self.path_rows {
@@ -710,17 +656,7 @@ impl SqpSolver {
     pub fn cost(&self, data: &OcpData) -> f64 {
         let n = self.structure.horizon;
         let c = self.structure.cost;
-        (0..n)
-            .map(|k| {
-                c.stage(
-                    &self.xs[k],
-                    &self.us[k],
-                    &data.state_ref[k],
-                    &data.input_ref[k],
-                )
-                .value
-            })
-            .sum::<f64>()
+        (0..n).map(|k| c.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]).value).sum::<f64>()
             + c.terminal(&self.xs[n], &data.state_ref[n]).value
     }
 
@@ -729,12 +665,7 @@ impl SqpSolver {
         (0..self.structure.horizon)
             .map(|k| {
                 let u = self.us[k];
-                let f = rk4_step_with_jacobians(
-                    &self.xs[k],
-                    &Twist::new(u[0], u[1]),
-                    self.structure.dt,
-                )
-                .next;
+                let f = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
                 (f - self.xs[k + 1]).amax()
             })
             .fold(0.0, f64::max)
@@ -793,11 +724,7 @@ impl SqpSolver {
             }
             for k in 0..n {
                 let row = 3 + 3 * k;
-                let (xi, ui, xn) = (
-                    OcpStructure::x_index(k),
-                    OcpStructure::u_index(k),
-                    OcpStructure::x_index(k + 1),
-                );
+                let (xi, ui, xn) = (OcpStructure::x_index(k), OcpStructure::u_index(k), OcpStructure::x_index(k + 1));
                 let l = &self.lin[k];
                 for c in 0..3 {
                     for r in 0..3 {

@@ -20,12 +20,7 @@ pub struct WheelOdometry {
 
 impl WheelOdometry {
     pub fn new(counts_per_rev: f64, wheel_radius: f64, effective_track: f64) -> Self {
-        Self {
-            counts_per_rev,
-            wheel_radius,
-            effective_track,
-            last: None,
-        }
+        Self { counts_per_rev, wheel_radius, effective_track, last: None }
     }
 
     /// Rim-speed odometry since the previous reading, or None on the first.
@@ -39,9 +34,6 @@ impl WheelOdometry {
         let k = std::f64::consts::TAU * self.wheel_radius / self.counts_per_rev / dt;
         let vl = (counts.left - c0.left) as f64 * k;
         let vr = (counts.right - c0.right) as f64 * k;
-        Some(Twist::new(
-            0.5 * (vl + vr),
-            (vr - vl) / self.effective_track,
-        ))
+        Some(Twist::new(0.5 * (vl + vr), (vr - vl) / self.effective_track))
     }
 }

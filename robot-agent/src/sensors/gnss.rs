@@ -62,12 +62,7 @@ impl LocalFrame {
         let zone = utm::lat_lon_to_zone_number(lat, lon);
         let zone_letter = utm::lat_to_zone_letter(lat).unwrap_or('T');
         let (northing0, easting0, _) = utm::to_utm_wgs84(lat, lon, zone);
-        Self {
-            zone,
-            zone_letter,
-            easting0,
-            northing0,
-        }
+        Self { zone, zone_letter, easting0, northing0 }
     }
 
     pub fn simcoe() -> Self {
@@ -84,13 +79,8 @@ impl LocalFrame {
     /// millimetres; two Newton steps on the forward projection make the
     /// round trip exact to well below a millimetre.
     pub fn to_wgs84(&self, x: f64, y: f64) -> Result<(f64, f64), GnssError> {
-        let (mut lat, mut lon) = utm::wsg84_utm_to_lat_lon(
-            self.easting0 + x,
-            self.northing0 + y,
-            self.zone,
-            self.zone_letter,
-        )
-        .map_err(|e| GnssError::Projection(format!("{e:?}")))?;
+        let (mut lat, mut lon) = utm::wsg84_utm_to_lat_lon(self.easting0 + x, self.northing0 + y, self.zone, self.zone_letter)
+            .map_err(|e| GnssError::Projection(format!("{e:?}")))?;
         let h = 1e-7;
         for _ in 0..2 {
             let (x0, y0) = self.to_map(lat, lon);
@@ -118,8 +108,7 @@ pub struct GnssFix {
 
 /// Parses a GGA sentence with the `nmea` crate and projects it to `map`.
 pub fn parse_gga(sentence: &str, frame: &LocalFrame) -> Result<GnssFix, GnssError> {
-    let parsed =
-        nmea::parse_str(sentence.trim()).map_err(|e| GnssError::Parse(format!("{e:?}")))?;
+    let parsed = nmea::parse_str(sentence.trim()).map_err(|e| GnssError::Parse(format!("{e:?}")))?;
     let nmea::ParseResult::GGA(g) = parsed else {
         return Err(GnssError::NotGga);
     };
@@ -137,13 +126,7 @@ pub fn parse_gga(sentence: &str, frame: &LocalFrame) -> Result<GnssFix, GnssErro
         return Err(GnssError::NoFix);
     }
     let (x, y) = frame.to_map(lat, lon);
-    Ok(GnssFix {
-        x,
-        y,
-        quality,
-        satellites: g.fix_satellites.unwrap_or(0),
-        hdop: g.hdop.map(f64::from).unwrap_or(f64::NAN),
-    })
+    Ok(GnssFix { x, y, quality, satellites: g.fix_satellites.unwrap_or(0), hdop: g.hdop.map(f64::from).unwrap_or(f64::NAN) })
 }
 
 fn nmea_checksum(body: &str) -> u8 {
@@ -155,21 +138,11 @@ fn ddmm(value: f64, deg_width: usize) -> (String, bool) {
     let v = value.abs();
     let deg = v.floor();
     let min = (v - deg) * 60.0;
-    (
-        format!("{:0w$}{:011.8}", deg as u32, min, w = deg_width),
-        neg,
-    )
+    (format!("{:0w$}{:011.8}", deg as u32, min, w = deg_width), neg)
 }
 
 /// Formats a GGA sentence (with checksum) for a time of day and position.
-pub fn format_gga(
-    seconds_of_day: f64,
-    latlon: Option<(f64, f64)>,
-    quality: FixQuality,
-    satellites: u32,
-    hdop: f64,
-    age: f64,
-) -> String {
+pub fn format_gga(seconds_of_day: f64, latlon: Option<(f64, f64)>, quality: FixQuality, satellites: u32, hdop: f64, age: f64) -> String {
     let s = seconds_of_day.rem_euclid(86400.0);
     let (h, m) = ((s / 3600.0) as u32, ((s % 3600.0) / 60.0) as u32);
     let sec = s % 60.0;
@@ -178,11 +151,7 @@ pub fn format_gga(
         Some((lat, lon)) if quality != FixQuality::None => {
             let (la, south) = ddmm(lat, 2);
             let (lo, west) = ddmm(lon, 3);
-            let age = if matches!(quality, FixQuality::RtkFixed | FixQuality::RtkFloat) {
-                format!("{age:.1}")
-            } else {
-                String::new()
-            };
+            let age = if matches!(quality, FixQuality::RtkFixed | FixQuality::RtkFloat) { format!("{age:.1}") } else { String::new() };
             format!(
                 "GNGGA,{time},{la},{},{lo},{},{},{satellites:02},{hdop:.1},{:.3},M,-34.0,M,{age},0000",
                 if south { 'S' } else { 'N' },
@@ -209,12 +178,7 @@ pub struct GnssReceiver {
 impl GnssReceiver {
     pub fn new(frame: LocalFrame) -> Self {
         // 15:00 UTC, mid-morning at Simcoe in March.
-        Self {
-            frame,
-            quality: FixQuality::RtkFixed,
-            float_offset: (0.0, 0.0),
-            time_of_day0: 15.0 * 3600.0,
-        }
+        Self { frame, quality: FixQuality::RtkFixed, float_offset: (0.0, 0.0), time_of_day0: 15.0 * 3600.0 }
     }
 
     fn transition(&mut self, rng: &mut impl Rng) {
@@ -234,18 +198,10 @@ impl GnssReceiver {
         let n = Normal::new(0.0, 1.0).unwrap();
         let phi = (-0.2f64 / 30.0).exp();
         let k = 0.2 * (1.0 - phi * phi).sqrt();
-        self.float_offset = (
-            phi * self.float_offset.0 + k * n.sample(rng),
-            phi * self.float_offset.1 + k * n.sample(rng),
-        );
+        self.float_offset = (phi * self.float_offset.0 + k * n.sample(rng), phi * self.float_offset.1 + k * n.sample(rng));
         let (ex, ey, sats, hdop) = match self.quality {
             FixQuality::RtkFixed => (0.01 * n.sample(rng), 0.01 * n.sample(rng), 16, 0.7),
-            FixQuality::RtkFloat => (
-                self.float_offset.0 + 0.05 * n.sample(rng),
-                self.float_offset.1 + 0.05 * n.sample(rng),
-                11,
-                1.1,
-            ),
+            FixQuality::RtkFloat => (self.float_offset.0 + 0.05 * n.sample(rng), self.float_offset.1 + 0.05 * n.sample(rng), 11, 1.1),
             _ => (0.0, 0.0, 4, 9.9),
         };
         let latlon = self.frame.to_wgs84(x + ex, y + ey).ok();
@@ -261,21 +217,13 @@ mod tests {
     fn receiver_documentation_vectors_parse() {
         let frame = LocalFrame::new(51.1, -114.0);
         // NovAtel OEM7 log reference, GPGGA example (DGPS).
-        let f = parse_gga(
-            "$GPGGA,134658.00,5106.9792,N,11402.3003,W,2,09,1.0,1048.47,M,-16.27,M,08,AAAA*60",
-            &frame,
-        )
-        .unwrap();
+        let f = parse_gga("$GPGGA,134658.00,5106.9792,N,11402.3003,W,2,09,1.0,1048.47,M,-16.27,M,08,AAAA*60", &frame).unwrap();
         assert_eq!((f.quality, f.satellites), (2, 9));
         let (x, y) = frame.to_map(51.0 + 6.9792 / 60.0, -(114.0 + 2.3003 / 60.0));
         assert!((f.x - x).abs() < 1e-6 && (f.y - y).abs() < 1e-6);
         // u-blox protocol specification, GPGGA example.
         let fb = LocalFrame::new(47.28, 8.56);
-        let f = parse_gga(
-            "$GPGGA,092725.00,4717.11399,N,00833.91590,E,1,08,1.01,499.6,M,48.0,M,,*5B",
-            &fb,
-        )
-        .unwrap();
+        let f = parse_gga("$GPGGA,092725.00,4717.11399,N,00833.91590,E,1,08,1.01,499.6,M,48.0,M,,*5B", &fb).unwrap();
         assert_eq!((f.quality, f.satellites), (1, 8));
         assert!(f.x.abs() < 2000.0 && f.y.abs() < 2000.0);
         // Trimble GGA reference example.
@@ -283,40 +231,18 @@ mod tests {
         let f = parse_gga("$GPGGA,172814.0,3723.46587704,N,12202.26957864,W,2,6,1.2,18.893,M,-25.669,M,2.0,0031*4F", &ft).unwrap();
         assert_eq!(f.satellites, 6);
         // A corrupted checksum and a fix-less sentence are refused with a reason.
-        assert!(matches!(
-            parse_gga(
-                "$GPGGA,092725.00,4717.11399,N,00833.91590,E,1,08,1.01,499.6,M,48.0,M,,*5C",
-                &fb
-            ),
-            Err(GnssError::Parse(_))
-        ));
-        assert_eq!(
-            parse_gga("$GPGGA,,,,,,0,,,,,,,,*66", &fb),
-            Err(GnssError::NoFix)
-        );
+        assert!(matches!(parse_gga("$GPGGA,092725.00,4717.11399,N,00833.91590,E,1,08,1.01,499.6,M,48.0,M,,*5C", &fb), Err(GnssError::Parse(_))));
+        assert_eq!(parse_gga("$GPGGA,,,,,,0,,,,,,,,*66", &fb), Err(GnssError::NoFix));
     }
 
     #[test]
     fn simulated_sentences_round_trip_to_the_map_frame() {
         let frame = LocalFrame::simcoe();
         let (lat, lon) = frame.to_wgs84(12.345, -6.789).unwrap();
-        let s = format_gga(
-            54000.0,
-            Some((lat, lon)),
-            FixQuality::RtkFixed,
-            16,
-            0.7,
-            1.0,
-        );
-        assert!(
-            s.starts_with("$GNGGA,150000.00,4251.") && s.contains(",W,4,16,"),
-            "{s}"
-        );
+        let s = format_gga(54000.0, Some((lat, lon)), FixQuality::RtkFixed, 16, 0.7, 1.0);
+        assert!(s.starts_with("$GNGGA,150000.00,4251.") && s.contains(",W,4,16,"), "{s}");
         let f = parse_gga(&s, &frame).unwrap();
-        assert!(
-            (f.x - 12.345).abs() < 1e-3 && (f.y + 6.789).abs() < 1e-3,
-            "{f:?}"
-        );
+        assert!((f.x - 12.345).abs() < 1e-3 && (f.y + 6.789).abs() < 1e-3, "{f:?}");
         assert_eq!(f.quality, 4);
         let none = format_gga(54000.0, None, FixQuality::None, 4, 9.9, 0.0);
         assert_eq!(parse_gga(&none, &frame), Err(GnssError::NoFix));

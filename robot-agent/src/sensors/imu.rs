@@ -32,15 +32,7 @@ pub struct ImuModel {
 impl ImuModel {
     pub fn new(rng: &mut impl Rng) -> Self {
         let bias = Normal::new(0.0, 0.002).unwrap().sample(rng);
-        Self {
-            gyro_noise: 1e-3,
-            gyro_bias_walk: 1e-4,
-            yaw_noise: 0.01,
-            yaw_error_sigma: 1f64.to_radians(),
-            yaw_error_tau: 60.0,
-            bias,
-            yaw_error: 0.0,
-        }
+        Self { gyro_noise: 1e-3, gyro_bias_walk: 1e-4, yaw_noise: 0.01, yaw_error_sigma: 1f64.to_radians(), yaw_error_tau: 60.0, bias, yaw_error: 0.0 }
     }
 
     /// Current gyro bias (ground truth, for tests).
@@ -49,26 +41,15 @@ impl ImuModel {
     }
 
     /// Samples the IMU `dt` seconds after the previous sample.
-    pub fn sample(
-        &mut self,
-        true_yaw: f64,
-        true_rate: f64,
-        dt: f64,
-        rng: &mut impl Rng,
-    ) -> ImuSample {
+    pub fn sample(&mut self, true_yaw: f64, true_rate: f64, dt: f64, rng: &mut impl Rng) -> ImuSample {
         let n = Normal::new(0.0, 1.0).unwrap();
         self.bias += self.gyro_bias_walk * dt.sqrt() * n.sample(rng);
         let phi = (-dt / self.yaw_error_tau).exp();
-        self.yaw_error =
-            phi * self.yaw_error + self.yaw_error_sigma * (1.0 - phi * phi).sqrt() * n.sample(rng);
+        self.yaw_error = phi * self.yaw_error + self.yaw_error_sigma * (1.0 - phi * phi).sqrt() * n.sample(rng);
         let q_rate = (1.0f64 / 16.0).to_radians();
         let q_yaw = (1.0f64 / 91.02).to_radians();
         let rate = true_rate + self.bias + self.gyro_noise * n.sample(rng);
-        let yaw =
-            crate::geometry::wrap_angle(true_yaw + self.yaw_error + self.yaw_noise * n.sample(rng));
-        ImuSample {
-            yaw_rate: (rate / q_rate).round() * q_rate,
-            yaw: (yaw / q_yaw).round() * q_yaw,
-        }
+        let yaw = crate::geometry::wrap_angle(true_yaw + self.yaw_error + self.yaw_noise * n.sample(rng));
+        ImuSample { yaw_rate: (rate / q_rate).round() * q_rate, yaw: (yaw / q_yaw).round() * q_yaw }
     }
 }

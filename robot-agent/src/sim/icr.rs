@@ -30,15 +30,7 @@ pub struct IcrPlant {
 
 impl IcrPlant {
     pub fn new(p: PlatformParams, start: crate::geometry::Pose) -> Self {
-        Self {
-            p,
-            s: PlantState {
-                pose: start,
-                ..Default::default()
-            },
-            motors: MotorModel::default(),
-            x_icr: -0.01,
-        }
+        Self { p, s: PlantState { pose: start, ..Default::default() }, motors: MotorModel::default(), x_icr: -0.01 }
     }
 }
 

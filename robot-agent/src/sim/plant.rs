@@ -84,10 +84,7 @@ impl MotorModel {
     /// Side rim-speed targets for a body command, with the nominal track.
     pub fn set_command(&mut self, cmd: Twist, p: &PlatformParams) {
         let half = 0.5 * p.track * cmd.omega;
-        self.target = [
-            (cmd.v - half).clamp(-p.rim_speed_max, p.rim_speed_max),
-            (cmd.v + half).clamp(-p.rim_speed_max, p.rim_speed_max),
-        ];
+        self.target = [(cmd.v - half).clamp(-p.rim_speed_max, p.rim_speed_max), (cmd.v + half).clamp(-p.rim_speed_max, p.rim_speed_max)];
     }
 
     /// Advances the rim speeds by dt.
@@ -118,14 +115,7 @@ pub struct DynamicPlant {
 
 impl DynamicPlant {
     pub fn new(p: PlatformParams, start: Pose) -> Self {
-        Self {
-            p,
-            s: PlantState {
-                pose: start,
-                ..Default::default()
-            },
-            motors: MotorModel::default(),
-        }
+        Self { p, s: PlantState { pose: start, ..Default::default() }, motors: MotorModel::default() }
     }
 }
 
@@ -156,11 +146,9 @@ impl Plant for DynamicPlant {
         if total > 0.0 {
             loads.iter_mut().for_each(|n| *n *= 4.0 * n_static / total);
         }
-        let (mut fx, mut fy, mut mz, mut slip_sum, mut diss, mut work) =
-            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut fx, mut fy, mut mz, mut slip_sum, mut diss, mut work) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         for (j, &(xj, yj)) in wheels.iter().enumerate() {
-            let tr =
-                terrain.traction_at(s.pose.x + cs * xj - sn * yj, s.pose.y + sn * xj + cs * yj);
+            let tr = terrain.traction_at(s.pose.x + cs * xj - sn * yj, s.pose.y + sn * xj + cs * yj);
             let rim = if yj > 0.0 { s.rim[0] } else { s.rim[1] };
             let vcx = s.u - s.omega * yj;
             let vcy = s.w + s.omega * xj;
@@ -236,11 +224,7 @@ mod tests {
     fn turning_skids_and_the_icr_expands() {
         let p = drive(TerrainKind::Soft, Twist::new(0.4, 0.5), 6.0);
         let s = p.state();
-        assert!(
-            s.omega > 0.0 && s.omega < 0.5,
-            "yaw rate {} should fall short of 0.5",
-            s.omega
-        );
+        assert!(s.omega > 0.0 && s.omega < 0.5, "yaw rate {} should fall short of 0.5", s.omega);
         assert!(s.w.abs() > 1e-4, "a skid-steer robot side-slips in a turn");
     }
 }

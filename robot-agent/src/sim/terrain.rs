@@ -25,9 +25,7 @@ impl FromStr for TerrainKind {
             "firm" => Ok(Self::Firm),
             "soft" => Ok(Self::Soft),
             "snowmelt" | "snow-melt" => Ok(Self::Snowmelt),
-            o => Err(format!(
-                "unknown terrain `{o}`; expected firm, soft or snowmelt"
-            )),
+            o => Err(format!("unknown terrain `{o}`; expected firm, soft or snowmelt")),
         }
     }
 }
@@ -51,24 +49,9 @@ pub struct Traction {
 impl TerrainKind {
     pub fn traction(&self) -> Traction {
         match self {
-            Self::Firm => Traction {
-                mu_peak: 0.8,
-                slip0: 0.05,
-                mu_lateral: 0.45,
-                rolling: 0.015,
-            },
-            Self::Soft => Traction {
-                mu_peak: 0.6,
-                slip0: 0.12,
-                mu_lateral: 0.3,
-                rolling: 0.06,
-            },
-            Self::Snowmelt => Traction {
-                mu_peak: 0.45,
-                slip0: 0.15,
-                mu_lateral: 0.22,
-                rolling: 0.09,
-            },
+            Self::Firm => Traction { mu_peak: 0.8, slip0: 0.05, mu_lateral: 0.45, rolling: 0.015 },
+            Self::Soft => Traction { mu_peak: 0.6, slip0: 0.12, mu_lateral: 0.3, rolling: 0.06 },
+            Self::Snowmelt => Traction { mu_peak: 0.45, slip0: 0.15, mu_lateral: 0.22, rolling: 0.09 },
         }
     }
 }
@@ -111,48 +94,20 @@ impl Terrain {
                 let wavelength = rng.random_range(0.5..2.0);
                 let dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                 let k = std::f64::consts::TAU / wavelength;
-                Wave {
-                    kx: k * dir.cos(),
-                    ky: k * dir.sin(),
-                    phase: rng.random_range(0.0..std::f64::consts::TAU),
-                    amp: rng.random_range(0.002..0.006),
-                }
+                Wave { kx: k * dir.cos(), ky: k * dir.sin(), phase: rng.random_range(0.0..std::f64::consts::TAU), amp: rng.random_range(0.002..0.006) }
             })
             .collect();
         let (x0, x1, y0, y1) = extent;
-        let others: Vec<TerrainKind> =
-            [TerrainKind::Firm, TerrainKind::Soft, TerrainKind::Snowmelt]
-                .into_iter()
-                .filter(|k| *k != base)
-                .collect();
+        let others: Vec<TerrainKind> = [TerrainKind::Firm, TerrainKind::Soft, TerrainKind::Snowmelt].into_iter().filter(|k| *k != base).collect();
         let patches = (0..10)
-            .map(|i| Patch {
-                x: rng.random_range(x0..x1),
-                y: rng.random_range(y0..y1),
-                radius: rng.random_range(1.0..4.0),
-                kind: others[i % others.len()],
-            })
+            .map(|i| Patch { x: rng.random_range(x0..x1), y: rng.random_range(y0..y1), radius: rng.random_range(1.0..4.0), kind: others[i % others.len()] })
             .collect();
-        Self {
-            base,
-            incline: 3f64.to_radians(),
-            incline_center: 0.5 * (x0 + x1),
-            incline_length: (x1 - x0).abs().max(1.0),
-            waves,
-            patches,
-        }
+        Self { base, incline: 3f64.to_radians(), incline_center: 0.5 * (x0 + x1), incline_length: (x1 - x0).abs().max(1.0), waves, patches }
     }
 
     /// Flat, uniform ground of one kind (for tests).
     pub fn flat(base: TerrainKind) -> Self {
-        Self {
-            base,
-            incline: 0.0,
-            incline_center: 0.0,
-            incline_length: 1.0,
-            waves: Vec::new(),
-            patches: Vec::new(),
-        }
+        Self { base, incline: 0.0, incline_center: 0.0, incline_length: 1.0, waves: Vec::new(), patches: Vec::new() }
     }
 
     /// Ground height [m] at (x, y): the incline hump plus unevenness.
@@ -160,16 +115,8 @@ impl Terrain {
         // Hump whose maximum slope is `incline`: h = A·sin(π(x−c)/ℓ) over ±ℓ/2.
         let l = self.incline_length;
         let u = (x - self.incline_center) / l;
-        let hump = if u.abs() <= 0.5 {
-            self.incline.tan() * l / std::f64::consts::PI * (std::f64::consts::PI * u).cos()
-        } else {
-            0.0
-        };
-        hump + self
-            .waves
-            .iter()
-            .map(|w| w.amp * (w.kx * x + w.ky * y + w.phase).sin())
-            .sum::<f64>()
+        let hump = if u.abs() <= 0.5 { self.incline.tan() * l / std::f64::consts::PI * (std::f64::consts::PI * u).cos() } else { 0.0 };
+        hump + self.waves.iter().map(|w| w.amp * (w.kx * x + w.ky * y + w.phase).sin()).sum::<f64>()
     }
 
     /// Ground slope (∂h/∂x, ∂h/∂y) of the incline alone (unevenness is too
@@ -186,11 +133,7 @@ impl Terrain {
 
     /// Terrain kind under (x, y).
     pub fn kind_at(&self, x: f64, y: f64) -> TerrainKind {
-        self.patches
-            .iter()
-            .find(|p| (p.x - x).hypot(p.y - y) <= p.radius)
-            .map(|p| p.kind)
-            .unwrap_or(self.base)
+        self.patches.iter().find(|p| (p.x - x).hypot(p.y - y) <= p.radius).map(|p| p.kind).unwrap_or(self.base)
     }
 
     pub fn traction_at(&self, x: f64, y: f64) -> Traction {
@@ -205,19 +148,11 @@ mod tests {
     #[test]
     fn incline_is_three_degrees_and_unevenness_centimetres() {
         let t = Terrain::orchard(TerrainKind::Soft, 1, (0.0, 40.0, -5.0, 5.0));
-        let max_slope = (0..400)
-            .map(|i| t.slope(i as f64 * 0.1, 0.0).0.abs())
-            .fold(0.0, f64::max);
+        let max_slope = (0..400).map(|i| t.slope(i as f64 * 0.1, 0.0).0.abs()).fold(0.0, f64::max);
         assert!((max_slope.atan().to_degrees() - 3.0).abs() < 0.1);
-        let flat = Terrain {
-            incline: 0.0,
-            ..t.clone()
-        };
-        let hs: Vec<f64> = (0..2000)
-            .map(|i| flat.height(i as f64 * 0.02, 0.3))
-            .collect();
-        let span = hs.iter().cloned().fold(f64::MIN, f64::max)
-            - hs.iter().cloned().fold(f64::MAX, f64::min);
+        let flat = Terrain { incline: 0.0, ..t.clone() };
+        let hs: Vec<f64> = (0..2000).map(|i| flat.height(i as f64 * 0.02, 0.3)).collect();
+        let span = hs.iter().cloned().fold(f64::MIN, f64::max) - hs.iter().cloned().fold(f64::MAX, f64::min);
         assert!((0.01..=0.08).contains(&span), "unevenness span {span}");
     }
 }

@@ -23,17 +23,10 @@ fn num(v: &Value, p: &[&str]) -> f64 {
     p.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN)
 }
 
-pub async fn create(
-    _: Operator,
-    State(st): State<AppState>,
-    ApiJson(req): ApiJson<CreateComparison>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Value>> {
     let mut ids = req.trial_ids.clone();
     if ids.is_empty() || ids.len() > 50 {
-        return Err(ApiError::Invalid(format!(
-            "`trial_ids`: 1 to 50 trials, got {}",
-            ids.len()
-        )));
+        return Err(ApiError::Invalid(format!("`trial_ids`: 1 to 50 trials, got {}", ids.len())));
     }
     let baseline = req.baseline.unwrap_or(ids[0]);
     if !ids.contains(&baseline) {
@@ -43,18 +36,11 @@ pub async fn create(
     for id in &ids {
         let t = trials::load(&st, *id).await?;
         if t["status"] != "completed" || t["metrics"].is_null() {
-            return Err(ApiError::Conflict(format!(
-                "trial {id} is {}, not completed: it has no metrics yet",
-                t["status"].as_str().unwrap_or("?")
-            )));
+            return Err(ApiError::Conflict(format!("trial {id} is {}, not completed: it has no metrics yet", t["status"].as_str().unwrap_or("?"))));
         }
         loaded.push(t);
     }
-    let base = loaded
-        .iter()
-        .find(|t| t["id"] == baseline)
-        .cloned()
-        .unwrap_or(Value::Null);
+    let base = loaded.iter().find(|t| t["id"] == baseline).cloned().unwrap_or(Value::Null);
     let bm = &base["metrics"];
     let rows: Vec<Value> = loaded
         .iter()

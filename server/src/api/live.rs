@@ -12,8 +12,7 @@ use axum::response::Response;
 use tokio::sync::broadcast::error::RecvError;
 
 pub async fn live_ws(_: Operator, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(64 << 10)
-        .on_upgrade(move |socket| stream(st, socket))
+    ws.max_message_size(64 << 10).on_upgrade(move |socket| stream(st, socket))
 }
 
 async fn stream(st: AppState, mut socket: WebSocket) {

@@ -27,15 +27,10 @@ async fn not_found(uri: axum::http::Uri) -> ApiError {
 }
 
 pub fn router(state: AppState) -> Router {
-    let paths = Router::new()
-        .route("/api/v1/paths", post(paths::create).get(paths::list))
-        .layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
+    let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
     Router::new()
         .route("/api/v1/health", get(health))
-        .route(
-            "/api/v1/orchards",
-            post(orchards::create).get(orchards::list),
-        )
+        .route("/api/v1/orchards", post(orchards::create).get(orchards::list))
         .route("/api/v1/orchards/{id}", get(orchards::get_one))
         .route("/api/v1/paths/{id}", get(paths::get_one))
         .route("/api/v1/robots", get(robots::list).post(robots::register))

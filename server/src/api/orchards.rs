@@ -30,81 +30,43 @@ pub struct CreateOrchard {
 
 fn validate_rows(rows: &[TreeRow]) -> Result<(), ApiError> {
     if rows.is_empty() || rows.len() > 200 {
-        return Err(ApiError::Invalid(format!(
-            "`rows`: 1 to 200 rows required, got {}",
-            rows.len()
-        )));
+        return Err(ApiError::Invalid(format!("`rows`: 1 to 200 rows required, got {}", rows.len())));
     }
     for (i, r) in rows.iter().enumerate() {
-        if ![r.y, r.x_start, r.x_end, r.spacing]
-            .iter()
-            .all(|v| v.is_finite())
-        {
-            return Err(ApiError::Invalid(format!(
-                "`rows[{i}]`: every number must be finite"
-            )));
+        if ![r.y, r.x_start, r.x_end, r.spacing].iter().all(|v| v.is_finite()) {
+            return Err(ApiError::Invalid(format!("`rows[{i}]`: every number must be finite")));
         }
         if r.spacing < 0.2 || r.spacing > 50.0 {
-            return Err(ApiError::Invalid(format!(
-                "`rows[{i}].spacing`: must be between 0.2 and 50 m, got {}",
-                r.spacing
-            )));
+            return Err(ApiError::Invalid(format!("`rows[{i}].spacing`: must be between 0.2 and 50 m, got {}", r.spacing)));
         }
         if r.x_end <= r.x_start || r.x_end - r.x_start > 2000.0 {
-            return Err(ApiError::Invalid(format!(
-                "`rows[{i}]`: x_end must exceed x_start by at most 2000 m"
-            )));
+            return Err(ApiError::Invalid(format!("`rows[{i}]`: x_end must exceed x_start by at most 2000 m")));
         }
     }
     Ok(())
 }
 
 fn rows_from_geojson(g: &Value, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiError> {
-    let feats = g["features"].as_array().ok_or_else(|| {
-        ApiError::Invalid("`geojson`: expected a FeatureCollection with `features`".into())
-    })?;
+    let feats = g["features"].as_array().ok_or_else(|| ApiError::Invalid("`geojson`: expected a FeatureCollection with `features`".into()))?;
     let mut rows = Vec::new();
     for (i, f) in feats.iter().enumerate() {
-        let coords = f["geometry"]["coordinates"]
-            .as_array()
-            .filter(|_| f["geometry"]["type"] == "LineString");
-        let coords = coords.ok_or_else(|| {
-            ApiError::Invalid(format!(
-                "`geojson.features[{i}]`: rows must be LineString geometries"
-            ))
-        })?;
-        let pts: Option<Vec<(f64, f64)>> = coords
-            .iter()
-            .map(|c| Some((c[1].as_f64()?, c[0].as_f64()?)))
-            .collect();
-        let pts = pts.filter(|p| p.len() >= 2).ok_or_else(|| {
-            ApiError::Invalid(format!(
-                "`geojson.features[{i}]`: need at least two [lon, lat] positions"
-            ))
-        })?;
+        let coords = f["geometry"]["coordinates"].as_array().filter(|_| f["geometry"]["type"] == "LineString");
+        let coords = coords.ok_or_else(|| ApiError::Invalid(format!("`geojson.features[{i}]`: rows must be LineString geometries")))?;
+        let pts: Option<Vec<(f64, f64)>> = coords.iter().map(|c| Some((c[1].as_f64()?, c[0].as_f64()?))).collect();
+        let pts = pts.filter(|p| p.len() >= 2).ok_or_else(|| ApiError::Invalid(format!("`geojson.features[{i}]`: need at least two [lon, lat] positions")))?;
         for &(lat, lon) in &pts {
             if !(-90.0..=90.0).contains(&lat) || !(-180.0..=180.0).contains(&lon) {
-                return Err(ApiError::Invalid(format!(
-                    "`geojson.features[{i}]`: position ({lon}, {lat}) is not WGS84 lon/lat"
-                )));
+                return Err(ApiError::Invalid(format!("`geojson.features[{i}]`: position ({lon}, {lat}) is not WGS84 lon/lat")));
             }
         }
-        let (a, b) = (
-            frame.to_map(pts[0].0, pts[0].1),
-            frame.to_map(pts[pts.len() - 1].0, pts[pts.len() - 1].1),
-        );
+        let (a, b) = (frame.to_map(pts[0].0, pts[0].1), frame.to_map(pts[pts.len() - 1].0, pts[pts.len() - 1].1));
         let angle = (b.1 - a.1).atan2(b.0 - a.0).to_degrees();
         let off = (angle.rem_euclid(180.0)).min(180.0 - angle.rem_euclid(180.0));
         if off > 5.0 {
             return Err(ApiError::Invalid(format!("`geojson.features[{i}]`: rows must run east–west within 5°, this one is {off:.1}° off")));
         }
         let spacing = f["properties"]["spacing"].as_f64().unwrap_or(1.0);
-        rows.push(TreeRow {
-            y: 0.5 * (a.1 + b.1),
-            x_start: a.0.min(b.0),
-            x_end: a.0.max(b.0),
-            spacing,
-        });
+        rows.push(TreeRow { y: 0.5 * (a.1 + b.1), x_start: a.0.min(b.0), x_end: a.0.max(b.0), spacing });
     }
     Ok(rows)
 }
@@ -112,28 +74,25 @@ fn rows_from_geojson(g: &Value, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiE
 /// The orchard as GeoJSON (WGS84): tree Points and row LineStrings.
 pub fn to_geojson(id: i64, o: &Orchard) -> Value {
     let frame = LocalFrame::simcoe();
-    let ll = |x: f64, y: f64| {
-        frame
-            .to_wgs84(x, y)
-            .map(|(lat, lon)| json!([lon, lat]))
-            .unwrap_or(Value::Null)
-    };
+    let ll = |x: f64, y: f64| frame.to_wgs84(x, y).map(|(lat, lon)| json!([lon, lat])).unwrap_or(Value::Null);
     let mut features: Vec<Value> = o
         .rows
         .iter()
         .enumerate()
-        .map(|(i, r)| json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [ll(r.x_start, r.y), ll(r.x_end, r.y)]},
-            "properties": {"kind": "row", "row": i, "spacing": r.spacing, "map": {"y": r.y, "x_start": r.x_start, "x_end": r.x_end}}}))
+        .map(|(i, r)| {
+            json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [ll(r.x_start, r.y), ll(r.x_end, r.y)]},
+            "properties": {"kind": "row", "row": i, "spacing": r.spacing, "map": {"y": r.y, "x_start": r.x_start, "x_end": r.x_end}}})
+        })
         .collect();
-    features.extend(o.trees().into_iter().map(|(x, y)| json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": ll(x, y)}, "properties": {"kind": "tree", "map": [x, y]}})));
+    features.extend(
+        o.trees()
+            .into_iter()
+            .map(|(x, y)| json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": ll(x, y)}, "properties": {"kind": "tree", "map": [x, y]}})),
+    );
     json!({"type": "FeatureCollection", "id": id, "name": o.name, "features": features, "properties": {"id": id, "name": o.name, "frame": "map (ENU, origin 42°51′30.4562″N 80°15′56.1024″W)", "lanes_y": o.lanes(), "rows": o.rows}})
 }
 
-pub async fn create(
-    _: Operator,
-    State(st): State<AppState>,
-    ApiJson(body): ApiJson<CreateOrchard>,
-) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJson<CreateOrchard>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     let name = body.name.trim().to_string();
     if name.is_empty() || name.len() > 200 {
         return Err(ApiError::Invalid("`name`: 1 to 200 characters".into()));
@@ -141,11 +100,7 @@ pub async fn create(
     let rows = match (body.rows, body.geojson) {
         (Some(r), None) => r,
         (None, Some(g)) => rows_from_geojson(&g, &LocalFrame::simcoe())?,
-        _ => {
-            return Err(ApiError::Invalid(
-                "give exactly one of `rows` (tree-row spec) or `geojson`".into(),
-            ))
-        }
+        _ => return Err(ApiError::Invalid("give exactly one of `rows` (tree-row spec) or `geojson`".into())),
     };
     validate_rows(&rows)?;
     let o = Orchard { name, rows };
@@ -161,28 +116,17 @@ pub async fn create(
 }
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Orchard> {
-    let row: Option<(String,)> = sqlx::query_as("SELECT spec FROM orchards WHERE id = ?")
-        .bind(id)
-        .fetch_optional(&st.pool)
-        .await?;
+    let row: Option<(String,)> = sqlx::query_as("SELECT spec FROM orchards WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
     let (spec,) = row.ok_or_else(|| ApiError::NotFound(format!("no orchard {id}")))?;
-    serde_json::from_str(&spec)
-        .map_err(|e| ApiError::Unavailable(format!("orchard {id} is corrupt: {e}")))
+    serde_json::from_str(&spec).map_err(|e| ApiError::Unavailable(format!("orchard {id} is corrupt: {e}")))
 }
 
-pub async fn get_one(
-    _: Operator,
-    State(st): State<AppState>,
-    Path(id): Path<i64>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     Ok(ApiJson(to_geojson(id, &load(&st, id).await?)))
 }
 
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
-    let rows: Vec<(i64, String, String, f64)> =
-        sqlx::query_as("SELECT id, name, spec, created_at FROM orchards ORDER BY id")
-            .fetch_all(&st.pool)
-            .await?;
+    let rows: Vec<(i64, String, String, f64)> = sqlx::query_as("SELECT id, name, spec, created_at FROM orchards ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(json!(rows
         .into_iter()
         .map(|(id, name, spec, created)| {

@@ -53,73 +53,40 @@ struct CreatePath {
 /// Validates uploaded samples and builds the path.
 fn validate(samples: Vec<UploadSample>) -> Result<TrialPath, ApiError> {
     if samples.len() < 2 || samples.len() > MAX_SAMPLES {
-        return Err(ApiError::Invalid(format!(
-            "`samples`: between 2 and {MAX_SAMPLES} samples required, got {}",
-            samples.len()
-        )));
+        return Err(ApiError::Invalid(format!("`samples`: between 2 and {MAX_SAMPLES} samples required, got {}", samples.len())));
     }
     let mut prev_t = f64::NEG_INFINITY;
     let mut out = Vec::with_capacity(samples.len());
     let mut segs = Vec::with_capacity(samples.len());
     for (i, s) in samples.into_iter().enumerate() {
-        for (name, v) in [
-            ("t", s.t),
-            ("x", s.x),
-            ("y", s.y),
-            ("theta", s.theta),
-            ("v", s.v),
-            ("omega", s.omega),
-        ] {
+        for (name, v) in [("t", s.t), ("x", s.x), ("y", s.y), ("theta", s.theta), ("v", s.v), ("omega", s.omega)] {
             if !v.is_finite() {
-                return Err(ApiError::Invalid(format!(
-                    "`samples[{i}].{name}` must be a finite number"
-                )));
+                return Err(ApiError::Invalid(format!("`samples[{i}].{name}` must be a finite number")));
             }
         }
         if s.t <= prev_t {
-            return Err(ApiError::Invalid(format!(
-                "`samples[{i}].t` = {} does not increase (previous {prev_t})",
-                s.t
-            )));
+            return Err(ApiError::Invalid(format!("`samples[{i}].t` = {} does not increase (previous {prev_t})", s.t)));
         }
         if s.v.abs() > 1.0 + 1e-9 || s.omega.abs() > 1.0 + 1e-9 {
-            return Err(ApiError::Invalid(format!(
-                "`samples[{i}]`: v = {} m/s, ω = {} rad/s exceed the limits |v| ≤ 1, |ω| ≤ 1",
-                s.v, s.omega
-            )));
+            return Err(ApiError::Invalid(format!("`samples[{i}]`: v = {} m/s, ω = {} rad/s exceed the limits |v| ≤ 1, |ω| ≤ 1", s.v, s.omega)));
         }
         if s.x.abs() > 1e5 || s.y.abs() > 1e5 {
-            return Err(ApiError::Invalid(format!(
-                "`samples[{i}]`: position more than 100 km from the map origin"
-            )));
+            return Err(ApiError::Invalid(format!("`samples[{i}]`: position more than 100 km from the map origin")));
         }
         prev_t = s.t;
-        out.push(ReferenceSample {
-            t: s.t,
-            x: s.x,
-            y: s.y,
-            theta: s.theta,
-            v: s.v,
-            omega: s.omega,
-        });
+        out.push(ReferenceSample { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega });
         segs.push(s.segment.unwrap_or(Segment::Straight));
     }
     let t0 = out[0].t;
     out.iter_mut().for_each(|s| s.t -= t0);
     // The path samples must be uniform for index lookup: resample if not.
-    Ok(resample(TrialPath {
-        samples: out,
-        segments: segs,
-    }))
+    Ok(resample(TrialPath { samples: out, segments: segs }))
 }
 
 /// Linear resampling at 25 Hz (the recording rate), keeping labels.
 fn resample(p: TrialPath) -> TrialPath {
     let dt = 0.04;
-    let uniform = p
-        .samples
-        .windows(2)
-        .all(|w| ((w[1].t - w[0].t) - dt).abs() < 1e-9);
+    let uniform = p.samples.windows(2).all(|w| ((w[1].t - w[0].t) - dt).abs() < 1e-9);
     if uniform {
         return p;
     }
@@ -134,11 +101,7 @@ fn resample(p: TrialPath) -> TrialPath {
             j += 1;
         }
         let (a, b) = (p.samples[j], p.samples[(j + 1).min(p.samples.len() - 1)]);
-        let f = if b.t > a.t {
-            ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let f = if b.t > a.t { ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0) } else { 0.0 };
         samples.push(ReferenceSample {
             t,
             x: a.x + f * (b.x - a.x),
@@ -154,61 +117,32 @@ fn resample(p: TrialPath) -> TrialPath {
 
 fn parse_csv(text: &str) -> Result<Vec<UploadSample>, ApiError> {
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<String> = lines
-        .next()
-        .ok_or_else(|| ApiError::Invalid("CSV is empty".into()))?
-        .split(',')
-        .map(|h| h.trim().to_ascii_lowercase())
-        .collect();
+    let header: Vec<String> = lines.next().ok_or_else(|| ApiError::Invalid("CSV is empty".into()))?.split(',').map(|h| h.trim().to_ascii_lowercase()).collect();
     let col = |name: &str| header.iter().position(|h| h == name);
     let idx: Vec<usize> = ["t", "x", "y", "theta", "v", "omega"]
         .iter()
-        .map(|n| {
-            col(n).ok_or_else(|| {
-                ApiError::Invalid(format!(
-                    "CSV header lacks column `{n}` (need t,x,y,theta,v,omega[,segment])"
-                ))
-            })
-        })
+        .map(|n| col(n).ok_or_else(|| ApiError::Invalid(format!("CSV header lacks column `{n}` (need t,x,y,theta,v,omega[,segment])"))))
         .collect::<Result<_, _>>()?;
     let seg = col("segment");
     let mut out = Vec::new();
     for (i, line) in lines.enumerate() {
         if out.len() >= MAX_SAMPLES {
-            return Err(ApiError::Invalid(format!(
-                "CSV has more than {MAX_SAMPLES} rows"
-            )));
+            return Err(ApiError::Invalid(format!("CSV has more than {MAX_SAMPLES} rows")));
         }
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
         let num = |k: usize| -> Result<f64, ApiError> {
             f.get(idx[k])
                 .and_then(|s| s.parse::<f64>().ok())
-                .ok_or_else(|| {
-                    ApiError::Invalid(format!(
-                        "CSV row {}: column `{}` is not a number",
-                        i + 2,
-                        header[idx[k]]
-                    ))
-                })
+                .ok_or_else(|| ApiError::Invalid(format!("CSV row {}: column `{}` is not a number", i + 2, header[idx[k]])))
         };
         let segment = match seg.and_then(|c| f.get(c)) {
             None | Some(&"") => None,
-            Some(s) => Some(serde_json::from_value(json!(s)).map_err(|_| {
-                ApiError::Invalid(format!(
-                    "CSV row {}: segment `{s}` is not straight, small_t_turn or large_t_turn",
-                    i + 2
-                ))
-            })?),
+            Some(s) => Some(
+                serde_json::from_value(json!(s))
+                    .map_err(|_| ApiError::Invalid(format!("CSV row {}: segment `{s}` is not straight, small_t_turn or large_t_turn", i + 2)))?,
+            ),
         };
-        out.push(UploadSample {
-            t: num(0)?,
-            x: num(1)?,
-            y: num(2)?,
-            theta: num(3)?,
-            v: num(4)?,
-            omega: num(5)?,
-            segment,
-        });
+        out.push(UploadSample { t: num(0)?, x: num(1)?, y: num(2)?, theta: num(3)?, v: num(4)?, omega: num(5)?, segment });
     }
     Ok(out)
 }
@@ -224,41 +158,18 @@ pub async fn create(
     Query(q): Query<HashMap<String, String>>,
     body: Bytes,
 ) -> ApiResult<(StatusCode, ApiJson<Value>)> {
-    let ctype = headers
-        .get(axum::http::header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
+    let ctype = headers.get(axum::http::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
     let (name, orchard_id, source, path) = if ctype.starts_with("text/csv") {
-        let text = std::str::from_utf8(&body)
-            .map_err(|_| ApiError::BadRequest("CSV body is not UTF-8".into()))?;
-        let oid = q
-            .get("orchard_id")
-            .map(|s| {
-                s.parse::<i64>()
-                    .map_err(|_| ApiError::Invalid("`orchard_id` must be an integer".into()))
-            })
-            .transpose()?;
-        (
-            q.get("name")
-                .cloned()
-                .unwrap_or_else(|| "uploaded path".into()),
-            oid,
-            "uploaded",
-            validate(parse_csv(text)?)?,
-        )
+        let text = std::str::from_utf8(&body).map_err(|_| ApiError::BadRequest("CSV body is not UTF-8".into()))?;
+        let oid = q.get("orchard_id").map(|s| s.parse::<i64>().map_err(|_| ApiError::Invalid("`orchard_id` must be an integer".into()))).transpose()?;
+        (q.get("name").cloned().unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", validate(parse_csv(text)?)?)
     } else if ctype.starts_with("application/json") {
-        let req: CreatePath = serde_json::from_slice(&body)
-            .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))?;
+        let req: CreatePath = serde_json::from_slice(&body).map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))?;
         if let Some(oid) = req.orchard_id {
             orchards::load(&st, oid).await?;
         }
         match (req.samples, req.orchard_id) {
-            (Some(s), oid) => (
-                req.name.unwrap_or_else(|| "uploaded path".into()),
-                oid,
-                "uploaded",
-                validate(s)?,
-            ),
+            (Some(s), oid) => (req.name.unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", validate(s)?),
             (None, Some(oid)) => {
                 let orchard = orchards::load(&st, oid).await?;
                 let spec = req.spec.unwrap_or_default();
@@ -273,31 +184,16 @@ pub async fn create(
                     ("spec.dt", spec.dt, 0.04, 0.04),
                 ] {
                     if !(v.is_finite() && v >= lo && v <= hi) {
-                        return Err(ApiError::Invalid(format!(
-                            "`{n}` must be between {lo} and {hi}, got {v}"
-                        )));
+                        return Err(ApiError::Invalid(format!("`{n}` must be between {lo} and {hi}, got {v}")));
                     }
                 }
-                let p = tokio::task::spawn_blocking(move || TrialPath::orchard(&orchard, &spec))
-                    .await
-                    .map_err(|e| ApiError::Unavailable(e.to_string()))?;
-                (
-                    req.name.unwrap_or_else(|| "generated trial path".into()),
-                    Some(oid),
-                    "generated",
-                    p,
-                )
+                let p = tokio::task::spawn_blocking(move || TrialPath::orchard(&orchard, &spec)).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
+                (req.name.unwrap_or_else(|| "generated trial path".into()), Some(oid), "generated", p)
             }
-            (None, None) => {
-                return Err(ApiError::Invalid(
-                    "give `orchard_id` to generate a path, or `samples` to upload one".into(),
-                ))
-            }
+            (None, None) => return Err(ApiError::Invalid("give `orchard_id` to generate a path, or `samples` to upload one".into())),
         }
     } else {
-        return Err(ApiError::BadRequest(
-            "expected Content-Type application/json or text/csv".into(),
-        ));
+        return Err(ApiError::BadRequest("expected Content-Type application/json or text/csv".into()));
     };
     let text = serde_json::to_string(&path).map_err(|e| ApiError::Invalid(e.to_string()))?;
     let id = sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)")
@@ -311,52 +207,35 @@ pub async fn create(
         .execute(&st.pool)
         .await?
         .last_insert_rowid();
-    Ok((
-        StatusCode::CREATED,
-        ApiJson(summary(id, &name, orchard_id, source, &path)),
-    ))
+    Ok((StatusCode::CREATED, ApiJson(summary(id, &name, orchard_id, source, &path))))
 }
 
-pub(crate) async fn load(
-    st: &AppState,
-    id: i64,
-) -> ApiResult<(String, Option<i64>, String, TrialPath)> {
+pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i64>, String, TrialPath)> {
     let row: Option<(String, Option<i64>, String, String)> =
-        sqlx::query_as("SELECT name, orchard_id, source, samples FROM paths WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&st.pool)
-            .await?;
-    let (name, oid, source, text) =
-        row.ok_or_else(|| ApiError::NotFound(format!("no path {id}")))?;
-    let p = serde_json::from_str(&text)
-        .map_err(|e| ApiError::Unavailable(format!("path {id} is corrupt: {e}")))?;
+        sqlx::query_as("SELECT name, orchard_id, source, samples FROM paths WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+    let (name, oid, source, text) = row.ok_or_else(|| ApiError::NotFound(format!("no path {id}")))?;
+    let p = serde_json::from_str(&text).map_err(|e| ApiError::Unavailable(format!("path {id} is corrupt: {e}")))?;
     Ok((name, oid, source, p))
 }
 
-pub async fn get_one(
-    _: Operator,
-    State(st): State<AppState>,
-    Path(id): Path<i64>,
-    Query(q): Query<HashMap<String, String>>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<Value>> {
     let (name, oid, source, p) = load(&st, id).await?;
     let mut v = summary(id, &name, oid, &source, &p);
     // Samples are returned decimated to 5 Hz unless ?full=true.
-    let stride = if q.get("full").is_some_and(|f| f == "true") {
-        1
-    } else {
-        5
-    };
-    v["points"] = json!(p.samples.iter().zip(&p.segments).step_by(stride).map(|(s, g)| json!({"t": s.t, "x": s.x, "y": s.y, "theta": s.theta, "v": s.v, "omega": s.omega, "segment": g})).collect::<Vec<_>>());
+    let stride = if q.get("full").is_some_and(|f| f == "true") { 1 } else { 5 };
+    v["points"] = json!(p
+        .samples
+        .iter()
+        .zip(&p.segments)
+        .step_by(stride)
+        .map(|(s, g)| json!({"t": s.t, "x": s.x, "y": s.y, "theta": s.theta, "v": s.v, "omega": s.omega, "segment": g}))
+        .collect::<Vec<_>>());
     Ok(ApiJson(v))
 }
 
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
-    let rows: Vec<(i64, String, Option<i64>, String, f64, f64)> = sqlx::query_as(
-        "SELECT id, name, orchard_id, source, duration_s, length_m FROM paths ORDER BY id",
-    )
-    .fetch_all(&st.pool)
-    .await?;
+    let rows: Vec<(i64, String, Option<i64>, String, f64, f64)> =
+        sqlx::query_as("SELECT id, name, orchard_id, source, duration_s, length_m FROM paths ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(json!(rows
         .into_iter()
         .map(|(id, name, oid, source, d, l)| json!({"id": id, "name": name, "orchard_id": oid, "source": source, "duration_s": d, "length_m": l}))

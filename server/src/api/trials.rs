@@ -12,21 +12,7 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 
-type TrialRow = (
-    i64,
-    String,
-    Option<i64>,
-    i64,
-    String,
-    String,
-    String,
-    String,
-    Option<String>,
-    Option<String>,
-    f64,
-    Option<f64>,
-    Option<f64>,
-);
+type TrialRow = (i64, String, Option<i64>, i64, String, String, String, String, Option<String>, Option<String>, f64, Option<f64>, Option<f64>);
 
 macro_rules! columns {
     () => {
@@ -35,21 +21,7 @@ macro_rules! columns {
 }
 
 fn trial_json(r: TrialRow, with_params: bool) -> Value {
-    let (
-        id,
-        kind,
-        robot_id,
-        path_id,
-        controller,
-        params,
-        config,
-        status,
-        error,
-        metrics,
-        created,
-        started,
-        finished,
-    ) = r;
+    let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished) = r;
     let mut v = json!({
         "id": id, "kind": kind, "robot_id": robot_id, "path_id": path_id, "controller": controller,
         "config": parse_json(&config), "status": status, "error": error,
@@ -69,11 +41,7 @@ pub struct ListQuery {
     pub limit: Option<i64>,
 }
 
-pub async fn list(
-    _: Operator,
-    State(st): State<AppState>,
-    Query(q): Query<ListQuery>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn list(_: Operator, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Value>> {
     let limit = q.limit.unwrap_or(200).clamp(1, 1000);
     let rows: Vec<TrialRow> = sqlx::query_as(concat!(
         "SELECT ",
@@ -86,34 +54,17 @@ pub async fn list(
     .bind(limit)
     .fetch_all(&st.pool)
     .await?;
-    Ok(ApiJson(json!(rows
-        .into_iter()
-        .map(|r| trial_json(r, false))
-        .collect::<Vec<_>>())))
+    Ok(ApiJson(json!(rows.into_iter().map(|r| trial_json(r, false)).collect::<Vec<_>>())))
 }
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
-    let row: Option<TrialRow> =
-        sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(&st.pool)
-            .await?;
-    Ok(trial_json(
-        row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?,
-        true,
-    ))
+    let row: Option<TrialRow> = sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = ?")).bind(id).fetch_optional(&st.pool).await?;
+    Ok(trial_json(row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?, true))
 }
 
-pub async fn get_one(
-    _: Operator,
-    State(st): State<AppState>,
-    Path(id): Path<i64>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let mut v = load(&st, id).await?;
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?")
-        .bind(id)
-        .fetch_one(&st.pool)
-        .await?;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
     v["telemetry_samples"] = json!(n);
     Ok(ApiJson(v))
 }
@@ -136,116 +87,73 @@ pub struct CreateTrial {
 
 /// Starts a trial on a robot: validated first, 409 when the robot is
 /// offline, busy or e-stopped; the agent runs it onboard.
-pub async fn create(
-    _: Operator,
-    State(st): State<AppState>,
-    ApiJson(req): ApiJson<CreateTrial>,
-) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
+pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateTrial>) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
     use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
     use aros_agent::link::ServerMsg;
-    let kind: ControllerKind = req
-        .controller
-        .parse()
-        .map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
-    let params = ControllerParams::from_json(kind, &req.params)
-        .map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
-    let terrain: aros_agent::sim::TerrainKind = req
-        .terrain
-        .as_deref()
-        .unwrap_or("soft")
-        .parse()
-        .map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
-    let plant: aros_agent::sim::PlantKind = req
-        .plant
-        .as_deref()
-        .unwrap_or("dynamic")
-        .parse()
-        .map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
+    let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
+    let params = ControllerParams::from_json(kind, &req.params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    let terrain: aros_agent::sim::TerrainKind =
+        req.terrain.as_deref().unwrap_or("soft").parse().map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
+    let plant: aros_agent::sim::PlantKind =
+        req.plant.as_deref().unwrap_or("dynamic").parse().map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
     let seed = req.seed.unwrap_or(1);
-    let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?")
-        .bind(req.robot_id)
-        .fetch_optional(&st.pool)
-        .await?;
+    let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
     let (_, _, _, path) = crate::api::paths::load(&st, req.path_id).await?;
     if estop != 0 {
-        return Err(ApiError::Conflict(format!(
-            "robot {} is e-stopped; release it first",
-            req.robot_id
-        )));
+        return Err(ApiError::Conflict(format!("robot {} is e-stopped; release it first", req.robot_id)));
     }
     if !st.online(req.robot_id) {
-        return Err(ApiError::Conflict(format!(
-            "robot {} is offline",
-            req.robot_id
-        )));
+        return Err(ApiError::Conflict(format!("robot {} is offline", req.robot_id)));
     }
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let busy: Option<(i64,)> = sqlx::query_as(
-        "SELECT id FROM trials WHERE robot_id = ? AND status IN ('queued', 'running') LIMIT 1",
-    )
-    .bind(req.robot_id)
-    .fetch_optional(&mut *tx)
-    .await?;
+    let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = ? AND status IN ('queued', 'running') LIMIT 1")
+        .bind(req.robot_id)
+        .fetch_optional(&mut *tx)
+        .await?;
     if let Some((other,)) = busy {
-        return Err(ApiError::Conflict(format!(
-            "robot {} is busy with trial {other}",
-            req.robot_id
-        )));
+        return Err(ApiError::Conflict(format!("robot {} is busy with trial {other}", req.robot_id)));
     }
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
-    let id = sqlx::query("INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', ?, ?, ?, ?, ?, 'queued', ?)")
-        .bind(req.robot_id)
-        .bind(req.path_id)
-        .bind(kind.name())
-        .bind(serde_json::to_string(&params).unwrap_or_default())
-        .bind(config.to_string())
-        .bind(now())
-        .execute(&mut *tx)
-        .await?
-        .last_insert_rowid();
+    let id = sqlx::query(
+        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', ?, ?, ?, ?, ?, 'queued', ?)",
+    )
+    .bind(req.robot_id)
+    .bind(req.path_id)
+    .bind(kind.name())
+    .bind(serde_json::to_string(&params).unwrap_or_default())
+    .bind(config.to_string())
+    .bind(now())
+    .execute(&mut *tx)
+    .await?
+    .last_insert_rowid();
     tx.commit().await?;
-    let sent = st.send_to(
-        req.robot_id,
-        ServerMsg::StartTrial {
-            trial_id: id,
-            path: Box::new(path),
-            controller: Box::new(params),
-            seed,
-            terrain,
-            plant,
-        },
-    );
+    let sent = st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant });
     if !sent {
-        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start' WHERE id = ?").bind(id).execute(&st.pool).await?;
-        return Err(ApiError::Conflict(format!(
-            "robot {} went offline",
-            req.robot_id
-        )));
+        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start' WHERE id = ?")
+            .bind(id)
+            .execute(&st.pool)
+            .await?;
+        return Err(ApiError::Conflict(format!("robot {} went offline", req.robot_id)));
     }
-    Ok((
-        axum::http::StatusCode::CREATED,
-        ApiJson(load(&st, id).await?),
-    ))
+    Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
 }
 
 /// Stops a queued or running trial; a finished one is a conflict.
-pub async fn stop(
-    _: Operator,
-    State(st): State<AppState>,
-    Path(id): Path<i64>,
-) -> ApiResult<ApiJson<Value>> {
+pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let t = load(&st, id).await?;
     let status = t["status"].as_str().unwrap_or_default();
     if !matches!(status, "queued" | "running") {
-        return Err(ApiError::Conflict(format!(
-            "trial {id} is already {status}"
-        )));
+        return Err(ApiError::Conflict(format!("trial {id} is already {status}")));
     }
     if let Some(robot) = t["robot_id"].as_i64() {
         st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
     }
-    sqlx::query("UPDATE trials SET status = 'stopped', finished_at = ? WHERE id = ? AND status IN ('queued', 'running')").bind(now()).bind(id).execute(&st.pool).await?;
+    sqlx::query("UPDATE trials SET status = 'stopped', finished_at = ? WHERE id = ? AND status IN ('queued', 'running')")
+        .bind(now())
+        .bind(id)
+        .execute(&st.pool)
+        .await?;
     Ok(ApiJson(load(&st, id).await?))
 }
 
@@ -256,34 +164,29 @@ pub struct TelemetryQuery {
 
 pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
 
-pub async fn telemetry(
-    _: Operator,
-    State(st): State<AppState>,
-    Path(id): Path<i64>,
-    Query(q): Query<TelemetryQuery>,
-) -> ApiResult<Response> {
+pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
     load(&st, id).await?;
     let fmt = q.format.as_deref().unwrap_or("csv");
-    if fmt != "csv" {
-        return Err(ApiError::Invalid(format!(
-            "`format`: `{fmt}` is not supported; use csv"
-        )));
+    if fmt == "mcap" {
+        let t = load(&st, id).await?;
+        let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
+        let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
+        let start = t["started_at"].as_f64().or(t["created_at"].as_f64()).unwrap_or(0.0);
+        let bytes = tokio::task::spawn_blocking(move || crate::mcap_export::export(&records, start))
+            .await
+            .map_err(|e| ApiError::Unavailable(e.to_string()))?
+            .map_err(ApiError::Unavailable)?;
+        return Ok(([(header::CONTENT_TYPE, "application/x-mcap"), (header::CONTENT_DISPOSITION, "attachment; filename=\"trial.mcap\"")], bytes).into_response());
     }
-    let rows: Vec<(i64, String)> =
-        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq")
-            .bind(id)
-            .fetch_all(&st.pool)
-            .await?;
+    if fmt != "csv" {
+        return Err(ApiError::Invalid(format!("`format`: `{fmt}` is not supported; use csv or mcap")));
+    }
+    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
     let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
     out.push_str(CSV_HEADER);
     for (seq, text) in rows {
         let s = parse_json(&text);
-        let f = |p: &[&str]| {
-            p.iter()
-                .fold(&s, |v, k| &v[*k])
-                .as_f64()
-                .unwrap_or(f64::NAN)
-        };
+        let f = |p: &[&str]| p.iter().fold(&s, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN);
         let _ = writeln!(
             out,
             "{seq},{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
@@ -307,12 +210,5 @@ pub async fn telemetry(
             f(&["solve_us"])
         );
     }
-    Ok((
-        [
-            (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
-            (header::CONTENT_DISPOSITION, "attachment"),
-        ],
-        out,
-    )
-        .into_response())
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment")], out).into_response())
 }

@@ -1,0 +1,87 @@
+//! MCAP export of a trial's telemetry, for Foxglove: JSON-encoded messages
+//! on JSON-schema channels. Poses use Foxglove's `foxglove.PoseInFrame`
+//! layout (frame `map`, REP-105), commands `geometry_msgs/Twist`'s.
+//!
+//! | topic | content |
+//! |---|---|
+//! | `/aros/pose` | EKF estimate (PoseInFrame) |
+//! | `/aros/ground_truth` | simulator truth (PoseInFrame) |
+//! | `/aros/reference` | reference pose (PoseInFrame) |
+//! | `/aros/cmd_vel` | command (Twist) with the reference velocities |
+//! | `/aros/tracking_error` | x_e, y_e, θ_e of Eq. (5), segment, solver time |
+//! | `/aros/gnss_fix` | GGA fix quality |
+
+use aros_agent::geometry::Pose;
+use aros_agent::tracking::TrackingError;
+use aros_agent::trial::TickRecord;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+fn pose_schema() -> Value {
+    json!({"title": "foxglove.PoseInFrame", "type": "object", "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        "frame_id": {"type": "string"},
+        "pose": {"type": "object", "properties": {
+            "position": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
+            "orientation": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}}}}}})
+}
+
+fn stamp(ns: u64) -> Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn pose_msg(ns: u64, p: &Pose) -> Value {
+    let (s, c) = (0.5 * p.theta).sin_cos();
+    json!({"timestamp": stamp(ns), "frame_id": "map", "pose": {"position": {"x": p.x, "y": p.y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c}}})
+}
+
+/// Writes the telemetry as an MCAP file. `start_unix` anchors log times.
+pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String> {
+    let e = |e: mcap::McapError| e.to_string();
+    let mut w = mcap::Writer::new(Cursor::new(Vec::new())).map_err(e)?;
+    let meta = BTreeMap::new();
+    let channel = |w: &mut mcap::Writer<Cursor<Vec<u8>>>, topic: &str, name: &str, schema: Value| -> Result<u16, String> {
+        let sid = w.add_schema(name, "jsonschema", schema.to_string().as_bytes()).map_err(e)?;
+        w.add_channel(sid, topic, "json", &meta).map_err(e)
+    };
+    let pose = channel(&mut w, "/aros/pose", "foxglove.PoseInFrame", pose_schema())?;
+    let truth = channel(&mut w, "/aros/ground_truth", "foxglove.PoseInFrame", pose_schema())?;
+    let reference = channel(&mut w, "/aros/reference", "foxglove.PoseInFrame", pose_schema())?;
+    let num = json!({"type": "number"});
+    let vec3 = json!({"type": "object", "properties": {"x": num, "y": num, "z": num}});
+    let cmd = channel(
+        &mut w,
+        "/aros/cmd_vel",
+        "aros.CommandTwist",
+        json!({"type": "object", "properties": {"linear": vec3, "angular": vec3, "reference_v": num, "reference_omega": num}}),
+    )?;
+    let err = channel(
+        &mut w,
+        "/aros/tracking_error",
+        "aros.TrackingError",
+        json!({"type": "object", "properties": {"x_e": num, "y_e": num, "theta_e": num, "segment": {"type": "string"}, "solve_us": num, "status": {"type": "string"}}}),
+    )?;
+    let fix = channel(&mut w, "/aros/gnss_fix", "aros.GnssFix", json!({"type": "object", "properties": {"quality": {"type": "integer"}}}))?;
+    for (i, r) in records.iter().enumerate() {
+        let ns = ((start_unix + r.t) * 1e9).max(0.0) as u64;
+        let te = TrackingError::between(&r.truth, &r.reference.pose());
+        let msgs = [
+            (pose, pose_msg(ns, &r.estimate)),
+            (truth, pose_msg(ns, &r.truth)),
+            (reference, pose_msg(ns, &r.reference.pose())),
+            (
+                cmd,
+                json!({"linear": {"x": r.command.v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": r.command.omega}, "reference_v": r.reference.v, "reference_omega": r.reference.omega}),
+            ),
+            (err, json!({"x_e": te.x, "y_e": te.y, "theta_e": te.theta, "segment": r.segment, "solve_us": r.solve_us, "status": r.status})),
+            (fix, json!({"quality": r.fix})),
+        ];
+        for (ch, m) in msgs {
+            let header = mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: ns, publish_time: ns };
+            w.write_to_known_channel(&header, m.to_string().as_bytes()).map_err(e)?;
+        }
+    }
+    w.finish().map_err(e)?;
+    Ok(w.into_inner().into_inner())
+}
