@@ -88,6 +88,41 @@ async fn auth_is_required_and_roles_are_enforced() {
     assert!(body["message"].as_str().unwrap().contains("agent link"));
     let (code, _) = s.op("POST", "/api/v1/robots", Some(json!({"name": "aros-1"}))).await;
     assert_eq!(code, 409);
+    // The OpenAPI document describes every endpoint, and every documented one exists.
+    let (code, doc) = s.call("GET", "/api/openapi.json", None, None).await;
+    assert_eq!(code, 200);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for p in [
+        "/api/v1/health",
+        "/api/v1/orchards",
+        "/api/v1/orchards/{id}",
+        "/api/v1/paths",
+        "/api/v1/paths/{id}",
+        "/api/v1/robots",
+        "/api/v1/robots/{id}",
+        "/api/v1/robots/{id}/estop",
+        "/api/v1/robots/{id}/release",
+        "/api/v1/trials",
+        "/api/v1/trials/{id}",
+        "/api/v1/trials/{id}/stop",
+        "/api/v1/trials/{id}/telemetry",
+        "/api/v1/comparisons",
+        "/api/v1/simulations",
+        "/api/v1/agent",
+        "/api/v1/live",
+    ] {
+        assert!(paths.contains_key(p), "{p} undocumented");
+    }
+    for (p, ops) in paths {
+        for m in ops.as_object().unwrap().keys() {
+            let (code, body) = s.op(&m.to_uppercase(), &p.replace("{id}", "1"), None).await;
+            assert!(
+                code != 404 || body["error"] == "not_found" && !body["message"].as_str().unwrap_or("").starts_with("no endpoint"),
+                "{m} {p} is documented but not routed: {body}"
+            );
+        }
+    }
     let (code, body) = s.op("GET", "/api/v1/nothing/here", None).await;
     assert_eq!((code, body["error"].as_str()), (404, Some("not_found")));
 }
@@ -193,7 +228,15 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
     let seqs: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(seqs, (0..local.records.len()).collect::<Vec<_>>());
     // MCAP for Foxglove: six JSON-schema channels, one message each per sample.
-    let bytes = reqwest::Client::new().get(format!("{}/api/v1/trials/{}/telemetry?format=mcap", s.base, ids[0])).bearer_auth(&s.token).send().await.unwrap().bytes().await.unwrap();
+    let bytes = reqwest::Client::new()
+        .get(format!("{}/api/v1/trials/{}/telemetry?format=mcap", s.base, ids[0]))
+        .bearer_auth(&s.token)
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
     let mut topics = std::collections::BTreeMap::<String, usize>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();

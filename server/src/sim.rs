@@ -46,6 +46,7 @@ pub struct CreateSimulation {
     pub plant: Option<String>,
 }
 
+#[utoipa::path(post, path = "/api/v1/simulations", tag = "simulations", request_body(content = serde_json::Value, description = "`{path_id, controllers: [name | {controller, params}], seed?, terrain?, plant?}`"), responses((status = 202, description = "Trial ids; results are stored as trials", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
 pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     if req.controllers.is_empty() || req.controllers.len() > 12 {
         return Err(ApiError::Invalid(format!("`controllers`: 1 to 12 entries, got {}", req.controllers.len())));

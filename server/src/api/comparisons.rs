@@ -23,6 +23,7 @@ fn num(v: &Value, p: &[&str]) -> f64 {
     p.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN)
 }
 
+#[utoipa::path(post, path = "/api/v1/comparisons", tag = "comparisons", request_body(content = serde_json::Value, description = "`{trial_ids: [...], baseline?}`"), responses((status = 200, description = "Table 2 and 3 metrics, T-turns, improvements over the baseline", body = serde_json::Value), (status = 409, description = "A trial has not completed", body = serde_json::Value)))]
 pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Value>> {
     let mut ids = req.trial_ids.clone();
     if ids.is_empty() || ids.len() > 50 {

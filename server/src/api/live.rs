@@ -11,6 +11,7 @@ use axum::extract::State;
 use axum::response::Response;
 use tokio::sync::broadcast::error::RecvError;
 
+#[utoipa::path(get, path = "/api/v1/live", tag = "live", description = "WebSocket for dashboards (operator token, header or `?token=`): robot status, poses, trial progress.", params(("token" = Option<String>, Query, description = "Operator token")), responses((status = 101, description = "Switching to WebSocket")))]
 pub async fn live_ws(_: Operator, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
     ws.max_message_size(64 << 10).on_upgrade(move |socket| stream(st, socket))
 }

@@ -2,6 +2,7 @@
 
 pub mod comparisons;
 pub mod live;
+pub mod openapi;
 pub mod orchards;
 pub mod paths;
 pub mod robots;
@@ -18,7 +19,8 @@ use serde_json::{json, Value};
 pub const BODY_LIMIT: usize = 1 << 20;
 pub const PATH_BODY_LIMIT: usize = 16 << 20;
 
-async fn health() -> ApiJson<Value> {
+#[utoipa::path(get, path = "/api/v1/health", tag = "service", security(), responses((status = 200, description = "The service is up", body = serde_json::Value)))]
+pub async fn health() -> ApiJson<Value> {
     ApiJson(json!({"status": "ok", "service": "aros-server", "version": env!("CARGO_PKG_VERSION")}))
 }
 
@@ -30,6 +32,7 @@ pub fn router(state: AppState) -> Router {
     let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
     Router::new()
         .route("/api/v1/health", get(health))
+        .route("/api/openapi.json", get(openapi::document))
         .route("/api/v1/orchards", post(orchards::create).get(orchards::list))
         .route("/api/v1/orchards/{id}", get(orchards::get_one))
         .route("/api/v1/paths/{id}", get(paths::get_one))

@@ -18,6 +18,7 @@ pub struct Register {
     pub name: String,
 }
 
+#[utoipa::path(post, path = "/api/v1/robots", tag = "robots", request_body(content = serde_json::Value, description = "`{\"name\"}`"), responses((status = 201, description = "The robot and its token (shown once)", body = serde_json::Value), (status = 409, description = "Name taken", body = serde_json::Value)))]
 pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJson<Register>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     let name = r.name.trim();
     if name.is_empty() || name.len() > 100 || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
@@ -47,6 +48,7 @@ fn robot_json(st: &AppState, id: i64, name: String, last_seen: Option<f64>, esto
 
 /// Latching e-stop: stored, sent to the agent (which stops the motors within
 /// one motor period and ends its trial), and re-sent when it reconnects.
+#[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = serde_json::Value)))]
 pub async fn estop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
@@ -59,6 +61,7 @@ pub async fn estop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>)
     Ok(ApiJson(v))
 }
 
+#[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = serde_json::Value)))]
 pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
@@ -69,12 +72,14 @@ pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64
     get_one(Operator, State(st), Path(id)).await
 }
 
+#[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = serde_json::Value)))]
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
     let rows: Vec<(i64, String, Option<f64>, i64, String)> =
         sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(json!(rows.into_iter().map(|(a, b, c, d, e)| robot_json(&st, a, b, c, d, e)).collect::<Vec<_>>())))
 }
 
+#[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = serde_json::Value), (status = 404, description = "No such robot", body = serde_json::Value)))]
 pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let row: Option<(i64, String, Option<f64>, i64, String)> =
         sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;

@@ -41,6 +41,7 @@ pub struct ListQuery {
     pub limit: Option<i64>,
 }
 
+#[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = serde_json::Value)))]
 pub async fn list(_: Operator, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Value>> {
     let limit = q.limit.unwrap_or(200).clamp(1, 1000);
     let rows: Vec<TrialRow> = sqlx::query_as(concat!(
@@ -62,6 +63,7 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
     Ok(trial_json(row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?, true))
 }
 
+#[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
 pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let mut v = load(&st, id).await?;
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
@@ -87,6 +89,7 @@ pub struct CreateTrial {
 
 /// Starts a trial on a robot: validated first, 409 when the robot is
 /// offline, busy or e-stopped; the agent runs it onboard.
+#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body(content = serde_json::Value, description = "`{robot_id, path_id, controller, params?, seed?, terrain?, plant?}`"), responses((status = 201, description = "Queued; the agent runs it onboard", body = serde_json::Value), (status = 409, description = "Robot offline, busy or e-stopped", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
 pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateTrial>) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
     use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
     use aros_agent::link::ServerMsg;
@@ -140,6 +143,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
 }
 
 /// Stops a queued or running trial; a finished one is a conflict.
+#[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Stopped", body = serde_json::Value), (status = 409, description = "Already finished", body = serde_json::Value)))]
 pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let t = load(&st, id).await?;
     let status = t["status"].as_str().unwrap_or_default();
@@ -164,6 +168,7 @@ pub struct TelemetryQuery {
 
 pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
 
+#[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = serde_json::Value)))]
 pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
     load(&st, id).await?;
     let fmt = q.format.as_deref().unwrap_or("csv");
@@ -176,7 +181,9 @@ pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i
             .await
             .map_err(|e| ApiError::Unavailable(e.to_string()))?
             .map_err(ApiError::Unavailable)?;
-        return Ok(([(header::CONTENT_TYPE, "application/x-mcap"), (header::CONTENT_DISPOSITION, "attachment; filename=\"trial.mcap\"")], bytes).into_response());
+        return Ok(
+            ([(header::CONTENT_TYPE, "application/x-mcap"), (header::CONTENT_DISPOSITION, "attachment; filename=\"trial.mcap\"")], bytes).into_response()
+        );
     }
     if fmt != "csv" {
         return Err(ApiError::Invalid(format!("`format`: `{fmt}` is not supported; use csv or mcap")));
