@@ -46,14 +46,19 @@ pub struct CreateSimulation {
     pub plant: Option<String>,
 }
 
+/// Validated (seed, terrain, plant) of a request; defaults 1, soft, dynamic.
+pub fn resolve_field(seed: Option<u64>, terrain: Option<&str>, plant: Option<&str>) -> Result<(u64, TerrainKind, PlantKind), ApiError> {
+    let terrain = terrain.unwrap_or("soft").parse().map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
+    let plant = plant.unwrap_or("dynamic").parse().map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
+    Ok((seed.unwrap_or(1), terrain, plant))
+}
+
 #[utoipa::path(post, path = "/api/v1/simulations", tag = "simulations", request_body(content = serde_json::Value, description = "`{path_id, controllers: [name | {controller, params}], seed?, terrain?, plant?}`"), responses((status = 202, description = "Trial ids; results are stored as trials", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
 pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     if req.controllers.is_empty() || req.controllers.len() > 12 {
         return Err(ApiError::Invalid(format!("`controllers`: 1 to 12 entries, got {}", req.controllers.len())));
     }
-    let terrain: TerrainKind = req.terrain.as_deref().unwrap_or("soft").parse().map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
-    let plant: PlantKind = req.plant.as_deref().unwrap_or("dynamic").parse().map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
-    let seed = req.seed.unwrap_or(1);
+    let (seed, terrain, plant) = resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let mut params = Vec::new();
     for (i, c) in req.controllers.iter().enumerate() {
         let (name, overrides) = match c {

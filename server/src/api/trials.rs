@@ -95,11 +95,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     use aros_agent::link::ServerMsg;
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
     let params = ControllerParams::from_json(kind, &req.params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
-    let terrain: aros_agent::sim::TerrainKind =
-        req.terrain.as_deref().unwrap_or("soft").parse().map_err(|e: String| ApiError::Invalid(format!("`terrain`: {e}")))?;
-    let plant: aros_agent::sim::PlantKind =
-        req.plant.as_deref().unwrap_or("dynamic").parse().map_err(|e: String| ApiError::Invalid(format!("`plant`: {e}")))?;
-    let seed = req.seed.unwrap_or(1);
+    let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
     let (_, _, _, path) = crate::api::paths::load(&st, req.path_id).await?;
