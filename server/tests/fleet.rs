@@ -238,3 +238,28 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
     assert_eq!(stored, local.metrics);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
+    use futures_util::StreamExt;
+    let dir = temp_dir("live");
+    let port = free_port();
+    let _s = server(&dir.join("aros.db"), port, 1, 50.0);
+    wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
+    assert!(tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{port}/api/v1/live")).await.is_err(), "no token, no stream");
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{port}/api/v1/live?token={TOKEN}")).await.unwrap();
+    let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": 1, "path_id": 2, "controller": "pd"}))).await;
+    assert_eq!(code, 201);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut saw_progress = false;
+    while Instant::now() < deadline && !saw_progress {
+        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await else { break };
+        let Ok(text) = msg.to_text() else { continue };
+        let v: Value = serde_json::from_str(text).unwrap();
+        if v["type"] == "status" && v["live"]["trial_id"].is_i64() && v["live"]["progress"].as_f64().unwrap_or(0.0) > 0.0 {
+            assert!(v["live"]["x"].is_number() && v["live"]["fix"].is_number() && v["live"]["error"].is_array());
+            saw_progress = true;
+        }
+    }
+    assert!(saw_progress, "the live stream pushed no trial progress");
+}
