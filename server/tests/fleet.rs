@@ -85,17 +85,15 @@ async fn wait_for(port: u16, path: &str, timeout: Duration, pred: impl Fn(&Value
     }
 }
 
+async fn telemetry_csv(port: u16, trial: i64) -> String {
+    let url = format!("http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv");
+    reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap().text().await.unwrap()
+}
+
 async fn csv_seqs(port: u16, trial: i64) -> Vec<(u64, f64)> {
-    let text = reqwest::Client::new()
-        .get(format!("http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv"))
-        .bearer_auth(TOKEN)
-        .send()
+    telemetry_csv(port, trial)
         .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
+        .lines()
         .skip(1)
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
@@ -156,15 +154,7 @@ async fn estop_stops_the_run_and_latches_until_released() {
     assert_eq!(done["status"], "stopped", "{done}");
     assert!(done["error"].as_str().unwrap_or("").contains("e-stop"));
     // The motors were commanded zero from the e-stop on: the last record's command is 0.
-    let text = reqwest::Client::new()
-        .get(format!("http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry"))
-        .bearer_auth(TOKEN)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = telemetry_csv(port, id).await;
     let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
     assert_eq!((last[13], last[14]), ("0.0000", "0.0000"), "{text:.200}");
     let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
