@@ -32,6 +32,7 @@ async fn start() -> Server {
         demo: false,
         demo_robots: 0,
         time_scale: 1.0,
+        web_dir: dir.join("no-dashboard"),
     };
     let (app, token, _) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

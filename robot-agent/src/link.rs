@@ -41,6 +41,12 @@ pub struct LiveStatus {
     pub command: [f64; 2],
     pub reference: [f64; 2],
     pub solve_us: f64,
+    /// Trial time of the latest sample [s]; optional on the wire (0 when absent).
+    #[serde(default)]
+    pub t: f64,
+    /// The reference pose being tracked (x_r, y_r, θ_r), map frame; optional.
+    #[serde(default)]
+    pub target: [f64; 3],
 }
 
 /// Lifecycle state of a trial as the agent reports it.

@@ -46,8 +46,28 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.parts();
-        (status, Json(json!({"error": code, "message": self.to_string()}))).into_response()
+        let message = self.to_string();
+        let mut body = json!({"error": code, "message": message});
+        if let Some(f) = field_of(&message) {
+            body["field"] = json!(f);
+        }
+        (status, Json(body)).into_response()
     }
+}
+
+/// The request field a message is about, for forms that show an error next
+/// to its field: the message's first `quoted` name, joined with a second
+/// quoted name when the first is a parameter object, so "`params`: parameter
+/// `weights.q` must be …" names `params.weights.q`.
+pub fn field_of(message: &str) -> Option<String> {
+    let mut quoted = message.split('`').skip(1).step_by(2);
+    let first = quoted.next()?.to_string();
+    if first.ends_with("params") {
+        if let Some(inner) = quoted.next().filter(|n| !n.contains(' ')) {
+            return Some(format!("{first}.{inner}"));
+        }
+    }
+    (!first.contains(' ')).then_some(first)
 }
 
 impl From<sqlx::Error> for ApiError {

@@ -6,6 +6,7 @@
 //! * [`error`]: every failure as a 4xx JSON body `{"error", "message"}`.
 //! * [`api`]: the REST resources under `/api/v1`.
 //! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
+//! * [`web`]: the browser dashboard's built files (`web/`), served at `/`.
 //!
 //! The functional core (controllers, plant, metrics) is `aros_agent`; this
 //! crate is the imperative shell around it.
@@ -20,6 +21,7 @@ pub mod link;
 pub mod mcap_export;
 pub mod sim;
 pub mod state;
+pub mod web;
 
 pub use config::Config;
 pub use state::AppState;
@@ -31,5 +33,5 @@ pub async fn build_app(config: &Config) -> Result<(axum::Router, Option<String>,
     let created = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
     let state = AppState::new(pool);
     sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
-    Ok((api::router(state.clone()), created, state))
+    Ok((api::router(state.clone(), &config.web_dir), created, state))
 }

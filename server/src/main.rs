@@ -25,6 +25,9 @@ async fn main() -> ExitCode {
     println!("aros-server listening on http://{addr} (database {})", config.db);
     if let Some(t) = &created {
         println!("admin token (shown once; store it): {t}");
+        println!("dashboard (signs you in): http://{addr}/#token={t}");
+    } else {
+        println!("dashboard: http://{addr}/ (sign in with your operator token)");
     }
     let server = tokio::spawn(async move {
         axum::serve(listener, app)

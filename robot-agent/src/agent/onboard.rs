@@ -51,6 +51,8 @@ fn idle_live() -> LiveStatus {
         command: [0.0; 2],
         reference: [0.0; 2],
         solve_us: 0.0,
+        t: 0.0,
+        target: [0.0; 3],
     }
 }
 
@@ -158,6 +160,8 @@ fn run(rx: Receiver<Command>, live: Arc<Mutex<LiveStatus>>, spool: Arc<Mutex<Spo
                     command: [r.command.v, r.command.omega],
                     reference: [r.reference.v, r.reference.omega],
                     solve_us: r.solve_us,
+                    t: r.t,
+                    target: [r.reference.x, r.reference.y, r.reference.theta],
                 };
             }
             on_data();

@@ -47,15 +47,19 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         .iter()
         .map(|t| {
             let m = &t["metrics"];
-            let per = |k: &str| improvement_pct(num(bm, &["rmse", k]), num(m, &["rmse", k]));
+            let imp = |group: &str, keys: &[&str]| -> Value {
+                keys.iter().map(|k| (k.to_string(), json!(improvement_pct(num(bm, &[group, k]), num(m, &[group, k]))))).collect::<serde_json::Map<_, _>>().into()
+            };
+            let states = ["x", "y", "theta", "v", "omega", "sum"];
             json!({
-                "trial_id": t["id"], "controller": t["controller"], "kind": t["kind"], "robot_id": t["robot_id"], "config": t["config"],
+                "trial_id": t["id"], "controller": t["controller"], "kind": t["kind"], "robot_id": t["robot_id"], "path_id": t["path_id"], "config": t["config"],
                 "rmse": m["rmse"], "rmse_truth": m["rmse_truth"], "iac": m["iac"],
                 "tturn": m["tturn"], "tturn_truth": m["tturn_truth"],
-                "localization": m["localization"], "cross_track": m["cross_track_truth"], "solver": m["solver"],
+                "localization": m["localization"], "cross_track": m["cross_track_truth"], "max_errors": m["max_errors"], "solver": m["solver"], "duration_s": m["duration_s"],
                 "improvement_pct": {
-                    "rmse_sum": per("sum"), "rmse": {"x": per("x"), "y": per("y"), "theta": per("theta"), "v": per("v"), "omega": per("omega")},
+                    "rmse_sum": improvement_pct(num(bm, &["rmse", "sum"]), num(m, &["rmse", "sum"])),
                     "iac_sum": improvement_pct(num(bm, &["iac", "sum"]), num(m, &["iac", "sum"])),
+                    "rmse": imp("rmse", &states), "rmse_truth": imp("rmse_truth", &states), "iac": imp("iac", &["v", "omega", "sum"]),
                 },
             })
         })

@@ -1,6 +1,7 @@
 //! The REST API under `/api/v1`, JSON in and out.
 
 pub mod comparisons;
+pub mod controllers;
 pub mod live;
 pub mod openapi;
 pub mod orchards;
@@ -11,7 +12,7 @@ pub mod trials;
 use crate::error::{ApiError, ApiJson};
 use crate::state::AppState;
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{get, post};
+use axum::routing::{any, get, post};
 use axum::Router;
 use serde_json::{json, Value};
 
@@ -28,7 +29,8 @@ async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::NotFound(format!("no endpoint at {}", uri.path()))
 }
 
-pub fn router(state: AppState) -> Router {
+/// The API, and the dashboard's files from `web_dir` at every other path.
+pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
     let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
     Router::new()
         .route("/api/v1/health", get(health))
@@ -40,17 +42,23 @@ pub fn router(state: AppState) -> Router {
         .route("/api/v1/robots/{id}", get(robots::get_one))
         .route("/api/v1/robots/{id}/estop", post(robots::estop))
         .route("/api/v1/robots/{id}/release", post(robots::release))
+        .route("/api/v1/estop", post(robots::estop_all))
+        .route("/api/v1/controllers", get(controllers::list))
+        .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
         .route("/api/v1/agent", get(crate::link::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
         .route("/api/v1/trials", get(trials::list).post(trials::create))
         .route("/api/v1/trials/{id}", get(trials::get_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))
         .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))
+        .route("/api/v1/trials/{id}/series", get(trials::series))
         .route("/api/v1/simulations", post(crate::sim::create))
         .route("/api/v1/comparisons", post(comparisons::create))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .merge(paths)
-        .fallback(not_found)
+        .route("/api", any(not_found))
+        .route("/api/{*rest}", any(not_found))
+        .fallback_service(crate::web::service(web_dir))
         .with_state(state)
 }
 

@@ -22,13 +22,14 @@ impl Modify for Bearer {
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "AROS fleet service", description = "Orchards, paths, robots, trials, telemetry and controller comparisons. Errors are `{\"error\", \"message\"}` with a 4xx status."),
+    info(title = "AROS fleet service", description = "Orchards, paths, robots, trials, telemetry and controller comparisons. Errors are `{\"error\", \"message\"}` with a 4xx status; `field` names the request field when there is one."),
     paths(
         crate::api::health,
         crate::api::orchards::create, crate::api::orchards::list, crate::api::orchards::get_one,
         crate::api::paths::create, crate::api::paths::list, crate::api::paths::get_one,
-        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release,
-        crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::stop, crate::api::trials::telemetry,
+        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all,
+        crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::stop, crate::api::trials::telemetry, crate::api::trials::series,
+        crate::api::controllers::list, crate::api::controllers::validate,
         crate::api::comparisons::create,
         crate::sim::create,
         crate::link::agent_ws,

@@ -86,3 +86,19 @@ pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64
     let (a, b, c, d, e) = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
     Ok(ApiJson(robot_json(&st, a, b, c, d, e)))
 }
+
+/// Fleet-wide e-stop, the dashboard's always-visible button: latches every
+/// robot at once (the same as `/robots/{id}/estop` on each). Release stays
+/// per robot, so bringing one back is a deliberate act.
+#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched; `delivered` lists the robots that were online", body = serde_json::Value)))]
+pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+    let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 1 RETURNING id").fetch_all(&st.pool).await?;
+    let mut delivered = Vec::new();
+    for (id,) in &ids {
+        if st.send_to(*id, aros_agent::link::ServerMsg::Estop) {
+            delivered.push(*id);
+        }
+        let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
+    }
+    Ok(ApiJson(json!({"latched": ids.iter().map(|(i,)| *i).collect::<Vec<_>>(), "delivered": delivered})))
+}

@@ -215,3 +215,50 @@ pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i
     }
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment")], out).into_response())
 }
+
+#[derive(Debug, Deserialize)]
+pub struct SeriesQuery {
+    pub points: Option<usize>,
+}
+
+/// Columns of a trial's telemetry for plotting, decimated to at most
+/// `points` samples (default 2000, at most 20000) by an even stride:
+/// time, the true, estimated and reference positions, the robot-frame
+/// tracking error of Eq. (5) against the estimate (as the paper's Fig. 7),
+/// commands and reference inputs (Fig. 9), solve times and segments.
+#[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("points" = Option<usize>, Query, description = "At most this many samples (2–20000, default 2000)")), responses((status = 200, description = "Columnar time series", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
+pub async fn series(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Value>> {
+    let points = q.points.unwrap_or(2000);
+    if !(2..=20_000).contains(&points) {
+        return Err(ApiError::Invalid(format!("`points`: must be between 2 and 20000, got {points}")));
+    }
+    let t = load(&st, id).await?;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
+    let stride = (n as usize).div_ceil(points).max(1) as i64;
+    let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? AND seq % ? = 0 ORDER BY seq")
+        .bind(id)
+        .bind(stride)
+        .fetch_all(&st.pool)
+        .await?;
+    let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
+    let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
+    let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();
+    let ecol = |f: &dyn Fn(&aros_agent::tracking::TrackingError) -> f64| err.iter().map(|e| round(f(e))).collect::<Vec<_>>();
+    Ok(ApiJson(json!({
+        "trial_id": id, "controller": t["controller"], "status": t["status"], "samples": n, "stride": stride,
+        "t": col(&|r| r.t),
+        "x": col(&|r| r.truth.x), "y": col(&|r| r.truth.y),
+        "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y),
+        "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
+        "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),
+        "v_cmd": col(&|r| r.command.v), "omega_cmd": col(&|r| r.command.omega),
+        "v_ref": col(&|r| r.reference.v), "omega_ref": col(&|r| r.reference.omega),
+        "solve_us": col(&|r| r.solve_us),
+        "segment": records.iter().map(|r| r.segment).collect::<Vec<_>>(),
+    })))
+}
+
+/// Five significant decimals are plenty for plots and halve the payload.
+fn round(v: f64) -> Option<f64> {
+    v.is_finite().then(|| (v * 1e5).round() / 1e5)
+}

@@ -1,0 +1,57 @@
+//! Controllers: the six controllers with their Table 1 default parameters,
+//! and a dry-run validation of a parameter set. The dashboard builds its
+//! trial form from the defaults and checks every edit here before it sends
+//! anything, so the rules live in one place: `aros_agent::control`.
+
+use crate::auth::Operator;
+use crate::error::{ApiError, ApiJson, ApiResult};
+use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
+use axum::extract::Path;
+use serde_json::{json, Value};
+
+/// The paper section of each controller, for the dashboard's labels.
+fn section(kind: ControllerKind) -> &'static str {
+    match kind {
+        ControllerKind::Pd => "PD (Sec. 4.1, Eqs. 9, 12–14)",
+        ControllerKind::Clf => "CLF (Sec. 4.2, Eqs. 15–18)",
+        ControllerKind::Smc => "SMC (Sec. 4.3, Eqs. 20–31)",
+        ControllerKind::Nmpc => "NMPC (Sec. 4.5)",
+        ControllerKind::Tbnmpc => "Tube-based NMPC (Sec. 4.6)",
+        ControllerKind::Mpsmc => "Model-predictive sliding mode (Sec. 4.7)",
+    }
+}
+
+/// The parameters that Table 1 of the paper lists; the rest are solver and
+/// implementation settings.
+fn table1_keys(kind: ControllerKind) -> &'static [&'static str] {
+    match kind {
+        ControllerKind::Pd => &["k_px", "k_py", "k_ptheta", "k_dx", "k_dtheta"],
+        ControllerKind::Clf => &["k_x", "k_y", "k_theta"],
+        ControllerKind::Smc => &["lambda_y", "lambda_theta", "q", "p"],
+        ControllerKind::Nmpc => &["weights"],
+        ControllerKind::Tbnmpc => &["nominal", "ancillary"],
+        ControllerKind::Mpsmc => &["nominal", "f_aux", "r_aux", "lambda_y", "lambda_theta"],
+    }
+}
+
+fn describe(kind: ControllerKind) -> Value {
+    let mut defaults = serde_json::to_value(ControllerParams::default_for(kind)).unwrap_or(Value::Null);
+    if let Some(o) = defaults.as_object_mut() {
+        o.remove("controller");
+    }
+    json!({"name": kind.name(), "title": section(kind), "table1": table1_keys(kind), "defaults": defaults})
+}
+
+#[utoipa::path(get, path = "/api/v1/controllers", tag = "controllers", responses((status = 200, description = "The six controllers with their Table 1 defaults", body = serde_json::Value)))]
+pub async fn list(_: Operator) -> ApiJson<Value> {
+    ApiJson(json!(ControllerKind::ALL.iter().map(|k| describe(*k)).collect::<Vec<_>>()))
+}
+
+/// Validates a parameter set (overrides on the defaults) without starting
+/// anything; the 422 message names the parameter, e.g. `weights.q`.
+#[utoipa::path(post, path = "/api/v1/controllers/{name}/validate", tag = "controllers", params(("name" = String, Path, description = "pd, clf, smc, nmpc, tbnmpc or mpsmc")), request_body(content = serde_json::Value, description = "Parameter overrides"), responses((status = 200, description = "Valid: the resolved parameters", body = serde_json::Value), (status = 422, description = "The invalid parameter, named", body = serde_json::Value)))]
+pub async fn validate(_: Operator, Path(name): Path<String>, ApiJson(params): ApiJson<Value>) -> ApiResult<ApiJson<Value>> {
+    let kind: ControllerKind = name.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
+    let p = ControllerParams::from_json(kind, &params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    Ok(ApiJson(json!({"valid": true, "params": p})))
+}

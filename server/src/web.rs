@@ -1,0 +1,36 @@
+//! The browser dashboard: the files that `npm --prefix web run build` writes
+//! to `web/dist`, served at `/` next to the API (there is no second server).
+//! Every response is `no-cache`, so a rebuilt dashboard shows at the next
+//! load (ServeDir revalidates with Last-Modified). When the dashboard has not been built,
+//! `/` says how to build it instead of a bare 404.
+
+use axum::http::{header, HeaderValue, StatusCode, Uri};
+use axum::response::{Html, IntoResponse, Response};
+use std::path::{Path, PathBuf};
+use tower_http::services::ServeDir;
+use tower_http::set_header::SetResponseHeaderLayer;
+
+/// A service for every path the API does not route.
+pub fn service(dir: &Path) -> axum::routing::MethodRouter {
+    let missing_dir: PathBuf = dir.to_path_buf();
+    let files = ServeDir::new(dir).append_index_html_on_directories(true).not_found_service(axum::routing::any(move |uri: Uri| {
+        let dir = missing_dir.clone();
+        async move { not_found(&dir, &uri) }
+    }));
+    axum::routing::get_service(files).layer(SetResponseHeaderLayer::overriding(header::CACHE_CONTROL, HeaderValue::from_static("no-cache")))
+}
+
+fn not_found(dir: &Path, uri: &Uri) -> Response {
+    if !dir.join("index.html").is_file() {
+        let body = format!(
+            "<!doctype html><title>AROS dashboard not built</title><h1>The AROS dashboard has not been built</h1>\
+             <p>No <code>index.html</code> in <code>{}</code>. Build it with <code>npm --prefix web ci &amp;&amp; npm --prefix web run build</code> \
+             (<code>scripts/run.sh</code> does this), or point <code>--web-dir</code> / <code>AROS_WEB_DIR</code> at a built dashboard. \
+             The API is up at <a href=\"/api/openapi.json\">/api/openapi.json</a>.</p>",
+            dir.display()
+        );
+        return (StatusCode::SERVICE_UNAVAILABLE, Html(body)).into_response();
+    }
+    (StatusCode::NOT_FOUND, Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", uri.path())))
+        .into_response()
+}

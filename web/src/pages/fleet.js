@@ -1,0 +1,64 @@
+// Fleet: every robot with its link, e-stop, current trial, last pose and
+// GNSS fix quality, updated live.
+
+import { post } from '../api.js';
+import { refreshRobots, store, subscribe } from '../store.js';
+import { errorBox, fixName, fmt, h, when } from '../dom.js';
+import { releaseButton } from '../estop.js';
+
+export function render(el) {
+  const body = h('tbody');
+  const table = h(
+    'table',
+    { class: 'grid', dataset: { testid: 'fleet' } },
+    h('thead', {}, h('tr', {}, ['Robot', 'Link', 'E-stop', 'Trial', 'Progress', 'Pose x, y [m], θ [°]', 'GNSS fix', 'Last seen', ''].map((c) => h('th', {}, c)))),
+    body,
+  );
+  const msg = h('div');
+  el.append(h('h1', {}, 'Fleet'), msg, table, h('p', { class: 'hint' }, 'Poses are the onboard EKF estimate in the map frame (REP-105), x east, y north, θ counter-clockwise from east.'));
+
+  const draw = () => {
+    const robots = [...store.robots.values()];
+    if (!robots.length) {
+      body.replaceChildren(h('tr', {}, h('td', { colspan: 9 }, 'No robots registered. Start aros-server with --demo for a simulated fleet, or register one with POST /api/v1/robots.')));
+      return;
+    }
+    body.replaceChildren(
+      ...robots.map((r) => {
+        const s = r.status || {};
+        const trial = s.trial_id != null ? h('a', { href: `#/live/${s.trial_id}` }, `#${s.trial_id}`) : '–';
+        return h(
+          'tr',
+          { dataset: { testid: `robot-${r.name}` } },
+          h('td', {}, h('strong', {}, r.name)),
+          h('td', {}, h('span', { class: `pill ${r.link === 'online' ? 'ok' : ''}` }, r.link)),
+          h('td', {}, r.estop ? h('span', { class: 'pill bad' }, 'LATCHED') : 'clear'),
+          h('td', {}, trial),
+          h('td', {}, s.trial_id != null ? h('progress', { max: 1, value: s.progress || 0 }) : '–'),
+          h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }, r.status ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${fmt(((s.theta || 0) * 180) / Math.PI, 0)}` : '–'),
+          h('td', {}, r.status ? fixName(s.fix) : '–'),
+          h('td', {}, when(r.last_seen)),
+          h(
+            'td',
+            {},
+            r.estop
+              ? releaseButton(r, 'fleet')
+              : h('button', { class: 'estop small', onclick: () => post(`/robots/${r.id}/estop`).then(refreshRobots).catch((e) => msg.replaceChildren(errorBox(e))) }, 'E-stop'),
+          ),
+        );
+      }),
+    );
+  };
+  draw();
+  refreshRobots().catch((e) => msg.replaceChildren(errorBox(e)));
+  let pending = false;
+  const unsub = subscribe(() => {
+    if (pending) return;
+    pending = true;
+    requestAnimationFrame(() => {
+      pending = false;
+      draw();
+    });
+  });
+  return unsub;
+}

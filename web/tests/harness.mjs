@@ -1,0 +1,84 @@
+// Test harness for the browser tests: starts aros-server with the demo
+// fleet on a free loopback port and a fresh database, and Debian's
+// chromium through playwright-core (Playwright cannot download a browser
+// here). Everything runs on 127.0.0.1 and stops at the end.
+
+import { spawn } from 'node:child_process';
+import { mkdtempSync, rmSync, existsSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, resolve } from 'node:path';
+import { chromium } from 'playwright-core';
+
+const here = new URL('.', import.meta.url).pathname;
+export const root = resolve(here, '..', '..');
+
+export const TOKEN = 'aros_op_browser_test_token_0123456789';
+
+/** The aros-server binary: AROS_SERVER_BIN, else the debug build. */
+function serverBin() {
+  const bin = process.env.AROS_SERVER_BIN || join(root, 'target', 'debug', 'aros-server');
+  if (!existsSync(bin)) throw new Error(`no aros-server at ${bin}: run \`cargo build -p aros-server\` first, or set AROS_SERVER_BIN`);
+  return bin;
+}
+
+export async function startServer({ robots = 2, timeScale = 25 } = {}) {
+  const dir = mkdtempSync(join(tmpdir(), 'aros-web-'));
+  const child = spawn(serverBin(), ['--demo', '--demo-robots', String(robots), '--time-scale', String(timeScale), '--listen', '127.0.0.1:0', '--db', join(dir, 'aros.db')], {
+    env: { ...process.env, AROS_ADMIN_TOKEN: TOKEN, AROS_WEB_DIR: join(root, 'web', 'dist') },
+    stdio: ['ignore', 'pipe', 'pipe'],
+  });
+  let out = '';
+  const base = await new Promise((ok, fail) => {
+    const timer = setTimeout(() => fail(new Error(`aros-server did not start in 60 s:\n${out}`)), 60000);
+    const onData = (d) => {
+      out += d;
+      const m = /listening on (http:\/\/127\.0\.0\.1:\d+)/.exec(out);
+      if (m && /demo fleet/.test(out)) {
+        clearTimeout(timer);
+        ok(m[1]);
+      }
+    };
+    child.stdout.on('data', onData);
+    child.stderr.on('data', (d) => (out += d));
+    child.on('exit', (code) => fail(new Error(`aros-server exited with ${code}:\n${out}`)));
+  });
+  return {
+    base,
+    output: () => out,
+    async api(method, path, body) {
+      const res = await fetch(`${base}/api/v1${path}`, { method, headers: { Authorization: `Bearer ${TOKEN}`, 'Content-Type': 'application/json' }, body: body ? JSON.stringify(body) : undefined });
+      return { status: res.status, body: await res.json().catch(() => null) };
+    },
+    async stop() {
+      child.kill('SIGTERM');
+      await new Promise((r) => (child.exitCode !== null ? r() : child.once('exit', r)));
+      rmSync(dir, { recursive: true, force: true });
+    },
+  };
+}
+
+export async function launchBrowser() {
+  const executablePath = process.env.CHROMIUM || '/usr/bin/chromium';
+  if (!existsSync(executablePath)) throw new Error(`no chromium at ${executablePath}: apt-get install chromium (scripts/test.sh does)`);
+  return chromium.launch({
+    executablePath,
+    headless: true,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+  });
+}
+
+/** Polls `fn` until it returns a truthy value, for at most `ms`. */
+export async function until(fn, ms = 30000, what = 'condition') {
+  const end = Date.now() + ms;
+  let last;
+  while (Date.now() < end) {
+    try {
+      last = await fn();
+      if (last) return last;
+    } catch (e) {
+      last = e;
+    }
+    await new Promise((r) => setTimeout(r, 200));
+  }
+  throw new Error(`timed out after ${ms} ms waiting for ${what} (last: ${last})`);
+}
