@@ -1,24 +1,39 @@
 #!/usr/bin/env bash
-# Runs every AROS test: formatting, lints, and the whole workspace's tests.
-# This is the README's test command, and .ci/run calls exactly this script.
+# Runs every AROS test: formatting, lints, the whole workspace's tests, and
+# the dashboard's browser tests (playwright-core in Debian's chromium,
+# installed here with apt-get when missing). This is the README's test
+# command, and .ci/run calls exactly this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-echo "== cargo fmt --check"
+echo "== dashboard build (web/)"
+bash scripts/web.sh
+if [ ! -x /usr/bin/chromium ]; then
+  echo "== installing chromium for the browser tests"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+fi
+
+echo "== cargo fmt --check, prettier --check (web/)"
 cargo fmt --all -- --check
+(cd web && npm run --silent fmt:check)
 
 echo "== cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
-echo "== cargo test"
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 set +e
+echo "== cargo test"
 cargo test --workspace --locked 2>&1 | tee "$log"
-status=${PIPESTATUS[0]}
+rust=${PIPESTATUS[0]}
+echo "== browser tests (web/tests)"
+cargo build --locked -p aros-server 2>&1 | tail -1
+(cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
+web=${PIPESTATUS[0]}
 set -e
-# One closing line for the whole run (cargo prints one per test binary, and
-# the last of those, the doc tests, counts none).
+# One closing line for the whole run: cargo prints one per test binary (the
+# last, the doc tests, counts none) and node's runner its own `# pass N`.
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     /^# pass [0-9]+$/ { p += $3 } /^# fail [0-9]+$/ { f += $3 }
      END { printf "total: %d passed, %d failed\n", p, f }' "$log"
-exit "$status"
+[ "$rust" -eq 0 ] && [ "$web" -eq 0 ]

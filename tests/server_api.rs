@@ -108,6 +108,10 @@ async fn auth_is_required_and_roles_are_enforced() {
         "/api/v1/trials/{id}",
         "/api/v1/trials/{id}/stop",
         "/api/v1/trials/{id}/telemetry",
+        "/api/v1/trials/{id}/series",
+        "/api/v1/controllers",
+        "/api/v1/controllers/{name}/validate",
+        "/api/v1/estop",
         "/api/v1/comparisons",
         "/api/v1/simulations",
         "/api/v1/agent",
@@ -117,7 +121,7 @@ async fn auth_is_required_and_roles_are_enforced() {
     }
     for (p, ops) in paths {
         for m in ops.as_object().unwrap().keys() {
-            let (code, body) = s.op(&m.to_uppercase(), &p.replace("{id}", "1"), None).await;
+            let (code, body) = s.op(&m.to_uppercase(), &p.replace("{id}", "1").replace("{name}", "pd"), None).await;
             assert!(
                 code != 404 || body["error"] == "not_found" && !body["message"].as_str().unwrap_or("").starts_with("no endpoint"),
                 "{m} {p} is documented but not routed: {body}"
@@ -263,9 +267,104 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
     let pd_sum = rows[0]["rmse"]["sum"].as_f64().unwrap();
     assert!((rows[1]["improvement_pct"]["rmse_sum"].as_f64().unwrap() - (pd_sum / clf_sum - 1.0) * 100.0).abs() < 1e-9);
     assert!(rows[1]["tturn"]["small"].is_number());
+    let truth_sum = |r: &Value| r["rmse_truth"]["sum"].as_f64().unwrap();
+    let imp = rows[1]["improvement_pct"]["rmse_truth"]["sum"].as_f64().unwrap();
+    assert!((imp - (truth_sum(&rows[0]) / truth_sum(&rows[1]) - 1.0) * 100.0).abs() < 1e-9);
+    // Plot series: columns of equal length, decimated by an even stride, and
+    // the tracking error is Eq. (5) of the estimate against the reference.
+    let (code, ser) = s.op("GET", &format!("/api/v1/trials/{}/series?points=100", ids[0]), None).await;
+    assert_eq!(code, 200, "{ser}");
+    let stride = ser["stride"].as_u64().unwrap() as usize;
+    assert_eq!(stride, local.records.len().div_ceil(100));
+    let n = ser["t"].as_array().unwrap().len();
+    assert!((90..=100).contains(&n), "{n} points");
+    for k in ["x", "y", "x_est", "x_ref", "e_x", "e_y", "e_theta", "v_cmd", "omega_cmd", "v_ref", "omega_ref", "solve_us", "segment"] {
+        assert_eq!(ser[k].as_array().unwrap().len(), n, "{k}");
+    }
+    let r = &local.records[stride * 7];
+    let e = aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose());
+    assert!((ser["t"][7].as_f64().unwrap() - r.t).abs() < 1e-4);
+    assert!((ser["e_y"][7].as_f64().unwrap() - e.y).abs() < 1e-4);
+    let (code, body) = s.op("GET", &format!("/api/v1/trials/{}/series?points=1", ids[0]), None).await;
+    assert_eq!((code, body["field"].as_str()), (422, Some("points")));
     // Stopping a finished trial is a conflict; comparing an unknown one is a 404.
     let (code, _) = s.op("POST", &format!("/api/v1/trials/{}/stop", ids[0]), None).await;
     assert_eq!(code, 409);
     let (code, _) = s.op("POST", "/api/v1/comparisons", Some(json!({"trial_ids": [999]}))).await;
     assert_eq!(code, 404);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn controllers_list_table1_and_validation_names_the_field() {
+    let s = start().await;
+    let (code, list) = s.op("GET", "/api/v1/controllers", None).await;
+    assert_eq!(code, 200);
+    let by = |n: &str| list.as_array().unwrap().iter().find(|c| c["name"] == n).cloned().unwrap();
+    assert_eq!(list.as_array().unwrap().len(), 6);
+    assert_eq!(by("pd")["defaults"]["k_px"], 0.8);
+    assert_eq!(by("nmpc")["defaults"]["weights"]["q"], json!([1.0, 1.0, 1.3]));
+    assert_eq!(by("mpsmc")["defaults"]["lambda_theta"], 0.7);
+    assert!(by("pd")["table1"].as_array().unwrap().contains(&json!("k_dtheta")));
+    // Every default set validates as it is.
+    for c in list.as_array().unwrap() {
+        let (code, body) = s.op("POST", &format!("/api/v1/controllers/{}/validate", c["name"].as_str().unwrap()), Some(c["defaults"].clone())).await;
+        assert_eq!(code, 200, "{} {body}", c["name"]);
+    }
+    for (ctrl, params, field) in [
+        ("pd", json!({"k_px": -1.0}), "params.k_px"),
+        ("nmpc", json!({"weights": {"q": [1.0, 0.0, 1.3], "r": [0.5, 0.5]}}), "params.weights.q"),
+        ("mpsmc", json!({"lambda_y": 1.5}), "params.lambda_y"),
+        ("tbnmpc", json!({"horizon": 0}), "params.horizon"),
+    ] {
+        let (code, body) = s.op("POST", &format!("/api/v1/controllers/{ctrl}/validate"), Some(params)).await;
+        assert_eq!(code, 422, "{ctrl} {body}");
+        assert_eq!(body["field"], field, "{body}");
+    }
+    let (code, body) = s.op("POST", "/api/v1/controllers/lqr/validate", Some(json!({}))).await;
+    assert_eq!((code, body["field"].as_str()), (422, Some("controller")));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fleet_estop_latches_every_robot() {
+    let s = start().await;
+    for name in ["a", "b"] {
+        let (code, _) = s.op("POST", "/api/v1/robots", Some(json!({"name": name}))).await;
+        assert_eq!(code, 201);
+    }
+    let (code, body) = s.op("POST", "/api/v1/estop", Some(json!({}))).await;
+    assert_eq!(code, 200, "{body}");
+    assert_eq!(body["latched"], json!([1, 2]));
+    assert_eq!(body["delivered"], json!([]), "neither robot is online");
+    let (_, robots) = s.op("GET", "/api/v1/robots", None).await;
+    assert!(robots.as_array().unwrap().iter().all(|r| r["estop"] == true));
+    let (code, _) = s.op("POST", "/api/v1/robots/1/release", None).await;
+    assert_eq!(code, 200);
+    let (_, robots) = s.op("GET", "/api/v1/robots", None).await;
+    assert_eq!(robots[0]["estop"], false);
+    assert_eq!(robots[1]["estop"], true, "release is per robot");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_is_served_at_the_root_and_says_when_it_is_not_built() {
+    let s = start().await;
+    let get = |p: &str| reqwest::Client::new().get(format!("{}{p}", s.base)).send();
+    let r = get("/").await.unwrap();
+    assert_eq!(r.status().as_u16(), 503);
+    assert!(r.text().await.unwrap().contains("npm --prefix web run build"));
+    // Unknown API paths stay JSON 404s, not the dashboard.
+    let r = get("/api/v1/nothing").await.unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    assert_eq!(r.json::<Value>().await.unwrap()["error"], "not_found");
+    // Once built, its files are served.
+    let dir = s._dir.0.join("no-dashboard");
+    std::fs::create_dir_all(dir.join("assets")).unwrap();
+    std::fs::write(dir.join("index.html"), "<!doctype html><title>AROS</title>").unwrap();
+    std::fs::write(dir.join("assets/app.js"), "export {};").unwrap();
+    let r = get("/").await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert!(r.text().await.unwrap().contains("<title>AROS</title>"));
+    let r = get("/assets/app.js").await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert!(r.headers()["content-type"].to_str().unwrap().contains("javascript"));
+    assert_eq!(get("/assets/missing.js").await.unwrap().status().as_u16(), 404);
 }

@@ -13,7 +13,7 @@ use tower_http::set_header::SetResponseHeaderLayer;
 /// A service for every path the API does not route.
 pub fn service(dir: &Path) -> axum::routing::MethodRouter {
     let missing_dir: PathBuf = dir.to_path_buf();
-    let files = ServeDir::new(dir).append_index_html_on_directories(true).not_found_service(axum::routing::any(move |uri: Uri| {
+    let files = ServeDir::new(dir).append_index_html_on_directories(true).fallback(axum::routing::any(move |uri: Uri| {
         let dir = missing_dir.clone();
         async move { not_found(&dir, &uri) }
     }));

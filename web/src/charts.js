@@ -5,7 +5,17 @@
 import { Chart, registerables } from 'chart.js';
 import zoomPlugin from 'chartjs-plugin-zoom';
 
-Chart.register(...registerables, zoomPlugin);
+/** Writes the number of plotted points to the canvas's `data-points`, so
+ * that tests and screen readers can tell an empty chart from a drawn one. */
+const pointCount = {
+  id: 'arosPointCount',
+  afterUpdate(chart) {
+    const n = chart.data.datasets.reduce((a, d) => a + d.data.filter((p) => p && p.y != null).length, 0);
+    chart.canvas.dataset.points = String(n);
+  },
+};
+
+Chart.register(...registerables, zoomPlugin, pointCount);
 Chart.defaults.animation = false;
 Chart.defaults.font.family = 'system-ui, sans-serif';
 Chart.defaults.maintainAspectRatio = false;
@@ -41,7 +51,17 @@ export function segmentDatasets(points) {
       }
       prev = p.segment;
     }
-    return { label: `path: ${s.label}`, data, showLine: true, spanGaps: false, borderColor: s.color, backgroundColor: s.color, pointRadius: 0, borderWidth: 2, order: 5 };
+    return {
+      label: `path: ${s.label}`,
+      data,
+      showLine: true,
+      spanGaps: false,
+      borderColor: s.color,
+      backgroundColor: s.color,
+      pointRadius: 0,
+      borderWidth: 2,
+      order: 5,
+    };
   });
 }
 
@@ -133,7 +153,11 @@ export function timeChart(canvas, { title, yLabel, series }) {
       normalized: true,
       interaction: { mode: 'nearest', intersect: false, axis: 'x' },
       scales: { x: { type: 'linear', title: { display: true, text: 't [s]' } }, y: { title: { display: true, text: yLabel } } },
-      plugins: { title: { display: !!title, text: title }, legend: { position: 'bottom' }, zoom: { ...zoomOptions, zoom: { ...zoomOptions.zoom, mode: 'x' }, pan: { enabled: true, mode: 'x' } } },
+      plugins: {
+        title: { display: !!title, text: title },
+        legend: { position: 'bottom' },
+        zoom: { ...zoomOptions, zoom: { ...zoomOptions.zoom, mode: 'x' }, pan: { enabled: true, mode: 'x' } },
+      },
     },
   });
 }

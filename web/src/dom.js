@@ -22,6 +22,16 @@ export function pct(v) {
   return v == null || !Number.isFinite(v) ? '–' : `${v >= 0 ? '+' : ''}${v.toFixed(1)} %`;
 }
 
+/** A heading in degrees, wrapped to (−180, 180] for reading (headings stay
+ * continuous everywhere else). */
+export function deg(theta) {
+  if (theta == null || !Number.isFinite(theta)) return '–';
+  let d = ((theta * 180) / Math.PI) % 360;
+  if (d > 180) d -= 360;
+  if (d <= -180) d += 360;
+  return d.toFixed(0);
+}
+
 export const FIX = { 0: 'no fix', 1: 'GPS', 2: 'DGPS', 4: 'RTK fixed', 5: 'RTK float' };
 export const fixName = (q) => `${FIX[q] ?? `quality ${q}`} (${q})`;
 

@@ -16,15 +16,15 @@ export function installEstop() {
     if (ev.type === 'estop' || ev.type === 'refresh' || ev.type === 'status') renderLatched();
   });
   estopBtn.addEventListener('click', async () => {
-  estopBtn.disabled = true;
-  try {
-    await post('/estop');
-    await refreshRobots();
-  } catch (e) {
-    alertBanner(`E-stop request failed: ${e.message}. Use the robot's hardware e-stop.`);
-  } finally {
-    estopBtn.disabled = false;
-  }
+    estopBtn.disabled = true;
+    try {
+      await post('/estop');
+      await refreshRobots();
+    } catch (e) {
+      alertBanner(`E-stop request failed: ${e.message}. Use the robot's hardware e-stop.`);
+    } finally {
+      estopBtn.disabled = false;
+    }
   });
 }
 
@@ -79,4 +79,3 @@ export function releaseButton(r, place = 'banner') {
   });
   return b;
 }
-

@@ -7,7 +7,7 @@
 
 import { get } from './api.js';
 import { boundsOf, fitEqual, headingRotation, mapChart, robotColor, segmentDatasets } from './charts.js';
-import { h } from './dom.js';
+import { deg, h } from './dom.js';
 import { store, subscribe } from './store.js';
 
 /** Mounts a map in `container`; `only` limits the robots drawn to one id. */
@@ -28,8 +28,28 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
   function robotDatasets(r, i) {
     const c = robotColor(i);
     const sets = {
-      trail: { label: `${r.name} trail`, data: [], showLine: true, borderColor: c, backgroundColor: c, pointRadius: 0, borderWidth: 1.5, order: 2, hideInLegend: true },
-      pose: { label: `${r.name}`, data: [], pointStyle: 'triangle', pointRadius: 9, pointRotation: 0, backgroundColor: c, borderColor: '#000', borderWidth: 1, order: 0 },
+      trail: {
+        label: `${r.name} trail`,
+        data: [],
+        showLine: true,
+        borderColor: c,
+        backgroundColor: c,
+        pointRadius: 0,
+        borderWidth: 1.5,
+        order: 2,
+        hideInLegend: true,
+      },
+      pose: {
+        label: `${r.name}`,
+        data: [],
+        pointStyle: 'triangle',
+        pointRadius: 9,
+        pointRotation: 0,
+        backgroundColor: c,
+        borderColor: '#000',
+        borderWidth: 1,
+        order: 0,
+      },
       target: { label: `${r.name} reference`, data: [], pointStyle: 'crossRot', pointRadius: 8, borderColor: c, borderWidth: 2, order: 1, hideInLegend: true },
     };
     chart.data.datasets.push(sets.trail, sets.pose, sets.target);
@@ -52,7 +72,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
         h(
           'span',
           { dataset: { testid: `map-pose-${r.name}` } },
-          `${r.name}: x ${s.x.toFixed(2)} m, y ${s.y.toFixed(2)} m, θ ${((s.theta * 180) / Math.PI).toFixed(0)}°`,
+          `${r.name}: x ${s.x.toFixed(2)} m, y ${s.y.toFixed(2)} m, θ ${deg(s.theta)}°`,
           s.trial_id != null ? ` · trial #${s.trial_id} ${(100 * (s.progress || 0)).toFixed(0)} %` : '',
         ),
       );

@@ -43,7 +43,10 @@ export function paramEditor(desc, { idPrefix = 'p' } = {}) {
   const inputs = new Map(); // path -> {input, err, kind}
   const row = (f) => {
     const id = `${idPrefix}-${desc.name}-${f.path.replace(/[^a-z0-9]+/gi, '-')}`;
-    const leaf = f.path.split('.').pop().replace(/\[\d+\]$/, '');
+    const leaf = f.path
+      .split('.')
+      .pop()
+      .replace(/\[\d+\]$/, '');
     let input;
     let kind;
     if (typeof f.value === 'boolean') {

@@ -23,10 +23,14 @@ function serverBin() {
 
 export async function startServer({ robots = 2, timeScale = 25 } = {}) {
   const dir = mkdtempSync(join(tmpdir(), 'aros-web-'));
-  const child = spawn(serverBin(), ['--demo', '--demo-robots', String(robots), '--time-scale', String(timeScale), '--listen', '127.0.0.1:0', '--db', join(dir, 'aros.db')], {
-    env: { ...process.env, AROS_ADMIN_TOKEN: TOKEN, AROS_WEB_DIR: join(root, 'web', 'dist') },
-    stdio: ['ignore', 'pipe', 'pipe'],
-  });
+  const child = spawn(
+    serverBin(),
+    ['--demo', '--demo-robots', String(robots), '--time-scale', String(timeScale), '--listen', '127.0.0.1:0', '--db', join(dir, 'aros.db')],
+    {
+      env: { ...process.env, AROS_ADMIN_TOKEN: TOKEN, AROS_WEB_DIR: join(root, 'web', 'dist') },
+      stdio: ['ignore', 'pipe', 'pipe'],
+    },
+  );
   let out = '';
   const base = await new Promise((ok, fail) => {
     const timer = setTimeout(() => fail(new Error(`aros-server did not start in 60 s:\n${out}`)), 60000);
@@ -46,7 +50,11 @@ export async function startServer({ robots = 2, timeScale = 25 } = {}) {
     base,
     output: () => out,
     async api(method, path, body) {
-      const res = await fetch(`${base}/api/v1${path}`, { method, headers: { Authorization: `Bearer ${TOKEN}`, 'Content-Type': 'application/json' }, body: body ? JSON.stringify(body) : undefined });
+      const res = await fetch(`${base}/api/v1${path}`, {
+        method,
+        headers: { Authorization: `Bearer ${TOKEN}`, 'Content-Type': 'application/json' },
+        body: body ? JSON.stringify(body) : undefined,
+      });
       return { status: res.status, body: await res.json().catch(() => null) };
     },
     async stop() {
@@ -63,7 +71,15 @@ export async function launchBrowser() {
   return chromium.launch({
     executablePath,
     headless: true,
-    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+    args: [
+      '--no-sandbox',
+      '--disable-gpu',
+      '--disable-quic',
+      '--no-first-run',
+      '--disable-background-networking',
+      '--disable-component-update',
+      '--disable-sync',
+    ],
   });
 }
 

@@ -235,11 +235,8 @@ pub async fn series(_: Operator, State(st): State<AppState>, Path(id): Path<i64>
     let t = load(&st, id).await?;
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
     let stride = (n as usize).div_ceil(points).max(1) as i64;
-    let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? AND seq % ? = 0 ORDER BY seq")
-        .bind(id)
-        .bind(stride)
-        .fetch_all(&st.pool)
-        .await?;
+    let rows: Vec<(String,)> =
+        sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? AND seq % ? = 0 ORDER BY seq").bind(id).bind(stride).fetch_all(&st.pool).await?;
     let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
     let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
     let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();

@@ -33,8 +33,26 @@ function table(caption, cols, rows, testid) {
     'table',
     { class: 'grid metrics', dataset: { testid } },
     h('caption', {}, caption),
-    h('thead', {}, h('tr', {}, cols.map((c) => h('th', {}, c)))),
-    h('tbody', {}, rows.map((r) => h('tr', { class: r.baseline ? 'baseline' : '' }, r.cells.map((c, i) => h(i === 0 ? 'th' : 'td', { class: i ? 'num' : '' }, c))))),
+    h(
+      'thead',
+      {},
+      h(
+        'tr',
+        {},
+        cols.map((c) => h('th', {}, c)),
+      ),
+    ),
+    h(
+      'tbody',
+      {},
+      rows.map((r) =>
+        h(
+          'tr',
+          { class: r.baseline ? 'baseline' : '' },
+          r.cells.map((c, i) => h(i === 0 ? 'th' : 'td', { class: i ? 'num' : '' }, c)),
+        ),
+      ),
+    ),
   );
 }
 
@@ -42,9 +60,33 @@ function table(caption, cols, rows, testid) {
 function metricsCsv(data, truth) {
   const rk = truth ? 'rmse_truth' : 'rmse';
   const tk = truth ? 'tturn_truth' : 'tturn';
-  const head = ['trial_id', 'controller', ...STATES.map(([k]) => `rmse_${k}`), 'iac_v', 'iac_omega', 'iac_sum', 'tturn_small', 'tturn_large', 'tturn_change_pct', 'improvement_rmse_sum_pct', 'improvement_iac_sum_pct'];
+  const head = [
+    'trial_id',
+    'controller',
+    ...STATES.map(([k]) => `rmse_${k}`),
+    'iac_v',
+    'iac_omega',
+    'iac_sum',
+    'tturn_small',
+    'tturn_large',
+    'tturn_change_pct',
+    'improvement_rmse_sum_pct',
+    'improvement_iac_sum_pct',
+  ];
   const lines = data.trials.map((r) =>
-    [r.trial_id, r.controller, ...STATES.map(([k]) => r[rk][k]), r.iac.v, r.iac.omega, r.iac.sum, r[tk].small, r[tk].large, r[tk].change_pct, r.improvement_pct[rk].sum, r.improvement_pct.iac.sum].join(','),
+    [
+      r.trial_id,
+      r.controller,
+      ...STATES.map(([k]) => r[rk][k]),
+      r.iac.v,
+      r.iac.omega,
+      r.iac.sum,
+      r[tk].small,
+      r[tk].large,
+      r[tk].change_pct,
+      r.improvement_pct[rk].sum,
+      r.improvement_pct.iac.sum,
+    ].join(','),
   );
   return `# errors against ${truth ? 'ground truth' : 'the EKF estimate'}; baseline trial ${data.baseline}\n${head.join(',')}\n${lines.join('\n')}\n`;
 }
@@ -56,7 +98,12 @@ export function render(el, r) {
     .filter((x) => Number.isInteger(x) && x > 0);
   const msg = h('div');
   const baselineSel = h('select', { id: 'baseline' });
-  const truthSel = h('select', { id: 'against' }, h('option', { value: 'estimate' }, 'EKF estimate (as the paper)'), h('option', { value: 'truth' }, 'ground truth (simulator)'));
+  const truthSel = h(
+    'select',
+    { id: 'against' },
+    h('option', { value: 'estimate' }, 'EKF estimate (as the paper)'),
+    h('option', { value: 'truth' }, 'ground truth (simulator)'),
+  );
   const tables = h('div', { class: 'tables' });
   const exportsEl = h('div', { class: 'exports', dataset: { testid: 'exports' } });
   const figs = h('div', { class: 'figs' });
@@ -69,7 +116,17 @@ export function render(el, r) {
     figs,
   );
   if (!ids.length) {
-    msg.replaceChildren(h('p', {}, 'Choose trials to compare on the ', h('a', { href: '#/trials?status=completed' }, 'trials page'), ', or run a ', h('a', { href: '#/simulate' }, 'simulation'), '.'));
+    msg.replaceChildren(
+      h(
+        'p',
+        {},
+        'Choose trials to compare on the ',
+        h('a', { href: '#/trials?status=completed' }, 'trials page'),
+        ', or run a ',
+        h('a', { href: '#/simulate' }, 'simulation'),
+        '.',
+      ),
+    );
     return;
   }
   let charts = [];
@@ -87,13 +144,19 @@ export function render(el, r) {
       table(
         `Table 2: RMSE against the ${truth ? 'ground truth' : 'EKF estimate'}; improvement over ${bl}`,
         ['Controller', ...STATES.map(([, l]) => l), 'Improvement'],
-        rows.map((x) => ({ baseline: x.trial_id === data.baseline, cells: [label(x, rows), ...STATES.map(([k]) => fmt(x[rk][k], 4)), pct(x.improvement_pct[rk].sum)] })),
+        rows.map((x) => ({
+          baseline: x.trial_id === data.baseline,
+          cells: [label(x, rows), ...STATES.map(([k]) => fmt(x[rk][k], 4)), pct(x.improvement_pct[rk].sum)],
+        })),
         'table2',
       ),
       table(
         `Table 3: integral of absolute control, IAC = ∫|u| dt; improvement over ${bl}`,
         ['Controller', 'IAC v [m]', 'IAC ω [rad]', 'sum', 'Improvement'],
-        rows.map((x) => ({ baseline: x.trial_id === data.baseline, cells: [label(x, rows), fmt(x.iac.v, 2), fmt(x.iac.omega, 2), fmt(x.iac.sum, 2), pct(x.improvement_pct.iac.sum)] })),
+        rows.map((x) => ({
+          baseline: x.trial_id === data.baseline,
+          cells: [label(x, rows), fmt(x.iac.v, 2), fmt(x.iac.omega, 2), fmt(x.iac.sum, 2), pct(x.improvement_pct.iac.sum)],
+        })),
         'table3',
       ),
       table(
@@ -104,7 +167,17 @@ export function render(el, r) {
       ),
       table(
         'Run details',
-        ['Controller', 'trial', 'duration [s]', 'EKF position RMS [m]', 'max position error [m]', 'solve median [µs]', 'solve p99 [µs]', 'non-nominal steps', 'seed / terrain / plant'],
+        [
+          'Controller',
+          'trial',
+          'duration [s]',
+          'EKF position RMS [m]',
+          'max position error [m]',
+          'solve median [µs]',
+          'solve p99 [µs]',
+          'non-nominal steps',
+          'seed / terrain / plant',
+        ],
         rows.map((x) => ({
           baseline: false,
           cells: [
@@ -126,7 +199,16 @@ export function render(el, r) {
     exportsEl.replaceChildren(
       h('strong', {}, 'Export: '),
       h('a', { href: csv, download: `aros-comparison-${ids.join('-')}.csv`, dataset: { testid: 'export-metrics' } }, 'metrics CSV'),
-      ...rows.map((x) => h('span', {}, ` · ${label(x, rows)}: `, h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'csv' }) }, 'CSV'), ' ', h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }) }, 'MCAP'))),
+      ...rows.map((x) =>
+        h(
+          'span',
+          {},
+          ` · ${label(x, rows)}: `,
+          h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+          ' ',
+          h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+        ),
+      ),
     );
   };
 
@@ -158,7 +240,15 @@ export function render(el, r) {
     const ds = segmentDatasets(pathPts).map((d) => ({ ...d, label: d.label.replace('path', 'reference'), borderWidth: 3, borderColor: `${d.borderColor}66` }));
     rows.forEach((x, i) => {
       const s = series[i];
-      ds.push({ label: label(x, rows), data: xy(truth ? s.x : s.x_est, truth ? s.y : s.y_est), showLine: true, pointRadius: 0, borderWidth: 1.2, borderColor: colorOf(x, i), backgroundColor: colorOf(x, i) });
+      ds.push({
+        label: label(x, rows),
+        data: xy(truth ? s.x : s.x_est, truth ? s.y : s.y_est),
+        showLine: true,
+        pointRadius: 0,
+        borderWidth: 1.2,
+        borderColor: colorOf(x, i),
+        backgroundColor: colorOf(x, i),
+      });
     });
     const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(() => fitEqual(xyChart, boundsOf(pathPts))) });
     charts.push(xyChart);
@@ -176,7 +266,9 @@ export function render(el, r) {
     msg.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
     data = await post('/comparisons', { trial_ids: ids, ...(baseline ? { baseline } : {}) });
     msg.replaceChildren();
-    baselineSel.replaceChildren(...data.trials.map((x) => h('option', { value: x.trial_id, selected: x.trial_id === data.baseline }, `${label(x, data.trials)} (trial #${x.trial_id})`)));
+    baselineSel.replaceChildren(
+      ...data.trials.map((x) => h('option', { value: x.trial_id, selected: x.trial_id === data.baseline }, `${label(x, data.trials)} (trial #${x.trial_id})`)),
+    );
     history.replaceState(null, '', `#/compare?ids=${ids.join(',')}&baseline=${data.baseline}`);
     drawTables();
     if (!series) {

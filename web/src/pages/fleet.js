@@ -3,7 +3,7 @@
 
 import { post } from '../api.js';
 import { refreshRobots, store, subscribe } from '../store.js';
-import { errorBox, fixName, fmt, h, when } from '../dom.js';
+import { deg, errorBox, fixName, fmt, h, when } from '../dom.js';
 import { releaseButton } from '../estop.js';
 
 export function render(el) {
@@ -11,16 +11,35 @@ export function render(el) {
   const table = h(
     'table',
     { class: 'grid', dataset: { testid: 'fleet' } },
-    h('thead', {}, h('tr', {}, ['Robot', 'Link', 'E-stop', 'Trial', 'Progress', 'Pose x, y [m], θ [°]', 'GNSS fix', 'Last seen', ''].map((c) => h('th', {}, c)))),
+    h(
+      'thead',
+      {},
+      h(
+        'tr',
+        {},
+        ['Robot', 'Link', 'E-stop', 'Trial', 'Progress', 'Pose x, y [m], θ [°]', 'GNSS fix', 'Last seen', ''].map((c) => h('th', {}, c)),
+      ),
+    ),
     body,
   );
   const msg = h('div');
-  el.append(h('h1', {}, 'Fleet'), msg, table, h('p', { class: 'hint' }, 'Poses are the onboard EKF estimate in the map frame (REP-105), x east, y north, θ counter-clockwise from east.'));
+  el.append(
+    h('h1', {}, 'Fleet'),
+    msg,
+    table,
+    h('p', { class: 'hint' }, 'Poses are the onboard EKF estimate in the map frame (REP-105), x east, y north, θ counter-clockwise from east.'),
+  );
 
   const draw = () => {
     const robots = [...store.robots.values()];
     if (!robots.length) {
-      body.replaceChildren(h('tr', {}, h('td', { colspan: 9 }, 'No robots registered. Start aros-server with --demo for a simulated fleet, or register one with POST /api/v1/robots.')));
+      body.replaceChildren(
+        h(
+          'tr',
+          {},
+          h('td', { colspan: 9 }, 'No robots registered. Start aros-server with --demo for a simulated fleet, or register one with POST /api/v1/robots.'),
+        ),
+      );
       return;
     }
     body.replaceChildren(
@@ -35,7 +54,7 @@ export function render(el) {
           h('td', {}, r.estop ? h('span', { class: 'pill bad' }, 'LATCHED') : 'clear'),
           h('td', {}, trial),
           h('td', {}, s.trial_id != null ? h('progress', { max: 1, value: s.progress || 0 }) : '–'),
-          h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }, r.status ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${fmt(((s.theta || 0) * 180) / Math.PI, 0)}` : '–'),
+          h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }, r.status ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '–'),
           h('td', {}, r.status ? fixName(s.fix) : '–'),
           h('td', {}, when(r.last_seen)),
           h(
@@ -43,7 +62,17 @@ export function render(el) {
             {},
             r.estop
               ? releaseButton(r, 'fleet')
-              : h('button', { class: 'estop small', onclick: () => post(`/robots/${r.id}/estop`).then(refreshRobots).catch((e) => msg.replaceChildren(errorBox(e))) }, 'E-stop'),
+              : h(
+                  'button',
+                  {
+                    class: 'estop small',
+                    onclick: () =>
+                      post(`/robots/${r.id}/estop`)
+                        .then(refreshRobots)
+                        .catch((e) => msg.replaceChildren(errorBox(e))),
+                  },
+                  'E-stop',
+                ),
           ),
         );
       }),

@@ -38,9 +38,31 @@ export function render(el, r) {
     return;
   }
   const charts = [
-    timeChart(c1, { title: 'Tracking error (robot frame, Eq. 5)', yLabel: 'm, rad', series: [{ label: 'x_e [m]', color: '#1f77b4', data: [] }, { label: 'y_e [m]', color: '#ff7f0e', data: [] }, { label: 'θ_e [rad]', color: '#2ca02c', data: [] }] }),
-    timeChart(c2, { title: 'Linear velocity', yLabel: 'v [m/s]', series: [{ label: 'v command', color: '#d62728', data: [] }, { label: 'v_r reference', color: '#333', dash: [5, 4], data: [] }] }),
-    timeChart(c3, { title: 'Angular velocity', yLabel: 'ω [rad/s]', series: [{ label: 'ω command', color: '#9467bd', data: [] }, { label: 'ω_r reference', color: '#333', dash: [5, 4], data: [] }] }),
+    timeChart(c1, {
+      title: 'Tracking error (robot frame, Eq. 5)',
+      yLabel: 'm, rad',
+      series: [
+        { label: 'x_e [m]', color: '#1f77b4', data: [] },
+        { label: 'y_e [m]', color: '#ff7f0e', data: [] },
+        { label: 'θ_e [rad]', color: '#2ca02c', data: [] },
+      ],
+    }),
+    timeChart(c2, {
+      title: 'Linear velocity',
+      yLabel: 'v [m/s]',
+      series: [
+        { label: 'v command', color: '#d62728', data: [] },
+        { label: 'v_r reference', color: '#333', dash: [5, 4], data: [] },
+      ],
+    }),
+    timeChart(c3, {
+      title: 'Angular velocity',
+      yLabel: 'ω [rad/s]',
+      series: [
+        { label: 'ω command', color: '#9467bd', data: [] },
+        { label: 'ω_r reference', color: '#333', dash: [5, 4], data: [] },
+      ],
+    }),
     timeChart(c4, { title: 'Controller solve time', yLabel: 'µs', series: [{ label: 'solve time [µs]', color: '#8c564b', data: [] }] }),
   ];
   const push = (chart, i, x, y) => {
@@ -57,15 +79,20 @@ export function render(el, r) {
     if (!trial) return;
     const robot = store.robots.get(trial.robot_id);
     head.replaceChildren(
-      h('span', {}, `Controller `, h('strong', {}, trial.controller)),
-      h('span', {}, ` · robot ${robot?.name ?? trial.robot_id ?? 'simulator'}`),
-      h('span', {}, ` · status `, h('strong', { dataset: { testid: 'trial-status' } }, trial.status)),
-      trial.error ? h('span', { class: 'error' }, ` · ${trial.error}`) : null,
-      ' · ',
-      h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'csv' }) }, 'CSV'),
-      ' · ',
-      h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
-      trial.status === 'completed' ? [' · ', h('a', { href: `#/compare?ids=${id}` }, 'Metrics')] : null,
+      h(
+        'span',
+        {},
+        `Controller `,
+        h('strong', {}, trial.controller),
+        ` · robot ${robot?.name ?? trial.robot_id ?? 'simulator'} · status `,
+        h('strong', { dataset: { testid: 'trial-status' } }, trial.status),
+        trial.error ? h('span', { class: 'error' }, ` · ${trial.error}`) : null,
+        ' · ',
+        h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+        ' · ',
+        h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+        trial.status === 'completed' ? [' · ', h('a', { href: `#/compare?ids=${id}` }, 'Metrics')] : null,
+      ),
     );
     stopBtn.disabled = !['queued', 'running'].includes(trial.status);
   };
@@ -93,6 +120,11 @@ export function render(el, r) {
     await backfill();
   };
   load().catch((e) => msg.replaceChildren(errorBox(e)));
+  // Live status comes at a few hertz of wall time; while the trial runs the
+  // charts are refilled from the stored 25 Hz telemetry every few seconds.
+  const refill = setInterval(() => {
+    if (trial && ['queued', 'running'].includes(trial.status)) backfill().catch(() => {});
+  }, 3000);
 
   stopBtn.addEventListener('click', async () => {
     try {
@@ -133,6 +165,7 @@ export function render(el, r) {
     });
   });
   return () => {
+    clearInterval(refill);
     unsub();
     map?.destroy();
     charts.forEach((c) => c.destroy());

@@ -14,7 +14,11 @@ export function render(el, r) {
     h('h1', {}, 'Orchard'),
     h('div', { class: 'toolbar' }, h('label', {}, 'Orchard ', orchardSel), h('label', {}, 'Path ', pathSel), msg),
     host,
-    h('p', { class: 'hint' }, 'Wheel or pinch to zoom, drag to pan, Fit to see everything. Triangles are robots along their heading; crosses are the reference points they track.'),
+    h(
+      'p',
+      { class: 'hint' },
+      'Wheel or pinch to zoom, drag to pan, Fit to see everything. Triangles are robots along their heading; crosses are the reference points they track.',
+    ),
   );
   let map = null;
   let paths = [];
@@ -31,7 +35,10 @@ export function render(el, r) {
   const fillPaths = () => {
     const oid = Number(orchardSel.value);
     const mine = paths.filter((p) => p.orchard_id === oid || p.orchard_id == null);
-    pathSel.replaceChildren(h('option', { value: '' }, '(no path)'), ...mine.map((p) => h('option', { value: p.id }, `${p.name} · ${p.duration_s.toFixed(0)} s, ${p.length_m.toFixed(0)} m`)));
+    pathSel.replaceChildren(
+      h('option', { value: '' }, '(no path)'),
+      ...mine.map((p) => h('option', { value: p.id }, `${p.name} · ${p.duration_s.toFixed(0)} s, ${p.length_m.toFixed(0)} m`)),
+    );
     const want = r.query.get('path');
     if (want && mine.some((p) => String(p.id) === want)) pathSel.value = want;
     else if (mine.length) pathSel.value = mine[mine.length - 1].id;

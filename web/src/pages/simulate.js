@@ -24,7 +24,17 @@ export function render(el) {
     editorsHost,
     run,
   );
-  el.append(h('h1', {}, 'Simulate'), h('p', { class: 'hint' }, 'Runs on the server against the mock motors (the skid-steer simulator with slip), through the same EKF and controllers as the robot. Results are stored as trials.'), msg, form, status);
+  el.append(
+    h('h1', {}, 'Simulate'),
+    h(
+      'p',
+      { class: 'hint' },
+      'Runs on the server against the mock motors (the skid-steer simulator with slip), through the same EKF and controllers as the robot. Results are stored as trials.',
+    ),
+    msg,
+    form,
+    status,
+  );
 
   let editors = [];
   let timer = null;
@@ -44,13 +54,23 @@ export function render(el) {
     }
     run.disabled = true;
     try {
-      const res = await post('/simulations', { path_id: Number(pathSel.value), controllers: chosen.map((x) => ({ controller: x.editor.name, params: x.editor.values() })), ...fv });
+      const res = await post('/simulations', {
+        path_id: Number(pathSel.value),
+        controllers: chosen.map((x) => ({ controller: x.editor.name, params: x.editor.values() })),
+        ...fv,
+      });
       const ids = res.trial_ids;
       const pdAt = chosen.findIndex((x) => x.editor.name === 'pd');
       const pd = pdAt >= 0 ? { id: ids[pdAt] } : null;
       const poll = async () => {
         const ts = await Promise.all(ids.map((id) => get(`/trials/${id}`)));
-        status.replaceChildren(h('ul', {}, ts.map((t) => h('li', {}, `#${t.id} ${t.controller}: ${t.status}${t.error ? ` (${t.error})` : ''}`))));
+        status.replaceChildren(
+          h(
+            'ul',
+            {},
+            ts.map((t) => h('li', {}, `#${t.id} ${t.controller}: ${t.status}${t.error ? ` (${t.error})` : ''}`)),
+          ),
+        );
         if (ts.every((t) => !['queued', 'running'].includes(t.status))) {
           clearInterval(timer);
           run.disabled = false;

@@ -24,7 +24,12 @@ export function fieldControls(idPrefix) {
   );
   const plant = field(
     'Plant',
-    h('select', { id: `${idPrefix}-plant`, name: 'plant' }, h('option', { value: 'dynamic' }, 'dynamic (force-based skid-steer)'), h('option', { value: 'icr' }, 'icr (kinematic, Mandow 2007)')),
+    h(
+      'select',
+      { id: `${idPrefix}-plant`, name: 'plant' },
+      h('option', { value: 'dynamic' }, 'dynamic (force-based skid-steer)'),
+      h('option', { value: 'icr' }, 'icr (kinematic, Mandow 2007)'),
+    ),
   );
   const read = () => {
     const s = seed.control.value.trim();
@@ -109,7 +114,13 @@ export function render(el, r) {
       robot.control.replaceChildren(
         ...robots.map((x) => {
           const live = store.robots.get(x.id) || x;
-          const state = live.estop ? 'e-stopped' : live.link !== 'online' ? 'offline' : live.status?.trial_id != null ? `busy (trial #${live.status.trial_id})` : 'ready';
+          const state = live.estop
+            ? 'e-stopped'
+            : live.link !== 'online'
+              ? 'offline'
+              : live.status?.trial_id != null
+                ? `busy (trial #${live.status.trial_id})`
+                : 'ready';
           return h('option', { value: x.id }, `${x.name} (${state})`);
         }),
       );

@@ -11,19 +11,39 @@ const CONTROLLERS = ['pd', 'clf', 'smc', 'nmpc', 'tbnmpc', 'mpsmc'];
 export function render(el, r) {
   const q = r.query;
   const robotSel = h('select', { id: 'filter-robot' }, h('option', { value: '' }, 'any robot'), h('option', { value: 'sim' }, 'simulations'));
-  const ctrlSel = h('select', { id: 'filter-controller' }, h('option', { value: '' }, 'any controller'), ...CONTROLLERS.map((c) => h('option', { value: c }, c)));
+  const ctrlSel = h(
+    'select',
+    { id: 'filter-controller' },
+    h('option', { value: '' }, 'any controller'),
+    ...CONTROLLERS.map((c) => h('option', { value: c }, c)),
+  );
   const statusSel = h('select', { id: 'filter-status' }, h('option', { value: '' }, 'any status'), ...STATUSES.map((s) => h('option', { value: s }, s)));
   const compareBtn = h('button', { class: 'primary', id: 'compare-selected', disabled: true }, 'Compare selected');
   const body = h('tbody');
   const msg = h('div');
   el.append(
     h('h1', {}, 'Trials'),
-    h('div', { class: 'toolbar' }, h('label', {}, 'Robot ', robotSel), h('label', {}, 'Controller ', ctrlSel), h('label', {}, 'Status ', statusSel), compareBtn),
+    h(
+      'div',
+      { class: 'toolbar' },
+      h('label', {}, 'Robot ', robotSel),
+      h('label', {}, 'Controller ', ctrlSel),
+      h('label', {}, 'Status ', statusSel),
+      compareBtn,
+    ),
     msg,
     h(
       'table',
       { class: 'grid', dataset: { testid: 'trials' } },
-      h('thead', {}, h('tr', {}, ['', 'Trial', 'Kind', 'Robot', 'Controller', 'Path', 'Status', 'Created', 'Duration [s]', 'RMSE sum', 'Export'].map((c) => h('th', {}, c)))),
+      h(
+        'thead',
+        {},
+        h(
+          'tr',
+          {},
+          ['', 'Trial', 'Kind', 'Robot', 'Controller', 'Path', 'Status', 'Created', 'Duration [s]', 'RMSE sum', 'Export'].map((c) => h('th', {}, c)),
+        ),
+      ),
       body,
     ),
   );
@@ -47,7 +67,12 @@ export function render(el, r) {
     body.replaceChildren(
       ...(list.length
         ? list.map((t) => {
-            const box = h('input', { type: 'checkbox', checked: selected.has(t.id), disabled: t.status !== 'completed', title: t.status === 'completed' ? 'select for comparison' : 'only completed trials have metrics' });
+            const box = h('input', {
+              type: 'checkbox',
+              checked: selected.has(t.id),
+              disabled: t.status !== 'completed',
+              title: t.status === 'completed' ? 'select for comparison' : 'only completed trials have metrics',
+            });
             box.addEventListener('change', () => {
               if (box.checked) selected.add(t.id);
               else selected.delete(t.id);
@@ -67,7 +92,13 @@ export function render(el, r) {
               h('td', {}, when(t.created_at)),
               h('td', { class: 'num' }, fmt(t.metrics?.duration_s ?? dur, 1)),
               h('td', { class: 'num' }, fmt(t.metrics?.rmse?.sum, 4)),
-              h('td', {}, h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'csv' }) }, 'CSV'), ' ', h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'mcap' }) }, 'MCAP')),
+              h(
+                'td',
+                {},
+                h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+                ' ',
+                h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+              ),
             );
           })
         : [h('tr', {}, h('td', { colspan: 11 }, 'No trials match.'))]),
