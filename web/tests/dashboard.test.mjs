@@ -156,6 +156,22 @@ test('e-stop latches every robot, ends the trial, refuses new trials, and releas
   );
 });
 
+test('a running trial stops from its live view', async () => {
+  await page.goto(`${srv.base}/#/start?controller=clf`);
+  await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
+  await page.locator('fieldset[data-controller="clf"]').waitFor();
+  await page.click('#start-trial');
+  await page.waitForURL(/#\/live\/\d+/);
+  const id = Number(/live\/(\d+)/.exec(page.url())[1]);
+  await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'running', 20000, 'running');
+  await page.click('#stop-trial');
+  await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'stopped', 10000, 'stopped on the page');
+  assert.ok(await page.locator('#stop-trial').isDisabled());
+  const t = (await srv.api('GET', `/trials/${id}`)).body;
+  assert.equal(t.status, 'stopped');
+  assert.equal(t.controller, 'clf');
+});
+
 test('simulations from the dashboard land on the comparison with tables, charts and exports', async () => {
   await page.goto(`${srv.base}/#/simulate`);
   await page.locator('#sim-nmpc').waitFor();
