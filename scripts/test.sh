@@ -27,7 +27,9 @@ echo "== cargo test"
 cargo test --workspace --locked 2>&1 | tee "$log"
 rust=${PIPESTATUS[0]}
 echo "== browser tests (web/tests)"
-cargo build --locked -p aros-server 2>&1 | tail -1
+# `cargo test` built the server binary (server/tests use it); building it
+# again with `-p` would re-resolve features and recompile half the tree.
+[ -x target/debug/aros-server ] || cargo build --locked --workspace --tests 2>&1 | tail -1
 (cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
 web=${PIPESTATUS[0]}
 set -e

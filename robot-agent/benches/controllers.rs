@@ -12,7 +12,7 @@ use aros_agent::control::nmpc::{NmpcParams, Weights};
 use aros_agent::control::{build, build_default, Controller, ControllerKind, ControllerParams};
 use aros_agent::geometry::Pose;
 use aros_agent::model::rk4_step;
-use aros_agent::ocp::{QpForm, SqpMode};
+use aros_agent::ocp::{QpForm, QpSettings, SqpMode};
 use aros_agent::reference::Trajectory;
 use aros_agent::trajectories::{Circle, FigureEight};
 use std::io::Write;
@@ -60,11 +60,12 @@ fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool) -> Run {
     run
 }
 
-fn nmpc_variant(mode: SqpMode, form: QpForm, active_set_termination: bool) -> Box<dyn Controller> {
+fn nmpc_variant(mode: SqpMode, form: QpForm, polish: bool, hot_start: bool) -> Box<dyn Controller> {
     let mut p = NmpcParams::default();
     p.solver.mode = mode;
     p.solver.qp_form = form;
-    p.solver.active_set_termination = active_set_termination;
+    p.solver.polish = polish;
+    p.solver.active_set_hot_start = hot_start;
     build(&ControllerParams::Nmpc(p)).unwrap()
 }
 
@@ -125,10 +126,17 @@ fn main() {
         ("tbnmpc (Table 1)".into(), || build_default("tbnmpc").unwrap()),
         ("mpsmc (Table 1)".into(), || build_default("mpsmc").unwrap()),
     ];
-    configs.push(("nmpc converged, sparse QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Sparse, true)));
-    configs.push(("nmpc converged, no active-set check".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false)));
-    configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true)));
-    configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true)));
+    configs.push(("nmpc converged, sparse QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Sparse, true, true)));
+    configs.push(("nmpc converged, no polish".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, true)));
+    configs.push(("nmpc converged, no hot start".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, true, false)));
+    configs.push(("nmpc converged, Clarabel only".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, false)));
+    configs.push(("nmpc converged, tight Clarabel (1e-9, equilibrated, refined)".into(), || {
+        let mut p = NmpcParams::default();
+        p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
+        build(&ControllerParams::Nmpc(p)).unwrap()
+    }));
+    configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
+    configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true, true)));
     let _ = ControllerKind::ALL;
     let mut rows: Vec<Row> = configs.iter().map(|(n, _)| Row::new(n)).collect();
     let mut peers = [Row::new("casadi ipopt (via Python)"), Row::new("casadi sqpmethod+qrqp (via Python)")];

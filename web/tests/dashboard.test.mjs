@@ -15,6 +15,7 @@ let srv;
 let browser;
 let page;
 const errors = [];
+const foreign = [];
 const shots = process.env.AROS_SCREENSHOTS;
 
 async function shot(name) {
@@ -40,6 +41,10 @@ before(async () => {
   browser = await launchBrowser();
   page = await browser.newPage({ viewport: { width: 1400, height: 900 } });
   page.on('pageerror', (e) => errors.push(e.message));
+  page.on('request', (r) => {
+    const u = new URL(r.url());
+    if (!['127.0.0.1', 'localhost'].includes(u.hostname) && !['data:', 'blob:'].includes(u.protocol)) foreign.push(r.url());
+  });
   page.setDefaultTimeout(30000);
 });
 
@@ -211,6 +216,7 @@ test('the trials list filters by controller and status', async () => {
   await shot('trials');
 });
 
-test('the page raised no script errors', () => {
+test('the page raised no script errors and loaded nothing from another host', () => {
   assert.deepEqual(errors, []);
+  assert.deepEqual(foreign, [], 'everything is bundled: no CDN');
 });

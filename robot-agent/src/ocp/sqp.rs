@@ -33,29 +33,32 @@ pub enum SqpMode {
     Converged,
 }
 
-/// Clarabel settings used for every QP. Clarabel's own tolerances are
-/// tightened to 1e-9 and equilibration and iterative refinement stay on:
-/// switching the last two off makes one QP ~30 % cheaper, but the less
-/// accurate steps cost the SQP 1.5 more iterations per control step and a
-/// p99 of several ms (measured with the benchmark, 2026-12-15), a net loss.
+/// Clarabel settings used for every QP. Clarabel only has to find the
+/// active set: the polish of [`SqpSettings::polish`] then makes the step
+/// exact. So its tolerances are 1e-7 and equilibration and iterative
+/// refinement are off, which makes a QP ~30 % cheaper and removes the
+/// multi-millisecond tail that tighter solves had (p99 4.2 ms → 0.23 ms,
+/// same SQP iterations; measured with the benchmark, 2026-12-15). Without
+/// polishing, use 1e-9 with both on: less accurate steps cost the SQP more
+/// iterations than the cheaper QPs save.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
     /// Interior-point iteration cap. Default 50.
     pub max_iter: u32,
-    /// Absolute and relative duality-gap tolerance. Default 1e-9.
+    /// Absolute and relative duality-gap tolerance. Default 1e-7.
     pub tol_gap: f64,
-    /// Feasibility tolerance. Default 1e-9.
+    /// Feasibility tolerance. Default 1e-7.
     pub tol_feas: f64,
-    /// Ruiz equilibration (computed once at setup, reused by updates). Default true.
+    /// Ruiz equilibration (computed once at setup, reused by updates). Default false.
     pub equilibrate: bool,
-    /// Iterative refinement of the KKT solves. Default true.
+    /// Iterative refinement of the KKT solves. Default false.
     pub iterative_refinement: bool,
 }
 
 impl Default for QpSettings {
     fn default() -> Self {
-        Self { max_iter: 50, tol_gap: 1e-9, tol_feas: 1e-9, equilibrate: true, iterative_refinement: true }
+        Self { max_iter: 50, tol_gap: 1e-7, tol_feas: 1e-7, equilibrate: false, iterative_refinement: false }
     }
 }
 
@@ -91,12 +94,20 @@ pub struct SqpSettings {
     pub step_tolerance: f64,
     /// How the QP is posed to Clarabel. Default condensed.
     pub qp_form: QpForm,
-    /// Converged mode, condensed form: answer the final, confirming QP by
-    /// an active-set KKT check when the previous Clarabel solution's active
-    /// set still holds (see `SqpSolver::active_set_step`). It saves one
-    /// Clarabel solve per control step and changes no result beyond the QP
-    /// tolerance. Default true.
-    pub active_set_termination: bool,
+    /// Condensed form: polish every Clarabel solution (as OSQP does) by
+    /// solving the KKT system of its active set exactly, and keep the
+    /// polished step when the KKT conditions verify it (see
+    /// `SqpSolver::solve_on_active_set`). The step is then exact to
+    /// round-off instead of to Clarabel's tolerance. Default true.
+    pub polish: bool,
+    /// Converged mode, condensed form: hot-start the SQP's later QPs within
+    /// one control step on the active set of the previous QP. The QP of a
+    /// new measurement always goes to Clarabel; a later QP whose active set
+    /// has not changed is answered by the verified active-set solve, and
+    /// goes to Clarabel when the verification fails (the active set moved).
+    /// Default true. (Accepts the older name `active_set_termination`.)
+    #[serde(alias = "active_set_termination")]
+    pub active_set_hot_start: bool,
     pub qp: QpSettings,
 }
 
@@ -122,7 +133,8 @@ impl Default for SqpSettings {
             max_iterations: 20,
             step_tolerance: 1e-6,
             qp_form: QpForm::Condensed,
-            active_set_termination: true,
+            polish: true,
+            active_set_hot_start: true,
             qp: QpSettings::default(),
         }
     }
@@ -147,6 +159,16 @@ impl SqpStatus {
     }
 }
 
+/// Who answered a QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Answer {
+    Clarabel,
+    /// Clarabel, then its verified polished step.
+    Polished,
+    /// The active-set hot start, without Clarabel.
+    ActiveSet,
+}
+
 /// Summary of an SQP call; the iterate itself is read with [`SqpSolver::states`]
 /// and [`SqpSolver::inputs`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,8 +186,10 @@ pub struct SqpResult {
     pub last_step: f64,
     /// Largest dynamics defect ‖q_{k+1} − F(q_k, u_k)‖∞ at the returned iterate.
     pub max_defect: f64,
-    /// True when the last QP was answered by the active-set check instead of Clarabel.
-    pub active_set_termination: bool,
+    /// QPs answered by the active-set hot start instead of Clarabel.
+    pub active_set_qps: u32,
+    /// Clarabel solutions replaced by their verified polished step.
+    pub polished_qps: u32,
 }
 
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
@@ -181,6 +205,8 @@ pub struct SqpSolver {
     path_rows: Vec<(usize, bool)>,
     term_rows: Vec<(usize, bool)>,
     solver: Option<DefaultSolver<f64>>,
+    /// Inequality rows at their bound in the last QP solution (condensed form).
+    active: Option<Vec<usize>>,
     xs: Vec<Vector3<f64>>,
     us: Vec<Vector2<f64>>,
     has_iterate: bool,
@@ -244,6 +270,7 @@ impl SqpSolver {
             path_rows,
             term_rows,
             solver: None,
+            active: None,
             xs: vec![Vector3::zeros(); n + 1],
             us: vec![Vector2::zeros(); n],
             has_iterate: false,
@@ -354,13 +381,15 @@ impl SqpSolver {
             cost: f64::NAN,
             last_step: f64::INFINITY,
             max_defect: f64::NAN,
-            active_set_termination: false,
+            active_set_qps: 0,
+            polished_qps: 0,
         };
-        let check = self.settings.mode == SqpMode::Converged && self.settings.active_set_termination;
+        let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
         for it in 0..max_it {
             self.prepare(data);
-            let ((qp_status, qp_iters, step), by_check) = self.feedback_with(data, check && it > 0);
-            result.active_set_termination |= by_check;
+            let ((qp_status, qp_iters, step), how) = self.feedback_with(data, hot && it > 0);
+            result.active_set_qps += u32::from(how == Answer::ActiveSet);
+            result.polished_qps += u32::from(how == Answer::Polished);
             result.iterations += 1;
             result.qp_iterations += qp_iters;
             result.qp_status = qp_status;
@@ -419,13 +448,16 @@ impl SqpSolver {
 
     /// Feedback phase: embed the initial state, (condense,) solve the QP and
     /// take the full step. Returns Clarabel's status, its iterations and the
-    /// step's ∞-norm. With `try_active_set`, a converged solve may answer
-    /// its last QP by the active-set check of [`Self::active_set_step`].
+    /// step's ∞-norm. This is the QP of a new measurement, so it always goes
+    /// to Clarabel (polished when `polish` is on).
     pub fn feedback(&mut self, data: &OcpData) -> (SolverStatus, u32, Result<f64, SqpStatus>) {
         self.feedback_with(data, false).0
     }
 
-    fn feedback_with(&mut self, data: &OcpData, try_active_set: bool) -> ((SolverStatus, u32, Result<f64, SqpStatus>), bool) {
+    /// With `hot_start`, the QP is first tried on the previous QP's active
+    /// set ([`Self::solve_on_active_set`]) and goes to Clarabel only when
+    /// that answer does not verify.
+    fn feedback_with(&mut self, data: &OcpData, hot_start: bool) -> ((SolverStatus, u32, Result<f64, SqpStatus>), Answer) {
         let d0 = data.x0 - self.xs[0];
         match self.settings.qp_form {
             QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
@@ -436,29 +468,44 @@ impl SqpSolver {
             && self.a_nz.iter().all(|v| v.is_finite())
             && self.p_nz.iter().all(|v| v.is_finite()))
         {
-            return ((SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)), false);
+            return ((SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)), Answer::Clarabel);
         }
-        if try_active_set && self.settings.qp_form == QpForm::Condensed {
-            if let Some(du) = self.active_set_step() {
+        let condensed = self.settings.qp_form == QpForm::Condensed;
+        if hot_start && condensed {
+            if let Some(du) = self.active.as_deref().and_then(|a| self.solve_on_active_set(a)) {
                 let step = self.apply_step(d0, du.as_slice());
-                return ((SolverStatus::Solved, 0, Ok(step)), true);
+                return ((SolverStatus::Solved, 0, Ok(step)), Answer::ActiveSet);
             }
         }
+        self.active = None;
         let (status, iters) = match self.solve_qp() {
             Ok(x) => x,
-            Err(()) => return ((SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)), false),
+            Err(()) => return ((SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)), Answer::Clarabel),
         };
         let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
         if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-            return ((status, iters, Err(SqpStatus::QpFailed)), false);
+            return ((status, iters, Err(SqpStatus::QpFailed)), Answer::Clarabel);
         }
         if !sol.x.iter().all(|v| v.is_finite()) {
-            return ((status, iters, Err(SqpStatus::NonFinite)), false);
+            return ((status, iters, Err(SqpStatus::NonFinite)), Answer::Clarabel);
+        }
+        let mut how = Answer::Clarabel;
+        if condensed && sol.z.len() == self.m_ineq {
+            let active: Vec<usize> = (0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect();
+            if self.settings.polish {
+                if let Some(du) = self.solve_on_active_set(&active) {
+                    let step = self.apply_step(d0, du.as_slice());
+                    self.active = Some(active);
+                    return ((status, iters, Ok(step)), Answer::Polished);
+                }
+            }
+            self.active = Some(active);
+            how = Answer::Clarabel;
         }
         let x = std::mem::take(&mut self.solver.as_mut().expect("solver exists").solution.x);
         let step = self.apply_step(d0, &x);
         self.solver.as_mut().expect("solver exists").solution.x = x;
-        ((status, iters, Ok(step)), false)
+        ((status, iters, Ok(step)), how)
     }
 
     /// Adds a QP solution to the iterate; returns the step's ∞-norm. In the
@@ -491,22 +538,16 @@ impl SqpSolver {
         step
     }
 
-    /// Termination test of a converged solve, condensed form. Takes the
-    /// active set of the previous Clarabel solution (rows with z > s), solves
-    /// the equality-constrained QP `[H Aₐᵀ; Aₐ 0][Δu; z] = [−g; bₐ]` densely,
-    /// and returns Δu only if it is the exact QP solution (z ≥ 0 and every
-    /// inactive row satisfied: the QP is convex, so these KKT conditions are
-    /// sufficient) **and** it is below the step tolerance. Anything else
-    /// returns None and the QP goes to Clarabel.
-    fn active_set_step(&self) -> Option<DVector<f64>> {
-        let sol = &self.solver.as_ref()?.solution;
-        if sol.z.len() != self.m_ineq || !matches!(sol.status, SolverStatus::Solved) {
-            return None;
-        }
+    /// The condensed QP solved as the equality-constrained QP of the
+    /// inequality rows `active`: `[H Aₐᵀ; Aₐ 0][Δu; z] = [−g; bₐ]`, solved
+    /// densely. Returns Δu only when it is the QP's exact solution: z ≥ 0 and
+    /// every other row satisfied. These KKT conditions are sufficient, the QP
+    /// being convex, so a returned step is the QP's optimum whatever produced
+    /// the active set; anything else returns None.
+    fn solve_on_active_set(&self, active: &[usize]) -> Option<DVector<f64>> {
         let nv = self.n_qp;
         let mut a = DMatrix::<f64>::zeros(self.m_ineq, nv);
         self.emit_a(&mut |r, c, v| a[(r, c)] = v);
-        let active: Vec<usize> = (0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect();
         let na = active.len();
         let mut kkt = DMatrix::<f64>::zeros(nv + na, nv + na);
         kkt.view_mut((0, 0), (nv, nv)).copy_from(&self.hess);
@@ -525,8 +566,7 @@ impl SqpSolver {
         let duals_ok = sol_kkt.rows(nv, na).iter().all(|&z| z >= -tol);
         let ax = &a * &du;
         let primal_ok = (0..self.m_ineq).all(|i| ax[i] <= self.b[i] + tol);
-        let small = du.amax() <= self.settings.step_tolerance;
-        (duals_ok && primal_ok && small && du.iter().all(|v| v.is_finite())).then_some(du)
+        (duals_ok && primal_ok && du.iter().all(|v| v.is_finite())).then_some(du)
     }
 
     /// Creates the Clarabel solver on first use, otherwise updates its data,

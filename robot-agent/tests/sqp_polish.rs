@@ -1,0 +1,76 @@
+//! The SQP's polish and active-set hot start change no answer: on random
+//! OCPs (input bounds active or not, headings anywhere), the default solver
+//! (loose Clarabel, polished steps, hot-started later QPs) reaches the same
+//! optimum as Clarabel alone at tight tolerances, and says how each QP was
+//! answered.
+
+use aros_agent::control::nmpc::{references_from_window, NmpcParams};
+use aros_agent::ocp::{OcpData, OcpStructure, QpSettings, SqpSettings, SqpSolver, SqpStatus};
+use aros_agent::reference::{ReferenceSample, ReferenceWindow};
+use nalgebra::{Vector2, Vector3};
+use proptest::prelude::*;
+
+const N: usize = 10;
+
+fn problem(x0: [f64; 3], v: f64, w: f64, th: f64) -> (OcpStructure, OcpData) {
+    let mut s = Vec::new();
+    let (mut x, mut y, mut t) = (0.0, 0.0, th);
+    for k in 0..=N {
+        s.push(ReferenceSample { t: k as f64 * 0.2, x, y, theta: t, v, omega: w });
+        x += 0.2 * v * t.cos();
+        y += 0.2 * v * t.sin();
+        t += 0.2 * w;
+    }
+    let window = ReferenceWindow::new(s);
+    let (xr, ur) = references_from_window(&window, N, x0[2]);
+    let st = OcpStructure { horizon: N, dt: 0.2, cost: NmpcParams::default().weights.cost(), state_box: None, terminal_box: None };
+    let data = OcpData::new(&st, Vector3::from(x0), xr, ur, Vector2::new(1.0, 1.0));
+    (st, data)
+}
+
+fn reference_settings() -> SqpSettings {
+    SqpSettings {
+        max_iterations: 100,
+        step_tolerance: 1e-10,
+        polish: false,
+        active_set_hot_start: false,
+        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, equilibrate: true, iterative_refinement: true, ..QpSettings::default() },
+        ..SqpSettings::default()
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, ..ProptestConfig::default() })]
+
+    #[test]
+    fn polished_hot_started_sqp_reaches_clarabels_optimum(
+        dx in -1.0f64..1.0, dy in -1.0f64..1.0, dth in -1.5f64..1.5,
+        v in -1.4f64..1.4, w in -1.4f64..1.4, th in -10.0f64..10.0,
+    ) {
+        let (st, data) = problem([dx, dy, th + dth], v, w, th);
+        let mut ours = SqpSolver::new(st.clone(), SqpSettings { step_tolerance: 1e-9, max_iterations: 60, ..SqpSettings::default() });
+        let mut reference = SqpSolver::new(st, reference_settings());
+        let a = ours.solve(&data);
+        let b = reference.solve(&data);
+        prop_assert_eq!(b.status, SqpStatus::Converged);
+        prop_assert_eq!(a.status, SqpStatus::Converged, "{:?}", a);
+        prop_assert!((a.cost - b.cost).abs() <= 1e-7 * b.cost.max(1.0), "cost {} vs {}", a.cost, b.cost);
+        for (ua, ub) in ours.inputs().iter().zip(reference.inputs()) {
+            prop_assert!((ua - ub).amax() < 1e-4, "{ua:?} vs {ub:?}");
+            prop_assert!(ua.amax() <= 1.0 + 1e-9, "input bound broken: {ua:?}");
+        }
+        prop_assert_eq!(b.active_set_qps + b.polished_qps, 0, "the reference uses Clarabel alone");
+        prop_assert!(a.active_set_qps < a.iterations, "the first QP always goes to Clarabel");
+    }
+}
+
+#[test]
+fn later_qps_of_a_step_are_hot_started_and_the_first_is_polished() {
+    let (st, data) = problem([0.2, -0.1, 0.1], 0.6, 0.3, 0.0);
+    let mut sqp = SqpSolver::new(st, SqpSettings::default());
+    let r = sqp.solve(&data);
+    assert_eq!(r.status, SqpStatus::Converged);
+    assert!(r.iterations >= 2, "{r:?}");
+    assert_eq!(r.polished_qps, 1, "{r:?}");
+    assert_eq!(r.active_set_qps, r.iterations - 1, "{r:?}");
+}
