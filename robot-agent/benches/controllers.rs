@@ -135,6 +135,11 @@ fn main() {
         p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
+    configs.push(("nmpc converged, hot start of the first QP too".into(), || {
+        let mut p = NmpcParams::default();
+        p.solver.hot_start_first_qp = true;
+        build(&ControllerParams::Nmpc(p)).unwrap()
+    }));
     configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
     configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true, true)));
     let _ = ControllerKind::ALL;

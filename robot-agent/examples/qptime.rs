@@ -1,10 +1,12 @@
 //! Clarabel alone on a QP of the condensed NMPC's size (20 variables, dense
 //! Hessian, 40 box rows), updated and re-solved 2000 times: the floor under
-//! one SQP iteration. `cargo run --release -p aros-agent --example qptime`.
+//! one SQP iteration. `cargo run --release -p aros-agent --example qptime [TOL]`
+//! (tolerance, default 1e-8).
 use clarabel::algebra::*;
 use clarabel::solver::*;
 use std::time::Instant;
 fn main() {
+    let tol: f64 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(1e-8);
     let n = 20;
     // dense SPD P, box rows
     let mut col = vec![0usize];
@@ -36,9 +38,9 @@ fn main() {
         presolve_enable: false,
         equilibrate_enable: false,
         iterative_refinement_enable: false,
-        tol_gap_abs: 1e-8,
-        tol_gap_rel: 1e-8,
-        tol_feas: 1e-8,
+        tol_gap_abs: tol,
+        tol_gap_rel: tol,
+        tol_feas: tol,
         ..Default::default()
     };
     let mut s = DefaultSolver::new(&p, &q, &a, &b, &[NonnegativeConeT(2 * n)], settings).unwrap();

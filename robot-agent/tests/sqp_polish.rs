@@ -74,3 +74,35 @@ fn later_qps_of_a_step_are_hot_started_and_the_first_is_polished() {
     assert_eq!(r.polished_qps, 1, "{r:?}");
     assert_eq!(r.active_set_qps, r.iterations - 1, "{r:?}");
 }
+
+/// The opt-in hot start of each step's first QP gives the same commands as
+/// the default in closed loop, and most steps then need no Clarabel solve.
+#[test]
+fn hot_starting_the_first_qp_changes_no_command() {
+    use aros_agent::control::{build, ControllerParams};
+    use aros_agent::geometry::Pose;
+    use aros_agent::model::rk4_step;
+    use aros_agent::reference::Trajectory;
+    use aros_agent::trajectories::FigureEight;
+    let mut fast = NmpcParams::default();
+    fast.solver.hot_start_first_qp = true;
+    let mut a = build(&ControllerParams::Nmpc(NmpcParams::default())).unwrap();
+    let mut b = build(&ControllerParams::Nmpc(fast)).unwrap();
+    let traj = FigureEight { size: 3.0, rate: 0.1 };
+    let mut pose = Pose::new(0.0, 0.5, 0.3);
+    let mut without_clarabel = 0;
+    for k in 0..300 {
+        let t = k as f64 * 0.2;
+        let w = traj.window(t, N, 0.2);
+        let (ca, cb) = (a.step(t, &pose, &w), b.step(t, &pose, &w));
+        assert!(
+            (ca.command.v - cb.command.v).abs() < 1e-6 && (ca.command.omega - cb.command.omega).abs() < 1e-6,
+            "step {k}: {:?} vs {:?}",
+            ca.command,
+            cb.command
+        );
+        without_clarabel += usize::from(cb.diagnostics.qp_iterations == 0);
+        pose = rk4_step(&pose, &ca.command, 0.2);
+    }
+    assert!(without_clarabel > 200, "only {without_clarabel} of 300 steps skipped Clarabel");
+}

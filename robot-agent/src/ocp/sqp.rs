@@ -108,6 +108,12 @@ pub struct SqpSettings {
     /// Default true. (Accepts the older name `active_set_termination`.)
     #[serde(alias = "active_set_termination")]
     pub active_set_hot_start: bool,
+    /// Also try the QP of a new measurement on the previous control step's
+    /// active set, shifted one interval (input bounds only), before
+    /// Clarabel. In steady tracking the active set rarely changes, so most
+    /// steps then need no Clarabel solve at all (qpOASES-style hot start).
+    /// Default false: by default Clarabel solves every new measurement's QP.
+    pub hot_start_first_qp: bool,
     pub qp: QpSettings,
 }
 
@@ -135,6 +141,7 @@ impl Default for SqpSettings {
             qp_form: QpForm::Condensed,
             polish: true,
             active_set_hot_start: true,
+            hot_start_first_qp: false,
             qp: QpSettings::default(),
         }
     }
@@ -354,6 +361,15 @@ impl SqpSolver {
         self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
         self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
+        // The active set moves with the inputs: stage k+1's bound rows become
+        // stage k's, and the repeated last input repeats its rows.
+        if let Some(old) = self.active.take() {
+            let mut shifted: Vec<usize> = old.iter().filter(|&&r| r >= 4 && r < 4 * n).map(|&r| r - 4).collect();
+            shifted.extend(old.iter().filter(|&&r| r / 4 == n - 1));
+            shifted.sort_unstable();
+            shifted.dedup();
+            self.active = Some(shifted);
+        }
     }
 
     /// Overwrites the iterate (e.g. to restore a fallback plan).
@@ -385,9 +401,10 @@ impl SqpSolver {
             polished_qps: 0,
         };
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
+        let hot_first = self.settings.hot_start_first_qp && self.path_rows.is_empty() && self.term_rows.is_empty();
         for it in 0..max_it {
             self.prepare(data);
-            let ((qp_status, qp_iters, step), how) = self.feedback_with(data, hot && it > 0);
+            let ((qp_status, qp_iters, step), how) = self.feedback_with(data, (hot && it > 0) || (hot_first && it == 0));
             result.active_set_qps += u32::from(how == Answer::ActiveSet);
             result.polished_qps += u32::from(how == Answer::Polished);
             result.iterations += 1;
@@ -545,6 +562,9 @@ impl SqpSolver {
     /// being convex, so a returned step is the QP's optimum whatever produced
     /// the active set; anything else returns None.
     fn solve_on_active_set(&self, active: &[usize]) -> Option<DVector<f64>> {
+        if self.path_rows.is_empty() && self.term_rows.is_empty() {
+            return self.solve_on_active_bounds(active);
+        }
         let nv = self.n_qp;
         let mut a = DMatrix::<f64>::zeros(self.m_ineq, nv);
         self.emit_a(&mut |r, c, v| a[(r, c)] = v);
@@ -567,6 +587,51 @@ impl SqpSolver {
         let ax = &a * &du;
         let primal_ok = (0..self.m_ineq).all(|i| ax[i] <= self.b[i] + tol);
         (duals_ok && primal_ok && du.iter().all(|v| v.is_finite())).then_some(du)
+    }
+
+    /// [`Self::solve_on_active_set`] when every inequality is an input bound
+    /// (no state boxes): row 2j is Δu_j ≤ b_2j, row 2j+1 is −Δu_j ≤ b_2j+1.
+    /// Active bounds fix their variables; the free ones solve
+    /// H_FF Δu_F = −(g_F + H_FA Δu_A) by Cholesky; the multiplier of an
+    /// active bound is ∓(HΔu + g)_j and must be ≥ 0. Same answer as the
+    /// general KKT solve, a fraction of its cost.
+    fn solve_on_active_bounds(&self, active: &[usize]) -> Option<DVector<f64>> {
+        let nv = self.n_qp;
+        let mut fixed: Vec<Option<f64>> = vec![None; nv];
+        for &row in active {
+            let j = row / 2;
+            let v = if row % 2 == 0 { self.b[row] } else { -self.b[row] };
+            if fixed[j].replace(v).is_some() {
+                return None; // both bounds of one input: degenerate, leave it to Clarabel
+            }
+        }
+        let free: Vec<usize> = (0..nv).filter(|&j| fixed[j].is_none()).collect();
+        let mut du = DVector::<f64>::from_iterator(nv, fixed.iter().map(|f| f.unwrap_or(0.0)));
+        if !free.is_empty() {
+            let hff = DMatrix::<f64>::from_fn(free.len(), free.len(), |r, c| self.hess[(free[r], free[c])]);
+            let rhs = DVector::<f64>::from_fn(free.len(), |r, _| {
+                let j = free[r];
+                -(self.grad[j] + (0..nv).filter(|&i| fixed[i].is_some()).map(|i| self.hess[(j, i)] * du[i]).sum::<f64>())
+            });
+            let x = hff.cholesky()?.solve(&rhs);
+            for (r, &j) in free.iter().enumerate() {
+                du[j] = x[r];
+            }
+        }
+        let tol = self.settings.qp.tol_feas.max(1e-12) * 10.0;
+        let residual = &self.hess * &du + &self.grad;
+        for j in 0..nv {
+            let ok = match fixed[j] {
+                // Upper bound active: z = −r ≥ 0; lower: z = r ≥ 0.
+                Some(_) if active.contains(&(2 * j)) => residual[j] <= tol,
+                Some(_) => residual[j] >= -tol,
+                None => du[j] <= self.b[2 * j] + tol && -du[j] <= self.b[2 * j + 1] + tol,
+            };
+            if !ok || !du[j].is_finite() {
+                return None;
+            }
+        }
+        Some(du)
     }
 
     /// Creates the Clarabel solver on first use, otherwise updates its data,
