@@ -171,21 +171,31 @@ fn main() {
             }
         }
     }
-    println!("{:<40} {:>11} {:>11} {:>9}", "controller", "median µs", "p99 µs", "SQP its");
+    println!("{:<60} {:>11} {:>11} {:>9}", "controller", "median µs", "p99 µs", "SQP its");
     for r in &rows {
         let (m, p) = median_p99(r.times.clone());
-        println!("{:<40} {m:>11.1} {p:>11.1} {:>9.2}", r.name, r.iterations);
+        println!("{:<60} {m:>11.1} {p:>11.1} {:>9.2}", r.name, r.iterations);
     }
     println!("\nPeers on the same {problems} problems per round (the states the converged NMPC met), warm-started by shifting:");
-    let ours = &rows[3].round_medians;
-    let rti = &rows[8].round_medians;
+    let by_name = |name: &str| &rows.iter().find(|r| r.name.starts_with(name)).expect("bench row").round_medians;
+    let ours = by_name("nmpc (Table 1)");
+    let rti = by_name("nmpc RTI, condensed");
+    let hot = by_name("nmpc converged, hot start of the first QP");
     for (j, peer) in peers.iter().enumerate() {
         if let Some(e) = &peer_errors[j] {
-            println!("{:<40} not measured: {e} (pip install casadi)", peer.name);
+            println!("{:<60} not measured: {e} (pip install casadi)", peer.name);
             continue;
         }
         let med = median_p99(peer.round_medians.clone()).0;
         let ratio = |mine: &Vec<f64>| median_p99(peer.round_medians.iter().zip(mine).map(|(p, o)| p / o).collect()).0;
-        println!("{:<40} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x (failures {})", peer.name, "", ratio(ours), ratio(rti), peer.iterations);
+        println!(
+            "{:<60} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x, first-QP hot start {:.1}x (failures {})",
+            peer.name,
+            "",
+            ratio(ours),
+            ratio(rti),
+            ratio(hot),
+            peer.iterations
+        );
     }
 }
