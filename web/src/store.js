@@ -60,6 +60,7 @@ function apply(ev) {
     r.status = ev.live;
     r.estop = ev.live.estop || r.estop;
     r.link = 'online';
+    r.last_seen = Date.now() / 1000;
     trail(ev.robot_id, ev.live);
   } else if (ev.type === 'robot' && r) {
     r.link = ev.link;
