@@ -10,7 +10,8 @@ import { h } from './dom.js';
 /** Known string choices, from the serde enums of aros_agent. */
 const CHOICES = { mode: ['converged', 'real_time_iteration'], qp_form: ['condensed', 'sparse'] };
 
-function leaves(value, path, out) {
+/** The editable leaves of a parameter object: `{path: 'weights.q[0]', value}`; nulls ("same as q") are not editable. */
+export function leaves(value, path, out) {
   if (Array.isArray(value) && value.every((v) => typeof v === 'number')) {
     value.forEach((v, i) => out.push({ path: `${path}[${i}]`, value: v }));
   } else if (value && typeof value === 'object' && !Array.isArray(value)) {
@@ -22,7 +23,7 @@ function leaves(value, path, out) {
 }
 
 /** Sets `path` (`a.b[1]`) in `obj`. */
-function assign(obj, path, v) {
+export function assign(obj, path, v) {
   const keys = path.replace(/\[(\d+)\]/g, '.$1').split('.');
   let o = obj;
   keys.forEach((k, i) => {
@@ -35,7 +36,7 @@ function assign(obj, path, v) {
 
 /** True when server field `name` (without the `params.` prefix) is about the
  * input at `path`. */
-const about = (name, path) => path === name || path.startsWith(`${name}[`) || path.startsWith(`${name}.`);
+export const about = (name, path) => path === name || path.startsWith(`${name}[`) || path.startsWith(`${name}.`);
 
 /** Builds an editor for controller `desc` ({name, title, table1, defaults}). */
 export function paramEditor(desc, { idPrefix = 'p' } = {}) {
