@@ -8,7 +8,7 @@
 import { get } from './api.js';
 import { boundsOf, fitEqual, headingRotation, mapChart, robotColor, segmentDatasets } from './charts.js';
 import { deg, h } from './dom.js';
-import { store, subscribe } from './store.js';
+import { hasEstimate, store, subscribe } from './store.js';
 
 /** Mounts a map in `container`; `only` limits the robots drawn to one id. */
 export function createMap(container, { orchardId, pathId, only = null, height = 520 }) {
@@ -63,7 +63,10 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
       if (!robotSets.has(r.id)) robotSets.set(r.id, robotDatasets(r, i));
       const sets = robotSets.get(r.id);
       const s = r.status;
-      if (!s) return;
+      if (!hasEstimate(s)) {
+        lines.push(h('span', { dataset: { testid: `map-pose-${r.name}` } }, `${r.name}: no estimate yet`));
+        return;
+      }
       sets.pose.data = [{ x: s.x, y: s.y }];
       sets.pose.pointRotation = headingRotation(s.theta);
       sets.trail.data = store.trails.get(r.id)?.points || [];

@@ -15,6 +15,10 @@ export const store = {
   connected: false,
 };
 
+/** False for an agent that has not run its estimator yet: it reports
+ * zeros at t = 0 and no trial. */
+export const hasEstimate = (live) => !!live && (live.trial_id != null || live.t > 0);
+
 const listeners = new Set();
 
 /** Calls `fn(event)` on every live event (and {type:'refresh'} after a

@@ -2,7 +2,7 @@
 // GNSS fix quality, updated live.
 
 import { post } from '../api.js';
-import { refreshRobots, store, subscribe } from '../store.js';
+import { hasEstimate, refreshRobots, store, subscribe } from '../store.js';
 import { deg, errorBox, fixName, fmt, h, when } from '../dom.js';
 import { releaseButton } from '../estop.js';
 
@@ -45,6 +45,7 @@ export function render(el) {
     body.replaceChildren(
       ...robots.map((r) => {
         const s = r.status || {};
+        const estimated = hasEstimate(r.status);
         const trial = s.trial_id != null ? h('a', { href: `#/live/${s.trial_id}` }, `#${s.trial_id}`) : '–';
         return h(
           'tr',
@@ -54,8 +55,12 @@ export function render(el) {
           h('td', {}, r.estop ? h('span', { class: 'pill bad' }, 'LATCHED') : 'clear'),
           h('td', {}, trial),
           h('td', {}, s.trial_id != null ? h('progress', { max: 1, value: s.progress || 0 }) : '–'),
-          h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }, r.status ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '–'),
-          h('td', {}, r.status ? fixName(s.fix) : '–'),
+          h(
+            'td',
+            { class: 'num', dataset: { testid: `pose-${r.name}` } },
+            estimated ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '– (no estimate yet)',
+          ),
+          h('td', {}, estimated ? fixName(s.fix) : '–'),
           h('td', {}, when(r.last_seen)),
           h(
             'td',
