@@ -18,10 +18,12 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
   container.append(h('div', { class: 'map-wrap', style: `height:${height}px` }, canvas), h('div', { class: 'map-tools' }, fit, readout));
 
   let bounds = null;
+  let closed = false; // after destroy(): late fetches and frames do nothing
   const robotSets = new Map(); // robot id -> {trail, pose, target}
   const chart = mapChart(canvas, [], { onResize: () => requestAnimationFrame(refit) });
 
   function refit() {
+    if (closed) return;
     fitEqual(chart, bounds);
   }
 
@@ -57,6 +59,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
   }
 
   function updateRobots() {
+    if (closed) return;
     const robots = [...store.robots.values()].filter((r) => only == null || r.id === only);
     const lines = [];
     robots.forEach((r, i) => {
@@ -89,6 +92,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     const pts = [];
     if (orchardId != null) {
       const o = await get(`/orchards/${orchardId}`);
+      if (closed) return;
       const trees = o.features.filter((f) => f.properties.kind === 'tree').map((f) => ({ x: f.properties.map[0], y: f.properties.map[1] }));
       const rows = [];
       for (const f of o.features.filter((f) => f.properties.kind === 'row')) {
@@ -101,6 +105,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     }
     if (pathId != null) {
       const p = await get(`/paths/${pathId}`);
+      if (closed) return;
       ds.push(...segmentDatasets(p.points));
       pts.push(...p.points);
     }
@@ -126,6 +131,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     ready,
     chart,
     destroy() {
+      closed = true;
       unsub();
       chart.destroy();
     },

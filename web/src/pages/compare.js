@@ -131,6 +131,7 @@ export function render(el, r) {
   }
   let charts = [];
   let data = null;
+  let closed = false; // after cleanup: late fetches and frames do nothing
   let series = null;
 
   const drawTables = () => {
@@ -250,9 +251,10 @@ export function render(el, r) {
         backgroundColor: colorOf(x, i),
       });
     });
-    const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(() => fitEqual(xyChart, boundsOf(pathPts))) });
+    const refit = () => !closed && fitEqual(xyChart, boundsOf(pathPts));
+    const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(refit) });
     charts.push(xyChart);
-    requestAnimationFrame(() => fitEqual(xyChart, boundsOf(pathPts)));
+    requestAnimationFrame(refit);
     const per = (key) => rows.map((x, i) => ({ label: label(x, rows), color: colorOf(x, i), data: xy(series[i].t, series[i][key]) }));
     charts.push(timeChart(exC, { title: 'x_e', yLabel: 'x_e [m]', series: per('e_x') }));
     charts.push(timeChart(eyC, { title: 'y_e', yLabel: 'y_e [m]', series: per('e_y') }));
@@ -265,6 +267,7 @@ export function render(el, r) {
   const load = async (baseline) => {
     msg.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
     data = await post('/comparisons', { trial_ids: ids, ...(baseline ? { baseline } : {}) });
+    if (closed) return;
     msg.replaceChildren();
     baselineSel.replaceChildren(
       ...data.trials.map((x) => h('option', { value: x.trial_id, selected: x.trial_id === data.baseline }, `${label(x, data.trials)} (trial #${x.trial_id})`)),
@@ -273,6 +276,7 @@ export function render(el, r) {
     drawTables();
     if (!series) {
       series = await Promise.all(data.trials.map((x) => get(`/trials/${x.trial_id}/series?points=2000`)));
+      if (closed) return;
       await drawFigs();
     }
   };
@@ -283,5 +287,8 @@ export function render(el, r) {
   });
   const want = Number(r.query.get('baseline')) || null;
   load(want).catch((e) => msg.replaceChildren(errorBox(e)));
-  return () => charts.forEach((c) => c.destroy());
+  return () => {
+    closed = true;
+    charts.forEach((c) => c.destroy());
+  };
 }

@@ -73,6 +73,7 @@ export function render(el, r) {
   };
   let trial = null;
   let map = null;
+  let closed = false; // after cleanup: late fetches and frames do nothing
   let robotId = null;
 
   const showHead = () => {
@@ -99,6 +100,7 @@ export function render(el, r) {
 
   const backfill = async () => {
     const s = await get(`/trials/${id}/series?points=3000`);
+    if (closed) return;
     charts[0].data.datasets.forEach((d, i) => (d.data = xy(s.t, [s.e_x, s.e_y, s.e_theta][i])));
     charts[1].data.datasets[0].data = xy(s.t, s.v_cmd);
     charts[1].data.datasets[1].data = xy(s.t, s.v_ref);
@@ -110,10 +112,12 @@ export function render(el, r) {
 
   const load = async () => {
     trial = await get(`/trials/${id}`);
+    if (closed) return;
     robotId = trial.robot_id;
     showHead();
     if (!map) {
       const paths = await get('/paths');
+      if (closed) return;
       const p = paths.find((x) => x.id === trial.path_id);
       map = createMap(mapHost, { orchardId: p?.orchard_id ?? null, pathId: trial.path_id, only: robotId ?? -1, height: 420 });
     }
@@ -161,10 +165,11 @@ export function render(el, r) {
     pending = true;
     requestAnimationFrame(() => {
       pending = false;
-      charts.forEach((c) => c.update('none'));
+      if (!closed) charts.forEach((c) => c.update('none'));
     });
   });
   return () => {
+    closed = true;
     clearInterval(refill);
     unsub();
     map?.destroy();

@@ -22,8 +22,10 @@ export function render(el, r) {
   );
   let map = null;
   let paths = [];
+  let closed = false;
 
   const mount = () => {
+    if (closed) return;
     map?.destroy();
     host.replaceChildren();
     const oid = Number(orchardSel.value) || null;
@@ -62,5 +64,8 @@ export function render(el, r) {
       mount();
     })
     .catch((e) => msg.replaceChildren(errorBox(e)));
-  return () => map?.destroy();
+  return () => {
+    closed = true;
+    map?.destroy();
+  };
 }
