@@ -36,9 +36,9 @@ pub enum SqpMode {
 /// Clarabel settings used for every QP. Clarabel only has to find the
 /// active set: the polish of [`SqpSettings::polish`] then makes the step
 /// exact. So its tolerances are 1e-7 and equilibration and iterative
-/// refinement are off, which makes a QP ~30 % cheaper and removes the
-/// multi-millisecond tail that tighter solves had (p99 4.2 ms → 0.23 ms,
-/// same SQP iterations; measured with the benchmark, 2026-12-15). Without
+/// refinement are off: the benchmark's "tight Clarabel" row (1e-9, both on)
+/// takes 240 µs median and 370 µs p99 per converged step against 168 and
+/// 309 µs for these defaults, with the same SQP iterations (2026-12-15). Without
 /// polishing, use 1e-9 with both on: less accurate steps cost the SQP more
 /// iterations than the cheaper QPs save.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -506,7 +506,6 @@ impl SqpSolver {
         if !sol.x.iter().all(|v| v.is_finite()) {
             return ((status, iters, Err(SqpStatus::NonFinite)), Answer::Clarabel);
         }
-        let mut how = Answer::Clarabel;
         if condensed && sol.z.len() == self.m_ineq {
             let active: Vec<usize> = (0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect();
             if self.settings.polish {
@@ -517,12 +516,11 @@ impl SqpSolver {
                 }
             }
             self.active = Some(active);
-            how = Answer::Clarabel;
         }
         let x = std::mem::take(&mut self.solver.as_mut().expect("solver exists").solution.x);
         let step = self.apply_step(d0, &x);
         self.solver.as_mut().expect("solver exists").solution.x = x;
-        ((status, iters, Ok(step)), how)
+        ((status, iters, Ok(step)), Answer::Clarabel)
     }
 
     /// Adds a QP solution to the iterate; returns the step's ∞-norm. In the
