@@ -97,6 +97,17 @@ pub struct TrialMetrics {
     pub duration_s: f64,
 }
 
+/// The paper's Table 3 (field IAC over the 1538 s trial), in its column
+/// order: (controller, ∫|v| dt [m], ∫|ω| dt [rad], sum).
+pub const PAPER_TABLE3: [(&str, f64, f64, f64); 6] = [
+    ("pd", 1212.1937, 221.2788, 1433.4725),
+    ("clf", 1190.0362, 189.6777, 1379.7139),
+    ("smc", 1188.0317, 187.9554, 1375.9871),
+    ("mpsmc", 1181.8350, 177.1346, 1358.9696),
+    ("nmpc", 1189.6999, 176.1430, 1365.8429),
+    ("tbnmpc", 1183.1618, 176.9600, 1360.1218),
+];
+
 /// (baseline / value − 1) × 100, the paper's improvement.
 pub fn improvement_pct(baseline: f64, value: f64) -> f64 {
     (baseline / value - 1.0) * 100.0
@@ -224,9 +235,11 @@ mod tests {
             let ours = improvement_pct(0.7678, v);
             assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
-        let iac_sum = [("clf", 1379.7139, 3.90), ("smc", 1375.9871, 4.18), ("mpsmc", 1358.9696, 5.48), ("nmpc", 1365.8429, 4.95), ("tbnmpc", 1360.1218, 5.39)];
-        for (name, v, paper) in iac_sum {
-            let ours = improvement_pct(1433.4725, v);
+        let iac_pct = [("clf", 3.90), ("smc", 4.18), ("mpsmc", 5.48), ("nmpc", 4.95), ("tbnmpc", 5.39)];
+        let sum_of = |c: &str| PAPER_TABLE3.iter().find(|r| r.0 == c).map(|r| r.3).unwrap();
+        for (name, paper) in iac_pct {
+            let v = sum_of(name);
+            let ours = improvement_pct(sum_of("pd"), v);
             assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
     }

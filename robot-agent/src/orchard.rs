@@ -6,12 +6,27 @@
 //!
 //! The path traverses the three lanes (between the rows, y = 0, and outside
 //! each row, y = ±2.7 m) in the cycle 0 → +2.7 → −2.7 → 0 …, joined by
-//! T-shaped headland turns: a 90° arc out of the lane, a straight along the
-//! headland (the bar of the T), a 90° arc into the next lane. Moving to the
-//! adjacent lane (2.7 m) is a **small T-turn** (arc radius 1.0 m); crossing
-//! both rows (5.4 m) is a **large T-turn** (arc radius 1.6 m). The number of
-//! passes is chosen so the trial lasts about `target_duration` (1538 s, the
-//! paper's), and the last pass ends at the start.
+//! T-shaped headland turns. Moving to the adjacent lane (2.7 m) is a
+//! **small T-turn** (arc radius 1.0 m); crossing both rows (5.4 m) is a
+//! **large T-turn** (arc radius 1.6 m). The number of passes is chosen so
+//! the trial lasts about `target_duration` (1538 s, the paper's), and the
+//! last pass ends at the start.
+//!
+//! **The T-turn, and why it turns through 2π.** The paper does not draw its
+//! turns in a form we can read, but its tables bound them. For any
+//! controller, ∫|ω| ≤ ∫|ω_r| + ∫|ω − ω_r| ≤ ∫|ω_r| + T·RMSE_ω (Cauchy–Schwarz),
+//! so Table 3's IAC ω and Table 2's ω RMSE over T = 1538 s give
+//! ∫|ω_r| ≥ 189.68 − 1538 · 0.0263 = 149 rad (CLF; 127–149 for the others),
+//! and in the same way ∫|v_r| ≈ 1146–1234 m. A path of ~1188 m between two
+//! 37 m rows has ~21 turns, so each turn must change the heading by about
+//! 2π in absolute terms, not the π of a U-turn. Our T-turn is driven
+//! forwards (the CLF and SMC laws assume v_r > 0): a quarter turn out of
+//! the lane onto the headland *away* from the next lane, `bar_out` metres
+//! along that bar, a U-turn, back along the bar past the lane to the next
+//! one, and a quarter turn in. Net heading change π, absolute 2π. The
+//! default path is 1182 m with ∫|ω_r| = 132 rad; the rest of the paper's
+//! 176–221 rad is control activity, which our plant and sensors provoke in
+//! about the paper's amount (docs/validation.md).
 
 use crate::reference::{ReferenceSample, Trajectory};
 use serde::{Deserialize, Serialize};
@@ -92,6 +107,10 @@ pub struct PathSpec {
     pub accel: f64,
     /// Distance driven past the row ends before turning [m].
     pub headland: f64,
+    /// Straight along the bar of a T-turn between its quarter turn out and
+    /// its U-turn [m]: the curvature reverses there, and a reference that
+    /// reverses yaw rate in one sample asks for infinite yaw acceleration.
+    pub bar_out: f64,
     pub small_turn_radius: f64,
     pub large_turn_radius: f64,
     /// Target trial length [s]; 1538 s in the paper.
@@ -106,9 +125,10 @@ impl Default for PathSpec {
     fn default() -> Self {
         Self {
             straight_speed: 0.8,
-            turn_speed: 0.3,
+            turn_speed: 0.5,
             accel: 0.3,
             headland: 1.5,
+            bar_out: 0.5,
             small_turn_radius: 1.0,
             large_turn_radius: 1.6,
             target_duration: 1538.0,
@@ -173,17 +193,11 @@ impl Path {
         let build = |passes: usize, speed: f64| {
             let mut prims = Vec::new();
             let mut heading_pos = true;
+            // x where the current pass starts: the row start, then where the last turn ended.
+            let mut start = x0;
             for i in 0..passes {
                 let lane = cycle[i % 3];
                 let last = i + 1 == passes;
-                // Pass length: first starts at x0, last ends at x0.
-                let start = if i == 0 {
-                    x0
-                } else if heading_pos {
-                    x0 - spec.headland
-                } else {
-                    x1 + spec.headland
-                };
                 let end = if last {
                     x0
                 } else if heading_pos {
@@ -200,12 +214,18 @@ impl Path {
                 let large = shift.abs() > 1.5 * (lanes[1] - lanes[0]).abs().max(0.1);
                 let r = if large { spec.large_turn_radius } else { spec.small_turn_radius };
                 let label = if large { Segment::LargeTTurn } else { Segment::SmallTTurn };
-                // Turn direction: towards `next`, relative to the heading.
+                // `a`: a quarter turn towards `next`, relative to the heading.
                 let left = (shift > 0.0) == heading_pos;
                 let a = if left { std::f64::consts::FRAC_PI_2 } else { -std::f64::consts::FRAC_PI_2 };
+                // The T: out along the bar away from `next`, a U-turn, back along the bar
+                // past the lane to `next`, and in. Net π, 2π of absolute heading change.
+                prims.push((Prim::Arc(r, -a), label));
+                prims.push((Prim::Line(spec.bar_out), label));
+                prims.push((Prim::Arc(r, 2.0 * a), label));
+                prims.push((Prim::Line(shift.abs() + spec.bar_out), label));
                 prims.push((Prim::Arc(r, a), label));
-                prims.push((Prim::Line((shift.abs() - 2.0 * r).max(0.0)), label));
-                prims.push((Prim::Arc(r, a), label));
+                // The U-turn moves the track 2r further out of the orchard.
+                start = if heading_pos { end + 2.0 * r } else { end - 2.0 * r };
                 heading_pos = !heading_pos;
             }
             let g = trace(&prims, 0.01);
@@ -368,6 +388,14 @@ mod tests {
         assert!(min_clear > 1.0, "path passes {min_clear} m from a tree");
         let iac_w: f64 = p.samples.windows(2).map(|w| w[0].omega.abs() * (w[1].t - w[0].t)).sum();
         let iac_v: f64 = p.samples.windows(2).map(|w| w[0].v.abs() * (w[1].t - w[0].t)).sum();
-        eprintln!("path: {:.0} s, {:.0} m, {} passes, IAC v {iac_v:.0} ω {iac_w:.0}", p.duration(), p.length(), Path::count_passes(&p));
+        let vmax = p.samples.iter().map(|s| s.v).fold(0.0, f64::max);
+        eprintln!("path: {:.0} s, {:.0} m, {} passes, IAC v {iac_v:.0} ω {iac_w:.0}, cruise {vmax:.2}", p.duration(), p.length(), Path::count_passes(&p));
+        // The paper's scale (module doc): ~1188 m, and 2π of heading per T-turn.
+        assert!((1100.0..1260.0).contains(&p.length()), "length {}", p.length());
+        let turns = Path::count_passes(&p) - 1;
+        assert!((iac_w - turns as f64 * std::f64::consts::TAU).abs() < 0.5, "{turns} turns, ∫|ω_r| {iac_w}");
+        assert!(vmax < 0.9, "cruise {vmax} leaves the controllers no headroom under |v| ≤ 1");
+        // Every sample forwards: the CLF and SMC laws assume v_r ≥ 0.
+        assert!(p.samples.iter().all(|s| s.v >= 0.0));
     }
 }

@@ -149,7 +149,8 @@ pub struct TrialRunner {
     command: Twist,
     last_command_t: f64,
     last_out: Option<crate::control::ControlOutput>,
-    pending_gga: Option<String>,
+    /// The last GGA sentence and its time of validity [s], until the next EKF tick.
+    pending_gga: Option<(f64, String)>,
     fix: u8,
     last_fix_t: f64,
     next_ekf: f64,
@@ -256,9 +257,14 @@ impl TrialRunner {
         self.stopped
     }
 
+    /// The EKF's pose predicted from its last 14 Hz tick to the current time.
+    fn estimate_now(&self) -> Pose {
+        self.ekf.pose_ahead(self.k as f64 * 1e-3 - self.last_ekf)
+    }
+
     /// The latest estimate, fix quality and truth (for live status).
     pub fn live(&self) -> (Pose, u8, Pose) {
-        (self.ekf.pose(), self.fix, self.motors.truth().pose)
+        (self.estimate_now(), self.fix, self.motors.truth().pose)
     }
 
     pub fn records(&self) -> &[TickRecord] {
@@ -278,13 +284,32 @@ impl TrialRunner {
         let t = k as f64 * 1e-3;
         if k % 200 == 100 {
             let s = self.motors.truth().pose;
-            self.pending_gga = Some(self.gnss.epoch(t, s.x, s.y, &mut self.rng));
+            self.pending_gga = Some((t, self.gnss.epoch(t, s.x, s.y, &mut self.rng)));
         }
         let ekf_dt = 1.0 / EKF_RATE_HZ;
         if t + 1e-9 >= self.next_ekf {
-            let dt = t - self.last_ekf;
-            if dt > 0.0 {
-                self.ekf.predict(dt);
+            // Measurements in the order of their time of validity, as
+            // robot_localization does: a fix from between two ticks is applied
+            // at its own time (predict to it, correct, predict on), not as if it
+            // were current, which would lag it by up to 1/14 s (6 cm at 0.85 m/s).
+            let gga = self.pending_gga.take();
+            let mut now = self.last_ekf;
+            if let Some((t_fix, s)) = &gga {
+                if *t_fix > now {
+                    self.ekf.predict(t_fix - now);
+                    now = *t_fix;
+                }
+                match parse_gga(s, &self.frame) {
+                    Ok(f) => {
+                        self.fix = f.quality;
+                        self.last_fix_t = *t_fix;
+                        self.ekf.update_gnss(f.x, f.y, f.quality);
+                    }
+                    Err(_) => self.fix = 0,
+                }
+            }
+            if t > now {
+                self.ekf.predict(t - now);
             }
             self.last_ekf = t;
             self.next_ekf += ekf_dt;
@@ -295,20 +320,10 @@ impl TrialRunner {
             let sample = self.imu.sample(truth.pose.theta, truth.omega, ekf_dt, &mut self.rng);
             self.ekf.update_gyro(sample.yaw_rate);
             self.ekf.update_yaw(sample.yaw);
-            if let Some(s) = self.pending_gga.take() {
-                match parse_gga(&s, &self.frame) {
-                    Ok(f) => {
-                        self.fix = f.quality;
-                        self.last_fix_t = t;
-                        self.ekf.update_gnss(f.x, f.y, f.quality);
-                    }
-                    Err(_) => self.fix = 0,
-                }
-            }
         }
         if k.is_multiple_of(200) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
             let window = self.path.window(t, self.horizon, CONTROL_DT);
-            let out = self.controller.step(t, &self.ekf.pose(), &window);
+            let out = self.controller.step(t, &self.estimate_now(), &window);
             self.command = out.command;
             self.last_command_t = t;
             self.last_out = Some(out);
@@ -316,7 +331,7 @@ impl TrialRunner {
         }
         if k.is_multiple_of(40) {
             // Safety, checked every motor period.
-            let est = self.ekf.pose();
+            let est = self.estimate_now();
             let (x0, x1, y0, y1) = self.fence;
             if self.estop {
                 self.stopped.get_or_insert(SafetyStop::Estop);

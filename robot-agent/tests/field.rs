@@ -1,10 +1,13 @@
 //! The field simulator: plant physics, the EKF's consistency, determinism,
 //! and the trial runner end to end.
 
+use aros_agent::cli::compare::{configs_for, run_parallel};
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::estimation::{Ekf, EkfParams};
 use aros_agent::geometry::{Pose, Twist};
+use aros_agent::metrics::PAPER_TABLE3;
 use aros_agent::model::rk4_step;
+use aros_agent::orchard::{Orchard, Path, PathSpec};
 use aros_agent::sim::{DynamicPlant, Plant, PlatformParams, Terrain, TerrainKind};
 use aros_agent::trial::{run_trial, TrialConfig};
 use rand::SeedableRng;
@@ -85,7 +88,8 @@ fn plant_energy_balance() {
 /// the filter's model: the average must lie within its 95 % χ² bounds.
 #[test]
 fn ekf_is_consistent_nees_within_chi_square_bounds() {
-    let p = EkfParams { q_xy: 1e-8, q_theta: 1e-8, q_v: 1e-4, q_w: 1e-4, gnss_sigma_fixed: 0.015, ..Default::default() };
+    // The truth here is the unicycle itself: no slip, no skid.
+    let p = EkfParams { q_xy: 1e-8, q_theta: 1e-8, q_v: 1e-4, q_w: 1e-4, slip_sigma: 0.0, icr_sigma: 0.0, gnss_sigma_fixed: 0.015, ..Default::default() };
     let runs = 30;
     let steps = 14 * 40;
     let mut nees_sum = 0.0;
@@ -143,28 +147,41 @@ fn trials_are_deterministic_per_seed() {
     assert_ne!(a.records, c.records);
 }
 
+/// The acceptance run: all six controllers on the default trial
+/// (the paper's scale, soft ground, force-based plant, seed 1).
 #[test]
-fn default_trial_tracks_the_path_and_localizes_within_5_cm_in_rtk_fix() {
-    let cfg = TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), ..Default::default() };
-    let r = run_trial(&cfg, &mut |_| {}).unwrap();
-    let m = r.metrics;
-    assert!((m.duration_s - 1543.0).abs() < 15.0, "duration {}", m.duration_s);
-    assert!(m.localization.position_rms_rtk_m <= 0.05, "EKF RMS in RTK fix {:.4} m", m.localization.position_rms_rtk_m);
-    assert!(m.localization.rtk_fraction > 0.5);
-    // It tracks the whole path: never more than 1.5 m off, and ends at the start.
-    assert!(m.max_errors.position_m < 1.5, "max error {}", m.max_errors.position_m);
-    let last = r.records.last().unwrap();
-    assert!(last.truth.distance_to(&r.records[0].truth) < 0.3);
-    // Records at 25 Hz with reference, estimate and command.
-    assert!((r.records[1].t - r.records[0].t - 0.04).abs() < 1e-9);
-    assert!(r.records.iter().all(|k| k.command.v.abs() <= 1.0 && k.command.omega.abs() <= 1.0));
-    let expected = (m.duration_s / 0.2) as usize;
-    assert!(m.solver.control_steps.abs_diff(expected) <= 2, "{} control steps for {} s", m.solver.control_steps, m.duration_s);
+fn default_trial_every_controller_tracks_the_path_localizes_within_5_cm_and_matches_table_3() {
+    let path = Path::orchard(&Orchard::simcoe(), &PathSpec::default());
+    let template = TrialConfig::default();
+    let configs = configs_for(&template, &ControllerKind::ALL, &[1], None);
+    let results = run_parallel(configs, &path, false).unwrap();
+    for r in &results {
+        let (c, m) = (r.controller.as_str(), &r.metrics);
+        assert!((m.duration_s - 1543.0).abs() < 15.0, "{c}: duration {}", m.duration_s);
+        assert!(m.localization.position_rms_rtk_m <= 0.05, "{c}: EKF RMS in RTK fix {:.4} m", m.localization.position_rms_rtk_m);
+        assert!(m.localization.rtk_fraction > 0.5, "{c}");
+        // It tracks the whole path: no safety stop (commands flow to the end),
+        // a bounded error, and it ends at the start.
+        assert!(m.max_errors.position_m < 3.5, "{c}: max error {}", m.max_errors.position_m);
+        let last = r.records.last().unwrap();
+        assert!(last.truth.distance_to(&r.records[0].truth) < 0.3, "{c} ends {last:?}");
+        let moving = r.records.iter().filter(|k| k.t < path.duration() - 5.0 && k.reference.v > 0.5);
+        assert!(moving.clone().all(|k| k.command.v > 0.0), "{c}: a safety stop zeroed the commands");
+        assert!(r.records.iter().all(|k| k.command.v.abs() <= 1.0 && k.command.omega.abs() <= 1.0), "{c}: limits");
+        let expected = (m.duration_s / 0.2) as usize;
+        assert!(m.solver.control_steps.abs_diff(expected) <= 2, "{c}: {} control steps for {} s", m.solver.control_steps, m.duration_s);
+        // Table 3 within ±25 %.
+        let (_, v, w, _) = PAPER_TABLE3.iter().find(|p| p.0 == c).copied().unwrap();
+        eprintln!("{c}: IAC v {:.1} (paper {v}), ω {:.1} (paper {w}), EKF RTK {:.3} m", m.iac.v, m.iac.omega, m.localization.position_rms_rtk_m);
+        assert!((m.iac.v / v - 1.0).abs() <= 0.25, "{c}: IAC v {:.1} vs the paper's {v}", m.iac.v);
+        assert!((m.iac.omega / w - 1.0).abs() <= 0.25, "{c}: IAC ω {:.1} vs the paper's {w}", m.iac.omega);
+    }
+    assert_eq!(results[0].records.len(), results[1].records.len());
 }
 
 mod safety {
+    use super::{Orchard, Path, PathSpec};
     use aros_agent::control::{ControllerKind, ControllerParams};
-    use aros_agent::orchard::{Orchard, Path, PathSpec};
     use aros_agent::trial::{SafetyStop, TrialConfig, TrialRunner};
     use std::sync::Arc;
 

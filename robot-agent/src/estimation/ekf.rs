@@ -31,6 +31,13 @@ type V6 = SVector<f64, 6>;
 pub struct EkfParams {
     /// Position process noise [(m)²/s] (slip the model does not know).
     pub q_xy: f64,
+    /// Longitudinal slip on soft ground, σ as a fraction of the speed.
+    /// Adds `2τ(σ_s v)²` along the body x axis (τ = 1 s correlation).
+    pub slip_sigma: f64,
+    /// Skid in turns: σ of the ICR's shift along the body [m]. A skid-steer's
+    /// lateral velocity is `−x_ICR ω` (Mandow et al. 2007), which the
+    /// unicycle prediction sets to zero. Adds `2τ(σ_icr ω)²` along body y.
+    pub icr_sigma: f64,
     /// Heading process noise [(rad)²/s].
     pub q_theta: f64,
     /// Speed random walk [(m/s²)² s].
@@ -54,6 +61,8 @@ impl Default for EkfParams {
     fn default() -> Self {
         Self {
             q_xy: 0.02f64.powi(2),
+            slip_sigma: 0.1,
+            icr_sigma: 0.2,
             q_theta: 0.01f64.powi(2),
             q_v: 0.5f64.powi(2),
             q_w: 0.5f64.powi(2),
@@ -104,6 +113,16 @@ impl Ekf {
         Pose::new(self.x[0], self.x[1], self.x[2])
     }
 
+    /// The pose predicted `dt` seconds past the last update, without
+    /// changing the filter: robot_localization's `predict_to_current_time`.
+    /// Consumers between two 14 Hz ticks use this, so that the estimate is
+    /// not up to 71 ms old (6 cm at 0.85 m/s).
+    pub fn pose_ahead(&self, dt: f64) -> Pose {
+        let (v, w) = (self.x[3], self.x[4]);
+        let (s, c) = (self.x[2] + 0.5 * w * dt).sin_cos();
+        Pose::new(self.x[0] + v * c * dt, self.x[1] + v * s * dt, self.x[2] + w * dt)
+    }
+
     pub fn twist(&self) -> Twist {
         Twist::new(self.x[3], self.x[4])
     }
@@ -141,7 +160,16 @@ impl Ekf {
         f[(1, 3)] = s * dt;
         f[(1, 4)] = 0.5 * v * c * dt * dt;
         f[(2, 4)] = dt;
-        let q = M6::from_diagonal(&V6::from_column_slice(&[self.p.q_xy, self.p.q_xy, self.p.q_theta, self.p.q_v, self.p.q_w, self.p.q_b])) * dt;
+        let mut q = M6::from_diagonal(&V6::from_column_slice(&[self.p.q_xy, self.p.q_xy, self.p.q_theta, self.p.q_v, self.p.q_w, self.p.q_b]));
+        // Slip and skid, in the body frame, rotated into `map`.
+        let tau = 1.0;
+        let along = 2.0 * tau * (self.p.slip_sigma * v).powi(2);
+        let lateral = 2.0 * tau * (self.p.icr_sigma * w).powi(2);
+        q[(0, 0)] += along * c * c + lateral * s * s;
+        q[(1, 1)] += along * s * s + lateral * c * c;
+        q[(0, 1)] += (along - lateral) * s * c;
+        q[(1, 0)] = q[(0, 1)];
+        let q = q * dt;
         self.cov = f * self.cov * f.transpose() + q;
     }
 

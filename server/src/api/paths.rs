@@ -182,6 +182,9 @@ pub async fn create(
                     ("spec.small_turn_radius", spec.small_turn_radius, 0.2, 20.0),
                     ("spec.large_turn_radius", spec.large_turn_radius, 0.2, 20.0),
                     ("spec.headland", spec.headland, 0.0, 20.0),
+                    ("spec.bar_out", spec.bar_out, 0.0, 20.0),
+                    ("spec.max_speed", spec.max_speed, 0.05, 1.0),
+                    ("spec.max_yaw_rate", spec.max_yaw_rate, 0.05, 1.0),
                     ("spec.dt", spec.dt, 0.04, 0.04),
                 ] {
                     if !(v.is_finite() && v >= lo && v <= hi) {
