@@ -153,6 +153,10 @@ async fn bad_input_gets_a_4xx_naming_the_field() {
     let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"samples": fast}))).await;
     assert_eq!(code, 422);
     assert!(body["message"].as_str().unwrap().contains("limits"), "{body}");
+    // A generator spec that would drive past the command limits.
+    let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"max_speed": 3.0}}))).await;
+    assert_eq!(code, 422, "{body}");
+    assert!(body["message"].as_str().unwrap().contains("spec.max_speed"), "{body}");
     // CSV upload with a bad number.
     let c = reqwest::Client::new();
     let r = c
