@@ -80,7 +80,7 @@ fn sparse_and_condensed_qps_agree_with_ipopt() {
                 max_iterations: 100,
                 step_tolerance: 1e-10,
                 qp_form: form,
-                qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, ..Default::default() },
+                qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, exact_tol: 1e-10, ..Default::default() },
                 ..SqpSettings::default()
             };
             let data = OcpData::new(&st, Vector3::from(r.state), xr, ur, Vector2::new(r.limits.v_max, r.limits.w_max));

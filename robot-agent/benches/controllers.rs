@@ -127,12 +127,13 @@ fn main() {
         ("mpsmc (Table 1)".into(), || build_default("mpsmc").unwrap()),
     ];
     configs.push(("nmpc converged, sparse QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Sparse, true, true)));
-    configs.push(("nmpc converged, no polish".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, true)));
+    configs.push(("nmpc converged, no polish (Clarabel at 1e-9)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, true)));
     configs.push(("nmpc converged, no hot start".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, true, false)));
-    configs.push(("nmpc converged, Clarabel only".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, false)));
+    configs
+        .push(("nmpc converged, Clarabel only (1e-9, no polish, no hot start)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, false)));
     configs.push(("nmpc converged, tight Clarabel (1e-9, equilibrated, refined)".into(), || {
         let mut p = NmpcParams::default();
-        p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
+        p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, exact_tol: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
     configs.push(("nmpc converged, hot start of the first QP too".into(), || {

@@ -26,7 +26,7 @@ fn main() {
         if let Some(s) = std::env::var("STEP").ok().and_then(|s| s.parse().ok()) {
             p.solver.step_tolerance = s;
         }
-        p.solver.qp = QpSettings { equilibrate: eq, iterative_refinement: ir, tol_gap: tol, tol_feas: tol, ..Default::default() };
+        p.solver.qp = QpSettings { equilibrate: eq, iterative_refinement: ir, tol_gap: tol, tol_feas: tol, exact_tol: tol, ..Default::default() };
         let mut c = build(&ControllerParams::Nmpc(p)).unwrap();
         let tr = run_closed_loop(c.as_mut(), &FigureEight { size: 3.0, rate: 0.1 }, Pose::new(0.0, 0.5, 0.3), 0.2, 10, dur, 1);
         let mut t: Vec<f64> = tr.iter().map(|s| s.output.diagnostics.solve_time_us).collect();

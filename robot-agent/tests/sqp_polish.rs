@@ -34,7 +34,7 @@ fn reference_settings() -> SqpSettings {
         step_tolerance: 1e-10,
         polish: false,
         active_set_hot_start: false,
-        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, equilibrate: true, iterative_refinement: true, ..QpSettings::default() },
+        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, exact_tol: 1e-10, equilibrate: true, iterative_refinement: true, ..QpSettings::default() },
         ..SqpSettings::default()
     }
 }
@@ -105,4 +105,53 @@ fn hot_starting_the_first_qp_changes_no_command() {
         pose = rk4_step(&pose, &ca.command, 0.2);
     }
     assert!(without_clarabel > 200, "only {without_clarabel} of 300 steps skipped Clarabel");
+}
+
+/// In closed loop on the figure-eight (from a 0.5 m / 0.3 rad offset, so
+/// bounds are active at first), the loose first solve's active set almost
+/// always verifies; the few that do not are solved again tight, and every
+/// step converges to the same plan as Clarabel alone at 1e-10.
+#[test]
+fn loose_solves_are_retried_tight_only_when_their_active_set_fails() {
+    let (qps, retried) = closed_loop_with(SqpSettings::default());
+    assert!(retried * 20 < qps, "{retried} of {qps} QPs needed the tight re-solve");
+    // A first solve cut off after one interior-point iteration fails; the
+    // tight retry answers it, and the plans are still Clarabel-at-1e-10's.
+    let mut sloppy = SqpSettings::default();
+    sloppy.qp.max_iter = 1;
+    let (_, retried) = closed_loop_with(sloppy);
+    assert!(retried > 0, "the retry path was never taken");
+}
+
+fn closed_loop_with(settings: SqpSettings) -> (u32, u32) {
+    use aros_agent::geometry::{Pose, Twist};
+    use aros_agent::model::rk4_step;
+    use aros_agent::reference::Trajectory;
+    use aros_agent::trajectories::FigureEight;
+    let traj = FigureEight { size: 3.0, rate: 0.1 };
+    let st = OcpStructure { horizon: N, dt: 0.2, cost: NmpcParams::default().weights.cost(), state_box: None, terminal_box: None };
+    let mut ours = SqpSolver::new(st.clone(), settings);
+    let mut pose = Pose::new(0.0, 0.5, 0.3);
+    let (mut qps, mut retried, mut polished_or_hot) = (0, 0, 0);
+    for k in 0..300 {
+        let w = traj.window(k as f64 * 0.2, N, 0.2);
+        let (xr, ur) = references_from_window(&w, N, pose.theta);
+        let data = OcpData::new(&st, Vector3::new(pose.x, pose.y, pose.theta), xr, ur, Vector2::new(1.0, 1.0));
+        let a = ours.solve(&data);
+        assert_eq!(a.status, SqpStatus::Converged, "step {k}: {a:?}");
+        qps += a.iterations;
+        retried += a.retried_qps;
+        polished_or_hot += a.polished_qps + a.active_set_qps;
+        if k % 25 == 0 {
+            let mut reference = SqpSolver::new(st.clone(), reference_settings());
+            let b = reference.solve(&data);
+            assert!((a.cost - b.cost).abs() <= 1e-7 * b.cost.max(1.0), "step {k}: cost {} vs {}", a.cost, b.cost);
+        }
+        let u = ours.inputs()[0];
+        pose = rk4_step(&pose, &Twist::new(u[0], u[1]), 0.2);
+        ours.shift();
+    }
+    eprintln!("{qps} QPs: {polished_or_hot} polished or hot-started, {retried} retried tight");
+    assert_eq!(polished_or_hot + retried, qps, "every QP is polished, hot-started or retried");
+    (qps, retried)
 }

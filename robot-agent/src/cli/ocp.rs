@@ -155,7 +155,7 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
         mode: SqpMode::Converged,
         max_iterations: 100,
         step_tolerance: 1e-10,
-        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, ..Default::default() },
+        qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, exact_tol: 1e-10, ..Default::default() },
         ..Default::default()
     };
     let data = OcpData::new(&structure, Vector3::from(r.state), xr, ur, Vector2::new(r.limits.v_max, r.limits.w_max));

@@ -73,6 +73,7 @@ pub(crate) fn validate_common(horizon: usize, dt: f64, limits: &Limits, solver: 
         return Err(ParamError::ZeroHorizon { name: "solver.max_iterations".into(), value: 0 });
     }
     check::positive("solver.step_tolerance", solver.step_tolerance)?;
+    check::positive("solver.polish_tolerance", solver.polish_tolerance)?;
     check::positive("solver.qp.tol_gap", solver.qp.tol_gap)?;
     check::positive("solver.qp.tol_feas", solver.qp.tol_feas)
 }

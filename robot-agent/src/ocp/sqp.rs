@@ -33,32 +33,41 @@ pub enum SqpMode {
     Converged,
 }
 
-/// Clarabel settings used for every QP. Clarabel only has to find the
-/// active set: the polish of [`SqpSettings::polish`] then makes the step
-/// exact. So its tolerances are 1e-7 and equilibration and iterative
-/// refinement are off: the benchmark's "tight Clarabel" row (1e-9, both on)
-/// takes 240 µs median and 370 µs p99 per converged step against 168 and
-/// 309 µs for these defaults, with the same SQP iterations (2026-12-15). Without
-/// polishing, use 1e-9 with both on: less accurate steps cost the SQP more
-/// iterations than the cheaper QPs save.
+/// Clarabel settings. With [`SqpSettings::polish`] on (condensed form),
+/// Clarabel only has to find the active set: the polish then makes the step
+/// exact to round-off, and [`SqpSettings::polish_tolerance`] decides what is
+/// accepted. So a polished QP is first solved loosely (`tol_gap`, `tol_feas`
+/// = 1e-4: four or five interior-point iterations instead of six to eight at
+/// 1e-7) with equilibration and iterative refinement off. When that solve
+/// fails or the polish does not verify its active set, the QP is solved
+/// again at `exact_tol` with refinement on, and that answer is polished or
+/// taken as it is. A QP whose answer is not polished (sparse form, or polish
+/// off) is always solved at `exact_tol`: a less accurate step costs the SQP
+/// more iterations than a cheaper QP saves.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
     /// Interior-point iteration cap. Default 50.
     pub max_iter: u32,
-    /// Absolute and relative duality-gap tolerance. Default 1e-7.
+    /// Absolute and relative duality-gap tolerance of a polished QP's first
+    /// solve. Default 1e-4.
     pub tol_gap: f64,
-    /// Feasibility tolerance. Default 1e-7.
+    /// Feasibility tolerance of a polished QP's first solve. Default 1e-4.
     pub tol_feas: f64,
     /// Ruiz equilibration (computed once at setup, reused by updates). Default false.
     pub equilibrate: bool,
-    /// Iterative refinement of the KKT solves. Default false.
+    /// Iterative refinement of the KKT solves in a polished QP's first
+    /// solve (exact solves always refine). Default false.
     pub iterative_refinement: bool,
+    /// Gap and feasibility tolerance of every QP that is not polished, and of
+    /// the re-solve of a polished QP whose first solve failed or did not
+    /// verify. Iteration cap `max_iter`, at least 50. Default 1e-9.
+    pub exact_tol: f64,
 }
 
 impl Default for QpSettings {
     fn default() -> Self {
-        Self { max_iter: 50, tol_gap: 1e-7, tol_feas: 1e-7, equilibrate: false, iterative_refinement: false }
+        Self { max_iter: 50, tol_gap: 1e-4, tol_feas: 1e-4, equilibrate: false, iterative_refinement: false, exact_tol: 1e-9 }
     }
 }
 
@@ -76,6 +85,16 @@ impl QpSettings {
             iterative_refinement_enable: self.iterative_refinement,
             ..DefaultSettings::default()
         }
+    }
+
+    /// The settings of an exact solve: `exact_tol` and iterative refinement.
+    fn exact(&self) -> Self {
+        Self { tol_gap: self.exact_tol, tol_feas: self.exact_tol, iterative_refinement: true, max_iter: self.max_iter.max(50), ..*self }
+    }
+
+    /// True when the first solve is looser than an exact one.
+    fn is_loose(&self) -> bool {
+        self.tol_gap.max(self.tol_feas) > self.exact_tol
     }
 }
 
@@ -100,6 +119,11 @@ pub struct SqpSettings {
     /// `SqpSolver::solve_on_active_set`). The step is then exact to
     /// round-off instead of to Clarabel's tolerance. Default true.
     pub polish: bool,
+    /// Absolute tolerance of the KKT check that accepts a polished or
+    /// hot-started step: multipliers ≥ −tol, rows ≤ b + tol. Independent of
+    /// Clarabel's tolerances, so a loose Clarabel solve never loosens an
+    /// accepted step. Default 1e-9.
+    pub polish_tolerance: f64,
     /// Converged mode, condensed form: hot-start the SQP's later QPs within
     /// one control step on the active set of the previous QP. The QP of a
     /// new measurement always goes to Clarabel; a later QP whose active set
@@ -140,6 +164,7 @@ impl Default for SqpSettings {
             step_tolerance: 1e-6,
             qp_form: QpForm::Condensed,
             polish: true,
+            polish_tolerance: 1e-9,
             active_set_hot_start: true,
             hot_start_first_qp: false,
             qp: QpSettings::default(),
@@ -172,6 +197,9 @@ enum Answer {
     Clarabel,
     /// Clarabel, then its verified polished step.
     Polished,
+    /// Clarabel twice (the loose solve's active set did not verify), then
+    /// the tight solve, polished when that verifies.
+    Retried,
     /// The active-set hot start, without Clarabel.
     ActiveSet,
 }
@@ -197,6 +225,9 @@ pub struct SqpResult {
     pub active_set_qps: u32,
     /// Clarabel solutions replaced by their verified polished step.
     pub polished_qps: u32,
+    /// Polished QPs solved a second time at `qp.exact_tol` because the loose
+    /// solve failed or the polish did not verify its active set.
+    pub retried_qps: u32,
 }
 
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
@@ -399,6 +430,7 @@ impl SqpSolver {
             max_defect: f64::NAN,
             active_set_qps: 0,
             polished_qps: 0,
+            retried_qps: 0,
         };
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
         let hot_first = self.settings.hot_start_first_qp && self.path_rows.is_empty() && self.term_rows.is_empty();
@@ -407,6 +439,7 @@ impl SqpSolver {
             let ((qp_status, qp_iters, step), how) = self.feedback_with(data, (hot && it > 0) || (hot_first && it == 0));
             result.active_set_qps += u32::from(how == Answer::ActiveSet);
             result.polished_qps += u32::from(how == Answer::Polished);
+            result.retried_qps += u32::from(how == Answer::Retried);
             result.iterations += 1;
             result.qp_iterations += qp_iters;
             result.qp_status = qp_status;
@@ -495,32 +528,94 @@ impl SqpSolver {
             }
         }
         self.active = None;
-        let (status, iters) = match self.solve_qp() {
+        let (mut status, mut iters) = match self.solve_qp() {
             Ok(x) => x,
             Err(()) => return ((SolverStatus::Unsolved, 0, Err(SqpStatus::QpFailed)), Answer::Clarabel),
         };
-        let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
-        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-            return ((status, iters, Err(SqpStatus::QpFailed)), Answer::Clarabel);
-        }
-        if !sol.x.iter().all(|v| v.is_finite()) {
-            return ((status, iters, Err(SqpStatus::NonFinite)), Answer::Clarabel);
-        }
-        if condensed && sol.z.len() == self.m_ineq {
-            let active: Vec<usize> = (0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect();
-            if self.settings.polish {
-                if let Some(du) = self.solve_on_active_set(&active) {
+        let mut how = Answer::Clarabel;
+        if self.polishes() && self.settings.qp.is_loose() {
+            if Self::usable(status) {
+                if let Some(du) = self.polish_solution() {
                     let step = self.apply_step(d0, du.as_slice());
-                    self.active = Some(active);
                     return ((status, iters, Ok(step)), Answer::Polished);
                 }
             }
-            self.active = Some(active);
+            // The loose solve failed or its active set did not verify: solve it tight.
+            match self.resolve_with(self.settings.qp.exact()) {
+                Ok((s2, i2)) => {
+                    (status, iters, how) = (s2, iters + i2, Answer::Retried);
+                }
+                Err(()) => return ((SolverStatus::Unsolved, iters, Err(SqpStatus::QpFailed)), Answer::Retried),
+            }
+        }
+        if !Self::usable(status) {
+            return ((status, iters, Err(SqpStatus::QpFailed)), how);
+        }
+        let sol = &self.solver.as_ref().expect("solver exists after solve_qp").solution;
+        if !sol.x.iter().all(|v| v.is_finite()) {
+            return ((status, iters, Err(SqpStatus::NonFinite)), how);
+        }
+        if condensed && self.settings.polish {
+            if let Some(du) = self.polish_solution() {
+                let step = self.apply_step(d0, du.as_slice());
+                return ((status, iters, Ok(step)), if how == Answer::Retried { how } else { Answer::Polished });
+            }
+        } else if condensed {
+            self.active = self.solution_active_set();
         }
         let x = std::mem::take(&mut self.solver.as_mut().expect("solver exists").solution.x);
         let step = self.apply_step(d0, &x);
         self.solver.as_mut().expect("solver exists").solution.x = x;
-        ((status, iters, Ok(step)), Answer::Clarabel)
+        ((status, iters, Ok(step)), how)
+    }
+
+    fn usable(status: SolverStatus) -> bool {
+        matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved)
+    }
+
+    /// The active set of Clarabel's last solution (rows with z > s), kept for
+    /// the hot start, and the verified step on it, if it verifies.
+    fn polish_solution(&mut self) -> Option<DVector<f64>> {
+        let active = self.solution_active_set()?;
+        let du = self.solve_on_active_set(&active);
+        self.active = Some(active);
+        du
+    }
+
+    /// Rows of Clarabel's last solution whose multiplier exceeds their slack.
+    fn solution_active_set(&self) -> Option<Vec<usize>> {
+        let sol = &self.solver.as_ref()?.solution;
+        if sol.z.len() != self.m_ineq || !sol.x.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Some((0..self.m_ineq).filter(|&i| sol.z[i] > sol.s[i]).collect())
+    }
+
+    /// Polished answers: condensed form with polish on.
+    fn polishes(&self) -> bool {
+        self.settings.polish && self.settings.qp_form == QpForm::Condensed
+    }
+
+    /// Clarabel's regular settings: loose when the answer is polished, exact
+    /// otherwise ([`QpSettings`]).
+    fn clarabel_settings(&self) -> DefaultSettings<f64> {
+        if self.polishes() {
+            self.settings.qp.clarabel()
+        } else {
+            self.settings.qp.exact().clarabel()
+        }
+    }
+
+    /// Solves the QP already loaded into Clarabel again with `qp`'s
+    /// tolerances, then restores the regular settings.
+    fn resolve_with(&mut self, qp: QpSettings) -> Result<(SolverStatus, u32), ()> {
+        let regular = self.clarabel_settings();
+        let solver = self.solver.as_mut().ok_or(())?;
+        solver.update_settings(qp.clarabel()).map_err(|_| ())?;
+        solver.solve();
+        let out = (solver.solution.status, solver.solution.iterations);
+        solver.update_settings(regular).map_err(|_| ())?;
+        Ok(out)
     }
 
     /// Adds a QP solution to the iterate; returns the step's ∞-norm. In the
@@ -580,7 +675,7 @@ impl SqpSolver {
         }
         let sol_kkt = kkt.lu().solve(&rhs)?;
         let du = sol_kkt.rows(0, nv).into_owned();
-        let tol = self.settings.qp.tol_feas.max(1e-12) * 10.0;
+        let tol = self.settings.polish_tolerance;
         let duals_ok = sol_kkt.rows(nv, na).iter().all(|&z| z >= -tol);
         let ax = &a * &du;
         let primal_ok = (0..self.m_ineq).all(|i| ax[i] <= self.b[i] + tol);
@@ -616,7 +711,7 @@ impl SqpSolver {
                 du[j] = x[r];
             }
         }
-        let tol = self.settings.qp.tol_feas.max(1e-12) * 10.0;
+        let tol = self.settings.polish_tolerance;
         let residual = &self.hess * &du + &self.grad;
         for j in 0..nv {
             let ok = match fixed[j] {
@@ -651,7 +746,7 @@ impl SqpSolver {
                     cones.push(ZeroConeT(self.m_eq));
                 }
                 cones.push(NonnegativeConeT(self.m_ineq));
-                let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, self.settings.qp.clarabel()).map_err(|_| ())?;
+                let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &cones, self.clarabel_settings()).map_err(|_| ())?;
                 self.solver.insert(s)
             }
         };
