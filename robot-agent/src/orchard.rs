@@ -27,6 +27,10 @@
 //! default path is 1182 m with ∫|ω_r| = 132 rad; the rest of the paper's
 //! 176–221 rad is control activity, which our plant and sensors provoke in
 //! about the paper's amount (docs/validation.md).
+//!
+//! Curvature ramps linearly over `curvature_ramp` (0.6 m) between the
+//! primitives (clothoid transitions), so the reference yaw rate is
+//! continuous; see `trace`.
 
 use crate::reference::{ReferenceSample, Trajectory};
 use serde::{Deserialize, Serialize};
@@ -111,6 +115,9 @@ pub struct PathSpec {
     /// its U-turn [m]: the curvature reverses there, and a reference that
     /// reverses yaw rate in one sample asks for infinite yaw acceleration.
     pub bar_out: f64,
+    /// Length over which the curvature ramps between primitives [m]
+    /// (clothoid transitions); 0 gives curvature steps. Default 0.6.
+    pub curvature_ramp: f64,
     pub small_turn_radius: f64,
     pub large_turn_radius: f64,
     /// Target trial length [s]; 1538 s in the paper.
@@ -129,6 +136,7 @@ impl Default for PathSpec {
             accel: 0.3,
             headland: 1.5,
             bar_out: 0.5,
+            curvature_ramp: 0.6,
             small_turn_radius: 1.0,
             large_turn_radius: 1.6,
             target_duration: 1538.0,
@@ -156,9 +164,16 @@ struct Geometry {
     pts: Vec<(f64, f64, f64, f64, Segment)>, // x, y, θ, κ, label — every `ds` metres
 }
 
-fn trace(prims: &[(Prim, Segment)], ds: f64) -> Geometry {
-    let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
-    let mut pts = vec![(x, y, th, 0.0, Segment::Straight)];
+/// Integrates the primitives every `ds` metres. With `ramp` > 0 the
+/// curvature is first averaged over a window of `ramp` metres, which turns
+/// every curvature step into a linear ramp (a clothoid, as continuous-
+/// curvature planners use): the reference yaw rate then never jumps, which
+/// no robot could follow. Averaging keeps ∫κ ds, so every heading change is
+/// kept exactly; positions move by millimetres.
+fn trace(prims: &[(Prim, Segment)], ds: f64, ramp: f64) -> Geometry {
+    // Steps of length h with heading change dθ = κ h; each primitive is cut
+    // into whole steps so that its length and angle are exact.
+    let mut steps: Vec<(f64, f64, Segment)> = Vec::new();
     for &(p, label) in prims {
         let (len, kappa) = match p {
             Prim::Line(l) => (l, 0.0),
@@ -166,19 +181,38 @@ fn trace(prims: &[(Prim, Segment)], ds: f64) -> Geometry {
         };
         let n = (len / ds).round().max(1.0) as usize;
         let h = len / n as f64;
-        for _ in 0..n {
-            // Exact arc/line step.
-            if kappa == 0.0 {
-                x += h * th.cos();
-                y += h * th.sin();
-            } else {
-                let dth = kappa * h;
-                x += (th + dth).sin() / kappa - th.sin() / kappa;
-                y += -(th + dth).cos() / kappa + th.cos() / kappa;
-                th += dth;
-            }
-            pts.push((x, y, th, kappa, label));
+        steps.extend(std::iter::repeat_n((h, kappa * h, label), n));
+    }
+    let half = (0.5 * ramp / ds).round() as usize;
+    let dth: Vec<f64> = if half == 0 {
+        steps.iter().map(|s| s.1).collect()
+    } else {
+        // Moving average of dθ over [i − half, i + half], clipped at the ends.
+        let mut prefix = vec![0.0; steps.len() + 1];
+        for (i, s) in steps.iter().enumerate() {
+            prefix[i + 1] = prefix[i] + s.1;
         }
+        (0..steps.len())
+            .map(|i| {
+                let (lo, hi) = (i.saturating_sub(half), (i + half + 1).min(steps.len()));
+                (prefix[hi] - prefix[lo]) / (2 * half + 1) as f64
+            })
+            .collect()
+    };
+    let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
+    let mut pts = vec![(x, y, th, 0.0, Segment::Straight)];
+    for (&(h, _, label), &d) in steps.iter().zip(&dth) {
+        // Exact arc/line step.
+        let kappa = if d.abs() < 1e-12 { 0.0 } else { d / h };
+        if kappa == 0.0 {
+            x += h * th.cos();
+            y += h * th.sin();
+        } else {
+            x += (th + d).sin() / kappa - th.sin() / kappa;
+            y += -(th + d).cos() / kappa + th.cos() / kappa;
+            th += d;
+        }
+        pts.push((x, y, th, kappa, label));
     }
     Geometry { pts }
 }
@@ -228,7 +262,7 @@ impl Path {
                 start = if heading_pos { end + 2.0 * r } else { end - 2.0 * r };
                 heading_pos = !heading_pos;
             }
-            let g = trace(&prims, 0.01);
+            let g = trace(&prims, 0.01, spec.curvature_ramp);
             Self::time_parameterise(&g, (x0, mid), spec, speed)
         };
         // Passes ≡ 4 (mod 6) end on the middle lane heading back to the start.
@@ -395,6 +429,10 @@ mod tests {
         let turns = Path::count_passes(&p) - 1;
         assert!((iac_w - turns as f64 * std::f64::consts::TAU).abs() < 0.5, "{turns} turns, ∫|ω_r| {iac_w}");
         assert!(vmax < 0.9, "cruise {vmax} leaves the controllers no headroom under |v| ≤ 1");
+        // Clothoid transitions: the yaw rate never jumps (a step of 0.5 rad/s
+        // between two 40 ms samples would be 12.5 rad/s²).
+        let jump = p.samples.windows(2).map(|w| (w[1].omega - w[0].omega).abs()).fold(0.0, f64::max);
+        assert!(jump < 0.05, "yaw rate jumps by {jump} rad/s in one sample");
         // Every sample forwards: the CLF and SMC laws assume v_r ≥ 0.
         assert!(p.samples.iter().all(|s| s.v >= 0.0));
     }

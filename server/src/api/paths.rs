@@ -183,6 +183,7 @@ pub async fn create(
                     ("spec.large_turn_radius", spec.large_turn_radius, 0.2, 20.0),
                     ("spec.headland", spec.headland, 0.0, 20.0),
                     ("spec.bar_out", spec.bar_out, 0.0, 20.0),
+                    ("spec.curvature_ramp", spec.curvature_ramp, 0.0, 5.0),
                     ("spec.max_speed", spec.max_speed, 0.05, 1.0),
                     ("spec.max_yaw_rate", spec.max_yaw_rate, 0.05, 1.0),
                     ("spec.dt", spec.dt, 0.04, 0.04),
