@@ -153,6 +153,10 @@ async fn bad_input_gets_a_4xx_naming_the_field() {
     let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"samples": fast}))).await;
     assert_eq!(code, 422);
     assert!(body["message"].as_str().unwrap().contains("limits"), "{body}");
+    // A known path with the wrong method: JSON, naming the right one.
+    let (code, body) = s.op("GET", "/api/v1/comparisons", None).await;
+    assert_eq!(code, 405, "{body}");
+    assert!(body["message"].as_str().unwrap().contains("POST"), "{body}");
     // A generator spec that would drive past the command limits.
     let (code, body) = s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"max_speed": 3.0}}))).await;
     assert_eq!(code, 422, "{body}");

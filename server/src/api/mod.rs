@@ -29,10 +29,30 @@ async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::NotFound(format!("no endpoint at {}", uri.path()))
 }
 
+/// A known path with the wrong method: axum answers 405 with an empty body
+/// and an `Allow` header; this turns it into the API's JSON error, naming
+/// the methods that path takes.
+async fn method_not_allowed_as_json(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    use axum::http::{header::ALLOW, StatusCode};
+    use axum::response::IntoResponse;
+    let (method, path) = (req.method().clone(), req.uri().path().to_owned());
+    let res = next.run(req).await;
+    if res.status() != StatusCode::METHOD_NOT_ALLOWED {
+        return res;
+    }
+    let allow = res.headers().get(ALLOW).cloned();
+    let allowed = allow.as_ref().and_then(|v| v.to_str().ok()).unwrap_or("").replace(',', ", ");
+    let mut out = ApiError::MethodNotAllowed(format!("{method} is not a method of {path}; it takes {allowed}")).into_response();
+    if let Some(a) = allow {
+        out.headers_mut().insert(ALLOW, a);
+    }
+    out
+}
+
 /// The API, and the dashboard's files from `web_dir` at every other path.
 pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
     let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
-    Router::new()
+    let api = Router::new()
         .route("/api/v1/health", get(health))
         .route("/api/openapi.json", get(openapi::document))
         .route("/api/v1/orchards", post(orchards::create).get(orchards::list))
@@ -59,7 +79,9 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api", any(not_found))
         .route("/api/{*rest}", any(not_found))
         .fallback_service(crate::web::service(web_dir))
-        .with_state(state)
+        .with_state(state);
+    // Outside the routes, so that it sees the response with axum's `Allow` header.
+    Router::new().fallback_service(api).layer(axum::middleware::from_fn(method_not_allowed_as_json))
 }
 
 /// Parses a stored JSON column.
