@@ -285,6 +285,50 @@ mod tests {
         assert_eq!(f.update_gnss(3.0, 0.0, 0), GnssUpdate::Skipped);
     }
 
+    /// A filter that has learnt (v, ω) from the wheels.
+    fn moving(v: f64, w: f64) -> Ekf {
+        let mut f = Ekf::new(EkfParams::default(), Pose::new(1.0, 2.0, 0.5));
+        for _ in 0..50 {
+            f.predict(1.0 / 14.0);
+            f.update_wheels(Twist::new(v, w));
+            f.update_gyro(w);
+        }
+        f
+    }
+
+    #[test]
+    fn pose_ahead_is_the_prediction_and_leaves_the_filter_alone() {
+        let f = moving(0.8, 0.4);
+        let before = f.pose();
+        let ahead = f.pose_ahead(0.05);
+        let mut g = f.clone();
+        g.predict(0.05);
+        assert!(ahead.distance_to(&g.pose()) < 1e-12 && (ahead.theta - g.pose().theta).abs() < 1e-12, "{ahead:?} vs {:?}", g.pose());
+        assert_eq!(f.pose(), before);
+        assert!(ahead.distance_to(&before) > 0.03, "0.05 s at 0.8 m/s moves 4 cm");
+    }
+
+    #[test]
+    fn skid_in_turns_and_slip_with_speed_inflate_the_position_noise() {
+        // Heading 0.5 rad: body axes are rotated in `map`; compare in the body frame.
+        let lateral_and_along = |f: &Ekf| {
+            let p = f.pose_covariance();
+            let (s, c) = f.pose().theta.sin_cos();
+            let along = c * c * p[(0, 0)] + 2.0 * s * c * p[(0, 1)] + s * s * p[(1, 1)];
+            let lateral = s * s * p[(0, 0)] - 2.0 * s * c * p[(0, 1)] + c * c * p[(1, 1)];
+            (lateral, along)
+        };
+        let step = |mut f: Ekf| {
+            f.predict(0.2);
+            lateral_and_along(&f)
+        };
+        let (lat0, along0) = lateral_and_along(&moving(0.5, 0.0));
+        let (lat_straight, along_straight) = step(moving(0.5, 0.0));
+        let (lat_turn, _) = step(moving(0.5, 0.5));
+        assert!(lat_turn - lat0 > 2.0 * (lat_straight - lat0), "skid: {lat_turn} vs {lat_straight}");
+        assert!(along_straight - along0 > 2.0 * 0.2 * EkfParams::default().q_xy, "slip: {along_straight} vs {along0}");
+    }
+
     #[test]
     fn yaw_update_never_breaks_at_pi() {
         let mut f = Ekf::new(EkfParams::default(), Pose::new(0.0, 0.0, 3.1 + 2.0 * std::f64::consts::PI));
