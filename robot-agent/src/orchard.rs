@@ -16,7 +16,7 @@
 //! turns in a form we can read, but its tables bound them. For any
 //! controller, ∫|ω| ≤ ∫|ω_r| + ∫|ω − ω_r| ≤ ∫|ω_r| + T·RMSE_ω (Cauchy–Schwarz),
 //! so Table 3's IAC ω and Table 2's ω RMSE over T = 1538 s give
-//! ∫|ω_r| ≥ 189.68 − 1538 · 0.0263 = 149 rad (CLF; 127–149 for the others),
+//! ∫|ω_r| ≥ 189.68 − 1538 · 0.0263 = 149 rad (CLF; 127–145 for the others),
 //! and in the same way ∫|v_r| ≈ 1146–1234 m. A path of ~1188 m between two
 //! 37 m rows has ~21 turns, so each turn must change the heading by about
 //! 2π in absolute terms, not the π of a U-turn. Our T-turn is driven
@@ -112,8 +112,7 @@ pub struct PathSpec {
     /// Distance driven past the row ends before turning [m].
     pub headland: f64,
     /// Straight along the bar of a T-turn between its quarter turn out and
-    /// its U-turn [m]: the curvature reverses there, and a reference that
-    /// reverses yaw rate in one sample asks for infinite yaw acceleration.
+    /// its U-turn, where the turning direction reverses [m]. Default 0.5.
     pub bar_out: f64,
     /// Length over which the curvature ramps between primitives [m]
     /// (clothoid transitions); 0 gives curvature steps. Default 0.6.

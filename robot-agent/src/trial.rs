@@ -292,17 +292,16 @@ impl TrialRunner {
             // robot_localization does: a fix from between two ticks is applied
             // at its own time (predict to it, correct, predict on), not as if it
             // were current, which would lag it by up to 1/14 s (6 cm at 0.85 m/s).
-            let gga = self.pending_gga.take();
             let mut now = self.last_ekf;
-            if let Some((t_fix, s)) = &gga {
-                if *t_fix > now {
+            if let Some((t_fix, s)) = self.pending_gga.take() {
+                if t_fix > now {
                     self.ekf.predict(t_fix - now);
-                    now = *t_fix;
+                    now = t_fix;
                 }
-                match parse_gga(s, &self.frame) {
+                match parse_gga(&s, &self.frame) {
                     Ok(f) => {
                         self.fix = f.quality;
-                        self.last_fix_t = *t_fix;
+                        self.last_fix_t = t_fix;
                         self.ekf.update_gnss(f.x, f.y, f.quality);
                     }
                     Err(_) => self.fix = 0,

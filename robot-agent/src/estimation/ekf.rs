@@ -149,9 +149,8 @@ impl Ekf {
     pub fn predict(&mut self, dt: f64) {
         let (v, w) = (self.x[3], self.x[4]);
         let (s, c) = (self.x[2] + 0.5 * w * dt).sin_cos();
-        self.x[0] += v * c * dt;
-        self.x[1] += v * s * dt;
-        self.x[2] += w * dt;
+        let mean = self.pose_ahead(dt);
+        (self.x[0], self.x[1], self.x[2]) = (mean.x, mean.y, mean.theta);
         let mut f = M6::identity();
         f[(0, 2)] = -v * s * dt;
         f[(0, 3)] = c * dt;

@@ -555,7 +555,7 @@ impl SqpSolver {
         if !sol.x.iter().all(|v| v.is_finite()) {
             return ((status, iters, Err(SqpStatus::NonFinite)), how);
         }
-        if condensed && self.settings.polish {
+        if self.polishes() {
             if let Some(du) = self.polish_solution() {
                 let step = self.apply_step(d0, du.as_slice());
                 return ((status, iters, Ok(step)), if how == Answer::Retried { how } else { Answer::Polished });
