@@ -18,6 +18,14 @@ use serde::{Deserialize, Serialize};
 
 pub const PROTOCOL_VERSION: u32 = 1;
 
+/// Largest server → agent message (and frame) the agent accepts [bytes].
+/// A `start_trial` carries the whole path, so the server refuses paths whose
+/// message would not fit.
+pub const MAX_SERVER_MESSAGE: usize = 16 << 20;
+
+/// Largest agent → server message the server accepts [bytes].
+pub const MAX_AGENT_MESSAGE: usize = 4 << 20;
+
 /// One telemetry sample on the wire.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -47,6 +55,9 @@ pub struct LiveStatus {
     /// The reference pose being tracked (x_r, y_r, θ_r), map frame; optional.
     #[serde(default)]
     pub target: [f64; 3],
+    /// A fault the operator must see, e.g. the spool cannot be written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
 }
 
 /// Lifecycle state of a trial as the agent reports it.
@@ -57,6 +68,9 @@ pub enum TrialState {
     Completed,
     Stopped,
     Failed,
+    /// The agent restarted mid-trial and could not resume it: every sample
+    /// it spooled is delivered, but the run ended early.
+    Interrupted,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +80,11 @@ pub enum AgentMsg {
         protocol: u32,
         robot: String,
         capabilities: Capabilities,
+        /// The trials this agent holds (running, or spooled and not yet
+        /// fully acknowledged). The server marks the robot's other queued
+        /// or running trials `interrupted`. Absent: no reconciliation.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        trials: Option<Vec<i64>>,
     },
     Telemetry {
         trial_id: i64,

@@ -78,6 +78,10 @@ enum Command {
         /// Directory of the telemetry spool (survives agent restarts).
         #[arg(long, default_value = "./aros-spool")]
         spool: std::path::PathBuf,
+        /// After a restart, end the trial that was running as `interrupted`
+        /// instead of resuming it (the simulated world replays to where it was).
+        #[arg(long)]
+        no_resume: bool,
     },
     /// All six controllers on the same path, in parallel, with the paper's tables.
     Compare {
@@ -190,7 +194,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run { server, token, name, motors, time_scale, spool } => {
+        Command::Run { server, token, name, motors, time_scale, spool, no_resume } => {
             if motors != "sim" {
                 return fail(format!("--motors `{motors}`: only `sim` (the mock motors) is available in this build"));
             }
@@ -201,7 +205,7 @@ fn main() -> ExitCode {
                 Ok(rt) => rt,
                 Err(e) => return fail(format!("cannot start the runtime: {e}")),
             };
-            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool) };
+            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool), resume: !no_resume };
             let shutdown = std::sync::Arc::new(tokio::sync::Notify::new());
             let s2 = shutdown.clone();
             rt.block_on(async move {

@@ -89,6 +89,9 @@ pub struct TrialResult {
     pub seed: u64,
     pub records: Vec<TickRecord>,
     pub metrics: TrialMetrics,
+    /// Why the robot stopped itself before the end, if it did.
+    #[serde(default)]
+    pub stop: Option<SafetyStop>,
 }
 
 /// Control period T [s] and record period [s].
@@ -108,6 +111,17 @@ pub enum SafetyStop {
     Geofence,
     /// No GNSS fix for longer than the allowed outage.
     GnssLoss,
+}
+
+impl std::fmt::Display for SafetyStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Estop => "e-stop",
+            Self::Watchdog => "command watchdog (no controller command within the timeout)",
+            Self::Geofence => "geofence (the estimate left the orchard's fence)",
+            Self::GnssLoss => "GNSS loss (no fix for longer than the allowed outage)",
+        })
+    }
 }
 
 /// Onboard safety settings.
@@ -370,7 +384,8 @@ impl TrialRunner {
     /// Ends the trial and computes its metrics.
     pub fn finish(self) -> TrialResult {
         let metrics = metrics::compute(&self.records, MOTOR_DT);
-        TrialResult { controller: self.cfg.controller.kind().name().to_string(), seed: self.cfg.seed, records: self.records, metrics }
+        let stop = self.stopped.filter(|s| *s != SafetyStop::Watchdog);
+        TrialResult { controller: self.cfg.controller.kind().name().to_string(), seed: self.cfg.seed, records: self.records, metrics, stop }
     }
 }
 
@@ -378,17 +393,32 @@ impl TrialRunner {
 /// [`Path::orchard`] and share it between controllers). `progress` receives
 /// the completed fraction.
 pub fn run_trial_on(cfg: &TrialConfig, path: &Path, progress: &mut dyn FnMut(f64)) -> Result<TrialResult, ParamError> {
+    let never = std::sync::atomic::AtomicBool::new(false);
+    Ok(run_trial_cancellable(cfg, path, progress, &never)?.expect("never cancelled"))
+}
+
+/// [`run_trial_on`] that checks `cancel` every 1 % of the trial (and at
+/// least every simulated second) and returns `None` once it is set.
+pub fn run_trial_cancellable(
+    cfg: &TrialConfig,
+    path: &Path,
+    progress: &mut dyn FnMut(f64),
+    cancel: &std::sync::atomic::AtomicBool,
+) -> Result<Option<TrialResult>, ParamError> {
     let mut r = TrialRunner::new(cfg.clone(), std::sync::Arc::new(path.clone()))?;
     let total = path.duration() + cfg.settle_s;
-    let chunk = (total / 100.0).max(1.0);
+    let chunk = (total / 100.0).clamp(0.04, 1.0);
     let mut t = 0.0;
     while !r.is_done() {
+        if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(None);
+        }
         t += chunk;
         r.advance_to(t);
         progress(r.progress());
     }
     progress(1.0);
-    Ok(r.finish())
+    Ok(Some(r.finish()))
 }
 
 /// Generates the configured path and runs the trial.

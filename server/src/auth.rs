@@ -23,15 +23,26 @@ pub fn generate(prefix: &str) -> String {
     format!("{prefix}_{}", hex::encode(bytes))
 }
 
+/// Labels of the admin tokens this module creates.
+const ADMIN_LABEL: &str = "admin";
+const ENV_ADMIN_LABEL: &str = "admin (AROS_ADMIN_TOKEN)";
+
 /// Makes sure an operator token exists. Returns the token if it was
-/// generated now (to be printed).
+/// generated now (to be printed). A token given by `AROS_ADMIN_TOKEN`
+/// replaces every earlier admin token (given or generated), so changing the
+/// variable and restarting rotates it; other operator tokens stay.
 pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Option<String>, sqlx::Error> {
     if let Some(t) = given {
-        sqlx::query("INSERT OR IGNORE INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', 'admin (AROS_ADMIN_TOKEN)', ?)")
-            .bind(hash(t))
+        let h = hash(t.trim());
+        let mut tx = pool.begin().await?;
+        sqlx::query("DELETE FROM tokens WHERE role = 'operator' AND label IN (?, ?) AND hash <> ?").bind(ADMIN_LABEL).bind(ENV_ADMIN_LABEL).bind(&h).execute(&mut *tx).await?;
+        sqlx::query("INSERT OR IGNORE INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)")
+            .bind(&h)
+            .bind(ENV_ADMIN_LABEL)
             .bind(now())
-            .execute(pool)
+            .execute(&mut *tx)
             .await?;
+        tx.commit().await?;
         return Ok(None);
     }
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM tokens WHERE role = 'operator'").fetch_one(pool).await?;
@@ -39,7 +50,7 @@ pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Opti
         return Ok(None);
     }
     let t = generate("aros_op");
-    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', 'admin', ?)").bind(hash(&t)).bind(now()).execute(pool).await?;
+    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)").bind(hash(&t)).bind(ADMIN_LABEL).bind(now()).execute(pool).await?;
     Ok(Some(t))
 }
 
@@ -50,12 +61,25 @@ pub enum Principal {
     Robot(i64),
 }
 
+/// The bearer token of a request. The scheme is case-insensitive (RFC 7235).
+/// `?token=` is taken only on a WebSocket upgrade, because a browser cannot
+/// set headers on a WebSocket; on REST it would leak into logs and history.
+fn token_of(parts: &Parts) -> Option<&str> {
+    if let Some(h) = parts.headers.get(axum::http::header::AUTHORIZATION) {
+        let h = h.to_str().ok()?.trim();
+        let (scheme, rest) = h.split_once(' ')?;
+        return scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim()).filter(|t| !t.is_empty());
+    }
+    let upgrade = parts.headers.get(axum::http::header::UPGRADE).and_then(|v| v.to_str().ok()).is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
+    if !upgrade {
+        return None;
+    }
+    parts.uri.query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token="))).filter(|t| !t.is_empty())
+}
+
 pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
-    let header = parts.headers.get(axum::http::header::AUTHORIZATION).and_then(|v| v.to_str().ok());
-    let query_token = parts.uri.query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
-    let token = header.and_then(|h| h.strip_prefix("Bearer ")).or(query_token).ok_or(ApiError::Unauthorized)?;
-    let row: Option<(String, Option<i64>)> =
-        sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token.trim())).fetch_optional(&state.pool).await?;
+    let token = token_of(parts).ok_or(ApiError::Unauthorized)?;
+    let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token)).fetch_optional(&state.pool).await?;
     match row {
         Some((role, _)) if role == "operator" => Ok(Principal::Operator),
         Some((_, Some(id))) => Ok(Principal::Robot(id)),

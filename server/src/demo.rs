@@ -2,7 +2,9 @@
 //! orchard and its default trial path exist, registers `demo-1` … `demo-N`
 //! (new tokens at every start), and runs one agent with mock motors per
 //! robot in this process, connected to the server over real loopback
-//! WebSockets, exactly as `aros-agent run` would.
+//! WebSockets, exactly as `aros-agent run` would. Demo agents die with the
+//! server: at the next start each reconciles like any agent, and a trial it
+//! was running ends `interrupted` (demo agents do not resume).
 
 use crate::auth::{generate, hash};
 use crate::db::now;
@@ -65,7 +67,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
             .execute(&st.pool)
             .await
             .map_err(e)?;
-        let cfg = AgentConfig { server: base_url.to_string(), token, name: name.clone(), time_scale, spool_dir: Some(spool_root.join(&name)) };
+        let cfg = AgentConfig { server: base_url.to_string(), token, name: name.clone(), time_scale, spool_dir: Some(spool_root.join(&name)), resume: false };
         let sd = shutdown.clone();
         tokio::spawn(async move {
             if let Err(e) = run_agent(cfg, sd).await {

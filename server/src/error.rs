@@ -2,7 +2,6 @@
 //! never a bare 500. Database faults are reported as 503 `unavailable` with
 //! the cause, so a client can retry.
 
-use axum::extract::rejection::JsonRejection;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -28,6 +27,12 @@ pub enum ApiError {
     TooLarge(String),
     #[error("storage unavailable: {0}")]
     Unavailable(String),
+    /// Busy: try again after the given number of seconds (429 or 503 with `Retry-After`).
+    #[error("{1}")]
+    Busy(u64, String),
+    /// Another status with its text, for rejections from outside the handlers.
+    #[error("{1}")]
+    Status(StatusCode, String),
 }
 
 impl ApiError {
@@ -42,6 +47,8 @@ impl ApiError {
             Self::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             Self::TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
             Self::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
+            Self::Busy(..) => (StatusCode::SERVICE_UNAVAILABLE, "busy"),
+            Self::Status(s, _) => (*s, status_code_name(*s)),
         }
     }
 }
@@ -54,7 +61,32 @@ impl IntoResponse for ApiError {
         if let Some(f) = field_of(&message) {
             body["field"] = json!(f);
         }
-        (status, Json(body)).into_response()
+        let mut res = (status, Json(body)).into_response();
+        if let Self::Busy(secs, _) = self {
+            res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());
+        }
+        res
+    }
+}
+
+fn status_code_name(s: StatusCode) -> &'static str {
+    match s.as_u16() {
+        400 => "bad_request",
+        401 => "unauthorized",
+        403 => "forbidden",
+        404 => "not_found",
+        405 => "method_not_allowed",
+        408 => "timeout",
+        409 => "conflict",
+        413 => "too_large",
+        415 => "unsupported_media_type",
+        422 => "invalid",
+        426 => "upgrade_required",
+        429 => "too_many_requests",
+        503 => "unavailable",
+        504 => "timeout",
+        _ if s.is_server_error() => "server_error",
+        _ => "error",
     }
 }
 
@@ -82,20 +114,89 @@ impl From<sqlx::Error> for ApiError {
     }
 }
 
-impl From<JsonRejection> for ApiError {
-    fn from(r: JsonRejection) -> Self {
-        match r {
-            JsonRejection::BytesRejection(b) => Self::TooLarge(b.body_text()),
-            JsonRejection::MissingJsonContentType(_) => Self::BadRequest("expected Content-Type: application/json".into()),
-            other => Self::BadRequest(format!("invalid JSON body: {}", other.body_text())),
-        }
+/// What a request body claims to be, from its `Content-Type` essence (the
+/// media type without parameters, case-insensitive): `application/json` or
+/// any `+json` type, or `text/csv`. `application/jsonXYZ` is neither.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BodyKind {
+    Json,
+    Csv,
+}
+
+pub fn body_kind(headers: &axum::http::HeaderMap) -> Option<BodyKind> {
+    let ctype = headers.get(axum::http::header::CONTENT_TYPE)?.to_str().ok()?;
+    let essence = ctype.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let (kind, sub) = essence.split_once('/')?;
+    match (kind, sub) {
+        ("application", "json") => Some(BodyKind::Json),
+        ("application", s) if s.ends_with("+json") && !s.contains(char::is_whitespace) => Some(BodyKind::Json),
+        ("text", "csv") => Some(BodyKind::Csv),
+        _ => None,
     }
 }
 
-/// `Json` whose rejections are [`ApiError`]s.
-#[derive(Debug, Clone, Copy, Default, axum::extract::FromRequest)]
-#[from_request(via(axum::Json), rejection(ApiError))]
+/// Parses a request body that must be one JSON object. serde's derived
+/// structs also take a JSON array (field by position); a body is an object
+/// or it is refused, naming what it was.
+pub fn parse_object<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
+    match body.iter().find(|b| !b.is_ascii_whitespace()) {
+        Some(b'{') => serde_json::from_slice(body).map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {}", clip(&e.to_string())))),
+        Some(b'[') => Err(ApiError::BadRequest("invalid JSON body: expected an object, got an array".into())),
+        None => Err(ApiError::BadRequest("invalid JSON body: the body is empty; expected an object".into())),
+        Some(_) => match serde_json::from_slice::<serde_json::Value>(body) {
+            Ok(v) => Err(ApiError::BadRequest(format!("invalid JSON body: expected an object, got {}", json_kind(&v)))),
+            Err(e) => Err(ApiError::BadRequest(format!("invalid JSON body: {}", clip(&e.to_string())))),
+        },
+    }
+}
+
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
+    }
+}
+
+/// Error texts quote input; at most this much of it is echoed.
+pub const MAX_ECHO: usize = 240;
+
+/// `text` cut to [`MAX_ECHO`] bytes at a character boundary, marked when cut.
+pub fn clip(text: &str) -> String {
+    if text.len() <= MAX_ECHO {
+        return text.to_string();
+    }
+    let mut end = MAX_ECHO;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}… ({} bytes in all)", &text[..end], text.len())
+}
+
+/// A JSON object body, whose rejections are [`ApiError`]s: a JSON content
+/// type (see [`body_kind`]), within the route's body limit, one object.
+#[derive(Debug, Clone, Copy, Default)]
 pub struct ApiJson<T>(pub T);
+
+impl<T: serde::de::DeserializeOwned, S: Send + Sync> axum::extract::FromRequest<S> for ApiJson<T> {
+    type Rejection = ApiError;
+    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
+        if body_kind(req.headers()) != Some(BodyKind::Json) {
+            return Err(ApiError::BadRequest("expected Content-Type: application/json".into()));
+        }
+        let body = axum::body::Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::TooLarge(e.body_text())
+            } else {
+                ApiError::BadRequest(format!("cannot read the body: {}", e.body_text()))
+            }
+        })?;
+        parse_object(&body).map(ApiJson)
+    }
+}
 
 impl<T: serde::Serialize> IntoResponse for ApiJson<T> {
     fn into_response(self) -> Response {

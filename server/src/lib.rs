@@ -5,6 +5,9 @@
 //! * [`auth`]: hashed bearer tokens with roles (operator, robot).
 //! * [`error`]: every failure as a 4xx JSON body `{"error", "message"}`.
 //! * [`api`]: the REST resources under `/api/v1`.
+//! * [`lifecycle`]: the trial state machine.
+//! * [`link`]: the agent link, one session per robot.
+//! * [`listener`]: the HTTP listener: header-read and idle timeouts, a connection cap.
 //! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
 //! * [`web`]: the browser dashboard's built files (`web/`), served at `/`.
 //!
@@ -17,7 +20,9 @@ pub mod config;
 pub mod db;
 pub mod demo;
 pub mod error;
+pub mod lifecycle;
 pub mod link;
+pub mod listener;
 pub mod mcap_export;
 pub mod sim;
 pub mod state;

@@ -1,25 +1,44 @@
 //! The server end of the agent link (`/api/v1/agent`, protocol v1, see
-//! `aros_agent::link`): robot-token authentication, telemetry stored exactly
-//! once per (trial, seq) and acknowledged, trial lifecycle from the agent's
-//! reports, live status for dashboards. Metrics of a finished robot trial
-//! are computed here from the stored telemetry with the CLI's code.
+//! `aros_agent::link`): robot-token authentication, one session per robot,
+//! telemetry stored exactly once per (trial, seq) and acknowledged, trial
+//! lifecycle from the agent's reports through [`crate::lifecycle`], live
+//! status for dashboards. Metrics of a finished robot trial are computed
+//! here from the stored telemetry with the CLI's code, off the async workers.
+//!
+//! Every queue is bounded. Replies (acks, errors) wait for room, so an agent
+//! that sends without reading is slowed by TCP, not buffered; a send that
+//! does not finish within [`SEND_TIMEOUT`], or a link silent for
+//! [`IDLE_TIMEOUT`], closes the session. Error replies quote at most
+//! [`crate::error::MAX_ECHO`] bytes of the input.
 
 use crate::auth::{principal, Principal};
 use crate::db::now;
-use crate::error::ApiError;
-use crate::state::AppState;
-use aros_agent::link::{AgentMsg, ServerMsg, TrialReport, TrialState, PROTOCOL_VERSION};
+use crate::error::{clip, ApiError};
+use crate::lifecycle::{Event, TrialStatus};
+use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
+use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
 use aros_agent::trial::{TickRecord, MOTOR_DT};
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::json;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
 
 /// Largest agent message.
-pub const MAX_MESSAGE: usize = 4 << 20;
+pub const MAX_MESSAGE: usize = MAX_AGENT_MESSAGE;
+/// Replies waiting to be written to one agent.
+pub const REPLY_QUEUE: usize = 256;
+/// A frame to the agent must be written within this.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
+/// An agent sends a status every 250 ms; a link silent this long is dead.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+/// WebSocket close code for a session the server ends (replaced, revoked, refused).
+const CLOSE_POLICY: u16 = 4000;
+
 static CONNECTION: AtomicU64 = AtomicU64::new(1);
 
 pub struct Robot(pub i64);
@@ -36,171 +55,307 @@ impl FromRequestParts<AppState> for Robot {
 
 #[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = serde_json::Value)))]
 pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(MAX_MESSAGE).on_upgrade(move |socket| handle(st, robot_id, socket))
+    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| handle(st, robot_id, socket))
+}
+
+/// Why a session ended, for the close frame.
+enum End {
+    Quiet,
+    Kicked(String),
+    Refused(String),
 }
 
 async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     let (mut tx, mut rx) = socket.split();
-    let (out, mut out_rx) = tokio::sync::mpsc::unbounded_channel::<ServerMsg>();
+    let (control, mut control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
+    let (reply, mut reply_rx) = mpsc::channel::<ServerMsg>(REPLY_QUEUE);
+    let (kick, mut kicked) = watch::channel(None::<String>);
+    let (close_tx, mut close_rx) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
-    st.agents.lock().expect("agents lock").insert(robot_id, (conn, out.clone()));
+    st.attach(robot_id, AgentSession { conn, control, kick });
     let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
+    // The writer: commands before replies; a close reason ends it with a close frame.
     let writer = tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            let Ok(text) = serde_json::to_string(&m) else {
-                continue;
+        loop {
+            let msg = tokio::select! {
+                biased;
+                r = close_rx.changed() => {
+                    let reason = if r.is_ok() { close_rx.borrow().clone() } else { None };
+                    if let Some(reason) = reason {
+                        let text = serde_json::to_string(&ServerMsg::Error { message: reason.clone() }).unwrap_or_default();
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Text(text.into()))).await;
+                        let frame = CloseFrame { code: CLOSE_POLICY, reason: clip_close(&reason).into() };
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Close(Some(frame)))).await;
+                    }
+                    return;
+                }
+                Some(m) = control_rx.recv() => m,
+                Some(m) = reply_rx.recv() => m,
+                else => return,
             };
-            if tx.send(Message::Text(text.into())).await.is_err() {
-                break;
+            let Ok(text) = serde_json::to_string(&msg) else { continue };
+            match tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Text(text.into()))).await {
+                Ok(Ok(())) => {}
+                _ => return,
             }
         }
     });
-    while let Some(Ok(msg)) = rx.next().await {
-        let text = match msg {
-            Message::Text(t) => t,
-            Message::Close(_) => break,
-            _ => continue,
+    let end = loop {
+        let next = tokio::select! {
+            _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
+            n = tokio::time::timeout(IDLE_TIMEOUT, rx.next()) => n,
         };
-        let parsed: Result<AgentMsg, _> = serde_json::from_str(&text);
-        match parsed {
-            Ok(m) => {
-                if let Err(e) = on_message(&st, robot_id, m, &out).await {
-                    let _ = out.send(ServerMsg::Error { message: e });
+        let text = match next {
+            Err(_) => break End::Refused(format!("no message for {} s", IDLE_TIMEOUT.as_secs())),
+            Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break End::Quiet,
+            Ok(Some(Ok(Message::Text(t)))) => t,
+            Ok(Some(Ok(_))) => continue,
+        };
+        let outcome = match serde_json::from_str::<AgentMsg>(&text) {
+            Ok(m) => on_message(&st, robot_id, m, &reply).await,
+            Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
+        };
+        match outcome {
+            Ok(()) => {}
+            Err(Reply::Error(e)) => {
+                // Waits for room: an agent that does not read is slowed, not buffered.
+                if reply.send(ServerMsg::Error { message: clip(&e) }).await.is_err() {
+                    break End::Quiet;
                 }
             }
-            Err(e) => {
-                let _ = out.send(ServerMsg::Error { message: format!("cannot parse message: {e}") });
-            }
+            Err(Reply::Close(e)) => break End::Refused(e),
         }
+    };
+    let reason = match end {
+        End::Quiet => None,
+        End::Kicked(r) | End::Refused(r) => Some(r),
+    };
+    let _ = close_tx.send(reason.clone());
+    drop(reply);
+    let _ = tokio::time::timeout(SEND_TIMEOUT * 2, writer).await;
+    if st.detach(robot_id, conn) {
+        let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "offline", "reason": reason}));
     }
-    {
-        let mut agents = st.agents.lock().expect("agents lock");
-        if agents.get(&robot_id).is_some_and(|(c, _)| *c == conn) {
-            agents.remove(&robot_id);
-        }
+}
+
+/// A close frame's reason is at most 123 bytes.
+fn clip_close(reason: &str) -> String {
+    let mut end = reason.len().min(120);
+    while !reason.is_char_boundary(end) {
+        end -= 1;
     }
-    writer.abort();
-    let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "offline"}));
+    reason[..end].to_string()
 }
 
-async fn trial_owner(st: &AppState, trial_id: i64) -> Result<Option<(Option<i64>, String)>, String> {
-    sqlx::query_as("SELECT robot_id, status FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&st.pool).await.map_err(|e| e.to_string())
+/// What a message's failure asks of the session.
+enum Reply {
+    /// Tell the agent, keep the link.
+    Error(String),
+    /// Tell the agent and close the link (wrong protocol).
+    Close(String),
 }
 
-/// Highest seq such that 0..=seq are all stored.
-async fn contiguous_upto(st: &AppState, trial_id: i64) -> Result<Option<u64>, String> {
-    let (first_gap,): (Option<i64>,) = sqlx::query_as(
-        "SELECT MIN(t.seq + 1) FROM telemetry t WHERE t.trial_id = ?1 AND NOT EXISTS (SELECT 1 FROM telemetry u WHERE u.trial_id = ?1 AND u.seq = t.seq + 1)",
-    )
-    .bind(trial_id)
-    .fetch_one(&st.pool)
-    .await
-    .map_err(|e| e.to_string())?;
-    let (has_zero,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq = 0").bind(trial_id).fetch_one(&st.pool).await.map_err(|e| e.to_string())?;
-    Ok(match (has_zero, first_gap) {
-        (0, _) | (_, None) => None,
-        (_, Some(g)) => Some((g - 1) as u64),
-    })
+impl From<sqlx::Error> for Reply {
+    fn from(e: sqlx::Error) -> Self {
+        Reply::Error(format!("storage unavailable: {e}"))
+    }
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>) -> Result<(), String> {
+/// A trial as the link sees it.
+struct TrialRow {
+    status: TrialStatus,
+    high_water: Option<i64>,
+    sealed: bool,
+}
+
+async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRow, Reply> {
+    let row: Option<(Option<i64>, String, Option<i64>, i64)> =
+        sqlx::query_as("SELECT robot_id, status, high_water, sealed FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&st.pool).await?;
+    match row {
+        Some((Some(owner), status, high_water, sealed)) if owner == robot_id => Ok(TrialRow {
+            status: TrialStatus::parse(&status).ok_or_else(|| Reply::Error(format!("trial {trial_id} has an unknown status `{status}`")))?,
+            high_water,
+            sealed: sealed != 0,
+        }),
+        _ => Err(Reply::Error(format!("trial {trial_id} is not a trial of this robot"))),
+    }
+}
+
+/// Sequence numbers are stored as SQL integers: at most `i64::MAX`.
+fn checked_seq(s: &Sample) -> Result<i64, Reply> {
+    i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
+}
+
+async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>) -> Result<(), Reply> {
     match m {
-        AgentMsg::Hello { protocol, robot, capabilities } => {
+        AgentMsg::Hello { protocol, robot, capabilities, trials } => {
             if protocol != PROTOCOL_VERSION {
-                return Err(format!("protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}"));
+                return Err(Reply::Close(format!("protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}")));
             }
-            sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?").bind(now()).bind(robot_id).execute(&st.pool).await.map_err(|e| e.to_string())?;
-            let _ = st.live.send(json!({"type": "hello", "robot_id": robot_id, "robot": robot, "capabilities": capabilities}));
+            sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?").bind(now()).bind(robot_id).execute(&st.pool).await?;
+            let _ = st.live.send(json!({"type": "hello", "robot_id": robot_id, "robot": clip(&robot), "capabilities": capabilities}));
+            if let Some(held) = trials {
+                reconcile(st, robot_id, &held).await?;
+            }
             // A robot that reconnects while e-stopped gets the latch again.
-            let (estop,): (i64,) =
-                sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(robot_id).fetch_one(&st.pool).await.map_err(|e| e.to_string())?;
+            let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(robot_id).fetch_one(&st.pool).await?;
             if estop != 0 {
-                let _ = out.send(ServerMsg::Estop);
+                st.send_to(robot_id, ServerMsg::Estop);
             }
         }
         AgentMsg::Telemetry { trial_id, samples } => {
-            match trial_owner(st, trial_id).await? {
-                Some((Some(owner), _)) if owner == robot_id => {}
-                _ => return Err(format!("trial {trial_id} is not a trial of this robot")),
+            let trial = trial_of(st, robot_id, trial_id).await?;
+            let seqs = samples.iter().map(checked_seq).collect::<Result<Vec<_>, _>>()?;
+            if trial.sealed {
+                // A resend of what is stored is acknowledged again; anything else is refused.
+                let hw = trial.high_water.unwrap_or(-1);
+                if seqs.iter().any(|&s| s > hw) {
+                    return Err(Reply::Error(format!("trial {trial_id} is {} and sealed; samples after its end are refused", trial.status)));
+                }
+                if hw >= 0 {
+                    let _ = reply.send(ServerMsg::Ack { trial_id, upto: hw as u64 }).await;
+                }
+                return Ok(());
             }
-            let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await.map_err(|e| e.to_string())?;
-            for s in &samples {
-                sqlx::query("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
-                    .bind(trial_id)
-                    .bind(s.seq as i64)
-                    .bind(s.record.t)
-                    .bind(serde_json::to_string(&s.record).unwrap_or_default())
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(|e| e.to_string())?;
-            }
-            sqlx::query("UPDATE trials SET status = 'running', started_at = COALESCE(started_at, ?) WHERE id = ? AND status = 'queued'")
-                .bind(now())
-                .bind(trial_id)
-                .execute(&mut *tx)
-                .await
-                .map_err(|e| e.to_string())?;
-            tx.commit().await.map_err(|e| e.to_string())?;
-            if let Some(upto) = contiguous_upto(st, trial_id).await? {
-                let _ = out.send(ServerMsg::Ack { trial_id, upto });
+            let upto = store_batch(st, trial_id, &trial, &samples, &seqs).await?;
+            if let Some(upto) = upto {
+                let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
             }
         }
-        AgentMsg::Status { live, trial } => {
+        AgentMsg::Status { mut live, trial } => {
+            live.fault = live.fault.as_deref().map(clip);
             let status = serde_json::to_string(&live).unwrap_or_default();
-            sqlx::query("UPDATE robots SET last_seen = ?, status = ? WHERE id = ?")
-                .bind(now())
-                .bind(status)
-                .bind(robot_id)
-                .execute(&st.pool)
-                .await
-                .map_err(|e| e.to_string())?;
+            sqlx::query("UPDATE robots SET last_seen = ?, status = ? WHERE id = ?").bind(now()).bind(status).bind(robot_id).execute(&st.pool).await?;
             let _ = st.live.send(json!({"type": "status", "robot_id": robot_id, "live": live}));
             if let Some(r) = trial {
-                on_report(st, robot_id, r, out).await?;
+                on_report(st, robot_id, r, reply).await?;
             }
         }
     }
     Ok(())
 }
 
-async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &tokio::sync::mpsc::UnboundedSender<ServerMsg>) -> Result<(), String> {
-    let Some((Some(owner), status)) = trial_owner(st, r.trial_id).await? else {
-        return Err(format!("unknown trial {}", r.trial_id));
-    };
-    if owner != robot_id {
-        return Err(format!("trial {} is not a trial of this robot", r.trial_id));
+/// Stores a batch in one transaction with one multi-row insert per chunk,
+/// starts a queued trial, and advances the high-water mark from where it
+/// was: O(batch), not a scan of the trial. Returns the new mark.
+async fn store_batch(st: &AppState, trial_id: i64, trial: &TrialRow, samples: &[Sample], seqs: &[i64]) -> Result<Option<i64>, Reply> {
+    let rows: Vec<(i64, f64, String)> = samples.iter().zip(seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
+    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+    for chunk in rows.chunks(200) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
+        q.push_values(chunk, |mut b, (seq, t, text)| {
+            b.push_bind(trial_id).push_bind(*seq).push_bind(*t).push_bind(text);
+        });
+        q.build().execute(&mut *tx).await?;
     }
+    if trial.status == TrialStatus::Queued && !samples.is_empty() {
+        let next = trial.status.apply(Event::Started).map_err(|e| Reply::Error(e.to_string()))?;
+        sqlx::query("UPDATE trials SET status = ?, started_at = COALESCE(started_at, ?) WHERE id = ? AND status = 'queued'")
+            .bind(next.as_str())
+            .bind(now())
+            .bind(trial_id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    let (hw,): (Option<i64>,) = sqlx::query_as("SELECT high_water FROM trials WHERE id = ?").bind(trial_id).fetch_one(&mut *tx).await?;
+    let mut mark = hw.unwrap_or(-1);
+    loop {
+        let next: Vec<(i64,)> =
+            sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000").bind(trial_id).bind(mark).fetch_all(&mut *tx).await?;
+        let before = mark;
+        for (s,) in &next {
+            if *s != mark + 1 {
+                break;
+            }
+            mark = *s;
+        }
+        if mark == before || next.len() < 1000 || mark != next[next.len() - 1].0 {
+            break;
+        }
+    }
+    if Some(mark) != hw && mark >= 0 {
+        sqlx::query("UPDATE trials SET high_water = ? WHERE id = ?").bind(mark).bind(trial_id).execute(&mut *tx).await?;
+    }
+    tx.commit().await?;
+    Ok((mark >= 0).then_some(mark))
+}
+
+/// The agent says which trials it holds; the robot's other active trials
+/// can never finish, so they end `interrupted`, with the reason.
+async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Reply> {
+    let active: Vec<(i64, String)> = sqlx::query_as("SELECT id, status FROM trials WHERE robot_id = ? AND kind = 'robot' AND sealed = 0").bind(robot_id).fetch_all(&st.pool).await?;
+    for (id, status) in active {
+        if held.contains(&id) {
+            continue;
+        }
+        let Some(from) = TrialStatus::parse(&status) else { continue };
+        let reason = "the robot's agent reconnected without this trial (it restarted, or never received it)";
+        // An operator-stopped trial keeps its status; it is only sealed.
+        let to = if from == TrialStatus::Stopped { Ok(TrialStatus::Stopped) } else { from.apply(Event::Interrupt) };
+        let Ok(to) = to else { continue };
+        sqlx::query("UPDATE trials SET status = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0")
+            .bind(to.as_str())
+            .bind(reason)
+            .bind(now())
+            .bind(id)
+            .execute(&st.pool)
+            .await?;
+        let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": robot_id, "status": to, "reason": reason}));
+    }
+    Ok(())
+}
+
+async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::Sender<ServerMsg>) -> Result<(), Reply> {
+    let trial = trial_of(st, robot_id, r.trial_id).await?;
     if r.state == TrialState::Running {
         return Ok(());
     }
-    let total = r.total_samples.unwrap_or(0);
-    let upto = contiguous_upto(st, r.trial_id).await?;
-    let complete = total == 0 || upto == Some(total - 1);
-    if !complete {
-        return Err(format!("trial {} ended with {total} samples but the server holds 0..={upto:?}; resend", r.trial_id));
-    }
-    let rows: Vec<(String,)> =
-        sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(r.trial_id).fetch_all(&st.pool).await.map_err(|e| e.to_string())?;
-    let records: Vec<TickRecord> = rows.iter().filter_map(|(t,)| serde_json::from_str(t).ok()).collect();
-    let metrics = (!records.is_empty()).then(|| serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default());
-    let new_status = match (status.as_str(), r.state) {
-        ("stopped", _) => "stopped",
-        (_, TrialState::Completed) => "completed",
-        (_, TrialState::Stopped) => "stopped",
-        _ => "failed",
+    let Some(total) = r.total_samples else {
+        return Err(Reply::Error(format!("trial {}: an end report needs `total_samples`", r.trial_id)));
     };
-    sqlx::query("UPDATE trials SET status = ?, metrics = ?, error = COALESCE(error, ?), finished_at = COALESCE(finished_at, ?) WHERE id = ?")
-        .bind(new_status)
+    let total = i64::try_from(total).map_err(|_| Reply::Error(format!("`total_samples` {total} is over {}", i64::MAX)))?;
+    let hw = trial.high_water.unwrap_or(-1);
+    // Complete means exactly 0..total stored: nothing missing, nothing beyond.
+    let (beyond,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq >= ?").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
+    if hw + 1 != total || beyond > 0 {
+        return Err(Reply::Error(format!(
+            "trial {} ended with {total} samples but the server holds 0..={hw}{}; resend",
+            r.trial_id,
+            if beyond > 0 { format!(" and {beyond} beyond") } else { String::new() }
+        )));
+    }
+    if trial.sealed {
+        // Already settled: acknowledge again so the agent drops its spool, change nothing.
+        if total > 0 {
+            let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
+        }
+        return Ok(());
+    }
+    let to = trial.status.apply(Event::Ended(r.state)).map_err(|e| Reply::Error(format!("trial {}: {e}", r.trial_id)))?;
+    let metrics = trial_metrics(st, r.trial_id).await?;
+    let reason = r.reason.as_deref().map(clip);
+    sqlx::query("UPDATE trials SET status = ?, metrics = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0")
+        .bind(to.as_str())
         .bind(metrics)
-        .bind(r.reason.clone())
+        .bind(&reason)
         .bind(now())
         .bind(r.trial_id)
         .execute(&st.pool)
-        .await
-        .map_err(|e| e.to_string())?;
-    let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": new_status, "reason": r.reason}));
+        .await?;
+    let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
-    let _ = out.send(ServerMsg::Ack { trial_id: r.trial_id, upto: total.saturating_sub(1) });
+    let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1).max(0) as u64 }).await;
     Ok(())
+}
+
+/// The paper's metrics of a trial's stored telemetry, decoded and computed
+/// on the blocking pool; None without telemetry.
+pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String>, sqlx::Error> {
+    let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(trial_id).fetch_all(&st.pool).await?;
+    let out = tokio::task::spawn_blocking(move || {
+        let records: Vec<TickRecord> = rows.iter().filter_map(|(t,)| serde_json::from_str(t).ok()).collect();
+        (!records.is_empty()).then(|| serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default())
+    })
+    .await;
+    Ok(out.unwrap_or(None))
 }

@@ -3,9 +3,14 @@
 //! telemetry and metrics. No robot is needed.
 //!
 //! Every controller's parameters are validated before anything starts. Runs
-//! share the cores through a semaphore. A trial stopped while it runs keeps
-//! its `stopped` status and its results are discarded; a server that dies
-//! mid-run marks its unfinished simulations `interrupted` at the next start.
+//! share the cores through a semaphore, behind a queue of at most
+//! [`MAX_WAITING`] runs; a full queue answers 503 with `Retry-After`. A
+//! trial stopped while it waits or runs is cancelled at once (the run checks
+//! its flag every simulated second) and keeps its `stopped` status. A run
+//! that a safety stop ended early is `failed`, with the reason. Telemetry
+//! is written in transactions of [`WRITE_CHUNK`] samples, so a simulation
+//! never holds the write lock for long. A server that dies mid-run marks its
+//! unfinished simulations `interrupted` at the next start.
 
 use crate::api::{paths, trials};
 use crate::auth::Operator;
@@ -15,12 +20,80 @@ use crate::state::AppState;
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::orchard::Path as TrialPath;
 use aros_agent::sim::{PlantKind, TerrainKind};
-use aros_agent::trial::{run_trial_on, TrialConfig, TrialResult};
+use aros_agent::trial::{run_trial_cancellable, TrialConfig, TrialResult};
+use crate::lifecycle::{Event, TrialStatus};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use tokio::sync::{Notify, Semaphore};
 use axum::extract::State;
 use axum::http::StatusCode;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::sync::Arc;
+
+/// Simulations waiting for a slot, at most.
+pub const MAX_WAITING: usize = 32;
+/// Telemetry rows per write transaction.
+pub const WRITE_CHUNK: usize = 500;
+
+/// A cancel flag that a waiting task can also await.
+#[derive(Default)]
+pub struct Cancel {
+    flag: AtomicBool,
+    notify: Notify,
+}
+
+impl Cancel {
+    pub fn cancel(&self) {
+        self.flag.store(true, Ordering::Relaxed);
+        self.notify.notify_one();
+    }
+    pub fn is_set(&self) -> bool {
+        self.flag.load(Ordering::Relaxed)
+    }
+}
+
+/// The simulation queue: slots (one per core), the count of waiting runs,
+/// and the cancel flag of every unfinished run.
+pub struct SimQueue {
+    slots: Arc<Semaphore>,
+    waiting: AtomicUsize,
+    cancels: Mutex<HashMap<i64, Arc<Cancel>>>,
+}
+
+impl SimQueue {
+    pub fn new(slots: usize) -> Self {
+        Self { slots: Arc::new(Semaphore::new(slots.max(1))), waiting: AtomicUsize::new(0), cancels: Mutex::default() }
+    }
+
+    /// Reserves `n` places in the queue, or says how full it is.
+    fn reserve(&self, n: usize) -> Result<(), ApiError> {
+        let mut cur = self.waiting.load(Ordering::Relaxed);
+        loop {
+            if cur + n > MAX_WAITING {
+                return Err(ApiError::Busy(
+                    10,
+                    format!("the simulation queue is full ({cur} waiting, at most {MAX_WAITING}); retry later or stop a queued simulation"),
+                ));
+            }
+            match self.waiting.compare_exchange(cur, cur + n, Ordering::AcqRel, Ordering::Relaxed) {
+                Ok(_) => return Ok(()),
+                Err(now) => cur = now,
+            }
+        }
+    }
+
+    /// Cancels a queued or running simulation; false if it is not one.
+    pub fn cancel(&self, id: i64) -> bool {
+        self.cancels.lock().expect("cancels lock").get(&id).map(|c| c.cancel()).is_some()
+    }
+
+    /// Simulations waiting for a slot now.
+    pub fn waiting(&self) -> usize {
+        self.waiting.load(Ordering::Relaxed)
+    }
+}
 
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
@@ -70,10 +143,11 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     }
     let (_, _, _, path) = paths::load(&st, req.path_id).await?;
     let path = Arc::new(path);
+    st.sims.reserve(params.len())?;
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
     let mut ids = Vec::new();
     for p in &params {
-        let id =
+        let inserted =
             sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
                 .bind(req.path_id)
                 .bind(p.kind().name())
@@ -81,34 +155,62 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
                 .bind(config.to_string())
                 .bind(now())
                 .execute(&st.pool)
-                .await?
-                .last_insert_rowid();
-        ids.push(id);
+                .await;
+        match inserted {
+            Ok(r) => ids.push(r.last_insert_rowid()),
+            Err(e) => {
+                st.sims.waiting.fetch_sub(params.len() - ids.len(), Ordering::AcqRel);
+                for (id, p) in ids.iter().copied().zip(params.iter().cloned()) {
+                    spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, ..Default::default() }, path.clone());
+                }
+                return Err(e.into());
+            }
+        }
     }
     for (id, p) in ids.iter().copied().zip(params) {
-        let cfg = TrialConfig { controller: p, seed, terrain, plant, ..Default::default() };
-        tokio::spawn(run_one(st.clone(), id, cfg, path.clone()));
+        spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, ..Default::default() }, path.clone());
     }
     Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "status": "queued"}))))
 }
 
-async fn run_one(st: AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) {
-    let Ok(_slot) = st.sim_slots.clone().acquire_owned().await else {
+fn spawn_run(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) {
+    let cancel = Arc::new(Cancel::default());
+    st.sims.cancels.lock().expect("cancels lock").insert(id, cancel.clone());
+    let st = st.clone();
+    tokio::spawn(async move {
+        run_one(&st, id, cfg, path, &cancel).await;
+        st.sims.cancels.lock().expect("cancels lock").remove(&id);
+    });
+}
+
+async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>, cancel: &Arc<Cancel>) {
+    // Wait for a slot, unless cancelled first; either way leave the queue.
+    let slot = tokio::select! {
+        s = st.sims.slots.clone().acquire_owned() => s.ok(),
+        _ = cancel.notify.notified() => None,
+    };
+    st.sims.waiting.fetch_sub(1, Ordering::AcqRel);
+    let Some(_slot) = slot.filter(|_| !cancel.is_set()) else {
         return;
     };
+    let next = TrialStatus::Queued.apply(Event::Started).expect("queued → running");
     let started =
-        sqlx::query("UPDATE trials SET status = 'running', started_at = ? WHERE id = ? AND status = 'queued'").bind(now()).bind(id).execute(&st.pool).await;
+        sqlx::query("UPDATE trials SET status = ?, started_at = ? WHERE id = ? AND status = 'queued'").bind(next.as_str()).bind(now()).bind(id).execute(&st.pool).await;
     if !matches!(started, Ok(r) if r.rows_affected() == 1) {
         return; // stopped before it started
     }
-    let result = tokio::task::spawn_blocking(move || run_trial_on(&cfg, &path, &mut |_| {})).await;
+    let flag = cancel.clone();
+    let result = tokio::task::spawn_blocking(move || run_trial_cancellable(&cfg, &path, &mut |_| {}, &flag.flag)).await;
     let outcome = match result {
-        Ok(Ok(r)) => store(&st, id, &r).await.map_err(|e| e.to_string()),
+        Ok(Ok(Some(r))) => store(st, id, &r).await.map_err(|e| e.to_string()),
+        Ok(Ok(None)) => Ok(()), // cancelled: the stop already set its status
         Ok(Err(e)) => Err(e.to_string()),
         Err(e) => Err(format!("simulation task failed: {e}")),
     };
     if let Err(e) = outcome {
-        let _ = sqlx::query("UPDATE trials SET status = 'failed', error = ?, finished_at = ? WHERE id = ? AND status = 'running'")
+        let to = TrialStatus::Running.apply(Event::Fail).expect("running → failed");
+        let _ = sqlx::query("UPDATE trials SET status = ?, error = ?, sealed = 1, finished_at = ? WHERE id = ? AND status = 'running'")
+            .bind(to.as_str())
             .bind(e)
             .bind(now())
             .bind(id)
@@ -117,36 +219,52 @@ async fn run_one(st: AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) 
     }
 }
 
-/// Stores telemetry and metrics in one transaction, unless the trial was stopped.
+/// Stores telemetry in bounded transactions, then the outcome and metrics,
+/// unless the trial was stopped meanwhile. A safety stop makes it `failed`
+/// with the reason; its telemetry and metrics are kept for inspection.
 pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::Error> {
-    // IMMEDIATE: take the write lock up front, so two writers never both
-    // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = ?").bind(id).fetch_one(&mut *tx).await?;
-    if status != "running" {
-        return Ok(());
+    for (c, chunk) in r.records.chunks(WRITE_CHUNK).enumerate() {
+        let rows: Vec<(i64, f64, String)> =
+            chunk.iter().enumerate().map(|(i, rec)| ((c * WRITE_CHUNK + i) as i64, rec.t, serde_json::to_string(rec).unwrap_or_default())).collect();
+        // IMMEDIATE: take the write lock up front, so two writers never both
+        // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
+        let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = ?").bind(id).fetch_one(&mut *tx).await?;
+        if status != "running" {
+            return Ok(());
+        }
+        for rows in rows.chunks(200) {
+            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
+            q.push_values(rows, |mut b, (seq, t, text)| {
+                b.push_bind(id).push_bind(*seq).push_bind(*t).push_bind(text);
+            });
+            q.build().execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
     }
-    for (seq, rec) in r.records.iter().enumerate() {
-        sqlx::query("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
-            .bind(id)
-            .bind(seq as i64)
-            .bind(rec.t)
-            .bind(serde_json::to_string(rec).unwrap_or_default())
-            .execute(&mut *tx)
-            .await?;
-    }
-    sqlx::query("UPDATE trials SET status = 'completed', metrics = ?, finished_at = ? WHERE id = ?")
+    let (state, error) = match r.stop {
+        None => (aros_agent::link::TrialState::Completed, None),
+        Some(s) => {
+            let t = r.records.last().map(|x| x.t).unwrap_or(0.0);
+            (aros_agent::link::TrialState::Failed, Some(format!("safety stop at t = {t:.2} s after {} samples: {s}", r.records.len())))
+        }
+    };
+    let to = TrialStatus::Running.apply(Event::Ended(state)).expect("running → end");
+    sqlx::query("UPDATE trials SET status = ?, error = ?, metrics = ?, high_water = ?, sealed = 1, finished_at = ? WHERE id = ? AND status = 'running'")
+        .bind(to.as_str())
+        .bind(error)
         .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
+        .bind(r.records.len() as i64 - 1)
         .bind(now())
         .bind(id)
-        .execute(&mut *tx)
+        .execute(&st.pool)
         .await?;
-    tx.commit().await
+    Ok(())
 }
 
 /// Marks simulations left unfinished by a previous process as interrupted.
 pub async fn recover_interrupted(st: &AppState) -> Result<(), sqlx::Error> {
-    sqlx::query("UPDATE trials SET status = 'interrupted', error = 'the server stopped while this simulation ran', finished_at = ? WHERE kind = 'simulation' AND status IN ('queued', 'running')")
+    sqlx::query("UPDATE trials SET status = 'interrupted', error = 'the server stopped while this simulation ran', sealed = 1, finished_at = ? WHERE kind = 'simulation' AND status IN ('queued', 'running')")
         .bind(now())
         .execute(&st.pool)
         .await?;

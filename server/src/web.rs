@@ -20,6 +20,22 @@ pub fn service(dir: &Path) -> axum::routing::MethodRouter {
     axum::routing::get_service(files).layer(SetResponseHeaderLayer::overriding(header::CACHE_CONTROL, HeaderValue::from_static("no-cache")))
 }
 
+/// `text` safe inside HTML element content and attribute values.
+pub fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '&' => out.push_str("&amp;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
 fn not_found(dir: &Path, uri: &Uri) -> Response {
     if !dir.join("index.html").is_file() {
         let body = format!(
@@ -27,10 +43,10 @@ fn not_found(dir: &Path, uri: &Uri) -> Response {
              <p>No <code>index.html</code> in <code>{}</code>. Build it with <code>npm --prefix web ci &amp;&amp; npm --prefix web run build</code> \
              (<code>scripts/run.sh</code> does this), or point <code>--web-dir</code> / <code>AROS_WEB_DIR</code> at a built dashboard. \
              The API is up at <a href=\"/api/openapi.json\">/api/openapi.json</a>.</p>",
-            dir.display()
+            escape(&dir.display().to_string())
         );
         return (StatusCode::SERVICE_UNAVAILABLE, Html(body)).into_response();
     }
-    (StatusCode::NOT_FOUND, Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", uri.path())))
+    (StatusCode::NOT_FOUND, Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", escape(uri.path()))))
         .into_response()
 }

@@ -1,14 +1,27 @@
 //! The onboard loop: one thread that owns the motors and runs the trial,
 //! whatever the link does. Simulated time advances at `time_scale` × wall
-//! time; every record goes to the spool. The e-stop latches here: it stops
-//! the motors within one motor period, ends the running trial, and refuses
-//! new ones until released.
+//! time; every record goes to the spool, committed (fsynced) at least every
+//! [`COMMIT_INTERVAL`]. The e-stop latches here: it stops the motors within
+//! one motor period, ends the running trial, and refuses new ones until
+//! released.
+//!
+//! **Restarts.** A trial the spool holds without an end was running when
+//! the agent stopped. With `resume` (simulated robots: the world is
+//! deterministic for its seed), the trial is replayed to its last spooled
+//! sample and continues from there, so the server receives one unbroken
+//! trial. Otherwise it ends `interrupted`, and its spooled samples are
+//! still delivered.
+//!
+//! **Spool faults.** When a record cannot be written, the trial stops
+//! safely (motors zero, as for the e-stop) and ends `failed`, and the fault
+//! is shown in the live status until a later write succeeds.
 
-use crate::agent::spool::Spool;
+use crate::agent::spool::{Spool, COMMIT_INTERVAL};
 use crate::link::{LiveStatus, TrialReport, TrialState};
 use crate::orchard::Path;
 use crate::tracking::TrackingError;
 use crate::trial::{SafetyStop, TrialConfig, TrialRunner};
+use serde::{Deserialize, Serialize};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -21,12 +34,34 @@ pub enum Command {
     Shutdown,
 }
 
+/// What the spool keeps of a trial's start, to resume it.
+#[derive(Serialize, Deserialize)]
+struct Start {
+    cfg: TrialConfig,
+    path: Path,
+}
+
 /// Handle to the onboard thread.
 pub struct Onboard {
     pub tx: Sender<Command>,
     pub live: Arc<Mutex<LiveStatus>>,
     pub spool: Arc<Mutex<Spool>>,
+    /// The trial being driven now, if any.
+    pub current: Arc<Mutex<Option<i64>>>,
     pub thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Onboard {
+    /// The trials this agent holds: spooled, or running now.
+    pub fn held(&self) -> Vec<i64> {
+        let mut ids = self.spool.lock().expect("spool lock").held();
+        if let Some(id) = *self.current.lock().expect("current lock") {
+            if !ids.contains(&id) {
+                ids.push(id);
+            }
+        }
+        ids
+    }
 }
 
 impl Drop for Onboard {
@@ -53,15 +88,26 @@ fn idle_live() -> LiveStatus {
         solve_us: 0.0,
         t: 0.0,
         target: [0.0; 3],
+        fault: None,
     }
 }
 
-pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
+/// Starts the onboard thread. Orphaned trials in the spool are resumed
+/// (with `resume`) or ended `interrupted` before it takes commands.
+pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, resume: bool, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
     let (tx, rx) = std::sync::mpsc::channel();
     let live = Arc::new(Mutex::new(idle_live()));
-    let (l, s) = (live.clone(), spool.clone());
-    let thread = std::thread::Builder::new().name("aros-onboard".into()).spawn(move || run(rx, l, s, time_scale.max(0.01), on_data)).ok();
-    Onboard { tx, live, spool, thread }
+    let current = Arc::new(Mutex::new(None));
+    let (l, s, c) = (live.clone(), spool.clone(), current.clone());
+    let thread = std::thread::Builder::new()
+        .name("aros-onboard".into())
+        .spawn(move || {
+            let cur = recover(&s, resume);
+            *c.lock().expect("current lock") = cur.as_ref().map(|c| c.id);
+            Loop { rx, live: l, spool: s, current: c, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now() }.run()
+        })
+        .ok();
+    Onboard { tx, live, spool, current, thread }
 }
 
 struct Current {
@@ -72,116 +118,227 @@ struct Current {
     stop_reason: Option<(TrialState, String)>,
 }
 
-fn end(cur: Current, spool: &Mutex<Spool>, state: TrialState, reason: Option<String>) {
-    let id = cur.id;
-    let mut sp = spool.lock().expect("spool lock");
-    for r in &cur.runner.records()[cur.sent..] {
-        let _ = sp.push(id, *r);
+/// Resumes the first orphan that can be resumed; ends every other one.
+fn recover(spool: &Mutex<Spool>, resume: bool) -> Option<Current> {
+    let orphans = spool.lock().expect("spool lock").orphans();
+    let mut resumed = None;
+    for o in orphans {
+        let start = o.start.as_deref().and_then(|s| serde_json::from_str::<Start>(s).ok());
+        let replayed = match (resume && resumed.is_none(), start) {
+            (true, Some(st)) => replay(o.trial_id, st, o.samples),
+            _ => None,
+        };
+        match replayed {
+            Some(c) => resumed = Some(c),
+            None => {
+                let reason = "the agent restarted mid-trial and could not resume it; every spooled sample is delivered".to_string();
+                let _ = spool.lock().expect("spool lock").end(TrialReport {
+                    trial_id: o.trial_id,
+                    state: TrialState::Interrupted,
+                    total_samples: Some(o.samples),
+                    reason: Some(reason),
+                });
+            }
+        }
     }
-    let total = sp.total(id);
-    let _ = sp.end(TrialReport { trial_id: id, state, total_samples: Some(total), reason });
+    resumed
 }
 
-fn run(rx: Receiver<Command>, live: Arc<Mutex<LiveStatus>>, spool: Arc<Mutex<Spool>>, scale: f64, on_data: Arc<dyn Fn() + Send + Sync>) {
-    let mut estop = false;
-    let mut cur: Option<Current> = None;
-    loop {
-        let cmd = match rx.recv_timeout(Duration::from_millis(20)) {
-            Ok(c) => Some(c),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => return,
-        };
-        match cmd {
-            Some(Command::Shutdown) => return,
-            Some(Command::Estop) => {
-                estop = true;
-                if let Some(c) = cur.as_mut() {
-                    c.runner.estop();
-                    c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
+/// Rebuilds a trial's runner and replays it past `samples` records. The
+/// world is deterministic for its seed, so the replayed records equal the
+/// spooled ones; those past the spool are the trial's continuation and are
+/// pushed from seq `samples` on.
+fn replay(id: i64, st: Start, samples: u64) -> Option<Current> {
+    let mut runner = TrialRunner::new(st.cfg, Arc::new(st.path)).ok()?;
+    let n = usize::try_from(samples).ok()?;
+    while runner.records().len() < n && !runner.is_done() {
+        let t = runner.time() + 0.2;
+        runner.advance_to(t);
+    }
+    (runner.records().len() >= n).then(|| Current { id, runner, sent: n, last_wall: Instant::now(), stop_reason: None })
+}
+
+struct Loop {
+    rx: Receiver<Command>,
+    live: Arc<Mutex<LiveStatus>>,
+    spool: Arc<Mutex<Spool>>,
+    current: Arc<Mutex<Option<i64>>>,
+    scale: f64,
+    on_data: Arc<dyn Fn() + Send + Sync>,
+    estop: bool,
+    cur: Option<Current>,
+    last_commit: Instant,
+}
+
+impl Loop {
+    fn run(mut self) {
+        loop {
+            let cmd = match self.rx.recv_timeout(Duration::from_millis(20)) {
+                Ok(c) => Some(c),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => return,
+            };
+            match cmd {
+                Some(Command::Shutdown) => {
+                    let _ = self.spool.lock().expect("spool lock").commit();
+                    return;
                 }
-            }
-            Some(Command::Release) => estop = false,
-            Some(Command::Stop(id)) => {
-                if let Some(c) = cur.as_mut().filter(|c| c.id == id) {
-                    c.runner.estop();
-                    c.stop_reason.get_or_insert((TrialState::Stopped, "stopped by the operator".into()));
-                }
-            }
-            Some(Command::Start { trial_id, cfg, path }) => {
-                let refuse = |why: &str| {
-                    let _ = spool.lock().expect("spool lock").end(TrialReport {
-                        trial_id,
-                        state: TrialState::Failed,
-                        total_samples: Some(0),
-                        reason: Some(why.into()),
-                    });
-                };
-                if estop {
-                    refuse("the robot is e-stopped");
-                } else if cur.is_some() {
-                    refuse("the robot is busy with another trial");
-                } else if !spool.lock().expect("spool lock").has_room() {
-                    refuse("the telemetry spool is full; reconnect to the server to drain it");
-                } else {
-                    match TrialRunner::new(*cfg, path) {
-                        Ok(runner) => cur = Some(Current { id: trial_id, runner, sent: 0, last_wall: Instant::now(), stop_reason: None }),
-                        Err(e) => refuse(&e.to_string()),
+                Some(Command::Estop) => {
+                    self.estop = true;
+                    if let Some(c) = self.cur.as_mut() {
+                        c.runner.estop();
+                        c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
                     }
                 }
-                on_data();
+                Some(Command::Release) => self.estop = false,
+                Some(Command::Stop(id)) => {
+                    if let Some(c) = self.cur.as_mut().filter(|c| c.id == id) {
+                        c.runner.estop();
+                        c.stop_reason.get_or_insert((TrialState::Stopped, "stopped by the operator".into()));
+                    }
+                }
+                Some(Command::Start { trial_id, cfg, path }) => self.start(trial_id, *cfg, path),
+                None => {}
             }
-            None => {}
+            self.tick();
         }
-        if let Some(c) = cur.as_mut() {
-            let now = Instant::now();
-            let dt = now.duration_since(c.last_wall).as_secs_f64().min(0.25);
-            c.last_wall = now;
-            let t = c.runner.time() + dt * scale;
-            c.runner.advance_to(t);
-            {
-                let mut sp = spool.lock().expect("spool lock");
-                for r in &c.runner.records()[c.sent..] {
-                    let _ = sp.push(c.id, *r);
-                }
-            }
-            c.sent = c.runner.records().len();
-            let (est, fix, _) = c.runner.live();
-            if let Some(r) = c.runner.records().last() {
-                let e = TrackingError::between(&est, &r.reference.pose());
-                *live.lock().expect("live lock") = LiveStatus {
-                    x: est.x,
-                    y: est.y,
-                    theta: est.theta,
-                    fix,
-                    estop,
-                    trial_id: Some(c.id),
-                    progress: c.runner.progress(),
-                    error: [e.x, e.y, e.theta],
-                    command: [r.command.v, r.command.omega],
-                    reference: [r.reference.v, r.reference.omega],
-                    solve_us: r.solve_us,
-                    t: r.t,
-                    target: [r.reference.x, r.reference.y, r.reference.theta],
-                };
-            }
-            on_data();
-            let safety = c.runner.safety_stop().filter(|s| *s != SafetyStop::Watchdog && *s != SafetyStop::Estop);
-            if c.stop_reason.is_some() || safety.is_some() || c.runner.is_done() {
-                let stopped_now = c.runner.is_done() || c.stop_reason.is_some();
-                if stopped_now || safety.is_some() {
-                    let c = cur.take().expect("current trial");
-                    let (state, reason) = match (&c.stop_reason, safety) {
-                        (Some((s, r)), _) => (*s, Some(r.clone())),
-                        (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {s:?}"))),
-                        (None, None) => (TrialState::Completed, None),
-                    };
-                    end(c, &spool, state, reason);
-                    live.lock().expect("live lock").trial_id = None;
-                    on_data();
-                }
-            }
+    }
+
+    fn start(&mut self, trial_id: i64, cfg: TrialConfig, path: Arc<Path>) {
+        let refuse = |spool: &Mutex<Spool>, why: &str| {
+            let _ = spool.lock().expect("spool lock").end(TrialReport { trial_id, state: TrialState::Failed, total_samples: Some(0), reason: Some(why.into()) });
+        };
+        if self.estop {
+            refuse(&self.spool, "the robot is e-stopped");
+        } else if self.cur.as_ref().is_some_and(|c| c.id == trial_id) || self.spool.lock().expect("spool lock").held().contains(&trial_id) {
+            // A repeated start of a trial this agent already holds changes nothing.
+        } else if self.cur.is_some() {
+            refuse(&self.spool, "the robot is busy with another trial");
+        } else if !self.spool.lock().expect("spool lock").has_room() {
+            refuse(&self.spool, "the telemetry spool is full; reconnect to the server to drain it");
         } else {
-            live.lock().expect("live lock").estop = estop;
+            match TrialRunner::new(cfg.clone(), path.clone()) {
+                Ok(runner) => {
+                    let start = serde_json::to_string(&Start { cfg, path: (*path).clone() }).unwrap_or_default();
+                    match self.spool.lock().expect("spool lock").begin(trial_id, start) {
+                        Ok(()) => {
+                            self.cur = Some(Current { id: trial_id, runner, sent: 0, last_wall: Instant::now(), stop_reason: None });
+                            *self.current.lock().expect("current lock") = Some(trial_id);
+                        }
+                        Err(e) => {
+                            self.fault(Some(format!("spool write failed: {e}")));
+                            refuse(&self.spool, &format!("the telemetry spool cannot be written: {e}"));
+                        }
+                    }
+                }
+                Err(e) => refuse(&self.spool, &e.to_string()),
+            }
+        }
+        (self.on_data)();
+    }
+
+    fn fault(&self, fault: Option<String>) {
+        self.live.lock().expect("live lock").fault = fault;
+    }
+
+    /// Pushes the runner's new records; on a write error stops the trial safely.
+    fn spool_records(&mut self) {
+        let Some(c) = self.cur.as_mut() else { return };
+        let mut sp = self.spool.lock().expect("spool lock");
+        let mut err = None;
+        for r in &c.runner.records()[c.sent..] {
+            if let Err(e) = sp.push(c.id, *r) {
+                err = Some(e);
+                break;
+            }
+            c.sent += 1;
+        }
+        if err.is_none() && self.last_commit.elapsed() >= COMMIT_INTERVAL / 2 {
+            err = sp.commit().err();
+            self.last_commit = Instant::now();
+        }
+        drop(sp);
+        match err {
+            Some(e) => {
+                c.runner.estop();
+                c.stop_reason.get_or_insert((TrialState::Failed, format!("safety stop: the telemetry spool cannot be written ({e})")));
+                self.fault(Some(format!("spool write failed: {e}")));
+            }
+            None => {
+                if self.live.lock().expect("live lock").fault.as_deref().is_some_and(|f| f.starts_with("spool write failed")) {
+                    self.fault(None);
+                }
+            }
+        }
+    }
+
+    fn tick(&mut self) {
+        let Some(c) = self.cur.as_mut() else {
+            self.live.lock().expect("live lock").estop = self.estop;
+            if self.last_commit.elapsed() >= COMMIT_INTERVAL {
+                let _ = self.spool.lock().expect("spool lock").commit();
+                self.last_commit = Instant::now();
+            }
+            return;
+        };
+        let now = Instant::now();
+        let dt = now.duration_since(c.last_wall).as_secs_f64().min(0.25);
+        c.last_wall = now;
+        let t = c.runner.time() + dt * self.scale;
+        c.runner.advance_to(t);
+        self.spool_records();
+        let Some(c) = self.cur.as_mut() else { return };
+        let (est, fix, _) = c.runner.live();
+        if let Some(r) = c.runner.records().last() {
+            let e = TrackingError::between(&est, &r.reference.pose());
+            let mut live = self.live.lock().expect("live lock");
+            let fault = live.fault.take();
+            *live = LiveStatus {
+                x: est.x,
+                y: est.y,
+                theta: est.theta,
+                fix,
+                estop: self.estop,
+                trial_id: Some(c.id),
+                progress: c.runner.progress(),
+                error: [e.x, e.y, e.theta],
+                command: [r.command.v, r.command.omega],
+                reference: [r.reference.v, r.reference.omega],
+                solve_us: r.solve_us,
+                t: r.t,
+                target: [r.reference.x, r.reference.y, r.reference.theta],
+                fault,
+            };
+        }
+        (self.on_data)();
+        let safety = c.runner.safety_stop().filter(|s| *s != SafetyStop::Watchdog && *s != SafetyStop::Estop);
+        if c.stop_reason.is_some() || safety.is_some() || c.runner.is_done() {
+            let c = self.cur.take().expect("current trial");
+            let (state, reason) = match (&c.stop_reason, safety) {
+                (Some((s, r)), _) => (*s, Some(r.clone())),
+                (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {s}"))),
+                (None, None) => (TrialState::Completed, None),
+            };
+            self.end(c, state, reason);
+            self.live.lock().expect("live lock").trial_id = None;
+            *self.current.lock().expect("current lock") = None;
+            (self.on_data)();
+        }
+    }
+
+    fn end(&mut self, mut cur: Current, state: TrialState, reason: Option<String>) {
+        let id = cur.id;
+        let mut sp = self.spool.lock().expect("spool lock");
+        for r in &cur.runner.records()[cur.sent..] {
+            if sp.push(id, *r).is_err() {
+                break;
+            }
+            cur.sent += 1;
+        }
+        let total = sp.total(id);
+        if let Err(e) = sp.end(TrialReport { trial_id: id, state, total_samples: Some(total), reason }) {
+            drop(sp);
+            self.fault(Some(format!("spool write failed: {e}")));
         }
     }
 }

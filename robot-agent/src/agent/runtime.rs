@@ -1,11 +1,15 @@
-//! The agent's link to the server: connect, say hello, stream the spool,
-//! obey commands; on any failure wait and reconnect (1 s doubling to 10 s).
-//! The onboard loop never waits for the link.
+//! The agent's link to the server: connect, say hello (with the trials it
+//! holds), stream the spool, obey commands; on any failure wait and
+//! reconnect, 1 s doubling to 10 s, back to 1 s after a session that stayed
+//! up [`HEALTHY_SESSION`]. An `error` from the server is logged, not fatal;
+//! the server closes the link itself when it means to. The onboard loop
+//! never waits for the link.
 
 use crate::agent::onboard::{self, Command, Onboard};
 use crate::agent::spool::Spool;
 use crate::control::ControllerKind;
-use crate::link::{AgentMsg, Capabilities, ServerMsg, PROTOCOL_VERSION};
+use crate::link::{AgentMsg, Capabilities, ServerMsg, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 use crate::trial::TrialConfig;
 use futures_util::{SinkExt, StreamExt};
 use std::path::PathBuf;
@@ -25,7 +29,14 @@ pub struct AgentConfig {
     pub time_scale: f64,
     /// Spool directory (None: memory only).
     pub spool_dir: Option<PathBuf>,
+    /// Resume a trial the agent was running when it stopped (simulated
+    /// robots only: their world replays deterministically); otherwise such
+    /// a trial ends `interrupted`.
+    pub resume: bool,
 }
+
+/// A session that stayed up this long resets the reconnect backoff.
+pub const HEALTHY_SESSION: Duration = Duration::from_secs(5);
 
 fn ws_url(base: &str) -> String {
     let b = base.trim_end_matches('/');
@@ -42,16 +53,18 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
     let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
-    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, Arc::new(move || w.notify_one()));
+    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, cfg.resume, Arc::new(move || w.notify_one()));
     let mut backoff = Duration::from_secs(1);
     loop {
+        let began = tokio::time::Instant::now();
+        let mut connected = false;
         tokio::select! {
             _ = shutdown.notified() => return Ok(()),
-            r = session(&cfg, &onboard, &wake) => {
-                match r {
-                    Ok(()) => backoff = Duration::from_secs(1),
-                    Err(e) => eprintln!("aros-agent {}: link: {e}; retrying in {:?}", cfg.name, backoff),
+            e = session(&cfg, &onboard, &wake, &mut connected) => {
+                if connected && began.elapsed() >= HEALTHY_SESSION {
+                    backoff = Duration::from_secs(1);
                 }
+                eprintln!("aros-agent {}: link: {e}; retrying in {:?}", cfg.name, backoff);
             }
         }
         tokio::select! {
@@ -62,10 +75,21 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
     }
 }
 
-async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<(), String> {
+/// One connection, until it fails; returns why. Sets `connected` once the
+/// server took the hello.
+async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> String {
+    match session_inner(cfg, onboard, wake, connected).await {
+        Ok(never) => match never {},
+        Err(e) => e,
+    }
+}
+
+async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, String> {
     let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
     req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
-    let (ws, _) = tokio_tungstenite::connect_async(req).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let limits = WebSocketConfig::default().max_message_size(Some(MAX_SERVER_MESSAGE)).max_frame_size(Some(MAX_SERVER_MESSAGE));
+    let (ws, _) =
+        tokio_tungstenite::connect_async_with_config(req, Some(limits), false).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,
@@ -75,8 +99,10 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
             motors: "sim".into(),
             time_scale: cfg.time_scale,
         },
+        trials: Some(onboard.held()),
     };
     send(&mut tx, &hello).await?;
+    *connected = true;
     onboard.spool.lock().expect("spool lock").rewind();
     let mut status_tick = tokio::time::interval(Duration::from_millis(250));
     loop {
@@ -109,7 +135,7 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
                 };
                 let text = match msg {
                     Message::Text(t) => t.to_string(),
-                    Message::Close(_) => return Err("server closed the link".into()),
+                    Message::Close(f) => return Err(format!("server closed the link{}", f.map(|f| format!(": {}", f.reason)).unwrap_or_default())),
                     _ => continue,
                 };
                 match serde_json::from_str::<ServerMsg>(&text) {
@@ -123,7 +149,7 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify) -> Result<
                     Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }
                     Ok(ServerMsg::Estop) => { let _ = onboard.tx.send(Command::Estop); }
                     Ok(ServerMsg::Release) => { let _ = onboard.tx.send(Command::Release); }
-                    Ok(ServerMsg::Error { message }) => return Err(format!("server refused the link: {message}")),
+                    Ok(ServerMsg::Error { message }) => eprintln!("aros-agent {}: the server says: {message}", cfg.name),
                     Err(e) => eprintln!("aros-agent {}: ignoring a message the agent does not understand: {e}", cfg.name),
                 }
             }

@@ -29,24 +29,54 @@ async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::NotFound(format!("no endpoint at {}", uri.path()))
 }
 
-/// A known path with the wrong method: axum answers 405 with an empty body
-/// and an `Allow` header; this turns it into the API's JSON error, naming
-/// the methods that path takes.
-async fn method_not_allowed_as_json(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
-    use axum::http::{header::ALLOW, StatusCode};
+/// Every error the API answers is its JSON error body. Handlers answer
+/// [`ApiError`]s already; this turns the rest into one: axum's own
+/// rejections (path and query parameters, a body over the limit, a plain GET
+/// on a WebSocket endpoint) and its empty 405, which keeps its `Allow`
+/// header and names the methods the path takes. The original text becomes
+/// the message, clipped.
+async fn errors_as_json(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    use axum::http::{header, StatusCode};
     use axum::response::IntoResponse;
     let (method, path) = (req.method().clone(), req.uri().path().to_owned());
     let res = next.run(req).await;
-    if res.status() != StatusCode::METHOD_NOT_ALLOWED {
+    let status = res.status();
+    let is_json = res.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|c| c.starts_with("application/json"));
+    if !status.is_client_error() && !status.is_server_error() || is_json || !path.starts_with("/api") {
         return res;
     }
-    let allow = res.headers().get(ALLOW).cloned();
-    let allowed = allow.as_ref().and_then(|v| v.to_str().ok()).unwrap_or("").replace(',', ", ");
-    let mut out = ApiError::MethodNotAllowed(format!("{method} is not a method of {path}; it takes {allowed}")).into_response();
-    if let Some(a) = allow {
-        out.headers_mut().insert(ALLOW, a);
+    let allow = res.headers().get(header::ALLOW).cloned();
+    let retry = res.headers().get(header::RETRY_AFTER).cloned();
+    let mut out = if status == StatusCode::METHOD_NOT_ALLOWED {
+        let allowed = allow.as_ref().and_then(|v| v.to_str().ok()).unwrap_or("").replace(',', ", ");
+        ApiError::MethodNotAllowed(format!("{method} is not a method of {path}; it takes {allowed}")).into_response()
+    } else {
+        let bytes = axum::body::to_bytes(res.into_body(), 64 << 10).await.unwrap_or_default();
+        let text = String::from_utf8_lossy(&bytes).trim().to_string();
+        let text = if text.is_empty() { status.canonical_reason().unwrap_or("error").to_string() } else { crate::error::clip(&text) };
+        ApiError::Status(status, text).into_response()
+    };
+    for (name, value) in [(header::ALLOW, allow), (header::RETRY_AFTER, retry)] {
+        if let Some(v) = value {
+            out.headers_mut().insert(name, v);
+        }
     }
     out
+}
+
+/// Security headers on every response, the dashboard's included: a CSP that
+/// loads only from this origin (the dashboard bundles everything), no
+/// framing, no MIME sniffing, no referrer.
+fn security_headers<S: Clone + Send + Sync + 'static>(router: Router<S>) -> Router<S> {
+    use axum::http::{header, HeaderValue};
+    use tower_http::set_header::SetResponseHeaderLayer;
+    const CSP: &str = "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; connect-src 'self'; \
+                       font-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'";
+    router
+        .layer(SetResponseHeaderLayer::if_not_present(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(CSP)))
+        .layer(SetResponseHeaderLayer::if_not_present(header::X_CONTENT_TYPE_OPTIONS, HeaderValue::from_static("nosniff")))
+        .layer(SetResponseHeaderLayer::if_not_present(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY")))
+        .layer(SetResponseHeaderLayer::if_not_present(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer")))
 }
 
 /// The API, and the dashboard's files from `web_dir` at every other path.
@@ -80,8 +110,8 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/{*rest}", any(not_found))
         .fallback_service(crate::web::service(web_dir))
         .with_state(state);
-    // Outside the routes, so that it sees the response with axum's `Allow` header.
-    Router::new().fallback_service(api).layer(axum::middleware::from_fn(method_not_allowed_as_json))
+    // Outside the routes, so that it sees axum's own rejections and `Allow` header.
+    security_headers(Router::new().fallback_service(api).layer(axum::middleware::from_fn(errors_as_json)))
 }
 
 /// Parses a stored JSON column.

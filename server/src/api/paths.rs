@@ -13,6 +13,7 @@ use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use aros_agent::link::MAX_SERVER_MESSAGE;
 use aros_agent::orchard::{Path as TrialPath, PathSpec, Segment};
 use aros_agent::reference::ReferenceSample;
 use axum::body::Bytes;
@@ -23,6 +24,14 @@ use serde_json::{json, Value};
 use std::collections::HashMap;
 
 pub const MAX_SAMPLES: usize = 500_000;
+
+/// The recording rate's period: paths are stored uniformly at 25 Hz.
+pub const PATH_DT: f64 = 0.04;
+
+/// Longest path [s]: `MAX_SAMPLES` at 25 Hz, the same cap after resampling
+/// as before it, so an upload's work and storage are bounded by its span
+/// and not only by the samples it sends.
+pub const MAX_DURATION_S: f64 = (MAX_SAMPLES - 1) as f64 * PATH_DT;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -78,20 +87,29 @@ fn validate(samples: Vec<UploadSample>) -> Result<TrialPath, ApiError> {
         segs.push(s.segment.unwrap_or(Segment::Straight));
     }
     let t0 = out[0].t;
+    let span = out[out.len() - 1].t - t0;
+    if !(span <= MAX_DURATION_S) {
+        return Err(ApiError::Invalid(format!(
+            "`samples[{}].t`: the path spans {span:.6e} s, over the {MAX_DURATION_S} s ({MAX_SAMPLES} samples at 25 Hz) a path may last",
+            out.len() - 1
+        )));
+    }
     out.iter_mut().for_each(|s| s.t -= t0);
     // The path samples must be uniform for index lookup: resample if not.
     Ok(resample(TrialPath { samples: out, segments: segs }))
 }
 
-/// Linear resampling at 25 Hz (the recording rate), keeping labels.
+/// Linear resampling at 25 Hz (the recording rate), keeping labels. The
+/// caller bounds the span by [`MAX_DURATION_S`], so the output has at most
+/// [`MAX_SAMPLES`] samples.
 fn resample(p: TrialPath) -> TrialPath {
-    let dt = 0.04;
+    let dt = PATH_DT;
     let uniform = p.samples.windows(2).all(|w| ((w[1].t - w[0].t) - dt).abs() < 1e-9);
     if uniform {
         return p;
     }
     let total = p.samples.last().map(|s| s.t).unwrap_or(0.0);
-    let n = (total / dt).floor() as usize;
+    let n = ((total / dt).floor() as usize).min(MAX_SAMPLES - 1);
     let mut j = 0;
     let mut samples = Vec::with_capacity(n + 1);
     let mut segments = Vec::with_capacity(n + 1);
@@ -159,48 +177,63 @@ pub async fn create(
     Query(q): Query<HashMap<String, String>>,
     body: Bytes,
 ) -> ApiResult<(StatusCode, ApiJson<Value>)> {
-    let ctype = headers.get(axum::http::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
-    let (name, orchard_id, source, path) = if ctype.starts_with("text/csv") {
-        let text = std::str::from_utf8(&body).map_err(|_| ApiError::BadRequest("CSV body is not UTF-8".into()))?;
-        let oid = q.get("orchard_id").map(|s| s.parse::<i64>().map_err(|_| ApiError::Invalid("`orchard_id` must be an integer".into()))).transpose()?;
-        (q.get("name").cloned().unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", validate(parse_csv(text)?)?)
-    } else if ctype.starts_with("application/json") {
-        let req: CreatePath = serde_json::from_slice(&body).map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))?;
-        if let Some(oid) = req.orchard_id {
-            orchards::load(&st, oid).await?;
-        }
-        match (req.samples, req.orchard_id) {
-            (Some(s), oid) => (req.name.unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", validate(s)?),
-            (None, Some(oid)) => {
-                let orchard = orchards::load(&st, oid).await?;
-                let spec = req.spec.unwrap_or_default();
-                for (n, v, lo, hi) in [
-                    ("spec.straight_speed", spec.straight_speed, 0.05, 1.0),
-                    ("spec.turn_speed", spec.turn_speed, 0.05, 1.0),
-                    ("spec.accel", spec.accel, 0.05, 3.0),
-                    ("spec.target_duration", spec.target_duration, 10.0, 20000.0),
-                    ("spec.small_turn_radius", spec.small_turn_radius, 0.2, 20.0),
-                    ("spec.large_turn_radius", spec.large_turn_radius, 0.2, 20.0),
-                    ("spec.headland", spec.headland, 0.0, 20.0),
-                    ("spec.bar_out", spec.bar_out, 0.0, 20.0),
-                    ("spec.curvature_ramp", spec.curvature_ramp, 0.0, 5.0),
-                    ("spec.max_speed", spec.max_speed, 0.05, 1.0),
-                    ("spec.max_yaw_rate", spec.max_yaw_rate, 0.05, 1.0),
-                    ("spec.dt", spec.dt, 0.04, 0.04),
-                ] {
-                    if !(v.is_finite() && v >= lo && v <= hi) {
-                        return Err(ApiError::Invalid(format!("`{n}` must be between {lo} and {hi}, got {v}")));
-                    }
-                }
-                let p = tokio::task::spawn_blocking(move || TrialPath::orchard(&orchard, &spec)).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
-                (req.name.unwrap_or_else(|| "generated trial path".into()), Some(oid), "generated", p)
-            }
-            (None, None) => return Err(ApiError::Invalid("give `orchard_id` to generate a path, or `samples` to upload one".into())),
-        }
-    } else {
-        return Err(ApiError::BadRequest("expected Content-Type application/json or text/csv".into()));
+    let blocking = |f: Box<dyn FnOnce() -> ApiResult<TrialPath> + Send>| async move {
+        tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Unavailable(format!("path task failed: {e}")))?
     };
-    let text = serde_json::to_string(&path).map_err(|e| ApiError::Invalid(e.to_string()))?;
+    let (name, orchard_id, source, path) = match crate::error::body_kind(&headers) {
+        Some(crate::error::BodyKind::Csv) => {
+            let oid = q.get("orchard_id").map(|s| s.parse::<i64>().map_err(|_| ApiError::Invalid("`orchard_id` must be an integer".into()))).transpose()?;
+            let path = blocking(Box::new(move || {
+                let text = std::str::from_utf8(&body).map_err(|_| ApiError::BadRequest("CSV body is not UTF-8".into()))?;
+                validate(parse_csv(text)?)
+            }))
+            .await?;
+            (q.get("name").cloned().unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", path)
+        }
+        Some(crate::error::BodyKind::Json) => {
+            let req: CreatePath = crate::error::parse_object(&body)?;
+            if let Some(oid) = req.orchard_id {
+                orchards::load(&st, oid).await?;
+            }
+            match (req.samples, req.orchard_id) {
+                (Some(s), oid) => (req.name.unwrap_or_else(|| "uploaded path".into()), oid, "uploaded", blocking(Box::new(move || validate(s))).await?),
+                (None, Some(oid)) => {
+                    let orchard = orchards::load(&st, oid).await?;
+                    let spec = req.spec.unwrap_or_default();
+                    for (n, v, lo, hi) in [
+                        ("spec.straight_speed", spec.straight_speed, 0.05, 1.0),
+                        ("spec.turn_speed", spec.turn_speed, 0.05, 1.0),
+                        ("spec.accel", spec.accel, 0.05, 3.0),
+                        ("spec.target_duration", spec.target_duration, 10.0, 20000.0),
+                        ("spec.small_turn_radius", spec.small_turn_radius, 0.2, 20.0),
+                        ("spec.large_turn_radius", spec.large_turn_radius, 0.2, 20.0),
+                        ("spec.headland", spec.headland, 0.0, 20.0),
+                        ("spec.bar_out", spec.bar_out, 0.0, 20.0),
+                        ("spec.curvature_ramp", spec.curvature_ramp, 0.0, 5.0),
+                        ("spec.max_speed", spec.max_speed, 0.05, 1.0),
+                        ("spec.max_yaw_rate", spec.max_yaw_rate, 0.05, 1.0),
+                        ("spec.dt", spec.dt, 0.04, 0.04),
+                    ] {
+                        if !(v.is_finite() && v >= lo && v <= hi) {
+                            return Err(ApiError::Invalid(format!("`{n}` must be between {lo} and {hi}, got {v}")));
+                        }
+                    }
+                    let p = blocking(Box::new(move || Ok(TrialPath::orchard(&orchard, &spec)))).await?;
+                    (req.name.unwrap_or_else(|| "generated trial path".into()), Some(oid), "generated", p)
+                }
+                (None, None) => return Err(ApiError::Invalid("give `orchard_id` to generate a path, or `samples` to upload one".into())),
+            }
+        }
+        None => return Err(ApiError::BadRequest("expected Content-Type application/json or text/csv".into())),
+    };
+    let (path, text) = tokio::task::spawn_blocking(move || {
+        let text = serde_json::to_string(&path);
+        (path, text)
+    })
+    .await
+    .map_err(|e| ApiError::Unavailable(format!("path task failed: {e}")))?;
+    let text = text.map_err(|e| ApiError::Invalid(e.to_string()))?;
+    fits_the_link(text.len(), if source == "generated" { "spec.target_duration" } else { "samples" }, path.duration())?;
     let id = sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)")
         .bind(orchard_id)
         .bind(&name)
@@ -214,6 +247,26 @@ pub async fn create(
         .last_insert_rowid();
     Ok((StatusCode::CREATED, ApiJson(summary(id, &name, orchard_id, source, &path))))
 }
+
+/// A trial sends its path to the agent in one `start_trial` message, which
+/// must fit the link's frame limit ([`MAX_SERVER_MESSAGE`]); a path that
+/// does not is refused when it is created, naming `field`, rather than
+/// queueing a trial that can never start.
+pub(crate) fn fits_the_link(json_bytes: usize, field: &str, duration_s: f64) -> ApiResult<()> {
+    if json_bytes + START_TRIAL_HEADROOM <= MAX_SERVER_MESSAGE {
+        return Ok(());
+    }
+    let per_second = json_bytes as f64 / duration_s.max(PATH_DT);
+    let longest = ((MAX_SERVER_MESSAGE - START_TRIAL_HEADROOM) as f64 / per_second).floor();
+    Err(ApiError::Invalid(format!(
+        "`{field}`: this {duration_s:.0} s path is {:.1} MiB as a start_trial message, over the agent link's {} MiB frame limit; paths up to about {longest} s fit",
+        json_bytes as f64 / 1048576.0,
+        MAX_SERVER_MESSAGE >> 20
+    )))
+}
+
+/// Room in a `start_trial` message for everything but the path.
+const START_TRIAL_HEADROOM: usize = 64 << 10;
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i64>, String, TrialPath)> {
     let row: Option<(String, Option<i64>, String, String)> =

@@ -99,6 +99,13 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
     let (_, _, _, path) = crate::api::paths::load(&st, req.path_id).await?;
+    let (path, bytes) = tokio::task::spawn_blocking(move || {
+        let n = serde_json::to_vec(&path).map(|v| v.len()).unwrap_or(usize::MAX);
+        (path, n)
+    })
+    .await
+    .map_err(|e| ApiError::Unavailable(e.to_string()))?;
+    crate::api::paths::fits_the_link(bytes, "path_id", path.duration())?;
     if estop != 0 {
         return Err(ApiError::Conflict(format!("robot {} is e-stopped; release it first", req.robot_id)));
     }
@@ -129,7 +136,8 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     tx.commit().await?;
     let sent = st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant });
     if !sent {
-        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start' WHERE id = ?")
+        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = ? WHERE id = ?")
+            .bind(now())
             .bind(id)
             .execute(&st.pool)
             .await?;
@@ -138,22 +146,27 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
 }
 
-/// Stops a queued or running trial; a finished one is a conflict.
+/// Stops a queued or running trial; a finished one is a conflict. A robot
+/// trial's agent is told to stop (its last samples and end report still
+/// arrive and seal it); a simulation is cancelled.
 #[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Stopped", body = serde_json::Value), (status = 409, description = "Already finished", body = serde_json::Value)))]
 pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+    use crate::lifecycle::{Event, TrialStatus};
     let t = load(&st, id).await?;
-    let status = t["status"].as_str().unwrap_or_default();
-    if !matches!(status, "queued" | "running") {
-        return Err(ApiError::Conflict(format!("trial {id} is already {status}")));
-    }
-    if let Some(robot) = t["robot_id"].as_i64() {
-        st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
-    }
-    sqlx::query("UPDATE trials SET status = 'stopped', finished_at = ? WHERE id = ? AND status IN ('queued', 'running')")
+    let status = t["status"].as_str().and_then(TrialStatus::parse).ok_or_else(|| ApiError::Unavailable(format!("trial {id} has an unknown status")))?;
+    let to = status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {status}")))?;
+    sqlx::query("UPDATE trials SET status = ?, error = COALESCE(error, 'stopped by the operator'), finished_at = ? WHERE id = ? AND status IN ('queued', 'running')")
+        .bind(to.as_str())
         .bind(now())
         .bind(id)
         .execute(&st.pool)
         .await?;
+    if let Some(robot) = t["robot_id"].as_i64() {
+        st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
+    } else if st.sims.cancel(id) {
+        sqlx::query("UPDATE trials SET sealed = 1 WHERE id = ?").bind(id).execute(&st.pool).await?;
+    }
+    let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": t["robot_id"], "status": to, "reason": "stopped by the operator"}));
     Ok(ApiJson(load(&st, id).await?))
 }
 
@@ -166,25 +179,34 @@ pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,
 
 #[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = serde_json::Value)))]
 pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
-    load(&st, id).await?;
+    let t = load(&st, id).await?;
     let fmt = q.format.as_deref().unwrap_or("csv");
+    if fmt != "csv" && fmt != "mcap" {
+        return Err(ApiError::Invalid(format!("`format`: `{}` is not supported; use csv or mcap", crate::error::clip(fmt))));
+    }
+    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
     if fmt == "mcap" {
-        let t = load(&st, id).await?;
-        let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
-        let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
         let start = t["started_at"].as_f64().or(t["created_at"].as_f64()).unwrap_or(0.0);
-        let bytes = tokio::task::spawn_blocking(move || crate::mcap_export::export(&records, start))
-            .await
-            .map_err(|e| ApiError::Unavailable(e.to_string()))?
-            .map_err(ApiError::Unavailable)?;
+        let bytes = blocking(move || {
+            let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(_, s)| serde_json::from_str(s).ok()).collect();
+            crate::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
+        })
+        .await?;
         return Ok(
             ([(header::CONTENT_TYPE, "application/x-mcap"), (header::CONTENT_DISPOSITION, "attachment; filename=\"trial.mcap\"")], bytes).into_response()
         );
     }
-    if fmt != "csv" {
-        return Err(ApiError::Invalid(format!("`format`: `{fmt}` is not supported; use csv or mcap")));
-    }
-    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
+    let out = blocking(move || Ok(csv(rows))).await?;
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment")], out).into_response())
+}
+
+/// Runs CPU-heavy work (decoding a trial, exports) on the blocking pool, so
+/// the async workers keep answering health checks and the agent link.
+pub(crate) async fn blocking<T: Send + 'static>(f: impl FnOnce() -> ApiResult<T> + Send + 'static) -> ApiResult<T> {
+    tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Unavailable(format!("worker task failed: {e}")))?
+}
+
+fn csv(rows: Vec<(i64, String)>) -> String {
     let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
     out.push_str(CSV_HEADER);
     for (seq, text) in rows {
@@ -213,7 +235,7 @@ pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i
             f(&["solve_us"])
         );
     }
-    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment")], out).into_response())
+    out
 }
 
 #[derive(Debug, Deserialize)]
@@ -237,22 +259,26 @@ pub async fn series(_: Operator, State(st): State<AppState>, Path(id): Path<i64>
     let stride = (n as usize).div_ceil(points).max(1) as i64;
     let rows: Vec<(String,)> =
         sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? AND seq % ? = 0 ORDER BY seq").bind(id).bind(stride).fetch_all(&st.pool).await?;
-    let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
-    let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
-    let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();
-    let ecol = |f: &dyn Fn(&aros_agent::tracking::TrackingError) -> f64| err.iter().map(|e| round(f(e))).collect::<Vec<_>>();
-    Ok(ApiJson(json!({
-        "trial_id": id, "controller": t["controller"], "status": t["status"], "samples": n, "stride": stride,
-        "t": col(&|r| r.t),
-        "x": col(&|r| r.truth.x), "y": col(&|r| r.truth.y),
-        "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y),
-        "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
-        "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),
-        "v_cmd": col(&|r| r.command.v), "omega_cmd": col(&|r| r.command.omega),
-        "v_ref": col(&|r| r.reference.v), "omega_ref": col(&|r| r.reference.omega),
-        "solve_us": col(&|r| r.solve_us),
-        "segment": records.iter().map(|r| r.segment).collect::<Vec<_>>(),
-    })))
+    let (controller, status) = (t["controller"].clone(), t["status"].clone());
+    blocking(move || {
+        let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
+        let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
+        let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();
+        let ecol = |f: &dyn Fn(&aros_agent::tracking::TrackingError) -> f64| err.iter().map(|e| round(f(e))).collect::<Vec<_>>();
+        Ok(ApiJson(json!({
+            "trial_id": id, "controller": controller, "status": status, "samples": n, "stride": stride,
+            "t": col(&|r| r.t),
+            "x": col(&|r| r.truth.x), "y": col(&|r| r.truth.y),
+            "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y),
+            "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
+            "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),
+            "v_cmd": col(&|r| r.command.v), "omega_cmd": col(&|r| r.command.omega),
+            "v_ref": col(&|r| r.reference.v), "omega_ref": col(&|r| r.reference.omega),
+            "solve_us": col(&|r| r.solve_us),
+            "segment": records.iter().map(|r| r.segment).collect::<Vec<_>>(),
+        })))
+    })
+    .await
 }
 
 /// Five significant decimals are plenty for plots and halve the payload.
