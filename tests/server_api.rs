@@ -32,12 +32,13 @@ async fn start() -> Server {
         demo: false,
         demo_robots: 0,
         time_scale: 1.0,
+        max_connections: 512,
         web_dir: dir.join("no-dashboard"),
     };
     let (app, token, _) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move { axum::serve(listener, app).await.unwrap() });
+    tokio::spawn(async move { aros_server::listener::serve(listener, app, Default::default(), std::future::pending()).await.unwrap() });
     Server { base: format!("http://{addr}"), token: token.expect("first start creates an admin token"), _dir: TempDir(dir) }
 }
 

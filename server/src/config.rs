@@ -24,6 +24,9 @@ pub struct Config {
     /// Simulated seconds per wall second for the demo agents (25: a 1538 s trial in ~1 min).
     #[arg(long, default_value_t = 25.0)]
     pub time_scale: f64,
+    /// Connections served at once; one more is answered 503 and closed.
+    #[arg(long, env = "AROS_MAX_CONNECTIONS", default_value_t = 512)]
+    pub max_connections: usize,
     /// The built dashboard (`npm --prefix web run build` writes it), served at `/`.
     #[arg(long, env = "AROS_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dist"))]
     pub web_dir: std::path::PathBuf,

@@ -62,8 +62,14 @@ impl IntoResponse for ApiError {
             body["field"] = json!(f);
         }
         let mut res = (status, Json(body)).into_response();
-        if let Self::Busy(secs, _) = self {
-            res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());
+        match self {
+            Self::Busy(secs, _) => {
+                res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());
+            }
+            Self::Unauthorized => {
+                res.headers_mut().insert(axum::http::header::WWW_AUTHENTICATE, axum::http::HeaderValue::from_static("Bearer"));
+            }
+            _ => {}
         }
         res
     }

@@ -1,0 +1,96 @@
+//! The HTTP listener: axum's router served by hyper with the limits a
+//! service in front of robots needs, none of which `axum::serve` sets.
+//!
+//! * **Connection cap.** At most [`Limits::max_connections`] connections
+//!   are served at once; one more is answered `503` with `Retry-After` and
+//!   closed at once, so a flood cannot exhaust file descriptors.
+//! * **Header read timeout.** A request's headers must arrive within
+//!   [`Limits::header_read_timeout`] (at most 30 s) of the connection
+//!   opening or going idle after a response; a stalled half-sent request, or
+//!   an idle keep-alive connection, is closed then.
+//! * **Request timeouts** (tower layers in [`layers`]): a body must arrive
+//!   within [`Limits::body_timeout`] and a response be ready within
+//!   [`Limits::request_timeout`]; WebSocket sessions, once upgraded, have
+//!   their own idle timeouts.
+//!
+//! Shutdown is graceful: connections finish their requests, bounded by 5 s.
+
+use axum::Router;
+use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::server::conn::auto::Builder;
+use hyper_util::service::TowerToHyperService;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
+
+/// Connection and request limits, with their defaults.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Connections served at once. Default 512.
+    pub max_connections: usize,
+    /// Time for a request's headers to arrive. Default 10 s.
+    pub header_read_timeout: Duration,
+    /// Time for a request's body to arrive. Default 30 s.
+    pub body_timeout: Duration,
+    /// Time for a response to be ready. Default 60 s.
+    pub request_timeout: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { max_connections: 512, header_read_timeout: Duration::from_secs(10), body_timeout: Duration::from_secs(30), request_timeout: Duration::from_secs(60) }
+    }
+}
+
+/// The request-level limits as tower layers around `router`.
+pub fn layers(router: Router, limits: &Limits) -> Router {
+    use axum::http::StatusCode;
+    use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
+    router.layer(TimeoutLayer::with_status_code(StatusCode::GATEWAY_TIMEOUT, limits.request_timeout)).layer(RequestBodyTimeoutLayer::new(limits.body_timeout))
+}
+
+const BUSY: &[u8] = b"HTTP/1.1 503 Service Unavailable\r\ncontent-type: application/json\r\nretry-after: 1\r\nconnection: close\r\ncontent-length: 76\r\n\r\n{\"error\":\"unavailable\",\"message\":\"too many connections; retry in a second\"}";
+
+/// Serves `app` on `listener` until `shutdown` resolves.
+pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown: impl std::future::Future<Output = ()>) -> std::io::Result<()> {
+    let app = layers(app, &limits);
+    let slots = Arc::new(Semaphore::new(limits.max_connections.max(1)));
+    let mut builder = Builder::new(TokioExecutor::new());
+    builder.http1().timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout.min(Duration::from_secs(30))).keep_alive(true);
+    builder.http2().timer(TokioTimer::new()).keep_alive_interval(Some(Duration::from_secs(20)));
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    tokio::pin!(shutdown);
+    loop {
+        let (mut stream, _) = tokio::select! {
+            _ = &mut shutdown => break,
+            r = listener.accept() => match r {
+                Ok(s) => s,
+                Err(_) => {
+                    // EMFILE and friends: back off briefly instead of spinning or exiting.
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
+                }
+            },
+        };
+        let Ok(permit) = slots.clone().try_acquire_owned() else {
+            tokio::spawn(async move {
+                let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(BUSY)).await;
+                let _ = stream.shutdown().await;
+            });
+            continue;
+        };
+        let _ = stream.set_nodelay(true);
+        let svc = TowerToHyperService::new(app.clone());
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), svc).into_owned();
+        let conn = graceful.watch(conn);
+        tokio::spawn(async move {
+            let _ = conn.await;
+            drop(permit);
+        });
+    }
+    drop(listener);
+    let _ = tokio::time::timeout(Duration::from_secs(5), graceful.shutdown()).await;
+    Ok(())
+}

@@ -29,12 +29,12 @@ async fn main() -> ExitCode {
     } else {
         println!("dashboard: http://{addr}/ (sign in with your operator token)");
     }
+    let limits = aros_server::listener::Limits { max_connections: config.max_connections, ..Default::default() };
     let server = tokio::spawn(async move {
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async {
-                let _ = tokio::signal::ctrl_c().await;
-            })
-            .await
+        aros_server::listener::serve(listener, app, limits, async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+        .await
     });
     if config.demo {
         let spool = std::path::PathBuf::from(format!("{}-spool", config.db));

@@ -7,6 +7,7 @@ pub mod openapi;
 pub mod orchards;
 pub mod paths;
 pub mod robots;
+pub mod tokens;
 pub mod trials;
 
 use crate::error::{ApiError, ApiJson};
@@ -93,6 +94,8 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/v1/robots/{id}/estop", post(robots::estop))
         .route("/api/v1/robots/{id}/release", post(robots::release))
         .route("/api/v1/estop", post(robots::estop_all))
+        .route("/api/v1/tokens", get(tokens::list).post(tokens::issue))
+        .route("/api/v1/tokens/{id}", axum::routing::delete(tokens::revoke))
         .route("/api/v1/controllers", get(controllers::list))
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
         .route("/api/v1/agent", get(crate::link::agent_ws))
