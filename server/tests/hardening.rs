@@ -1,0 +1,451 @@
+//! Issue 10's defects, one test each, against an in-process `aros-server`
+//! on loopback with a temporary SQLite file: oversized paths, duplicate
+//! agent sessions, reconciliation, forged link traffic, stalled and
+//! surplus connections, simulations that hog, auth hygiene, non-JSON
+//! errors. Every loop is bounded in count and time; traffic goes only to
+//! 127.0.0.1.
+
+use aros_server::listener::Limits;
+use aros_server::{build_app, Config};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+const ADMIN: &str = "aros_op_hardening";
+
+struct Server {
+    port: u16,
+    dir: std::path::PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn config(dir: &std::path::Path, admin: &str) -> Config {
+    Config {
+        db: dir.join("aros.db").to_string_lossy().into(),
+        listen: "127.0.0.1:0".into(),
+        admin_token: Some(admin.into()),
+        demo: false,
+        demo_robots: 0,
+        time_scale: 1.0,
+        max_connections: 512,
+        web_dir: dir.join("no-dashboard"),
+    }
+}
+
+async fn start_with(limits: Limits) -> Server {
+    let dir = std::env::temp_dir().join(format!("aros-hard-{}-{}", std::process::id(), std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (app, _, _) = build_app(&config(&dir, ADMIN)).await.unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    tokio::spawn(aros_server::listener::serve(listener, app, limits, std::future::pending()));
+    Server { port, dir }
+}
+
+async fn start() -> Server {
+    start_with(Limits::default()).await
+}
+
+impl Server {
+    fn url(&self, path: &str) -> String {
+        format!("http://127.0.0.1:{}{path}", self.port)
+    }
+    async fn raw(&self, method: &str, path: &str, body: Option<(&str, Vec<u8>)>, auth: Option<&str>) -> (u16, reqwest::header::HeaderMap, String) {
+        let mut r = reqwest::Client::new().request(method.parse().unwrap(), self.url(path)).timeout(Duration::from_secs(30));
+        if let Some(a) = auth {
+            r = r.header("Authorization", a);
+        }
+        if let Some((ctype, b)) = body {
+            r = r.header("Content-Type", ctype).body(b);
+        }
+        let resp = r.send().await.unwrap();
+        let (s, h) = (resp.status().as_u16(), resp.headers().clone());
+        (s, h, resp.text().await.unwrap())
+    }
+    async fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
+        let (s, _, t) = self.raw(method, path, body.map(|b| ("application/json", b.to_string().into_bytes())), Some(&format!("Bearer {ADMIN}"))).await;
+        (s, serde_json::from_str(&t).unwrap_or(Value::String(t)))
+    }
+    async fn health_ms(&self) -> u128 {
+        let t0 = Instant::now();
+        let r = reqwest::Client::new().get(self.url("/api/v1/health")).timeout(Duration::from_secs(20)).send().await;
+        assert_eq!(r.map(|r| r.status().as_u16()).unwrap_or(0), 200, "health answers");
+        t0.elapsed().as_millis()
+    }
+    async fn robot(&self, name: &str) -> (i64, String) {
+        let (code, r) = self.call("POST", "/api/v1/robots", Some(json!({"name": name}))).await;
+        assert_eq!(code, 201, "{r}");
+        (r["id"].as_i64().unwrap(), r["token"].as_str().unwrap().to_string())
+    }
+    async fn short_path(&self) -> i64 {
+        let (_, o) = self.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}, {"y": -1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
+        let samples: Vec<Value> = (0..=250).map(|i| json!({"t": i as f64 * 0.04, "x": i as f64 * 0.02, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0})).collect();
+        let (code, p) = self.call("POST", "/api/v1/paths", Some(json!({"name": "10 s straight", "orchard_id": o["id"], "samples": samples}))).await;
+        assert_eq!(code, 201, "{p}");
+        p["id"].as_i64().unwrap()
+    }
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A fake agent speaking protocol v1.
+async fn agent(port: u16, token: &str, held: Option<Vec<i64>>) -> Ws {
+    let mut req = format!("ws://127.0.0.1:{port}/api/v1/agent").into_client_request().unwrap();
+    req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
+    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+    let mut hello = json!({"type": "hello", "protocol": 1, "robot": "fake", "capabilities": {"controllers": ["pd"], "motors": "sim", "time_scale": 1.0}});
+    if let Some(h) = held {
+        hello["trials"] = json!(h);
+    }
+    ws.send(Message::Text(hello.to_string().into())).await.unwrap();
+    ws
+}
+
+/// The next text message within `secs`, or None when the link ended or stayed silent.
+async fn next_text(ws: &mut Ws, secs: u64) -> Option<Value> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < deadline {
+        match tokio::time::timeout(deadline - Instant::now(), ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => return serde_json::from_str(&t).ok(),
+            Ok(Some(Ok(Message::Close(_)))) | Ok(None) | Ok(Some(Err(_))) => return None,
+            Ok(Some(Ok(_))) => continue,
+            Err(_) => return None,
+        }
+    }
+    None
+}
+
+/// Reads until a message of `kind` (bounded); returns it.
+async fn until(ws: &mut Ws, kind: &str, secs: u64) -> Option<Value> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < deadline {
+        let v = next_text(ws, secs).await?;
+        if v["type"] == kind {
+            return Some(v);
+        }
+    }
+    None
+}
+
+fn record(t: f64) -> Value {
+    json!({"t": t, "truth": {"x": 0.0, "y": 0.0, "theta": 0.0}, "truth_twist": {"v": 0.0, "omega": 0.0},
+        "estimate": {"x": 0.0, "y": 0.0, "theta": 0.0}, "reference": {"t": t, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.0, "omega": 0.0},
+        "command": {"v": 0.0, "omega": 0.0}, "segment": "straight", "fix": 4, "control_step": false, "status": "ok", "solve_us": 0.0, "iterations": 0, "slip": 0.0})
+}
+
+fn telemetry(trial: i64, seqs: impl IntoIterator<Item = u64>) -> Message {
+    let samples: Vec<Value> = seqs.into_iter().map(|s| json!({"seq": s, "record": record(s as f64 * 0.04)})).collect();
+    Message::Text(json!({"type": "telemetry", "trial_id": trial, "samples": samples}).to_string().into())
+}
+
+fn end_report(trial: i64, state: &str, total: u64) -> Message {
+    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 1.0, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
+    Message::Text(json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": state, "total_samples": total, "reason": null}}).to_string().into())
+}
+
+async fn wait_status(s: &Server, trial: i64, secs: u64, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    loop {
+        let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
+        if pred(&t) || Instant::now() > deadline {
+            return t;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Starts a robot trial through REST with a fake agent attached; returns (trial, agent).
+async fn robot_trial(s: &Server, token: &str, robot: i64, path: i64) -> (i64, Ws) {
+    let mut ws = agent(s.port, token, Some(vec![])).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "{t}");
+    let start = until(&mut ws, "start_trial", 5).await.expect("start_trial reaches the agent");
+    assert_eq!(start["trial_id"], t["id"]);
+    (t["id"].as_i64().unwrap(), ws)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_path_whose_span_is_huge_is_refused_before_any_work() {
+    let s = start().await;
+    for t_end in [1e12, 1e300, 1e17, 1e6, 1e5] {
+        let samples = json!([{"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.1, "omega": 0.0}, {"t": t_end, "x": 1.0, "y": 0.0, "theta": 0.0, "v": 0.1, "omega": 0.0}]);
+        let t0 = Instant::now();
+        let (code, v) = s.call("POST", "/api/v1/paths", Some(json!({"name": "long", "samples": samples}))).await;
+        assert_eq!(code, 422, "t = {t_end}: {v}");
+        assert_eq!(v["field"], "samples[1].t", "{v}");
+        assert!(t0.elapsed() < Duration::from_secs(5), "refused at once");
+    }
+    // CSV too, and a valid short upload still works.
+    let (code, _, body) = s.raw("POST", "/api/v1/paths?name=c", Some(("text/csv", b"t,x,y,theta,v,omega\n0,0,0,0,0.1,0\n1e12,1,0,0,0.1,0\n".to_vec())), Some(&format!("Bearer {ADMIN}"))).await;
+    assert_eq!(code, 422, "{body}");
+    assert!(s.health_ms().await < 5000);
+    s.short_path().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_path_too_long_for_one_start_trial_message_is_refused_when_created() {
+    let s = start().await;
+    let (_, o) = s.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}, {"y": -1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
+    let (code, v) = s.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 20000.0}}))).await;
+    assert_eq!(code, 422, "{v}");
+    assert_eq!(v["field"], "spec.target_duration", "{v}");
+    assert!(v["message"].as_str().unwrap().contains("frame limit"), "{v}");
+    let (code, v) = s.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 1538.0}}))).await;
+    assert_eq!(code, 201, "the paper's trial fits: {v}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_connection_replaces_the_first_and_estop_reaches_the_live_one() {
+    let s = start().await;
+    let (robot, token) = s.robot("twin").await;
+    let mut a = agent(s.port, &token, None).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut b = agent(s.port, &token, None).await;
+    // The older session is told why and closed.
+    let told = next_text(&mut a, 5).await.expect("the replaced session is told");
+    assert!(told["message"].as_str().unwrap_or("").contains("replaced"), "{told}");
+    assert!(next_text(&mut a, 5).await.is_none(), "the replaced session is closed");
+    let (_, r) = s.call("GET", &format!("/api/v1/robots/{robot}"), None).await;
+    assert_eq!(r["link"], "online", "the newer session keeps the robot online");
+    let (_, r) = s.call("POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
+    assert_eq!(r["delivered"], true, "{r}");
+    assert!(until(&mut b, "estop", 5).await.is_some(), "the live session receives the e-stop");
+    b.close(None).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, r) = s.call("GET", &format!("/api/v1/robots/{robot}"), None).await;
+    assert_eq!(r["link"], "offline");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hello_reconciles_trials_the_agent_no_longer_holds() {
+    let s = start().await;
+    let (robot, token) = s.robot("restarter").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    ws.send(telemetry(trial, 0..10)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 9);
+    drop(ws);
+    // The agent restarts without the trial.
+    let _ws = agent(s.port, &token, Some(vec![])).await;
+    let t = wait_status(&s, trial, 5, |t| t["status"] == "interrupted").await;
+    assert_eq!(t["status"], "interrupted", "{t}");
+    assert!(t["error"].as_str().unwrap().contains("without this trial"), "{t}");
+    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "the robot is free again: {v}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_link_refuses_bad_seqs_late_samples_early_ends_and_flips() {
+    let s = start().await;
+    let (robot, token) = s.robot("forger").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    // seq 2^63 does not fit: refused, naming seq, nothing stored or acked.
+    ws.send(telemetry(trial, [1u64 << 63])).await.unwrap();
+    let e = until(&mut ws, "error", 5).await.unwrap();
+    assert!(e["message"].as_str().unwrap().contains("`seq`"), "{e}");
+    ws.send(telemetry(trial, 0..5)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 4);
+    // An end claiming 0 samples (or 3) while 5 are stored is refused.
+    for total in [0, 3, 9] {
+        ws.send(end_report(trial, "completed", total)).await.unwrap();
+        let e = until(&mut ws, "error", 5).await.unwrap();
+        assert!(e["message"].as_str().unwrap().contains("resend"), "{e}");
+    }
+    assert_eq!(wait_status(&s, trial, 1, |_| true).await["status"], "running");
+    ws.send(end_report(trial, "completed", 5)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 4);
+    assert_eq!(wait_status(&s, trial, 5, |t| t["status"] == "completed").await["status"], "completed");
+    // Sealed: new samples are refused, a resend of stored ones is acked, flips are ignored.
+    ws.send(telemetry(trial, 5..8)).await.unwrap();
+    let e = until(&mut ws, "error", 5).await.unwrap();
+    assert!(e["message"].as_str().unwrap().contains("sealed"), "{e}");
+    ws.send(telemetry(trial, 0..5)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 4);
+    ws.send(end_report(trial, "failed", 5)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t = wait_status(&s, trial, 1, |_| true).await;
+    assert_eq!((t["status"].as_str(), t["telemetry_samples"].as_i64()), (Some("completed"), Some(5)), "{t}");
+    // The link is still up after all these errors.
+    ws.send(telemetry(trial, 0..1)).await.unwrap();
+    assert!(until(&mut ws, "ack", 5).await.is_some());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn error_replies_do_not_echo_the_input_and_a_non_reader_is_slowed_not_buffered() {
+    let s = start().await;
+    let (_, token) = s.robot("flooder").await;
+    let mut ws = agent(s.port, &token, None).await;
+    let junk = format!("{{\"type\": \"{}\"}}", "x".repeat(512 << 10));
+    ws.send(Message::Text(junk.clone().into())).await.unwrap();
+    let e = until(&mut ws, "error", 5).await.unwrap();
+    assert!(e["message"].as_str().unwrap().len() < 1024, "the error quotes at most a clip of the input");
+    // Send 300 half-megabyte frames without reading a reply; the server stays responsive.
+    let (mut tx, _rx) = ws.split();
+    let flood = tokio::spawn(async move {
+        for _ in 0..300 {
+            if tokio::time::timeout(Duration::from_secs(2), tx.send(Message::Text(junk.clone().into()))).await.map(|r| r.is_err()).unwrap_or(true) {
+                break; // backpressure (or the server closed the link)
+            }
+        }
+    });
+    for _ in 0..5 {
+        assert!(s.health_ms().await < 5000);
+    }
+    let _ = tokio::time::timeout(Duration::from_secs(60), flood).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stalled_requests_time_out_and_surplus_connections_get_503() {
+    let s = start_with(Limits { max_connections: 40, header_read_timeout: Duration::from_secs(1), ..Default::default() }).await;
+    let mut stalled = Vec::new();
+    for _ in 0..40 {
+        let mut c = tokio::net::TcpStream::connect(("127.0.0.1", s.port)).await.unwrap();
+        c.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n").await.unwrap();
+        stalled.push(c);
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Over the cap: answered 503 at once, with Retry-After, and closed.
+    let mut extra = tokio::net::TcpStream::connect(("127.0.0.1", s.port)).await.unwrap();
+    let mut buf = Vec::new();
+    tokio::time::timeout(Duration::from_secs(3), extra.read_to_end(&mut buf)).await.expect("answered at once").unwrap();
+    let text = String::from_utf8_lossy(&buf);
+    assert!(text.starts_with("HTTP/1.1 503") && text.to_ascii_lowercase().contains("retry-after"), "{text}");
+    // The stalled ones are closed by the header read timeout.
+    for c in stalled.iter_mut() {
+        let mut b = [0u8; 256];
+        let n = tokio::time::timeout(Duration::from_secs(5), c.read(&mut b)).await.expect("closed within the timeout");
+        assert!(n.map(|n| n == 0 || String::from_utf8_lossy(&b[..n]).contains("408")).unwrap_or(true));
+    }
+    drop(stalled);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(s.health_ms().await < 5000, "served again once the stalled connections are gone");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulations_are_cancellable_and_the_queue_is_bounded() {
+    let s = start().await;
+    let path = s.short_path().await;
+    let heavy = json!({"controller": "nmpc", "params": {"horizon": 200}});
+    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let mut ids: Vec<i64> = v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()).collect();
+    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
+    assert_eq!(code, 202, "{v}");
+    ids.extend(v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()));
+    let (code, h, body) = s
+        .raw("POST", "/api/v1/simulations", Some(("application/json", json!({"path_id": path, "controllers": vec![heavy; 12]}).to_string().into_bytes())), Some(&format!("Bearer {ADMIN}")))
+        .await;
+    assert_eq!(code, 503, "{body}");
+    assert!(h.get("retry-after").is_some(), "503 says when to retry");
+    assert!(body.contains("queue is full"), "{body}");
+    for id in &ids {
+        let (code, _) = s.call("POST", &format!("/api/v1/trials/{id}/stop"), None).await;
+        assert_eq!(code, 200);
+    }
+    // Stopped runs give up their slots: a short PD simulation finishes soon.
+    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": ["pd"]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let pd = v["trial_ids"][0].as_i64().unwrap();
+    let t = wait_status(&s, pd, 60, |t| t["status"] == "completed").await;
+    assert_eq!(t["status"], "completed", "{t}");
+    for id in &ids {
+        let (_, t) = s.call("GET", &format!("/api/v1/trials/{id}"), None).await;
+        assert_eq!(t["status"], "stopped", "{t}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
+    let s = start().await;
+    let (_, o) = s.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}, {"y": -1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
+    let (code, p) = s.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
+    assert_eq!(code, 201, "{p}");
+    // The NMPC with a 1e-320 s step predicts nothing; the robot stops itself.
+    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "nmpc", "params": {"dt": 1e-320}}]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let id = v["trial_ids"][0].as_i64().unwrap();
+    let t = wait_status(&s, id, 240, |t| t["status"] != "queued" && t["status"] != "running").await;
+    assert_eq!(t["status"], "failed", "{t}");
+    assert!(t["error"].as_str().unwrap().contains("safety stop"), "{t}");
+    assert!(t["telemetry_samples"].as_i64().unwrap() > 0, "its telemetry is kept: {t}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn auth_is_strict_revocable_and_rotates_with_the_admin_variable() {
+    let s = start().await;
+    let op = |scheme: &str| format!("{scheme} {ADMIN}");
+    let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&op("bearer"))).await;
+    assert_eq!(code, 200, "the scheme is case-insensitive");
+    let (code, h, _) = s.raw("GET", &format!("/api/v1/robots?token={ADMIN}"), None, None).await;
+    assert_eq!(code, 401, "?token= is for WebSocket upgrades only");
+    assert_eq!(h.get("www-authenticate").and_then(|v| v.to_str().ok()), Some("Bearer"));
+    for name in ["content-security-policy", "x-content-type-options", "x-frame-options", "referrer-policy"] {
+        assert!(h.get(name).is_some(), "{name} is set");
+    }
+    let (code, _, page) = s.raw("GET", "/%3Cscript%3Ealert(1)%3C/script%3E<b>", None, None).await;
+    assert!(code == 404 || code == 503, "{code}");
+    assert!(!page.contains("<script>") && !page.contains("<b>"), "the 404 page escapes the path: {page}");
+    // Issue, use, revoke an operator token.
+    let (code, t) = s.call("POST", "/api/v1/tokens", Some(json!({"label": "tablet"}))).await;
+    assert_eq!(code, 201, "{t}");
+    let tablet = t["token"].as_str().unwrap().to_string();
+    let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;
+    assert_eq!(code, 200);
+    let (code, _, _) = s.raw("DELETE", &format!("/api/v1/tokens/{}", t["id"]), None, Some(&op("Bearer"))).await;
+    assert_eq!(code, 204);
+    let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;
+    assert_eq!(code, 401, "a revoked token is refused");
+    // Revoking a robot's token closes its link.
+    let (_, token) = s.robot("revoked").await;
+    let mut ws = agent(s.port, &token, None).await;
+    let (_, list) = s.call("GET", "/api/v1/tokens", None).await;
+    assert!(list.as_array().unwrap().iter().all(|t| t.get("hash").is_none() && t.get("token").is_none()), "no secrets listed");
+    let rid = list.as_array().unwrap().iter().find(|t| t["label"] == "revoked").unwrap()["id"].clone();
+    let (code, _) = s.call("DELETE", &format!("/api/v1/tokens/{rid}"), None).await;
+    assert_eq!(code, 204);
+    let told = until(&mut ws, "error", 5).await.expect("the agent is told");
+    assert!(told["message"].as_str().unwrap().contains("revoked"), "{told}");
+    // Restarting with a new AROS_ADMIN_TOKEN retires the old one.
+    let (_, _, _) = build_app(&config(&s.dir, "aros_op_rotated")).await.unwrap();
+    let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&op("Bearer"))).await;
+    assert_eq!(code, 401, "the old admin token stops working");
+    let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some("Bearer aros_op_rotated")).await;
+    assert_eq!(code, 200);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_api_error_is_json_and_bodies_are_typed_strictly() {
+    let s = start().await;
+    let auth = format!("Bearer {ADMIN}");
+    let big = vec![b' '; 17 << 20];
+    let cases: Vec<(&str, &str, Option<(&str, Vec<u8>)>, u16)> = vec![
+        ("GET", "/api/v1/trials/abc", None, 400),
+        ("GET", "/api/v1/trials?limit=many", None, 400),
+        ("GET", "/api/v1/live", None, 400),
+        ("POST", "/api/v1/paths", Some(("application/json", big)), 413),
+        ("POST", "/api/v1/robots", Some(("application/jsonXYZ", br#"{"name": "x"}"#.to_vec())), 400),
+        ("POST", "/api/v1/paths", Some(("application/jsonXYZ", br#"{"orchard_id": 1}"#.to_vec())), 400),
+        ("POST", "/api/v1/robots", Some(("application/json", br#"["x"]"#.to_vec())), 400),
+        ("POST", "/api/v1/trials", Some(("application/json", br#"[1, 1, "pd"]"#.to_vec())), 400),
+        ("DELETE", "/api/v1/health", None, 405),
+    ];
+    for (method, path, body, want) in cases {
+        let (code, h, text) = s.raw(method, path, body, Some(&auth)).await;
+        assert!(code == want || (want == 400 && code == 426), "{method} {path}: {code} {text:.200}");
+        assert!(h.get("content-type").and_then(|v| v.to_str().ok()).unwrap_or("").starts_with("application/json"), "{method} {path}: {text:.200}");
+        let v: Value = serde_json::from_str(&text).unwrap_or_else(|_| panic!("{method} {path}: not JSON: {text:.200}"));
+        assert!(v["error"].is_string() && v["message"].is_string(), "{v}");
+    }
+    let (code, v) = s.call("POST", "/api/v1/robots", Some(json!({"name": "ok-1"}))).await;
+    assert_eq!(code, 201, "a plain object is still fine: {v}");
+}
