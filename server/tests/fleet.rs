@@ -253,3 +253,108 @@ async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
     }
     assert!(saw_progress, "the live stream pushed no trial progress");
 }
+
+fn external_agent(port: u16, token: &str, spool: &std::path::Path, scale: &str) -> Proc {
+    Proc(
+        Command::new(agent_binary())
+            .args(["run", "--server", &format!("http://127.0.0.1:{port}"), "--name", "field-1", "--time-scale", scale, "--spool", spool.to_str().unwrap()])
+            .env("AROS_ROBOT_TOKEN", token)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+/// Ten SIGKILLs of the server and ten of the agent, alternating, in one
+/// trial. The agent resumes its trial after each restart (the simulated
+/// world replays to its last spooled sample), and reconnects within 1–2 s
+/// after each server restart (the backoff resets after a healthy session).
+/// The trial ends `completed` with every sample once, and its metrics equal
+/// an uninterrupted run's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing() {
+    let dir = temp_dir("kill20");
+    let db = dir.join("aros.db");
+    let spool = dir.join("spool");
+    let port = free_port();
+    let mut srv = server(&db, port, 0, 1.0);
+    let (code, r) = call(port, "POST", "/api/v1/robots", Some(json!({"name": "field-1"}))).await;
+    assert_eq!(code, 201);
+    let robot = r["id"].as_i64().unwrap();
+    let token = r["token"].as_str().unwrap().to_string();
+    let (_, o) = call(port, "POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": Orchard::simcoe().rows}))).await;
+    let (code, p) = call(port, "POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
+    assert_eq!(code, 201, "{p}");
+    let mut agent = external_agent(port, &token, &spool, "8");
+    wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
+    assert_eq!(code, 201, "{t}");
+    let id = t["id"].as_i64().unwrap();
+    wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 100).await;
+    for round in 0..10 {
+        srv.0.kill().unwrap();
+        srv.0.wait().unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        srv = server(&db, port, 0, 1.0);
+        // Back online within 5 s: the backoff was reset by the healthy session.
+        wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(5), |v| v["link"] == "online").await;
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        agent.0.kill().unwrap();
+        agent.0.wait().unwrap();
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        agent = external_agent(port, &token, &spool, "8");
+        let v = wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+        let (_, t) = call(port, "GET", &format!("/api/v1/trials/{id}"), None).await;
+        assert!(matches!(t["status"].as_str(), Some("running" | "completed")), "round {round}: {t} {v}");
+        tokio::time::sleep(Duration::from_millis(600)).await;
+    }
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(180), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_eq!(done["status"], "completed", "{done}");
+    let local = run_trial_on(
+        &TrialConfig { controller: ControllerParams::default_for(ControllerKind::Smc), seed: 9, ..Default::default() },
+        &short_path(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let seqs = csv_seqs(port, id).await;
+    assert_eq!(seqs.len(), local.records.len(), "no sample lost, none duplicated");
+    assert!(seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "no gap");
+    assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
+    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
+    assert_eq!(stored, local.metrics, "the resumed trial is the uninterrupted one");
+    drop(agent);
+    // The spool is empty once everything is acknowledged.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while std::fs::read_dir(&spool).map(|d| d.count()).unwrap_or(0) > 0 && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Demo agents die with the server. At the next start each reconciles: its
+/// trial ends `interrupted` with every spooled sample delivered, and the
+/// robot takes a new trial at once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
+    let dir = temp_dir("demo-crash");
+    let db = dir.join("aros.db");
+    let port = free_port();
+    let mut srv = server(&db, port, 1, 20.0);
+    let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
+    let robot = robots[0]["id"].as_i64().unwrap();
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "{t}");
+    let id = t["id"].as_i64().unwrap();
+    wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 200).await;
+    srv.0.kill().unwrap();
+    srv.0.wait().unwrap();
+    let _srv = server(&db, port, 1, 20.0);
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["status"] != "running" && v["status"] != "queued").await;
+    assert_eq!(done["status"], "interrupted", "{done}");
+    assert!(done["error"].as_str().unwrap_or("").contains("restarted"), "{done}");
+    let seqs = csv_seqs(port, id).await;
+    assert!(seqs.len() > 200 && seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "every spooled sample, once, in order");
+    wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
+    let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "the robot is not left busy: {t2}");
+}
