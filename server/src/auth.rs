@@ -35,7 +35,12 @@ pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Opti
     if let Some(t) = given {
         let h = hash(t.trim());
         let mut tx = pool.begin().await?;
-        sqlx::query("DELETE FROM tokens WHERE role = 'operator' AND label IN (?, ?) AND hash <> ?").bind(ADMIN_LABEL).bind(ENV_ADMIN_LABEL).bind(&h).execute(&mut *tx).await?;
+        sqlx::query("DELETE FROM tokens WHERE role = 'operator' AND label IN (?, ?) AND hash <> ?")
+            .bind(ADMIN_LABEL)
+            .bind(ENV_ADMIN_LABEL)
+            .bind(&h)
+            .execute(&mut *tx)
+            .await?;
         sqlx::query("INSERT OR IGNORE INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)")
             .bind(&h)
             .bind(ENV_ADMIN_LABEL)
@@ -50,7 +55,12 @@ pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Opti
         return Ok(None);
     }
     let t = generate("aros_op");
-    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)").bind(hash(&t)).bind(ADMIN_LABEL).bind(now()).execute(pool).await?;
+    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)")
+        .bind(hash(&t))
+        .bind(ADMIN_LABEL)
+        .bind(now())
+        .execute(pool)
+        .await?;
     Ok(Some(t))
 }
 
@@ -79,7 +89,8 @@ fn token_of(parts: &Parts) -> Option<&str> {
 
 pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
     let token = token_of(parts).ok_or(ApiError::Unauthorized)?;
-    let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token)).fetch_optional(&state.pool).await?;
+    let row: Option<(String, Option<i64>)> =
+        sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token)).fetch_optional(&state.pool).await?;
     match row {
         Some((role, _)) if role == "operator" => Ok(Principal::Operator),
         Some((_, Some(id))) => Ok(Principal::Robot(id)),

@@ -260,8 +260,11 @@ async fn store_batch(st: &AppState, trial_id: i64, trial: &TrialRow, samples: &[
     let (hw,): (Option<i64>,) = sqlx::query_as("SELECT high_water FROM trials WHERE id = ?").bind(trial_id).fetch_one(&mut *tx).await?;
     let mut mark = hw.unwrap_or(-1);
     loop {
-        let next: Vec<(i64,)> =
-            sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000").bind(trial_id).bind(mark).fetch_all(&mut *tx).await?;
+        let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000")
+            .bind(trial_id)
+            .bind(mark)
+            .fetch_all(&mut *tx)
+            .await?;
         let before = mark;
         for (s,) in &next {
             if *s != mark + 1 {
@@ -283,7 +286,8 @@ async fn store_batch(st: &AppState, trial_id: i64, trial: &TrialRow, samples: &[
 /// The agent says which trials it holds; the robot's other active trials
 /// can never finish, so they end `interrupted`, with the reason.
 async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Reply> {
-    let active: Vec<(i64, String)> = sqlx::query_as("SELECT id, status FROM trials WHERE robot_id = ? AND kind = 'robot' AND sealed = 0").bind(robot_id).fetch_all(&st.pool).await?;
+    let active: Vec<(i64, String)> =
+        sqlx::query_as("SELECT id, status FROM trials WHERE robot_id = ? AND kind = 'robot' AND sealed = 0").bind(robot_id).fetch_all(&st.pool).await?;
     for (id, status) in active {
         if held.contains(&id) {
             continue;
@@ -316,7 +320,8 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let total = i64::try_from(total).map_err(|_| Reply::Error(format!("`total_samples` {total} is over {}", i64::MAX)))?;
     let hw = trial.high_water.unwrap_or(-1);
     // Complete means exactly 0..total stored: nothing missing, nothing beyond.
-    let (beyond,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq >= ?").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
+    let (beyond,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq >= ?").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
     if hw + 1 != total || beyond > 0 {
         return Err(Reply::Error(format!(
             "trial {} ended with {total} samples but the server holds 0..={hw}{}; resend",
@@ -334,14 +339,16 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let to = trial.status.apply(Event::Ended(r.state)).map_err(|e| Reply::Error(format!("trial {}: {e}", r.trial_id)))?;
     let metrics = trial_metrics(st, r.trial_id).await?;
     let reason = r.reason.as_deref().map(clip);
-    sqlx::query("UPDATE trials SET status = ?, metrics = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0")
-        .bind(to.as_str())
-        .bind(metrics)
-        .bind(&reason)
-        .bind(now())
-        .bind(r.trial_id)
-        .execute(&st.pool)
-        .await?;
+    sqlx::query(
+        "UPDATE trials SET status = ?, metrics = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0",
+    )
+    .bind(to.as_str())
+    .bind(metrics)
+    .bind(&reason)
+    .bind(now())
+    .bind(r.trial_id)
+    .execute(&st.pool)
+    .await?;
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
     let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1).max(0) as u64 }).await;

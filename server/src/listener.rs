@@ -40,7 +40,12 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self { max_connections: 512, header_read_timeout: Duration::from_secs(10), body_timeout: Duration::from_secs(30), request_timeout: Duration::from_secs(60) }
+        Self {
+            max_connections: 512,
+            header_read_timeout: Duration::from_secs(10),
+            body_timeout: Duration::from_secs(30),
+            request_timeout: Duration::from_secs(60),
+        }
     }
 }
 

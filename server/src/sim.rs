@@ -16,21 +16,21 @@ use crate::api::{paths, trials};
 use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::lifecycle::{Event, TrialStatus};
 use crate::state::AppState;
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::orchard::Path as TrialPath;
 use aros_agent::sim::{PlantKind, TerrainKind};
 use aros_agent::trial::{run_trial_cancellable, TrialConfig, TrialResult};
-use crate::lifecycle::{Event, TrialStatus};
-use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
-use tokio::sync::{Notify, Semaphore};
 use axum::extract::State;
 use axum::http::StatusCode;
 use serde::Deserialize;
 use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
+use std::sync::Mutex;
+use tokio::sync::{Notify, Semaphore};
 
 /// Simulations waiting for a slot, at most.
 pub const MAX_WAITING: usize = 32;
@@ -194,8 +194,12 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
         return;
     };
     let next = TrialStatus::Queued.apply(Event::Started).expect("queued → running");
-    let started =
-        sqlx::query("UPDATE trials SET status = ?, started_at = ? WHERE id = ? AND status = 'queued'").bind(next.as_str()).bind(now()).bind(id).execute(&st.pool).await;
+    let started = sqlx::query("UPDATE trials SET status = ?, started_at = ? WHERE id = ? AND status = 'queued'")
+        .bind(next.as_str())
+        .bind(now())
+        .bind(id)
+        .execute(&st.pool)
+        .await;
     if !matches!(started, Ok(r) if r.rows_affected() == 1) {
         return; // stopped before it started
     }

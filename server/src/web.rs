@@ -47,6 +47,9 @@ fn not_found(dir: &Path, uri: &Uri) -> Response {
         );
         return (StatusCode::SERVICE_UNAVAILABLE, Html(body)).into_response();
     }
-    (StatusCode::NOT_FOUND, Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", escape(uri.path()))))
+    (
+        StatusCode::NOT_FOUND,
+        Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", escape(uri.path()))),
+    )
         .into_response()
 }

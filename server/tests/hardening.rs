@@ -41,7 +41,11 @@ fn config(dir: &std::path::Path, admin: &str) -> Config {
 }
 
 async fn start_with(limits: Limits) -> Server {
-    let dir = std::env::temp_dir().join(format!("aros-hard-{}-{}", std::process::id(), std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()));
+    let dir = std::env::temp_dir().join(format!(
+        "aros-hard-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let (app, _, _) = build_app(&config(&dir, ADMIN)).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -87,7 +91,8 @@ impl Server {
     }
     async fn short_path(&self) -> i64 {
         let (_, o) = self.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}, {"y": -1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
-        let samples: Vec<Value> = (0..=250).map(|i| json!({"t": i as f64 * 0.04, "x": i as f64 * 0.02, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0})).collect();
+        let samples: Vec<Value> =
+            (0..=250).map(|i| json!({"t": i as f64 * 0.04, "x": i as f64 * 0.02, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0})).collect();
         let (code, p) = self.call("POST", "/api/v1/paths", Some(json!({"name": "10 s straight", "orchard_id": o["id"], "samples": samples}))).await;
         assert_eq!(code, 201, "{p}");
         p["id"].as_i64().unwrap()
@@ -148,7 +153,9 @@ fn telemetry(trial: i64, seqs: impl IntoIterator<Item = u64>) -> Message {
 
 fn end_report(trial: i64, state: &str, total: u64) -> Message {
     let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 1.0, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
-    Message::Text(json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": state, "total_samples": total, "reason": null}}).to_string().into())
+    Message::Text(
+        json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": state, "total_samples": total, "reason": null}}).to_string().into(),
+    )
 }
 
 async fn wait_status(s: &Server, trial: i64, secs: u64, pred: impl Fn(&Value) -> bool) -> Value {
@@ -185,7 +192,14 @@ async fn a_path_whose_span_is_huge_is_refused_before_any_work() {
         assert!(t0.elapsed() < Duration::from_secs(5), "refused at once");
     }
     // CSV too, and a valid short upload still works.
-    let (code, _, body) = s.raw("POST", "/api/v1/paths?name=c", Some(("text/csv", b"t,x,y,theta,v,omega\n0,0,0,0,0.1,0\n1e12,1,0,0,0.1,0\n".to_vec())), Some(&format!("Bearer {ADMIN}"))).await;
+    let (code, _, body) = s
+        .raw(
+            "POST",
+            "/api/v1/paths?name=c",
+            Some(("text/csv", b"t,x,y,theta,v,omega\n0,0,0,0,0.1,0\n1e12,1,0,0,0.1,0\n".to_vec())),
+            Some(&format!("Bearer {ADMIN}")),
+        )
+        .await;
     assert_eq!(code, 422, "{body}");
     assert!(s.health_ms().await < 5000);
     s.short_path().await;
@@ -343,7 +357,12 @@ async fn simulations_are_cancellable_and_the_queue_is_bounded() {
     assert_eq!(code, 202, "{v}");
     ids.extend(v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()));
     let (code, h, body) = s
-        .raw("POST", "/api/v1/simulations", Some(("application/json", json!({"path_id": path, "controllers": vec![heavy; 12]}).to_string().into_bytes())), Some(&format!("Bearer {ADMIN}")))
+        .raw(
+            "POST",
+            "/api/v1/simulations",
+            Some(("application/json", json!({"path_id": path, "controllers": vec![heavy; 12]}).to_string().into_bytes())),
+            Some(&format!("Bearer {ADMIN}")),
+        )
         .await;
     assert_eq!(code, 503, "{body}");
     assert!(h.get("retry-after").is_some(), "503 says when to retry");
@@ -371,7 +390,8 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     let (code, p) = s.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
     assert_eq!(code, 201, "{p}");
     // The NMPC with a 1e-320 s step predicts nothing; the robot stops itself.
-    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "nmpc", "params": {"dt": 1e-320}}]}))).await;
+    let (code, v) =
+        s.call("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "nmpc", "params": {"dt": 1e-320}}]}))).await;
     assert_eq!(code, 202, "{v}");
     let id = v["trial_ids"][0].as_i64().unwrap();
     let t = wait_status(&s, id, 240, |t| t["status"] != "queued" && t["status"] != "running").await;
@@ -428,7 +448,8 @@ async fn every_api_error_is_json_and_bodies_are_typed_strictly() {
     let s = start().await;
     let auth = format!("Bearer {ADMIN}");
     let big = vec![b' '; 17 << 20];
-    let cases: Vec<(&str, &str, Option<(&str, Vec<u8>)>, u16)> = vec![
+    type Case<'a> = (&'a str, &'a str, Option<(&'a str, Vec<u8>)>, u16);
+    let cases: Vec<Case> = vec![
         ("GET", "/api/v1/trials/abc", None, 400),
         ("GET", "/api/v1/trials?limit=many", None, 400),
         ("GET", "/api/v1/live", None, 400),

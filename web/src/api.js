@@ -54,9 +54,28 @@ export async function api(method, path, body, tok = token()) {
 export const get = (p) => api('GET', p);
 export const post = (p, b = {}) => api('POST', p, b);
 
-/** A download link: browsers cannot set headers on a plain link, so the
- * token goes in the query (the server accepts `?token=`). */
-export function downloadUrl(path, query = {}) {
-  const q = new URLSearchParams({ ...query, token: token() });
-  return `/api/v1${path}?${q}`;
+/** A download link. The server takes the token only as a header (a token
+ * in a URL leaks into logs and history), so a click fetches the file with
+ * it and saves the response; the link's own href names the resource. */
+export function downloadLink(path, query, label) {
+  const url = `/api/v1${path}?${new URLSearchParams(query)}`;
+  const a = document.createElement('a');
+  a.href = url;
+  a.textContent = label;
+  a.addEventListener('click', async (e) => {
+    e.preventDefault();
+    const res = await fetch(url, { headers: { Authorization: `Bearer ${token()}` } });
+    if (!res.ok) {
+      a.title = `download failed: HTTP ${res.status}`;
+      return;
+    }
+    const name = `trial${path.match(/\d+/)?.[0] ?? ''}.${query.format || 'csv'}`;
+    const blob = URL.createObjectURL(await res.blob());
+    const save = Object.assign(document.createElement('a'), { href: blob, download: name });
+    document.body.append(save);
+    save.click();
+    save.remove();
+    setTimeout(() => URL.revokeObjectURL(blob), 10_000);
+  });
+  return a;
 }

@@ -206,7 +206,8 @@ impl Loop {
 
     fn start(&mut self, trial_id: i64, cfg: TrialConfig, path: Arc<Path>) {
         let refuse = |spool: &Mutex<Spool>, why: &str| {
-            let _ = spool.lock().expect("spool lock").end(TrialReport { trial_id, state: TrialState::Failed, total_samples: Some(0), reason: Some(why.into()) });
+            let _ =
+                spool.lock().expect("spool lock").end(TrialReport { trial_id, state: TrialState::Failed, total_samples: Some(0), reason: Some(why.into()) });
         };
         if self.estop {
             refuse(&self.spool, "the robot is e-stopped");
@@ -247,9 +248,9 @@ impl Loop {
         let mut sp = self.spool.lock().expect("spool lock");
         let mut err = None;
         for r in &c.runner.records()[c.sent..] {
+            // A failed push still keeps the record (in memory).
             if let Err(e) = sp.push(c.id, *r) {
-                err = Some(e);
-                break;
+                err.get_or_insert(e);
             }
             c.sent += 1;
         }
@@ -330,9 +331,7 @@ impl Loop {
         let id = cur.id;
         let mut sp = self.spool.lock().expect("spool lock");
         for r in &cur.runner.records()[cur.sent..] {
-            if sp.push(id, *r).is_err() {
-                break;
-            }
+            let _ = sp.push(id, *r);
             cur.sent += 1;
         }
         let total = sp.total(id);

@@ -9,7 +9,6 @@ use crate::agent::onboard::{self, Command, Onboard};
 use crate::agent::spool::Spool;
 use crate::control::ControllerKind;
 use crate::link::{AgentMsg, Capabilities, ServerMsg, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
-use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 use crate::trial::TrialConfig;
 use futures_util::{SinkExt, StreamExt};
 use std::path::PathBuf;
@@ -17,6 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::Notify;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 use tokio_tungstenite::tungstenite::Message;
 
 #[derive(Debug, Clone)]
@@ -88,8 +88,7 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
     let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
     req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
     let limits = WebSocketConfig::default().max_message_size(Some(MAX_SERVER_MESSAGE)).max_frame_size(Some(MAX_SERVER_MESSAGE));
-    let (ws, _) =
-        tokio_tungstenite::connect_async_with_config(req, Some(limits), false).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let (ws, _) = tokio_tungstenite::connect_async_with_config(req, Some(limits), false).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,

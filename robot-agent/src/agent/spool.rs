@@ -39,6 +39,8 @@ struct TrialSpool {
     /// The trial's start, as saved by [`Spool::begin`], for resuming it.
     start: Option<String>,
     writer: Option<BufWriter<File>>,
+    /// Its file could not be written: kept (and sent) from memory only.
+    memory_only: bool,
 }
 
 #[derive(Debug, Default)]
@@ -71,13 +73,22 @@ impl Spool {
         let mut ids = Vec::new();
         for e in std::fs::read_dir(d)? {
             let p = e?.path();
-            let id = p.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("trial-")).and_then(|n| n.split_once('.')).and_then(|(n, _)| n.parse::<i64>().ok());
+            let id = p
+                .file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix("trial-"))
+                .and_then(|n| n.split_once('.'))
+                .and_then(|(n, _)| n.parse::<i64>().ok());
             if let Some(id) = id.filter(|id| !ids.contains(id)) {
                 ids.push(id);
             }
         }
         for id in ids {
-            let read = |ext: &str| std::fs::read_to_string(d.join(format!("trial-{id}.{ext}"))).ok();
+            // Only regular files: a device or a directory under a spool name is not a spool.
+            let read = |ext: &str| {
+                let p = d.join(format!("trial-{id}.{ext}"));
+                std::fs::metadata(&p).ok().filter(|m| m.is_file()).and_then(|_| std::fs::read_to_string(p).ok())
+            };
             let acked = read("ack").and_then(|t| t.trim().parse::<u64>().ok());
             let report = read("end").and_then(|t| serde_json::from_str(&t).ok());
             let start = read("start");
@@ -132,41 +143,59 @@ impl Spool {
         Ok(())
     }
 
-    /// Appends a record of `trial_id` (buffered until [`Self::commit`]); returns its seq.
+    /// Appends a record of `trial_id` (buffered until [`Self::commit`]);
+    /// returns its seq. The record is always kept: when its file cannot be
+    /// written the trial goes on in memory and the error is returned.
     pub fn push(&mut self, trial_id: i64, record: TickRecord) -> std::io::Result<u64> {
         let path = self.file(trial_id, "jsonl");
         let t = self.trials.entry(trial_id).or_default();
         let s = Sample { seq: t.next_seq, record };
-        if let Some(p) = path {
-            if t.writer.is_none() {
-                t.writer = Some(BufWriter::new(std::fs::OpenOptions::new().create(true).append(true).open(p)?));
+        let mut written = Ok(());
+        if let Some(p) = path.filter(|_| !t.memory_only) {
+            written = (|| {
+                if t.writer.is_none() {
+                    t.writer = Some(BufWriter::new(std::fs::OpenOptions::new().create(true).append(true).open(p)?));
+                }
+                let w = t.writer.as_mut().expect("writer");
+                serde_json::to_writer(&mut *w, &s).map_err(std::io::Error::other)?;
+                w.write_all(b"\n")
+            })();
+            if written.is_err() {
+                t.writer = None;
+                t.memory_only = true;
             }
-            let w = t.writer.as_mut().expect("writer");
-            serde_json::to_writer(&mut *w, &s).map_err(std::io::Error::other)?;
-            w.write_all(b"\n")?;
         }
         t.next_seq += 1;
-        if self.dir.is_none() {
+        if self.dir.is_none() || t.memory_only {
             t.committed = t.next_seq;
         }
         let seq = s.seq;
         t.samples.push(s);
-        Ok(seq)
+        written.map(|_| seq)
     }
 
     /// Writes and `fsync`s every buffered sample; they may then be sent.
+    /// A trial whose file cannot be written is kept in memory from then on,
+    /// so what it holds still reaches the server, and the first error is
+    /// returned (the onboard loop then stops the trial).
     pub fn commit(&mut self) -> std::io::Result<()> {
+        let mut first = Ok(());
         for t in self.trials.values_mut() {
             if t.committed == t.next_seq {
                 continue;
             }
             if let Some(w) = t.writer.as_mut() {
-                w.flush()?;
-                w.get_ref().sync_data()?;
+                if let Err(e) = w.flush().and_then(|_| w.get_ref().sync_data()) {
+                    t.writer = None;
+                    t.memory_only = true;
+                    if first.is_ok() {
+                        first = Err(e);
+                    }
+                }
             }
             t.committed = t.next_seq;
         }
-        Ok(())
+        first
     }
 
     /// Records the end of a trial (committing its samples first); it is

@@ -88,7 +88,7 @@ fn validate(samples: Vec<UploadSample>) -> Result<TrialPath, ApiError> {
     }
     let t0 = out[0].t;
     let span = out[out.len() - 1].t - t0;
-    if !(span <= MAX_DURATION_S) {
+    if span.is_nan() || span > MAX_DURATION_S {
         return Err(ApiError::Invalid(format!(
             "`samples[{}].t`: the path spans {span:.6e} s, over the {MAX_DURATION_S} s ({MAX_SAMPLES} samples at 25 Hz) a path may last",
             out.len() - 1
@@ -300,4 +300,46 @@ pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<
         .into_iter()
         .map(|(id, name, oid, source, d, l)| json!({"id": id, "name": name, "orchard_id": oid, "source": source, "duration_s": d, "length_m": l}))
         .collect::<Vec<_>>())))
+}
+
+#[cfg(test)]
+mod fuzz {
+    //! Bounded fuzz of the path upload: any samples and any CSV text give a
+    //! path within the caps or an error naming a field, never a panic.
+    use super::*;
+    use proptest::prelude::*;
+
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![-2.0..2.0f64, (-300i32..300).prop_map(|e| 10f64.powi(e)), Just(f64::NAN), Just(f64::INFINITY), Just(-0.0), (0.0..25_000.0f64),]
+    }
+
+    fn sample() -> impl Strategy<Value = UploadSample> {
+        (value(), value(), value(), value(), value(), value()).prop_map(|(t, x, y, theta, v, omega)| UploadSample { t, x, y, theta, v, omega, segment: None })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_samples_give_a_bounded_path_or_a_named_error(mut samples in prop::collection::vec(sample(), 0..40), sort in any::<bool>()) {
+            if sort {
+                samples.sort_by(|a, b| a.t.total_cmp(&b.t));
+            }
+            match validate(samples) {
+                Ok(p) => {
+                    prop_assert!(p.samples.len() <= MAX_SAMPLES);
+                    prop_assert_eq!(p.samples.len(), p.segments.len());
+                    prop_assert!(p.samples.windows(2).all(|w| ((w[1].t - w[0].t) - PATH_DT).abs() < 1e-6));
+                }
+                Err(e) => prop_assert!(crate::error::field_of(&e.to_string()).is_some(), "{e}"),
+            }
+        }
+
+        #[test]
+        fn any_csv_text_is_parsed_or_refused(text in "(t,x,y,theta,v,omega(,segment)?\n)?([-0-9.e,a-z ]{0,60}\n){0,20}") {
+            if let Ok(rows) = parse_csv(&text) {
+                let _ = validate(rows);
+            }
+        }
+    }
 }

@@ -48,7 +48,8 @@ pub struct IssuedToken {
 
 #[utoipa::path(get, path = "/api/v1/tokens", tag = "tokens", responses((status = 200, description = "Every token, without secrets", body = [TokenInfo])))]
 pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<TokenInfo>>> {
-    let rows: Vec<(i64, String, Option<i64>, String, f64)> = sqlx::query_as("SELECT id, role, robot_id, label, created_at FROM tokens ORDER BY id").fetch_all(&st.pool).await?;
+    let rows: Vec<(i64, String, Option<i64>, String, f64)> =
+        sqlx::query_as("SELECT id, role, robot_id, label, created_at FROM tokens ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(rows.into_iter().map(|(id, role, robot_id, label, created_at)| TokenInfo { id, role, robot_id, label, created_at }).collect()))
 }
 

@@ -136,11 +136,13 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     tx.commit().await?;
     let sent = st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant });
     if !sent {
-        sqlx::query("UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = ? WHERE id = ?")
-            .bind(now())
-            .bind(id)
-            .execute(&st.pool)
-            .await?;
+        sqlx::query(
+            "UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = ? WHERE id = ?",
+        )
+        .bind(now())
+        .bind(id)
+        .execute(&st.pool)
+        .await?;
         return Err(ApiError::Conflict(format!("robot {} went offline", req.robot_id)));
     }
     Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
@@ -155,12 +157,14 @@ pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) 
     let t = load(&st, id).await?;
     let status = t["status"].as_str().and_then(TrialStatus::parse).ok_or_else(|| ApiError::Unavailable(format!("trial {id} has an unknown status")))?;
     let to = status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {status}")))?;
-    sqlx::query("UPDATE trials SET status = ?, error = COALESCE(error, 'stopped by the operator'), finished_at = ? WHERE id = ? AND status IN ('queued', 'running')")
-        .bind(to.as_str())
-        .bind(now())
-        .bind(id)
-        .execute(&st.pool)
-        .await?;
+    sqlx::query(
+        "UPDATE trials SET status = ?, error = COALESCE(error, 'stopped by the operator'), finished_at = ? WHERE id = ? AND status IN ('queued', 'running')",
+    )
+    .bind(to.as_str())
+    .bind(now())
+    .bind(id)
+    .execute(&st.pool)
+    .await?;
     if let Some(robot) = t["robot_id"].as_i64() {
         st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
     } else if st.sims.cancel(id) {

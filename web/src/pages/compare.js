@@ -6,7 +6,7 @@
 // export links. Errors can be judged against the EKF estimate (the
 // paper's way) or against the simulator's ground truth.
 
-import { downloadUrl, get, post } from '../api.js';
+import { downloadLink, get, post } from '../api.js';
 import { CONTROLLER_COLORS, mapChart, segmentDatasets, boundsOf, fitEqual, timeChart, xy } from '../charts.js';
 import { errorBox, fmt, h, pct } from '../dom.js';
 
@@ -205,9 +205,9 @@ export function render(el, r) {
           'span',
           {},
           ` · ${label(x, rows)}: `,
-          h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+          downloadLink(`/trials/${x.trial_id}/telemetry`, { format: 'csv' }, 'CSV'),
           ' ',
-          h('a', { href: downloadUrl(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+          downloadLink(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }, 'MCAP'),
         ),
       ),
     );

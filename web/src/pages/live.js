@@ -4,7 +4,7 @@
 // from /api/v1/live. Opening it mid-trial first fills the charts with the
 // telemetry stored so far; a finished trial shows its stored telemetry.
 
-import { downloadUrl, get, post } from '../api.js';
+import { downloadLink, get, post } from '../api.js';
 import { timeChart, xy } from '../charts.js';
 import { errorBox, fmt, h } from '../dom.js';
 import { createMap } from '../map.js';
@@ -89,9 +89,9 @@ export function render(el, r) {
         h('strong', { dataset: { testid: 'trial-status' } }, trial.status),
         trial.error ? h('span', { class: 'error' }, ` · ${trial.error}`) : null,
         ' · ',
-        h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+        downloadLink(`/trials/${id}/telemetry`, { format: 'csv' }, 'CSV'),
         ' · ',
-        h('a', { href: downloadUrl(`/trials/${id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+        downloadLink(`/trials/${id}/telemetry`, { format: 'mcap' }, 'MCAP'),
         trial.status === 'completed' ? [' · ', h('a', { href: `#/compare?ids=${id}` }, 'Metrics')] : null,
       ),
     );

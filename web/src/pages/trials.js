@@ -2,7 +2,7 @@
 // robot, controller and status (kept in the address, so a filtered view can
 // be bookmarked). Tick trials and compare them.
 
-import { downloadUrl, get } from '../api.js';
+import { downloadLink, get } from '../api.js';
 import { errorBox, fmt, h, when } from '../dom.js';
 
 const STATUSES = ['queued', 'running', 'completed', 'stopped', 'failed', 'interrupted'];
@@ -95,9 +95,9 @@ export function render(el, r) {
               h(
                 'td',
                 {},
-                h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'csv' }) }, 'CSV'),
+                downloadLink(`/trials/${t.id}/telemetry`, { format: 'csv' }, 'CSV'),
                 ' ',
-                h('a', { href: downloadUrl(`/trials/${t.id}/telemetry`, { format: 'mcap' }) }, 'MCAP'),
+                downloadLink(`/trials/${t.id}/telemetry`, { format: 'mcap' }, 'MCAP'),
               ),
             );
           })

@@ -1,0 +1,87 @@
+//! The onboard loop's promises about the spool: a record that cannot be
+//! written stops the trial safely (it ends `failed`, naming the spool, and
+//! the fault shows in the live status), and a trial interrupted by an agent
+//! restart is resumed to the sample or ended `interrupted`.
+
+use aros_agent::agent::onboard::{self, Command};
+use aros_agent::agent::spool::Spool;
+use aros_agent::control::{ControllerKind, ControllerParams};
+use aros_agent::link::TrialState;
+use aros_agent::orchard::{Orchard, Path, PathSpec};
+use aros_agent::trial::TrialConfig;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+fn dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("aros-onboard-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn start(trial_id: i64) -> Command {
+    let path = Path::orchard(&Orchard::simcoe(), &PathSpec { target_duration: 60.0, ..Default::default() });
+    let cfg = TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), ..Default::default() };
+    Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(path) }
+}
+
+fn wait_report(spool: &Mutex<Spool>, secs: u64) -> Option<aros_agent::link::TrialReport> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < deadline {
+        let mut sp = spool.lock().unwrap();
+        while !sp.next_batches(10_000).is_empty() {}
+        if let Some(r) = sp.reports_to_send().pop() {
+            return Some(r);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+#[test]
+#[cfg(target_os = "linux")]
+fn a_spool_that_cannot_be_written_stops_the_trial_safely() {
+    let d = dir("full");
+    let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+    // Every write to this trial's samples fails with ENOSPC.
+    std::os::unix::fs::symlink("/dev/full", d.join("trial-5.jsonl")).unwrap();
+    let ob = onboard::spawn(spool.clone(), 20.0, false, Arc::new(|| {}));
+    ob.tx.send(start(5)).unwrap();
+    let r = wait_report(&spool, 10).expect("the trial ends");
+    assert_eq!(r.state, TrialState::Failed, "{r:?}");
+    assert!(r.reason.as_deref().unwrap_or("").contains("spool"), "{r:?}");
+    assert!(ob.live.lock().unwrap().fault.as_deref().unwrap_or("").contains("spool write failed"));
+    drop(ob);
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
+    for resume in [true, false] {
+        let d = dir(if resume { "resume" } else { "interrupt" });
+        let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+        let ob = onboard::spawn(spool.clone(), 5.0, false, Arc::new(|| {}));
+        ob.tx.send(start(9)).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while spool.lock().unwrap().total(9) < 60 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // A crash: the thread stops without ending the trial (Shutdown commits, as the OS would keep the writes).
+        drop(ob);
+        let spooled = Spool::open(Some(d.clone()), 1_000_000).unwrap().total(9);
+        assert!(spooled >= 60);
+        let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+        let ob = onboard::spawn(spool.clone(), 200.0, resume, Arc::new(|| {}));
+        let r = wait_report(&spool, 60).expect("the trial ends");
+        if resume {
+            assert_eq!(r.state, TrialState::Completed, "{r:?}");
+            let Command::Start { cfg, path, .. } = start(9) else { unreachable!() };
+            let whole = aros_agent::trial::run_trial_on(&cfg, &path, &mut |_| {}).unwrap();
+            assert_eq!(r.total_samples, Some(whole.records.len() as u64), "the resumed trial has the uninterrupted one's samples");
+        } else {
+            assert_eq!((r.state, r.total_samples), (TrialState::Interrupted, Some(spooled)), "{r:?}");
+        }
+        drop(ob);
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
