@@ -25,6 +25,7 @@ pub mod link;
 pub mod listener;
 pub mod mcap_export;
 pub mod sim;
+pub mod sim_queue;
 pub mod state;
 pub mod web;
 

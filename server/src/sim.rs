@@ -17,6 +17,7 @@ use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::lifecycle::{Event, TrialStatus};
+use crate::sim_queue::Cancel;
 use crate::state::AppState;
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::orchard::Path as TrialPath;
@@ -26,74 +27,11 @@ use axum::extract::State;
 use axum::http::StatusCode;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::sync::Mutex;
-use tokio::sync::{Notify, Semaphore};
 
-/// Simulations waiting for a slot, at most.
-pub const MAX_WAITING: usize = 32;
+pub use crate::sim_queue::MAX_WAITING;
 /// Telemetry rows per write transaction.
 pub const WRITE_CHUNK: usize = 500;
-
-/// A cancel flag that a waiting task can also await.
-#[derive(Default)]
-pub struct Cancel {
-    flag: AtomicBool,
-    notify: Notify,
-}
-
-impl Cancel {
-    pub fn cancel(&self) {
-        self.flag.store(true, Ordering::Relaxed);
-        self.notify.notify_one();
-    }
-    pub fn is_set(&self) -> bool {
-        self.flag.load(Ordering::Relaxed)
-    }
-}
-
-/// The simulation queue: slots (one per core), the count of waiting runs,
-/// and the cancel flag of every unfinished run.
-pub struct SimQueue {
-    slots: Arc<Semaphore>,
-    waiting: AtomicUsize,
-    cancels: Mutex<HashMap<i64, Arc<Cancel>>>,
-}
-
-impl SimQueue {
-    pub fn new(slots: usize) -> Self {
-        Self { slots: Arc::new(Semaphore::new(slots.max(1))), waiting: AtomicUsize::new(0), cancels: Mutex::default() }
-    }
-
-    /// Reserves `n` places in the queue, or says how full it is.
-    fn reserve(&self, n: usize) -> Result<(), ApiError> {
-        let mut cur = self.waiting.load(Ordering::Relaxed);
-        loop {
-            if cur + n > MAX_WAITING {
-                return Err(ApiError::Busy(
-                    10,
-                    format!("the simulation queue is full ({cur} waiting, at most {MAX_WAITING}); retry later or stop a queued simulation"),
-                ));
-            }
-            match self.waiting.compare_exchange(cur, cur + n, Ordering::AcqRel, Ordering::Relaxed) {
-                Ok(_) => return Ok(()),
-                Err(now) => cur = now,
-            }
-        }
-    }
-
-    /// Cancels a queued or running simulation; false if it is not one.
-    pub fn cancel(&self, id: i64) -> bool {
-        self.cancels.lock().expect("cancels lock").get(&id).map(|c| c.cancel()).is_some()
-    }
-
-    /// Simulations waiting for a slot now.
-    pub fn waiting(&self) -> usize {
-        self.waiting.load(Ordering::Relaxed)
-    }
-}
 
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
@@ -159,7 +97,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         match inserted {
             Ok(r) => ids.push(r.last_insert_rowid()),
             Err(e) => {
-                st.sims.waiting.fetch_sub(params.len() - ids.len(), Ordering::AcqRel);
+                st.sims.release(params.len() - ids.len());
                 for (id, p) in ids.iter().copied().zip(params.iter().cloned()) {
                     spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, ..Default::default() }, path.clone());
                 }
@@ -174,24 +112,17 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
 }
 
 fn spawn_run(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) {
-    let cancel = Arc::new(Cancel::default());
-    st.sims.cancels.lock().expect("cancels lock").insert(id, cancel.clone());
+    let cancel = st.sims.register(id);
     let st = st.clone();
     tokio::spawn(async move {
         run_one(&st, id, cfg, path, &cancel).await;
-        st.sims.cancels.lock().expect("cancels lock").remove(&id);
+        st.sims.finish(id);
     });
 }
 
 async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>, cancel: &Arc<Cancel>) {
-    // Wait for a slot, unless cancelled first; either way leave the queue.
-    let slot = tokio::select! {
-        s = st.sims.slots.clone().acquire_owned() => s.ok(),
-        _ = cancel.notify.notified() => None,
-    };
-    st.sims.waiting.fetch_sub(1, Ordering::AcqRel);
-    let Some(_slot) = slot.filter(|_| !cancel.is_set()) else {
-        return;
+    let Some(_slot) = st.sims.slot(cancel).await else {
+        return; // cancelled while it waited
     };
     let next = TrialStatus::Queued.apply(Event::Started).expect("queued → running");
     let started = sqlx::query("UPDATE trials SET status = ?, started_at = ? WHERE id = ? AND status = 'queued'")

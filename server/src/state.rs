@@ -1,7 +1,7 @@
 //! Shared state of the service: the database, the connected agents (one
 //! session per robot), the live event bus, and the simulation queue.
 
-use crate::sim::SimQueue;
+use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
 use serde_json::Value;
 use sqlx::SqlitePool;

@@ -7,7 +7,7 @@
 
 import { after, before, test } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdirSync } from 'node:fs';
+import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { launchBrowser, startServer, TOKEN, until } from './harness.mjs';
 
@@ -196,8 +196,12 @@ test('simulations from the dashboard land on the comparison with tables, charts 
   }
   const links = await page.locator('[data-testid="exports"] a').evaluateAll((as) => as.map((a) => a.getAttribute('href')));
   assert.ok(links.some((h) => h.includes('format=csv')) && links.some((h) => h.includes('format=mcap')), links.join(' '));
-  const csv = await (await fetch(`${srv.base}${links.find((h) => h.includes('format=csv'))}`)).text();
-  assert.match(csv, /^seq,t,x,y/);
+  assert.ok(!links.some((h) => h.includes('token=')), 'no token in a link');
+  const unauthorized = await fetch(`${srv.base}${links.find((h) => h.includes('format=csv'))}`);
+  assert.equal(unauthorized.status, 401, 'the link alone is not enough');
+  // A click downloads the file with the token as a header.
+  const [dl] = await Promise.all([page.waitForEvent('download'), page.locator('[data-testid="exports"] a[href*="format=csv"]').first().click()]);
+  assert.match(readFileSync(await dl.path(), 'utf8'), /^seq,t,x,y/);
   await shot('compare');
 
   // Changing the baseline recomputes the improvements.
