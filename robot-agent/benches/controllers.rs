@@ -6,11 +6,11 @@
 //! short run). CasADi comes from `pip install casadi`; without it the peer
 //! rows say so and the Rust rows are still printed.
 
-use aros_agent::cli::demo::median_p99;
 use aros_agent::cli::ocp::{OcpLimits, OcpReference, OcpRequest};
 use aros_agent::control::nmpc::{NmpcParams, Weights};
 use aros_agent::control::{build, build_default, Controller, ControllerKind, ControllerParams};
 use aros_agent::geometry::Pose;
+use aros_agent::metrics::median_p99;
 use aros_agent::model::rk4_step;
 use aros_agent::ocp::{QpForm, QpSettings, SqpMode};
 use aros_agent::reference::Trajectory;

@@ -20,6 +20,7 @@ pub mod model;
 pub mod motors;
 pub mod ocp;
 pub mod orchard;
+pub mod record;
 pub mod reference;
 pub mod sensors;
 pub mod sim;

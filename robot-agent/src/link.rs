@@ -13,7 +13,7 @@
 
 use crate::control::ControllerParams;
 use crate::orchard::Path;
-use crate::trial::TickRecord;
+use crate::record::TickRecord;
 use serde::{Deserialize, Serialize};
 
 pub const PROTOCOL_VERSION: u32 = 1;

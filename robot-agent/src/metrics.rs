@@ -9,10 +9,9 @@
 //!   sections, and how much worse large is, in %.
 //! * Signed cross-track error, maximum errors, solver-time statistics.
 
-use crate::cli::demo::median_p99;
 use crate::geometry::wrap_angle;
 use crate::orchard::Segment;
-use crate::trial::TickRecord;
+use crate::record::TickRecord;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -220,6 +219,16 @@ pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
         },
         duration_s: records.last().map(|r| r.t).unwrap_or(0.0),
     }
+}
+
+/// Median and 99th percentile of a sample (nearest rank).
+pub fn median_p99(mut xs: Vec<f64>) -> (f64, f64) {
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    xs.sort_by(f64::total_cmp);
+    let at = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
+    (at(0.5), at(0.99))
 }
 
 #[cfg(test)]

@@ -9,13 +9,13 @@
 //! real time: nothing here reads a clock except the controllers' solve-time
 //! diagnostics, which never feed back.
 
-use crate::control::{build, ControlStatus, Controller, ControllerParams, ParamError};
+use crate::control::{build, ControlStatus, Controller, ControllerParams, ParamError, Timing};
 use crate::estimation::{Ekf, EkfParams};
 use crate::geometry::{Pose, Twist};
 use crate::metrics::{self, TrialMetrics};
 use crate::motors::{Motors, SimMotors};
 use crate::orchard::{Orchard, Path, PathSpec, Segment};
-use crate::reference::{ReferenceSample, Trajectory};
+use crate::reference::Trajectory;
 use crate::sensors::encoder::WheelOdometry;
 use crate::sensors::gnss::{parse_gga, GnssReceiver, LocalFrame};
 use crate::sensors::imu::ImuModel;
@@ -24,26 +24,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// One 25 Hz record.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TickRecord {
-    pub t: f64,
-    pub truth: Pose,
-    pub truth_twist: Twist,
-    pub estimate: Pose,
-    pub reference: ReferenceSample,
-    pub command: Twist,
-    pub segment: Segment,
-    /// GGA fix quality of the latest sentence.
-    pub fix: u8,
-    /// True on the ticks where the controller ran.
-    pub control_step: bool,
-    pub status: ControlStatus,
-    pub solve_us: f64,
-    pub iterations: u32,
-    /// Mean absolute wheel slip.
-    pub slip: f64,
-}
+pub use crate::record::TickRecord;
 
 /// Everything that defines a simulated trial.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -95,8 +76,8 @@ pub struct TrialResult {
 }
 
 /// Control period T [s] and record period [s].
-pub const CONTROL_DT: f64 = 0.2;
-pub const MOTOR_DT: f64 = 0.04;
+/// The motor and recording period [s] (25 Hz).
+pub const MOTOR_DT: f64 = crate::control::MOTOR_PERIOD_S;
 pub const EKF_RATE_HZ: f64 = 14.0;
 
 /// Why the agent stopped the robot on its own.
@@ -149,7 +130,9 @@ pub struct TrialRunner {
     cfg: TrialConfig,
     path: std::sync::Arc<Path>,
     controller: Box<dyn Controller>,
-    horizon: usize,
+    /// The controller's period and window, and the period in physics steps (ms).
+    timing: Timing,
+    period_ms: u64,
     rng: ChaCha8Rng,
     motors: SimMotors,
     odom: WheelOdometry,
@@ -179,12 +162,8 @@ pub struct TrialRunner {
 impl TrialRunner {
     pub fn new(cfg: TrialConfig, path: std::sync::Arc<Path>) -> Result<Self, ParamError> {
         let controller: Box<dyn Controller> = build(&cfg.controller)?;
-        let horizon = match &cfg.controller {
-            ControllerParams::Nmpc(p) => p.horizon,
-            ControllerParams::Tbnmpc(p) => p.horizon,
-            ControllerParams::Mpsmc(p) => p.horizon,
-            _ => 10,
-        };
+        let timing = cfg.controller.timing();
+        let period_ms = ((timing.period_s * 1000.0).round() as u64).max(1);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let (x0, x1, y0, y1) = cfg.orchard.extent();
         let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
@@ -207,7 +186,8 @@ impl TrialRunner {
         }
         let steps = ((path.duration() + cfg.settle_s) * 1000.0).round() as u64;
         Ok(Self {
-            horizon,
+            timing,
+            period_ms,
             rng,
             motors,
             odom,
@@ -334,8 +314,8 @@ impl TrialRunner {
             self.ekf.update_gyro(sample.yaw_rate);
             self.ekf.update_yaw(sample.yaw);
         }
-        if k.is_multiple_of(200) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
-            let window = self.path.window(t, self.horizon, CONTROL_DT);
+        if k.is_multiple_of(self.period_ms) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
+            let window = self.path.window(t, self.timing.window, self.timing.period_s);
             let out = self.controller.step(t, &self.estimate_now(), &window);
             self.command = out.command;
             self.last_command_t = t;
@@ -361,6 +341,7 @@ impl TrialRunner {
             self.motors.command(cmd);
             let truth = *self.motors.truth();
             let d = self.last_out.map(|o| o.diagnostics);
+            let control_ran = std::mem::take(&mut self.control_ran);
             self.records.push(TickRecord {
                 t,
                 truth: truth.pose,
@@ -370,11 +351,12 @@ impl TrialRunner {
                 command: cmd,
                 segment: if t <= self.path.duration() { self.path.segment_at(t) } else { Segment::Straight },
                 fix: self.fix,
-                control_step: std::mem::take(&mut self.control_ran),
+                control_step: control_ran,
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
                 solve_us: d.map(|d| d.solve_time_us).unwrap_or(0.0),
                 iterations: d.map(|d| d.iterations).unwrap_or(0),
                 slip: truth.slip,
+                reinitialised: control_ran && d.is_some_and(|d| d.reinitialised),
             });
         }
         self.motors.advance(1e-3);

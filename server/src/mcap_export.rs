@@ -12,8 +12,8 @@
 //! | `/aros/gnss_fix` | GGA fix quality |
 
 use aros_agent::geometry::Pose;
+use aros_agent::record::TickRecord;
 use aros_agent::tracking::TrackingError;
-use aros_agent::trial::TickRecord;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::io::Cursor;

@@ -16,7 +16,7 @@
 //! start new trials rather than drop data.
 
 use crate::link::{Sample, TrialReport};
-use crate::trial::TickRecord;
+use crate::record::TickRecord;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -6,6 +6,7 @@
 use crate::closed_loop::{run_closed_loop, LoopSample};
 use crate::control::{build_default, ControllerKind, ParamError};
 use crate::geometry::Pose;
+use crate::metrics::median_p99;
 use crate::reference::Trajectory;
 use crate::trajectories::{Circle, FigureEight, Line};
 use serde::Serialize;
@@ -31,16 +32,6 @@ pub struct DemoSummary {
     pub non_nominal_steps: usize,
     pub median_step_us: f64,
     pub p99_step_us: f64,
-}
-
-/// Median and 99th percentile of a sample (nearest rank).
-pub fn median_p99(mut xs: Vec<f64>) -> (f64, f64) {
-    if xs.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    xs.sort_by(f64::total_cmp);
-    let at = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
-    (at(0.5), at(0.99))
 }
 
 pub fn summarize(name: &str, trace: &[LoopSample]) -> DemoSummary {

@@ -112,6 +112,25 @@ impl ControlOutput {
 }
 
 /// A trajectory-tracking controller.
+/// The motor loop's period [s]: (v, ω) commands at 25 Hz. A controller
+/// period must be at least this.
+pub const MOTOR_PERIOD_S: f64 = 0.04;
+
+/// Table 1's sampling time T [s], the period of the closed-form laws.
+pub const TABLE1_PERIOD_S: f64 = 0.2;
+
+/// When a controller runs and what reference it needs, from its own
+/// parameters: the loop derives its tick divisors and reference sampling
+/// from this, never from a guess.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Control period [s]: the MPCs' `dt`, Table 1's T for the closed-form laws.
+    pub period_s: f64,
+    /// Reference samples per step, `period_s` apart: the MPCs' `horizon`
+    /// (N intervals need N + 1 samples; the window adds its own end).
+    pub window: usize,
+}
+
 pub trait Controller: Send {
     /// The controller's registry name (`pd`, `clf`, `smc`, `nmpc`, `tbnmpc`, `mpsmc`).
     fn name(&self) -> &'static str;

@@ -67,7 +67,7 @@ pub(crate) fn validate_box(name: &str, b: &Option<StateBox>) -> Result<(), Param
 /// Validates the horizon, period and solver settings every MPC shares.
 pub(crate) fn validate_common(horizon: usize, dt: f64, limits: &Limits, solver: &SqpSettings) -> Result<(), ParamError> {
     check::horizon("horizon", horizon)?;
-    check::positive("dt", dt)?;
+    check::period("dt", dt)?;
     validate_limits(limits)?;
     if solver.max_iterations == 0 {
         return Err(ParamError::ZeroHorizon { name: "solver.max_iterations".into(), value: 0 });

@@ -115,6 +115,18 @@ pub(crate) mod check {
         Ok(())
     }
 
+    /// A control period: at least one motor tick, at most 2 s.
+    pub fn period(name: &str, dt: f64) -> Result<(), ParamError> {
+        let min = crate::control::MOTOR_PERIOD_S;
+        if !(finite(name, dt)? >= min - 1e-12 && dt <= 2.0) {
+            return Err(ParamError::Invalid {
+                name: name.into(),
+                message: format!("the control period must be between one motor tick ({min} s, 25 Hz) and 2 s, got {dt}"),
+            });
+        }
+        Ok(())
+    }
+
     pub fn horizon(name: &str, n: usize) -> Result<(), ParamError> {
         if n == 0 {
             return Err(ParamError::ZeroHorizon { name: name.into(), value: n });
@@ -174,6 +186,17 @@ impl ControllerParams {
             Self::Nmpc(_) => ControllerKind::Nmpc,
             Self::Tbnmpc(_) => ControllerKind::Tbnmpc,
             Self::Mpsmc(_) => ControllerKind::Mpsmc,
+        }
+    }
+
+    /// The controller's period and reference window (see [`super::Timing`]).
+    pub fn timing(&self) -> super::Timing {
+        let mpc = |dt: f64, horizon: usize| super::Timing { period_s: dt, window: horizon };
+        match self {
+            Self::Pd(_) | Self::Clf(_) | Self::Smc(_) => super::Timing { period_s: super::TABLE1_PERIOD_S, window: 10 },
+            Self::Nmpc(p) => mpc(p.dt, p.horizon),
+            Self::Tbnmpc(p) => mpc(p.dt, p.horizon),
+            Self::Mpsmc(p) => mpc(p.dt, p.horizon),
         }
     }
 
