@@ -221,7 +221,7 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         done.push(t);
     }
     // The stored metrics equal what the agent's own trial runner computes.
-    let orchard = Orchard { name: "Simcoe".into(), rows: serde_json::from_value(simcoe_rows()).unwrap() };
+    let orchard = Orchard { name: "Simcoe".into(), rows: serde_json::from_value(simcoe_rows()).unwrap(), origin: None };
     let path = Path::orchard(&orchard, &PathSpec { target_duration: 120.0, ..Default::default() });
     let local = run_trial_on(&TrialConfig { controller: ControllerParams::default_for(ControllerKind::Pd), seed: 4, ..Default::default() }, &path, &mut |_| {})
         .unwrap();
@@ -376,4 +376,45 @@ async fn the_dashboard_is_served_at_the_root_and_says_when_it_is_not_built() {
     assert_eq!(r.status().as_u16(), 200);
     assert!(r.headers()["content-type"].to_str().unwrap().contains("javascript"));
     assert_eq!(get("/assets/missing.js").await.unwrap().status().as_u16(), 404);
+}
+
+/// An orchard uploaded as GeoJSON far from Simcoe keeps its own map frame:
+/// it reads back where it was drawn, gets a path in its frame, and a
+/// simulation of that path drives in it (the server passes the orchard to
+/// the runner; `robot-agent/tests/world.rs` checks the GNSS fixes).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_geojson_orchard_elsewhere_gets_its_own_frame_path_and_simulation() {
+    let s = start().await;
+    let (lat0, lon0): (f64, f64) = (51.9851, 5.6637);
+    // Two east–west rows 2.7 m apart and 37 m long at Wageningen.
+    let dlat = 2.7 / 111_320.0;
+    let dlon = 37.0 / (111_320.0 * lat0.to_radians().cos());
+    let row = |lat: f64| json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [[lon0, lat], [lon0 + dlon, lat]]}, "properties": {"spacing": 1.0}});
+    let g = json!({"type": "FeatureCollection", "features": [row(lat0), row(lat0 - dlat)]});
+    let (code, o) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "Wageningen", "geojson": g}))).await;
+    assert_eq!(code, 201, "{o}");
+    assert!((o["properties"]["origin"]["lat"].as_f64().unwrap() - lat0).abs() < 1e-9, "{}", o["properties"]);
+    let tree = o["features"].as_array().unwrap().iter().find(|f| f["properties"]["kind"] == "tree").unwrap();
+    let c = &tree["geometry"]["coordinates"];
+    assert!((c[0].as_f64().unwrap() - lon0).abs() < 1e-5 && (c[1].as_f64().unwrap() - lat0).abs() < 1e-5, "trees read back where drawn: {c}");
+    let rows = o["properties"]["rows"].as_array().unwrap();
+    assert!(
+        rows.iter().all(|r| r["y"].as_f64().unwrap().abs() < 5.0 && r["x_start"].as_f64().unwrap().abs() < 1.0),
+        "rows in the orchard's own frame: {rows:?}"
+    );
+    let (code, p) = s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 120.0}}))).await;
+    assert_eq!(code, 201, "{p}");
+    let (code, v) = s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": ["pd"]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let id = v["trial_ids"][0].as_i64().unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    let t = loop {
+        let (_, t) = s.op("GET", &format!("/api/v1/trials/{id}"), None).await;
+        if t["status"] != "queued" && t["status"] != "running" || std::time::Instant::now() > deadline {
+            break t;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert_eq!(t["status"], "completed", "{t}");
+    assert!(t["metrics"]["rmse"]["sum"].as_f64().unwrap() < 1.0, "it tracks its path: {}", t["metrics"]["rmse"]);
 }

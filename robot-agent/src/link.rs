@@ -128,6 +128,10 @@ pub enum ServerMsg {
         seed: u64,
         terrain: crate::sim::TerrainKind,
         plant: crate::sim::PlantKind,
+        /// The path's orchard: the world a simulated robot drives in, and its
+        /// map frame. Absent: the path has none (the demo orchard is used).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        orchard: Option<Box<crate::orchard::Orchard>>,
     },
     Stop {
         trial_id: i64,

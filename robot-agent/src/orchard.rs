@@ -60,18 +60,47 @@ impl TreeRow {
     }
 }
 
-/// An orchard block.
+/// A WGS84 position [degrees].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GeoPoint {
+    pub lat: f64,
+    pub lon: f64,
+}
+
+impl GeoPoint {
+    /// The Simcoe research station, the paper's site.
+    pub const SIMCOE: GeoPoint = GeoPoint { lat: crate::sensors::gnss::SIMCOE_LAT, lon: crate::sensors::gnss::SIMCOE_LON };
+}
+
+/// An orchard block, in its own map frame (REP-105 `map`: x east, y north,
+/// metres from `origin` on the UTM grid).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Orchard {
     pub name: String,
     pub rows: Vec<TreeRow>,
+    /// The map frame's geodetic origin. Absent in orchards given in map
+    /// metres without one, and in orchards stored before origins existed:
+    /// those keep the frame they were given in, the Simcoe station's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<GeoPoint>,
 }
 
 impl Orchard {
-    /// Simcoe: two rows 2.7 m apart, 37 m long, trees at 1 m.
+    /// Simcoe: two rows 2.7 m apart, 37 m long, trees at 1 m (demo data).
     pub fn simcoe() -> Self {
         let row = |y| TreeRow { y, x_start: 0.0, x_end: 37.0, spacing: 1.0 };
-        Self { name: "Simcoe research station".into(), rows: vec![row(1.35), row(-1.35)] }
+        Self { name: "Simcoe research station".into(), rows: vec![row(1.35), row(-1.35)], origin: Some(GeoPoint::SIMCOE) }
+    }
+
+    /// The geodetic origin of the map frame (see [`Orchard::origin`]).
+    pub fn origin(&self) -> GeoPoint {
+        self.origin.unwrap_or(GeoPoint::SIMCOE)
+    }
+
+    /// The orchard's local frame: the UTM grid shifted to its origin.
+    pub fn frame(&self) -> crate::sensors::gnss::LocalFrame {
+        let o = self.origin();
+        crate::sensors::gnss::LocalFrame::new(o.lat, o.lon)
     }
 
     pub fn trees(&self) -> Vec<(f64, f64)> {

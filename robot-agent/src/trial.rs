@@ -148,6 +148,8 @@ pub struct TrialRunner {
     last_out: Option<crate::control::ControlOutput>,
     /// The last GGA sentence and its time of validity [s], until the next EKF tick.
     pending_gga: Option<(f64, String)>,
+    /// The last GGA sentence the receiver produced (a simulation's view of it).
+    last_gga: Option<String>,
     fix: u8,
     last_fix_t: f64,
     next_ekf: f64,
@@ -172,7 +174,7 @@ impl TrialRunner {
         let (cpr, radius) = motors.encoder_geometry();
         let odom = WheelOdometry::new(cpr, radius, cfg.odometry_chi * cfg.platform.track);
         let imu = ImuModel::new(&mut rng);
-        let frame = LocalFrame::simcoe();
+        let frame = cfg.orchard.frame();
         let gnss = GnssReceiver::new(frame);
         let ekf = Ekf::new(cfg.ekf.clone(), start);
         let m = cfg.safety.geofence_margin_m;
@@ -202,6 +204,7 @@ impl TrialRunner {
             last_command_t: 0.0,
             last_out: None,
             pending_gga: None,
+            last_gga: None,
             fix: 4,
             last_fix_t: 0.0,
             next_ekf: 0.0,
@@ -257,6 +260,11 @@ impl TrialRunner {
     }
 
     /// The latest estimate, fix quality and truth (for live status).
+    /// The last NMEA GGA sentence of the simulated receiver.
+    pub fn last_gga(&self) -> Option<&str> {
+        self.last_gga.as_deref()
+    }
+
     pub fn live(&self) -> (Pose, u8, Pose) {
         (self.estimate_now(), self.fix, self.motors.truth().pose)
     }
@@ -278,7 +286,9 @@ impl TrialRunner {
         let t = k as f64 * 1e-3;
         if k % 200 == 100 {
             let s = self.motors.truth().pose;
-            self.pending_gga = Some((t, self.gnss.epoch(t, s.x, s.y, &mut self.rng)));
+            let gga = self.gnss.epoch(t, s.x, s.y, &mut self.rng);
+            self.last_gga = Some(gga.clone());
+            self.pending_gga = Some((t, gga));
         }
         let ekf_dt = 1.0 / EKF_RATE_HZ;
         if t + 1e-9 >= self.next_ekf {

@@ -79,7 +79,13 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         let kind: ControllerKind = name.parse().map_err(|e: aros_agent::control::ParamError| ApiError::Invalid(format!("`controllers[{i}]`: {e}")))?;
         params.push(ControllerParams::from_json(kind, &overrides).map_err(|e| ApiError::Invalid(format!("`controllers[{i}].params`: {e}")))?);
     }
-    let (_, _, _, path) = paths::load(&st, req.path_id).await?;
+    let (_, orchard_id, _, path) = paths::load(&st, req.path_id).await?;
+    // The world is the path's orchard (its trees, terrain extent and map
+    // frame); a path uploaded without one drives in the demo orchard.
+    let orchard = match orchard_id {
+        Some(id) => crate::api::orchards::load(&st, id).await?,
+        None => aros_agent::orchard::Orchard::simcoe(),
+    };
     let path = Arc::new(path);
     st.sims.reserve(params.len())?;
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
@@ -99,14 +105,14 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
             Err(e) => {
                 st.sims.release(params.len() - ids.len());
                 for (id, p) in ids.iter().copied().zip(params.iter().cloned()) {
-                    spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, ..Default::default() }, path.clone());
+                    spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
                 }
                 return Err(e.into());
             }
         }
     }
     for (id, p) in ids.iter().copied().zip(params) {
-        spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, ..Default::default() }, path.clone());
+        spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
     }
     Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "status": "queued"}))))
 }

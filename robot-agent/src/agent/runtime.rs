@@ -141,8 +141,11 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
                     Ok(ServerMsg::Ack { trial_id, upto }) => {
                         let _ = onboard.spool.lock().expect("spool lock").ack(trial_id, upto);
                     }
-                    Ok(ServerMsg::StartTrial { trial_id, path, controller, seed, terrain, plant }) => {
-                        let cfg = TrialConfig { controller: *controller, seed, terrain, plant, ..Default::default() };
+                    Ok(ServerMsg::StartTrial { trial_id, path, controller, seed, terrain, plant, orchard }) => {
+                        let mut cfg = TrialConfig { controller: *controller, seed, terrain, plant, ..Default::default() };
+                        if let Some(o) = orchard {
+                            cfg.orchard = *o;
+                        }
                         let _ = onboard.tx.send(Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(*path) });
                     }
                     Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }

@@ -5,13 +5,20 @@
 //! [lon, lat] positions, `properties.spacing` in metres, default 1). The
 //! orchard model has rows along the map's x axis (east), so rows must run
 //! east–west within 5°; anything else is refused with a message.
+//!
+//! Every orchard has its own map frame: the UTM grid shifted to its
+//! `origin` (x east, y north). A GeoJSON orchard's origin is its first row's
+//! first position; a row spec may give `origin: {lat, lon}` (without one it
+//! is placed at the Simcoe station, the frame such specs were given in
+//! before origins existed). Simulations of its paths drive in that frame,
+//! and their simulated GNSS fixes lie in the orchard.
 
 use crate::api::parse_json;
 use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
-use aros_agent::orchard::{Orchard, TreeRow};
+use aros_agent::orchard::{GeoPoint, Orchard, TreeRow};
 use aros_agent::sensors::gnss::LocalFrame;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -26,6 +33,33 @@ pub struct CreateOrchard {
     pub rows: Option<Vec<TreeRow>>,
     #[serde(default)]
     pub geojson: Option<Value>,
+    /// The map frame's origin, for `rows`.
+    #[serde(default)]
+    pub origin: Option<GeoPoint>,
+}
+
+fn validate_origin(o: &GeoPoint) -> Result<(), ApiError> {
+    if !(o.lat.is_finite() && (-80.0..=84.0).contains(&o.lat)) {
+        return Err(ApiError::Invalid(format!("`origin.lat`: must be within the UTM domain, −80° to 84°, got {}", o.lat)));
+    }
+    if !(o.lon.is_finite() && (-180.0..=180.0).contains(&o.lon)) {
+        return Err(ApiError::Invalid(format!("`origin.lon`: must be between −180° and 180°, got {}", o.lon)));
+    }
+    Ok(())
+}
+
+/// The first position of a GeoJSON orchard's first row: its map origin.
+fn geojson_origin(g: &Value) -> Result<GeoPoint, ApiError> {
+    let c = &g["features"][0]["geometry"]["coordinates"][0];
+    match (c[1].as_f64(), c[0].as_f64()) {
+        (Some(lat), Some(lon)) => {
+            let o = GeoPoint { lat, lon };
+            validate_origin(&o)
+                .map_err(|_| ApiError::Invalid(format!("`geojson.features[0]`: position ({lon}, {lat}) is not WGS84 lon/lat within the UTM domain")))?;
+            Ok(o)
+        }
+        _ => Err(ApiError::Invalid("`geojson.features[0]`: rows must be LineString geometries of [lon, lat] positions".into())),
+    }
 }
 
 fn validate_rows(rows: &[TreeRow]) -> Result<(), ApiError> {
@@ -73,7 +107,7 @@ fn rows_from_geojson(g: &Value, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiE
 
 /// The orchard as GeoJSON (WGS84): tree Points and row LineStrings.
 pub fn to_geojson(id: i64, o: &Orchard) -> Value {
-    let frame = LocalFrame::simcoe();
+    let frame = o.frame();
     let ll = |x: f64, y: f64| frame.to_wgs84(x, y).map(|(lat, lon)| json!([lon, lat])).unwrap_or(Value::Null);
     let mut features: Vec<Value> = o
         .rows
@@ -89,7 +123,7 @@ pub fn to_geojson(id: i64, o: &Orchard) -> Value {
             .into_iter()
             .map(|(x, y)| json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": ll(x, y)}, "properties": {"kind": "tree", "map": [x, y]}})),
     );
-    json!({"type": "FeatureCollection", "id": id, "name": o.name, "features": features, "properties": {"id": id, "name": o.name, "frame": "map (ENU, origin 42°51′30.4562″N 80°15′56.1024″W)", "lanes_y": o.lanes(), "rows": o.rows}})
+    json!({"type": "FeatureCollection", "id": id, "name": o.name, "features": features, "properties": {"id": id, "name": o.name, "frame": "map (ENU on the UTM grid, x east, y north, from origin)", "origin": o.origin(), "lanes_y": o.lanes(), "rows": o.rows}})
 }
 
 #[utoipa::path(post, path = "/api/v1/orchards", tag = "orchards", request_body(content = serde_json::Value, description = "`{\"name\", \"rows\": [{y, x_start, x_end, spacing}]}` in the map frame, or `{\"name\", \"geojson\": FeatureCollection of LineString rows in WGS84}`"), responses((status = 201, description = "The orchard as GeoJSON", body = serde_json::Value), (status = 422, description = "Invalid rows, naming the field", body = serde_json::Value)))]
@@ -98,13 +132,24 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJ
     if name.is_empty() || name.len() > 200 {
         return Err(ApiError::Invalid("`name`: 1 to 200 characters".into()));
     }
-    let rows = match (body.rows, body.geojson) {
-        (Some(r), None) => r,
-        (None, Some(g)) => rows_from_geojson(&g, &LocalFrame::simcoe())?,
+    let (rows, origin) = match (body.rows, body.geojson, body.origin) {
+        (Some(r), None, origin) => {
+            if let Some(o) = &origin {
+                validate_origin(o)?;
+            }
+            (r, origin)
+        }
+        (None, Some(g), None) => {
+            let origin = geojson_origin(&g)?;
+            (rows_from_geojson(&g, &LocalFrame::new(origin.lat, origin.lon))?, Some(origin))
+        }
+        (None, Some(_), Some(_)) => {
+            return Err(ApiError::Invalid("`origin`: a GeoJSON orchard's origin is its first position; give `origin` only with `rows`".into()))
+        }
         _ => return Err(ApiError::Invalid("give exactly one of `rows` (tree-row spec) or `geojson`".into())),
     };
     validate_rows(&rows)?;
-    let o = Orchard { name, rows };
+    let o = Orchard { name, rows, origin };
     let spec = serde_json::to_string(&o).map_err(|e| ApiError::Invalid(e.to_string()))?;
     let id = sqlx::query("INSERT INTO orchards (name, spec, created_at) VALUES (?, ?, ?)")
         .bind(&o.name)

@@ -98,7 +98,11 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
-    let (_, _, _, path) = crate::api::paths::load(&st, req.path_id).await?;
+    let (_, orchard_id, _, path) = crate::api::paths::load(&st, req.path_id).await?;
+    let orchard = match orchard_id {
+        Some(id) => Some(Box::new(crate::api::orchards::load(&st, id).await?)),
+        None => None,
+    };
     let (path, bytes) = tokio::task::spawn_blocking(move || {
         let n = serde_json::to_vec(&path).map(|v| v.len()).unwrap_or(usize::MAX);
         (path, n)
@@ -134,7 +138,8 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     .await?
     .last_insert_rowid();
     tx.commit().await?;
-    let sent = st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant });
+    let sent =
+        st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant, orchard });
     if !sent {
         sqlx::query(
             "UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = ? WHERE id = ?",
