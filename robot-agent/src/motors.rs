@@ -1,8 +1,17 @@
 //! The motor interface the agent drives, and its mock implementation.
 //!
-//! The agent commands (v, ω) at 25 Hz and reads wheel encoder counts. Real
-//! motors (four Falcon 500s behind their CAN speed loops) implement the same
-//! trait; [`SimMotors`] puts a simulated plant behind it.
+//! **The contract.** The onboard loop calls [`Motors::command`] once per
+//! motor period (25 Hz, [`crate::control::MOTOR_PERIOD_S`]) with a command
+//! already within the controller's limits, and zero whenever the robot must
+//! stand still (e-stop, watchdog, geofence, GNSS loss, the trial's end). It
+//! reads [`Motors::encoders`] at the EKF's rate (14 Hz). A driver holds the
+//! last command until the next one and must itself stop the wheels if no
+//! command arrives within its own timeout (as ros2_control's
+//! `cmd_vel_timeout`), and must command zero when it is dropped. A driver
+//! that cannot reach its motors keeps returning its last counts; the loop's
+//! safety layer, not the driver, decides to stop. [`SimMotors`] puts a
+//! simulated plant behind the trait; the ROS 2 bridge of the next issue puts
+//! a base's `/cmd_vel` and `/odom` behind it.
 
 use crate::geometry::{Pose, Twist};
 use crate::sim::icr::IcrPlant;

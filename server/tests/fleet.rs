@@ -323,12 +323,14 @@ async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing(
     assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
     let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
     assert_eq!(stored, local.metrics, "the resumed trial is the uninterrupted one");
-    drop(agent);
     // The spool is empty once everything is acknowledged.
     let deadline = Instant::now() + Duration::from_secs(10);
     while std::fs::read_dir(&spool).map(|d| d.count()).unwrap_or(0) > 0 && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+    let left: Vec<_> = std::fs::read_dir(&spool).map(|d| d.filter_map(|e| e.ok()).map(|e| e.file_name()).collect()).unwrap_or_default();
+    assert!(left.is_empty(), "the spool is cleaned once the trial is acknowledged: {left:?}");
+    drop(agent);
 }
 
 /// Demo agents die with the server. At the next start each reconciles: its
