@@ -28,3 +28,4 @@ pub mod sliding;
 pub mod tracking;
 pub mod trajectories;
 pub mod trial;
+pub mod world;

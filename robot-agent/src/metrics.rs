@@ -83,15 +83,19 @@ pub struct MaxErrors {
 pub struct TrialMetrics {
     /// Table 2 against the EKF estimate (the paper's way).
     pub rmse: Rmse,
-    /// Table 2 against ground truth.
-    pub rmse_truth: Rmse,
+    /// Table 2 against ground truth. This and the other `Option`s below
+    /// need the simulator's truth in every record: `null` (absent, not
+    /// zero) for a real robot's trial.
+    pub rmse_truth: Option<Rmse>,
     pub iac: Iac,
     pub tturn: TTurn,
-    pub tturn_truth: TTurn,
-    pub localization: Localization,
+    pub tturn_truth: Option<TTurn>,
+    /// The estimate against ground truth.
+    pub localization: Option<Localization>,
     pub cross_track: CrossTrack,
-    pub cross_track_truth: CrossTrack,
-    pub max_errors: MaxErrors,
+    pub cross_track_truth: Option<CrossTrack>,
+    /// Largest errors against ground truth.
+    pub max_errors: Option<MaxErrors>,
     pub solver: SolverStats,
     pub duration_s: f64,
 }
@@ -133,13 +137,23 @@ impl Acc {
     }
 }
 
+/// Which pose of a record the errors are of: the estimate, or the truth
+/// (only called when every record has it).
+fn pose_of(r: &TickRecord, truth: bool) -> crate::geometry::Pose {
+    if truth {
+        r.truth.unwrap_or(r.estimate)
+    } else {
+        r.estimate
+    }
+}
+
 fn errors(r: &TickRecord, truth: bool) -> [f64; 5] {
-    let p = if truth { r.truth } else { r.estimate };
+    let p = pose_of(r, truth);
     [p.x - r.reference.x, p.y - r.reference.y, wrap_angle(p.theta - r.reference.theta), r.command.v - r.reference.v, r.command.omega - r.reference.omega]
 }
 
 fn cross_track(r: &TickRecord, truth: bool) -> f64 {
-    let p = if truth { r.truth } else { r.estimate };
+    let p = pose_of(r, truth);
     let (s, c) = r.reference.theta.sin_cos();
     -s * (p.x - r.reference.x) + c * (p.y - r.reference.y)
 }
@@ -169,26 +183,29 @@ fn cross(records: &[TickRecord], truth: bool) -> CrossTrack {
 
 /// Computes all metrics from 25 Hz records with their sample period `dt`.
 pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
+    let has_truth = !records.is_empty() && records.iter().all(|r| r.truth.is_some());
     let (mut est, mut tru) = (Acc::new(), Acc::new());
     let mut iac = Iac::default();
     let (mut loc_sq, mut loc_rtk_sq, mut n_rtk, mut loc_max, mut head_sq) = (0.0, 0.0, 0usize, 0.0f64, 0.0);
     let mut max = MaxErrors::default();
     for r in records {
         est.add(errors(r, false));
-        let et = errors(r, true);
-        tru.add(et);
         iac.v += r.command.v.abs() * dt;
         iac.omega += r.command.omega.abs() * dt;
-        let d = r.estimate.distance_to(&r.truth);
-        loc_sq += d * d;
-        loc_max = loc_max.max(d);
-        head_sq += wrap_angle(r.estimate.theta - r.truth.theta).powi(2);
-        if r.fix == 4 {
-            loc_rtk_sq += d * d;
-            n_rtk += 1;
+        if let (true, Some(truth)) = (has_truth, r.truth) {
+            let et = errors(r, true);
+            tru.add(et);
+            let d = r.estimate.distance_to(&truth);
+            loc_sq += d * d;
+            loc_max = loc_max.max(d);
+            head_sq += wrap_angle(r.estimate.theta - truth.theta).powi(2);
+            if r.fix == 4 {
+                loc_rtk_sq += d * d;
+                n_rtk += 1;
+            }
+            max.position_m = max.position_m.max(et[0].hypot(et[1]));
+            max.theta_rad = max.theta_rad.max(et[2].abs());
         }
-        max.position_m = max.position_m.max(et[0].hypot(et[1]));
-        max.theta_rad = max.theta_rad.max(et[2].abs());
     }
     iac.sum = iac.v + iac.omega;
     let n = records.len().max(1) as f64;
@@ -196,20 +213,20 @@ pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
     let (median_us, p99_us) = median_p99(control.iter().map(|r| r.solve_us).collect());
     TrialMetrics {
         rmse: est.rmse(),
-        rmse_truth: tru.rmse(),
+        rmse_truth: has_truth.then(|| tru.rmse()),
         iac,
         tturn: tturn(records, false),
-        tturn_truth: tturn(records, true),
-        localization: Localization {
+        tturn_truth: has_truth.then(|| tturn(records, true)),
+        localization: has_truth.then(|| Localization {
             position_rms_m: (loc_sq / n).sqrt(),
             position_rms_rtk_m: if n_rtk > 0 { (loc_rtk_sq / n_rtk as f64).sqrt() } else { f64::NAN },
             position_max_m: loc_max,
             heading_rms_rad: (head_sq / n).sqrt(),
             rtk_fraction: n_rtk as f64 / n,
-        },
+        }),
         cross_track: cross(records, false),
-        cross_track_truth: cross(records, true),
-        max_errors: max,
+        cross_track_truth: has_truth.then(|| cross(records, true)),
+        max_errors: has_truth.then_some(max),
         solver: SolverStats {
             median_us,
             p99_us,

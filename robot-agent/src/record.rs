@@ -12,8 +12,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TickRecord {
     pub t: f64,
-    pub truth: Pose,
-    pub truth_twist: Twist,
+    /// The simulator's ground truth (pose, twist, slip): present in
+    /// simulated worlds only, absent (not zero) in a real robot's records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Pose>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_twist: Option<Twist>,
     pub estimate: Pose,
     pub reference: ReferenceSample,
     pub command: Twist,
@@ -25,8 +29,9 @@ pub struct TickRecord {
     pub status: ControlStatus,
     pub solve_us: f64,
     pub iterations: u32,
-    /// Mean absolute wheel slip.
-    pub slip: f64,
+    /// Mean absolute wheel slip (simulated worlds only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip: Option<f64>,
     /// True when this tick's control step re-initialised a tube's nominal
     /// state (TBNMPC, MPSMC); absent in records of older agents.
     #[serde(default)]

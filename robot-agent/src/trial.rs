@@ -13,15 +13,12 @@ use crate::control::{build, ControlStatus, Controller, ControllerParams, ParamEr
 use crate::estimation::{Ekf, EkfParams};
 use crate::geometry::{Pose, Twist};
 use crate::metrics::{self, TrialMetrics};
-use crate::motors::{Motors, SimMotors};
 use crate::orchard::{Orchard, Path, PathSpec, Segment};
 use crate::reference::Trajectory;
 use crate::sensors::encoder::WheelOdometry;
-use crate::sensors::gnss::{parse_gga, GnssReceiver, LocalFrame};
-use crate::sensors::imu::ImuModel;
+use crate::sensors::gnss::{parse_gga, LocalFrame};
 use crate::sim::{PlantKind, PlatformParams, Terrain, TerrainKind};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use crate::world::{SimWorld, World};
 use serde::{Deserialize, Serialize};
 
 pub use crate::record::TickRecord;
@@ -126,19 +123,18 @@ impl Default for SafetyParams {
 
 /// A trial in progress, advanced by whoever owns the clock: [`run_trial_on`]
 /// as fast as it can, the agent's link loop at a time scale.
-pub struct TrialRunner {
+pub struct TrialRunner<W: World = SimWorld> {
     cfg: TrialConfig,
     path: std::sync::Arc<Path>,
     controller: Box<dyn Controller>,
     /// The controller's period and window, and the period in physics steps (ms).
     timing: Timing,
     period_ms: u64,
-    rng: ChaCha8Rng,
-    motors: SimMotors,
+    world: W,
     odom: WheelOdometry,
-    imu: ImuModel,
+    /// Body speed from the last wheel odometry [m/s], to tell a stopped robot.
+    odom_v: f64,
     frame: LocalFrame,
-    gnss: GnssReceiver,
     ekf: Ekf,
     fence: (f64, f64, f64, f64),
     k: u64,
@@ -148,8 +144,6 @@ pub struct TrialRunner {
     last_out: Option<crate::control::ControlOutput>,
     /// The last GGA sentence and its time of validity [s], until the next EKF tick.
     pending_gga: Option<(f64, String)>,
-    /// The last GGA sentence the receiver produced (a simulation's view of it).
-    last_gga: Option<String>,
     fix: u8,
     last_fix_t: f64,
     next_ekf: f64,
@@ -161,21 +155,34 @@ pub struct TrialRunner {
     records: Vec<TickRecord>,
 }
 
-impl TrialRunner {
+impl TrialRunner<SimWorld> {
+    /// A trial against the mock robot: the simulated world of `cfg` (plant,
+    /// terrain, sensors, clock) in the orchard's frame.
     pub fn new(cfg: TrialConfig, path: std::sync::Arc<Path>) -> Result<Self, ParamError> {
-        let controller: Box<dyn Controller> = build(&cfg.controller)?;
-        let timing = cfg.controller.timing();
-        let period_ms = ((timing.period_s * 1000.0).round() as u64).max(1);
-        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let (x0, x1, y0, y1) = cfg.orchard.extent();
         let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
         let start = path.samples[0].pose();
-        let motors = SimMotors::new(cfg.plant, cfg.platform.clone(), start, terrain);
-        let (cpr, radius) = motors.encoder_geometry();
+        let world = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame());
+        Self::with_world(cfg, path, world)
+    }
+
+    /// The last NMEA GGA sentence of the simulated receiver.
+    pub fn last_gga(&self) -> Option<&str> {
+        self.world.last_gga()
+    }
+}
+
+impl<W: World> TrialRunner<W> {
+    /// The onboard loop of `cfg` on `path` in `world`, which is at time 0.
+    pub fn with_world(cfg: TrialConfig, path: std::sync::Arc<Path>, world: W) -> Result<Self, ParamError> {
+        let controller: Box<dyn Controller> = build(&cfg.controller)?;
+        let timing = cfg.controller.timing();
+        let period_ms = ((timing.period_s * 1000.0).round() as u64).max(1);
+        let (x0, x1, y0, y1) = cfg.orchard.extent();
+        let start = path.samples[0].pose();
+        let (cpr, radius) = world.encoder_geometry();
         let odom = WheelOdometry::new(cpr, radius, cfg.odometry_chi * cfg.platform.track);
-        let imu = ImuModel::new(&mut rng);
         let frame = cfg.orchard.frame();
-        let gnss = GnssReceiver::new(frame);
         let ekf = Ekf::new(cfg.ekf.clone(), start);
         let m = cfg.safety.geofence_margin_m;
         // The fence covers the trees and the path, plus the margin.
@@ -190,12 +197,10 @@ impl TrialRunner {
         Ok(Self {
             timing,
             period_ms,
-            rng,
-            motors,
+            world,
             odom,
-            imu,
+            odom_v: 0.0,
             frame,
-            gnss,
             ekf,
             fence: (fx0 - m, fx1 + m, fy0 - m, fy1 + m),
             k: 0,
@@ -204,7 +209,6 @@ impl TrialRunner {
             last_command_t: 0.0,
             last_out: None,
             pending_gga: None,
-            last_gga: None,
             fix: 4,
             last_fix_t: 0.0,
             next_ekf: 0.0,
@@ -231,7 +235,8 @@ impl TrialRunner {
     }
 
     pub fn is_done(&self) -> bool {
-        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.motors.truth().twist().v.abs() < 1e-3
+        // After a stop, done once the wheels stand still (by odometry, not truth).
+        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.odom_v.abs() < 1e-3
     }
 
     /// Latches the e-stop: the next motor tick (≤ 40 ms) commands zero.
@@ -259,14 +264,9 @@ impl TrialRunner {
         self.ekf.pose_ahead(self.k as f64 * 1e-3 - self.last_ekf)
     }
 
-    /// The latest estimate, fix quality and truth (for live status).
-    /// The last NMEA GGA sentence of the simulated receiver.
-    pub fn last_gga(&self) -> Option<&str> {
-        self.last_gga.as_deref()
-    }
-
-    pub fn live(&self) -> (Pose, u8, Pose) {
-        (self.estimate_now(), self.fix, self.motors.truth().pose)
+    /// The latest estimate and fix quality (for live status).
+    pub fn live(&self) -> (Pose, u8) {
+        (self.estimate_now(), self.fix)
     }
 
     pub fn records(&self) -> &[TickRecord] {
@@ -281,14 +281,14 @@ impl TrialRunner {
         }
     }
 
+    /// One millisecond of the loop: the world is at `k` ms. Measurements in
+    /// the order of their time of validity, then the controller at its
+    /// period, then the motors at 25 Hz with safety, then the world moves on.
     fn step_ms(&mut self) {
         let k = self.k;
         let t = k as f64 * 1e-3;
-        if k % 200 == 100 {
-            let s = self.motors.truth().pose;
-            let gga = self.gnss.epoch(t, s.x, s.y, &mut self.rng);
-            self.last_gga = Some(gga.clone());
-            self.pending_gga = Some((t, gga));
+        if let Some(g) = self.world.gnss() {
+            self.pending_gga = Some(g);
         }
         let ekf_dt = 1.0 / EKF_RATE_HZ;
         if t + 1e-9 >= self.next_ekf {
@@ -316,11 +316,11 @@ impl TrialRunner {
             }
             self.last_ekf = t;
             self.next_ekf += ekf_dt;
-            if let Some(o) = self.odom.update(t, self.motors.encoders()) {
+            if let Some(o) = self.odom.update(t, self.world.encoders()) {
+                self.odom_v = o.v;
                 self.ekf.update_wheels(o);
             }
-            let truth = *self.motors.truth();
-            let sample = self.imu.sample(truth.pose.theta, truth.omega, ekf_dt, &mut self.rng);
+            let sample = self.world.imu(ekf_dt);
             self.ekf.update_gyro(sample.yaw_rate);
             self.ekf.update_yaw(sample.yaw);
         }
@@ -348,14 +348,15 @@ impl TrialRunner {
                 self.stopped = None; // commands flow again
             }
             let cmd = if self.stopped.is_some() { Twist::ZERO } else { self.command };
-            self.motors.command(cmd);
-            let truth = *self.motors.truth();
+            self.world.command(cmd);
+            // The simulator's truth goes into the record for the metrics; the loop never reads it.
+            let truth = self.world.ground_truth();
             let d = self.last_out.map(|o| o.diagnostics);
             let control_ran = std::mem::take(&mut self.control_ran);
             self.records.push(TickRecord {
                 t,
-                truth: truth.pose,
-                truth_twist: truth.twist(),
+                truth: truth.map(|g| g.pose),
+                truth_twist: truth.map(|g| g.twist),
                 estimate: est,
                 reference: self.path.sample(t),
                 command: cmd,
@@ -365,12 +366,12 @@ impl TrialRunner {
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
                 solve_us: d.map(|d| d.solve_time_us).unwrap_or(0.0),
                 iterations: d.map(|d| d.iterations).unwrap_or(0),
-                slip: truth.slip,
+                slip: truth.map(|g| g.slip),
                 reinitialised: control_ran && d.is_some_and(|d| d.reinitialised),
             });
         }
-        self.motors.advance(1e-3);
         self.k += 1;
+        self.world.advance_to(self.k as f64 * 1e-3);
     }
 
     /// Ends the trial and computes its metrics.

@@ -158,13 +158,15 @@ fn default_trial_every_controller_tracks_the_path_localizes_within_5_cm_and_matc
     for r in &results {
         let (c, m) = (r.controller.as_str(), &r.metrics);
         assert!((m.duration_s - 1543.0).abs() < 15.0, "{c}: duration {}", m.duration_s);
-        assert!(m.localization.position_rms_rtk_m <= 0.05, "{c}: EKF RMS in RTK fix {:.4} m", m.localization.position_rms_rtk_m);
-        assert!(m.localization.rtk_fraction > 0.5, "{c}");
+        let loc = m.localization.expect("a simulated trial has ground truth");
+        assert!(loc.position_rms_rtk_m <= 0.05, "{c}: EKF RMS in RTK fix {:.4} m", loc.position_rms_rtk_m);
+        assert!(loc.rtk_fraction > 0.5, "{c}");
         // It tracks the whole path: no safety stop (commands flow to the end),
         // a bounded error, and it ends at the start.
-        assert!(m.max_errors.position_m < 3.5, "{c}: max error {}", m.max_errors.position_m);
+        let max = m.max_errors.expect("a simulated trial has ground truth");
+        assert!(max.position_m < 3.5, "{c}: max error {}", max.position_m);
         let last = r.records.last().unwrap();
-        assert!(last.truth.distance_to(&r.records[0].truth) < 0.3, "{c} ends {last:?}");
+        assert!(last.truth.unwrap().distance_to(&r.records[0].truth.unwrap()) < 0.3, "{c} ends {last:?}");
         let moving = r.records.iter().filter(|k| k.t < path.duration() - 5.0 && k.reference.v > 0.5);
         assert!(moving.clone().all(|k| k.command.v > 0.0), "{c}: a safety stop zeroed the commands");
         assert!(r.records.iter().all(|k| k.command.v.abs() <= 1.0 && k.command.omega.abs() <= 1.0), "{c}: limits");
@@ -172,7 +174,12 @@ fn default_trial_every_controller_tracks_the_path_localizes_within_5_cm_and_matc
         assert!(m.solver.control_steps.abs_diff(expected) <= 2, "{c}: {} control steps for {} s", m.solver.control_steps, m.duration_s);
         // Table 3 within ±25 %.
         let (_, v, w, _) = PAPER_TABLE3.iter().find(|p| p.0 == c).copied().unwrap();
-        eprintln!("{c}: IAC v {:.1} (paper {v}), ω {:.1} (paper {w}), EKF RTK {:.3} m", m.iac.v, m.iac.omega, m.localization.position_rms_rtk_m);
+        eprintln!(
+            "{c}: IAC v {:.1} (paper {v}), ω {:.1} (paper {w}), EKF RTK {:.3} m",
+            m.iac.v,
+            m.iac.omega,
+            m.localization.map_or(f64::NAN, |l| l.position_rms_rtk_m)
+        );
         assert!((m.iac.v / v - 1.0).abs() <= 0.25, "{c}: IAC v {:.1} vs the paper's {v}", m.iac.v);
         assert!((m.iac.omega / w - 1.0).abs() <= 0.25, "{c}: IAC ω {:.1} vs the paper's {w}", m.iac.omega);
     }

@@ -5,7 +5,7 @@
 //! | topic | content |
 //! |---|---|
 //! | `/aros/pose` | EKF estimate (PoseInFrame) |
-//! | `/aros/ground_truth` | simulator truth (PoseInFrame) |
+//! | `/aros/ground_truth` | simulator truth (PoseInFrame); simulated worlds only |
 //! | `/aros/reference` | reference pose (PoseInFrame) |
 //! | `/aros/cmd_vel` | command (Twist) with the reference velocities |
 //! | `/aros/tracking_error` | x_e, y_e, θ_e of Eq. (5), segment, solver time |
@@ -65,19 +65,23 @@ pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String
     let fix = channel(&mut w, "/aros/gnss_fix", "aros.GnssFix", json!({"type": "object", "properties": {"quality": {"type": "integer"}}}))?;
     for (i, r) in records.iter().enumerate() {
         let ns = ((start_unix + r.t) * 1e9).max(0.0) as u64;
-        let te = TrackingError::between(&r.truth, &r.reference.pose());
+        // Against the estimate, as the paper's Fig. 7 and the series endpoint.
+        let te = TrackingError::between(&r.estimate, &r.reference.pose());
         let msgs = [
-            (pose, pose_msg(ns, &r.estimate)),
-            (truth, pose_msg(ns, &r.truth)),
-            (reference, pose_msg(ns, &r.reference.pose())),
+            (pose, Some(pose_msg(ns, &r.estimate))),
+            // Ground truth exists in simulated worlds only.
+            (truth, r.truth.map(|p| pose_msg(ns, &p))),
+            (reference, Some(pose_msg(ns, &r.reference.pose()))),
             (
                 cmd,
-                json!({"linear": {"x": r.command.v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": r.command.omega}, "reference_v": r.reference.v, "reference_omega": r.reference.omega}),
+                Some(
+                    json!({"linear": {"x": r.command.v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": r.command.omega}, "reference_v": r.reference.v, "reference_omega": r.reference.omega}),
+                ),
             ),
-            (err, json!({"x_e": te.x, "y_e": te.y, "theta_e": te.theta, "segment": r.segment, "solve_us": r.solve_us, "status": r.status})),
-            (fix, json!({"quality": r.fix})),
+            (err, Some(json!({"x_e": te.x, "y_e": te.y, "theta_e": te.theta, "segment": r.segment, "solve_us": r.solve_us, "status": r.status}))),
+            (fix, Some(json!({"quality": r.fix}))),
         ];
-        for (ch, m) in msgs {
+        for (ch, m) in msgs.into_iter().filter_map(|(ch, m)| m.map(|m| (ch, m))) {
             let header = mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: ns, publish_time: ns };
             w.write_to_known_channel(&header, m.to_string().as_bytes()).map_err(e)?;
         }

@@ -385,19 +385,52 @@ async fn simulations_are_cancellable_and_the_queue_is_bounded() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
+    // The trigger, an NMPC with dt = 1e-320, is now refused at the door.
     let s = start().await;
-    let (_, o) = s.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}, {"y": -1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
-    let (code, p) = s.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
-    assert_eq!(code, 201, "{p}");
-    // The NMPC with a 1e-320 s step predicts nothing; the robot stops itself.
+    let path = s.short_path().await;
     let (code, v) =
-        s.call("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": [{"controller": "nmpc", "params": {"dt": 1e-320}}]}))).await;
-    assert_eq!(code, 202, "{v}");
-    let id = v["trial_ids"][0].as_i64().unwrap();
-    let t = wait_status(&s, id, 240, |t| t["status"] != "queued" && t["status"] != "running").await;
-    assert_eq!(t["status"], "failed", "{t}");
-    assert!(t["error"].as_str().unwrap().contains("safety stop"), "{t}");
-    assert!(t["telemetry_samples"].as_i64().unwrap() > 0, "its telemetry is kept: {t}");
+        s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": [{"controller": "nmpc", "params": {"dt": 1e-320}}]}))).await;
+    assert_eq!((code, v["field"].as_str()), (422, Some("controllers[0].params.dt")), "{v}");
+    // A run that a safety stop really ends early (a fence that excludes the
+    // start: the geofence stops it at the first motor tick) is stored as
+    // failed, with the reason, and keeps its telemetry and metrics.
+    let dir = std::env::temp_dir().join(format!("aros-hard-stop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (_, _, st) = build_app(&config(&dir, ADMIN)).await.unwrap();
+    let p = aros_agent::orchard::Path::orchard(
+        &aros_agent::orchard::Orchard::simcoe(),
+        &aros_agent::orchard::PathSpec { target_duration: 30.0, ..Default::default() },
+    );
+    let mut cfg = aros_agent::trial::TrialConfig::default();
+    cfg.safety.geofence_margin_m = -100.0;
+    let r = aros_agent::trial::run_trial_on(&cfg, &p, &mut |_| {}).unwrap();
+    assert_eq!(r.stop, Some(aros_agent::trial::SafetyStop::Geofence));
+    let text = serde_json::to_string(&p).unwrap();
+    let pid = sqlx::query("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', ?, 30, 1, 0)")
+        .bind(text)
+        .execute(&st.pool)
+        .await
+        .unwrap()
+        .last_insert_rowid();
+    let id = sqlx::query(
+        "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, 'pd', '{}', '{}', 'running', 0)",
+    )
+    .bind(pid)
+    .execute(&st.pool)
+    .await
+    .unwrap()
+    .last_insert_rowid();
+    aros_server::sim::store(&st, id, &r).await.unwrap();
+    let (status, error, n): (String, Option<String>, i64) =
+        sqlx::query_as("SELECT status, error, (SELECT COUNT(*) FROM telemetry WHERE trial_id = trials.id) FROM trials WHERE id = ?")
+            .bind(id)
+            .fetch_one(&st.pool)
+            .await
+            .unwrap();
+    assert_eq!(status, "failed");
+    assert!(error.as_deref().unwrap_or("").contains("safety stop") && error.as_deref().unwrap_or("").contains("geofence"), "{error:?}");
+    assert_eq!(n as usize, r.records.len(), "its telemetry is kept");
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -469,4 +502,43 @@ async fn every_api_error_is_json_and_bodies_are_typed_strictly() {
     }
     let (code, v) = s.call("POST", "/api/v1/robots", Some(json!({"name": "ok-1"}))).await;
     assert_eq!(code, 201, "a plain object is still fine: {v}");
+}
+
+/// A real robot's records carry no ground truth. Its trial completes with
+/// the paper's metrics against the estimate, and every truth-based figure
+/// is absent (null or empty), never zero.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_trial_without_ground_truth_has_no_truth_metrics() {
+    let s = start().await;
+    let (robot, token) = s.robot("field-robot").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    let samples: Vec<Value> = (0..50u64)
+        .map(|i| {
+            let mut r = record(i as f64 * 0.04);
+            for k in ["truth", "truth_twist", "slip"] {
+                r.as_object_mut().unwrap().remove(k);
+            }
+            r["estimate"]["x"] = json!(i as f64 * 0.02 + 0.01);
+            r["reference"]["x"] = json!(i as f64 * 0.02);
+            json!({"seq": i, "record": r})
+        })
+        .collect();
+    ws.send(Message::Text(json!({"type": "telemetry", "trial_id": trial, "samples": samples}).to_string().into())).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 49);
+    ws.send(end_report(trial, "completed", 50)).await.unwrap();
+    let t = wait_status(&s, trial, 5, |t| t["status"] == "completed").await;
+    let m = &t["metrics"];
+    assert!((m["rmse"]["x"].as_f64().unwrap() - 0.01).abs() < 1e-9, "against the estimate: {m}");
+    for k in ["rmse_truth", "tturn_truth", "localization", "cross_track_truth", "max_errors"] {
+        assert!(m[k].is_null(), "{k} is absent, not zero: {m}");
+    }
+    let (_, _, csv) = s.raw("GET", &format!("/api/v1/trials/{trial}/telemetry?format=csv"), None, Some(&format!("Bearer {ADMIN}"))).await;
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(&row[2..5], &["", "", ""], "truth columns are empty: {csv:.300}");
+    let (_, series) = s.call("GET", &format!("/api/v1/trials/{trial}/series"), None).await;
+    assert!(series["x"].as_array().unwrap().iter().all(|v| v.is_null()) && series["x_est"][0].is_number(), "{series:.300}");
+    let (code, c) = s.call("POST", "/api/v1/comparisons", Some(json!({"trial_ids": [trial]}))).await;
+    assert_eq!(code, 200, "{c}");
+    assert!(c["trials"][0]["rmse_truth"].is_null() && c["trials"][0]["improvement_pct"]["rmse_truth"].is_null(), "{c}");
 }

@@ -289,7 +289,7 @@ impl Loop {
         c.runner.advance_to(t);
         self.spool_records();
         let Some(c) = self.cur.as_mut() else { return };
-        let (est, fix, _) = c.runner.live();
+        let (est, fix) = c.runner.live();
         if let Some(r) = c.runner.records().last() {
             let e = TrackingError::between(&est, &r.reference.pose());
             let mut live = self.live.lock().expect("live lock");

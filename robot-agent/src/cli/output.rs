@@ -15,13 +15,16 @@ pub fn write_csv(dir: &FsPath, results: &[TrialResult]) -> std::io::Result<()> {
     for r in results {
         let mut s = String::from("t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,v_true,omega_true,segment,fix,control_status,solve_us,slip\n");
         for k in &r.records {
+            // Simulated runs always carry the truth; NaN would mark a record without.
+            let tp = k.truth.unwrap_or(crate::geometry::Pose { x: f64::NAN, y: f64::NAN, theta: f64::NAN });
+            let tt = k.truth_twist.unwrap_or(crate::geometry::Twist { v: f64::NAN, omega: f64::NAN });
             let _ = writeln!(
                 s,
                 "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1},{:.4}",
                 k.t,
-                k.truth.x,
-                k.truth.y,
-                k.truth.theta,
+                tp.x,
+                tp.y,
+                tp.theta,
                 k.estimate.x,
                 k.estimate.y,
                 k.estimate.theta,
@@ -32,13 +35,13 @@ pub fn write_csv(dir: &FsPath, results: &[TrialResult]) -> std::io::Result<()> {
                 k.reference.omega,
                 k.command.v,
                 k.command.omega,
-                k.truth_twist.v,
-                k.truth_twist.omega,
+                tt.v,
+                tt.omega,
                 serde_json::to_value(k.segment).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
                 k.fix,
                 serde_json::to_value(k.status).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
                 k.solve_us,
-                k.slip
+                k.slip.unwrap_or(f64::NAN)
             );
         }
         std::fs::write(dir.join(format!("{}_seed{}.csv", r.controller, r.seed)), s)?;
@@ -148,9 +151,9 @@ pub fn write_figures(dir: &FsPath, results: &[TrialResult], orchard: &Orchard) -
     let root = SVGBackend::new(&path, (1200, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let areas = root.split_evenly((3, 1));
-    let ex = series(results, &names, &|k| k.truth.x - k.reference.x);
-    let ey = series(results, &names, &|k| k.truth.y - k.reference.y);
-    let et = series(results, &names, &|k| crate::geometry::wrap_angle(k.truth.theta - k.reference.theta));
+    let ex = series(results, &names, &|k| k.truth.map_or(f64::NAN, |p| p.x) - k.reference.x);
+    let ey = series(results, &names, &|k| k.truth.map_or(f64::NAN, |p| p.y) - k.reference.y);
+    let et = series(results, &names, &|k| crate::geometry::wrap_angle(k.truth.map_or(f64::NAN, |p| p.theta) - k.reference.theta));
     panel(&areas[0], "x − x_r (ground truth)", "[m]", &ex, None)?;
     panel(&areas[1], "y − y_r (ground truth)", "[m]", &ey, None)?;
     panel(&areas[2], "θ − θ_r (ground truth, wrapped)", "[rad]", &et, None)?;
@@ -186,8 +189,8 @@ pub fn write_figures(dir: &FsPath, results: &[TrialResult], orchard: &Orchard) -
         .map_err(|x| e(&x))?
         .label("reference")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
-    let xs = series(results, &names, &|k| k.truth.x);
-    let ys = series(results, &names, &|k| k.truth.y);
+    let xs = series(results, &names, &|k| k.truth.map_or(f64::NAN, |p| p.x));
+    let ys = series(results, &names, &|k| k.truth.map_or(f64::NAN, |p| p.y));
     for (i, (n, sx)) in names.iter().zip(&xs).enumerate() {
         let c = COLORS[i % COLORS.len()];
         chart

@@ -59,7 +59,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
                 "improvement_pct": {
                     "rmse_sum": improvement_pct(num(bm, &["rmse", "sum"]), num(m, &["rmse", "sum"])),
                     "iac_sum": improvement_pct(num(bm, &["iac", "sum"]), num(m, &["iac", "sum"])),
-                    "rmse": imp("rmse", &states), "rmse_truth": imp("rmse_truth", &states), "iac": imp("iac", &["v", "omega", "sum"]),
+                    "rmse": imp("rmse", &states), "rmse_truth": if m["rmse_truth"].is_null() || bm["rmse_truth"].is_null() { Value::Null } else { imp("rmse_truth", &states) }, "iac": imp("iac", &["v", "omega", "sum"]),
                 },
             })
         })

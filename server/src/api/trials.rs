@@ -221,13 +221,15 @@ fn csv(rows: Vec<(i64, String)>) -> String {
     for (seq, text) in rows {
         let s = parse_json(&text);
         let f = |p: &[&str]| p.iter().fold(&s, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN);
+        // Ground truth exists in simulated worlds only: empty otherwise.
+        let truth = |k: &str| s["truth"][k].as_f64().map(|v| format!("{v:.5}")).unwrap_or_default();
         let _ = writeln!(
             out,
-            "{seq},{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
+            "{seq},{:.3},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
             f(&["t"]),
-            f(&["truth", "x"]),
-            f(&["truth", "y"]),
-            f(&["truth", "theta"]),
+            truth("x"),
+            truth("y"),
+            truth("theta"),
             f(&["estimate", "x"]),
             f(&["estimate", "y"]),
             f(&["estimate", "theta"]),
@@ -277,7 +279,8 @@ pub async fn series(_: Operator, State(st): State<AppState>, Path(id): Path<i64>
         Ok(ApiJson(json!({
             "trial_id": id, "controller": controller, "status": status, "samples": n, "stride": stride,
             "t": col(&|r| r.t),
-            "x": col(&|r| r.truth.x), "y": col(&|r| r.truth.y),
+            // Ground truth: simulated worlds only; null entries otherwise.
+            "x": col(&|r| r.truth.map_or(f64::NAN, |p| p.x)), "y": col(&|r| r.truth.map_or(f64::NAN, |p| p.y)),
             "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y),
             "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
             "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),

@@ -273,6 +273,13 @@ export function render(el, r) {
       ...data.trials.map((x) => h('option', { value: x.trial_id, selected: x.trial_id === data.baseline }, `${label(x, data.trials)} (trial #${x.trial_id})`)),
     );
     history.replaceState(null, '', `#/compare?ids=${ids.join(',')}&baseline=${data.baseline}`);
+    // Ground truth exists only in simulated worlds: a real robot's trial has
+    // none (null, not zero), and then the comparison is against the estimate.
+    const allTruth = data.trials.every((x) => x.rmse_truth != null);
+    const truthOpt = truthSel.querySelector('option[value="truth"]');
+    truthOpt.disabled = !allTruth;
+    truthOpt.textContent = allTruth ? 'ground truth (simulator)' : 'ground truth (simulations only)';
+    if (!allTruth) truthSel.value = 'estimate';
     drawTables();
     if (!series) {
       series = await Promise.all(data.trials.map((x) => get(`/trials/${x.trial_id}/series?points=2000`)));

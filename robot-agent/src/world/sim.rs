@@ -1,0 +1,95 @@
+//! `SimWorld`: the mock robot. Today's plant (dynamic or ICR) on its
+//! terrain behind [`Motors`], the UM7-like IMU and the RTK receiver (NMEA
+//! GGA at 5 Hz, in the orchard's frame) behind [`Sensors`], and a simulated
+//! clock that advances the physics at 1 kHz. Deterministic for a seed.
+
+use super::{GroundTruth, Sensors, World};
+use crate::geometry::{Pose, Twist};
+use crate::motors::{EncoderCounts, Motors, SimMotors};
+use crate::sensors::gnss::{GnssReceiver, LocalFrame};
+use crate::sensors::imu::{ImuModel, ImuSample};
+use crate::sim::{PlantKind, PlatformParams, Terrain};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// GNSS epochs every 200 ms, 100 ms into each period.
+const GNSS_PERIOD_MS: u64 = 200;
+const GNSS_PHASE_MS: u64 = 100;
+
+pub struct SimWorld {
+    motors: SimMotors,
+    imu: ImuModel,
+    gnss: GnssReceiver,
+    rng: ChaCha8Rng,
+    /// Physics steps (ms) done.
+    k: u64,
+    pending_gga: Option<(f64, String)>,
+    last_gga: Option<String>,
+}
+
+impl SimWorld {
+    pub fn new(seed: u64, plant: PlantKind, platform: PlatformParams, start: Pose, terrain: Terrain, frame: LocalFrame) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let imu = ImuModel::new(&mut rng);
+        let mut w =
+            Self { motors: SimMotors::new(plant, platform, start, terrain), imu, gnss: GnssReceiver::new(frame), rng, k: 0, pending_gga: None, last_gga: None };
+        w.epoch();
+        w
+    }
+
+    /// The receiver's sentence at this instant, if one is due.
+    fn epoch(&mut self) {
+        if self.k % GNSS_PERIOD_MS == GNSS_PHASE_MS {
+            let t = self.k as f64 * 1e-3;
+            let s = self.motors.truth().pose;
+            let gga = self.gnss.epoch(t, s.x, s.y, &mut self.rng);
+            self.last_gga = Some(gga.clone());
+            self.pending_gga = Some((t, gga));
+        }
+    }
+
+    /// The last GGA sentence the receiver produced.
+    pub fn last_gga(&self) -> Option<&str> {
+        self.last_gga.as_deref()
+    }
+}
+
+impl Motors for SimWorld {
+    fn command(&mut self, cmd: Twist) {
+        self.motors.command(cmd);
+    }
+    fn encoders(&self) -> EncoderCounts {
+        self.motors.encoders()
+    }
+    fn encoder_geometry(&self) -> (f64, f64) {
+        self.motors.encoder_geometry()
+    }
+}
+
+impl Sensors for SimWorld {
+    fn imu(&mut self, dt: f64) -> ImuSample {
+        let truth = *self.motors.truth();
+        self.imu.sample(truth.pose.theta, truth.omega, dt, &mut self.rng)
+    }
+    fn gnss(&mut self) -> Option<(f64, String)> {
+        self.pending_gga.take()
+    }
+}
+
+impl World for SimWorld {
+    fn now(&self) -> f64 {
+        self.k as f64 * 1e-3
+    }
+    fn advance_to(&mut self, t: f64) {
+        let k_end = (t * 1000.0).round() as u64;
+        while self.k < k_end {
+            self.motors.advance(1e-3);
+            self.k += 1;
+            self.epoch();
+        }
+    }
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        let s = self.motors.truth();
+        Some(GroundTruth { pose: s.pose, twist: s.twist(), slip: s.slip })
+    }
+}
