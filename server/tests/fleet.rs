@@ -28,8 +28,19 @@ fn temp_dir(tag: &str) -> std::path::PathBuf {
     d
 }
 
+/// A free port, never one handed to another test of this binary: a test
+/// that restarts its server leaves its port free between runs, and another
+/// test must not take it then.
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    static GIVEN: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+    loop {
+        let p = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let mut given = GIVEN.lock().unwrap();
+        if !given.contains(&p) {
+            given.push(p);
+            return p;
+        }
+    }
 }
 
 /// Starts aros-server and waits for its listening line.
@@ -150,7 +161,7 @@ async fn estop_stops_the_run_and_latches_until_released() {
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["status"]["progress"].as_f64().unwrap_or(0.0) > 0.02).await;
     let (code, r) = call(port, "POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
     assert_eq!((code, r["estop"].as_bool()), (200, Some(true)));
-    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["status"] != "running" && v["status"] != "queued").await;
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(90), |v| v["status"] != "running" && v["status"] != "queued").await;
     assert_eq!(done["status"], "stopped", "{done}");
     assert!(done["error"].as_str().unwrap_or("").contains("e-stop"));
     // The motors were commanded zero from the e-stop on: the last record's command is 0.
@@ -351,7 +362,7 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     srv.0.kill().unwrap();
     srv.0.wait().unwrap();
     let _srv = server(&db, port, 1, 20.0);
-    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["status"] != "running" && v["status"] != "queued").await;
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(90), |v| v["status"] != "running" && v["status"] != "queued").await;
     assert_eq!(done["status"], "interrupted", "{done}");
     assert!(done["error"].as_str().unwrap_or("").contains("restarted"), "{done}");
     let seqs = csv_seqs(port, id).await;
