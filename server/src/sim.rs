@@ -12,7 +12,7 @@
 //! never holds the write lock for long. A server that dies mid-run marks its
 //! unfinished simulations `interrupted` at the next start.
 
-use crate::api::{paths, trials};
+use crate::api::paths;
 use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
@@ -210,16 +210,4 @@ pub async fn recover_interrupted(st: &AppState) -> Result<(), sqlx::Error> {
         .execute(&st.pool)
         .await?;
     Ok(())
-}
-
-/// Waits until a trial leaves queued/running (for tests and scripts).
-pub async fn wait_finished(st: &AppState, id: i64, timeout: std::time::Duration) -> ApiResult<Value> {
-    let deadline = tokio::time::Instant::now() + timeout;
-    loop {
-        let t = trials::load(st, id).await?;
-        if !matches!(t["status"].as_str(), Some("queued" | "running")) || tokio::time::Instant::now() > deadline {
-            return Ok(t);
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-    }
 }

@@ -10,6 +10,7 @@
 //! and inside its [`Limits`]: [`Limits::enforce`] is the last thing every
 //! controller does.
 
+pub mod check;
 pub mod clf;
 pub mod limits;
 pub mod mpsmc;
@@ -20,8 +21,9 @@ pub mod smc;
 pub mod tbnmpc;
 pub mod tube;
 
+pub use check::ParamError;
 pub use limits::Limits;
-pub use params::{ControllerKind, ControllerParams, ParamError};
+pub use params::{ControllerKind, ControllerParams};
 
 use crate::geometry::{Pose, Twist};
 use crate::reference::ReferenceWindow;

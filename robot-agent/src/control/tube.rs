@@ -13,8 +13,8 @@
 //!   the prediction no longer refers to "now",
 //! * the nominal solver has safe-stopped.
 
+use crate::control::check::{check, ParamError};
 use crate::control::nmpc::{references_from_window, CoreOutcome, MpcCore};
-use crate::control::params::{check, ParamError};
 use crate::geometry::{wrap_angle, Pose};
 use crate::ocp::{OcpData, OcpStructure, SqpSettings};
 use crate::reference::ReferenceWindow;
