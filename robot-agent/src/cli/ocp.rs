@@ -15,7 +15,7 @@
 //! The cost is Σ‖q_k − q_r,k‖²_Q + ‖u_k − u_r,k‖²_R + ‖q_N − q_r,N‖²_P,
 //! heading errors wrapped; reference headings may carry any multiple of 2π.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{validate_common, Weights};
 use crate::control::Limits;
 use crate::ocp::{OcpData, OcpStructure, QpSettings, SqpMode, SqpSettings, SqpSolver};

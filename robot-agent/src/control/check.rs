@@ -26,68 +26,65 @@ pub enum ParamError {
     Invalid { name: String, message: String },
 }
 
-/// Validation helpers shared by every parameter struct.
-pub(crate) mod check {
-    use super::ParamError;
+// Validation helpers shared by every parameter struct.
 
-    pub fn finite(name: &str, v: f64) -> Result<f64, ParamError> {
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(ParamError::NotFinite { name: name.into(), value: v })
-        }
+pub fn finite(name: &str, v: f64) -> Result<f64, ParamError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(ParamError::NotFinite { name: name.into(), value: v })
     }
+}
 
-    pub fn non_negative(name: &str, v: f64) -> Result<(), ParamError> {
-        if finite(name, v)? < 0.0 {
-            return Err(ParamError::Negative { name: name.into(), value: v });
-        }
-        Ok(())
+pub fn non_negative(name: &str, v: f64) -> Result<(), ParamError> {
+    if finite(name, v)? < 0.0 {
+        return Err(ParamError::Negative { name: name.into(), value: v });
     }
+    Ok(())
+}
 
-    pub fn positive(name: &str, v: f64) -> Result<(), ParamError> {
-        if finite(name, v)? <= 0.0 {
-            return Err(ParamError::NotPositive { name: name.into(), value: v });
-        }
-        Ok(())
+pub fn positive(name: &str, v: f64) -> Result<(), ParamError> {
+    if finite(name, v)? <= 0.0 {
+        return Err(ParamError::NotPositive { name: name.into(), value: v });
     }
+    Ok(())
+}
 
-    pub fn unit_interval(name: &str, v: f64) -> Result<(), ParamError> {
-        if !(finite(name, v)? > 0.0 && v <= 1.0) {
-            return Err(ParamError::OutOfUnitInterval { name: name.into(), value: v });
-        }
-        Ok(())
+pub fn unit_interval(name: &str, v: f64) -> Result<(), ParamError> {
+    if !(finite(name, v)? > 0.0 && v <= 1.0) {
+        return Err(ParamError::OutOfUnitInterval { name: name.into(), value: v });
     }
+    Ok(())
+}
 
-    pub fn positive_definite(name: &str, w: &[f64]) -> Result<(), ParamError> {
-        for &v in w {
-            finite(name, v)?;
-        }
-        if w.iter().any(|&v| v <= 0.0) {
-            return Err(ParamError::NotPositiveDefinite { name: name.into(), values: w.to_vec() });
-        }
-        Ok(())
+pub fn positive_definite(name: &str, w: &[f64]) -> Result<(), ParamError> {
+    for &v in w {
+        finite(name, v)?;
     }
+    if w.iter().any(|&v| v <= 0.0) {
+        return Err(ParamError::NotPositiveDefinite { name: name.into(), values: w.to_vec() });
+    }
+    Ok(())
+}
 
-    /// A control period: at least one motor tick, at most 2 s.
-    pub fn period(name: &str, dt: f64) -> Result<(), ParamError> {
-        let min = crate::control::MOTOR_PERIOD_S;
-        if !(finite(name, dt)? >= min - 1e-12 && dt <= 2.0) {
-            return Err(ParamError::Invalid {
-                name: name.into(),
-                message: format!("the control period must be between one motor tick ({min} s, 25 Hz) and 2 s, got {dt}"),
-            });
-        }
-        Ok(())
+/// A control period: at least one motor tick, at most 2 s.
+pub fn period(name: &str, dt: f64) -> Result<(), ParamError> {
+    let min = crate::control::MOTOR_PERIOD_S;
+    if !(finite(name, dt)? >= min - 1e-12 && dt <= 2.0) {
+        return Err(ParamError::Invalid {
+            name: name.into(),
+            message: format!("the control period must be between one motor tick ({min} s, 25 Hz) and 2 s, got {dt}"),
+        });
     }
+    Ok(())
+}
 
-    pub fn horizon(name: &str, n: usize) -> Result<(), ParamError> {
-        if n == 0 {
-            return Err(ParamError::ZeroHorizon { name: name.into(), value: n });
-        }
-        if n > 200 {
-            return Err(ParamError::Invalid { name: name.into(), message: format!("at most 200 intervals, got {n}") });
-        }
-        Ok(())
+pub fn horizon(name: &str, n: usize) -> Result<(), ParamError> {
+    if n == 0 {
+        return Err(ParamError::ZeroHorizon { name: name.into(), value: n });
     }
+    if n > 200 {
+        return Err(ParamError::Invalid { name: name.into(), message: format!("at most 200 intervals, got {n}") });
+    }
+    Ok(())
 }

@@ -16,7 +16,7 @@
 //! printed, whose V̇ is negative semi-definite even at v_r = 0.
 //! [`lyapunov`] and [`lyapunov_rate`] expose Eq. (15) and this V̇ for tests.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::pd::validate_limits;
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Diagnostics, Limits};
 use crate::geometry::{Pose, Twist};

@@ -29,7 +29,7 @@
 //! 10 % of the limit. P, Q are the SMC's Table 1 gains; Φ₀, γ, λ, ρ, S₀ are
 //! not given by the paper and their defaults are ours.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{diagnostics_from, validate_box, validate_common, MpcCore, Weights};
 use crate::control::tbnmpc::ancillary_data;
 use crate::control::tube::{NominalPlanner, ReinitPolicy};

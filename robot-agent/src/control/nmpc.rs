@@ -8,7 +8,7 @@
 //! (`FallbackPlan`); after `max_failures` consecutive failures the command is
 //! zero (`SafeStop`) until a solve succeeds again.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::pd::validate_limits;
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Diagnostics, Limits};
 use crate::geometry::{Pose, Twist};

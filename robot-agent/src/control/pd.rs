@@ -14,7 +14,7 @@
 //! * *Derivatives.* ẋ_e and θ̇_e come from Eq. (6) evaluated with the command
 //!   in force (the previous output), not from differencing noisy estimates.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Diagnostics, Limits};
 use crate::geometry::{Pose, Twist};
 use crate::reference::ReferenceWindow;

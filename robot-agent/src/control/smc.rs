@@ -21,7 +21,7 @@
 //!   0.25) it is held at that value: the sign never flips and ω stays bounded.
 //! * *Boundary layer Φ* is not in Table 1; default Φ = [0.05 m, 0.05 rad].
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::pd::validate_limits;
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Diagnostics, Limits};
 use crate::geometry::{Pose, Twist};

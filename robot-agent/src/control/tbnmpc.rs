@@ -13,7 +13,7 @@
 //! a disturbance pushes the robot further than the input box can recover in
 //! N steps, exactly the situation the tube is for.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{diagnostics_from, validate_box, validate_common, MpcCore, Weights};
 use crate::control::tube::{NominalPlanner, ReinitPolicy};
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Limits};

@@ -13,7 +13,7 @@
 //!   the prediction no longer refers to "now",
 //! * the nominal solver has safe-stopped.
 
-use crate::control::check::{check, ParamError};
+use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{references_from_window, CoreOutcome, MpcCore};
 use crate::geometry::{wrap_angle, Pose};
 use crate::ocp::{OcpData, OcpStructure, SqpSettings};
