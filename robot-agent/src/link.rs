@@ -136,6 +136,12 @@ pub enum ServerMsg {
     Stop {
         trial_id: i64,
     },
+    /// The server holds the trial's end report and every sample: the agent
+    /// may forget it. Sent after the `ack` of its last sample; an agent that
+    /// never sees it resends the report, which is answered again.
+    Ended {
+        trial_id: i64,
+    },
     Estop,
     Release,
     /// The server refuses the link (bad protocol, unknown robot).

@@ -335,6 +335,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
         if total > 0 {
             let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
         }
+        let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
         return Ok(());
     }
     let to = trial.status.apply(Event::Ended(r.state)).map_err(|e| Reply::Error(format!("trial {}: {e}", r.trial_id)))?;
@@ -353,6 +354,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
     let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1).max(0) as u64 }).await;
+    let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
     Ok(())
 }
 

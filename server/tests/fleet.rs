@@ -49,7 +49,7 @@ fn server(db: &std::path::Path, port: u16, demo: usize, scale: f64) -> Proc {
     cmd.args(["--db", db.to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
         .env("AROS_ADMIN_TOKEN", TOKEN)
         .stdout(Stdio::piped())
-        .stderr(Stdio::null());
+        .stderr(std::fs::OpenOptions::new().create(true).append(true).open(db.with_extension("log")).map(Stdio::from).unwrap_or(Stdio::null()));
     if demo > 0 {
         cmd.args(["--demo", "--demo-robots", &demo.to_string()]);
     }
@@ -362,8 +362,17 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     srv.0.kill().unwrap();
     srv.0.wait().unwrap();
     let _srv = server(&db, port, 1, 20.0);
-    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(90), |v| v["status"] != "running" && v["status"] != "queued").await;
-    assert_eq!(done["status"], "interrupted", "{done}");
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let done = loop {
+        let (_, v) = call(port, "GET", &format!("/api/v1/trials/{id}"), None).await;
+        if v["status"] != "running" && v["status"] != "queued" || Instant::now() > deadline {
+            break v;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let log = std::fs::read_to_string(db.with_extension("log")).unwrap_or_default();
+    let (_, robots) = call(port, "GET", "/api/v1/robots", None).await;
+    assert_eq!(done["status"], "interrupted", "{done}\nrobots: {robots}\nserver stderr:\n{log}");
     assert!(done["error"].as_str().unwrap_or("").contains("restarted"), "{done}");
     let seqs = csv_seqs(port, id).await;
     assert!(seqs.len() > 200 && seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "every spooled sample, once, in order");

@@ -149,6 +149,7 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
                         let _ = onboard.tx.send(Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(*path) });
                     }
                     Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }
+                    Ok(ServerMsg::Ended { trial_id }) => onboard.spool.lock().expect("spool lock").finish(trial_id),
                     Ok(ServerMsg::Estop) => { let _ = onboard.tx.send(Command::Estop); }
                     Ok(ServerMsg::Release) => { let _ = onboard.tx.send(Command::Release); }
                     Ok(ServerMsg::Error { message }) => eprintln!("aros-agent {}: the server says: {message}", cfg.name),

@@ -225,23 +225,30 @@ impl Spool {
         let Some(t) = self.trials.get_mut(&trial_id) else {
             return Ok(());
         };
-        if t.acked.is_some_and(|a| a >= upto) || (upto >= t.committed && !(t.committed == 0 && upto == 0 && t.report.is_some())) {
+        if t.acked.is_some_and(|a| a >= upto) || upto >= t.committed {
             return Ok(());
         }
         t.acked = Some(upto);
         t.samples.retain(|s| s.seq > upto);
-        let finished = t.report.is_some() && t.samples.is_empty() && t.next_seq.checked_sub(1).is_none_or(|last| upto >= last);
-        if finished {
-            self.trials.remove(&trial_id);
-            for ext in ["jsonl", "ack", "end", "start"] {
-                if let Some(p) = self.file(trial_id, ext) {
-                    let _ = std::fs::remove_file(p);
-                }
-            }
-        } else if let Some(p) = ack_file {
+        if let Some(p) = ack_file {
             std::fs::write(p, upto.to_string())?;
         }
         Ok(())
+    }
+
+    /// The server holds the trial's end and every sample (`ended`): the
+    /// trial and its files go. Only a trial whose end report exists can go,
+    /// so a stray message cannot drop a running trial.
+    pub fn finish(&mut self, trial_id: i64) {
+        if self.trials.get(&trial_id).is_none_or(|t| t.report.is_none()) {
+            return;
+        }
+        self.trials.remove(&trial_id);
+        for ext in ["jsonl", "ack", "end", "start", "tmp"] {
+            if let Some(p) = self.file(trial_id, ext) {
+                let _ = std::fs::remove_file(p);
+            }
+        }
     }
 
     /// After a reconnect everything unacknowledged is sent again.
@@ -351,6 +358,8 @@ mod tests {
         assert_eq!(s.pending(), 1);
         s.end(TrialReport { trial_id: 1, state: TrialState::Completed, total_samples: Some(3), reason: None }).unwrap();
         s.ack(1, 2).unwrap();
+        assert_eq!(s.held(), vec![1], "acks alone never drop a trial: its end must reach the server");
+        s.finish(1);
         assert!(s.held().is_empty());
         assert!(std::fs::read_dir(&d).unwrap().next().is_none(), "a finished trial leaves no files");
         let _ = std::fs::remove_dir_all(d);
