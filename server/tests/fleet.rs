@@ -224,20 +224,22 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     srv.0.wait().unwrap();
     tokio::time::sleep(Duration::from_secs(1)).await;
     let _srv = server(&db, port, 0, 1.0);
-    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_completed_as_uninterrupted(port, id, ControllerKind::Smc, 9, Duration::from_secs(120)).await;
+}
+
+/// Waits for trial `id` to end, then checks it `completed` with every
+/// sample of an uninterrupted local run of `kind` with `seed` on the short
+/// path, once each, in order, and with that run's metrics.
+async fn assert_completed_as_uninterrupted(port: u16, id: i64, kind: ControllerKind, seed: u64, timeout: Duration) {
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), timeout, |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
-    let local = run_trial_on(
-        &TrialConfig { controller: ControllerParams::default_for(ControllerKind::Smc), seed: 9, ..Default::default() },
-        &short_path(),
-        &mut |_| {},
-    )
-    .unwrap();
+    let local = run_trial_on(&TrialConfig { controller: ControllerParams::default_for(kind), seed, ..Default::default() }, &short_path(), &mut |_| {}).unwrap();
     let seqs = csv_seqs(port, id).await;
     assert_eq!(seqs.len(), local.records.len(), "no sample lost, none duplicated");
     assert!(seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "no gap");
     assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
     let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
-    assert_eq!(stored, local.metrics);
+    assert_eq!(stored, local.metrics, "the stored trial is the uninterrupted one");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -320,20 +322,7 @@ async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing(
         assert!(matches!(t["status"].as_str(), Some("running" | "completed")), "round {round}: {t} {v}");
         tokio::time::sleep(Duration::from_millis(600)).await;
     }
-    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(180), |v| v["status"] != "queued" && v["status"] != "running").await;
-    assert_eq!(done["status"], "completed", "{done}");
-    let local = run_trial_on(
-        &TrialConfig { controller: ControllerParams::default_for(ControllerKind::Smc), seed: 9, ..Default::default() },
-        &short_path(),
-        &mut |_| {},
-    )
-    .unwrap();
-    let seqs = csv_seqs(port, id).await;
-    assert_eq!(seqs.len(), local.records.len(), "no sample lost, none duplicated");
-    assert!(seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "no gap");
-    assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
-    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
-    assert_eq!(stored, local.metrics, "the resumed trial is the uninterrupted one");
+    assert_completed_as_uninterrupted(port, id, ControllerKind::Smc, 9, Duration::from_secs(180)).await;
     // The spool is empty once everything is acknowledged.
     let deadline = Instant::now() + Duration::from_secs(10);
     while std::fs::read_dir(&spool).map(|d| d.count()).unwrap_or(0) > 0 && Instant::now() < deadline {
