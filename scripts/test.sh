@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every AROS test: formatting, lints, the whole workspace's tests, and
 # the dashboard's browser tests (playwright-core in Debian's chromium,
-# installed here with apt-get when missing). This is the README's test
+# installed here with apt-get when missing), and a schemathesis run over the
+# whole REST API (installed from PyPI into target/venv). This is the README's test
 # command, and .ci/run calls exactly this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,10 +33,13 @@ echo "== browser tests (web/tests)"
 [ -x target/debug/aros-server ] || cargo build --locked --workspace --tests 2>&1 | tail -1
 (cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
 web=${PIPESTATUS[0]}
+echo "== API fuzz (schemathesis against /api/openapi.json: no request may get a 5xx)"
+bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
+fuzz=${PIPESTATUS[0]}
 set -e
 # One closing line for the whole run: cargo prints one per test binary (the
 # last, the doc tests, counts none) and node's runner its own `# pass N`.
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      /^# pass [0-9]+$/ { p += $3 } /^# fail [0-9]+$/ { f += $3 }
      END { printf "total: %d passed, %d failed\n", p, f }' "$log"
-[ "$rust" -eq 0 ] && [ "$web" -eq 0 ]
+[ "$rust" -eq 0 ] && [ "$web" -eq 0 ] && [ "$fuzz" -eq 0 ]

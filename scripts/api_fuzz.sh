@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Property-based fuzzing of the whole REST API from its own OpenAPI
+# document (schemathesis, from PyPI into a venv under target/): every
+# operation, bounded examples, a fixed seed; the only check is that no
+# request gets a 5xx. Traffic goes only to 127.0.0.1. Usage:
+#   bash scripts/api_fuzz.sh path/to/aros-server
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=${1:-target/debug/aros-server}
+venv=target/venv
+if [ ! -x "$venv/bin/schemathesis" ]; then
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install -q --disable-pip-version-check 'schemathesis>=4,<5'
+fi
+dir=$(mktemp -d)
+port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+AROS_ADMIN_TOKEN=aros_op_fuzz "$bin" --db "$dir/aros.db" --listen "127.0.0.1:$port" --web-dir "$dir" --demo --demo-robots 1 --time-scale 50 > "$dir/server.log" 2>&1 &
+pid=$!
+trap 'kill $pid 2>/dev/null; wait $pid 2>/dev/null; rm -rf "$dir"' EXIT
+python3 - "$port" <<'PY'
+import sys, time, urllib.request
+for _ in range(200):
+    try:
+        urllib.request.urlopen(f"http://127.0.0.1:{sys.argv[1]}/api/v1/health", timeout=1)
+        break
+    except Exception:
+        time.sleep(0.1)
+PY
+# The WebSockets are tested by the Rust suites; the e-stops would latch the demo robot.
+"$venv/bin/schemathesis" run "http://127.0.0.1:$port/api/openapi.json" -H "Authorization: Bearer aros_op_fuzz" \
+  --checks not_a_server_error --max-examples 25 --seed 1 \
+  --exclude-path /api/v1/agent --exclude-path /api/v1/live --exclude-path-regex estop
+kill -0 $pid 2>/dev/null || { echo "aros-server died during the fuzz run"; cat "$dir/server.log"; exit 1; }
