@@ -16,7 +16,7 @@ dir=$(mktemp -d)
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 AROS_ADMIN_TOKEN=aros_op_fuzz "$bin" --db "$dir/aros.db" --listen "127.0.0.1:$port" --web-dir "$dir" --demo --demo-robots 1 --time-scale 50 > "$dir/server.log" 2>&1 &
 pid=$!
-trap 'kill $pid 2>/dev/null; wait $pid 2>/dev/null; rm -rf "$dir"' EXIT
+trap 'kill $pid 2>/dev/null || true; wait $pid 2>/dev/null || true; rm -rf "$dir"' EXIT
 python3 - "$port" <<'PY'
 import sys, time, urllib.request
 for _ in range(200):
