@@ -27,7 +27,9 @@ for _ in range(200):
         time.sleep(0.1)
 PY
 # The WebSockets are tested by the Rust suites; the e-stops would latch the demo robot.
-"$venv/bin/schemathesis" run "http://127.0.0.1:$port/api/openapi.json" -H "Authorization: Bearer aros_op_fuzz" \
+# From the temp directory: schemathesis keeps its cache in the working directory.
+st="$PWD/$venv/bin/schemathesis"
+(cd "$dir" && "$st" run "http://127.0.0.1:$port/api/openapi.json" -H "Authorization: Bearer aros_op_fuzz" \
   --checks not_a_server_error --max-examples 25 --seed 1 \
-  --exclude-path /api/v1/agent --exclude-path /api/v1/live --exclude-path-regex estop
+  --exclude-path /api/v1/agent --exclude-path /api/v1/live --exclude-path-regex estop)
 kill -0 $pid 2>/dev/null || { echo "aros-server died during the fuzz run"; cat "$dir/server.log"; exit 1; }
