@@ -102,7 +102,15 @@ pub struct Capabilities {
     pub controllers: Vec<String>,
     pub motors: String,
     pub time_scale: f64,
+    /// Optional protocol features the agent understands, e.g.
+    /// [`FEATURE_ENDED`]. The server sends a feature's messages only to
+    /// agents that list it, so a plain v1 peer never sees them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub features: Vec<String>,
 }
+
+/// The agent understands [`ServerMsg::Ended`].
+pub const FEATURE_ENDED: &str = "ended";
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialReport {
@@ -137,8 +145,9 @@ pub enum ServerMsg {
         trial_id: i64,
     },
     /// The server holds the trial's end report and every sample: the agent
-    /// may forget it. Sent after the `ack` of its last sample; an agent that
-    /// never sees it resends the report, which is answered again.
+    /// may forget it. Sent after the `ack` of its last sample, and only to
+    /// agents whose hello lists [`FEATURE_ENDED`]; an agent that never sees
+    /// it resends the report, which is answered again.
     Ended {
         trial_id: i64,
     },

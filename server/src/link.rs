@@ -16,7 +16,7 @@ use crate::db::now;
 use crate::error::{clip, ApiError};
 use crate::lifecycle::{Event, TrialStatus};
 use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
-use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
+use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, FEATURE_ENDED, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
 use aros_agent::record::TickRecord;
 use aros_agent::trial::MOTOR_DT;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -101,6 +101,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
             }
         }
     });
+    let mut peer = Peer::default();
     let end = loop {
         let next = tokio::select! {
             _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
@@ -113,7 +114,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
             Ok(Some(Ok(_))) => continue,
         };
         let outcome = match serde_json::from_str::<AgentMsg>(&text) {
-            Ok(m) => on_message(&st, robot_id, m, &reply).await,
+            Ok(m) => on_message(&st, robot_id, m, &reply, &mut peer).await,
             Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
         };
         match outcome {
@@ -146,6 +147,13 @@ fn clip_close(reason: &str) -> String {
         end -= 1;
     }
     reason[..end].to_string()
+}
+
+/// What the server knows of the peer from its hello.
+#[derive(Debug, Default)]
+struct Peer {
+    /// It understands `ended` (see `aros_agent::link::FEATURE_ENDED`).
+    ended: bool,
 }
 
 /// What a message's failure asks of the session.
@@ -187,12 +195,13 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
     i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>) -> Result<(), Reply> {
+async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>, peer: &mut Peer) -> Result<(), Reply> {
     match m {
         AgentMsg::Hello { protocol, robot, capabilities, trials } => {
             if protocol != PROTOCOL_VERSION {
                 return Err(Reply::Close(format!("protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}")));
             }
+            peer.ended = capabilities.features.iter().any(|f| f == FEATURE_ENDED);
             sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?").bind(now()).bind(robot_id).execute(&st.pool).await?;
             let _ = st.live.send(json!({"type": "hello", "robot_id": robot_id, "robot": clip(&robot), "capabilities": capabilities}));
             if let Some(held) = trials {
@@ -229,7 +238,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             sqlx::query("UPDATE robots SET last_seen = ?, status = ? WHERE id = ?").bind(now()).bind(status).bind(robot_id).execute(&st.pool).await?;
             let _ = st.live.send(json!({"type": "status", "robot_id": robot_id, "live": live}));
             if let Some(r) = trial {
-                on_report(st, robot_id, r, reply).await?;
+                on_report(st, robot_id, r, reply, peer).await?;
             }
         }
     }
@@ -310,7 +319,7 @@ async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Rep
     Ok(())
 }
 
-async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::Sender<ServerMsg>) -> Result<(), Reply> {
+async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::Sender<ServerMsg>, peer: &Peer) -> Result<(), Reply> {
     let trial = trial_of(st, robot_id, r.trial_id).await?;
     if r.state == TrialState::Running {
         return Ok(());
@@ -335,7 +344,9 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
         if total > 0 {
             let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
         }
-        let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+        if peer.ended {
+            let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+        }
         return Ok(());
     }
     let to = trial.status.apply(Event::Ended(r.state)).map_err(|e| Reply::Error(format!("trial {}: {e}", r.trial_id)))?;
@@ -354,7 +365,9 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
     let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1).max(0) as u64 }).await;
-    let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+    if peer.ended {
+        let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+    }
     Ok(())
 }
 

@@ -542,3 +542,32 @@ async fn a_robot_trial_without_ground_truth_has_no_truth_metrics() {
     assert_eq!(code, 200, "{c}");
     assert!(c["trials"][0]["rmse_truth"].is_null() && c["trials"][0]["improvement_pct"]["rmse_truth"].is_null(), "{c}");
 }
+
+/// `ended` goes only to agents whose hello lists the feature: a plain
+/// protocol v1 peer sees only the message types it knows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ended_is_sent_only_to_agents_that_ask_for_it() {
+    let s = start().await;
+    let path = s.short_path().await;
+    for featured in [false, true] {
+        let (robot, token) = s.robot(if featured { "featured" } else { "plain" }).await;
+        let mut req = format!("ws://127.0.0.1:{}/api/v1/agent", s.port).into_client_request().unwrap();
+        req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        let features = if featured { json!(["ended"]) } else { json!([]) };
+        let hello = json!({"type": "hello", "protocol": 1, "robot": "x", "capabilities": {"controllers": [], "motors": "sim", "time_scale": 1.0, "features": features}});
+        ws.send(Message::Text(hello.to_string().into())).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+        assert_eq!(code, 201, "{t}");
+        let trial = t["id"].as_i64().unwrap();
+        ws.send(telemetry(trial, 0..3)).await.unwrap();
+        ws.send(end_report(trial, "completed", 3)).await.unwrap();
+        let mut kinds = Vec::new();
+        while let Some(v) = next_text(&mut ws, 1).await {
+            kinds.push(v["type"].as_str().unwrap_or("").to_string());
+        }
+        assert_eq!(kinds.iter().any(|k| k == "ended"), featured, "{kinds:?}");
+        assert!(kinds.iter().all(|k| ["start_trial", "ack", "ended"].contains(&k.as_str())), "{kinds:?}");
+    }
+}

@@ -8,7 +8,7 @@
 use crate::agent::onboard::{self, Command, Onboard};
 use crate::agent::spool::Spool;
 use crate::control::ControllerKind;
-use crate::link::{AgentMsg, Capabilities, ServerMsg, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
+use crate::link::{AgentMsg, Capabilities, ServerMsg, FEATURE_ENDED, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
 use crate::trial::TrialConfig;
 use futures_util::{SinkExt, StreamExt};
 use std::path::PathBuf;
@@ -97,6 +97,7 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
             controllers: ControllerKind::ALL.iter().map(|k| k.name().to_string()).collect(),
             motors: "sim".into(),
             time_scale: cfg.time_scale,
+            features: vec![FEATURE_ENDED.to_string()],
         },
         trials: Some(onboard.held()),
     };
