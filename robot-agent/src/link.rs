@@ -1,9 +1,16 @@
 //! The agent link protocol, version 1: JSON text frames over a WebSocket at
 //! `/api/v1/agent`, authenticated with the robot's token.
 //!
-//! Agent → server: [`AgentMsg`]: `hello`, `telemetry` batches with sequence
-//! numbers, `status`. Server → agent: [`ServerMsg`]: `ack`, `start_trial`,
-//! `stop`, `estop`, `release`.
+//! Agent → server: [`AgentMsg`]: `hello` (with the trials the agent holds
+//! and the optional features it understands), `telemetry` batches with
+//! sequence numbers, `status` (with a trial's end report). Server → agent:
+//! [`ServerMsg`]: `ack`, `start_trial` (with the path's orchard), `stop`,
+//! `estop`, `release`, `error`, and `ended` for agents that asked for it.
+//! Every addition since the first v1 is optional both ways: a plain v1 peer
+//! still works.
+//!
+//! One session per robot: a newer connection with the same token closes the
+//! older one (`error`, then close code 4000 with the reason).
 //!
 //! **Nothing is lost.** Every sample of a trial has a sequence number from 0.
 //! The agent keeps every sample the server has not acknowledged in its
