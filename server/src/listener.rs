@@ -2,8 +2,13 @@
 //! service in front of robots needs, none of which `axum::serve` sets.
 //!
 //! * **Connection cap.** At most [`Limits::max_connections`] connections
-//!   are served at once; one more is answered `503` with `Retry-After` and
-//!   closed at once, so a flood cannot exhaust file descriptors.
+//!   are served at once. When they are all taken, the oldest connection that
+//!   has not yet sent a whole request head (a stalled or idle one) is closed
+//!   to make room, so a slowloris flood cannot lock out a health check or a
+//!   robot; only when every connection is busy with a request is the
+//!   newcomer answered `503` with `Retry-After` and closed. A flood cannot
+//!   exhaust file descriptors either way. (Upgraded WebSockets leave the
+//!   HTTP pool once upgraded; their own idle timeouts bound them.)
 //! * **Header read timeout.** A request's headers must arrive within
 //!   [`Limits::header_read_timeout`] (at most 30 s) of the connection
 //!   opening or going idle after a response; a stalled half-sent request, or
@@ -19,11 +24,14 @@ use axum::Router;
 use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::conn::auto::Builder;
 use hyper_util::service::TowerToHyperService;
-use std::sync::Arc;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpListener;
-use tokio::sync::Semaphore;
+use tokio::sync::{Notify, Semaphore};
+use tower::ServiceExt;
 
 /// Connection and request limits, with their defaults.
 #[derive(Debug, Clone, Copy)]
@@ -58,10 +66,44 @@ pub fn layers(router: Router, limits: &Limits) -> Router {
 
 const BUSY: &[u8] = b"HTTP/1.1 503 Service Unavailable\r\ncontent-type: application/json\r\nretry-after: 1\r\nconnection: close\r\ncontent-length: 76\r\n\r\n{\"error\":\"unavailable\",\"message\":\"too many connections; retry in a second\"}";
 
+/// One served connection, as the cap sees it.
+struct Slot {
+    /// Set once the connection's first request head has arrived.
+    requested: AtomicBool,
+    /// Closes the connection.
+    evict: Notify,
+}
+
+/// The connections being served, oldest first.
+#[derive(Default)]
+struct Pool {
+    slots: Mutex<VecDeque<Arc<Slot>>>,
+}
+
+impl Pool {
+    /// Closes the oldest connection that has sent no request yet; false if
+    /// every connection is busy with one.
+    fn evict_one(&self) -> bool {
+        let slots = self.slots.lock().expect("pool lock");
+        match slots.iter().find(|s| !s.requested.load(Ordering::Relaxed)) {
+            Some(s) => {
+                s.evict.notify_one();
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn remove(&self, slot: &Arc<Slot>) {
+        self.slots.lock().expect("pool lock").retain(|s| !Arc::ptr_eq(s, slot));
+    }
+}
+
 /// Serves `app` on `listener` until `shutdown` resolves.
 pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown: impl std::future::Future<Output = ()>) -> std::io::Result<()> {
     let app = layers(app, &limits);
-    let slots = Arc::new(Semaphore::new(limits.max_connections.max(1)));
+    let permits = Arc::new(Semaphore::new(limits.max_connections.max(1)));
+    let pool = Arc::new(Pool::default());
     let mut builder = Builder::new(TokioExecutor::new());
     builder.http1().timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout.min(Duration::from_secs(30))).keep_alive(true);
     builder.http2().timer(TokioTimer::new()).keep_alive_interval(Some(Duration::from_secs(20)));
@@ -79,7 +121,12 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
                 }
             },
         };
-        let Ok(permit) = slots.clone().try_acquire_owned() else {
+        let permit = match permits.clone().try_acquire_owned() {
+            Ok(p) => Some(p),
+            Err(_) if pool.evict_one() => tokio::time::timeout(Duration::from_millis(200), permits.clone().acquire_owned()).await.ok().and_then(|p| p.ok()),
+            Err(_) => None,
+        };
+        let Some(permit) = permit else {
             tokio::spawn(async move {
                 let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(BUSY)).await;
                 let _ = stream.shutdown().await;
@@ -87,11 +134,22 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
             continue;
         };
         let _ = stream.set_nodelay(true);
-        let svc = TowerToHyperService::new(app.clone());
+        let slot = Arc::new(Slot { requested: AtomicBool::new(false), evict: Notify::new() });
+        pool.slots.lock().expect("pool lock").push_back(slot.clone());
+        let marker = slot.clone();
+        let svc = TowerToHyperService::new(app.clone().map_request(move |req: axum::extract::Request<hyper::body::Incoming>| {
+            marker.requested.store(true, Ordering::Relaxed);
+            req
+        }));
         let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), svc).into_owned();
         let conn = graceful.watch(conn);
+        let pool = pool.clone();
         tokio::spawn(async move {
-            let _ = conn.await;
+            tokio::select! {
+                _ = conn => {}
+                _ = slot.evict.notified() => {}
+            }
+            pool.remove(&slot);
             drop(permit);
         });
     }

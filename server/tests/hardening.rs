@@ -328,21 +328,40 @@ async fn stalled_requests_time_out_and_surplus_connections_get_503() {
         stalled.push(c);
     }
     tokio::time::sleep(Duration::from_millis(200)).await;
-    // Over the cap: answered 503 at once, with Retry-After, and closed.
-    let mut extra = tokio::net::TcpStream::connect(("127.0.0.1", s.port)).await.unwrap();
-    let mut buf = Vec::new();
-    tokio::time::timeout(Duration::from_secs(3), extra.read_to_end(&mut buf)).await.expect("answered at once").unwrap();
-    let text = String::from_utf8_lossy(&buf);
-    assert!(text.starts_with("HTTP/1.1 503") && text.to_ascii_lowercase().contains("retry-after"), "{text}");
-    // The stalled ones are closed by the header read timeout.
-    for c in stalled.iter_mut() {
+    // Every slot holds a stalled request head: a whole request still gets
+    // through, because the oldest stalled connection makes room.
+    assert!(s.health_ms().await < 2000, "a health check is served during the stall flood");
+    let mut b = [0u8; 64];
+    let n = tokio::time::timeout(Duration::from_secs(2), stalled[0].read(&mut b)).await.expect("the oldest stalled one was closed");
+    assert_eq!(n.unwrap_or(0), 0);
+    // The others are closed by the header read timeout.
+    for c in stalled.iter_mut().skip(1) {
         let mut b = [0u8; 256];
         let n = tokio::time::timeout(Duration::from_secs(5), c.read(&mut b)).await.expect("closed within the timeout");
         assert!(n.map(|n| n == 0 || String::from_utf8_lossy(&b[..n]).contains("408")).unwrap_or(true));
     }
     drop(stalled);
     tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(s.health_ms().await < 5000, "served again once the stalled connections are gone");
+    // Every slot busy with a request (a body that never comes): one more
+    // connection is answered 503 with Retry-After at once, and closed.
+    let mut busy = Vec::new();
+    for _ in 0..40 {
+        let mut c = tokio::net::TcpStream::connect(("127.0.0.1", s.port)).await.unwrap();
+        let head = format!(
+            "POST /api/v1/robots HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {ADMIN}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{"
+        );
+        c.write_all(head.as_bytes()).await.unwrap();
+        busy.push(c);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut extra = tokio::net::TcpStream::connect(("127.0.0.1", s.port)).await.unwrap();
+    let mut buf = Vec::new();
+    tokio::time::timeout(Duration::from_secs(3), extra.read_to_end(&mut buf)).await.expect("answered at once").unwrap();
+    let text = String::from_utf8_lossy(&buf);
+    assert!(text.starts_with("HTTP/1.1 503") && text.to_ascii_lowercase().contains("retry-after"), "{text}");
+    drop(busy);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(s.health_ms().await < 5000, "served again once the busy connections are gone");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
