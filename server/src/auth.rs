@@ -110,3 +110,25 @@ impl FromRequestParts<AppState> for Operator {
         }
     }
 }
+
+/// Extractor for long-lived sessions: an operator token, with its hash, so
+/// the session can end when the token is revoked.
+pub struct OperatorSession {
+    pub token_hash: String,
+}
+
+impl FromRequestParts<AppState> for OperatorSession {
+    type Rejection = ApiError;
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+        match principal(state, parts).await? {
+            Principal::Operator => Ok(OperatorSession { token_hash: hash(token_of(parts).unwrap_or_default()) }),
+            Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
+        }
+    }
+}
+
+/// Whether a token (by hash) is still valid.
+pub async fn still_valid(pool: &SqlitePool, token_hash: &str) -> Result<bool, sqlx::Error> {
+    let row: Option<(i64,)> = sqlx::query_as("SELECT id FROM tokens WHERE hash = ?").bind(token_hash).fetch_optional(pool).await?;
+    Ok(row.is_some())
+}

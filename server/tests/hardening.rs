@@ -473,10 +473,22 @@ async fn auth_is_strict_revocable_and_rotates_with_the_admin_variable() {
     let tablet = t["token"].as_str().unwrap().to_string();
     let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;
     assert_eq!(code, 200);
+    let (mut live, _) = tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{}/api/v1/live?token={tablet}", s.port)).await.unwrap();
     let (code, _, _) = s.raw("DELETE", &format!("/api/v1/tokens/{}", t["id"]), None, Some(&op("Bearer"))).await;
     assert_eq!(code, 204);
     let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;
     assert_eq!(code, 401, "a revoked token is refused");
+    let ended = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(m)) = live.next().await {
+            if let Message::Close(f) = m {
+                return f.map(|f| f.reason.to_string());
+            }
+        }
+        None
+    })
+    .await
+    .expect("the revoked token's live stream ends within the check interval");
+    assert!(ended.unwrap_or_default().contains("revoked"));
     // Revoking a robot's token closes its link.
     let (_, token) = s.robot("revoked").await;
     let mut ws = agent(s.port, &token, None).await;
