@@ -4,7 +4,9 @@
 //! * [`spool`]: the durable telemetry spool (nothing is lost).
 //! * [`onboard`]: the control loop thread: trials, e-stop, safety.
 //! * [`runtime`]: the WebSocket link with reconnects.
+//! * [`gnss_input`]: NMEA straight from an RTK receiver over TCP (for real robots).
 
+pub mod gnss_input;
 pub mod onboard;
 pub mod runtime;
 pub mod spool;

@@ -129,7 +129,8 @@ pub fn parse_gga(sentence: &str, frame: &LocalFrame) -> Result<GnssFix, GnssErro
     Ok(GnssFix { x, y, quality, satellites: g.fix_satellites.unwrap_or(0), hdop: g.hdop.map(f64::from).unwrap_or(f64::NAN) })
 }
 
-fn nmea_checksum(body: &str) -> u8 {
+/// NMEA 0183 checksum: XOR of the bytes between `$` and `*`.
+pub fn nmea_checksum(body: &str) -> u8 {
     body.bytes().fold(0, |a, b| a ^ b)
 }
 

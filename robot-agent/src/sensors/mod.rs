@@ -6,7 +6,10 @@
 //! * [`gnss`]: an RTK receiver emitting NMEA 0183 GGA at 5 Hz with a fix-quality
 //!   Markov chain; the agent parses it with the `nmea` crate and projects to
 //!   the local `map` frame through UTM (`utm` crate).
+//! * [`nmea_stream`]: a real receiver's NMEA byte stream (`nmea+tcp://`)
+//!   split into checked GGA sentences for the same path.
 
 pub mod encoder;
 pub mod gnss;
 pub mod imu;
+pub mod nmea_stream;

@@ -1,0 +1,125 @@
+//! A direct RTK-GNSS input: reads NMEA from the receiver at a
+//! [`GnssSource`] on its own thread, reconnecting (1 s doubling to 5 s)
+//! whenever the stream drops, and hands every checked GGA sentence to the
+//! onboard loop with its arrival time. Counts of good and bad sentences are
+//! shared with the caller; nothing a receiver sends can stop the thread.
+
+use crate::sensors::nmea_stream::{GnssSource, NmeaSplitter, NmeaStats};
+use std::io::Read;
+use std::net::TcpStream;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// The reader's handle: its counters and its stop flag.
+pub struct GnssInput {
+    pub stats: Arc<Mutex<NmeaStats>>,
+    /// Connections made so far.
+    pub connections: Arc<std::sync::atomic::AtomicU64>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for GnssInput {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Starts reading `source`; `on_gga` receives each checked GGA sentence.
+pub fn spawn(source: GnssSource, mut on_gga: impl FnMut(String) + Send + 'static) -> GnssInput {
+    let stats = Arc::new(Mutex::new(NmeaStats::default()));
+    let connections = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (st, cn, sp) = (stats.clone(), connections.clone(), stop.clone());
+    let thread = std::thread::Builder::new()
+        .name("aros-gnss".into())
+        .spawn(move || {
+            let GnssSource::Tcp { host, port } = source;
+            let mut backoff = Duration::from_secs(1);
+            let mut out = Vec::new();
+            while !sp.load(Ordering::Relaxed) {
+                let addr = format!("{host}:{port}");
+                let stream = std::net::ToSocketAddrs::to_socket_addrs(&addr)
+                    .ok()
+                    .and_then(|mut a| a.next())
+                    .and_then(|a| TcpStream::connect_timeout(&a, Duration::from_secs(2)).ok());
+                if let Some(mut s) = stream {
+                    cn.fetch_add(1, Ordering::Relaxed);
+                    backoff = Duration::from_secs(1);
+                    let _ = s.set_read_timeout(Some(Duration::from_millis(200)));
+                    let mut splitter = NmeaSplitter::default();
+                    let mut buf = [0u8; 4096];
+                    while !sp.load(Ordering::Relaxed) {
+                        match s.read(&mut buf) {
+                            Ok(0) => break,
+                            Ok(n) => {
+                                let before = splitter.stats;
+                                splitter.feed(&buf[..n], &mut out);
+                                let mut total = st.lock().expect("stats lock");
+                                total.sentences += splitter.stats.sentences - before.sentences;
+                                total.gga += splitter.stats.gga - before.gga;
+                                total.bad_checksum += splitter.stats.bad_checksum - before.bad_checksum;
+                                total.malformed += splitter.stats.malformed - before.malformed;
+                                drop(total);
+                                out.drain(..).for_each(&mut on_gga);
+                            }
+                            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                            Err(_) => break,
+                        }
+                    }
+                }
+                // Wait before reconnecting, in small steps so a stop is quick.
+                let mut waited = Duration::ZERO;
+                while waited < backoff && !sp.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(50));
+                    waited += Duration::from_millis(50);
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+            }
+        })
+        .ok();
+    GnssInput { stats, connections, stop, thread }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::gnss::{format_gga, FixQuality};
+    use std::io::Write;
+
+    /// A receiver on loopback that serves `n` sentences (and junk) per
+    /// connection, then drops it; the reader reconnects and loses nothing
+    /// of a connection it read.
+    #[test]
+    fn the_reader_survives_junk_and_drops_and_reconnects() {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let server = std::thread::spawn(move || {
+            for round in 0..2 {
+                let (mut c, _) = l.accept().unwrap();
+                for i in 0..5 {
+                    let g = format_gga((round * 10 + i) as f64, Some((42.858, -80.266)), FixQuality::RtkFixed, 12, 0.7, 1.0);
+                    c.write_all(format!("{g}\r\n$GPGSV,junk*00\r\nnot nmea\r\n").as_bytes()).unwrap();
+                }
+                c.flush().unwrap();
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        });
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let g2 = got.clone();
+        let input = spawn(format!("nmea+tcp://127.0.0.1:{port}").parse().unwrap(), move |s| g2.lock().unwrap().push(s));
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while got.lock().unwrap().len() < 10 && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        server.join().unwrap();
+        assert_eq!(got.lock().unwrap().len(), 10, "every GGA of both connections");
+        let stats = *input.stats.lock().unwrap();
+        assert_eq!((stats.gga, stats.bad_checksum, stats.malformed), (10, 10, 10));
+        assert!(input.connections.load(Ordering::Relaxed) >= 2, "it reconnected");
+    }
+}
