@@ -69,9 +69,10 @@ enum Command {
         /// Robot name reported in hello.
         #[arg(long, default_value = "aros")]
         name: String,
-        /// Motors: sim (the mock motors; hardware drivers plug in behind the same trait).
-        #[arg(long, default_value = "sim")]
-        motors: String,
+        /// The robot: sim (the mock robot, `SimWorld`); real robots plug in
+        /// behind the same `World` trait. `--motors` is the older name.
+        #[arg(long, alias = "motors", default_value = "sim")]
+        robot: String,
         /// Simulated seconds per wall second (mock motors only).
         #[arg(long, default_value_t = 1.0)]
         time_scale: f64,
@@ -194,9 +195,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run { server, token, name, motors, time_scale, spool, no_resume } => {
-            if motors != "sim" {
-                return fail(format!("--motors `{motors}`: only `sim` (the mock motors) is available in this build"));
+        Command::Run { server, token, name, robot, time_scale, spool, no_resume } => {
+            if robot != "sim" {
+                return fail(format!("--robot `{robot}`: only `sim` (the mock robot) is available in this build"));
             }
             if !(time_scale.is_finite() && (0.01..=1000.0).contains(&time_scale)) {
                 return fail(format!("--time-scale must be between 0.01 and 1000, got {time_scale}"));
