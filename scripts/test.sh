@@ -2,7 +2,8 @@
 # Runs every AROS test: formatting, lints, the whole workspace's tests, and
 # the dashboard's browser tests (playwright-core in Debian's chromium,
 # installed here with apt-get when missing), and a schemathesis run over the
-# whole REST API (installed from PyPI into target/venv). This is the README's test
+# whole REST API (installed from PyPI into target/venv), and the ROS 2
+# interop test against a Cyclone DDS peer (PyPI, into target/dds-venv). This is the README's test
 # command, and .ci/run calls exactly this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,6 +34,12 @@ echo "== browser tests (web/tests)"
 [ -x target/debug/aros-server ] || cargo build --locked --workspace --tests 2>&1 | tail -1
 (cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
 web=${PIPESTATUS[0]}
+echo "== ROS 2 interop (an Eclipse Cyclone DDS peer from PyPI, in target/dds-venv)"
+if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds' 2>/dev/null; then
+  python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10'
+fi
+AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test -p aros-agent --test ros2_interop --locked -- --ignored 2>&1 | tee -a "$log"
+dds=${PIPESTATUS[0]}
 echo "== API fuzz (schemathesis against /api/openapi.json: no request may get a 5xx)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
 fuzz=${PIPESTATUS[0]}
@@ -42,4 +49,4 @@ set -e
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      /^# pass [0-9]+$/ { p += $3 } /^# fail [0-9]+$/ { f += $3 }
      END { printf "total: %d passed, %d failed\n", p, f }' "$log"
-[ "$rust" -eq 0 ] && [ "$web" -eq 0 ] && [ "$fuzz" -eq 0 ]
+[ "$rust" -eq 0 ] && [ "$web" -eq 0 ] && [ "$dds" -eq 0 ] && [ "$fuzz" -eq 0 ]

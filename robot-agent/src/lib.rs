@@ -22,6 +22,7 @@ pub mod ocp;
 pub mod orchard;
 pub mod record;
 pub mod reference;
+pub mod ros2;
 pub mod sensors;
 pub mod sim;
 pub mod sliding;
