@@ -38,7 +38,8 @@ echo "== ROS 2 interop (an Eclipse Cyclone DDS peer from PyPI, in target/dds-ven
 if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds' 2>/dev/null; then
   python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10'
 fi
-AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test -p aros-agent --test ros2_interop --locked -- --ignored 2>&1 | tee -a "$log"
+# --workspace (not -p): the same feature resolution as `cargo test` above, so nothing is rebuilt.
+AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --locked -- --ignored 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
 echo "== API fuzz (schemathesis against /api/openapi.json: no request may get a 5xx)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
