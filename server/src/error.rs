@@ -27,7 +27,7 @@ pub enum ApiError {
     TooLarge(String),
     #[error("storage unavailable: {0}")]
     Unavailable(String),
-    /// Busy: try again after the given number of seconds (429 or 503 with `Retry-After`).
+    /// Busy: try again after the given number of seconds (503 with `Retry-After`).
     #[error("{1}")]
     Busy(u64, String),
     /// Another status with its text, for rejections from outside the handlers.

@@ -275,14 +275,14 @@ async fn store_batch(st: &AppState, trial_id: i64, trial: &TrialRow, samples: &[
             .bind(mark)
             .fetch_all(&mut *tx)
             .await?;
-        let before = mark;
         for (s,) in &next {
             if *s != mark + 1 {
                 break;
             }
             mark = *s;
         }
-        if mark == before || next.len() < 1000 || mark != next[next.len() - 1].0 {
+        // Go on only when this whole page was contiguous and there may be more.
+        if next.len() < 1000 || next.last().is_some_and(|&(l,)| l != mark) {
             break;
         }
     }
@@ -363,8 +363,11 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     .execute(&st.pool)
     .await?;
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
-    // Acknowledge the end (even of an empty trial) so the agent can drop its spool.
-    let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1).max(0) as u64 }).await;
+    // Acknowledge the last sample again; an empty trial has none to claim
+    // (its end is confirmed by `ended` alone).
+    if total > 0 {
+        let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
+    }
     if peer.ended {
         let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
     }

@@ -89,32 +89,39 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     let path = Arc::new(path);
     st.sims.reserve(params.len())?;
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
-    let mut ids = Vec::new();
-    for p in &params {
-        let inserted =
-            sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
-                .bind(req.path_id)
-                .bind(p.kind().name())
-                .bind(serde_json::to_string(p).unwrap_or_default())
-                .bind(config.to_string())
-                .bind(now())
-                .execute(&st.pool)
-                .await;
-        match inserted {
-            Ok(r) => ids.push(r.last_insert_rowid()),
-            Err(e) => {
-                st.sims.release(params.len() - ids.len());
-                for (id, p) in ids.iter().copied().zip(params.iter().cloned()) {
-                    spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
-                }
-                return Err(e.into());
-            }
+    // All the trials or none: a storage error gives back every reserved place.
+    let ids = match insert_all(&st, req.path_id, &params, &config).await {
+        Ok(ids) => ids,
+        Err(e) => {
+            st.sims.release(params.len());
+            return Err(e.into());
         }
-    }
+    };
     for (id, p) in ids.iter().copied().zip(params) {
         spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
     }
     Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "status": "queued"}))))
+}
+
+/// Inserts one queued simulation trial per controller, in one transaction.
+async fn insert_all(st: &AppState, path_id: i64, params: &[ControllerParams], config: &Value) -> Result<Vec<i64>, sqlx::Error> {
+    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+    let mut ids = Vec::with_capacity(params.len());
+    for p in params {
+        let id =
+            sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
+                .bind(path_id)
+                .bind(p.kind().name())
+                .bind(serde_json::to_string(p).unwrap_or_default())
+                .bind(config.to_string())
+                .bind(now())
+                .execute(&mut *tx)
+                .await?
+                .last_insert_rowid();
+        ids.push(id);
+    }
+    tx.commit().await?;
+    Ok(ids)
 }
 
 fn spawn_run(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>) {

@@ -75,12 +75,13 @@ fn split_name(topic: &str) -> (&str, &str) {
 /// Publishes the agent's EKF estimate as `nav_msgs/Odometry` in `map`.
 pub struct OdometryPublisher {
     publisher: Publisher<msgs::Odometry>,
+    topic: String,
 }
 
 impl OdometryPublisher {
     /// The default topic, `/aros/odometry`, reliable.
     pub fn new(node: &mut Ros2Node, topic: &str) -> Result<Self, Ros2Error> {
-        Ok(Self { publisher: node.publisher(topic, "nav_msgs", "Odometry", &QosProfile::publisher_default())? })
+        Ok(Self { publisher: node.publisher(topic, "nav_msgs", "Odometry", &QosProfile::publisher_default())?, topic: topic.to_string() })
     }
 
     /// Publishes `pose` (map frame) and `twist` (base_link) at time `stamp` [UNIX s],
@@ -105,6 +106,6 @@ impl OdometryPublisher {
                 covariance: msgs::Covariance6::default(),
             },
         };
-        self.publisher.publish(m).map_err(|e| Ros2Error::Topic { topic: "odometry".into(), message: format!("{e:?}") })
+        self.publisher.publish(m).map_err(|e| Ros2Error::Topic { topic: self.topic.clone(), message: format!("{e:?}") })
     }
 }
