@@ -1,13 +1,17 @@
-//! The trial runner: the agent's loops against the mock motors on a
-//! simulated clock.
+//! The trial runner: the agent's onboard loop over a [`World`].
 //!
-//! Physics at 1 kHz; motors commanded at 25 Hz; EKF at 14 Hz (wheel
-//! odometry, IMU, and GNSS whenever a new GGA sentence arrived); GNSS at
-//! 5 Hz; the controller at 5 Hz on the latest estimate. Every 25 Hz motor
-//! tick records ground truth, estimate, reference, command and the last
-//! control step's diagnostics. Deterministic for a seed, and far faster than
-//! real time: nothing here reads a clock except the controllers' solve-time
-//! diagnostics, which never feed back.
+//! On a millisecond clock: motors commanded at 25 Hz; EKF at 14 Hz (wheel
+//! odometry, IMU, and GNSS whenever a new observation arrived); the
+//! controller at its own period on the latest estimate; safety at every
+//! motor period. The loop visits only the milliseconds where something is
+//! due ([`TrialRunner::next_event_time`]) and lets the world advance in
+//! between: a simulated world integrates its physics at 1 kHz (GNSS at
+//! 5 Hz), a real one waits for the wall clock. Every 25 Hz motor tick
+//! records the estimate, reference, command, the last control step's
+//! diagnostics and, from a simulator, ground truth. On a simulated world it
+//! is deterministic for a seed and far faster than real time: nothing here
+//! reads a clock except the controllers' solve-time diagnostics, which
+//! never feed back.
 
 use crate::control::{build, ControlStatus, Controller, ControllerParams, ParamError, Timing};
 use crate::estimation::{Ekf, EkfParams};
@@ -15,10 +19,9 @@ use crate::geometry::{Pose, Twist};
 use crate::metrics::{self, TrialMetrics};
 use crate::orchard::{Orchard, Path, PathSpec, Segment};
 use crate::reference::Trajectory;
-use crate::sensors::encoder::WheelOdometry;
-use crate::sensors::gnss::{parse_gga, LocalFrame};
+use crate::sensors::gnss::{GnssReading, LocalFrame};
 use crate::sim::{PlantKind, PlatformParams, Terrain, TerrainKind};
-use crate::world::{SimWorld, World};
+use crate::world::{Clock, SensorFault, SimWorld, World};
 use serde::{Deserialize, Serialize};
 
 pub use crate::record::TickRecord;
@@ -89,6 +92,9 @@ pub enum SafetyStop {
     Geofence,
     /// No GNSS fix for longer than the allowed outage.
     GnssLoss,
+    /// A sensor (wheel odometry or IMU) fell silent for longer than
+    /// [`SafetyParams::sensor_timeout_s`].
+    Sensor(SensorFault),
 }
 
 impl std::fmt::Display for SafetyStop {
@@ -98,6 +104,7 @@ impl std::fmt::Display for SafetyStop {
             Self::Watchdog => "command watchdog (no controller command within the timeout)",
             Self::Geofence => "geofence (the estimate left the orchard's fence)",
             Self::GnssLoss => "GNSS loss (no fix for longer than the allowed outage)",
+            Self::Sensor(s) => return write!(f, "sensor timeout ({s})"),
         })
     }
 }
@@ -113,11 +120,14 @@ pub struct SafetyParams {
     pub geofence_margin_m: f64,
     /// Longest tolerated GNSS outage (fix quality 0) [s]. Default 60.
     pub gnss_loss_s: f64,
+    /// Longest tolerated silence of wheel odometry or the IMU [s] (a real
+    /// base's `/odom` and `/imu/data`). Default 0.5.
+    pub sensor_timeout_s: f64,
 }
 
 impl Default for SafetyParams {
     fn default() -> Self {
-        Self { watchdog_s: 0.5, geofence_margin_m: 6.0, gnss_loss_s: 60.0 }
+        Self { watchdog_s: 0.5, geofence_margin_m: 6.0, gnss_loss_s: 60.0, sensor_timeout_s: 0.5 }
     }
 }
 
@@ -131,7 +141,6 @@ pub struct TrialRunner<W: World = SimWorld> {
     timing: Timing,
     period_ms: u64,
     world: W,
-    odom: WheelOdometry,
     /// Body speed from the last wheel odometry [m/s], to tell a stopped robot.
     odom_v: f64,
     frame: LocalFrame,
@@ -142,8 +151,8 @@ pub struct TrialRunner<W: World = SimWorld> {
     command: Twist,
     last_command_t: f64,
     last_out: Option<crate::control::ControlOutput>,
-    /// The last GGA sentence and its time of validity [s], until the next EKF tick.
-    pending_gga: Option<(f64, String)>,
+    /// The last GNSS observation, until the next EKF tick.
+    pending_gnss: Option<GnssReading>,
     fix: u8,
     last_fix_t: f64,
     next_ekf: f64,
@@ -162,7 +171,8 @@ impl TrialRunner<SimWorld> {
         let (x0, x1, y0, y1) = cfg.orchard.extent();
         let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
         let start = path.samples[0].pose();
-        let world = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame());
+        let track = cfg.odometry_chi * cfg.platform.track;
+        let world = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track);
         Self::with_world(cfg, path, world)
     }
 
@@ -180,8 +190,6 @@ impl<W: World> TrialRunner<W> {
         let period_ms = ((timing.period_s * 1000.0).round() as u64).max(1);
         let (x0, x1, y0, y1) = cfg.orchard.extent();
         let start = path.samples[0].pose();
-        let (cpr, radius) = world.encoder_geometry();
-        let odom = WheelOdometry::new(cpr, radius, cfg.odometry_chi * cfg.platform.track);
         let frame = cfg.orchard.frame();
         let ekf = Ekf::new(cfg.ekf.clone(), start);
         let m = cfg.safety.geofence_margin_m;
@@ -198,7 +206,6 @@ impl<W: World> TrialRunner<W> {
             timing,
             period_ms,
             world,
-            odom,
             odom_v: 0.0,
             frame,
             ekf,
@@ -208,7 +215,7 @@ impl<W: World> TrialRunner<W> {
             command: Twist::ZERO,
             last_command_t: 0.0,
             last_out: None,
-            pending_gga: None,
+            pending_gnss: None,
             fix: 4,
             last_fix_t: 0.0,
             next_ekf: 0.0,
@@ -224,9 +231,43 @@ impl<W: World> TrialRunner<W> {
         })
     }
 
-    /// Simulated time [s].
+    /// The loop's time [s since the trial began].
     pub fn time(&self) -> f64 {
         self.k as f64 * 1e-3
+    }
+
+    /// The world's own time [s]: the loop's for a simulation, the wall
+    /// clock's for a real robot (which moves on while the loop waits).
+    pub fn world_time(&self) -> f64 {
+        self.world.now()
+    }
+
+    /// Whose clock the world runs on.
+    pub fn clock(&self) -> Clock {
+        self.world.clock()
+    }
+
+    /// When the loop next has something to do [s]: an EKF tick, a control
+    /// step or a motor tick.
+    pub fn next_event_time(&self) -> f64 {
+        self.next_event_k() as f64 * 1e-3
+    }
+
+    /// The first millisecond after `k` at which a measurement, a control
+    /// step or a motor tick is due (the same predicates as [`Self::step_ms`]).
+    fn next_event_k(&self) -> u64 {
+        let k = self.k;
+        let motor = (k / 40 + 1) * 40;
+        let control = (k / self.period_ms + 1) * self.period_ms;
+        let due = |k: u64| k as f64 * 1e-3 + 1e-9 >= self.next_ekf;
+        let mut ekf = ((self.next_ekf - 1e-9) * 1000.0).ceil().max(0.0) as u64;
+        while ekf > 0 && due(ekf - 1) {
+            ekf -= 1;
+        }
+        while !due(ekf) {
+            ekf += 1;
+        }
+        motor.min(control).min(ekf.max(k + 1))
     }
 
     /// Fraction of the trial done.
@@ -239,9 +280,11 @@ impl<W: World> TrialRunner<W> {
         self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.odom_v.abs() < 1e-3
     }
 
-    /// Latches the e-stop: the next motor tick (≤ 40 ms) commands zero.
+    /// Latches the e-stop and commands zero at once; every motor tick from
+    /// the next one on (≤ 40 ms) commands zero again.
     pub fn estop(&mut self) {
         self.estop = true;
+        self.world.command(Twist::ZERO);
     }
 
     /// Releases the e-stop latch (the trial itself stays stopped).
@@ -273,22 +316,25 @@ impl<W: World> TrialRunner<W> {
         &self.records
     }
 
-    /// Advances the simulated clock to `t_end` (or the end of the trial).
+    /// Runs the loop to `t_end` (or the end of the trial): the events of
+    /// each due millisecond, the world advanced in between.
     pub fn advance_to(&mut self, t_end: f64) {
         let k_end = ((t_end * 1000.0).round() as u64).min(self.steps);
         while self.k < k_end {
             self.step_ms();
+            self.k = self.next_event_k().min(k_end);
+            self.world.advance_to(self.k as f64 * 1e-3);
         }
     }
 
-    /// One millisecond of the loop: the world is at `k` ms. Measurements in
+    /// What is due at millisecond `k` (the world is there): measurements in
     /// the order of their time of validity, then the controller at its
-    /// period, then the motors at 25 Hz with safety, then the world moves on.
+    /// period, then the motors at 25 Hz with safety.
     fn step_ms(&mut self) {
         let k = self.k;
         let t = k as f64 * 1e-3;
         if let Some(g) = self.world.gnss() {
-            self.pending_gga = Some(g);
+            self.pending_gnss = Some(g);
         }
         let ekf_dt = 1.0 / EKF_RATE_HZ;
         if t + 1e-9 >= self.next_ekf {
@@ -297,16 +343,18 @@ impl<W: World> TrialRunner<W> {
             // at its own time (predict to it, correct, predict on), not as if it
             // were current, which would lag it by up to 1/14 s (6 cm at 0.85 m/s).
             let mut now = self.last_ekf;
-            if let Some((t_fix, s)) = self.pending_gga.take() {
+            if let Some(g) = self.pending_gnss.take() {
+                // A reading stamped in the future (a peer's clock ahead) is applied now.
+                let t_fix = g.t.min(t);
                 if t_fix > now {
                     self.ekf.predict(t_fix - now);
                     now = t_fix;
                 }
-                match parse_gga(&s, &self.frame) {
+                match g.observation.to_map(&self.frame) {
                     Ok(f) => {
                         self.fix = f.quality;
-                        self.last_fix_t = t_fix;
-                        self.ekf.update_gnss(f.x, f.y, f.quality);
+                        self.last_fix_t = t_fix.max(self.last_fix_t);
+                        self.ekf.update_gnss_with(f.x, f.y, f.quality, f.sigma);
                     }
                     Err(_) => self.fix = 0,
                 }
@@ -316,13 +364,16 @@ impl<W: World> TrialRunner<W> {
             }
             self.last_ekf = t;
             self.next_ekf += ekf_dt;
-            if let Some(o) = self.odom.update(t, self.world.encoders()) {
+            if let Some(o) = self.world.odometry(t) {
                 self.odom_v = o.v;
                 self.ekf.update_wheels(o);
             }
-            let sample = self.world.imu(ekf_dt);
-            self.ekf.update_gyro(sample.yaw_rate);
-            self.ekf.update_yaw(sample.yaw);
+            if let Some(sample) = self.world.imu(ekf_dt) {
+                self.ekf.update_gyro(sample.yaw_rate);
+                if let Some(yaw) = sample.yaw {
+                    self.ekf.update_yaw(yaw);
+                }
+            }
         }
         if k.is_multiple_of(self.period_ms) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
             let window = self.path.window(t, self.timing.window, self.timing.period_s);
@@ -340,6 +391,8 @@ impl<W: World> TrialRunner<W> {
                 self.stopped.get_or_insert(SafetyStop::Estop);
             } else if !(x0..=x1).contains(&est.x) || !(y0..=y1).contains(&est.y) {
                 self.stopped.get_or_insert(SafetyStop::Geofence);
+            } else if let Some(f) = self.world.sensor_fault(self.cfg.safety.sensor_timeout_s) {
+                self.stopped.get_or_insert(SafetyStop::Sensor(f));
             } else if t - self.last_fix_t > self.cfg.safety.gnss_loss_s {
                 self.stopped.get_or_insert(SafetyStop::GnssLoss);
             } else if t - self.last_command_t > self.cfg.safety.watchdog_s {
@@ -370,8 +423,6 @@ impl<W: World> TrialRunner<W> {
                 reinitialised: control_ran && d.is_some_and(|d| d.reinitialised),
             });
         }
-        self.k += 1;
-        self.world.advance_to(self.k as f64 * 1e-3);
     }
 
     /// Ends the trial and computes its metrics.

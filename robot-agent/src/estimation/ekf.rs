@@ -219,14 +219,23 @@ impl Ekf {
         self.update(h, nu, SMatrix::<f64, 1, 1>::new(self.p.yaw_sigma.powi(2)), [true]);
     }
 
-    /// GNSS position in `map` with its GGA quality; gated.
+    /// GNSS position in `map` with its GGA quality; gated. The position's
+    /// σ is the one configured for its quality.
     pub fn update_gnss(&mut self, x: f64, y: f64, quality: u8) -> GnssUpdate {
-        let sigma = match quality {
+        self.update_gnss_with(x, y, quality, None)
+    }
+
+    /// [`Ekf::update_gnss`] with the receiver's own horizontal σ [m] when it
+    /// reports one (a NavSatFix whose covariance type is known), floored at
+    /// 5 mm; skipped for quality 0 either way.
+    pub fn update_gnss_with(&mut self, x: f64, y: f64, quality: u8, reported_sigma: Option<f64>) -> GnssUpdate {
+        let by_quality = match quality {
             4 => self.p.gnss_sigma_fixed,
             5 => self.p.gnss_sigma_float,
             1 | 2 => self.p.gnss_sigma_single,
             _ => return GnssUpdate::Skipped,
         };
+        let sigma = reported_sigma.filter(|s| s.is_finite() && *s > 0.0).map_or(by_quality, |s| s.max(0.005));
         let mut h = SMatrix::<f64, 2, 6>::zeros();
         h[(0, 0)] = 1.0;
         h[(1, 1)] = 1.0;

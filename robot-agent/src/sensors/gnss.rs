@@ -104,6 +104,43 @@ pub struct GnssFix {
     pub quality: u8,
     pub satellites: u32,
     pub hdop: f64,
+    /// The receiver's own horizontal 1-σ [m], when it reports one.
+    pub sigma: Option<f64>,
+}
+
+/// A position measurement as the receiver reports it, before projection.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GnssObservation {
+    /// An NMEA GGA sentence: the simulated receiver's, or one read straight
+    /// from a receiver (`--gnss nmea+tcp://…`).
+    Gga(String),
+    /// A decoded geodetic fix (`sensor_msgs/NavSatFix`) with its GGA-style
+    /// quality and, when the covariance type is known, its horizontal σ [m].
+    Geodetic { lat: f64, lon: f64, quality: u8, sigma: Option<f64> },
+}
+
+impl GnssObservation {
+    /// Projects the observation into `map`.
+    pub fn to_map(&self, frame: &LocalFrame) -> Result<GnssFix, GnssError> {
+        match self {
+            Self::Gga(s) => parse_gga(s, frame),
+            Self::Geodetic { quality: 0, .. } => Err(GnssError::NoFix),
+            Self::Geodetic { lat, lon, .. } if !(lat.is_finite() && lon.is_finite() && lat.abs() <= 84.0 && lon.abs() <= 180.0) => {
+                Err(GnssError::Projection(format!("latitude {lat}, longitude {lon}")))
+            }
+            Self::Geodetic { lat, lon, quality, sigma } => {
+                let (x, y) = frame.to_map(*lat, *lon);
+                Ok(GnssFix { x, y, quality: *quality, satellites: 0, hdop: f64::NAN, sigma: *sigma })
+            }
+        }
+    }
+}
+
+/// A GNSS observation with its time of validity [s on the loop's clock].
+#[derive(Debug, Clone, PartialEq)]
+pub struct GnssReading {
+    pub t: f64,
+    pub observation: GnssObservation,
 }
 
 /// Parses a GGA sentence with the `nmea` crate and projects it to `map`.
@@ -126,7 +163,7 @@ pub fn parse_gga(sentence: &str, frame: &LocalFrame) -> Result<GnssFix, GnssErro
         return Err(GnssError::NoFix);
     }
     let (x, y) = frame.to_map(lat, lon);
-    Ok(GnssFix { x, y, quality, satellites: g.fix_satellites.unwrap_or(0), hdop: g.hdop.map(f64::from).unwrap_or(f64::NAN) })
+    Ok(GnssFix { x, y, quality, satellites: g.fix_satellites.unwrap_or(0), hdop: g.hdop.map(f64::from).unwrap_or(f64::NAN), sigma: None })
 }
 
 /// NMEA 0183 checksum: XOR of the bytes between `$` and `*`.

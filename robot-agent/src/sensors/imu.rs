@@ -14,8 +14,9 @@ use rand_distr::{Distribution, Normal};
 pub struct ImuSample {
     /// Yaw rate [rad/s].
     pub yaw_rate: f64,
-    /// Yaw [rad], wrapped.
-    pub yaw: f64,
+    /// Yaw [rad], wrapped; None when the IMU does not estimate it (REP-145:
+    /// orientation covariance −1).
+    pub yaw: Option<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -50,6 +51,6 @@ impl ImuModel {
         let q_yaw = (1.0f64 / 91.02).to_radians();
         let rate = true_rate + self.bias + self.gyro_noise * n.sample(rng);
         let yaw = crate::geometry::wrap_angle(true_yaw + self.yaw_error + self.yaw_noise * n.sample(rng));
-        ImuSample { yaw_rate: (rate / q_rate).round() * q_rate, yaw: (yaw / q_yaw).round() * q_yaw }
+        ImuSample { yaw_rate: (rate / q_rate).round() * q_rate, yaw: Some((yaw / q_yaw).round() * q_yaw) }
     }
 }

@@ -5,8 +5,8 @@
 
 use super::{GroundTruth, Sensors, World};
 use crate::geometry::{Pose, Twist};
-use crate::motors::{EncoderCounts, Motors, SimMotors};
-use crate::sensors::gnss::{GnssReceiver, LocalFrame};
+use crate::motors::{Motors, SimMotors};
+use crate::sensors::gnss::{GnssObservation, GnssReading, GnssReceiver, LocalFrame};
 use crate::sensors::imu::{ImuModel, ImuSample};
 use crate::sim::{PlantKind, PlatformParams, Terrain};
 use rand::SeedableRng;
@@ -28,11 +28,13 @@ pub struct SimWorld {
 }
 
 impl SimWorld {
-    pub fn new(seed: u64, plant: PlantKind, platform: PlatformParams, start: Pose, terrain: Terrain, frame: LocalFrame) -> Self {
+    /// The robot at `start` on `terrain`; its wheel odometry assumes the
+    /// effective track `odometry_track` [m].
+    pub fn new(seed: u64, plant: PlantKind, platform: PlatformParams, start: Pose, terrain: Terrain, frame: LocalFrame, odometry_track: f64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let imu = ImuModel::new(&mut rng);
-        let mut w =
-            Self { motors: SimMotors::new(plant, platform, start, terrain), imu, gnss: GnssReceiver::new(frame), rng, k: 0, pending_gga: None, last_gga: None };
+        let motors = SimMotors::new(plant, platform, start, terrain, odometry_track);
+        let mut w = Self { motors, imu, gnss: GnssReceiver::new(frame), rng, k: 0, pending_gga: None, last_gga: None };
         w.epoch();
         w
     }
@@ -58,21 +60,18 @@ impl Motors for SimWorld {
     fn command(&mut self, cmd: Twist) {
         self.motors.command(cmd);
     }
-    fn encoders(&self) -> EncoderCounts {
-        self.motors.encoders()
-    }
-    fn encoder_geometry(&self) -> (f64, f64) {
-        self.motors.encoder_geometry()
+    fn odometry(&mut self, t: f64) -> Option<crate::geometry::Twist> {
+        self.motors.odometry(t)
     }
 }
 
 impl Sensors for SimWorld {
-    fn imu(&mut self, dt: f64) -> ImuSample {
+    fn imu(&mut self, dt: f64) -> Option<ImuSample> {
         let truth = *self.motors.truth();
-        self.imu.sample(truth.pose.theta, truth.omega, dt, &mut self.rng)
+        Some(self.imu.sample(truth.pose.theta, truth.omega, dt, &mut self.rng))
     }
-    fn gnss(&mut self) -> Option<(f64, String)> {
-        self.pending_gga.take()
+    fn gnss(&mut self) -> Option<GnssReading> {
+        self.pending_gga.take().map(|(t, s)| GnssReading { t, observation: GnssObservation::Gga(s) })
     }
 }
 
