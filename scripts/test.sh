@@ -3,7 +3,7 @@
 # the dashboard's browser tests (playwright-core in Debian's chromium,
 # installed here with apt-get when missing), and a schemathesis run over the
 # whole REST API (installed from PyPI into target/venv), and the ROS 2
-# interop test against a Cyclone DDS peer (PyPI, into target/dds-venv). This is the README's test
+# interop and bridge tests against a Cyclone DDS peer and robot base (PyPI, into target/dds-venv). This is the README's test
 # command, and .ci/run calls exactly this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,12 +34,13 @@ echo "== browser tests (web/tests)"
 [ -x target/debug/aros-server ] || cargo build --locked --workspace --tests 2>&1 | tail -1
 (cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
 web=${PIPESTATUS[0]}
-echo "== ROS 2 interop (an Eclipse Cyclone DDS peer from PyPI, in target/dds-venv)"
-if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds' 2>/dev/null; then
-  python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10'
+echo "== ROS 2 (an Eclipse Cyclone DDS peer and robot base from PyPI, in target/dds-venv)"
+if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds, utm' 2>/dev/null; then
+  python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10' 'utm>=0.7'
 fi
 # --workspace (not -p): the same feature resolution as `cargo test` above, so nothing is rebuilt.
-AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --locked -- --ignored 2>&1 | tee -a "$log"
+# The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
+AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked -- --ignored --test-threads 5 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
 echo "== API fuzz (schemathesis against /api/openapi.json: no request may get a 5xx)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15

@@ -6,7 +6,7 @@
 //! * `aros-agent trial` runs one field trial against the mock motors.
 //! * `aros-agent compare` runs all six and prints the paper's tables.
 
-use aros_agent::cli::{compare, demo, ocp, output};
+use aros_agent::cli::{compare, demo, ocp, output, run};
 use aros_agent::control::ControllerKind;
 use aros_agent::control::ControllerParams;
 use aros_agent::geometry::Pose;
@@ -69,13 +69,34 @@ enum Command {
         /// Robot name reported in hello.
         #[arg(long, default_value = "aros")]
         name: String,
-        /// The robot: sim (the mock robot, `SimWorld`); real robots plug in
-        /// behind the same `World` trait. `--motors` is the older name.
+        /// The robot: sim (the mock robot) or ros2 (a ROS 2 base over DDS:
+        /// /cmd_vel out; /odom, /imu/data, /fix in). `--motors` is the older name.
         #[arg(long, alias = "motors", default_value = "sim")]
         robot: String,
-        /// Simulated seconds per wall second (mock motors only).
+        /// Simulated seconds per wall second (the mock robot only; a real robot runs at 1).
         #[arg(long, default_value_t = 1.0)]
         time_scale: f64,
+        /// ROS 2 domain (ros2): 0 to 232.
+        #[arg(long, env = "ROS_DOMAIN_ID")]
+        ros_domain_id: Option<u16>,
+        /// ROS 2 node name (ros2).
+        #[arg(long, default_value = "aros_agent")]
+        node_name: String,
+        /// Remap a topic, ROS style: FROM:=TO, FROM a topic or a role
+        /// (cmd_vel, odom, imu, fix, estimate), e.g. /odom:=/wheel/odometry. Repeatable.
+        #[arg(long = "remap", short = 'r', value_name = "FROM:=TO")]
+        remaps: Vec<String>,
+        /// A JSON file of topic names by role, applied before --remap
+        /// (`{"odom": "/wheel/odometry", "cmd_vel_stamped": true}`).
+        #[arg(long, value_name = "FILE")]
+        topics: Option<std::path::PathBuf>,
+        /// Publish geometry_msgs/TwistStamped (frame base_link) on /cmd_vel instead of Twist.
+        #[arg(long)]
+        cmd_vel_stamped: bool,
+        /// GGA straight from the RTK receiver instead of /fix:
+        /// nmea+tcp://HOST:PORT or nmea+serial:///dev/ttyACM0?baud=115200.
+        #[arg(long, value_name = "URL")]
+        gnss: Option<String>,
         /// Directory of the telemetry spool (survives agent restarts).
         #[arg(long, default_value = "./aros-spool")]
         spool: std::path::PathBuf,
@@ -195,24 +216,52 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run { server, token, name, robot, time_scale, spool, no_resume } => {
-            if robot != "sim" {
-                return fail(format!("--robot `{robot}`: only `sim` (the mock robot) is available in this build"));
-            }
-            if !(time_scale.is_finite() && (0.01..=1000.0).contains(&time_scale)) {
-                return fail(format!("--time-scale must be between 0.01 and 1000, got {time_scale}"));
+        Command::Run { server, token, name, robot, time_scale, spool, no_resume, ros_domain_id, node_name, remaps, topics, cmd_vel_stamped, gnss } => {
+            let args = run::RobotArgs { robot, time_scale, domain: ros_domain_id, node_name, topics_file: topics, remaps, cmd_vel_stamped, gnss };
+            if let Err(e) = args.check() {
+                return fail(e);
             }
             let rt = match tokio::runtime::Runtime::new() {
                 Ok(rt) => rt,
                 Err(e) => return fail(format!("cannot start the runtime: {e}")),
             };
-            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool), resume: !no_resume };
+            let robot = match args.robot() {
+                Ok(r) => r,
+                Err(e) => return fail(e),
+            };
+            if let aros_agent::agent::robot::Robot::Ros2(b) = &robot {
+                let t = b.topics();
+                eprintln!(
+                    "aros-agent {name}: ROS 2 domain {}: publishing {} ({}) and {}; subscribed to {}, {} and {}",
+                    args.domain.unwrap_or_else(aros_agent::ros2::domain_from_env),
+                    t.cmd_vel,
+                    if t.cmd_vel_stamped { "TwistStamped" } else { "Twist" },
+                    t.estimate,
+                    t.odom,
+                    t.imu,
+                    args.gnss.as_deref().unwrap_or(&t.fix)
+                );
+            }
+            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool), resume: !no_resume, robot };
             let shutdown = std::sync::Arc::new(tokio::sync::Notify::new());
             let s2 = shutdown.clone();
             rt.block_on(async move {
                 tokio::spawn(async move {
-                    let _ = tokio::signal::ctrl_c().await;
+                    // SIGINT or SIGTERM: the onboard loop stops the robot (zero twists for 0.5 s) as the agent exits.
+                    let term = async {
+                        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                            Ok(mut s) => {
+                                s.recv().await;
+                            }
+                            Err(_) => std::future::pending::<()>().await,
+                        }
+                    };
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term => {}
+                    }
                     s2.notify_waiters();
+                    s2.notify_one();
                 });
                 match aros_agent::agent::run_agent(cfg, shutdown).await {
                     Ok(()) => ExitCode::SUCCESS,

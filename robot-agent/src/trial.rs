@@ -80,6 +80,20 @@ pub struct TrialResult {
 pub const MOTOR_DT: f64 = crate::control::MOTOR_PERIOD_S;
 pub const EKF_RATE_HZ: f64 = 14.0;
 
+/// The EKF's estimate at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// EKF ticks run so far.
+    pub ticks: u64,
+    /// In `map`.
+    pub pose: Pose,
+    /// In the body frame.
+    pub twist: Twist,
+    /// Position variance (mean of x and y) [m²] and yaw variance [rad²].
+    pub var_xy: f64,
+    pub var_yaw: f64,
+}
+
 /// Why the agent stopped the robot on its own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -157,6 +171,7 @@ pub struct TrialRunner<W: World = SimWorld> {
     last_fix_t: f64,
     next_ekf: f64,
     last_ekf: f64,
+    ekf_ticks: u64,
     control_ran: bool,
     estop: bool,
     stall_controller: bool,
@@ -164,15 +179,20 @@ pub struct TrialRunner<W: World = SimWorld> {
     records: Vec<TickRecord>,
 }
 
+/// The mock robot of `cfg` at the start of `path`: plant, terrain over the
+/// orchard, sensors and a simulated clock, in the orchard's frame.
+pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
+    let (x0, x1, y0, y1) = cfg.orchard.extent();
+    let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
+    let start = path.samples[0].pose();
+    let track = cfg.odometry_chi * cfg.platform.track;
+    SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track)
+}
+
 impl TrialRunner<SimWorld> {
-    /// A trial against the mock robot: the simulated world of `cfg` (plant,
-    /// terrain, sensors, clock) in the orchard's frame.
+    /// A trial against the mock robot ([`sim_world`]).
     pub fn new(cfg: TrialConfig, path: std::sync::Arc<Path>) -> Result<Self, ParamError> {
-        let (x0, x1, y0, y1) = cfg.orchard.extent();
-        let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
-        let start = path.samples[0].pose();
-        let track = cfg.odometry_chi * cfg.platform.track;
-        let world = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track);
+        let world = sim_world(&cfg, &path);
         Self::with_world(cfg, path, world)
     }
 
@@ -220,6 +240,7 @@ impl<W: World> TrialRunner<W> {
             last_fix_t: 0.0,
             next_ekf: 0.0,
             last_ekf: 0.0,
+            ekf_ticks: 0,
             control_ran: false,
             estop: false,
             stall_controller: false,
@@ -307,6 +328,13 @@ impl<W: World> TrialRunner<W> {
         self.ekf.pose_ahead(self.k as f64 * 1e-3 - self.last_ekf)
     }
 
+    /// The EKF's state at its last 14 Hz tick, and how many ticks it has run
+    /// (to publish each once).
+    pub fn estimate(&self) -> Estimate {
+        let c = self.ekf.pose_covariance();
+        Estimate { ticks: self.ekf_ticks, pose: self.ekf.pose(), twist: self.ekf.twist(), var_xy: 0.5 * (c[(0, 0)] + c[(1, 1)]), var_yaw: c[(2, 2)] }
+    }
+
     /// The latest estimate and fix quality (for live status).
     pub fn live(&self) -> (Pose, u8) {
         (self.estimate_now(), self.fix)
@@ -364,6 +392,7 @@ impl<W: World> TrialRunner<W> {
             }
             self.last_ekf = t;
             self.next_ekf += ekf_dt;
+            self.ekf_ticks += 1;
             if let Some(o) = self.world.odometry(t) {
                 self.odom_v = o.v;
                 self.ekf.update_wheels(o);

@@ -4,6 +4,7 @@
 //! restart is resumed to the sample or ended `interrupted`.
 
 use aros_agent::agent::onboard::{self, Command};
+use aros_agent::agent::robot::Robot;
 use aros_agent::agent::spool::Spool;
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::link::TrialState;
@@ -45,7 +46,7 @@ fn a_spool_that_cannot_be_written_stops_the_trial_safely() {
     let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
     // Every write to this trial's samples fails with ENOSPC.
     std::os::unix::fs::symlink("/dev/full", d.join("trial-5.jsonl")).unwrap();
-    let ob = onboard::spawn(spool.clone(), 20.0, false, Arc::new(|| {}));
+    let ob = onboard::spawn(spool.clone(), Robot::Sim, 20.0, false, Arc::new(|| {}));
     ob.tx.send(start(5)).unwrap();
     let r = wait_report(&spool, 10).expect("the trial ends");
     assert_eq!(r.state, TrialState::Failed, "{r:?}");
@@ -60,7 +61,7 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
     for resume in [true, false] {
         let d = dir(if resume { "resume" } else { "interrupt" });
         let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
-        let ob = onboard::spawn(spool.clone(), 5.0, false, Arc::new(|| {}));
+        let ob = onboard::spawn(spool.clone(), Robot::Sim, 5.0, false, Arc::new(|| {}));
         ob.tx.send(start(9)).unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
         while spool.lock().unwrap().total(9) < 60 && Instant::now() < deadline {
@@ -71,7 +72,7 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
         let spooled = Spool::open(Some(d.clone()), 1_000_000).unwrap().total(9);
         assert!(spooled >= 60);
         let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
-        let ob = onboard::spawn(spool.clone(), 200.0, resume, Arc::new(|| {}));
+        let ob = onboard::spawn(spool.clone(), Robot::Sim, 200.0, resume, Arc::new(|| {}));
         let r = wait_report(&spool, 60).expect("the trial ends");
         if resume {
             assert_eq!(r.state, TrialState::Completed, "{r:?}");

@@ -67,7 +67,15 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
             .execute(&st.pool)
             .await
             .map_err(e)?;
-        let cfg = AgentConfig { server: base_url.to_string(), token, name: name.clone(), time_scale, spool_dir: Some(spool_root.join(&name)), resume: false };
+        let cfg = AgentConfig {
+            server: base_url.to_string(),
+            token,
+            name: name.clone(),
+            time_scale,
+            spool_dir: Some(spool_root.join(&name)),
+            resume: false,
+            robot: aros_agent::agent::robot::Robot::Sim,
+        };
         let sd = shutdown.clone();
         tokio::spawn(async move {
             if let Err(e) = run_agent(cfg, sd).await {

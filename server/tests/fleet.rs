@@ -4,102 +4,15 @@
 //! onboard; e-stop; SIGKILL of the server mid-trial; link outages.
 //! Every wait is bounded.
 
+mod common;
+
 use aros_agent::control::{ControllerKind, ControllerParams};
 use aros_agent::orchard::{Orchard, Path, PathSpec};
 use aros_agent::trial::{run_trial_on, TrialConfig};
+use common::*;
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-const TOKEN: &str = "aros_op_fleet_test";
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("aros-fleet-{tag}-{}-{}", std::process::id(), Instant::now().elapsed().as_nanos()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// A free port, never one handed to another test of this binary: a test
-/// that restarts its server leaves its port free between runs, and another
-/// test must not take it then.
-fn free_port() -> u16 {
-    static GIVEN: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
-    loop {
-        let p = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let mut given = GIVEN.lock().unwrap();
-        if !given.contains(&p) {
-            given.push(p);
-            return p;
-        }
-    }
-}
-
-/// Starts aros-server and waits for its listening line.
-fn server(db: &std::path::Path, port: u16, demo: usize, scale: f64) -> Proc {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_aros-server"));
-    cmd.args(["--db", db.to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
-        .env("AROS_ADMIN_TOKEN", TOKEN)
-        .stdout(Stdio::piped())
-        .stderr(std::fs::OpenOptions::new().create(true).append(true).open(db.with_extension("log")).map(Stdio::from).unwrap_or(Stdio::null()));
-    if demo > 0 {
-        cmd.args(["--demo", "--demo-robots", &demo.to_string()]);
-    }
-    let mut child = cmd.spawn().unwrap();
-    let out = child.stdout.take().unwrap();
-    let mut lines = BufReader::new(out).lines();
-    let first = lines.next().unwrap().unwrap();
-    assert!(first.contains("listening on"), "{first}");
-    std::thread::spawn(move || for _ in lines {});
-    Proc(child)
-}
-
-fn agent_binary() -> std::path::PathBuf {
-    let p = std::path::Path::new(env!("CARGO_BIN_EXE_aros-server")).with_file_name("aros-agent");
-    assert!(p.exists(), "{} is missing: run `cargo test --workspace` (it builds the agent too)", p.display());
-    p
-}
-
-async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-    let c = reqwest::Client::new();
-    let mut r = c.request(method.parse().unwrap(), format!("http://127.0.0.1:{port}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(20));
-    if let Some(b) = body {
-        r = r.json(&b);
-    }
-    match r.send().await {
-        Ok(resp) => {
-            let s = resp.status().as_u16();
-            let t = resp.text().await.unwrap_or_default();
-            (s, serde_json::from_str(&t).unwrap_or(Value::String(t)))
-        }
-        Err(e) => (0, Value::String(e.to_string())),
-    }
-}
-
-async fn wait_for(port: u16, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let (code, v) = call(port, "GET", path, None).await;
-        if code == 200 && pred(&v) {
-            return v;
-        }
-        assert!(Instant::now() < deadline, "timed out waiting on {path}: last {code} {v}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-async fn telemetry_csv(port: u16, trial: i64) -> String {
-    let url = format!("http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv");
-    reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap().text().await.unwrap()
-}
 
 async fn csv_seqs(port: u16, trial: i64) -> Vec<(u64, f64)> {
     telemetry_csv(port, trial)

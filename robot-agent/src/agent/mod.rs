@@ -4,10 +4,10 @@
 //! * [`spool`]: the durable telemetry spool (nothing is lost).
 //! * [`onboard`]: the control loop thread: trials, e-stop, safety.
 //! * [`runtime`]: the WebSocket link with reconnects.
-//! * [`gnss_input`]: NMEA straight from an RTK receiver over TCP (for real robots).
+//! * [`robot`]: the robot the agent drives: simulated, or a ROS 2 base.
 
-pub mod gnss_input;
 pub mod onboard;
+pub mod robot;
 pub mod runtime;
 pub mod spool;
 

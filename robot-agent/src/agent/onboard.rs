@@ -1,26 +1,33 @@
-//! The onboard loop: one thread that owns the motors and runs the trial,
-//! whatever the link does. Simulated time advances at `time_scale` × wall
-//! time; every record goes to the spool, committed (fsynced) at least every
-//! [`COMMIT_INTERVAL`]. The e-stop latches here: it stops the motors within
-//! one motor period, ends the running trial, and refuses new ones until
-//! released.
+//! The onboard loop: one thread that owns the robot and runs the trial,
+//! whatever the link does. A simulated world's time advances at
+//! `time_scale` × wall time, checked every 20 ms; a real robot's is the
+//! wall clock, and the thread sleeps exactly until the loop's next event
+//! (a motor tick, an EKF tick or a control step), so commands go out on
+//! time. Every record goes to the spool, committed (fsynced) at least every
+//! [`COMMIT_INTERVAL`]; a real robot's EKF estimate is published at each
+//! EKF tick. The e-stop latches here: it commands zero at once (and again
+//! every motor period), ends the running trial, and refuses new ones until
+//! released; with no trial running it still stops a real base.
 //!
 //! **Restarts.** A trial the spool holds without an end was running when
-//! the agent stopped. With `resume` (simulated robots: the world is
+//! the agent stopped. With `resume` on a simulated robot (its world is
 //! deterministic for its seed), the trial is replayed to its last spooled
 //! sample and continues from there, so the server receives one unbroken
 //! trial. Otherwise it ends `interrupted`, and its spooled samples are
-//! still delivered.
+//! still delivered. On shutdown a real robot's trial ends `interrupted` at
+//! once, and the base gets zero twists for half a second.
 //!
 //! **Spool faults.** When a record cannot be written, the trial stops
 //! safely (motors zero, as for the e-stop) and ends `failed`, and the fault
 //! is shown in the live status until a later write succeeds.
 
+use crate::agent::robot::Robot;
 use crate::agent::spool::{Spool, COMMIT_INTERVAL};
 use crate::link::{LiveStatus, TrialReport, TrialState};
 use crate::orchard::Path;
 use crate::tracking::TrackingError;
 use crate::trial::{SafetyStop, TrialConfig, TrialRunner};
+use crate::world::{Clock, World};
 use serde::{Deserialize, Serialize};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
@@ -94,7 +101,7 @@ fn idle_live() -> LiveStatus {
 
 /// Starts the onboard thread. Orphaned trials in the spool are resumed
 /// (with `resume`) or ended `interrupted` before it takes commands.
-pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, resume: bool, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
+pub fn spawn(spool: Arc<Mutex<Spool>>, robot: Robot, time_scale: f64, resume: bool, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
     let (tx, rx) = std::sync::mpsc::channel();
     let live = Arc::new(Mutex::new(idle_live()));
     let current = Arc::new(Mutex::new(None));
@@ -102,9 +109,9 @@ pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, resume: bool, on_data: A
     let thread = std::thread::Builder::new()
         .name("aros-onboard".into())
         .spawn(move || {
-            let cur = recover(&s, resume);
+            let cur = recover(&s, &robot, resume && robot.resumable());
             *c.lock().expect("current lock") = cur.as_ref().map(|c| c.id);
-            Loop { rx, live: l, spool: s, current: c, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now() }.run()
+            Loop { rx, live: l, spool: s, current: c, robot, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now() }.run()
         })
         .ok();
     Onboard { tx, live, spool, current, thread }
@@ -112,20 +119,22 @@ pub fn spawn(spool: Arc<Mutex<Spool>>, time_scale: f64, resume: bool, on_data: A
 
 struct Current {
     id: i64,
-    runner: TrialRunner,
+    runner: TrialRunner<Box<dyn World>>,
     sent: usize,
+    /// EKF ticks already published.
+    published: u64,
     last_wall: Instant,
     stop_reason: Option<(TrialState, String)>,
 }
 
 /// Resumes the first orphan that can be resumed; ends every other one.
-fn recover(spool: &Mutex<Spool>, resume: bool) -> Option<Current> {
+fn recover(spool: &Mutex<Spool>, robot: &Robot, resume: bool) -> Option<Current> {
     let orphans = spool.lock().expect("spool lock").orphans();
     let mut resumed = None;
     for o in orphans {
         let start = o.start.as_deref().and_then(|s| serde_json::from_str::<Start>(s).ok());
         let replayed = match (resume && resumed.is_none(), start) {
-            (true, Some(st)) => replay(o.trial_id, st, o.samples),
+            (true, Some(st)) => replay(o.trial_id, robot, st, o.samples),
             _ => None,
         };
         match replayed {
@@ -148,14 +157,15 @@ fn recover(spool: &Mutex<Spool>, resume: bool) -> Option<Current> {
 /// world is deterministic for its seed, so the replayed records equal the
 /// spooled ones; those past the spool are the trial's continuation and are
 /// pushed from seq `samples` on.
-fn replay(id: i64, st: Start, samples: u64) -> Option<Current> {
-    let mut runner = TrialRunner::new(st.cfg, Arc::new(st.path)).ok()?;
+fn replay(id: i64, robot: &Robot, st: Start, samples: u64) -> Option<Current> {
+    let world = robot.world(&st.cfg, &st.path);
+    let mut runner = TrialRunner::with_world(st.cfg, Arc::new(st.path), world).ok()?;
     let n = usize::try_from(samples).ok()?;
     while runner.records().len() < n && !runner.is_done() {
         let t = runner.time() + 0.2;
         runner.advance_to(t);
     }
-    (runner.records().len() >= n).then(|| Current { id, runner, sent: n, last_wall: Instant::now(), stop_reason: None })
+    (runner.records().len() >= n).then(|| Current { id, runner, sent: n, published: 0, last_wall: Instant::now(), stop_reason: None })
 }
 
 struct Loop {
@@ -163,6 +173,7 @@ struct Loop {
     live: Arc<Mutex<LiveStatus>>,
     spool: Arc<Mutex<Spool>>,
     current: Arc<Mutex<Option<i64>>>,
+    robot: Robot,
     scale: f64,
     on_data: Arc<dyn Fn() + Send + Sync>,
     estop: bool,
@@ -171,23 +182,43 @@ struct Loop {
 }
 
 impl Loop {
+    /// How long the thread may wait for a command before the loop is due.
+    fn wait(&self) -> Duration {
+        let poll = Duration::from_millis(20);
+        match &self.cur {
+            Some(c) if c.runner.clock() == Clock::Wall => {
+                Duration::from_secs_f64((c.runner.next_event_time() - c.runner.world_time()).clamp(0.0, poll.as_secs_f64()))
+            }
+            _ => poll,
+        }
+    }
+
     fn run(mut self) {
         loop {
-            let cmd = match self.rx.recv_timeout(Duration::from_millis(20)) {
+            let cmd = match self.rx.recv_timeout(self.wait()) {
                 Ok(c) => Some(c),
                 Err(RecvTimeoutError::Timeout) => None,
                 Err(RecvTimeoutError::Disconnected) => return,
             };
             match cmd {
                 Some(Command::Shutdown) => {
+                    if !self.robot.resumable() {
+                        if let Some(c) = self.cur.take() {
+                            self.end(c, TrialState::Interrupted, Some("the agent was shut down (SIGINT or SIGTERM); the robot was stopped".into()));
+                        }
+                    }
                     let _ = self.spool.lock().expect("spool lock").commit();
+                    self.robot.shutdown();
                     return;
                 }
                 Some(Command::Estop) => {
                     self.estop = true;
-                    if let Some(c) = self.cur.as_mut() {
-                        c.runner.estop();
-                        c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
+                    match self.cur.as_mut() {
+                        Some(c) => {
+                            c.runner.estop();
+                            c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
+                        }
+                        None => self.robot.halt(),
                     }
                 }
                 Some(Command::Release) => self.estop = false,
@@ -218,12 +249,13 @@ impl Loop {
         } else if !self.spool.lock().expect("spool lock").has_room() {
             refuse(&self.spool, "the telemetry spool is full; reconnect to the server to drain it");
         } else {
-            match TrialRunner::new(cfg.clone(), path.clone()) {
+            let world = self.robot.world(&cfg, &path);
+            match TrialRunner::with_world(cfg.clone(), path.clone(), world) {
                 Ok(runner) => {
                     let start = serde_json::to_string(&Start { cfg, path: (*path).clone() }).unwrap_or_default();
                     match self.spool.lock().expect("spool lock").begin(trial_id, start) {
                         Ok(()) => {
-                            self.cur = Some(Current { id: trial_id, runner, sent: 0, last_wall: Instant::now(), stop_reason: None });
+                            self.cur = Some(Current { id: trial_id, runner, sent: 0, published: 0, last_wall: Instant::now(), stop_reason: None });
                             *self.current.lock().expect("current lock") = Some(trial_id);
                         }
                         Err(e) => {
@@ -285,8 +317,16 @@ impl Loop {
         let now = Instant::now();
         let dt = now.duration_since(c.last_wall).as_secs_f64().min(0.25);
         c.last_wall = now;
-        let t = c.runner.time() + dt * self.scale;
+        let t = match c.runner.clock() {
+            Clock::Wall => c.runner.world_time(),
+            Clock::Simulated => c.runner.time() + dt * self.scale,
+        };
         c.runner.advance_to(t);
+        let e = c.runner.estimate();
+        if e.ticks > c.published {
+            c.published = e.ticks;
+            self.robot.publish_estimate(&e);
+        }
         self.spool_records();
         let Some(c) = self.cur.as_mut() else { return };
         let (est, fix) = c.runner.live();
@@ -317,7 +357,7 @@ impl Loop {
             let c = self.cur.take().expect("current trial");
             let (state, reason) = match (&c.stop_reason, safety) {
                 (Some((s, r)), _) => (*s, Some(r.clone())),
-                (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {s}"))),
+                (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {}", self.robot.describe(s)))),
                 (None, None) => (TrialState::Completed, None),
             };
             self.end(c, state, reason);

@@ -6,6 +6,7 @@
 //! never waits for the link.
 
 use crate::agent::onboard::{self, Command, Onboard};
+use crate::agent::robot::Robot;
 use crate::agent::spool::Spool;
 use crate::control::ControllerKind;
 use crate::link::{AgentMsg, Capabilities, ServerMsg, FEATURE_ENDED, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
@@ -33,6 +34,8 @@ pub struct AgentConfig {
     /// robots only: their world replays deterministically); otherwise such
     /// a trial ends `interrupted`.
     pub resume: bool,
+    /// The robot it drives.
+    pub robot: Robot,
 }
 
 /// A session that stayed up this long resets the reconnect backoff.
@@ -53,7 +56,7 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
     let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
-    let onboard = onboard::spawn(spool.clone(), cfg.time_scale, cfg.resume, Arc::new(move || w.notify_one()));
+    let onboard = onboard::spawn(spool.clone(), cfg.robot.clone(), cfg.time_scale, cfg.resume, Arc::new(move || w.notify_one()));
     let mut backoff = Duration::from_secs(1);
     loop {
         let began = tokio::time::Instant::now();
@@ -95,7 +98,7 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
         robot: cfg.name.clone(),
         capabilities: Capabilities {
             controllers: ControllerKind::ALL.iter().map(|k| k.name().to_string()).collect(),
-            motors: "sim".into(),
+            motors: cfg.robot.kind().into(),
             time_scale: cfg.time_scale,
             features: vec![FEATURE_ENDED.to_string()],
         },

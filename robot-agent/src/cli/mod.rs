@@ -5,3 +5,4 @@ pub mod compare;
 pub mod demo;
 pub mod ocp;
 pub mod output;
+pub mod run;

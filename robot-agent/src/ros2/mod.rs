@@ -1,14 +1,28 @@
 //! The ROS 2 side of the agent, spoken natively over DDS in pure Rust
-//! (`ros2-client` on RustDDS; no ROS installation): the messages
-//! ([`msgs`]) and the estimate the agent publishes for rviz and Foxglove
-//! ([`OdometryPublisher`], `/aros/odometry`, frame `map`, child `base_link`,
-//! REP-105). The robot base's topics (`/cmd_vel`, `/odom`, `/imu/data`,
-//! `/fix`) plug into the onboard loop's `World` through the same node.
+//! (`ros2-client` on RustDDS; no ROS installation), with ROS 2's DDS names
+//! (`rt/` topics, `pkg::msg::dds_::Type_` types, CDR), so `ros2 topic echo`
+//! and rmw_cyclonedds / rmw_fastrtps peers see the topics.
+//!
+//! * [`msgs`]: the messages, in `.msg` field order.
+//! * [`topics`]: the interface's topic names, remappable.
+//! * [`convert`]: messages ↔ the loop's measurements (REP-103, REP-145).
+//! * [`bridge`]: the long-lived node: `/cmd_vel` out, `/odom`, `/imu/data`
+//!   and `/fix` (or NMEA straight from the receiver) in, and the EKF
+//!   estimate ([`OdometryPublisher`], `/aros/odometry`, `map` → `base_link`).
+//! * [`world`]: the bridge as one trial's `World`.
 
+pub mod bridge;
+pub mod convert;
 pub mod msgs;
+pub mod topics;
+pub mod world;
+
+pub use bridge::{BridgeConfig, GnssFeed, Ros2Bridge};
+pub use topics::Topics;
+pub use world::Ros2World;
 
 use crate::geometry::{Pose, Twist};
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile, Subscription};
 
 /// Why the ROS 2 side could not start.
 #[derive(Debug, thiserror::Error)]
@@ -59,7 +73,22 @@ impl Ros2Node {
         let (ns, base) = split_name(topic);
         let name = Name::new(ns, base).map_err(|e| terr(format!("{e:?}")))?;
         let t = self.node.create_topic(&name, MessageTypeName::new(package, message), qos).map_err(|e| terr(e.to_string()))?;
-        self.node.create_publisher::<T>(&t, None).map_err(|e| terr(e.to_string()))
+        self.node.create_publisher::<T>(&t, Some(qos.clone())).map_err(|e| terr(e.to_string()))
+    }
+
+    /// A subscription of `T` on `topic`.
+    pub fn subscription<T: serde::de::DeserializeOwned + 'static>(
+        &mut self,
+        topic: &str,
+        package: &str,
+        message: &str,
+        qos: &QosProfile,
+    ) -> Result<Subscription<T>, Ros2Error> {
+        let terr = |m: String| Ros2Error::Topic { topic: topic.to_string(), message: m };
+        let (ns, base) = split_name(topic);
+        let name = Name::new(ns, base).map_err(|e| terr(format!("{e:?}")))?;
+        let t = self.node.create_topic(&name, MessageTypeName::new(package, message), qos).map_err(|e| terr(e.to_string()))?;
+        self.node.create_subscription::<T>(&t, Some(qos.clone())).map_err(|e| terr(e.to_string()))
     }
 }
 

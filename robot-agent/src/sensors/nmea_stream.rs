@@ -1,6 +1,7 @@
 //! NMEA 0183 straight from an RTK receiver's byte stream (the paper's EMLID
-//! Reach RS+ serves it over TCP): where the receiver is
-//! ([`GnssSource`], from `nmea+tcp://HOST:PORT`), and the splitting of a
+//! Reach RS+ serves it over TCP or its serial port): where the receiver is
+//! ([`GnssSource`], from `nmea+tcp://HOST:PORT` or
+//! `nmea+serial:///dev/ttyACM0?baud=115200`), and the splitting of a
 //! byte stream into checked GGA sentences ([`NmeaSplitter`]). A malformed
 //! line, a checksum error or an overlong line is counted in [`NmeaStats`]
 //! and skipped, never fatal. The sentences then go through the same
@@ -13,27 +14,50 @@ use std::str::FromStr;
 /// Longest line kept [bytes]; NMEA allows 82, receivers add a little.
 pub const MAX_LINE: usize = 256;
 
+/// The serial line speed when the address does not give one [baud].
+pub const DEFAULT_BAUD: u32 = 115_200;
+
 /// Where GGA sentences come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum GnssSource {
     /// A TCP server on the receiver (EMLID: "TCP server" output).
     Tcp { host: String, port: u16 },
+    /// A serial device (USB CDC-ACM or a UART), 8N1 at `baud`.
+    Serial { path: String, baud: u32 },
 }
 
 /// Why a GNSS source address was refused; each names the part at fault.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum GnssSourceError {
-    #[error("`{0}`: expected nmea+tcp://HOST:PORT")]
+    #[error("`{0}`: expected nmea+tcp://HOST:PORT or nmea+serial:///dev/DEVICE?baud=N")]
     Scheme(String),
     #[error("`{0}`: the host is empty")]
     Host(String),
     #[error("`{0}`: the port must be a number from 1 to 65535")]
     Port(String),
+    #[error("`{0}`: the device must be an absolute path, e.g. nmea+serial:///dev/ttyACM0")]
+    Device(String),
+    #[error("`{0}`: baud must be a number from 1200 to 4000000 (`?baud=115200`)")]
+    Baud(String),
 }
 
 impl FromStr for GnssSource {
     type Err = GnssSourceError;
     fn from_str(s: &str) -> Result<Self, GnssSourceError> {
+        if let Some(rest) = s.strip_prefix("nmea+serial://") {
+            let (path, query) = rest.split_once('?').unwrap_or((rest, ""));
+            if !path.starts_with('/') || path.len() < 2 {
+                return Err(GnssSourceError::Device(s.into()));
+            }
+            let mut baud = DEFAULT_BAUD;
+            for kv in query.split('&').filter(|kv| !kv.is_empty()) {
+                match kv.split_once('=') {
+                    Some(("baud", v)) => baud = v.parse().ok().filter(|b| (1200..=4_000_000).contains(b)).ok_or_else(|| GnssSourceError::Baud(s.into()))?,
+                    _ => return Err(GnssSourceError::Baud(s.into())),
+                }
+            }
+            return Ok(GnssSource::Serial { path: path.into(), baud });
+        }
         let rest = s.strip_prefix("nmea+tcp://").ok_or_else(|| GnssSourceError::Scheme(s.into()))?;
         let rest = rest.trim_end_matches('/');
         let (host, port) = rest.rsplit_once(':').ok_or_else(|| GnssSourceError::Port(s.into()))?;
@@ -51,6 +75,7 @@ impl fmt::Display for GnssSource {
         match self {
             Self::Tcp { host, port } if host.contains(':') => write!(f, "nmea+tcp://[{host}]:{port}"),
             Self::Tcp { host, port } => write!(f, "nmea+tcp://{host}:{port}"),
+            Self::Serial { path, baud } => write!(f, "nmea+serial://{path}?baud={baud}"),
         }
     }
 }
@@ -145,6 +170,13 @@ mod tests {
         assert!(matches!("nmea+tcp://:9001".parse::<GnssSource>(), Err(GnssSourceError::Host(_))));
         assert!(matches!("nmea+tcp://reach:0".parse::<GnssSource>(), Err(GnssSourceError::Port(_))));
         assert!(matches!("nmea+tcp://reach".parse::<GnssSource>(), Err(GnssSourceError::Port(_))));
+        assert_eq!("nmea+serial:///dev/ttyACM0?baud=115200".parse(), Ok(GnssSource::Serial { path: "/dev/ttyACM0".into(), baud: 115_200 }));
+        assert_eq!("nmea+serial:///dev/ttyUSB1".parse(), Ok(GnssSource::Serial { path: "/dev/ttyUSB1".into(), baud: DEFAULT_BAUD }));
+        assert_eq!("nmea+serial:///dev/ttyS0?baud=38400".parse::<GnssSource>().unwrap().to_string(), "nmea+serial:///dev/ttyS0?baud=38400");
+        assert!(matches!("nmea+serial://dev/ttyACM0".parse::<GnssSource>(), Err(GnssSourceError::Device(_))));
+        assert!(matches!("nmea+serial:///dev/ttyACM0?baud=fast".parse::<GnssSource>(), Err(GnssSourceError::Baud(_))));
+        assert!(matches!("nmea+serial:///dev/ttyACM0?baud=0".parse::<GnssSource>(), Err(GnssSourceError::Baud(_))));
+        assert!(matches!("nmea+serial:///dev/ttyACM0?parity=odd".parse::<GnssSource>(), Err(GnssSourceError::Baud(_))));
     }
 
     #[test]

@@ -1,12 +1,31 @@
 //! A direct RTK-GNSS input: reads NMEA from the receiver at a
-//! [`GnssSource`] on its own thread, reconnecting (1 s doubling to 5 s)
-//! whenever the stream drops, and hands every checked GGA sentence to the
-//! onboard loop with its arrival time. Counts of good and bad sentences are
+//! [`GnssSource`] (TCP, or a serial device) on its own thread, reconnecting
+//! (1 s doubling to 5 s) whenever the stream drops or the device goes away,
+//! and hands every checked GGA sentence to the onboard loop as it arrives. Counts of good and bad sentences are
 //! shared with the caller; nothing a receiver sends can stop the thread.
 
 use crate::sensors::nmea_stream::{GnssSource, NmeaSplitter, NmeaStats};
 use std::io::Read;
 use std::net::TcpStream;
+
+/// Opens the stream, with a short read timeout so a stop is quick.
+fn open(source: &GnssSource) -> Option<Box<dyn Read + Send>> {
+    match source {
+        GnssSource::Tcp { host, port } => {
+            let addr = format!("{host}:{port}");
+            let s = std::net::ToSocketAddrs::to_socket_addrs(&addr)
+                .ok()
+                .and_then(|mut a| a.next())
+                .and_then(|a| TcpStream::connect_timeout(&a, Duration::from_secs(2)).ok())?;
+            s.set_read_timeout(Some(Duration::from_millis(200))).ok()?;
+            Some(Box::new(s))
+        }
+        GnssSource::Serial { path, baud } => {
+            let port = serialport::new(path, *baud).timeout(Duration::from_millis(200)).open().ok()?;
+            Some(Box::new(port))
+        }
+    }
+}
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -38,19 +57,12 @@ pub fn spawn(source: GnssSource, mut on_gga: impl FnMut(String) + Send + 'static
     let thread = std::thread::Builder::new()
         .name("aros-gnss".into())
         .spawn(move || {
-            let GnssSource::Tcp { host, port } = source;
             let mut backoff = Duration::from_secs(1);
             let mut out = Vec::new();
             while !sp.load(Ordering::Relaxed) {
-                let addr = format!("{host}:{port}");
-                let stream = std::net::ToSocketAddrs::to_socket_addrs(&addr)
-                    .ok()
-                    .and_then(|mut a| a.next())
-                    .and_then(|a| TcpStream::connect_timeout(&a, Duration::from_secs(2)).ok());
-                if let Some(mut s) = stream {
+                if let Some(mut s) = open(&source) {
                     cn.fetch_add(1, Ordering::Relaxed);
                     backoff = Duration::from_secs(1);
-                    let _ = s.set_read_timeout(Some(Duration::from_millis(200)));
                     let mut splitter = NmeaSplitter::default();
                     let mut buf = [0u8; 4096];
                     while !sp.load(Ordering::Relaxed) {
