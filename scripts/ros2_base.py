@@ -136,6 +136,16 @@ def main(argv):
     cmd_topic = Topic(dp, "rt/cmd_vel", cmd_type)
     cmd_reader = DataReader(dp, cmd_topic, qos=reliable, listener=Listener(on_data_available=on_cmd))  # noqa: F841 (kept alive)
 
+    estimates = {"n": 0, "last": None}
+
+    def on_estimate(reader):
+        for m in reader.take(N=20):
+            estimates["n"] += 1
+            estimates["last"] = [m.header.frame_id, m.child_frame_id, m.pose.pose.position.x, m.pose.pose.position.y]
+
+    est_topic = Topic(dp, "rt/aros/odometry", Odometry)
+    est_reader = DataReader(dp, est_topic, qos=reliable, listener=Listener(on_data_available=on_estimate))  # noqa: F841 (kept alive)
+
     silent = set()
 
     def control():
@@ -225,4 +235,4 @@ def main(argv):
     n = max(stats["n"], 1)
     emit({"summary": {"max_xtrack": stats["max_xtrack"], "rms_xtrack": math.sqrt(stats["sum_sq"] / n), "commands": commands,
                       "odom": stats["odom"], "imu": stats["imu"], "fix": stats["fix"], "nmea": nmea.sent if nmea else 0,
-                      "truth": [x, y, th]}})
+                      "truth": [x, y, th], "estimates": estimates["n"], "last_estimate": estimates["last"]}})

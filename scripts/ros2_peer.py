@@ -21,7 +21,8 @@ to --origin; PyPI `utm`). With --path FILE (a JSON list of [x, y]) it
 measures its cross-track error against that polyline. It prints JSON
 lines: `{"ready": ...}`, every received command (`cmd`, with the wall time
 of arrival), its truth at 5 Hz, and a summary when it exits (SIGTERM,
-SIGINT or --duration). Lines on stdin steer faults: `silence odom`,
+SIGINT or --duration), with the count of the agent's /aros/odometry
+estimates it received. Lines on stdin steer faults: `silence odom`,
 `silence imu`, `resume odom`, `resume imu`."""
 import json
 import sys

@@ -49,3 +49,67 @@ fn simulated_fixes_lie_in_the_paths_orchard() {
     let simcoe = GeoPoint::SIMCOE;
     assert!(fixes_of(Orchard::simcoe()).iter().all(|f| distance_m((simcoe.lat, simcoe.lon), *f) < 60.0));
 }
+
+/// A world whose wheel odometry falls silent at `silent_from` [s], and which
+/// keeps every command it was given: the simulator underneath, the fault on top.
+struct SilentOdometry {
+    inner: aros_agent::world::SimWorld,
+    silent_from: f64,
+    commands: Vec<(f64, aros_agent::geometry::Twist)>,
+}
+
+impl aros_agent::motors::Motors for SilentOdometry {
+    fn command(&mut self, cmd: aros_agent::geometry::Twist) {
+        use aros_agent::world::World;
+        self.commands.push((self.inner.now(), cmd));
+        self.inner.command(cmd);
+    }
+    fn odometry(&mut self, t: f64) -> Option<aros_agent::geometry::Twist> {
+        let o = self.inner.odometry(t);
+        if t < self.silent_from {
+            o
+        } else {
+            None
+        }
+    }
+}
+
+impl aros_agent::world::Sensors for SilentOdometry {
+    fn imu(&mut self, dt: f64) -> Option<aros_agent::sensors::imu::ImuSample> {
+        self.inner.imu(dt)
+    }
+    fn gnss(&mut self) -> Option<aros_agent::sensors::gnss::GnssReading> {
+        self.inner.gnss()
+    }
+    fn sensor_fault(&self, timeout_s: f64) -> Option<aros_agent::world::SensorFault> {
+        use aros_agent::world::World;
+        (self.inner.now() > self.silent_from + timeout_s).then_some(aros_agent::world::SensorFault::OdometrySilent)
+    }
+}
+
+impl aros_agent::world::World for SilentOdometry {
+    fn now(&self) -> f64 {
+        self.inner.now()
+    }
+    fn advance_to(&mut self, t: f64) {
+        self.inner.advance_to(t)
+    }
+}
+
+/// A sensor that falls silent stops the trial within a motor period of
+/// its timeout, and every command from then on is zero.
+#[test]
+fn a_silent_sensor_is_a_safety_stop_with_zero_commands() {
+    use aros_agent::trial::{sim_world, SafetyStop};
+    let orchard = Orchard::simcoe();
+    let path = Path::orchard(&orchard, &PathSpec { target_duration: 60.0, ..Default::default() });
+    let cfg = TrialConfig { controller: ControllerParams::default_for(ControllerKind::Nmpc), orchard, ..Default::default() };
+    let world = SilentOdometry { inner: sim_world(&cfg, &path), silent_from: 10.0, commands: Vec::new() };
+    let mut r = TrialRunner::with_world(cfg, Arc::new(path), world).unwrap();
+    r.advance_to(20.0);
+    assert_eq!(r.safety_stop(), Some(SafetyStop::Sensor(aros_agent::world::SensorFault::OdometrySilent)));
+    let first_stop = r.records().iter().find(|k| k.t > 10.0 && k.command == aros_agent::geometry::Twist::ZERO).expect("a zero command").t;
+    assert!(first_stop <= 10.5 + 0.04 + 1e-9, "stopped at {first_stop} s; silent from 10 s, timeout 0.5 s");
+    assert!(r.records().iter().filter(|k| k.t >= first_stop).all(|k| k.command == aros_agent::geometry::Twist::ZERO));
+    assert!(r.records().iter().filter(|k| k.t < 10.0 && k.t > 2.0).any(|k| k.command.v > 0.1), "it drove before the fault");
+}

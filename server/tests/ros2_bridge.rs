@@ -119,6 +119,8 @@ struct Rig {
     domain: u16,
     agent_extra: Vec<String>,
     path_id: i64,
+    /// The path's duration [s].
+    duration: f64,
     base: Base,
     agent: Proc,
     _server: Proc,
@@ -144,6 +146,7 @@ impl Rig {
             p["id"].as_i64().unwrap()
         };
         let (_, p) = call(port, "GET", &format!("/api/v1/paths/{path_id}?full=true"), None).await;
+        let duration = p["duration_s"].as_f64().unwrap();
         let points: Vec<[f64; 2]> = p["points"].as_array().unwrap().iter().map(|q| [q["x"].as_f64().unwrap(), q["y"].as_f64().unwrap()]).collect();
         let first = &p["points"][0];
         let start = (first["x"].as_f64().unwrap(), first["y"].as_f64().unwrap(), first["theta"].as_f64().unwrap());
@@ -153,7 +156,7 @@ impl Rig {
         let agent_extra: Vec<String> = agent_extra.iter().map(|s| s.to_string()).collect();
         let agent = spawn_agent(port, &token, domain, &dir, &agent_extra);
         wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(30), |v| v["link"] == "online").await;
-        Rig { port, robot, token, domain, agent_extra, path_id, base, agent, _server: server, dir }
+        Rig { port, robot, token, domain, agent_extra, path_id, duration, base, agent, _server: server, dir }
     }
 
     /// The agent again, on the same spool (after it exited).
@@ -219,6 +222,8 @@ async fn a_trial_on_the_five_minute_path_drives_the_base_within_0_3_m() {
     let max = s["max_xtrack"].as_f64().unwrap();
     assert!(max <= 0.3, "cross-track error against the base's truth: max {max} m (rms {})", s["rms_xtrack"]);
     assert!(s["commands"].as_u64().unwrap() >= 300 * 25 - 100, "25 Hz commands: {}", s["commands"]);
+    assert!(s["estimates"].as_u64().unwrap() >= 300 * 14 - 100, "the EKF estimate on /aros/odometry at 14 Hz: {}", s["estimates"]);
+    assert_eq!((s["last_estimate"][0].as_str(), s["last_estimate"][1].as_str()), (Some("map"), Some("base_link")));
 }
 
 /// E-stop through the REST API: the base receives a zero twist. The
@@ -286,18 +291,19 @@ async fn a_silent_odom_is_a_safety_stop_with_zero_twists() {
 async fn gnss_over_nmea_tcp_replaces_fix_and_the_trial_completes() {
     let nmea = free_port().to_string();
     let gnss = format!("nmea+tcp://127.0.0.1:{nmea}");
-    let rig = Rig::start("nmea", domain(3), 60.0, &["--nmea-port", &nmea], &["--gnss", &gnss]).await;
+    let rig = Rig::start("nmea", domain(3), 100.0, &["--nmea-port", &nmea], &["--gnss", &gnss]).await;
     let id = rig.start_trial("pd").await;
-    let done = rig.wait_ended(id, Duration::from_secs(150)).await;
+    let done = rig.wait_ended(id, Duration::from_secs_f64(rig.duration + 60.0)).await;
     assert_eq!(done["status"], "completed", "{done}\nagent log:\n{}", rig.agent_log());
     let csv = telemetry_csv(rig.port, id).await;
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let fix_col = header.iter().position(|h| *h == "fix").expect("a fix column");
     let fixes = csv.lines().skip(1).filter(|l| l.split(',').nth(fix_col) == Some("4")).count();
     assert!(fixes as f64 > 0.9 * (csv.lines().count() - 1) as f64, "RTK fixed from the NMEA stream in {fixes} of {} samples", csv.lines().count() - 1);
+    let rig_duration = rig.duration;
     let Rig { base, .. } = rig;
     let s = base.finish();
-    assert!(s["nmea"].as_u64().unwrap() > 250, "the base served GGA: {s}");
+    assert!(s["nmea"].as_u64().unwrap() as f64 > 4.5 * rig_duration, "the base served GGA: {s}");
     assert!(s["max_xtrack"].as_f64().unwrap() <= 0.3, "cross-track with NMEA GNSS: {s}");
 }
 

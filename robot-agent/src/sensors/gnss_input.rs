@@ -134,4 +134,32 @@ mod tests {
         assert_eq!((stats.gga, stats.bad_checksum, stats.malformed), (10, 10, 10));
         assert!(input.connections.load(Ordering::Relaxed) >= 2, "it reconnected");
     }
+
+    /// A serial receiver: a pseudo-terminal (a Python helper holds its
+    /// master end and writes GGA with junk into it), read as
+    /// `nmea+serial:///dev/pts/N?baud=115200`.
+    #[test]
+    fn a_serial_receiver_is_read_through_a_pty() {
+        let g = format_gga(3600.0, Some((42.858, -80.266)), FixQuality::RtkFixed, 12, 0.7, 1.0);
+        let script = format!(
+            "import os,pty,sys,time\nm,s=pty.openpty()\nprint(os.ttyname(s),flush=True)\ntime.sleep(0.5)\nfor i in range(20):\n    os.write(m,b'{g}\\r\\n$GPGSV,junk*00\\r\\n')\n    time.sleep(0.05)\ntime.sleep(1)\n"
+        );
+        let Ok(mut helper) = std::process::Command::new("python3").args(["-c", &script]).stdout(std::process::Stdio::piped()).spawn() else {
+            panic!("python3 is needed for the pty helper");
+        };
+        let mut name = String::new();
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(helper.stdout.take().unwrap()), &mut name).unwrap();
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let g2 = got.clone();
+        let input = spawn(format!("nmea+serial://{}?baud=115200", name.trim()).parse().unwrap(), move |s| g2.lock().unwrap().push(s));
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while got.lock().unwrap().len() < 15 && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = helper.wait();
+        let n = got.lock().unwrap().len();
+        assert!(n >= 15, "GGA read from the serial device: {n} of 20");
+        assert!(got.lock().unwrap().iter().all(|s| *s == g));
+        assert!(input.stats.lock().unwrap().bad_checksum >= 15, "the junk is counted");
+    }
 }
