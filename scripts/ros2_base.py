@@ -17,7 +17,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
-from ros2_peer import (Header, Imu, NavSatFix, NavSatStatus, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+from ros2_msgs import (Header, Imu, NavSatFix, NavSatStatus, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
                        TwistStamped, TwistWithCovariance, Vector3)
 
 SIMCOE = (42 + 51 / 60 + 30.4562 / 3600, -(80 + 15 / 60 + 56.1024 / 3600))
@@ -105,6 +105,7 @@ def main(argv):
     ap.add_argument("--origin", type=float, nargs=2, default=SIMCOE, metavar=("LAT", "LON"))
     ap.add_argument("--path", help="JSON list of [x, y]: measure cross-track error against it")
     ap.add_argument("--stamped", action="store_true", help="/cmd_vel is TwistStamped")
+    ap.add_argument("--cmd-topic", default="/cmd_vel", help="the command's topic (default /cmd_vel)")
     ap.add_argument("--nmea-port", type=int, help="serve GGA on this loopback port instead of /fix")
     ap.add_argument("--duration", type=float, default=900.0)
     ap.add_argument("--seed", type=int, default=1)
@@ -126,6 +127,8 @@ def main(argv):
 
     def on_cmd(reader):
         for m in reader.take(N=20):
+            if not isinstance(m, cmd_type):
+                continue  # an InvalidSample: the writer went away
             tw = m.twist if a.stamped else m
             now = time.time()
             with cmd_lock:
@@ -133,13 +136,15 @@ def main(argv):
             emit({"cmd": [tw.linear.x, tw.angular.z], "wall": now})
 
     cmd_type = TwistStamped if a.stamped else Twist
-    cmd_topic = Topic(dp, "rt/cmd_vel", cmd_type)
+    cmd_topic = Topic(dp, "rt" + a.cmd_topic, cmd_type)
     cmd_reader = DataReader(dp, cmd_topic, qos=reliable, listener=Listener(on_data_available=on_cmd))  # noqa: F841 (kept alive)
 
     estimates = {"n": 0, "last": None}
 
     def on_estimate(reader):
         for m in reader.take(N=20):
+            if not isinstance(m, Odometry):
+                continue
             estimates["n"] += 1
             estimates["last"] = [m.header.frame_id, m.child_frame_id, m.pose.pose.position.x, m.pose.pose.position.y]
 

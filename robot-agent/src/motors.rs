@@ -16,16 +16,10 @@
 //! (`crate::ros2::world`) puts a base's `/cmd_vel` and `/odom` behind it.
 
 use crate::geometry::{Pose, Twist};
+pub use crate::sensors::encoder::EncoderCounts;
 use crate::sensors::encoder::WheelOdometry;
 use crate::sim::icr::IcrPlant;
 use crate::sim::{DynamicPlant, Plant, PlantKind, PlantState, PlatformParams, Terrain};
-
-/// Cumulative encoder counts of the left and right wheels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct EncoderCounts {
-    pub left: i64,
-    pub right: i64,
-}
 
 /// What the agent needs from its motors.
 pub trait Motors: Send {

@@ -229,11 +229,15 @@ async fn a_trial_on_the_five_minute_path_drives_the_base_within_0_3_m() {
 /// E-stop through the REST API: the base receives a zero twist. The
 /// latency from the request to the base (p50/p99 over the presses) is
 /// printed, not asserted; `AROS_ESTOP_PRESSES` sets how many (3 by default).
+/// This base is a Jazzy diff_drive_controller's: `TwistStamped` on
+/// `/diff_drive_controller/cmd_vel`, reached by `--cmd-vel-stamped` and a remap.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the Cyclone DDS base: run by scripts/test.sh"]
 async fn an_estop_through_rest_reaches_the_base_as_a_zero_twist() {
     let presses: usize = std::env::var("AROS_ESTOP_PRESSES").ok().and_then(|n| n.parse().ok()).unwrap_or(3);
-    let rig = Rig::start("estop", domain(1), 300.0, &[], &[]).await;
+    let topic = "/diff_drive_controller/cmd_vel";
+    let remap = format!("/cmd_vel:={topic}");
+    let rig = Rig::start("estop", domain(1), 300.0, &["--stamped", "--cmd-topic", topic], &["--cmd-vel-stamped", "-r", &remap]).await;
     let mut latencies = Vec::new();
     for _ in 0..presses {
         let id = rig.start_trial("pd").await;
@@ -292,7 +296,7 @@ async fn gnss_over_nmea_tcp_replaces_fix_and_the_trial_completes() {
     let nmea = free_port().to_string();
     let gnss = format!("nmea+tcp://127.0.0.1:{nmea}");
     let rig = Rig::start("nmea", domain(3), 100.0, &["--nmea-port", &nmea], &["--gnss", &gnss]).await;
-    let id = rig.start_trial("pd").await;
+    let id = rig.start_trial("nmpc").await;
     let done = rig.wait_ended(id, Duration::from_secs_f64(rig.duration + 60.0)).await;
     assert_eq!(done["status"], "completed", "{done}\nagent log:\n{}", rig.agent_log());
     let csv = telemetry_csv(rig.port, id).await;
@@ -303,6 +307,7 @@ async fn gnss_over_nmea_tcp_replaces_fix_and_the_trial_completes() {
     let rig_duration = rig.duration;
     let Rig { base, .. } = rig;
     let s = base.finish();
+    eprintln!("NMEA base: {s}");
     assert!(s["nmea"].as_u64().unwrap() as f64 > 4.5 * rig_duration, "the base served GGA: {s}");
     assert!(s["max_xtrack"].as_f64().unwrap() <= 0.3, "cross-track with NMEA GNSS: {s}");
 }

@@ -6,7 +6,13 @@
 //! (v, ω) with an effective track χ·B, as a skid-steer odometry node does.
 
 use crate::geometry::Twist;
-use crate::motors::EncoderCounts;
+
+/// Cumulative encoder counts of the left and right wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EncoderCounts {
+    pub left: i64,
+    pub right: i64,
+}
 
 /// Count differences → (v, ω).
 #[derive(Debug, Clone)]
