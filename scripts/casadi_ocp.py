@@ -12,6 +12,12 @@ as the Rust solver does.
 Commands
     fixture [--count N] [--seed S]   write problems and IPOPT solutions as JSON
                                      lines (fixtures/ocp_ipopt.jsonl)
+    hard [--per-class N] [--seed S]  write the hard cold fixture (fixtures/ocp_hard.jsonl):
+                                     3 weight sets x horizons 10, 20 x dt 0.2, 0.1,
+                                     N problems each (default 25: 300), far from the
+                                     reference (metres, heading errors up to pi,
+                                     2 pi offsets), bounds often binding; each solved
+                                     by IPOPT from several starts, the best kept
     bench --solver ipopt|sqpmethod   read OCP requests (JSON lines) on stdin,
                                      solve them in sequence warm-started from
                                      the previous solution shifted by one
@@ -160,6 +166,87 @@ def make_problems(count, seed):
     return out
 
 
+WEIGHT_SETS = {
+    "paper": {"q": [1.0, 1.0, 1.3], "r": [0.5, 0.5], "p": [1.0, 1.0, 1.3]},
+    "heading": {"q": [2.0, 2.0, 5.0], "r": [0.1, 0.1], "p": [5.0, 5.0, 10.0]},
+    "smooth": {"q": [0.5, 0.5, 0.5], "r": [2.0, 2.0], "p": [2.0, 2.0, 2.0]},
+}
+
+
+def make_hard(per_class, seed):
+    """The hard cold problems: every class of the issue, far from the reference."""
+    rng = random.Random(seed)
+    out = []
+    for wname, weights in WEIGHT_SETS.items():
+        for n in (10, 20):
+            for dt in (0.2, 0.1):
+                for i in range(per_class):
+                    kind = ["line", "circle", "figure8"][i % 3]
+                    t0 = rng.uniform(0, 60)
+                    samples = [trajectory(kind, t0 + k * dt) for k in range(n + 1)]
+                    wraps = rng.randint(-2, 2)
+                    states = [[s[0], s[1], s[2] + 2 * math.pi * wraps] for s in samples]
+                    inputs = [[s[3], s[4]] for s in samples[:n]]
+                    dist = rng.uniform(0.5, 4.0)
+                    ang = rng.uniform(-math.pi, math.pi)
+                    dth = rng.uniform(-math.pi, math.pi) if i % 2 == 0 else rng.uniform(-1.0, 1.0)
+                    state = [samples[0][0] + dist * math.cos(ang), samples[0][1] + dist * math.sin(ang),
+                             samples[0][2] + dth + 2 * math.pi * rng.randint(-1, 1)]
+                    limits = [{"v_max": 1.0, "w_max": 1.0}, {"v_max": 0.6, "w_max": 0.5}, {"v_max": 0.4, "w_max": 0.3}][i % 3]
+                    out.append({"class": f"{wname}/N{n}/dt{dt}", "request": {"horizon": n, "dt": dt, "weights": weights, "limits": limits,
+                                "state": state, "reference": {"states": states, "inputs": inputs}}})
+    return out
+
+
+def starts(req, dt):
+    """Initial guesses for the multi-start: the Rust solver's (clipped reference
+    inputs rolled out from the state), the reference itself, standing still,
+    and full turns either way followed by the reference inputs."""
+    n = req["horizon"]
+    vmax, wmax = req["limits"]["v_max"], req["limits"]["w_max"]
+    x0 = req["state"]
+    ur = req["reference"]["inputs"]
+    clip = lambda u: [min(max(u[0], -vmax), vmax), min(max(u[1], -wmax), wmax)]
+
+    def rollout(us):
+        xs = [list(x0)]
+        for k in range(n):
+            nxt = rk4(ca.DM(xs[-1]), ca.DM(us[k]), dt)
+            xs.append([float(v) for v in nxt.full().ravel()])
+        return xs, us
+
+    out = [None, rollout([[0.0, 0.0]] * n)]
+    th = x0[2]
+    xr = []
+    for s in req["reference"]["states"]:
+        th = unwrap_near(s[2], th)
+        xr.append([s[0], s[1], th])
+    out.append(([list(x0)] + xr[1:], [clip(u) for u in ur]))
+    for sign in (1, -1):
+        out.append(rollout([[0.3 * vmax, sign * wmax] if k < n // 2 else clip(ur[k]) for k in range(n)]))
+    return out
+
+
+def cmd_hard(args):
+    solvers = {}
+    for prob in make_hard(args.per_class, args.seed):
+        req = prob["request"]
+        key = (req["horizon"], req["dt"])
+        if key not in solvers:
+            solvers[key] = Ocp(req["horizon"], req["dt"], "ipopt")
+        best, costs = None, []
+        for guess in starts(req, req["dt"]):
+            sol = solvers[key].solve(req, guess)
+            ok = sol["success"] and all(abs(u[0]) <= req["limits"]["v_max"] + 1e-9 and abs(u[1]) <= req["limits"]["w_max"] + 1e-9 for u in sol["inputs"])
+            costs.append(sol["cost"] if ok else None)
+            if ok and (best is None or sol["cost"] < best["cost"]):
+                best = sol
+        if best is None:
+            continue
+        best.pop("solve_us")
+        print(json.dumps({"class": prob["class"], "request": req, "ipopt": best, "start_costs": costs}))
+
+
 def cmd_fixture(args):
     solvers = {}
     for req in make_problems(args.count, args.seed):
@@ -203,10 +290,13 @@ def main():
     f = sub.add_parser("fixture")
     f.add_argument("--count", type=int, default=60)
     f.add_argument("--seed", type=int, default=20230113)
+    h = sub.add_parser("hard")
+    h.add_argument("--per-class", type=int, default=25)
+    h.add_argument("--seed", type=int, default=20261215)
     b = sub.add_parser("bench")
     b.add_argument("--solver", choices=["ipopt", "sqpmethod"], default="ipopt")
     args = ap.parse_args()
-    {"fixture": cmd_fixture, "bench": cmd_bench}[args.cmd](args)
+    {"fixture": cmd_fixture, "hard": cmd_hard, "bench": cmd_bench}[args.cmd](args)
 
 
 if __name__ == "__main__":

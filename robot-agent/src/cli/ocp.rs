@@ -18,7 +18,7 @@
 use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{validate_common, Weights};
 use crate::control::Limits;
-use crate::ocp::{OcpData, OcpStructure, QpSettings, SqpMode, SqpSettings, SqpSolver};
+use crate::ocp::{ColdStart, Hessian, OcpData, OcpStructure, QpSettings, SqpMode, SqpSettings, SqpSolver};
 use crate::reference::{ReferenceSample, ReferenceWindow};
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -55,8 +55,18 @@ pub struct OcpResponse {
     pub inputs: Vec<[f64; 2]>,
     pub states: Vec<[f64; 3]>,
     pub cost: f64,
+    /// SQP iterations of the returned solution's start.
     pub iterations: u32,
+    /// SQP iterations of every start of the multi-start.
+    pub total_iterations: u32,
+    /// The start the returned solution came from.
+    pub start: ColdStart,
     pub status: String,
+    /// Exact-penalty merit, primal residual (largest defect) and dual
+    /// residual (input stationarity) at the solution.
+    pub merit: f64,
+    pub primal_residual: f64,
+    pub dual_residual: f64,
     pub solve_us: f64,
 }
 
@@ -136,8 +146,10 @@ fn validate(r: &OcpRequest) -> Result<(), ParamError> {
 }
 
 /// Solves a validated request to convergence.
-pub fn solve_request(r: &OcpRequest) -> OcpResponse {
-    let started = Instant::now();
+/// The problem `ocp` solves for a request: structure, solver settings
+/// (converged, step tolerance 1e-10, exact Hessian, QPs at 1e-10) and data,
+/// the reference headings unwrapped next to the state's.
+pub fn ocp_problem(r: &OcpRequest) -> (OcpStructure, SqpSettings, OcpData) {
     let n = r.horizon;
     // Unwrap the reference headings next to the initial heading.
     let window = ReferenceWindow::new(
@@ -155,19 +167,58 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
         mode: SqpMode::Converged,
         max_iterations: 100,
         step_tolerance: 1e-10,
+        hessian: Hessian::Exact,
         qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, exact_tol: 1e-10, ..Default::default() },
         ..Default::default()
     };
     let data = OcpData::new(&structure, Vector3::from(r.state), xr, ur, Vector2::new(r.limits.v_max, r.limits.w_max));
+    (structure, settings, data)
+}
+
+/// One start's solution: its summary, the start, its states and inputs.
+type Candidate = (crate::ocp::SqpResult, ColdStart, Vec<Vector3<f64>>, Vec<Vector2<f64>>);
+
+pub fn solve_request(r: &OcpRequest) -> OcpResponse {
+    let started = Instant::now();
+    let (structure, settings, data) = ocp_problem(r);
     let mut sqp = SqpSolver::new(structure, settings);
-    let res = sqp.solve(&data);
+    // Multi-start: a cold problem far from its reference has local minima
+    // (turning left or right into it); each start is solved and the lowest
+    // converged cost kept. Starts that reach the same cost (1e-9 relative)
+    // are the same minimum: the one that took the fewest iterations is kept.
+    let mut best: Option<Candidate> = None;
+    let mut total_iterations = 0;
+    for start in ColdStart::ALL {
+        sqp.initialize_with(&data, start);
+        let res = sqp.solve(&data);
+        total_iterations += res.iterations;
+        let better = best.as_ref().is_none_or(|(b, _, _, _)| {
+            let same_minimum = (res.cost - b.cost).abs() <= 1e-9 * b.cost.abs().max(1e-12);
+            match (res.status.is_success(), b.status.is_success()) {
+                (true, false) => true,
+                (false, true) => false,
+                _ if same_minimum => res.iterations < b.iterations,
+                _ => res.cost < b.cost,
+            }
+        });
+        if better {
+            best = Some((res, start, sqp.states().to_vec(), sqp.inputs().to_vec()));
+        }
+    }
+    let (res, start, xs, us) = best.expect("at least one start");
+    sqp.set_iterate(&xs, &us);
     let status = serde_json::to_value(res.status).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
     OcpResponse {
         inputs: sqp.inputs().iter().map(|u| [u[0], u[1]]).collect(),
         states: sqp.states().iter().map(|x| [x[0], x[1], x[2]]).collect(),
         cost: res.cost,
         iterations: res.iterations,
+        total_iterations,
+        start,
         status,
+        merit: res.merit,
+        primal_residual: res.primal_residual,
+        dual_residual: res.dual_residual,
         solve_us: started.elapsed().as_secs_f64() * 1e6,
     }
 }

@@ -10,13 +10,16 @@
 //! * [`sqp`]: multiple shooting, one RK4 step per interval, Gauss–Newton SQP,
 //!   real-time-iteration or converged mode. Linearisation (preparation) and
 //!   the QP solve with the new initial state (feedback) are separate phases.
+//! * [`newton`]: the dynamics' curvature for the exact-Hessian SQP, and the
+//!   projection that keeps every QP convex.
 //! * [`pattern`]: fixed CSC patterns with explicit structural zeros.
 
 pub mod cost;
+pub mod newton;
 pub mod pattern;
 pub mod problem;
 pub mod sqp;
 
 pub use cost::{SlidingCost, StageCost, TrackingCost};
 pub use problem::{Bound, OcpData, OcpStructure, StateBox};
-pub use sqp::{QpForm, QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};
+pub use sqp::{ColdStart, Globalization, Hessian, QpForm, QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};

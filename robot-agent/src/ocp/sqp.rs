@@ -16,6 +16,7 @@
 use crate::geometry::Twist;
 use crate::model::{rk4_step_with_jacobians, StepJacobians};
 use crate::ocp::cost::StageModel;
+use crate::ocp::newton::{dynamics_curvature, Matrix5};
 use crate::ocp::pattern::Pattern;
 use crate::ocp::problem::{OcpData, OcpStructure, StateBox};
 use clarabel::algebra::CscMatrix;
@@ -138,7 +139,65 @@ pub struct SqpSettings {
     /// steps then need no Clarabel solve at all (qpOASES-style hot start).
     /// Default false: by default Clarabel solves every new measurement's QP.
     pub hot_start_first_qp: bool,
+    /// The QP's Hessian. Default Gauss–Newton (the controllers' warm-started
+    /// steps); `aros-agent ocp` solves cold problems with the exact one.
+    pub hessian: Hessian,
+    /// Added to the exact Hessian's diagonal, so its QP is strictly convex. Default 1e-6.
+    pub hessian_floor: f64,
+    /// How steps are taken. Default merit backtracking.
+    pub globalization: Globalization,
     pub qp: QpSettings,
+}
+
+/// The second-order model of each QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Hessian {
+    /// The cost's Gauss–Newton Hessian only (exact for the tracking cost,
+    /// whose residuals are linear): cheap, and enough near the reference,
+    /// where the multipliers are small. Linear convergence far from it.
+    GaussNewton,
+    /// Gauss–Newton plus the dynamics' curvature weighted by the last QP's
+    /// multipliers (`ocp::newton`), where the condensed Hessian is positive
+    /// definite, at least on the free inputs (`SqpSolver::choose_qp_model`):
+    /// Newton's quadratic convergence on problems far from their reference.
+    /// Condensed form only; problems with state boxes use Gauss–Newton.
+    Exact,
+}
+
+/// How the QP's step is taken (converged mode; RTI always takes it whole).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Globalization {
+    /// The full step.
+    FullStep,
+    /// Backtracking on the exact-penalty merit `f + μ‖c‖₁` (c: the initial
+    /// state and dynamics defects; μ above the largest multiplier), Armijo
+    /// condition with η = 1e-4, halving up to 12 times; as acados'
+    /// `MERIT_BACKTRACKING`. A step below 1e-6 is taken whole, so the
+    /// final iterations keep Newton's rate (no Maratos effect).
+    MeritBacktracking,
+}
+
+/// A cold initial guess (no previous solution to shift).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ColdStart {
+    /// The reference inputs, clipped to their bounds, simulated from x0.
+    ReferenceRollout,
+    /// The reference states (x0 first) and inputs; multiple shooting
+    /// closes the defects.
+    ReferenceStates,
+    /// Zero inputs: standing at x0.
+    Standstill,
+    /// The first half of the horizon turning at full rate (+1: left, −1:
+    /// right) at 0.3 × the speed limit, then the reference inputs; simulated.
+    Turn(i8),
+}
+
+impl ColdStart {
+    /// The multi-start set of a cold solve, the reference rollout first.
+    pub const ALL: [ColdStart; 5] = [Self::ReferenceRollout, Self::ReferenceStates, Self::Standstill, Self::Turn(1), Self::Turn(-1)];
 }
 
 /// How each SQP subproblem is posed.
@@ -167,6 +226,9 @@ impl Default for SqpSettings {
             polish_tolerance: 1e-9,
             active_set_hot_start: true,
             hot_start_first_qp: false,
+            hessian: Hessian::GaussNewton,
+            hessian_floor: 1e-6,
+            globalization: Globalization::MeritBacktracking,
             qp: QpSettings::default(),
         }
     }
@@ -228,6 +290,16 @@ pub struct SqpResult {
     /// Polished QPs solved a second time at `qp.exact_tol` because the loose
     /// solve failed or the polish did not verify its active set.
     pub retried_qps: u32,
+    /// The exact-penalty merit `f + μ‖c‖₁` at the returned iterate.
+    pub merit: f64,
+    /// Primal residual: the largest initial-state or dynamics defect (∞-norm).
+    pub primal_residual: f64,
+    /// Dual residual: the ∞-norm of the Lagrangian's input gradient at the
+    /// returned iterate, with first-order multipliers (state-box multipliers
+    /// left out), projected on the input bounds.
+    pub dual_residual: f64,
+    /// Steps shortened by the line search.
+    pub backtracked_steps: u32,
 }
 
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
@@ -252,10 +324,31 @@ pub struct SqpSolver {
     models: Vec<StageModel>,
     /// Dynamics defects d_{k+1} = F(q̄_k, ū_k) − q̄_{k+1}.
     defects: Vec<Vector3<f64>>,
+    /// The QP's step, before the line search scales it.
+    dxs: Vec<Vector3<f64>>,
+    dus: Vec<Vector2<f64>>,
+    /// Multipliers of the dynamics: `lambdas[k]` belongs to q_k's constraint
+    /// (k = 0: the initial state), in the halved cost's units.
+    lambdas: Vec<Vector3<f64>>,
+    has_multipliers: bool,
+    /// Exact-Hessian stage blocks over (q_k, u_k), projected.
+    blocks: Vec<Matrix5>,
+    /// The merit's penalty weight (halved units), raised as needed within a solve.
+    penalty: f64,
+    /// The last step's line-search factor.
+    last_alpha: f64,
     /// Condensing: Δq_k = S_k Δu + c_k, S stacked as 3(N+1) × 2N.
     sens: DMatrix<f64>,
     offsets: Vec<Vector3<f64>>,
     hess: DMatrix<f64>,
+    /// With the exact Hessian: `hess` made positive definite, for Clarabel
+    /// (the active-set solve and the polish use `hess` itself).
+    hess_qp: DMatrix<f64>,
+    grad_qp: DVector<f64>,
+    /// The QP Clarabel sees is the exact model (else Gauss–Newton's).
+    qp_is_exact: bool,
+    /// The last step came from the exact model.
+    step_is_exact: bool,
     grad: DVector<f64>,
     vals: Vec<f64>,
     p_nz: Vec<f64>,
@@ -315,9 +408,20 @@ impl SqpSolver {
             lin: vec![dummy; n],
             models: vec![StageModel::default(); n + 1],
             defects: vec![Vector3::zeros(); n],
+            dxs: vec![Vector3::zeros(); n + 1],
+            dus: vec![Vector2::zeros(); n],
+            lambdas: vec![Vector3::zeros(); n + 1],
+            has_multipliers: false,
+            blocks: vec![Matrix5::zeros(); n],
+            penalty: 0.0,
+            last_alpha: 1.0,
             sens: DMatrix::zeros(3 * (n + 1), 2 * n),
             offsets: vec![Vector3::zeros(); n + 1],
             hess: DMatrix::zeros(2 * n, 2 * n),
+            hess_qp: DMatrix::zeros(2 * n, 2 * n),
+            grad_qp: DVector::zeros(2 * n),
+            qp_is_exact: false,
+            step_is_exact: false,
             grad: DVector::zeros(2 * n),
             vals: Vec::new(),
             p_nz: Vec::new(),
@@ -366,19 +470,38 @@ impl SqpSolver {
     /// Forgets the iterate (the Clarabel solver and its pattern are kept).
     pub fn reset(&mut self) {
         self.has_iterate = false;
+        self.has_multipliers = false;
     }
 
     /// Initial guess: the reference inputs, clipped to their bounds, simulated from x0.
     pub fn initialize(&mut self, data: &OcpData) {
+        self.initialize_with(data, ColdStart::ReferenceRollout);
+    }
+
+    /// A cold initial guess of the given kind.
+    pub fn initialize_with(&mut self, data: &OcpData, start: ColdStart) {
         let n = self.structure.horizon;
+        let clip = |k: usize, u: Vector2<f64>| {
+            let (lo, hi) = data.input_bounds[k];
+            u.zip_zip_map(&lo, &hi, |u, l, h| u.clamp(l, h))
+        };
         self.xs[0] = data.x0;
         for k in 0..n {
-            let (lo, hi) = data.input_bounds[k];
-            let u = data.input_ref[k].zip_zip_map(&lo, &hi, |u, l, h| u.clamp(l, h));
-            self.us[k] = u;
-            self.xs[k + 1] = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt).next;
+            let (_, hi) = data.input_bounds[k];
+            let u = match start {
+                ColdStart::ReferenceRollout | ColdStart::ReferenceStates => data.input_ref[k],
+                ColdStart::Standstill => Vector2::zeros(),
+                ColdStart::Turn(sign) if k < n / 2 => Vector2::new(0.3 * hi[0], f64::from(sign) * hi[1]),
+                ColdStart::Turn(_) => data.input_ref[k],
+            };
+            self.us[k] = clip(k, u);
+            self.xs[k + 1] = match start {
+                ColdStart::ReferenceStates => data.state_ref[k + 1],
+                _ => rk4_step_with_jacobians(&self.xs[k], &Twist::new(self.us[k][0], self.us[k][1]), self.structure.dt).next,
+            };
         }
         self.has_iterate = true;
+        self.has_multipliers = false;
     }
 
     /// Shifts the iterate one interval forward for the next control step.
@@ -389,6 +512,8 @@ impl SqpSolver {
         let n = self.structure.horizon;
         self.xs.rotate_left(1);
         self.us.rotate_left(1);
+        self.lambdas.rotate_left(1);
+        self.lambdas[n] = self.lambdas[n - 1];
         self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
         self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
@@ -408,6 +533,7 @@ impl SqpSolver {
         self.xs.copy_from_slice(xs);
         self.us.copy_from_slice(us);
         self.has_iterate = true;
+        self.has_multipliers = false;
     }
 
     /// Solves the OCP for `data`: RTI (one QP) or to convergence.
@@ -431,12 +557,19 @@ impl SqpSolver {
             active_set_qps: 0,
             polished_qps: 0,
             retried_qps: 0,
+            merit: f64::NAN,
+            primal_residual: f64::NAN,
+            dual_residual: f64::NAN,
+            backtracked_steps: 0,
         };
+        self.penalty = 0.0;
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
         let hot_first = self.settings.hot_start_first_qp && self.path_rows.is_empty() && self.term_rows.is_empty();
         for it in 0..max_it {
             self.prepare(data);
             let ((qp_status, qp_iters, step), how) = self.feedback_with(data, (hot && it > 0) || (hot_first && it == 0));
+            result.backtracked_steps += u32::from(self.last_alpha < 1.0);
+
             result.active_set_qps += u32::from(how == Answer::ActiveSet);
             result.polished_qps += u32::from(how == Answer::Polished);
             result.retried_qps += u32::from(how == Answer::Retried);
@@ -461,6 +594,10 @@ impl SqpSolver {
         }
         result.cost = self.cost(data);
         result.max_defect = self.max_defect();
+        let (primal, dual) = self.residuals(data);
+        result.primal_residual = primal;
+        result.dual_residual = dual;
+        result.merit = result.cost + 2.0 * self.penalty * self.infeasibility(data);
         result
     }
 
@@ -478,6 +615,21 @@ impl SqpSolver {
             self.models[k] = cost.stage(&self.xs[k], &self.us[k], &data.state_ref[k], &data.input_ref[k]);
         }
         self.models[n] = cost.terminal(&self.xs[n], &data.state_ref[n]);
+        if self.uses_exact_hessian() {
+            for k in 0..n {
+                let m = &self.models[k];
+                let mut g = Matrix5::zeros();
+                g.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.hxx);
+                (g[(3, 3)], g[(4, 4)]) = (m.huu[0], m.huu[1]);
+                if self.has_multipliers {
+                    let curv = dynamics_curvature(&self.xs[k], &self.us[k], dt, &self.lambdas[k + 1]);
+
+                    let mut view = g.fixed_view_mut::<3, 3>(2, 2);
+                    view += curv;
+                }
+                self.blocks[k] = 0.5 * (g + g.transpose());
+            }
+        }
         if self.settings.qp_form == QpForm::Sparse {
             for k in 0..=n {
                 let xi = OcpStructure::x_index(k);
@@ -523,7 +675,8 @@ impl SqpSolver {
         let condensed = self.settings.qp_form == QpForm::Condensed;
         if hot_start && condensed {
             if let Some(du) = self.active.as_deref().and_then(|a| self.solve_on_active_set(a)) {
-                let step = self.apply_step(d0, du.as_slice());
+                self.step_is_exact = true;
+                let step = self.take_step(data, d0, du.as_slice());
                 return ((SolverStatus::Solved, 0, Ok(step)), Answer::ActiveSet);
             }
         }
@@ -536,7 +689,8 @@ impl SqpSolver {
         if self.polishes() && self.settings.qp.is_loose() {
             if Self::usable(status) {
                 if let Some(du) = self.polish_solution() {
-                    let step = self.apply_step(d0, du.as_slice());
+                    self.step_is_exact = true;
+                    let step = self.take_step(data, d0, du.as_slice());
                     return ((status, iters, Ok(step)), Answer::Polished);
                 }
             }
@@ -557,14 +711,16 @@ impl SqpSolver {
         }
         if self.polishes() {
             if let Some(du) = self.polish_solution() {
-                let step = self.apply_step(d0, du.as_slice());
+                self.step_is_exact = true;
+                let step = self.take_step(data, d0, du.as_slice());
                 return ((status, iters, Ok(step)), if how == Answer::Retried { how } else { Answer::Polished });
             }
         } else if condensed {
             self.active = self.solution_active_set();
         }
         let x = std::mem::take(&mut self.solver.as_mut().expect("solver exists").solution.x);
-        let step = self.apply_step(d0, &x);
+        self.step_is_exact = self.qp_is_exact;
+        let step = self.take_step(data, d0, &x);
         self.solver.as_mut().expect("solver exists").solution.x = x;
         ((status, iters, Ok(step)), how)
     }
@@ -618,10 +774,30 @@ impl SqpSolver {
         Ok(out)
     }
 
-    /// Adds a QP solution to the iterate; returns the step's ∞-norm. In the
-    /// condensed form `x` holds only Δu and the state steps follow by forward
+    /// Takes a QP solution's step: the direction (Δu, and Δq by forward
+    /// substitution in the condensed form), the multipliers it implies, and
+    /// the step itself, whole or shortened by the line search. Returns the
+    /// full step's ∞-norm.
+    fn take_step(&mut self, data: &OcpData, d0: Vector3<f64>, x: &[f64]) -> f64 {
+        let n = self.structure.horizon;
+        let step = self.direction(d0, x);
+        self.update_multipliers();
+        let search = self.settings.mode == SqpMode::Converged && self.settings.globalization == Globalization::MeritBacktracking && step > 1e-6;
+        let alpha = if search { self.line_search(data) } else { 1.0 };
+        self.last_alpha = alpha;
+        for k in 0..=n {
+            self.xs[k] += alpha * self.dxs[k];
+            if k < n {
+                self.us[k] += alpha * self.dus[k];
+            }
+        }
+        step
+    }
+
+    /// The QP's step into `dxs`/`dus`; returns its ∞-norm. In the condensed
+    /// form `x` holds only Δu and the state steps follow by forward
     /// substitution of the linearised dynamics.
-    fn apply_step(&mut self, d0: Vector3<f64>, x: &[f64]) -> f64 {
+    fn direction(&mut self, d0: Vector3<f64>, x: &[f64]) -> f64 {
         let n = self.structure.horizon;
         let mut step: f64 = 0.0;
         let mut dx = d0;
@@ -637,15 +813,124 @@ impl SqpSolver {
                 }
                 QpForm::Condensed => (k < n).then(|| Vector2::new(x[2 * k], x[2 * k + 1])),
             };
-            self.xs[k] += dx;
+            self.dxs[k] = dx;
             step = step.max(dx.amax());
             if let Some(du) = du {
-                self.us[k] += du;
+                self.dus[k] = du;
                 step = step.max(du.amax());
                 dx = self.lin[k].a * dx + self.lin[k].b * du + self.defects[k];
             }
         }
         step
+    }
+
+    /// The dynamics' multipliers the QP step implies, from stationarity in
+    /// the states, backwards: λ_N = ∇ℓ_N, λ_k = ∇_q ℓ_k + A_kᵀ λ_{k+1}, each
+    /// gradient of the QP's model at the step (state-box multipliers left
+    /// out; with boxes the exact Hessian is not used).
+    fn update_multipliers(&mut self) {
+        let n = self.structure.horizon;
+        let exact = self.uses_exact_hessian() && self.step_is_exact;
+        self.lambdas[n] = self.models[n].hxx * self.dxs[n] + self.models[n].gx;
+        for k in (0..n).rev() {
+            let m = &self.models[k];
+            let gq = if exact {
+                let z = nalgebra::Vector5::new(self.dxs[k][0], self.dxs[k][1], self.dxs[k][2], self.dus[k][0], self.dus[k][1]);
+                let pz = self.blocks[k] * z;
+                Vector3::new(pz[0], pz[1], pz[2]) + m.gx
+            } else {
+                m.hxx * self.dxs[k] + m.gx
+            };
+            self.lambdas[k] = gq + self.lin[k].a.transpose() * self.lambdas[k + 1];
+        }
+        self.has_multipliers = self.lambdas.iter().all(|l| l.iter().all(|v| v.is_finite()));
+    }
+
+    /// The exact Hessian applies: asked for, condensed form, no state boxes.
+    fn uses_exact_hessian(&self) -> bool {
+        self.settings.hessian == Hessian::Exact && self.settings.qp_form == QpForm::Condensed && self.path_rows.is_empty() && self.term_rows.is_empty()
+    }
+
+    /// Halved cost and ‖c‖₁ (initial-state and dynamics defects) at the
+    /// iterate moved by `alpha` times the QP step.
+    fn trial(&self, data: &OcpData, alpha: f64) -> (f64, f64) {
+        let n = self.structure.horizon;
+        let c = self.structure.cost;
+        let x = |k: usize| self.xs[k] + alpha * self.dxs[k];
+        let mut infeasible = (data.x0 - x(0)).abs().sum();
+        let mut f = 0.0;
+        for k in 0..n {
+            let (xk, uk) = (x(k), self.us[k] + alpha * self.dus[k]);
+            f += c.stage(&xk, &uk, &data.state_ref[k], &data.input_ref[k]).value;
+            let next = crate::model::rk4_step(&crate::geometry::Pose::new(xk[0], xk[1], xk[2]), &Twist::new(uk[0], uk[1]), self.structure.dt);
+            infeasible += (Vector3::new(next.x, next.y, next.theta) - x(k + 1)).abs().sum();
+        }
+        f += c.terminal(&x(n), &data.state_ref[n]).value;
+        (0.5 * f, infeasible)
+    }
+
+    /// ‖c‖₁ at the iterate.
+    fn infeasibility(&self, data: &OcpData) -> f64 {
+        self.trial(data, 0.0).1
+    }
+
+    /// Backtracking on the merit φ = f/2 + μ‖c‖₁ along the QP step; the
+    /// penalty μ is raised to 1.1 × the largest multiplier. Returns the step
+    /// factor: the first of 1, ½, ¼, … (12 halvings) with φ below the Armijo
+    /// line, or the last tried.
+    fn line_search(&mut self, data: &OcpData) -> f64 {
+        let n = self.structure.horizon;
+        let lambda_max = self.lambdas.iter().map(|l| l.amax()).fold(0.0, f64::max);
+        self.penalty = self.penalty.max(1.1 * lambda_max + 1e-9);
+        let (f0, c0) = self.trial(data, 0.0);
+        let phi0 = f0 + self.penalty * c0;
+        let slope: f64 = (0..n).map(|k| self.models[k].gx.dot(&self.dxs[k]) + self.models[k].gu.dot(&self.dus[k])).sum::<f64>()
+            + self.models[n].gx.dot(&self.dxs[n])
+            - self.penalty * c0;
+        if !(slope < 0.0 && phi0.is_finite()) {
+            return 1.0;
+        }
+        let mut alpha = 1.0;
+        for _ in 0..12 {
+            let (f, c) = self.trial(data, alpha);
+            if f + self.penalty * c <= phi0 + 1e-4 * alpha * slope {
+                return alpha;
+            }
+            alpha *= 0.5;
+        }
+        alpha
+    }
+
+    /// Primal and dual residuals at the iterate (full cost units): the
+    /// largest defect, and the Lagrangian's input gradient with first-order
+    /// multipliers (λ_N = ∇ℓ_N, λ_k = ∇_q ℓ_k + A_kᵀ λ_{k+1}), projected on
+    /// the input bounds (at a bound only the wrong sign counts).
+    fn residuals(&self, data: &OcpData) -> (f64, f64) {
+        let n = self.structure.horizon;
+        let c = self.structure.cost;
+        let mut primal = (data.x0 - self.xs[0]).amax();
+        let mut lambda = c.terminal(&self.xs[n], &data.state_ref[n]).gx;
+        let mut dual: f64 = 0.0;
+        for k in (0..n).rev() {
+            let u = self.us[k];
+            let j = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt);
+            primal = primal.max((j.next - self.xs[k + 1]).amax());
+            let m = c.stage(&self.xs[k], &u, &data.state_ref[k], &data.input_ref[k]);
+            let r = m.gu + j.b.transpose() * lambda;
+            let (lo, hi) = data.input_bounds[k];
+            for i in 0..2 {
+                let v = if u[i] >= hi[i] - 1e-9 {
+                    r[i].max(0.0)
+                } else if u[i] <= lo[i] + 1e-9 {
+                    (-r[i]).max(0.0)
+                } else {
+                    r[i].abs()
+                };
+                dual = dual.max(v);
+            }
+            lambda = m.gx + j.a.transpose() * lambda;
+        }
+        (primal, 2.0 * dual)
     }
 
     /// The condensed QP solved as the equality-constrained QP of the
@@ -779,14 +1064,45 @@ impl SqpSolver {
         }
         self.hess.fill(0.0);
         self.grad.fill(0.0);
+        let exact = self.uses_exact_hessian();
+        if exact {
+            self.hess_qp.fill(0.0);
+            self.grad_qp.fill(0.0);
+        }
         for k in 0..n {
             let m = &self.models[k];
-            for i in 0..2 {
-                self.hess[(2 * k + i, 2 * k + i)] += m.huu[i];
-                self.grad[2 * k + i] += m.gu[i];
+            if exact {
+                // Stage k's block over (Δq_k, Δu_k) = M_k Δu + (c_k, 0), M_k = [S_k; E_k].
+                let cols = 2 * k + 2;
+                let mut mk = DMatrix::<f64>::zeros(5, cols);
+                mk.view_mut((0, 0), (3, cols)).copy_from(&self.sens.view((3 * k, 0), (3, cols)));
+                (mk[(3, 2 * k)], mk[(4, 2 * k + 1)]) = (1.0, 1.0);
+                let p = self.blocks[k];
+                let pm = p * &mk;
+                let mut hv = self.hess.view_mut((0, 0), (cols, cols));
+                hv.gemm_tr(1.0, &mk, &pm, 1.0);
+                let c = self.offsets[k];
+                let c5 = nalgebra::Vector5::new(c[0], c[1], c[2], 0.0, 0.0);
+                let g5 = nalgebra::Vector5::new(m.gx[0], m.gx[1], m.gx[2], m.gu[0], m.gu[1]);
+                let mut gv = self.grad.rows_mut(0, cols);
+                gv.gemv_tr(1.0, &mk, &(p * c5 + g5), 1.0);
+                // The Gauss–Newton model alongside, for when the exact one is not convex.
+                let mut gn = Matrix5::zeros();
+                gn.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.hxx);
+                (gn[(3, 3)], gn[(4, 4)]) = (m.huu[0], m.huu[1]);
+                let gm = gn * &mk;
+                let mut hv = self.hess_qp.view_mut((0, 0), (cols, cols));
+                hv.gemm_tr(1.0, &mk, &gm, 1.0);
+                let mut gv = self.grad_qp.rows_mut(0, cols);
+                gv.gemv_tr(1.0, &mk, &(gn * c5 + g5), 1.0);
+            } else {
+                for i in 0..2 {
+                    self.hess[(2 * k + i, 2 * k + i)] += m.huu[i];
+                    self.grad[2 * k + i] += m.gu[i];
+                }
             }
         }
-        for k in 1..=n {
+        for k in (if exact { n } else { 1 })..=n {
             let m = &self.models[k];
             let cols = 2 * k;
             let sk = self.sens.view((3 * k, 0), (3, cols));
@@ -796,12 +1112,45 @@ impl SqpSolver {
             let gk = m.hxx * self.offsets[k] + m.gx;
             let mut gv = self.grad.rows_mut(0, cols);
             gv.gemv_tr(1.0, &sk, &gk, 1.0);
+            if exact {
+                let mut hv = self.hess_qp.view_mut((0, 0), (cols, cols));
+                hv.gemm_tr(1.0, &sk, &hs, 1.0);
+                let mut gv = self.grad_qp.rows_mut(0, cols);
+                gv.gemv_tr(1.0, &sk, &gk, 1.0);
+            }
         }
-        self.q.copy_from_slice(self.grad.as_slice());
+        if exact {
+            self.choose_qp_model();
+            self.q.copy_from_slice(self.grad_qp.as_slice());
+        } else {
+            self.q.copy_from_slice(self.grad.as_slice());
+        }
         let offsets = std::mem::take(&mut self.offsets);
         self.write_inequality_margins(data, &offsets);
         self.offsets = offsets;
         self.assemble_values();
+    }
+
+    /// Which model Clarabel solves. The exact condensed (reduced) Hessian
+    /// when it is positive definite (a Cholesky factorisation decides), so
+    /// the step is Newton's. Otherwise the Gauss–Newton QP, already in
+    /// `hess_qp`/`grad_qp`, finds the active set: the polish then tries the
+    /// exact model on that active set (it needs the exact Hessian positive
+    /// definite only on the free inputs, and verifies the KKT conditions),
+    /// and the Gauss–Newton step stands when it does not verify, as it
+    /// does in a saddle region far from any minimum. `hessian_floor` is
+    /// added to both diagonals.
+    fn choose_qp_model(&mut self) {
+        let dim = self.hess.nrows();
+        for i in 0..dim {
+            self.hess[(i, i)] += self.settings.hessian_floor;
+            self.hess_qp[(i, i)] += self.settings.hessian_floor;
+        }
+        self.qp_is_exact = self.hess.clone().cholesky().is_some();
+        if self.qp_is_exact {
+            self.hess_qp.copy_from(&self.hess);
+            self.grad_qp.copy_from(&self.grad);
+        }
     }
 
     /// Writes the inequality part of b. `offsets[k]` is the part of Δq_k
@@ -876,7 +1225,7 @@ impl SqpSolver {
         if self.settings.qp_form == QpForm::Condensed {
             for c in 0..2 * n {
                 for r in 0..=c {
-                    emit(r, c, self.hess[(r, c)]);
+                    emit(r, c, if self.uses_exact_hessian() { self.hess_qp[(r, c)] } else { self.hess[(r, c)] });
                 }
             }
             return;
