@@ -75,8 +75,9 @@ fn later_qps_of_a_step_are_hot_started_and_the_first_is_polished() {
     assert_eq!(r.active_set_qps, r.iterations - 1, "{r:?}");
 }
 
-/// The opt-in hot start of each step's first QP gives the same commands as
-/// the default in closed loop, and most steps then need no Clarabel solve.
+/// The default hot start of each step's first QP gives the same commands
+/// as the Clarabel-only path in closed loop (every QP to Clarabel, no hot
+/// start at all), and most steps then need no Clarabel solve.
 #[test]
 fn hot_starting_the_first_qp_changes_no_command() {
     use aros_agent::control::{build, ControllerParams};
@@ -84,10 +85,12 @@ fn hot_starting_the_first_qp_changes_no_command() {
     use aros_agent::model::rk4_step;
     use aros_agent::reference::Trajectory;
     use aros_agent::trajectories::FigureEight;
-    let mut fast = NmpcParams::default();
-    fast.solver.hot_start_first_qp = true;
-    let mut a = build(&ControllerParams::Nmpc(NmpcParams::default())).unwrap();
-    let mut b = build(&ControllerParams::Nmpc(fast)).unwrap();
+    let mut clarabel_only = NmpcParams::default();
+    clarabel_only.solver.hot_start_first_qp = false;
+    clarabel_only.solver.active_set_hot_start = false;
+    assert!(NmpcParams::default().solver.hot_start_first_qp, "on by default");
+    let mut a = build(&ControllerParams::Nmpc(clarabel_only)).unwrap();
+    let mut b = build(&ControllerParams::Nmpc(NmpcParams::default())).unwrap();
     let traj = FigureEight { size: 3.0, rate: 0.1 };
     let mut pose = Pose::new(0.0, 0.5, 0.3);
     let mut without_clarabel = 0;
@@ -154,4 +157,43 @@ fn closed_loop_with(settings: SqpSettings) -> (u32, u32) {
     eprintln!("{qps} QPs: {polished_or_hot} polished or hot-started, {retried} retried tight");
     assert_eq!(polished_or_hot + retried, qps, "every QP is polished, hot-started or retried");
     (qps, retried)
+}
+
+/// With state boxes too: an NMPC whose y box binds at the figure-eight's
+/// extremes gives the Clarabel-only path's commands to 1e-6 with the default
+/// hot start, and the shifted box rows let steps skip Clarabel.
+#[test]
+fn hot_starting_with_active_state_boxes_changes_no_command() {
+    use aros_agent::control::{build, ControllerParams};
+    use aros_agent::geometry::Pose;
+    use aros_agent::model::rk4_step;
+    use aros_agent::ocp::StateBox;
+    use aros_agent::reference::Trajectory;
+    use aros_agent::trajectories::FigureEight;
+    let boxed = NmpcParams { state_box: Some(StateBox { y: Some([-1.2, 1.2]), ..Default::default() }), ..NmpcParams::default() };
+    let mut clarabel_only = boxed.clone();
+    clarabel_only.solver.hot_start_first_qp = false;
+    clarabel_only.solver.active_set_hot_start = false;
+    let mut a = build(&ControllerParams::Nmpc(clarabel_only)).unwrap();
+    let mut b = build(&ControllerParams::Nmpc(boxed)).unwrap();
+    let traj = FigureEight { size: 3.0, rate: 0.1 };
+    let mut pose = Pose::new(0.0, 0.5, 0.3);
+    let (mut without_clarabel, mut at_box) = (0, 0);
+    for k in 0..300 {
+        let t = k as f64 * 0.2;
+        let w = traj.window(t, N, 0.2);
+        let (ca, cb) = (a.step(t, &pose, &w), b.step(t, &pose, &w));
+        assert!(
+            (ca.command.v - cb.command.v).abs() < 1e-6 && (ca.command.omega - cb.command.omega).abs() < 1e-6,
+            "step {k}: {:?} vs {:?}",
+            ca.command,
+            cb.command
+        );
+        without_clarabel += usize::from(cb.diagnostics.qp_iterations == 0);
+        pose = rk4_step(&pose, &ca.command, 0.2);
+        at_box += usize::from(pose.y.abs() > 1.15);
+        assert!(pose.y.abs() <= 1.2 + 0.05, "step {k}: y {} outside the box", pose.y);
+    }
+    assert!(at_box > 10, "the box was reached in only {at_box} steps");
+    assert!(without_clarabel > 150, "only {without_clarabel} of 300 steps skipped Clarabel");
 }

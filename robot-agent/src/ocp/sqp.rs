@@ -133,11 +133,23 @@ pub struct SqpSettings {
     /// Default true. (Accepts the older name `active_set_termination`.)
     #[serde(alias = "active_set_termination")]
     pub active_set_hot_start: bool,
-    /// Also try the QP of a new measurement on the previous control step's
-    /// active set, shifted one interval (input bounds only), before
-    /// Clarabel. In steady tracking the active set rarely changes, so most
-    /// steps then need no Clarabel solve at all (qpOASES-style hot start).
-    /// Default false: by default Clarabel solves every new measurement's QP.
+    /// Condensed form: also try the QP of a new measurement on the previous
+    /// control step's active set, shifted one interval (input bounds and
+    /// state-box rows alike), before Clarabel. In steady tracking the
+    /// active set rarely changes, so most steps then need no Clarabel solve
+    /// at all (qpOASES-style hot start). Default true.
+    ///
+    /// **The fallback chain** of every QP, first answer kept:
+    /// 1. the hot start: the KKT system of the guessed active set, solved
+    ///    exactly and kept only if its KKT conditions verify (multipliers
+    ///    ≥ −`polish_tolerance`, every row satisfied to it), which makes it
+    ///    the convex QP's optimum whatever guessed the set;
+    /// 2. Clarabel, loose (`qp.tol_gap`), then the polish of its active set,
+    ///    verified the same way;
+    /// 3. Clarabel again at `qp.exact_tol`, polished when that verifies;
+    /// 4. Clarabel's own answer at `qp.exact_tol`;
+    /// 5. none: the status is `QpFailed` and the controller keeps its
+    ///    shifted previous plan.
     pub hot_start_first_qp: bool,
     /// The QP's Hessian. Default Gauss–Newton (the controllers' warm-started
     /// steps); `aros-agent ocp` solves cold problems with the exact one.
@@ -225,7 +237,7 @@ impl Default for SqpSettings {
             polish: true,
             polish_tolerance: 1e-9,
             active_set_hot_start: true,
-            hot_start_first_qp: false,
+            hot_start_first_qp: true,
             hessian: Hessian::GaussNewton,
             hessian_floor: 1e-6,
             globalization: Globalization::MeritBacktracking,
@@ -517,11 +529,35 @@ impl SqpSolver {
         self.us[n - 1] = self.us[n.saturating_sub(2)];
         let u = self.us[n - 1];
         self.xs[n] = rk4_step_with_jacobians(&self.xs[n - 1], &Twist::new(u[0], u[1]), self.structure.dt).next;
-        // The active set moves with the inputs: stage k+1's bound rows become
-        // stage k's, and the repeated last input repeats its rows.
+        // The active set moves with the plan: stage k+1's rows become stage
+        // k's, and the repeated last stage repeats its rows. Rows: 4 input
+        // bounds per stage, then `path_rows` per state q_1..q_N, then the
+        // terminal box's rows, which stay.
         if let Some(old) = self.active.take() {
-            let mut shifted: Vec<usize> = old.iter().filter(|&&r| r >= 4 && r < 4 * n).map(|&r| r - 4).collect();
-            shifted.extend(old.iter().filter(|&&r| r / 4 == n - 1));
+            let (bounds, p) = (4 * n, self.path_rows.len());
+            let mut shifted = Vec::with_capacity(old.len() + 4 + p);
+            for &r in &old {
+                if r < bounds {
+                    // Input bounds of stage r/4.
+                    if r >= 4 {
+                        shifted.push(r - 4);
+                    }
+                    if r / 4 == n - 1 {
+                        shifted.push(r);
+                    }
+                } else if r < bounds + n * p {
+                    // Path rows of q_{j+1}, j = (r − bounds) / p.
+                    let j = (r - bounds) / p;
+                    if j >= 1 {
+                        shifted.push(r - p);
+                    }
+                    if j == n - 1 {
+                        shifted.push(r);
+                    }
+                } else {
+                    shifted.push(r);
+                }
+            }
             shifted.sort_unstable();
             shifted.dedup();
             self.active = Some(shifted);
@@ -564,7 +600,7 @@ impl SqpSolver {
         };
         self.penalty = 0.0;
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
-        let hot_first = self.settings.hot_start_first_qp && self.path_rows.is_empty() && self.term_rows.is_empty();
+        let hot_first = self.settings.hot_start_first_qp;
         for it in 0..max_it {
             self.prepare(data);
             let ((qp_status, qp_iters, step), how) = self.feedback_with(data, (hot && it > 0) || (hot_first && it == 0));
