@@ -66,6 +66,7 @@ fn nmpc_variant(mode: SqpMode, form: QpForm, polish: bool, hot_start: bool) -> B
     p.solver.qp_form = form;
     p.solver.polish = polish;
     p.solver.active_set_hot_start = hot_start;
+    p.solver.hot_start_first_qp = hot_start;
     build(&ControllerParams::Nmpc(p)).unwrap()
 }
 
@@ -136,9 +137,14 @@ fn main() {
         p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, exact_tol: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
-    configs.push(("nmpc converged, hot start of the first QP too".into(), || {
+    configs.push(("nmpc converged, no first-QP hot start (the old default)".into(), || {
         let mut p = NmpcParams::default();
-        p.solver.hot_start_first_qp = true;
+        p.solver.hot_start_first_qp = false;
+        build(&ControllerParams::Nmpc(p)).unwrap()
+    }));
+    configs.push(("nmpc converged, full steps (no line search)".into(), || {
+        let mut p = NmpcParams::default();
+        p.solver.globalization = aros_agent::ocp::Globalization::FullStep;
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
     configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
@@ -181,7 +187,7 @@ fn main() {
     let by_name = |name: &str| &rows.iter().find(|r| r.name.starts_with(name)).expect("bench row").round_medians;
     let ours = by_name("nmpc (Table 1)");
     let rti = by_name("nmpc RTI, condensed");
-    let hot = by_name("nmpc converged, hot start of the first QP");
+    let cold_first = by_name("nmpc converged, no first-QP hot start");
     for (j, peer) in peers.iter().enumerate() {
         if let Some(e) = &peer_errors[j] {
             println!("{:<60} not measured: {e} (pip install casadi)", peer.name);
@@ -190,12 +196,12 @@ fn main() {
         let med = median_p99(peer.round_medians.clone()).0;
         let ratio = |mine: &Vec<f64>| median_p99(peer.round_medians.iter().zip(mine).map(|(p, o)| p / o).collect()).0;
         println!(
-            "{:<60} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x, first-QP hot start {:.1}x (failures {})",
+            "{:<60} {med:>11.1} {:>11}   converged NMPC {:.1}x faster, RTI {:.1}x, without the first-QP hot start {:.1}x (failures {})",
             peer.name,
             "",
             ratio(ours),
             ratio(rti),
-            ratio(hot),
+            ratio(cold_first),
             peer.iterations
         );
     }
