@@ -7,9 +7,12 @@
 //!   one Clarabel solver live for the whole run with a fixed sparsity pattern.
 //! * [`cost`]: least-squares stage costs, tracking (Eq. 32/35/37) and sliding
 //!   surface (Eq. 39), as residuals with Jacobians for Gauss–Newton.
-//! * [`sqp`]: multiple shooting, one RK4 step per interval, Gauss–Newton SQP,
-//!   real-time-iteration or converged mode. Linearisation (preparation) and
-//!   the QP solve with the new initial state (feedback) are separate phases.
+//! * [`settings`]: the SQP's settings with their defaults, and its result.
+//! * [`sqp`]: multiple shooting, one RK4 step per interval, SQP with a
+//!   Gauss–Newton or exact Hessian and merit backtracking, real-time-
+//!   iteration or converged mode, in parts (formulation, QP data, Clarabel
+//!   backend, active-set solves, globalization). Linearisation (preparation)
+//!   and the QP solve with the new initial state (feedback) are separate phases.
 //! * [`newton`]: the dynamics' curvature for the exact-Hessian SQP, and the
 //!   projection that keeps every QP convex.
 //! * [`pattern`]: fixed CSC patterns with explicit structural zeros.
@@ -18,6 +21,7 @@ pub mod cost;
 pub mod newton;
 pub mod pattern;
 pub mod problem;
+pub mod settings;
 pub mod sqp;
 
 pub use cost::{SlidingCost, StageCost, TrackingCost};
