@@ -71,6 +71,7 @@ mod random_cold_problems {
     use aros_agent::ocp::{ColdStart, Hessian, SqpSolver};
     use proptest::prelude::*;
     use proptest::test_runner::{Config, RngSeed};
+    use std::f64::consts::PI;
 
     fn oracle_cost(req: &OcpRequest) -> f64 {
         let (structure, mut settings, data) = ocp_problem(req);
@@ -88,7 +89,9 @@ mod random_cold_problems {
             .fold(f64::INFINITY, f64::min)
     }
 
-    fn request(weights: usize, n: usize, dt: f64, dist: f64, ang: f64, dth: f64, limits: usize, wraps: i32) -> OcpRequest {
+    /// A problem of class (weight set, N, dt, limit set, 2π wraps), the state
+    /// `dist` metres off the reference at angle `ang`, heading `dth`.
+    fn request((weights, n, dt, limits, wraps): (usize, usize, f64, usize, i32), (dist, ang, dth): (f64, f64, f64)) -> OcpRequest {
         let w =
             [([1.0, 1.0, 1.3], [0.5, 0.5], [1.0, 1.0, 1.3]), ([2.0, 2.0, 5.0], [0.1, 0.1], [5.0, 5.0, 10.0]), ([0.5, 0.5, 0.5], [2.0, 2.0], [2.0, 2.0, 2.0])]
                 [weights];
@@ -115,9 +118,9 @@ mod random_cold_problems {
         #[test]
         fn a_random_cold_problem_converges_at_the_oracles_cost_or_below(
             weights in 0usize..3, long in any::<bool>(), fine in any::<bool>(),
-            dist in 0.5..4.0f64, ang in -3.14..3.14f64, dth in -3.14..3.14f64, limits in 0usize..3, wraps in -1i32..2,
+            dist in 0.5..4.0f64, ang in -PI..PI, dth in -PI..PI, limits in 0usize..3, wraps in -1i32..2,
         ) {
-            let req = request(weights, if long { 20 } else { 10 }, if fine { 0.1 } else { 0.2 }, dist, ang, dth, limits, wraps);
+            let req = request((weights, if long { 20 } else { 10 }, if fine { 0.1 } else { 0.2 }, limits, wraps), (dist, ang, dth));
             let s = solve_request(&req);
             prop_assert_eq!(s.status.as_str(), "converged");
             prop_assert!(s.primal_residual <= 1e-6 && s.dual_residual <= 1e-6, "residuals {} {}", s.primal_residual, s.dual_residual);
