@@ -25,8 +25,11 @@ struct Run {
     requests: Vec<OcpRequest>,
 }
 
-/// Closed loop for `steps` control periods on each trajectory; times each step.
-fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool) -> Run {
+/// Closed loop for `steps` control periods on each trajectory; times each
+/// step. With `prepare`, the controller prepares each next step after the
+/// timed one (between ticks, as the agent's loop does), so the time is the
+/// feedback phase's.
+fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool, prepare: bool) -> Run {
     let trajs: [Box<dyn Trajectory>; 2] = [Box::new(FigureEight { size: 3.0, rate: 0.1 }), Box::new(Circle { radius: 1.35, speed: 0.5 })];
     let mut run = Run { times_us: Vec::new(), iterations: 0.0, requests: Vec::new() };
     let w = NmpcParams::default().weights;
@@ -54,6 +57,9 @@ fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool) -> Run {
             run.times_us.push(started.elapsed().as_secs_f64() * 1e6);
             run.iterations += out.diagnostics.iterations as f64;
             pose = rk4_step(&pose, &out.command, 0.2);
+            if prepare {
+                c.prepare(&traj.window(t + 0.2, 10, 0.2));
+            }
         }
     }
     run.iterations /= run.times_us.len() as f64;
@@ -149,8 +155,11 @@ fn main() {
     }));
     configs.push(("nmpc RTI, condensed QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
     configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true, true)));
+    configs.push(("nmpc converged, prepared between steps (the agent's way)".into(), || build_default("nmpc").unwrap()));
+    configs.push(("nmpc RTI, condensed, prepared: feedback phase only".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
     let _ = ControllerKind::ALL;
     let mut rows: Vec<Row> = configs.iter().map(|(n, _)| Row::new(n)).collect();
+    let names: Vec<String> = configs.iter().map(|(n, _)| n.clone()).collect();
     let mut peers = [Row::new("casadi ipopt (via Python)"), Row::new("casadi sqpmethod+qrqp (via Python)")];
     let mut peer_errors = [None, None];
     let mut problems = 0;
@@ -158,7 +167,7 @@ fn main() {
         let mut requests = Vec::new();
         for (i, (_, make)) in configs.iter().enumerate() {
             let mut c = make();
-            let run = closed_loop(c.as_mut(), steps, i == 3);
+            let run = closed_loop(c.as_mut(), steps, i == 3, names[i].contains("prepared"));
             if i == 3 {
                 requests = run.requests.clone();
             }

@@ -411,6 +411,9 @@ impl<W: World> TrialRunner<W> {
             self.last_command_t = t;
             self.last_out = Some(out);
             self.control_ran = true;
+            // The command is out; prepare the next step now, off its critical path.
+            let next = t + self.timing.period_s;
+            self.controller.prepare(&self.path.window(next, self.timing.window, self.timing.period_s));
         }
         if k.is_multiple_of(40) {
             // Safety, checked every motor period.

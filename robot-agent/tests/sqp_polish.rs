@@ -197,3 +197,33 @@ fn hot_starting_with_active_state_boxes_changes_no_command() {
     assert!(at_box > 10, "the box was reached in only {at_box} steps");
     assert!(without_clarabel > 150, "only {without_clarabel} of 300 steps skipped Clarabel");
 }
+
+/// Preparing each next step between ticks (RTI's preparation phase) changes
+/// no command: the prepared linearisation is the one the step would make.
+/// A window other than the prepared one only costs the preparation.
+#[test]
+fn preparing_between_steps_changes_no_command() {
+    use aros_agent::control::{build, ControllerParams};
+    use aros_agent::geometry::Pose;
+    use aros_agent::model::rk4_step;
+    use aros_agent::reference::Trajectory;
+    use aros_agent::trajectories::FigureEight;
+    for mode in [aros_agent::ocp::SqpMode::Converged, aros_agent::ocp::SqpMode::RealTimeIteration] {
+        let mut p = NmpcParams::default();
+        p.solver.mode = mode;
+        let mut a = build(&ControllerParams::Nmpc(p.clone())).unwrap();
+        let mut b = build(&ControllerParams::Nmpc(p)).unwrap();
+        let traj = FigureEight { size: 3.0, rate: 0.1 };
+        let mut pose = Pose::new(0.0, 0.5, 0.3);
+        for k in 0..200 {
+            let t = k as f64 * 0.2;
+            let w = traj.window(t, N, 0.2);
+            let (ca, cb) = (a.step(t, &pose, &w), b.step(t, &pose, &w));
+            assert_eq!(ca.command, cb.command, "{mode:?} step {k}");
+            // b prepares for the next window; every tenth time for a wrong one.
+            let next = if k % 10 == 9 { traj.window(t + 7.0, N, 0.2) } else { traj.window(t + 0.2, N, 0.2) };
+            b.prepare(&next);
+            pose = rk4_step(&pose, &ca.command, 0.2);
+        }
+    }
+}

@@ -142,6 +142,14 @@ pub trait Controller: Send {
     /// control period; the optimal controllers warm-start from the last call.
     fn step(&mut self, t: f64, state: &Pose, reference: &ReferenceWindow) -> ControlOutput;
 
+    /// Prepares the next step, between control ticks, from the reference
+    /// window that step will get (acados' RTI preparation phase): an
+    /// optimal controller shifts its plan and linearises around it, so that
+    /// the next [`Controller::step`] only embeds the new estimate and
+    /// solves. The next step must give the same window; anything else only
+    /// costs the preparation. Default: nothing to prepare.
+    fn prepare(&mut self, _next_reference: &ReferenceWindow) {}
+
     /// Forgets all memory (warm starts, nominal trajectories, filters).
     fn reset(&mut self);
 

@@ -143,6 +143,8 @@ pub struct CoreOutcome {
 /// Shared MPC machinery: shift, solve, fall back.
 pub struct MpcCore {
     pub sqp: SqpSolver,
+    /// The plan was shifted (and backed up) ahead, by [`MpcCore::prepare`].
+    shifted: bool,
     failures: u32,
     max_failures: u32,
     backup_x: Vec<Vector3<f64>>,
@@ -154,6 +156,7 @@ impl MpcCore {
         let n = structure.horizon;
         Self {
             sqp: SqpSolver::new(structure, settings),
+            shifted: false,
             failures: 0,
             max_failures: max_failures.max(1),
             backup_x: vec![Vector3::zeros(); n + 1],
@@ -167,17 +170,49 @@ impl MpcCore {
 
     pub fn reset(&mut self) {
         self.sqp.reset();
+        self.shifted = false;
         self.failures = 0;
     }
 
-    /// Shifts the previous plan, solves, and applies the failure policy.
-    pub fn solve(&mut self, data: &OcpData) -> CoreOutcome {
-        let had_plan = self.sqp.has_iterate();
-        self.sqp.shift();
-        if had_plan {
+    /// Shifts the plan and backs it up (once per control step).
+    fn shift(&mut self) {
+        if self.shifted {
+            return;
+        }
+        if self.sqp.has_iterate() {
+            self.sqp.shift();
             self.backup_x.copy_from_slice(self.sqp.states());
             self.backup_u.copy_from_slice(self.sqp.inputs());
         }
+        self.shifted = true;
+    }
+
+    /// The preparation phase of the next step, between control ticks: shift
+    /// the plan, then linearise it for `data`'s references (its initial
+    /// state is the shifted plan's, a prediction).
+    pub fn prepare(&mut self, data: &OcpData) {
+        if !self.sqp.has_iterate() {
+            return;
+        }
+        self.shift();
+        self.sqp.prepare_for(data);
+    }
+
+    /// The shifted plan's first state: where the next step will likely start.
+    pub fn predicted_state(&mut self) -> Option<Vector3<f64>> {
+        if !self.sqp.has_iterate() {
+            return None;
+        }
+        self.shift();
+        Some(self.sqp.states()[0])
+    }
+
+    /// Shifts the previous plan (unless prepared), solves, and applies the
+    /// failure policy.
+    pub fn solve(&mut self, data: &OcpData) -> CoreOutcome {
+        let had_plan = self.sqp.has_iterate();
+        self.shift();
+        self.shifted = false;
         let result = self.sqp.solve(data);
         if result.status.is_success() {
             self.failures = 0;
@@ -258,6 +293,19 @@ impl Controller for Nmpc {
         let out = self.core.solve(&data);
         let command = self.p.limits.enforce(Twist::new(out.u0[0], out.u0[1]));
         ControlOutput { command, diagnostics: diagnostics_from(&[&out], started, self.core.failures()) }
+    }
+
+    fn prepare(&mut self, next_reference: &ReferenceWindow) {
+        let n = self.p.horizon;
+        if !(next_reference.samples.len() > n && next_reference.is_finite()) {
+            return;
+        }
+        let Some(x0) = self.core.predicted_state() else { return };
+        // The same unwrap as the step's will make, from the predicted heading.
+        let (xr, ur) = references_from_window(next_reference, n, x0[2]);
+        let u_max = Vector2::new(self.p.limits.v_max, self.p.limits.w_max);
+        let data = OcpData::new(self.core.sqp.structure(), x0, xr, ur, u_max);
+        self.core.prepare(&data);
     }
 
     fn reset(&mut self) {

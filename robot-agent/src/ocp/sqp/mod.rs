@@ -57,6 +57,9 @@ enum Answer {
     ActiveSet,
 }
 
+/// A problem's reference states and inputs.
+type References = (Vec<Vector3<f64>>, Vec<Vector2<f64>>);
+
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
 pub struct SqpSolver {
     structure: OcpStructure,
@@ -92,6 +95,8 @@ pub struct SqpSolver {
     penalty: f64,
     /// The last step's line-search factor.
     last_alpha: f64,
+    /// The references the iterate was prepared for ([`SqpSolver::prepare_for`]).
+    prepared_for: Option<References>,
     /// Condensing: Δq_k = S_k Δu + c_k, S stacked as 3(N+1) × 2N.
     sens: DMatrix<f64>,
     offsets: Vec<Vector3<f64>>,
@@ -170,6 +175,7 @@ impl SqpSolver {
             blocks: vec![Matrix5::zeros(); n],
             penalty: 0.0,
             last_alpha: 1.0,
+            prepared_for: None,
             sens: DMatrix::zeros(3 * (n + 1), 2 * n),
             offsets: vec![Vector3::zeros(); n + 1],
             hess: DMatrix::zeros(2 * n, 2 * n),
@@ -226,6 +232,7 @@ impl SqpSolver {
     pub fn reset(&mut self) {
         self.has_iterate = false;
         self.has_multipliers = false;
+        self.prepared_for = None;
     }
 
     /// Initial guess: the reference inputs, clipped to their bounds, simulated from x0.
@@ -257,6 +264,7 @@ impl SqpSolver {
         }
         self.has_iterate = true;
         self.has_multipliers = false;
+        self.prepared_for = None;
     }
 
     /// Shifts the iterate one interval forward for the next control step.
@@ -265,6 +273,7 @@ impl SqpSolver {
             return;
         }
         let n = self.structure.horizon;
+        self.prepared_for = None;
         self.xs.rotate_left(1);
         self.us.rotate_left(1);
         self.lambdas.rotate_left(1);
@@ -313,6 +322,7 @@ impl SqpSolver {
         self.us.copy_from_slice(us);
         self.has_iterate = true;
         self.has_multipliers = false;
+        self.prepared_for = None;
     }
 
     /// Solves the OCP for `data`: RTI (one QP) or to convergence.
@@ -344,8 +354,12 @@ impl SqpSolver {
         self.penalty = 0.0;
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
         let hot_first = self.settings.hot_start_first_qp;
+        // A preparation done ahead for these references stands for the first one.
+        let prepared = self.prepared_for.take().is_some_and(|(xr, ur)| xr == data.state_ref && ur == data.input_ref);
         for it in 0..max_it {
-            self.prepare(data);
+            if !(prepared && it == 0) {
+                self.prepare(data);
+            }
             let ((qp_status, qp_iters, step), how) = self.feedback_with(data, (hot && it > 0) || (hot_first && it == 0));
             result.backtracked_steps += u32::from(self.last_alpha < 1.0);
 
@@ -378,6 +392,19 @@ impl SqpSolver {
         result.dual_residual = dual;
         result.merit = result.cost + 2.0 * self.penalty * self.infeasibility(data);
         result
+    }
+
+    /// The preparation phase done ahead, between control ticks (acados' RTI
+    /// preparation): linearises around the (already shifted) iterate for
+    /// `data`'s references, so that the next [`SqpSolver::solve`] with the
+    /// same references starts with the feedback phase. Any change of the
+    /// iterate, or other references, undoes it.
+    pub fn prepare_for(&mut self, data: &OcpData) {
+        if !self.has_iterate {
+            return;
+        }
+        self.prepare(data);
+        self.prepared_for = Some((data.state_ref.clone(), data.input_ref.clone()));
     }
 
     /// Preparation phase: linearise the dynamics and the cost around the
