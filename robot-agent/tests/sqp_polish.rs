@@ -227,3 +227,22 @@ fn preparing_between_steps_changes_no_command() {
         }
     }
 }
+
+/// The controllers report how converged their plan is: the NMPC's merit and
+/// residuals in its diagnostics, none for a closed-form law.
+#[test]
+fn diagnostics_carry_the_merit_and_residuals() {
+    use aros_agent::control::{build, ControllerParams};
+    use aros_agent::geometry::Pose;
+    use aros_agent::reference::Trajectory;
+    use aros_agent::trajectories::FigureEight;
+    let traj = FigureEight { size: 3.0, rate: 0.1 };
+    let w = traj.window(0.0, N, 0.2);
+    let mut nmpc = build(&ControllerParams::Nmpc(NmpcParams::default())).unwrap();
+    let out = nmpc.step(0.0, &Pose::new(0.0, 0.5, 0.3), &w);
+    let c = out.diagnostics.convergence.expect("an OCP's convergence");
+    assert!(c.primal_residual < 1e-6 && c.dual_residual < 1e-4, "{c:?}");
+    assert!(c.merit.is_finite() && (c.merit - out.diagnostics.cost.unwrap()).abs() < 1e-6, "merit {} cost {:?}", c.merit, out.diagnostics.cost);
+    let mut pd = aros_agent::control::build_default("pd").unwrap();
+    assert!(pd.step(0.0, &Pose::new(0.0, 0.5, 0.3), &w).diagnostics.convergence.is_none());
+}

@@ -77,6 +77,19 @@ pub struct Diagnostics {
     pub consecutive_failures: u32,
     /// Sliding surfaces (s1, s2) for SMC and MPSMC.
     pub surfaces: Option<[f64; 2]>,
+    /// The SQP's convergence at the (last) OCP's returned plan: exact-penalty
+    /// merit, primal residual (largest defect) and dual residual (input
+    /// stationarity). None for closed-form laws.
+    #[serde(default)]
+    pub convergence: Option<Convergence>,
+}
+
+/// How converged an OCP's plan is (`ocp::SqpResult`'s figures).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Convergence {
+    pub merit: f64,
+    pub primal_residual: f64,
+    pub dual_residual: f64,
 }
 
 impl Diagnostics {
@@ -91,6 +104,7 @@ impl Diagnostics {
             reinitialised: false,
             consecutive_failures: 0,
             surfaces: None,
+            convergence: None,
         }
     }
 

@@ -248,6 +248,11 @@ pub(crate) fn diagnostics_from(outcomes: &[&CoreOutcome], started: Instant, fail
         reinitialised: false,
         consecutive_failures: failures,
         surfaces: None,
+        convergence: outcomes.last().map(|o| crate::control::Convergence {
+            merit: o.result.merit,
+            primal_residual: o.result.primal_residual,
+            dual_residual: o.result.dual_residual,
+        }),
     }
 }
 
