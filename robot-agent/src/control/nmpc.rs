@@ -198,8 +198,9 @@ impl MpcCore {
         self.sqp.prepare_for(data);
     }
 
-    /// The shifted plan's first state: where the next step will likely start.
-    pub fn predicted_state(&mut self) -> Option<Vector3<f64>> {
+    /// Shifts the plan (once per step) and returns its first state: where
+    /// the next step will likely start.
+    pub fn shift_and_predict(&mut self) -> Option<Vector3<f64>> {
         if !self.sqp.has_iterate() {
             return None;
         }
@@ -305,7 +306,7 @@ impl Controller for Nmpc {
         if !(next_reference.samples.len() > n && next_reference.is_finite()) {
             return;
         }
-        let Some(x0) = self.core.predicted_state() else { return };
+        let Some(x0) = self.core.shift_and_predict() else { return };
         // The same unwrap as the step's will make, from the predicted heading.
         let (xr, ur) = references_from_window(next_reference, n, x0[2]);
         let u_max = Vector2::new(self.p.limits.v_max, self.p.limits.w_max);

@@ -45,11 +45,6 @@ impl SqpSolver {
         (0.5 * f, infeasible)
     }
 
-    /// ‖c‖₁ at the iterate.
-    pub(super) fn infeasibility(&self, data: &OcpData) -> f64 {
-        self.trial(data, 0.0).1
-    }
-
     /// Backtracking on the merit φ = f/2 + μ‖c‖₁ along the QP step; the
     /// penalty μ is raised to 1.1 × the largest multiplier. Returns the step
     /// factor: the first of 1, ½, ¼, … (12 halvings) with φ below the Armijo
@@ -77,20 +72,25 @@ impl SqpSolver {
         alpha
     }
 
-    /// Primal and dual residuals at the iterate (full cost units): the
-    /// largest defect, and the Lagrangian's input gradient with first-order
+    /// How converged the iterate is, in one pass of RK4 with Jacobians:
+    /// the largest dynamics defect, the primal residual (that or the
+    /// initial-state defect), ‖c‖₁ for the merit, and the dual residual
+    /// (full cost units): the Lagrangian's input gradient with first-order
     /// multipliers (λ_N = ∇ℓ_N, λ_k = ∇_q ℓ_k + A_kᵀ λ_{k+1}), projected on
     /// the input bounds (at a bound only the wrong sign counts).
-    pub(super) fn residuals(&self, data: &OcpData) -> (f64, f64) {
+    pub(super) fn residuals(&self, data: &OcpData) -> Residuals {
         let n = self.structure.horizon;
         let c = self.structure.cost;
-        let mut primal = (data.x0 - self.xs[0]).amax();
+        let d0 = data.x0 - self.xs[0];
+        let (mut max_defect, mut l1): (f64, f64) = (0.0, d0.abs().sum());
         let mut lambda = c.terminal(&self.xs[n], &data.state_ref[n]).gx;
         let mut dual: f64 = 0.0;
         for k in (0..n).rev() {
             let u = self.us[k];
             let j = rk4_step_with_jacobians(&self.xs[k], &Twist::new(u[0], u[1]), self.structure.dt);
-            primal = primal.max((j.next - self.xs[k + 1]).amax());
+            let defect = j.next - self.xs[k + 1];
+            max_defect = max_defect.max(defect.amax());
+            l1 += defect.abs().sum();
             let m = c.stage(&self.xs[k], &u, &data.state_ref[k], &data.input_ref[k]);
             let r = m.gu + j.b.transpose() * lambda;
             let (lo, hi) = data.input_bounds[k];
@@ -106,6 +106,15 @@ impl SqpSolver {
             }
             lambda = m.gx + j.a.transpose() * lambda;
         }
-        (primal, 2.0 * dual)
+        Residuals { max_defect, primal: max_defect.max(d0.amax()), infeasibility: l1, dual: 2.0 * dual }
     }
+}
+
+/// [`SqpSolver::residuals`]' figures.
+pub(super) struct Residuals {
+    pub max_defect: f64,
+    pub primal: f64,
+    /// ‖c‖₁: initial-state and dynamics defects.
+    pub infeasibility: f64,
+    pub dual: f64,
 }

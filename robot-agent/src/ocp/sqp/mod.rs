@@ -386,11 +386,11 @@ impl SqpSolver {
             }
         }
         result.cost = self.cost(data);
-        result.max_defect = self.max_defect();
-        let (primal, dual) = self.residuals(data);
-        result.primal_residual = primal;
-        result.dual_residual = dual;
-        result.merit = result.cost + 2.0 * self.penalty * self.infeasibility(data);
+        let r = self.residuals(data);
+        result.max_defect = r.max_defect;
+        result.primal_residual = r.primal;
+        result.dual_residual = r.dual;
+        result.merit = result.cost + 2.0 * self.penalty * r.infeasibility;
         result
     }
 
