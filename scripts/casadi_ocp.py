@@ -23,6 +23,15 @@ Commands
                                      the previous solution shifted by one
                                      interval, print {"solver", "median_us",
                                      "p99_us", "n", "failures"} as one JSON line
+    cold --agent PATH [--fixture F]  the cold benchmark: every problem of the hard
+                                     fixture, per line, through `PATH ocp` (one
+                                     process, wall clock per line) and through IPOPT
+                                     (the nlpsol call alone), from its default guess
+                                     and from the fixture's five starts, in
+                                     alternating rounds; prints the per-round
+                                     medians, the ratios (median over rounds of the
+                                     same round's ratio) and how many answers reach
+                                     the fixture's best cost
 """
 import argparse
 import json
@@ -284,6 +293,50 @@ def cmd_bench(args):
     print(json.dumps({"solver": args.solver, "n": len(times), "median_us": pick(0.5), "p99_us": pick(0.99), "failures": failures}))
 
 
+def cmd_cold(args):
+    import subprocess
+    rows = [json.loads(l) for l in open(args.fixture) if l.strip()]
+    lines = "".join(json.dumps(r["request"]) + "\n" for r in rows)
+    solvers = {}
+    rounds = []
+    at_best = {"aros": 0, "ipopt_default_guess": 0, "ipopt_5_starts": 0}
+    reached = lambda c, best: c is not None and c <= best * (1 + 1e-6) + 1e-12
+    for rnd in range(args.rounds):
+        # AROS: the whole fixture through one `ocp` process, wall clock per line.
+        t0 = time.perf_counter()
+        out = subprocess.run([args.agent, "ocp"], input=lines, capture_output=True, text=True, check=True).stdout.splitlines()
+        rust_wall = (time.perf_counter() - t0) * 1e6 / len(rows)
+        sols = [json.loads(l) for l in out]
+        rust_solve = sorted(o["solve_us"] for o in sols)
+        # IPOPT: the nlpsol call only, from the default guess and from the five starts.
+        one, five = [], []
+        for row in rows:
+            req = row["request"]
+            key = (req["horizon"], req["dt"])
+            if key not in solvers:
+                solvers[key] = Ocp(req["horizon"], req["dt"], "ipopt")
+            s1 = solvers[key].solve(req)
+            one.append(s1["solve_us"])
+            s5 = [solvers[key].solve(req, g) for g in starts(req, req["dt"])]
+            five.append(sum(x["solve_us"] for x in s5))
+            if rnd == 0:
+                best = row["ipopt"]["cost"]
+                at_best["ipopt_default_guess"] += reached(s1["cost"] if s1["success"] else None, best)
+                at_best["ipopt_5_starts"] += reached(min((x["cost"] for x in s5 if x["success"]), default=None), best)
+        if rnd == 0:
+            at_best["aros"] = sum(reached(o.get("cost"), r["ipopt"]["cost"]) for o, r in zip(sols, rows))
+        mean = lambda t: sum(t) / len(t)
+        rounds.append({"aros_wall_per_line_us": rust_wall, "aros_solve_median_us": rust_solve[len(rust_solve) // 2], "aros_solve_mean_us": mean(rust_solve),
+                       "ipopt_default_mean_us": mean(one), "ipopt_default_median_us": sorted(one)[len(one) // 2],
+                       "ipopt_5_starts_mean_us": mean(five), "ipopt_5_starts_median_us": sorted(five)[len(five) // 2]})
+        print(json.dumps(rounds[-1]), file=sys.stderr)
+    med = lambda k: sorted(r[k] for r in rounds)[len(rounds) // 2]
+    ratio = lambda peer: sorted(r[peer] / r["aros_wall_per_line_us"] for r in rounds)[len(rounds) // 2]
+    print(json.dumps({"problems": len(rows), "rounds": len(rounds), **{k: med(k) for k in rounds[0]},
+                      "ratio_vs_ipopt_default_guess": ratio("ipopt_default_mean_us"), "ratio_vs_ipopt_5_starts": ratio("ipopt_5_starts_mean_us"),
+                      "at_best_cost": at_best}, indent=1))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -295,8 +348,12 @@ def main():
     h.add_argument("--seed", type=int, default=20261215)
     b = sub.add_parser("bench")
     b.add_argument("--solver", choices=["ipopt", "sqpmethod"], default="ipopt")
+    c = sub.add_parser("cold")
+    c.add_argument("--agent", required=True)
+    c.add_argument("--fixture", default="fixtures/ocp_hard.jsonl")
+    c.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
-    {"fixture": cmd_fixture, "hard": cmd_hard, "bench": cmd_bench}[args.cmd](args)
+    {"fixture": cmd_fixture, "hard": cmd_hard, "bench": cmd_bench, "cold": cmd_cold}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -73,6 +73,11 @@ fn nmpc_variant(mode: SqpMode, form: QpForm, polish: bool, hot_start: bool) -> B
     p.solver.polish = polish;
     p.solver.active_set_hot_start = hot_start;
     p.solver.hot_start_first_qp = hot_start;
+    if !hot_start || !polish {
+        // No active-set solve of any kind (the box-QP solver is one too),
+        // or Clarabel's own answers.
+        p.solver.box_qp_iterations = 0;
+    }
     build(&ControllerParams::Nmpc(p)).unwrap()
 }
 
@@ -134,18 +139,25 @@ fn main() {
         ("mpsmc (Table 1)".into(), || build_default("mpsmc").unwrap()),
     ];
     configs.push(("nmpc converged, sparse QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Sparse, true, true)));
-    configs.push(("nmpc converged, no polish (Clarabel at 1e-9)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, true)));
-    configs.push(("nmpc converged, no hot start".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, true, false)));
+    configs.push(("nmpc converged, no polish, no box QP (Clarabel at 1e-9)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, true)));
+    configs.push(("nmpc converged, no hot start, no box QP".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, true, false)));
     configs
-        .push(("nmpc converged, Clarabel only (1e-9, no polish, no hot start)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, false)));
+        .push(("nmpc converged, Clarabel only (1e-9, no polish, no active set)".into(), || nmpc_variant(SqpMode::Converged, QpForm::Condensed, false, false)));
     configs.push(("nmpc converged, tight Clarabel (1e-9, equilibrated, refined)".into(), || {
         let mut p = NmpcParams::default();
+        p.solver.box_qp_iterations = 0;
         p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, exact_tol: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
-    configs.push(("nmpc converged, no first-QP hot start (the old default)".into(), || {
+    configs.push(("nmpc converged, no first-QP hot start, no box QP (old default)".into(), || {
         let mut p = NmpcParams::default();
         p.solver.hot_start_first_qp = false;
+        p.solver.box_qp_iterations = 0;
+        build(&ControllerParams::Nmpc(p)).unwrap()
+    }));
+    configs.push(("nmpc converged, no box QP (Clarabel when the hot start fails)".into(), || {
+        let mut p = NmpcParams::default();
+        p.solver.box_qp_iterations = 0;
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
     configs.push(("nmpc converged, full steps (no line search)".into(), || {

@@ -5,21 +5,12 @@
 //! own path (exact-Hessian SQP with merit backtracking, five cold starts),
 //! every problem must reach IPOPT's best cost or below (1e-6 relative),
 //! within the input bounds, in at most 30 SQP iterations of the start it
-//! returns, with primal and dual residuals below 1e-6.
-//!
-//! One problem is a known gap, listed in [`KNOWN_LOCAL_MINIMA`]: from every
-//! one of our starts the SQP converges to a different local minimum (a KKT
-//! point, residuals ~1e-15) 0.12 % above the one IPOPT's interior path finds.
-//! The test fails if any other problem fails, or if a listed one is fixed
-//! (so the list stays true).
+//! returns, with primal and dual residuals below 1e-6. All 300 do.
 
 use aros_agent::cli::ocp::{handle_line, OcpLine};
 use serde_json::Value;
 
 const MAX_ITERATIONS: u32 = 30;
-
-/// Fixture lines (0-based) where the multi-start ends in a worse local minimum.
-const KNOWN_LOCAL_MINIMA: [usize; 1] = [162];
 
 #[test]
 fn every_hard_cold_problem_reaches_ipopts_best_cost_within_30_iterations() {
@@ -38,10 +29,6 @@ fn every_hard_cold_problem_reaches_ipopts_best_cost_within_30_iterations() {
         let cost_ok = s.cost <= best * (1.0 + 1e-6) + 1e-12;
         let residuals_ok = s.primal_residual <= 1e-6 && s.dual_residual <= 1e-6;
         let ok = cost_ok && in_bounds && residuals_ok && s.iterations <= MAX_ITERATIONS;
-        if KNOWN_LOCAL_MINIMA.contains(&i) {
-            assert!(!cost_ok && in_bounds && residuals_ok, "problem {i} is listed as a known local minimum but now reaches IPOPT's cost: update the list");
-            continue;
-        }
         if !ok {
             failures.push(format!(
                 "{i} {}: cost {:.9} vs IPOPT {best:.9} ({:+.2e} rel), {} iterations, {}, residuals {:.1e}/{:.1e}",

@@ -34,6 +34,8 @@ fn reference_settings() -> SqpSettings {
         step_tolerance: 1e-10,
         polish: false,
         active_set_hot_start: false,
+        hot_start_first_qp: false,
+        box_qp_iterations: 0,
         qp: QpSettings { tol_gap: 1e-10, tol_feas: 1e-10, exact_tol: 1e-10, equilibrate: true, iterative_refinement: true, ..QpSettings::default() },
         ..SqpSettings::default()
     }
@@ -65,14 +67,23 @@ proptest! {
 }
 
 #[test]
-fn later_qps_of_a_step_are_hot_started_and_the_first_is_polished() {
+fn later_qps_of_a_step_are_hot_started_and_the_first_goes_to_the_box_qp_solver() {
     let (st, data) = problem([0.2, -0.1, 0.1], 0.6, 0.3, 0.0);
-    let mut sqp = SqpSolver::new(st, SqpSettings::default());
+    let mut sqp = SqpSolver::new(st.clone(), SqpSettings::default());
     let r = sqp.solve(&data);
     assert_eq!(r.status, SqpStatus::Converged);
     assert!(r.iterations >= 2, "{r:?}");
-    assert_eq!(r.polished_qps, 1, "{r:?}");
+    assert_eq!((r.box_qps, r.polished_qps), (1, 0), "{r:?}");
     assert_eq!(r.active_set_qps, r.iterations - 1, "{r:?}");
+    // Without the box-QP solver the first QP is Clarabel's, polished, and
+    // the answer is the same.
+    let mut clarabel_first = SqpSolver::new(st, SqpSettings { box_qp_iterations: 0, ..SqpSettings::default() });
+    let c = clarabel_first.solve(&data);
+    assert_eq!((c.box_qps, c.polished_qps), (0, 1), "{c:?}");
+    assert!((c.cost - r.cost).abs() <= 1e-12 * r.cost, "{} vs {}", c.cost, r.cost);
+    for (a, b) in sqp.inputs().iter().zip(clarabel_first.inputs()) {
+        assert!((a - b).amax() < 1e-9, "{a:?} vs {b:?}");
+    }
 }
 
 /// The default hot start of each step's first QP gives the same commands
@@ -116,11 +127,13 @@ fn hot_starting_the_first_qp_changes_no_command() {
 /// step converges to the same plan as Clarabel alone at 1e-10.
 #[test]
 fn loose_solves_are_retried_tight_only_when_their_active_set_fails() {
-    let (qps, retried) = closed_loop_with(SqpSettings::default());
+    // The Clarabel path itself: no box-QP solver in front of it.
+    let clarabel = SqpSettings { box_qp_iterations: 0, ..SqpSettings::default() };
+    let (qps, retried) = closed_loop_with(clarabel);
     assert!(retried * 20 < qps, "{retried} of {qps} QPs needed the tight re-solve");
     // A first solve cut off after one interior-point iteration fails; the
     // tight retry answers it, and the plans are still Clarabel-at-1e-10's.
-    let mut sloppy = SqpSettings::default();
+    let mut sloppy = clarabel;
     sloppy.qp.max_iter = 1;
     let (_, retried) = closed_loop_with(sloppy);
     assert!(retried > 0, "the retry path was never taken");
@@ -144,7 +157,7 @@ fn closed_loop_with(settings: SqpSettings) -> (u32, u32) {
         assert_eq!(a.status, SqpStatus::Converged, "step {k}: {a:?}");
         qps += a.iterations;
         retried += a.retried_qps;
-        polished_or_hot += a.polished_qps + a.active_set_qps;
+        polished_or_hot += a.polished_qps + a.active_set_qps + a.box_qps;
         if k % 25 == 0 {
             let mut reference = SqpSolver::new(st.clone(), reference_settings());
             let b = reference.solve(&data);
@@ -154,8 +167,8 @@ fn closed_loop_with(settings: SqpSettings) -> (u32, u32) {
         pose = rk4_step(&pose, &Twist::new(u[0], u[1]), 0.2);
         ours.shift();
     }
-    eprintln!("{qps} QPs: {polished_or_hot} polished or hot-started, {retried} retried tight");
-    assert_eq!(polished_or_hot + retried, qps, "every QP is polished, hot-started or retried");
+    eprintln!("{qps} QPs: {polished_or_hot} polished, hot-started or box-QP-solved, {retried} retried tight");
+    assert_eq!(polished_or_hot + retried, qps, "every QP is polished, hot-started, box-QP-solved or retried");
     (qps, retried)
 }
 

@@ -178,34 +178,97 @@ pub fn ocp_problem(r: &OcpRequest) -> (OcpStructure, SqpSettings, OcpData) {
 /// One start's solution: its summary, the start, its states and inputs.
 type Candidate = (crate::ocp::SqpResult, ColdStart, Vec<Vector3<f64>>, Vec<Vector2<f64>>);
 
+/// Iterations each start runs per round of the multi-start.
+const SEGMENT: u32 = 1;
+
+/// A start whose iterate has come this close (∞-norm over states and
+/// inputs) to a solution already found is in that solution's basin, where
+/// the SQP converges at Newton's rate to the same minimum: it is stopped.
+const SAME_BASIN: f64 = 5e-2;
+
+/// Iterations a start may still take once another start has converged: a
+/// start that needs more is far from its minimum, and the fixture's starts
+/// that reach the best minimum need at most 25 (`tests/ocp_hard.rs`).
+const LATER_CAP: u32 = 30;
+
+/// One start of the multi-start, in progress.
+struct Run {
+    start: ColdStart,
+    sqp: SqpSolver,
+    iterations: u32,
+}
+
 pub fn solve_request(r: &OcpRequest) -> OcpResponse {
     let started = Instant::now();
     let (structure, settings, data) = ocp_problem(r);
-    let mut sqp = SqpSolver::new(structure, settings);
+    let cap = settings.max_iterations;
     // Multi-start: a cold problem far from its reference has local minima
-    // (turning left or right into it); each start is solved and the lowest
-    // converged cost kept. Starts that reach the same cost (1e-9 relative)
-    // are the same minimum: the one that took the fewest iterations is kept.
-    let mut best: Option<Candidate> = None;
+    // (turning left or right into it), so every start of `ColdStart::ALL`
+    // is solved and the lowest converged cost kept. The starts advance
+    // together, `SEGMENT` iterations a round; a start that finishes
+    // (converged, failed or at the cap) is a candidate, and a start that
+    // enters a candidate's basin is stopped, being the same minimum, which
+    // the candidate reached in fewer iterations.
+    let mut runs: Vec<Run> = ColdStart::ALL
+        .iter()
+        .map(|&start| {
+            let mut sqp = SqpSolver::new(structure.clone(), settings);
+            sqp.initialize_with(&data, start);
+            Run { start, sqp, iterations: 0 }
+        })
+        .collect();
+    let mut found: Vec<Candidate> = Vec::new();
     let mut total_iterations = 0;
-    for start in ColdStart::ALL {
-        sqp.initialize_with(&data, start);
-        let res = sqp.solve(&data);
-        total_iterations += res.iterations;
-        let better = best.as_ref().is_none_or(|(b, _, _, _)| {
-            let same_minimum = (res.cost - b.cost).abs() <= 1e-9 * b.cost.abs().max(1e-12);
-            match (res.status.is_success(), b.status.is_success()) {
-                (true, false) => true,
-                (false, true) => false,
-                _ if same_minimum => res.iterations < b.iterations,
-                _ => res.cost < b.cost,
+    while !runs.is_empty() {
+        // Once a start has converged, the others get `LATER_CAP` iterations.
+        let cap = if found.iter().any(|c| c.0.status.is_success()) { LATER_CAP.min(cap) } else { cap };
+        let mut i = 0;
+        while i < runs.len() {
+            let run = &mut runs[i];
+            run.sqp.set_max_iterations(SEGMENT.min(cap.saturating_sub(run.iterations)).max(1));
+            let mut res = run.sqp.iterate(&data);
+            run.iterations += res.iterations;
+            total_iterations += res.iterations;
+            if res.status != crate::ocp::SqpStatus::MaxIterations || run.iterations >= cap {
+                res.iterations = run.iterations;
+                run.sqp.report(&data, &mut res);
+                let run = runs.swap_remove(i);
+                found.push((res, run.start, run.sqp.states().to_vec(), run.sqp.inputs().to_vec()));
+            } else {
+                i += 1;
             }
-        });
-        if better {
-            best = Some((res, start, sqp.states().to_vec(), sqp.inputs().to_vec()));
+        }
+        runs.retain(|run| !found.iter().any(|c| same_basin(&run.sqp, c)));
+        // Two starts in one basin are one: the later of them stops.
+        let mut j = 1;
+        while j < runs.len() {
+            if runs[..j].iter().any(|r| close(&r.sqp, runs[j].sqp.states(), runs[j].sqp.inputs())) {
+                runs.remove(j);
+            } else {
+                j += 1;
+            }
         }
     }
-    let (res, start, xs, us) = best.expect("at least one start");
+    // Lowest cost among the successful candidates; of candidates at one
+    // minimum (cost within 1e-9 relative), the first found took the fewest
+    // iterations.
+    let better = |a: &Candidate, b: &Candidate| {
+        let same_minimum = (a.0.cost - b.0.cost).abs() <= 1e-9 * b.0.cost.abs().max(1e-12);
+        match (a.0.status.is_success(), b.0.status.is_success()) {
+            (true, false) => true,
+            (false, true) => false,
+            _ if same_minimum => a.0.iterations < b.0.iterations,
+            _ => a.0.cost < b.0.cost,
+        }
+    };
+    let mut best = 0;
+    for i in 1..found.len() {
+        if better(&found[i], &found[best]) {
+            best = i;
+        }
+    }
+    let (res, start, xs, us) = found.swap_remove(best);
+    let mut sqp = SqpSolver::new(structure, settings);
     sqp.set_iterate(&xs, &us);
     let status = serde_json::to_value(res.status).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
     OcpResponse {
@@ -221,6 +284,18 @@ pub fn solve_request(r: &OcpRequest) -> OcpResponse {
         dual_residual: res.dual_residual,
         solve_us: started.elapsed().as_secs_f64() * 1e6,
     }
+}
+
+/// The iterate is within [`SAME_BASIN`] of a solution already found.
+fn same_basin(sqp: &SqpSolver, c: &Candidate) -> bool {
+    close(sqp, &c.2, &c.3)
+}
+
+/// The iterate is within [`SAME_BASIN`] of the plan `xs`, `us`.
+fn close(sqp: &SqpSolver, xs: &[Vector3<f64>], us: &[Vector2<f64>]) -> bool {
+    let dx = sqp.states().iter().zip(xs).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+    let du = sqp.inputs().iter().zip(us).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+    dx.max(du) < SAME_BASIN
 }
 
 /// Handles one input line end to end.

@@ -13,10 +13,14 @@
 //!   iteration or converged mode, in parts (formulation, QP data, Clarabel
 //!   backend, active-set solves, globalization). Linearisation (preparation)
 //!   and the QP solve with the new initial state (feedback) are separate phases.
+//! * [`box_qp`]: a dense primal–dual active-set solver for condensed QPs
+//!   whose only inequalities are input bounds; Clarabel takes over when it
+//!   does not converge.
 //! * [`newton`]: the dynamics' curvature for the exact-Hessian SQP, and the
 //!   projection that keeps every QP convex.
 //! * [`pattern`]: fixed CSC patterns with explicit structural zeros.
 
+pub mod box_qp;
 pub mod cost;
 pub mod newton;
 pub mod pattern;

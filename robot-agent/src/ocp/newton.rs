@@ -8,46 +8,61 @@
 //! Gauss–Newton then converges only linearly, at tens of iterations. With it,
 //! the SQP converges quadratically near a solution.
 //!
-//! * [`dynamics_curvature`]: `Σ_i λ_i ∇²F_i` by central differences of the
-//!   exact RK4 Jacobians. F is invariant under translation, so only the
-//!   (θ, v, ω) block is nonzero.
+//! * [`dynamics_curvature`]: `Σ_i λ_i ∇²F_i` in closed form: one RK4 step of
+//!   the unicycle is an explicit function of (θ, v, ω). F is invariant under
+//!   translation, so only the (θ, v, ω) block is nonzero.
 //!
 //! The stage blocks with this term are indefinite in general; the SQP
 //! regularises the condensed (reduced) Hessian instead
 //! (`SqpSolver::regularize`), as acados' `PROJECT_REDUC_HESS` does.
 
-use crate::geometry::Twist;
-use crate::model::rk4_step_with_jacobians;
 use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
 
 /// A stage's Hessian over z = (x, y, θ, v, ω).
 pub type Matrix5 = SMatrix<f64, 5, 5>;
 
 /// `Σ_i λ_i ∇²F_i(q, u)` over (θ, v, ω), with F one RK4 step of `dt`.
+///
+/// For the unicycle (Eq. 3) the heading rate is ω whatever the stage's
+/// position, so RK4's stage headings are θ, θ + hω/2 (twice) and θ + hω,
+/// and one step is exactly
+/// x⁺ = x + (hv/6) C, y⁺ = y + (hv/6) S, θ⁺ = θ + hω, with
+/// C = cos θ + 4 cos(θ + a) + cos(θ + 2a), S likewise with sin, a = hω/2.
+/// So λᵀF = (hv/6) Φ + terms linear in (x, y, θ, ω), Φ = λ_x C + λ_y S,
+/// and its Hessian over (θ, v, ω) is, analytically,
+/// [[hv/6 Φ_θθ, h/6 Φ_θ, hv/6 Φ_θω], [·, 0, h/6 Φ_ω], [·, ·, hv/6 Φ_ωω]].
+/// The test checks it against second differences of the RK4 step itself.
 pub fn dynamics_curvature(q: &Vector3<f64>, u: &Vector2<f64>, dt: f64, lambda: &Vector3<f64>) -> Matrix3<f64> {
-    // The gradient of λᵀF over (θ, v, ω): (Aᵀλ)_θ and Bᵀλ.
-    let grad = |th: f64, v: f64, w: f64| {
-        let j = rk4_step_with_jacobians(&Vector3::new(q[0], q[1], th), &Twist::new(v, w), dt);
-        let at = j.a.transpose() * lambda;
-        let bt = j.b.transpose() * lambda;
-        Vector3::new(at[2], bt[0], bt[1])
-    };
-    let z = [q[2], u[0], u[1]];
-    let mut h = Matrix3::zeros();
-    for c in 0..3 {
-        let step = 1e-5 * (1.0 + z[c].abs());
-        let (mut zp, mut zm) = (z, z);
-        zp[c] += step;
-        zm[c] -= step;
-        let d = (grad(zp[0], zp[1], zp[2]) - grad(zm[0], zm[1], zm[2])) / (2.0 * step);
-        h.set_column(c, &d);
-    }
-    0.5 * (h + h.transpose())
+    let (h, th, v, w) = (dt, q[2], u[0], u[1]);
+    let a = 0.5 * h * w;
+    let (s0, c0) = th.sin_cos();
+    let (s1, c1) = (th + a).sin_cos();
+    let (s2, c2) = (th + 2.0 * a).sin_cos();
+    let (lx, ly) = (lambda[0], lambda[1]);
+    // Derivatives of C and S in θ and ω (∂a/∂ω = h/2).
+    let c_t = -s0 - 4.0 * s1 - s2;
+    let c_w = -2.0 * h * s1 - h * s2;
+    let c_tt = -c0 - 4.0 * c1 - c2;
+    let c_tw = -2.0 * h * c1 - h * c2;
+    let c_ww = -h * h * c1 - h * h * c2;
+    let s_t = c0 + 4.0 * c1 + c2;
+    let s_w = 2.0 * h * c1 + h * c2;
+    let s_tt = -s0 - 4.0 * s1 - s2;
+    let s_tw = -2.0 * h * s1 - h * s2;
+    let s_ww = -h * h * s1 - h * h * s2;
+    let phi = |dc: f64, ds: f64| lx * dc + ly * ds;
+    let (k, kv) = (h / 6.0, h * v / 6.0);
+    let tv = k * phi(c_t, s_t);
+    let vw = k * phi(c_w, s_w);
+    let tw = kv * phi(c_tw, s_tw);
+    Matrix3::new(kv * phi(c_tt, s_tt), tv, tw, tv, 0.0, vw, tw, vw, kv * phi(c_ww, s_ww))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Twist;
+    use crate::model::rk4_step_with_jacobians;
     use proptest::prelude::*;
 
     /// An independent oracle: second differences of λᵀF itself.

@@ -125,13 +125,24 @@ pub struct SqpSettings {
     ///    exactly and kept only if its KKT conditions verify (multipliers
     ///    ≥ −`polish_tolerance`, every row satisfied to it), which makes it
     ///    the convex QP's optimum whatever guessed the set;
-    /// 2. Clarabel, loose (`qp.tol_gap`), then the polish of its active set,
+    /// 2. with input bounds as the only inequalities (no state boxes), the
+    ///    primal–dual active-set box-QP solver (`ocp::box_qp`, see
+    ///    [`SqpSettings::box_qp_iterations`]) from the same guess, its answer
     ///    verified the same way;
-    /// 3. Clarabel again at `qp.exact_tol`, polished when that verifies;
-    /// 4. Clarabel's own answer at `qp.exact_tol`;
-    /// 5. none: the status is `QpFailed` and the controller keeps its
+    /// 3. Clarabel, loose (`qp.tol_gap`), then the polish of its active set,
+    ///    verified the same way;
+    /// 4. Clarabel again at `qp.exact_tol`, polished when that verifies;
+    /// 5. Clarabel's own answer at `qp.exact_tol`;
+    /// 6. none: the status is `QpFailed` and the controller keeps its
     ///    shifted previous plan.
     pub hot_start_first_qp: bool,
+    /// Factorisations the box-QP solver may take before Clarabel takes over
+    /// (step 2 of the fallback chain above); 0 turns the solver off, so
+    /// every QP the hot start cannot answer goes to Clarabel. Condensed
+    /// form, input bounds only. Default 12: in closed loop and on the hard
+    /// cold fixture it converges in 1–4, and a QP it cycles on is better
+    /// left to the interior point early.
+    pub box_qp_iterations: u32,
     /// The QP's Hessian. Default Gauss–Newton (the controllers' warm-started
     /// steps); `aros-agent ocp` solves cold problems with the exact one.
     pub hessian: Hessian,
@@ -219,6 +230,7 @@ impl Default for SqpSettings {
             polish_tolerance: 1e-9,
             active_set_hot_start: true,
             hot_start_first_qp: true,
+            box_qp_iterations: 12,
             hessian: Hessian::GaussNewton,
             hessian_floor: 1e-6,
             globalization: Globalization::MeritBacktracking,
@@ -265,6 +277,8 @@ pub struct SqpResult {
     pub max_defect: f64,
     /// QPs answered by the active-set hot start instead of Clarabel.
     pub active_set_qps: u32,
+    /// QPs answered by the box-QP solver instead of Clarabel.
+    pub box_qps: u32,
     /// Clarabel solutions replaced by their verified polished step.
     pub polished_qps: u32,
     /// Polished QPs solved a second time at `qp.exact_tol` because the loose

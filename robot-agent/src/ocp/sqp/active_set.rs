@@ -3,6 +3,7 @@
 //! conditions verify.
 
 use super::*;
+use crate::ocp::box_qp::{self, BoxQpError, Side};
 
 impl SqpSolver {
     /// The active set of Clarabel's last solution (rows with z > s), kept for
@@ -91,5 +92,56 @@ impl SqpSolver {
             }
         }
         Some(du)
+    }
+
+    /// Step 2 of the fallback chain: the condensed QP with input bounds only,
+    /// solved by the primal–dual active-set box solver from the previous
+    /// QP's active set, on the model Clarabel would see (`hess_qp` when the
+    /// exact Hessian is not convex: then its active set is tried on the
+    /// exact model, as the polish tries Clarabel's). Sets the active set
+    /// for the next hot start; None sends the QP on to Clarabel.
+    pub(super) fn solve_box_qp(&mut self) -> Option<DVector<f64>> {
+        let nv = self.n_qp;
+        let (lo, hi): (Vec<f64>, Vec<f64>) = (0..nv).map(|j| (-self.b[2 * j + 1], self.b[2 * j])).unzip();
+        let start = self.active.as_deref().map(|rows| {
+            let mut sides = vec![Side::Free; nv];
+            for &row in rows {
+                sides[row / 2] = if row % 2 == 0 { Side::Upper } else { Side::Lower };
+            }
+            sides
+        });
+        let (iterations, tol) = (self.settings.box_qp_iterations, self.settings.polish_tolerance);
+        let rows_of = |bounds: &[Side]| -> Vec<usize> {
+            (0..nv)
+                .filter_map(|j| match bounds[j] {
+                    Side::Free => None,
+                    Side::Upper => Some(2 * j),
+                    Side::Lower => Some(2 * j + 1),
+                })
+                .collect()
+        };
+        // The QP's own model first (the exact one, or Gauss–Newton's).
+        match box_qp::solve(&self.hess, &self.grad, &lo, &hi, start.as_deref(), iterations, tol) {
+            Ok(sol) => {
+                self.active = Some(rows_of(&sol.bounds));
+                self.step_is_exact = true;
+                return Some(sol.x);
+            }
+            Err(BoxQpError::NotConvex) if self.uses_exact_hessian() => {}
+            Err(_) => return None,
+        }
+        // The exact model is not convex on some free set: the Gauss–Newton
+        // model finds the active set, and the exact step on it is taken
+        // when it verifies.
+        self.choose_qp_model();
+        if self.qp_is_exact {
+            return None;
+        }
+        let sol = box_qp::solve(&self.hess_qp, &self.grad_qp, &lo, &hi, start.as_deref(), iterations, tol).ok()?;
+        let rows = rows_of(&sol.bounds);
+        let on_exact = self.solve_on_active_bounds(&rows);
+        self.active = Some(rows);
+        self.step_is_exact = on_exact.is_some();
+        Some(on_exact.unwrap_or(sol.x))
     }
 }

@@ -8,13 +8,14 @@
 //! | QP formulation: the condensed QP, Gauss–Newton or exact Hessian | [`condensed`] |
 //! | QP data in Clarabel's form for both formulations, fixed patterns | [`qp_data`] |
 //! | QP solver: the Clarabel backend | [`backend`] |
-//! | active-set solves: hot start and polish, KKT-verified | [`active_set`] |
+//! | active-set solves: hot start, box QP and polish, KKT-verified | [`active_set`] |
+//! | QP solver for input bounds only: primal–dual active set | `ocp/box_qp.rs` |
 //! | globalization: multipliers, merit line search, residuals | [`merit`] |
 //! | second-order model of the dynamics | `ocp/newton.rs` |
 //!
 //! * **One solver for the run.** The first QP creates a `DefaultSolver`; later
 //!   QPs only overwrite its data with `update_P/A/q/b` on the fixed pattern
-//!   built in [`SqpSolver::new`]. Presolve is off (updates demand it), verbose off.
+//!   built before the first QP that reaches Clarabel. Presolve is off (updates demand it), verbose off.
 //! * **Phases.** [`SqpSolver::prepare`] linearises the dynamics and the cost
 //!   around the current iterate (it does not need the measured state);
 //!   [`SqpSolver::feedback`] embeds the initial state and solves the QP.
@@ -55,6 +56,8 @@ enum Answer {
     Retried,
     /// The active-set hot start, without Clarabel.
     ActiveSet,
+    /// The box-QP solver (`ocp::box_qp`), without Clarabel.
+    BoxQp,
 }
 
 /// A problem's reference states and inputs.
@@ -66,6 +69,7 @@ pub struct SqpSolver {
     settings: SqpSettings,
     p_pattern: Pattern,
     a_pattern: Pattern,
+    patterns_built: bool,
     /// Equality rows (0 in the condensed form).
     m_eq: usize,
     m_ineq: usize,
@@ -107,6 +111,8 @@ pub struct SqpSolver {
     grad_qp: DVector<f64>,
     /// The QP Clarabel sees is the exact model (else Gauss–Newton's).
     qp_is_exact: bool,
+    /// `qp_is_exact` and Clarabel's model are decided for the current QP.
+    qp_model_chosen: bool,
     /// The last step came from the exact model.
     step_is_exact: bool,
     grad: DVector<f64>,
@@ -155,6 +161,7 @@ impl SqpSolver {
         let mut s = Self {
             p_pattern: Pattern::new(0, 0, &[]),
             a_pattern: Pattern::new(0, 0, &[]),
+            patterns_built: false,
             m_eq,
             m_ineq,
             n_qp,
@@ -182,6 +189,7 @@ impl SqpSolver {
             hess_qp: DMatrix::zeros(2 * n, 2 * n),
             grad_qp: DVector::zeros(2 * n),
             qp_is_exact: false,
+            qp_model_chosen: false,
             step_is_exact: false,
             grad: DVector::zeros(2 * n),
             vals: Vec::new(),
@@ -192,13 +200,26 @@ impl SqpSolver {
             structure,
             settings,
         };
-        let mut entries = Vec::new();
-        s.emit_p(&mut |r, c, _| entries.push((r, c)));
-        s.p_pattern = Pattern::new(n_qp, n_qp, &entries);
-        entries.clear();
-        s.emit_a(&mut |r, c, _| entries.push((r, c)));
-        s.a_pattern = Pattern::new(m_eq + m_ineq, n_qp, &entries);
+        if s.settings.qp_form == QpForm::Sparse {
+            s.build_patterns();
+        }
         s
+    }
+
+    /// Clarabel's fixed CSC patterns of P and A, built once, when the first
+    /// QP reaches Clarabel (a condensed problem the box-QP solver answers
+    /// throughout never needs them).
+    fn build_patterns(&mut self) {
+        if self.patterns_built {
+            return;
+        }
+        let mut entries = Vec::new();
+        self.emit_p(&mut |r, c, _| entries.push((r, c)));
+        self.p_pattern = Pattern::new(self.n_qp, self.n_qp, &entries);
+        entries.clear();
+        self.emit_a(&mut |r, c, _| entries.push((r, c)));
+        self.a_pattern = Pattern::new(self.m_eq + self.m_ineq, self.n_qp, &entries);
+        self.patterns_built = true;
     }
 
     pub fn structure(&self) -> &OcpStructure {
@@ -207,6 +228,12 @@ impl SqpSolver {
 
     pub fn settings(&self) -> &SqpSettings {
         &self.settings
+    }
+
+    /// Changes the converged mode's iteration cap, e.g. to run a solve in
+    /// segments and look at the iterate in between (the multi-start does).
+    pub fn set_max_iterations(&mut self, max_iterations: u32) {
+        self.settings.max_iterations = max_iterations;
     }
 
     /// QP size: (variables, equality rows, inequality rows).
@@ -265,6 +292,7 @@ impl SqpSolver {
         self.has_iterate = true;
         self.has_multipliers = false;
         self.prepared_for = None;
+        self.penalty = 0.0;
     }
 
     /// Shifts the iterate one interval forward for the next control step.
@@ -325,8 +353,21 @@ impl SqpSolver {
         self.prepared_for = None;
     }
 
-    /// Solves the OCP for `data`: RTI (one QP) or to convergence.
+    /// Solves the OCP for `data`: RTI (one QP) or to convergence, and
+    /// reports the cost, merit and residuals at the returned iterate.
     pub fn solve(&mut self, data: &OcpData) -> SqpResult {
+        self.penalty = 0.0;
+        let mut result = self.iterate(data);
+        self.report(data, &mut result);
+        result
+    }
+
+    /// [`Self::solve`] without the end-of-solve report (cost, merit and
+    /// residuals stay NaN) and keeping the merit's penalty weight from the
+    /// previous call: a solve run in segments of a few iterations, with
+    /// [`Self::set_max_iterations`], as the multi-start does, then
+    /// [`Self::report`]ed once.
+    pub fn iterate(&mut self, data: &OcpData) -> SqpResult {
         debug_assert_eq!(data.state_ref.len(), self.structure.horizon + 1);
         if !self.has_iterate {
             self.initialize(data);
@@ -344,6 +385,7 @@ impl SqpSolver {
             last_step: f64::INFINITY,
             max_defect: f64::NAN,
             active_set_qps: 0,
+            box_qps: 0,
             polished_qps: 0,
             retried_qps: 0,
             merit: f64::NAN,
@@ -351,7 +393,6 @@ impl SqpSolver {
             dual_residual: f64::NAN,
             backtracked_steps: 0,
         };
-        self.penalty = 0.0;
         let hot = self.settings.mode == SqpMode::Converged && self.settings.active_set_hot_start;
         let hot_first = self.settings.hot_start_first_qp;
         // A preparation done ahead for these references stands for the first one.
@@ -364,6 +405,7 @@ impl SqpSolver {
             result.backtracked_steps += u32::from(self.last_alpha < 1.0);
 
             result.active_set_qps += u32::from(how == Answer::ActiveSet);
+            result.box_qps += u32::from(how == Answer::BoxQp);
             result.polished_qps += u32::from(how == Answer::Polished);
             result.retried_qps += u32::from(how == Answer::Retried);
             result.iterations += 1;
@@ -385,13 +427,18 @@ impl SqpSolver {
                 }
             }
         }
+        result
+    }
+
+    /// Fills `result`'s cost, largest defect, residuals and merit at the
+    /// current iterate, in one RK4 pass.
+    pub fn report(&self, data: &OcpData, result: &mut SqpResult) {
         result.cost = self.cost(data);
         let r = self.residuals(data);
         result.max_defect = r.max_defect;
         result.primal_residual = r.primal;
         result.dual_residual = r.dual;
         result.merit = result.cost + 2.0 * self.penalty * r.infeasibility;
-        result
     }
 
     /// The preparation phase done ahead, between control ticks (acados' RTI
@@ -471,20 +518,33 @@ impl SqpSolver {
             QpForm::Sparse => self.b[0..3].copy_from_slice(d0.as_slice()),
             QpForm::Condensed => self.condense(data, d0),
         }
-        if !(self.b.iter().all(|v| v.is_finite())
-            && self.q.iter().all(|v| v.is_finite())
-            && self.a_nz.iter().all(|v| v.is_finite())
-            && self.p_nz.iter().all(|v| v.is_finite()))
-        {
+        let condensed = self.settings.qp_form == QpForm::Condensed;
+        let finite = |v: &[f64]| v.iter().all(|v| v.is_finite());
+        let data_finite = finite(&self.b)
+            && if condensed {
+                finite(self.hess.as_slice()) && finite(self.grad.as_slice())
+            } else {
+                finite(&self.q) && finite(&self.a_nz) && finite(&self.p_nz)
+            };
+        if !data_finite {
             return ((SolverStatus::Unsolved, 0, Err(SqpStatus::NonFinite)), Answer::Clarabel);
         }
-        let condensed = self.settings.qp_form == QpForm::Condensed;
         if hot_start && condensed {
             if let Some(du) = self.active.as_deref().and_then(|a| self.solve_on_active_set(a)) {
                 self.step_is_exact = true;
                 let step = self.take_step(data, d0, du.as_slice());
                 return ((SolverStatus::Solved, 0, Ok(step)), Answer::ActiveSet);
             }
+        }
+        if condensed && self.settings.box_qp_iterations > 0 && self.path_rows.is_empty() && self.term_rows.is_empty() {
+            if let Some(du) = self.solve_box_qp() {
+                let step = self.take_step(data, d0, du.as_slice());
+                return ((SolverStatus::Solved, 0, Ok(step)), Answer::BoxQp);
+            }
+        }
+        if condensed {
+            self.choose_qp_model();
+            self.assemble_values();
         }
         self.active = None;
         let (mut status, mut iters) = match self.solve_qp() {

@@ -41,6 +41,7 @@ impl SqpSolver {
 
     /// Emits P and A values in pattern order and scatters them into CSC order.
     pub(super) fn assemble_values(&mut self) {
+        self.build_patterns();
         let mut vals = std::mem::take(&mut self.vals);
         vals.clear();
         self.emit_p(&mut |_, _, v| vals.push(v));
