@@ -602,3 +602,64 @@ async fn ended_is_sent_only_to_agents_that_ask_for_it() {
         assert!(kinds.iter().all(|k| ["start_trial", "ack", "ended"].contains(&k.as_str())), "{kinds:?}");
     }
 }
+
+/// Retention: a finished trial is deleted with its telemetry and the file
+/// shrinks; an active one is refused until stopped; a bulk delete needs its
+/// `before`; errors name what is wrong.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file() {
+    let s = start().await;
+    let path = s.short_path().await;
+    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": ["pd", "clf", "smc", "pd", "clf", "smc"]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let ids: Vec<i64> = v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()).collect();
+    for id in &ids {
+        let t = wait_status(&s, *id, 120, |t| t["status"] == "completed").await;
+        assert_eq!(t["status"], "completed", "{t}");
+    }
+    let db = s.dir.join("aros.db");
+    let (_, t) = s.call("GET", &format!("/api/v1/trials/{}", ids[0]), None).await;
+    let per_trial = t["telemetry_samples"].as_u64().unwrap();
+    assert!(per_trial > 200, "{t}");
+    // The database on disk: its file and its write-ahead log.
+    let on_disk = || ["", "-wal"].iter().map(|x| std::fs::metadata(format!("{}{x}", db.display())).map(|m| m.len()).unwrap_or(0)).sum::<u64>();
+    let size_full = on_disk();
+
+    let (code, d) = s.call("DELETE", &format!("/api/v1/trials/{}", ids[0]), None).await;
+    assert_eq!(code, 200, "{d}");
+    assert_eq!((d["trials"].as_u64(), d["samples"].as_u64()), (Some(1), Some(per_trial)), "{d}");
+    let (code, e) = s.call("GET", &format!("/api/v1/trials/{}", ids[0]), None).await;
+    assert_eq!(code, 404, "{e}");
+    let (code, e) = s.call("GET", &format!("/api/v1/trials/{}/telemetry", ids[0]), None).await;
+    assert_eq!(code, 404, "{e}");
+    let (code, e) = s.call("DELETE", &format!("/api/v1/trials/{}", ids[0]), None).await;
+    assert_eq!(code, 404, "{e}");
+
+    // A running trial is refused, named, until it is stopped.
+    let (_, v) =
+        s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": [{"controller": "nmpc", "params": {"horizon": 200}}]}))).await;
+    let busy = v["trial_ids"][0].as_i64().unwrap();
+    wait_status(&s, busy, 30, |t| t["status"] == "running").await;
+    let (code, e) = s.call("DELETE", &format!("/api/v1/trials/{busy}"), None).await;
+    assert_eq!(code, 409, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("stop it"), "{e}");
+
+    // The bulk delete needs `before`; with it, every sealed trial before then goes.
+    let (code, e) = s.call("DELETE", "/api/v1/trials", None).await;
+    assert_eq!(code, 422, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("before"), "{e}");
+    let (code, d) = s.call("DELETE", "/api/v1/trials?before=1e12", None).await;
+    assert_eq!(code, 200, "{d}");
+    assert_eq!(d["trials"].as_u64(), Some(ids.len() as u64 - 1), "the running one stays: {d}");
+    assert!(d["freed_bytes"].as_i64().unwrap() > 0, "{d}");
+    let (_, left) = s.call("GET", "/api/v1/trials", None).await;
+    assert_eq!(left.as_array().unwrap().iter().map(|t| t["id"].as_i64().unwrap()).collect::<Vec<_>>(), vec![busy]);
+    let size_after = on_disk();
+    eprintln!("on disk: {size_full} -> {size_after} bytes; {d}");
+    assert!(size_after * 2 < size_full, "the file shrinks: {size_full} -> {size_after} bytes");
+
+    let (code, _) = s.call("POST", &format!("/api/v1/trials/{busy}/stop"), None).await;
+    assert_eq!(code, 200);
+    let (code, d) = s.call("DELETE", &format!("/api/v1/trials/{busy}"), None).await;
+    assert_eq!(code, 200, "a stopped simulation is sealed and goes: {d}");
+}

@@ -6,6 +6,7 @@ pub mod live;
 pub mod openapi;
 pub mod orchards;
 pub mod paths;
+pub mod retention;
 pub mod robots;
 pub mod tokens;
 pub mod trials;
@@ -100,8 +101,8 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
         .route("/api/v1/agent", get(crate::link::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
-        .route("/api/v1/trials", get(trials::list).post(trials::create))
-        .route("/api/v1/trials/{id}", get(trials::get_one))
+        .route("/api/v1/trials", get(trials::list).post(trials::create).delete(retention::delete_before))
+        .route("/api/v1/trials/{id}", get(trials::get_one).delete(retention::delete_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))
         .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))
         .route("/api/v1/trials/{id}/series", get(trials::series))

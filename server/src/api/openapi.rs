@@ -29,6 +29,7 @@ impl Modify for Bearer {
         crate::api::paths::create, crate::api::paths::list, crate::api::paths::get_one,
         crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all,
         crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::stop, crate::api::trials::telemetry, crate::api::trials::series,
+        crate::api::retention::delete_one, crate::api::retention::delete_before,
         crate::api::tokens::list, crate::api::tokens::issue, crate::api::tokens::revoke,
         crate::api::controllers::list, crate::api::controllers::validate,
         crate::api::comparisons::create,
@@ -36,7 +37,7 @@ impl Modify for Bearer {
         crate::link::agent_ws,
         crate::api::live::live_ws,
     ),
-    components(schemas(crate::api::tokens::TokenInfo, crate::api::tokens::IssueToken, crate::api::tokens::IssuedToken)),
+    components(schemas(crate::api::retention::Deleted, crate::api::tokens::TokenInfo, crate::api::tokens::IssueToken, crate::api::tokens::IssuedToken)),
     modifiers(&Bearer)
 )]
 pub struct ApiDoc;

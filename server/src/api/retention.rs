@@ -1,0 +1,110 @@
+//! Retention: an operator deletes a finished trial, or every finished trial
+//! created before a date, with its telemetry, and the database file gives
+//! the space back (SQLite's incremental vacuum; migration 0003 turns it on).
+//!
+//! Only a sealed trial is deleted: one whose end is settled, so that no
+//! sample can arrive for it any more. A queued or running trial must be
+//! stopped first, and a stopped robot trial is sealed when its agent's end
+//! report (after its last samples) arrives. The telemetry goes in bounded
+//! transactions of [`DELETE_CHUNK`] rows, then the trial row, so a long
+//! trial's deletion never holds the write lock for more than a few
+//! milliseconds against the agents' inserts.
+
+use crate::auth::Operator;
+use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::state::AppState;
+use axum::extract::{Path, Query, State};
+use serde::{Deserialize, Serialize};
+
+/// Telemetry rows deleted per transaction.
+pub const DELETE_CHUNK: i64 = 5000;
+
+/// What a deletion removed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Deleted {
+    /// Trials deleted.
+    pub trials: u64,
+    /// Telemetry samples deleted with them.
+    pub samples: u64,
+    /// Bytes the database file shrank by (the incremental vacuum's pages).
+    pub freed_bytes: i64,
+}
+
+/// `DELETE /api/v1/trials?before=…`.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+pub struct DeleteQuery {
+    /// Delete the sealed (finished) trials created before this time [UNIX seconds].
+    /// Required: a delete without it would empty the history.
+    pub before: Option<f64>,
+}
+
+#[utoipa::path(delete, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "Deleted, with its telemetry", body = Deleted), (status = 404, description = "No such trial", body = serde_json::Value), (status = 409, description = "Queued or running: stop it first", body = serde_json::Value)))]
+pub async fn delete_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Deleted>> {
+    let row: Option<(String, bool)> = sqlx::query_as("SELECT status, sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+    let (status, sealed) = row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?;
+    if matches!(status.as_str(), "queued" | "running") {
+        return Err(ApiError::Conflict(format!("trial {id} is {status}: stop it before deleting it")));
+    }
+    if !sealed {
+        return Err(ApiError::Conflict(format!("trial {id} is {status} but its agent has not yet sent its last samples; delete it once it has")));
+    }
+    Ok(ApiJson(delete_trials(&st, &[id]).await?))
+}
+
+#[utoipa::path(delete, path = "/api/v1/trials", tag = "trials", params(DeleteQuery),
+    responses((status = 200, description = "The finished trials created before `before`, deleted with their telemetry", body = Deleted), (status = 422, description = "`before` missing or not finite", body = serde_json::Value)))]
+pub async fn delete_before(_: Operator, State(st): State<AppState>, Query(q): Query<DeleteQuery>) -> ApiResult<ApiJson<Deleted>> {
+    let before = q.before.ok_or_else(|| ApiError::Invalid("`before`: required, UNIX seconds (a delete without it would remove every trial)".into()))?;
+    if !before.is_finite() {
+        return Err(ApiError::Invalid("`before`: must be a finite number of UNIX seconds".into()));
+    }
+    let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE created_at < ? AND sealed = 1 ORDER BY id").bind(before).fetch_all(&st.pool).await?;
+    let ids: Vec<i64> = ids.into_iter().map(|(i,)| i).collect();
+    Ok(ApiJson(delete_trials(&st, &ids).await?))
+}
+
+/// Deletes the trials (each only if it is still finished) and their
+/// telemetry, then returns the free pages to the file system.
+async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
+    let size_before = file_bytes(st).await?;
+    let mut out = Deleted { trials: 0, samples: 0, freed_bytes: 0 };
+    for &id in ids {
+        let (sealed,): (bool,) = match sqlx::query_as("SELECT sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await? {
+            Some(r) => r,
+            None => continue,
+        };
+        if !sealed {
+            continue;
+        }
+        // Sealed: no sample can arrive any more. The telemetry chunk by
+        // chunk, then the row (its cascade then finds nothing).
+        loop {
+            let r = sqlx::query("DELETE FROM telemetry WHERE trial_id = ? AND seq IN (SELECT seq FROM telemetry WHERE trial_id = ? ORDER BY seq LIMIT ?)")
+                .bind(id)
+                .bind(id)
+                .bind(DELETE_CHUNK)
+                .execute(&st.pool)
+                .await?;
+            out.samples += r.rows_affected();
+            if r.rows_affected() < DELETE_CHUNK as u64 {
+                break;
+            }
+        }
+        let gone = sqlx::query("DELETE FROM trials WHERE id = ? AND sealed = 1").bind(id).execute(&st.pool).await?;
+        out.trials += gone.rows_affected();
+    }
+    if out.trials > 0 {
+        sqlx::query("PRAGMA incremental_vacuum").execute(&st.pool).await?;
+        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&st.pool).await?;
+    }
+    out.freed_bytes = size_before - file_bytes(st).await?;
+    Ok(out)
+}
+
+/// The database's size: its pages in use or free [bytes].
+async fn file_bytes(st: &AppState) -> ApiResult<i64> {
+    let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(&st.pool).await?;
+    let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(&st.pool).await?;
+    Ok(pages * size)
+}
