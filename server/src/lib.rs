@@ -7,6 +7,7 @@
 //! * [`api`]: the REST resources under `/api/v1`.
 //! * [`lifecycle`]: the trial state machine.
 //! * [`link`]: the agent link, one session per robot.
+//! * [`ingest`]: the link's writer, telemetry and statuses in group commits.
 //! * [`listener`]: the HTTP listener: header-read and idle timeouts, a connection cap.
 //! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
 //! * [`web`]: the browser dashboard's built files (`web/`), served at `/`.
@@ -20,6 +21,7 @@ pub mod config;
 pub mod db;
 pub mod demo;
 pub mod error;
+pub mod ingest;
 pub mod lifecycle;
 pub mod link;
 pub mod listener;

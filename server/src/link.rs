@@ -1,6 +1,7 @@
 //! The server end of the agent link (`/api/v1/agent`, protocol v1, see
 //! `aros_agent::link`): robot-token authentication, one session per robot,
-//! telemetry stored exactly once per (trial, seq) and acknowledged, trial
+//! telemetry stored exactly once per (trial, seq) by [`crate::ingest`]'s
+//! group-commit writer and acknowledged once stored, trial
 //! lifecycle from the agent's reports through [`crate::lifecycle`], live
 //! status for dashboards. Metrics of a finished robot trial are computed
 //! here from the stored telemetry with the CLI's code, off the async workers.
@@ -214,20 +215,10 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             }
         }
         AgentMsg::Telemetry { trial_id, samples } => {
-            let trial = trial_of(st, robot_id, trial_id).await?;
             let seqs = samples.iter().map(checked_seq).collect::<Result<Vec<_>, _>>()?;
-            if trial.sealed {
-                // A resend of what is stored is acknowledged again; anything else is refused.
-                let hw = trial.high_water.unwrap_or(-1);
-                if seqs.iter().any(|&s| s > hw) {
-                    return Err(Reply::Error(format!("trial {trial_id} is {} and sealed; samples after its end are refused", trial.status)));
-                }
-                if hw >= 0 {
-                    let _ = reply.send(ServerMsg::Ack { trial_id, upto: hw as u64 }).await;
-                }
-                return Ok(());
-            }
-            let upto = store_batch(st, trial_id, &trial, &samples, &seqs).await?;
+            let rows = samples.iter().zip(&seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
+            // The writer checks the trial (this robot's; sealed: resends only) in its transaction.
+            let upto = st.ingest.store(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
             if let Some(upto) = upto {
                 let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
             }
@@ -235,7 +226,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
             let status = serde_json::to_string(&live).unwrap_or_default();
-            sqlx::query("UPDATE robots SET last_seen = ?, status = ? WHERE id = ?").bind(now()).bind(status).bind(robot_id).execute(&st.pool).await?;
+            st.ingest.status(robot_id, status).await.map_err(|e| Reply::Error(e.to_string()))?;
             let _ = st.live.send(json!({"type": "status", "robot_id": robot_id, "live": live}));
             if let Some(r) = trial {
                 on_report(st, robot_id, r, reply, peer).await?;
@@ -243,54 +234,6 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
         }
     }
     Ok(())
-}
-
-/// Stores a batch in one transaction with one multi-row insert per chunk,
-/// starts a queued trial, and advances the high-water mark from where it
-/// was: O(batch), not a scan of the trial. Returns the new mark.
-async fn store_batch(st: &AppState, trial_id: i64, trial: &TrialRow, samples: &[Sample], seqs: &[i64]) -> Result<Option<i64>, Reply> {
-    let rows: Vec<(i64, f64, String)> = samples.iter().zip(seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    for chunk in rows.chunks(200) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
-        q.push_values(chunk, |mut b, (seq, t, text)| {
-            b.push_bind(trial_id).push_bind(*seq).push_bind(*t).push_bind(text);
-        });
-        q.build().execute(&mut *tx).await?;
-    }
-    if trial.status == TrialStatus::Queued && !samples.is_empty() {
-        let next = trial.status.apply(Event::Started).map_err(|e| Reply::Error(e.to_string()))?;
-        sqlx::query("UPDATE trials SET status = ?, started_at = COALESCE(started_at, ?) WHERE id = ? AND status = 'queued'")
-            .bind(next.as_str())
-            .bind(now())
-            .bind(trial_id)
-            .execute(&mut *tx)
-            .await?;
-    }
-    let (hw,): (Option<i64>,) = sqlx::query_as("SELECT high_water FROM trials WHERE id = ?").bind(trial_id).fetch_one(&mut *tx).await?;
-    let mut mark = hw.unwrap_or(-1);
-    loop {
-        let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000")
-            .bind(trial_id)
-            .bind(mark)
-            .fetch_all(&mut *tx)
-            .await?;
-        for (s,) in &next {
-            if *s != mark + 1 {
-                break;
-            }
-            mark = *s;
-        }
-        // Go on only when this whole page was contiguous and there may be more.
-        if next.len() < 1000 || next.last().is_some_and(|&(l,)| l != mark) {
-            break;
-        }
-    }
-    if Some(mark) != hw && mark >= 0 {
-        sqlx::query("UPDATE trials SET high_water = ? WHERE id = ?").bind(mark).bind(trial_id).execute(&mut *tx).await?;
-    }
-    tx.commit().await?;
-    Ok((mark >= 0).then_some(mark))
 }
 
 /// The agent says which trials it holds; the robot's other active trials

@@ -1,6 +1,8 @@
-//! Shared state of the service: the database, the connected agents (one
-//! session per robot), the live event bus, and the simulation queue.
+//! Shared state of the service: the database, the link's writer, the
+//! connected agents (one session per robot), the live event bus, and the
+//! simulation queue.
 
+use crate::ingest::Ingest;
 use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
 use serde_json::Value;
@@ -30,6 +32,8 @@ pub type AgentMap = Arc<Mutex<HashMap<i64, AgentSession>>>;
 #[derive(Clone)]
 pub struct AppState {
     pub pool: SqlitePool,
+    /// The agent link's group-commit writer of telemetry and statuses.
+    pub ingest: Ingest,
     /// Simulations: the bounded queue, its slots and cancel flags.
     pub sims: Arc<SimQueue>,
     /// Connected agents by robot id, with a connection number.
@@ -39,9 +43,11 @@ pub struct AppState {
 }
 
 impl AppState {
+    /// The state on `pool`; starts the link's writer (inside a Tokio runtime).
     pub fn new(pool: SqlitePool) -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
-        Self { pool, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0 }
+        let ingest = Ingest::start(pool.clone());
+        Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0 }
     }
 
     /// Registers a new session of `robot_id`, closing the one it replaces

@@ -15,16 +15,16 @@ impl SqpSolver {
         self.offsets[0] = d0;
         for k in 0..n {
             let l = self.lin[k];
-            for c in 0..2 * k {
-                let col = Vector3::new(self.sens[(3 * k, c)], self.sens[(3 * k + 1, c)], self.sens[(3 * k + 2, c)]);
+            for c in 0..NU * k {
+                let col = Vector3::new(self.sens[(NX * k, c)], self.sens[(NX * k + 1, c)], self.sens[(NX * k + 2, c)]);
                 let nc = l.a * col;
                 for r in 0..3 {
-                    self.sens[(3 * k + 3 + r, c)] = nc[r];
+                    self.sens[(NX * (k + 1) + r, c)] = nc[r];
                 }
             }
             for c in 0..2 {
                 for r in 0..3 {
-                    self.sens[(3 * k + 3 + r, 2 * k + c)] = l.b[(r, c)];
+                    self.sens[(NX * (k + 1) + r, NU * k + c)] = l.b[(r, c)];
                 }
             }
             self.offsets[k + 1] = l.a * self.offsets[k] + self.defects[k];
@@ -58,7 +58,7 @@ impl SqpSolver {
         let n = self.structure.horizon;
         h.as_mut_slice().fill(0.0);
         g.as_mut_slice().fill(0.0);
-        let mut cols: Vec<Vector3<f64>> = Vec::with_capacity(2 * n);
+        let mut cols: Vec<Vector3<f64>> = Vec::with_capacity(NU * n);
         for k in 0..=n {
             let m = &self.models[k];
             let (pqq, puq, puu) = if exact && k < n {
@@ -68,7 +68,7 @@ impl SqpSolver {
                 (m.hxx, nalgebra::Matrix2x3::zeros(), nalgebra::Matrix2::from_diagonal(&m.huu))
             };
             cols.clear();
-            cols.extend((0..2 * k).map(|c| self.sens.fixed_view::<3, 1>(3 * k, c).into_owned()));
+            cols.extend((0..NU * k).map(|c| self.sens.fixed_view::<3, 1>(NX * k, c).into_owned()));
             let c = self.offsets[k];
             let (gx, gu) = (pqq * c + m.gx, puq * c + m.gu);
             let dim = h.nrows();
@@ -82,7 +82,7 @@ impl SqpSolver {
                 g[j] += sj.dot(&gx);
             }
             if k < n {
-                let u = 2 * k;
+                let u = NU * k;
                 for (j, sj) in cols.iter().enumerate() {
                     let w = puq * sj;
                     h[(j, u)] += w[0];

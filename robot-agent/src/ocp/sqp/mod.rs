@@ -45,6 +45,10 @@ mod condensed;
 mod merit;
 mod qp_data;
 
+/// The model's dimensions: state (x, y, θ) and input (v, ω).
+const NX: usize = OcpStructure::NX;
+const NU: usize = OcpStructure::NU;
+
 /// Who answered a QP.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Answer {
@@ -153,10 +157,10 @@ impl SqpSolver {
         let path_rows = box_rows(&structure.state_box);
         let term_rows = box_rows(&structure.terminal_box);
         let (m_eq, n_qp) = match settings.qp_form {
-            QpForm::Sparse => (3 * (n + 1), structure.n_vars()),
-            QpForm::Condensed => (0, 2 * n),
+            QpForm::Sparse => (NX * (n + 1), structure.n_vars()),
+            QpForm::Condensed => (0, NU * n),
         };
-        let m_ineq = 4 * n + n * path_rows.len() + term_rows.len();
+        let m_ineq = 2 * NU * n + n * path_rows.len() + term_rows.len();
         let dummy = StepJacobians { next: Vector3::zeros(), a: Matrix3::zeros(), b: Matrix3x2::zeros() };
         let mut s = Self {
             p_pattern: Pattern::new(0, 0, &[]),
@@ -183,15 +187,15 @@ impl SqpSolver {
             penalty: 0.0,
             last_alpha: 1.0,
             prepared_for: None,
-            sens: DMatrix::zeros(3 * (n + 1), 2 * n),
+            sens: DMatrix::zeros(NX * (n + 1), NU * n),
             offsets: vec![Vector3::zeros(); n + 1],
-            hess: DMatrix::zeros(2 * n, 2 * n),
-            hess_qp: DMatrix::zeros(2 * n, 2 * n),
-            grad_qp: DVector::zeros(2 * n),
+            hess: DMatrix::zeros(NU * n, NU * n),
+            hess_qp: DMatrix::zeros(NU * n, NU * n),
+            grad_qp: DVector::zeros(NU * n),
             qp_is_exact: false,
             qp_model_chosen: false,
             step_is_exact: false,
-            grad: DVector::zeros(2 * n),
+            grad: DVector::zeros(NU * n),
             vals: Vec::new(),
             p_nz: Vec::new(),
             a_nz: Vec::new(),
@@ -314,15 +318,17 @@ impl SqpSolver {
         // bounds per stage, then `path_rows` per state q_1..q_N, then the
         // terminal box's rows, which stay.
         if let Some(old) = self.active.take() {
-            let (bounds, p) = (4 * n, self.path_rows.len());
-            let mut shifted = Vec::with_capacity(old.len() + 4 + p);
+            // Two bound rows (upper, lower) per input.
+            let stage_rows = 2 * NU;
+            let (bounds, p) = (stage_rows * n, self.path_rows.len());
+            let mut shifted = Vec::with_capacity(old.len() + stage_rows + p);
             for &r in &old {
                 if r < bounds {
-                    // Input bounds of stage r/4.
-                    if r >= 4 {
-                        shifted.push(r - 4);
+                    // Input bounds of stage r / stage_rows.
+                    if r >= stage_rows {
+                        shifted.push(r - stage_rows);
                     }
-                    if r / 4 == n - 1 {
+                    if r / stage_rows == n - 1 {
                         shifted.push(r);
                     }
                 } else if r < bounds + n * p {
@@ -492,7 +498,7 @@ impl SqpSolver {
                     self.q[ui..ui + 2].copy_from_slice(self.models[k].gu.as_slice());
                 }
                 if k < n {
-                    self.b[3 + 3 * k..6 + 3 * k].copy_from_slice(self.defects[k].as_slice());
+                    self.b[NX * (k + 1)..NX * (k + 2)].copy_from_slice(self.defects[k].as_slice());
                 }
             }
             let zero = vec![Vector3::zeros(); n + 1];
@@ -628,7 +634,7 @@ impl SqpSolver {
                         Vector2::new(x[ui], x[ui + 1])
                     })
                 }
-                QpForm::Condensed => (k < n).then(|| Vector2::new(x[2 * k], x[2 * k + 1])),
+                QpForm::Condensed => (k < n).then(|| Vector2::new(x[NU * k], x[NU * k + 1])),
             };
             self.dxs[k] = dx;
             step = step.max(dx.amax());

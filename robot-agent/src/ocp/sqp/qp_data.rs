@@ -57,7 +57,7 @@ impl SqpSolver {
     pub(super) fn emit_p(&self, emit: &mut impl FnMut(usize, usize, f64)) {
         let n = self.structure.horizon;
         if self.settings.qp_form == QpForm::Condensed {
-            for c in 0..2 * n {
+            for c in 0..NU * n {
                 for r in 0..=c {
                     emit(r, c, if self.uses_exact_hessian() { self.hess_qp[(r, c)] } else { self.hess[(r, c)] });
                 }
@@ -96,7 +96,7 @@ impl SqpSolver {
             if sparse {
                 OcpStructure::u_index(k)
             } else {
-                2 * k
+                NU * k
             }
         };
         if sparse {
@@ -104,7 +104,7 @@ impl SqpSolver {
                 emit(i, i, 1.0);
             }
             for k in 0..n {
-                let row = 3 + 3 * k;
+                let row = NX * (k + 1);
                 let (xi, ui, xn) = (OcpStructure::x_index(k), OcpStructure::u_index(k), OcpStructure::x_index(k + 1));
                 let l = &self.lin[k];
                 for c in 0..3 {
@@ -135,8 +135,8 @@ impl SqpSolver {
             if sparse {
                 emit(*r, OcpStructure::x_index(k) + i, sgn);
             } else {
-                for c in 0..2 * k {
-                    emit(*r, c, sgn * self.sens[(3 * k + i, c)]);
+                for c in 0..NU * k {
+                    emit(*r, c, sgn * self.sens[(NX * k + i, c)]);
                 }
             }
             *r += 1;

@@ -1,0 +1,359 @@
+//! The ingest benchmark: a release `aros-server` process on 127.0.0.1 and
+//! N fake agents speaking link protocol v1 over real WebSockets, each
+//! holding one robot trial and sending its 25 Hz samples, either as fast as
+//! the acks let it (flood: batches of 100, at most 4 unacknowledged) or in
+//! real time (one sample every 40 ms, as `aros-agent` sends them).
+//!
+//! Each row prints samples stored per second, the ack latency (a batch's
+//! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
+//! every 20 ms during the load, bytes per stored sample on disk, and the
+//! samples lost and duplicated: after the load every agent reports its
+//! trial's end, and each trial's stored count and high-water ack must equal
+//! what it sent.
+//!
+//! ```sh
+//! cargo bench -p aros-server --bench ingest                  # the README's rows
+//! cargo bench -p aros-server --bench ingest -- --quick       # short rows
+//! cargo bench -p aros-server --bench ingest -- flood:10 rt:200 --seconds 5
+//! AROS_INGEST_SERVER=old/aros-server cargo bench -p aros-server --bench ingest   # another build
+//! ```
+//! Traffic goes only to loopback; every wait is bounded.
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::collections::VecDeque;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::Mutex;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+const TOKEN: &str = "aros_op_ingest_bench";
+/// Samples per flood batch, and batches a flooding agent may have unacknowledged.
+const FLOOD_BATCH: u64 = 100;
+const FLOOD_WINDOW: usize = 4;
+/// The real-time agents' sample period [s].
+const PERIOD: Duration = Duration::from_millis(40);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Flood,
+    RealTime,
+}
+
+struct Server {
+    child: Child,
+    port: u16,
+    dir: std::path::PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// The server under test: this build's, or `AROS_INGEST_SERVER` (e.g. an
+/// older build, for a before/after comparison in one run).
+fn server_binary() -> std::path::PathBuf {
+    std::env::var_os("AROS_INGEST_SERVER").map(Into::into).unwrap_or_else(|| env!("CARGO_BIN_EXE_aros-server").into())
+}
+
+fn start_server(tag: &str) -> Server {
+    let dir = std::env::temp_dir().join(format!("aros-ingest-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut child = Command::new(server_binary())
+        .args(["--db", dir.join("aros.db").to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--max-connections", "4096"])
+        .args(["--web-dir", dir.to_str().unwrap()])
+        .env("AROS_ADMIN_TOKEN", TOKEN)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("aros-server starts");
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut out, &mut first).unwrap();
+    assert!(first.contains("listening on"), "{first}");
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    Server { child, port, dir }
+}
+
+async fn call(c: &reqwest::Client, port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
+    let mut r = c.request(method.parse().unwrap(), format!("http://127.0.0.1:{port}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(60));
+    if let Some(b) = body {
+        r = r.json(&b);
+    }
+    let resp = r.send().await.expect("the server answers");
+    let code = resp.status().as_u16();
+    (code, resp.json().await.unwrap_or(Value::Null))
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(port: u16, token: &str, name: &str) -> Ws {
+    let mut req = format!("ws://127.0.0.1:{port}/api/v1/agent").into_client_request().unwrap();
+    req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
+    let (mut ws, _) = tokio::time::timeout(Duration::from_secs(30), tokio_tungstenite::connect_async(req)).await.expect("connects in 30 s").expect("connects");
+    let hello = json!({"type": "hello", "protocol": 1, "robot": name, "trials": [],
+        "capabilities": {"controllers": ["pd"], "motors": "sim", "time_scale": 1.0, "features": ["ended"]}});
+    ws.send(Message::Text(hello.to_string().into())).await.unwrap();
+    ws
+}
+
+/// A plausible record: a robot on a line at 0.5 m/s, small errors.
+fn record(seq: u64) -> Value {
+    let t = seq as f64 * 0.04;
+    json!({"t": t, "estimate": {"x": 0.5 * t + 0.01, "y": 0.02 * (t * 0.3).sin(), "theta": 0.01 * (t * 0.5).cos()},
+        "reference": {"t": t, "x": 0.5 * t, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0},
+        "command": {"v": 0.5 + 0.01 * (t * 0.7).sin(), "omega": 0.02 * (t * 0.9).cos()}, "segment": "straight", "fix": 4,
+        "control_step": seq % 5 == 0, "status": "ok", "solve_us": 14.0 + (seq % 7) as f64, "iterations": 2})
+}
+
+fn telemetry(trial: i64, seqs: std::ops::Range<u64>) -> Message {
+    let samples: Vec<Value> = seqs.map(|s| json!({"seq": s, "record": record(s)})).collect();
+    Message::Text(json!({"type": "telemetry", "trial_id": trial, "samples": samples}).to_string().into())
+}
+
+fn end_report(trial: i64, total: u64) -> Message {
+    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 1.0,
+        "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
+    Message::Text(
+        json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": "completed", "total_samples": total, "reason": null}}).to_string().into(),
+    )
+}
+
+/// The next message of `kind` within `secs`.
+async fn until(ws: &mut Ws, kind: &str, secs: u64) -> Option<Value> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while let Ok(Some(Ok(m))) = tokio::time::timeout(deadline.saturating_duration_since(Instant::now()), ws.next()).await {
+        if let Message::Text(t) = m {
+            let v: Value = serde_json::from_str(&t).unwrap_or(Value::Null);
+            if v["type"] == kind {
+                return Some(v);
+            }
+        }
+    }
+    None
+}
+
+/// What one agent saw.
+#[derive(Default)]
+struct AgentRun {
+    sent: u64,
+    acked: u64,
+    latencies_ms: Vec<f64>,
+}
+
+/// Sends until `stop`, keeping the ack latency of every batch.
+async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentRun) {
+    let mut run = AgentRun::default();
+    // (last seq of the batch, when it was sent)
+    let mut outstanding: VecDeque<(u64, Instant)> = VecDeque::new();
+    let mut next_send = Instant::now();
+    let on_ack = |v: &Value, outstanding: &mut VecDeque<(u64, Instant)>, run: &mut AgentRun| {
+        if v["type"] == "ack" && v["trial_id"] == trial {
+            let upto = v["upto"].as_u64().unwrap_or(0);
+            run.acked = run.acked.max(upto + 1);
+            while outstanding.front().is_some_and(|&(last, _)| last <= upto) {
+                let (_, at) = outstanding.pop_front().unwrap();
+                run.latencies_ms.push(at.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    };
+    while Instant::now() < stop {
+        let (n, may_send) = match mode {
+            Mode::Flood => (FLOOD_BATCH, outstanding.len() < FLOOD_WINDOW),
+            Mode::RealTime => (1, Instant::now() >= next_send),
+        };
+        if may_send {
+            ws.send(telemetry(trial, run.sent..run.sent + n)).await.expect("send");
+            run.sent += n;
+            outstanding.push_back((run.sent - 1, Instant::now()));
+            next_send += PERIOD;
+            continue;
+        }
+        let wait = match mode {
+            Mode::Flood => Duration::from_secs(10),
+            Mode::RealTime => next_send.saturating_duration_since(Instant::now()),
+        };
+        match tokio::time::timeout(wait, ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => on_ack(&serde_json::from_str(&t).unwrap_or(Value::Null), &mut outstanding, &mut run),
+            Ok(Some(Ok(_))) | Err(_) => {}
+            Ok(None) | Ok(Some(Err(_))) => panic!("the link of trial {trial} closed"),
+        }
+    }
+    // Drain: every sample acknowledged, then the end report.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while run.acked < run.sent && Instant::now() < deadline {
+        if let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await {
+            on_ack(&serde_json::from_str(&t).unwrap_or(Value::Null), &mut outstanding, &mut run);
+        }
+    }
+    ws.send(end_report(trial, run.sent)).await.expect("send end");
+    (ws, run)
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
+struct RowResult {
+    samples_per_s: f64,
+    ack_p50: f64,
+    ack_p99: f64,
+    health_p99: f64,
+    bytes_per_sample: f64,
+    lost: u64,
+    duplicated: u64,
+}
+
+async fn row(agents: usize, mode: Mode, seconds: f64) -> RowResult {
+    let tag = format!("{}-{agents}", if mode == Mode::Flood { "flood" } else { "rt" });
+    let server = start_server(&tag);
+    let port = server.port;
+    let c = reqwest::Client::new();
+    let (_, o) =
+        call(&c, port, "POST", "/api/v1/orchards", Some(json!({"name": "bench", "rows": [{"y": 1.35, "x_start": 0.0, "x_end": 37.0, "spacing": 1.0}]}))).await;
+    let samples: Vec<Value> = (0..=250).map(|i| json!({"t": i as f64 * 0.04, "x": i as f64 * 0.02, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0})).collect();
+    let (code, p) = call(&c, port, "POST", "/api/v1/paths", Some(json!({"name": "bench", "orchard_id": o["id"], "samples": samples}))).await;
+    assert_eq!(code, 201, "{p}");
+    let path = p["id"].as_i64().unwrap();
+    // Robots, links and trials.
+    let mut links = Vec::new();
+    for i in 0..agents {
+        let name = format!("bench-{i}");
+        let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": name}))).await;
+        assert_eq!(code, 201, "{r}");
+        let ws = connect(port, r["token"].as_str().unwrap(), &name).await;
+        links.push((r["id"].as_i64().unwrap(), ws));
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut ready = Vec::new();
+    for (robot, mut ws) in links {
+        let (code, t) = call(&c, port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+        assert_eq!(code, 201, "{t}");
+        until(&mut ws, "start_trial", 30).await.expect("start_trial reaches the agent");
+        ready.push((t["id"].as_i64().unwrap(), ws));
+    }
+    // The load, with health polled alongside.
+    let started = Instant::now();
+    let stop = started + Duration::from_secs_f64(seconds);
+    let health = Arc::new(Mutex::new(Vec::new()));
+    let poller = {
+        let (health, c) = (health.clone(), c.clone());
+        tokio::spawn(async move {
+            while Instant::now() < stop {
+                let t0 = Instant::now();
+                let ok = c
+                    .get(format!("http://127.0.0.1:{port}/api/v1/health"))
+                    .timeout(Duration::from_secs(10))
+                    .send()
+                    .await
+                    .is_ok_and(|r| r.status().is_success());
+                health.lock().await.push(if ok { t0.elapsed().as_secs_f64() * 1e3 } else { f64::INFINITY });
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+    };
+    let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, stop).await) })).collect();
+    let mut runs = Vec::new();
+    for t in tasks {
+        runs.push(t.await.expect("agent task"));
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    poller.await.unwrap();
+    // Nothing lost, nothing twice: every trial's stored count and ack.
+    let (mut lost, mut duplicated, mut total, mut lat) = (0, 0, 0, Vec::new());
+    for (trial, (ws, run)) in runs.iter_mut() {
+        let _ = until(ws, "ended", 10).await;
+        let (_, t) = call(&c, port, "GET", &format!("/api/v1/trials/{trial}"), None).await;
+        let stored = t["telemetry_samples"].as_u64().unwrap_or(0);
+        lost += run.sent.saturating_sub(stored.min(run.acked));
+        duplicated += stored.saturating_sub(run.sent);
+        total += stored;
+        lat.append(&mut run.latencies_ms);
+    }
+    drop(runs);
+    let mut h = health.lock().await.clone();
+    // Bytes on disk per sample, after a checkpoint, with the server stopped.
+    drop(c);
+    let db = server.dir.join("aros.db");
+    let mut child = server;
+    let _ = child.child.kill();
+    let _ = child.child.wait();
+    let bytes = disk_bytes(&db).await;
+    RowResult {
+        samples_per_s: total as f64 / elapsed,
+        ack_p50: percentile(&mut lat, 0.5),
+        ack_p99: percentile(&mut lat, 0.99),
+        health_p99: percentile(&mut h, 0.99),
+        bytes_per_sample: bytes as f64 / total.max(1) as f64,
+        lost,
+        duplicated,
+    }
+}
+
+async fn disk_bytes(db: &std::path::Path) -> u64 {
+    use sqlx::ConnectOptions;
+    let mut conn = sqlx::sqlite::SqliteConnectOptions::new().filename(db).connect().await.expect("opens the bench database");
+    let _ = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&mut conn).await;
+    let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(&mut conn).await.unwrap();
+    let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(&mut conn).await.unwrap();
+    let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(&mut conn).await.unwrap();
+    ((pages - free) * size) as u64
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    let seconds =
+        args.iter().position(|a| a == "--seconds").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(if quick { 3.0 } else { 10.0 });
+    let mut rows: Vec<(Mode, usize)> = args
+        .iter()
+        .filter_map(|a| {
+            let (m, n) = a.split_once(':')?;
+            let mode = match m {
+                "flood" => Mode::Flood,
+                "rt" => Mode::RealTime,
+                _ => return None,
+            };
+            Some((mode, n.parse().ok()?))
+        })
+        .collect();
+    if rows.is_empty() {
+        rows = vec![(Mode::Flood, 1), (Mode::Flood, 10), (Mode::Flood, 100), (Mode::RealTime, 100), (Mode::RealTime, 1000)];
+        if quick {
+            rows = vec![(Mode::Flood, 1), (Mode::Flood, 10), (Mode::RealTime, 100)];
+        }
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    println!("AROS ingest benchmark: {} on 127.0.0.1, SQLite, link protocol v1 over WebSocket,", server_binary().display());
+    println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms per agent.\n");
+    println!(
+        "{:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>13} {:>5} {:>5}",
+        "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "bytes/sample", "lost", "dup"
+    );
+    for (mode, agents) in rows {
+        let r = rt.block_on(row(agents, mode, seconds));
+        println!(
+            "{:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
+            if mode == Mode::Flood { "flood" } else { "rt 25 Hz" },
+            r.samples_per_s,
+            r.ack_p50,
+            r.ack_p99,
+            r.health_p99,
+            r.bytes_per_sample,
+            r.lost,
+            r.duplicated
+        );
+    }
+}
