@@ -131,53 +131,68 @@ struct TrialRow {
     sealed: bool,
 }
 
+/// Entries per `VALUES` list or `IN (…)` list (two parameters each at most).
+const LIST: usize = 500;
+
 /// One round in one transaction: each telemetry job's answer, in order.
+/// A handful of statements whatever the number of agents (SQLite runs each
+/// statement on its connection's thread, so a statement per trial would
+/// cost a thread hop each): the round's trials in one `SELECT … IN`, the
+/// samples in multi-row inserts, the new high-water marks computed from
+/// the round's seqs and confirmed with one lookup of each mark's successor,
+/// then one `UPDATE … FROM` for the marks and one for the statuses.
 async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
     let mut tx = pool.begin_with("BEGIN IMMEDIATE").await.map_err(storage)?;
-    // Check every job's trial, once per trial.
-    let mut trials: HashMap<i64, TrialRow> = HashMap::new();
-    let mut verdicts: Vec<Result<bool, IngestError>> = Vec::new();
-    for job in round {
-        let Job::Telemetry { robot_id, trial_id, rows, .. } = job else { continue };
-        if !trials.contains_key(trial_id) {
-            let row: Option<(Option<i64>, String, Option<i64>, bool)> = sqlx::query_as("SELECT robot_id, status, high_water, sealed FROM trials WHERE id = ?")
-                .bind(trial_id)
-                .fetch_optional(&mut *tx)
-                .await
-                .map_err(storage)?;
-            if let Some((robot_id, status, high_water, sealed)) = row {
-                trials.insert(*trial_id, TrialRow { robot_id, status, high_water, sealed });
-            }
+    // The round's trials.
+    let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let mut trials: HashMap<i64, TrialRow> = HashMap::with_capacity(ids.len());
+    for chunk in ids.chunks(LIST) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN (");
+        let mut sep = q.separated(", ");
+        for id in chunk {
+            sep.push_bind(*id);
         }
-        // Ok(true): store it; Ok(false): a resend of a sealed trial's stored samples.
-        verdicts.push(match trials.get(trial_id) {
-            Some(t) if t.robot_id == Some(*robot_id) => {
-                if t.sealed {
-                    let hw = t.high_water.unwrap_or(-1);
-                    if rows.iter().any(|r| r.0 > hw) {
-                        Err(IngestError::Sealed { trial_id: *trial_id, status: t.status.clone() })
+        q.push(")");
+        let rows: Vec<(i64, Option<i64>, String, Option<i64>, bool)> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
+        for (id, robot_id, status, high_water, sealed) in rows {
+            trials.insert(id, TrialRow { robot_id, status, high_water, sealed });
+        }
+    }
+    // Each job's verdict. Ok(true): store it; Ok(false): a resend of a
+    // sealed trial's stored samples.
+    let verdicts: Vec<Result<bool, IngestError>> = round
+        .iter()
+        .filter_map(|job| {
+            let Job::Telemetry { robot_id, trial_id, rows, .. } = job else { return None };
+            Some(match trials.get(trial_id) {
+                Some(t) if t.robot_id == Some(*robot_id) => {
+                    if t.sealed {
+                        let hw = t.high_water.unwrap_or(-1);
+                        if rows.iter().any(|r| r.0 > hw) {
+                            Err(IngestError::Sealed { trial_id: *trial_id, status: t.status.clone() })
+                        } else {
+                            Ok(false)
+                        }
+                    } else if TrialStatus::parse(&t.status).is_none() {
+                        Err(IngestError::UnknownStatus { trial_id: *trial_id, status: t.status.clone() })
                     } else {
-                        Ok(false)
+                        Ok(true)
                     }
-                } else if TrialStatus::parse(&t.status).is_none() {
-                    Err(IngestError::UnknownStatus { trial_id: *trial_id, status: t.status.clone() })
-                } else {
-                    Ok(true)
                 }
-            }
-            _ => Err(IngestError::NotThisRobot(*trial_id)),
-        });
-    }
-    let mut rows: Vec<(i64, &Row)> = Vec::new();
-    let mut v = verdicts.iter();
-    for job in round {
-        if let Job::Telemetry { trial_id, rows: r, .. } = job {
-            if matches!(v.next(), Some(Ok(true))) {
-                rows.extend(r.iter().map(|x| (*trial_id, x)));
-            }
-        }
-    }
+                _ => Err(IngestError::NotThisRobot(*trial_id)),
+            })
+        })
+        .collect();
+    let stored = || round.iter().filter(|j| matches!(j, Job::Telemetry { .. })).zip(&verdicts).filter(|(_, v)| matches!(v, Ok(true))).map(|(j, _)| j);
+    let rows: Vec<(i64, &Row)> = stored()
+        .flat_map(|j| match j {
+            Job::Telemetry { trial_id, rows, .. } => rows.iter().map(|r| (*trial_id, r)).collect::<Vec<_>>(),
+            Job::Status { .. } => Vec::new(),
+        })
+        .collect();
     for chunk in rows.chunks(INSERT_ROWS) {
         let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
         q.push_values(chunk, |mut b, (trial_id, (seq, t, text))| {
@@ -185,14 +200,56 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
         });
         q.build().execute(&mut *tx).await.map_err(storage)?;
     }
-    // Each trial stored to once: started if it was queued, its mark advanced.
-    let mut marks: HashMap<i64, Option<i64>> = HashMap::new();
-    let mut v = verdicts.iter();
-    for job in round {
-        let Job::Telemetry { trial_id, rows, .. } = job else { continue };
-        if !matches!(v.next(), Some(Ok(true))) || marks.contains_key(trial_id) {
-            continue;
+    // New marks from the round's seqs: each trial's mark advances over the
+    // seqs that follow it without a gap.
+    let mut seqs: HashMap<i64, Vec<i64>> = HashMap::new();
+    for (trial_id, r) in &rows {
+        seqs.entry(*trial_id).or_default().push(r.0);
+    }
+    let mut marks: HashMap<i64, i64> = HashMap::with_capacity(seqs.len());
+    for (trial_id, mut s) in seqs {
+        s.sort_unstable();
+        let mut mark = trials[&trial_id].high_water.unwrap_or(-1);
+        for q in s {
+            if q == mark + 1 {
+                mark = q;
+            } else if q > mark + 1 {
+                break;
+            }
         }
+        marks.insert(trial_id, mark);
+    }
+    // A mark whose successor is already stored (samples that came early,
+    // after a gap) goes on with the stored rows.
+    let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m + 1)).collect();
+    let mut followed = Vec::new();
+    for chunk in probes.chunks(LIST) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES ");
+        let mut sep = q.separated(", ");
+        for (t, s) in chunk {
+            sep.push("(").push_bind_unseparated(*t).push_unseparated(", ").push_bind_unseparated(*s).push_unseparated(")");
+        }
+        q.push(")");
+        let hit: Vec<(i64,)> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
+        followed.extend(hit.into_iter().map(|(t,)| t));
+    }
+    for trial_id in followed {
+        let m = advance_mark(&mut tx, trial_id, marks[&trial_id]).await.map_err(storage)?;
+        marks.insert(trial_id, m);
+    }
+    let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
+    for chunk in changed.chunks(LIST) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH m(id, hw) AS (VALUES ");
+        let mut sep = q.separated(", ");
+        for (t, m) in chunk {
+            sep.push("(").push_bind_unseparated(*t).push_unseparated(", ").push_bind_unseparated(*m).push_unseparated(")");
+        }
+        q.push(") UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id");
+        q.build().execute(&mut *tx).await.map_err(storage)?;
+    }
+    // Queued trials that got their first samples start.
+    for job in stored() {
+        let Job::Telemetry { trial_id, rows, .. } = job else { continue };
         let status = TrialStatus::parse(&trials[trial_id].status).expect("checked above");
         if status == TrialStatus::Queued && !rows.is_empty() {
             let next = status.apply(Event::Started)?;
@@ -204,44 +261,51 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
                 .await
                 .map_err(storage)?;
         }
-        marks.insert(*trial_id, advance_mark(&mut tx, *trial_id).await.map_err(storage)?);
     }
-    // Statuses: the latest of each robot.
+    // Statuses: the latest of each robot, in one statement per chunk.
     let mut latest: HashMap<i64, (&str, f64)> = HashMap::new();
     for job in round {
         if let Job::Status { robot_id, status, at } = job {
             latest.insert(*robot_id, (status, *at));
         }
     }
-    for (robot_id, (status, at)) in latest {
-        sqlx::query("UPDATE robots SET last_seen = ?, status = ? WHERE id = ?")
-            .bind(at)
-            .bind(status)
-            .bind(robot_id)
-            .execute(&mut *tx)
-            .await
-            .map_err(storage)?;
+    let latest: Vec<(i64, (&str, f64))> = latest.into_iter().collect();
+    for chunk in latest.chunks(LIST) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH s(id, at, status) AS (VALUES ");
+        let mut sep = q.separated(", ");
+        for (id, (status, at)) in chunk {
+            sep.push("(")
+                .push_bind_unseparated(*id)
+                .push_unseparated(", ")
+                .push_bind_unseparated(*at)
+                .push_unseparated(", ")
+                .push_bind_unseparated(*status)
+                .push_unseparated(")");
+        }
+        q.push(") UPDATE robots SET last_seen = s.at, status = s.status FROM s WHERE robots.id = s.id");
+        q.build().execute(&mut *tx).await.map_err(storage)?;
     }
     tx.commit().await.map_err(storage)?;
-    let mut answers = Vec::with_capacity(verdicts.len());
     let mut v = verdicts.into_iter();
-    for job in round {
-        if let Job::Telemetry { trial_id, .. } = job {
-            answers.push(match v.next().expect("one verdict per job") {
-                Ok(true) => Ok(marks.get(trial_id).copied().flatten()),
+    Ok(round
+        .iter()
+        .filter_map(|job| {
+            let Job::Telemetry { trial_id, .. } = job else { return None };
+            Some(match v.next().expect("one verdict per job") {
+                Ok(true) => {
+                    let m = marks.get(trial_id).copied().or(trials[trial_id].high_water).unwrap_or(-1);
+                    Ok((m >= 0).then_some(m))
+                }
                 Ok(false) => Ok(trials[trial_id].high_water),
                 Err(e) => Err(e),
-            });
-        }
-    }
-    Ok(answers)
+            })
+        })
+        .collect())
 }
 
-/// Advances a trial's high-water mark from where it was over the contiguous
+/// Advances a trial's high-water mark from `mark` over the contiguous
 /// seqs stored after it: O(new samples), not a scan of the trial.
-async fn advance_mark(tx: &mut sqlx::SqliteConnection, trial_id: i64) -> Result<Option<i64>, sqlx::Error> {
-    let (hw,): (Option<i64>,) = sqlx::query_as("SELECT high_water FROM trials WHERE id = ?").bind(trial_id).fetch_one(&mut *tx).await?;
-    let mut mark = hw.unwrap_or(-1);
+async fn advance_mark(tx: &mut sqlx::SqliteConnection, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
     loop {
         let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000")
             .bind(trial_id)
@@ -256,11 +320,7 @@ async fn advance_mark(tx: &mut sqlx::SqliteConnection, trial_id: i64) -> Result<
         }
         // Go on only when this whole page was contiguous and there may be more.
         if next.len() < 1000 || next.last().is_some_and(|&(l,)| l != mark) {
-            break;
+            return Ok(mark);
         }
     }
-    if Some(mark) != hw && mark >= 0 {
-        sqlx::query("UPDATE trials SET high_water = ? WHERE id = ?").bind(mark).bind(trial_id).execute(&mut *tx).await?;
-    }
-    Ok((mark >= 0).then_some(mark))
 }
