@@ -122,6 +122,9 @@ fn round_samples(j: &Job) -> usize {
     }
 }
 
+/// `id, robot_id, status, high_water, sealed` of a trial.
+type TrialColumns = (i64, Option<i64>, String, Option<i64>, bool);
+
 /// A trial as the writer checks it.
 #[derive(Debug, Clone)]
 struct TrialRow {
@@ -156,7 +159,7 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
             sep.push_bind(*id);
         }
         q.push(")");
-        let rows: Vec<(i64, Option<i64>, String, Option<i64>, bool)> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
+        let rows: Vec<TrialColumns> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
         for (id, robot_id, status, high_water, sealed) in rows {
             trials.insert(id, TrialRow { robot_id, status, high_water, sealed });
         }
