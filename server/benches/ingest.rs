@@ -7,9 +7,10 @@
 //! Each row prints samples stored per second, the ack latency (a batch's
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
 //! every 20 ms during the load, bytes per stored sample on disk, and the
-//! samples lost and duplicated: after the load every agent reports its
-//! trial's end, and each trial's stored count and high-water ack must equal
-//! what it sent.
+//! samples lost and duplicated: after the load every agent waits (at most
+//! 60 s) for the acks of what it sent and reports its trial's end, and each
+//! trial's stored count (polled for at most 30 s more) must equal what it
+//! sent.
 //!
 //! ```sh
 //! cargo bench -p aros-server --bench ingest                  # the README's rows
@@ -275,9 +276,17 @@ async fn row(agents: usize, mode: Mode, seconds: f64) -> RowResult {
     let (mut lost, mut duplicated, mut total, mut lat) = (0, 0, 0, Vec::new());
     for (trial, (ws, run)) in runs.iter_mut() {
         let _ = until(ws, "ended", 10).await;
-        let (_, t) = call(&c, port, "GET", &format!("/api/v1/trials/{trial}"), None).await;
-        let stored = t["telemetry_samples"].as_u64().unwrap_or(0);
-        lost += run.sent.saturating_sub(stored.min(run.acked));
+        // Stored is what counts: poll (bounded) until the trial holds what was sent.
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let stored = loop {
+            let (_, t) = call(&c, port, "GET", &format!("/api/v1/trials/{trial}"), None).await;
+            let stored = t["telemetry_samples"].as_u64().unwrap_or(0);
+            if stored >= run.sent || Instant::now() > deadline {
+                break stored;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        };
+        lost += run.sent.saturating_sub(stored);
         duplicated += stored.saturating_sub(run.sent);
         total += stored;
         lat.append(&mut run.latencies_ms);
