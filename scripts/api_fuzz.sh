@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Property-based fuzzing of the whole REST API from its own OpenAPI
 # document (schemathesis, from PyPI into a venv under target/): every
-# operation, bounded examples, a fixed seed; the only check is that no
-# request gets a 5xx. Traffic goes only to 127.0.0.1. Usage:
+# operation, bounded examples, a fixed seed. Checks: no 5xx, and every
+# response as documented (status code, content type, body schema,
+# headers), so the document cannot drift from the handlers. Traffic goes
+# only to 127.0.0.1. Usage:
 #   bash scripts/api_fuzz.sh path/to/aros-server
+# AROS_FUZZ_CHECKS (comma-separated schemathesis checks, e.g. `all`) and
+# AROS_FUZZ_EXAMPLES (default 25) override the defaults.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=${1:-target/debug/aros-server}
@@ -30,6 +34,6 @@ PY
 # From the temp directory: schemathesis keeps its cache in the working directory.
 st="$PWD/$venv/bin/schemathesis"
 (cd "$dir" && "$st" run "http://127.0.0.1:$port/api/openapi.json" -H "Authorization: Bearer aros_op_fuzz" \
-  --checks not_a_server_error --max-examples 25 --seed 1 \
+  --checks ${AROS_FUZZ_CHECKS:-not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance} --max-examples ${AROS_FUZZ_EXAMPLES:-25} --seed 1 \
   --exclude-path /api/v1/agent --exclude-path /api/v1/live --exclude-path-regex estop)
 kill -0 $pid 2>/dev/null || { echo "aros-server died during the fuzz run"; cat "$dir/server.log"; exit 1; }

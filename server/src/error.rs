@@ -5,7 +5,6 @@
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use serde_json::json;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ApiError {
@@ -53,15 +52,26 @@ impl ApiError {
     }
 }
 
+/// Every error response's body.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// A stable code: `bad_request`, `invalid`, `unauthorized`, `forbidden`,
+    /// `not_found`, `method_not_allowed`, `conflict`, `too_large`,
+    /// `unavailable`, `busy`, …
+    pub error: String,
+    /// What is wrong, naming the field when there is one.
+    pub message: String,
+    /// The request field the message is about.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.parts();
         let message = self.to_string();
-        let mut body = json!({"error": code, "message": message});
-        if let Some(f) = field_of(&message) {
-            body["field"] = json!(f);
-        }
-        let mut res = (status, Json(body)).into_response();
+        let field = field_of(&message);
+        let mut res = (status, Json(ErrorBody { error: code.to_string(), message, field })).into_response();
         match self {
             Self::Busy(secs, _) => {
                 res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());
