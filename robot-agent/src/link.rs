@@ -42,6 +42,7 @@ pub struct Sample {
 
 /// The agent's live state, sent with every status.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LiveStatus {
     pub x: f64,
     pub y: f64,

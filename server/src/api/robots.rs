@@ -2,24 +2,87 @@
 //! (shown once, stored hashed). The agent link that reports live status
 //! arrives with `/api/v1/agent`.
 
-use crate::api::parse_json;
 use crate::auth::{generate, hash, Operator};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use aros_agent::link::LiveStatus;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use serde::Deserialize;
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/robots`.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Register {
+    /// 1–100 characters of letters, digits, `-`, `_`, `.`; unique.
     pub name: String,
 }
 
-#[utoipa::path(post, path = "/api/v1/robots", tag = "robots", request_body(content = serde_json::Value, description = "`{\"name\"}`"), responses((status = 201, description = "The robot and its token (shown once)", body = serde_json::Value), (status = 409, description = "Name taken", body = serde_json::Value)))]
-pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJson<Register>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+/// A registered robot and its token.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct RegisteredRobot {
+    pub id: i64,
+    pub name: String,
+    /// The robot's token for the agent link: shown only here.
+    pub token: String,
+}
+
+/// Whether the robot's agent holds a link now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Link {
+    Online,
+    Offline,
+}
+
+/// Nothing reported yet: `{}` (no properties, so that it is never a
+/// reported status too).
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoStatus {}
+
+/// The latest live status the agent reported, or `{}` before its first.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum RobotStatus {
+    Reported(LiveStatus),
+    None(NoStatus),
+}
+
+/// A robot as listed.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Robot {
+    pub id: i64,
+    pub name: String,
+    pub link: Link,
+    /// When the agent last sent anything [UNIX s].
+    pub last_seen: Option<f64>,
+    /// The e-stop latch.
+    pub estop: bool,
+    pub status: RobotStatus,
+}
+
+/// An e-stop's result: the robot, and whether its agent was online to get it.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct EstopResult {
+    #[serde(flatten)]
+    pub robot: Robot,
+    pub delivered: bool,
+}
+
+/// The fleet-wide e-stop's result.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct FleetEstop {
+    /// Every robot, now latched.
+    pub latched: Vec<i64>,
+    /// The robots whose agents were online to get it.
+    pub delivered: Vec<i64>,
+}
+
+#[utoipa::path(post, path = "/api/v1/robots", tag = "robots", request_body = Register, responses((status = 201, description = "The robot and its token (shown once)", body = RegisteredRobot), (status = 409, description = "Name taken")))]
+pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJson<Register>) -> ApiResult<(StatusCode, ApiJson<RegisteredRobot>)> {
     let name = r.name.trim();
     if name.is_empty() || name.len() > 100 || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         return Err(ApiError::Invalid("`name`: 1–100 characters of letters, digits, - _ .".into()));
@@ -39,30 +102,33 @@ pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJs
         .execute(&mut *tx)
         .await?;
     tx.commit().await?;
-    Ok((StatusCode::CREATED, ApiJson(json!({"id": id, "name": name, "token": token}))))
+    Ok((StatusCode::CREATED, ApiJson(RegisteredRobot { id, name: name.to_string(), token })))
 }
 
-fn robot_json(st: &AppState, id: i64, name: String, last_seen: Option<f64>, estop: i64, status: String) -> Value {
-    json!({"id": id, "name": name, "link": if st.online(id) { "online" } else { "offline" }, "last_seen": last_seen, "estop": estop != 0, "status": parse_json(&status)})
+/// `id, name, last_seen, estop, status` of a robot.
+type RobotColumns = (i64, String, Option<f64>, i64, String);
+
+fn robot(st: &AppState, (id, name, last_seen, estop, status): RobotColumns) -> Robot {
+    let status = serde_json::from_str::<LiveStatus>(&status).map(RobotStatus::Reported).unwrap_or(RobotStatus::None(NoStatus {}));
+    Robot { id, name, link: if st.online(id) { Link::Online } else { Link::Offline }, last_seen, estop: estop != 0, status }
 }
 
 /// Latching e-stop: stored, sent to the agent (which stops the motors within
 /// one motor period and ends its trial), and re-sent when it reconnects.
-#[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = serde_json::Value)))]
-pub async fn estop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = EstopResult)))]
+pub async fn estop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
     let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     let delivered = st.send_to(id, aros_agent::link::ServerMsg::Estop);
     let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
-    let mut v = get_one(Operator, State(st), Path(id)).await?.0;
-    v["delivered"] = json!(delivered);
-    Ok(ApiJson(v))
+    let robot = get_one(Operator, State(st), Path(id)).await?.0;
+    Ok(ApiJson(EstopResult { robot, delivered }))
 }
 
-#[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = serde_json::Value)))]
-pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = Robot)))]
+pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
     let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
@@ -72,26 +138,25 @@ pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64
     get_one(Operator, State(st), Path(id)).await
 }
 
-#[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = serde_json::Value)))]
-pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
-    let rows: Vec<(i64, String, Option<f64>, i64, String)> =
-        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
-    Ok(ApiJson(json!(rows.into_iter().map(|(a, b, c, d, e)| robot_json(&st, a, b, c, d, e)).collect::<Vec<_>>())))
+#[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = [Robot])))]
+pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<Robot>>> {
+    let rows: Vec<RobotColumns> = sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
+    Ok(ApiJson(rows.into_iter().map(|r| robot(&st, r)).collect()))
 }
 
-#[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = serde_json::Value), (status = 404, description = "No such robot", body = serde_json::Value)))]
-pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
-    let row: Option<(i64, String, Option<f64>, i64, String)> =
+#[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = Robot), (status = 404, description = "No such robot")))]
+pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
+    let row: Option<RobotColumns> =
         sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
-    let (a, b, c, d, e) = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
-    Ok(ApiJson(robot_json(&st, a, b, c, d, e)))
+    let row = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
+    Ok(ApiJson(robot(&st, row)))
 }
 
 /// Fleet-wide e-stop, the dashboard's always-visible button: latches every
 /// robot at once (the same as `/robots/{id}/estop` on each). Release stays
 /// per robot, so bringing one back is a deliberate act.
-#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched; `delivered` lists the robots that were online", body = serde_json::Value)))]
-pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched; `delivered` lists the robots that were online", body = FleetEstop)))]
+pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 1 RETURNING id").fetch_all(&st.pool).await?;
     let mut delivered = Vec::new();
     for (id,) in &ids {
@@ -100,5 +165,5 @@ pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<Api
         }
         let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
     }
-    Ok(ApiJson(json!({"latched": ids.iter().map(|(i,)| *i).collect::<Vec<_>>(), "delivered": delivered})))
+    Ok(ApiJson(FleetEstop { latched: ids.iter().map(|(i,)| *i).collect(), delivered }))
 }
