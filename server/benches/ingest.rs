@@ -112,7 +112,7 @@ fn record(seq: u64) -> Value {
     json!({"t": t, "estimate": {"x": 0.5 * t + 0.01, "y": 0.02 * (t * 0.3).sin(), "theta": 0.01 * (t * 0.5).cos()},
         "reference": {"t": t, "x": 0.5 * t, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0},
         "command": {"v": 0.5 + 0.01 * (t * 0.7).sin(), "omega": 0.02 * (t * 0.9).cos()}, "segment": "straight", "fix": 4,
-        "control_step": seq % 5 == 0, "status": "ok", "solve_us": 14.0 + (seq % 7) as f64, "iterations": 2})
+        "control_step": seq.is_multiple_of(5), "status": "ok", "solve_us": 14.0 + (seq % 7) as f64, "iterations": 2})
 }
 
 fn telemetry(trial: i64, seqs: std::ops::Range<u64>) -> Message {
