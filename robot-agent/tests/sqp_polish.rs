@@ -50,7 +50,10 @@ proptest! {
         v in -1.4f64..1.4, w in -1.4f64..1.4, th in -10.0f64..10.0,
     ) {
         let (st, data) = problem([dx, dy, th + dth], v, w, th);
-        let mut ours = SqpSolver::new(st.clone(), SqpSettings { step_tolerance: 1e-9, max_iterations: 60, ..SqpSettings::default() });
+        // Gauss–Newton converges linearly: from 1 m and 1 rad off some cases
+        // take 80+ iterations (whichever QP solver answers), so the cap is
+        // the reference's, not the closed loop's.
+        let mut ours = SqpSolver::new(st.clone(), SqpSettings { step_tolerance: 1e-9, max_iterations: 200, ..SqpSettings::default() });
         let mut reference = SqpSolver::new(st, reference_settings());
         let a = ours.solve(&data);
         let b = reference.solve(&data);
