@@ -42,7 +42,7 @@ fi
 # The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
 AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked -- --ignored --test-threads 5 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
-echo "== API fuzz (schemathesis against /api/openapi.json: no request may get a 5xx)"
+echo "== API fuzz (schemathesis against /api/openapi.json: no 5xx, every response as documented)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
 fuzz=${PIPESTATUS[0]}
 set -e
