@@ -196,13 +196,7 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
             Job::Status { .. } => Vec::new(),
         })
         .collect();
-    for chunk in rows.chunks(INSERT_ROWS) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
-        q.push_values(chunk, |mut b, (trial_id, (seq, t, text))| {
-            b.push_bind(*trial_id).push_bind(*seq).push_bind(*t).push_bind(text.as_str());
-        });
-        q.build().execute(&mut *tx).await.map_err(storage)?;
-    }
+    insert_rows(&mut tx, &rows).await.map_err(storage)?;
     // New marks from the round's seqs: each trial's mark advances over the
     // seqs that follow it without a gap.
     let mut seqs: HashMap<i64, Vec<i64>> = HashMap::new();
@@ -228,10 +222,7 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
     let mut followed = Vec::new();
     for chunk in probes.chunks(LIST) {
         let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES ");
-        let mut sep = q.separated(", ");
-        for (t, s) in chunk {
-            sep.push("(").push_bind_unseparated(*t).push_unseparated(", ").push_bind_unseparated(*s).push_unseparated(")");
-        }
+        push_pairs(&mut q, chunk);
         q.push(")");
         let hit: Vec<(i64,)> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
         followed.extend(hit.into_iter().map(|(t,)| t));
@@ -243,10 +234,7 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
     for chunk in changed.chunks(LIST) {
         let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH m(id, hw) AS (VALUES ");
-        let mut sep = q.separated(", ");
-        for (t, m) in chunk {
-            sep.push("(").push_bind_unseparated(*t).push_unseparated(", ").push_bind_unseparated(*m).push_unseparated(")");
-        }
+        push_pairs(&mut q, chunk);
         q.push(") UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id");
         q.build().execute(&mut *tx).await.map_err(storage)?;
     }
@@ -304,6 +292,28 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
             })
         })
         .collect())
+}
+
+/// Stores `(trial_id, (seq, t, record JSON))` rows in multi-row inserts;
+/// a (trial, seq) already stored is left as it is. The link's writer and
+/// the simulations both store telemetry through this.
+pub async fn insert_rows(conn: &mut sqlx::SqliteConnection, rows: &[(i64, &Row)]) -> Result<(), sqlx::Error> {
+    for chunk in rows.chunks(INSERT_ROWS) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
+        q.push_values(chunk, |mut b, (trial_id, (seq, t, text))| {
+            b.push_bind(*trial_id).push_bind(*seq).push_bind(*t).push_bind(text.as_str());
+        });
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+/// Appends `(a, b), (c, d), …` as bound parameters.
+fn push_pairs(q: &mut sqlx::QueryBuilder<sqlx::Sqlite>, pairs: &[(i64, i64)]) {
+    let mut sep = q.separated(", ");
+    for (a, b) in pairs {
+        sep.push("(").push_bind_unseparated(*a).push_unseparated(", ").push_bind_unseparated(*b).push_unseparated(")");
+    }
 }
 
 /// Advances a trial's high-water mark from `mark` over the contiguous

@@ -172,7 +172,7 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
 /// with the reason; its telemetry and metrics are kept for inspection.
 pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::Error> {
     for (c, chunk) in r.records.chunks(WRITE_CHUNK).enumerate() {
-        let rows: Vec<(i64, f64, String)> =
+        let rows: Vec<crate::ingest::Row> =
             chunk.iter().enumerate().map(|(i, rec)| ((c * WRITE_CHUNK + i) as i64, rec.t, serde_json::to_string(rec).unwrap_or_default())).collect();
         // IMMEDIATE: take the write lock up front, so two writers never both
         // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
@@ -181,13 +181,8 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
         if status != "running" {
             return Ok(());
         }
-        for rows in rows.chunks(200) {
-            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
-            q.push_values(rows, |mut b, (seq, t, text)| {
-                b.push_bind(id).push_bind(*seq).push_bind(*t).push_bind(text);
-            });
-            q.build().execute(&mut *tx).await?;
-        }
+        let rows: Vec<(i64, &crate::ingest::Row)> = rows.iter().map(|r| (id, r)).collect();
+        crate::ingest::insert_rows(&mut tx, &rows).await?;
         tx.commit().await?;
     }
     let (state, error) = match r.stop {
