@@ -6,6 +6,9 @@
 # interop and bridge tests against a Cyclone DDS peer and robot base (PyPI, into target/dds-venv). This is the README's test
 # command, and .ci/run calls exactly this script.
 set -euo pipefail
+# A clean clone gains nothing from incremental artifacts, and they double the
+# target directory.
+export CARGO_INCREMENTAL=0
 cd "$(dirname "$0")/.."
 
 echo "== dashboard build (web/)"

@@ -8,7 +8,8 @@ fn agent(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn compare_json_has_every_metric_for_every_controller() {
-    let dir = std::env::temp_dir().join(format!("aros-compare-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("aros-compare-").tempdir().unwrap();
+    let dir = scratch.path();
     let out = agent(&["compare", "--controllers", "pd,nmpc", "--duration", "120", "--seeds", "2", "--json", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -35,7 +36,6 @@ fn compare_json_has_every_metric_for_every_controller() {
     }
     let svg = std::fs::read_to_string(dir.join("xy_paths.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("NMPC"));
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

@@ -13,11 +13,8 @@ use aros_agent::trial::TrialConfig;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-fn dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("aros-onboard-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn dir(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("aros-onboard-{tag}-")).tempdir().unwrap()
 }
 
 fn start(trial_id: i64) -> Command {
@@ -43,9 +40,9 @@ fn wait_report(spool: &Mutex<Spool>, secs: u64) -> Option<aros_agent::link::Tria
 #[cfg(target_os = "linux")]
 fn a_spool_that_cannot_be_written_stops_the_trial_safely() {
     let d = dir("full");
-    let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+    let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
     // Every write to this trial's samples fails with ENOSPC.
-    std::os::unix::fs::symlink("/dev/full", d.join("trial-5.jsonl")).unwrap();
+    std::os::unix::fs::symlink("/dev/full", d.path().join("trial-5.jsonl")).unwrap();
     let ob = onboard::spawn(spool.clone(), Robot::Sim, 20.0, false, Arc::new(|| {}));
     ob.tx.send(start(5)).unwrap();
     let r = wait_report(&spool, 10).expect("the trial ends");
@@ -53,14 +50,13 @@ fn a_spool_that_cannot_be_written_stops_the_trial_safely() {
     assert!(r.reason.as_deref().unwrap_or("").contains("spool"), "{r:?}");
     assert!(ob.live.lock().unwrap().fault.as_deref().unwrap_or("").contains("spool write failed"));
     drop(ob);
-    let _ = std::fs::remove_dir_all(d);
 }
 
 #[test]
 fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
     for resume in [true, false] {
         let d = dir(if resume { "resume" } else { "interrupt" });
-        let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+        let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
         let ob = onboard::spawn(spool.clone(), Robot::Sim, 5.0, false, Arc::new(|| {}));
         ob.tx.send(start(9)).unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
@@ -69,9 +65,9 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
         }
         // A crash: the thread stops without ending the trial (Shutdown commits, as the OS would keep the writes).
         drop(ob);
-        let spooled = Spool::open(Some(d.clone()), 1_000_000).unwrap().total(9);
+        let spooled = Spool::open(Some(d.path().into()), 1_000_000).unwrap().total(9);
         assert!(spooled >= 60);
-        let spool = Arc::new(Mutex::new(Spool::open(Some(d.clone()), 1_000_000).unwrap()));
+        let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
         let ob = onboard::spawn(spool.clone(), Robot::Sim, 200.0, resume, Arc::new(|| {}));
         let r = wait_report(&spool, 60).expect("the trial ends");
         if resume {
@@ -83,6 +79,5 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
             assert_eq!((r.state, r.total_samples), (TrialState::Interrupted, Some(spooled)), "{r:?}");
         }
         drop(ob);
-        let _ = std::fs::remove_dir_all(d);
     }
 }

@@ -26,7 +26,10 @@ fn fixture() -> &'static Fixture {
     static F: std::sync::OnceLock<Fixture> = std::sync::OnceLock::new();
     F.get_or_init(|| {
         let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
-        let dir = std::env::temp_dir().join(format!("aros-fuzz-{}", std::process::id()));
+        // A static outlives the test and is never dropped: one fixed
+        // directory under cargo's target/tmp, cleared at each start, keeps
+        // runs from piling up.
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("aros-link-fuzz");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let config = Config {

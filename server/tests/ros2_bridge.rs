@@ -124,7 +124,7 @@ struct Rig {
     base: Base,
     agent: Proc,
     _server: Proc,
-    dir: std::path::PathBuf,
+    dir: common::Scratch,
 }
 
 impl Rig {

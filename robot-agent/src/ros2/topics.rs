@@ -184,9 +184,8 @@ mod tests {
 
     #[test]
     fn a_topic_file_overrides_the_defaults_and_unknown_keys_are_refused() {
-        let dir = std::env::temp_dir().join(format!("aros-topics-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let f = dir.join("t.json");
+        let dir = tempfile::Builder::new().prefix("aros-topics-").tempdir().unwrap();
+        let f = dir.path().join("t.json");
         std::fs::write(&f, r#"{"odom": "/wheel/odometry", "cmd_vel_stamped": true}"#).unwrap();
         let t = Topics::from_file(&f).unwrap();
         assert_eq!((t.odom.as_str(), t.cmd_vel.as_str(), t.cmd_vel_stamped), ("/wheel/odometry", "/cmd_vel", true));

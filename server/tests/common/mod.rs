@@ -17,10 +17,30 @@ impl Drop for Proc {
     }
 }
 
-pub fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("aros-fleet-{tag}-{}-{}", std::process::id(), Instant::now().elapsed().as_nanos()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A test's scratch directory (database, spools, logs). It is removed when
+/// the test passes and kept, with its path printed, when it fails, so the
+/// server's log can be read.
+pub struct Scratch(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        self.0.as_ref().expect("present until drop").path()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if let Some(d) = self.0.take() {
+            if std::thread::panicking() {
+                eprintln!("kept the failed test's files in {}", d.keep().display());
+            }
+        }
+    }
+}
+
+pub fn temp_dir(tag: &str) -> Scratch {
+    Scratch(Some(tempfile::Builder::new().prefix(&format!("aros-fleet-{tag}-")).tempdir().expect("a scratch directory")))
 }
 
 /// A free port, never one handed to another test of this binary: a test
