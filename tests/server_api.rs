@@ -29,13 +29,15 @@ async fn start() -> Server {
         db: dir.join("aros.db").to_string_lossy().into(),
         listen: "127.0.0.1:0".into(),
         admin_token: None,
+        admin_password: None,
         demo: false,
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 512,
         web_dir: dir.join("no-dashboard"),
     };
-    let (app, token, _) = build_app(&config).await.unwrap();
+    let (app, created, _) = build_app(&config).await.unwrap();
+    let token = created.admin_token;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     tokio::spawn(async move { aros_server::listener::serve(listener, app, Default::default(), std::future::pending()).await.unwrap() });

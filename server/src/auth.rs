@@ -1,6 +1,21 @@
-//! Bearer tokens, stored as SHA-256 hashes, with roles.
+//! Who is calling, and what they may do.
 //!
-//! Operators call the API and the live stream; robots only the agent link.
+//! Two credentials reach the service:
+//! * an **API token** in `Authorization: Bearer …`, for scripts and robots,
+//!   stored as its SHA-256 (`tokens`). An operator token acts with the
+//!   admin role; a robot token opens only the agent link.
+//! * a **browser session**: the `aros_session` cookie that signing in with
+//!   a name and password sets ([`crate::accounts`]), for the dashboard.
+//!
+//! No credential is ever taken from a URL: a token in a URL leaks into
+//! logs, history and referrers. The live WebSocket authenticates by cookie,
+//! by header, or by its first message ([`crate::api::live`]).
+//!
+//! Roles are ordered: [`Role::Viewer`] reads and may always press the
+//! e-stop (stopping is always safe); [`Role::Operator`] also starts, stops
+//! and releases; [`Role::Admin`] also manages accounts, tokens and
+//! retention. The extractors [`Viewer`], [`Operator`] and [`Admin`] check it.
+//!
 //! The first start creates an admin operator token (printed once), unless
 //! `AROS_ADMIN_TOKEN` provides one.
 
@@ -10,6 +25,7 @@ use crate::state::AppState;
 use axum::extract::FromRequestParts;
 use axum::http::request::Parts;
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use sqlx::SqlitePool;
 
@@ -64,71 +80,164 @@ pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Opti
     Ok(Some(t))
 }
 
+/// What a person may do; each role includes the ones before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// Reads everything, and may press the e-stop.
+    Viewer,
+    /// Also starts and stops trials and simulations, releases e-stops,
+    /// adds orchards and paths, and annotates trials.
+    Operator,
+    /// Also manages operator accounts, API tokens and retention.
+    Admin,
+}
+
+impl Role {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Viewer => "viewer",
+            Role::Operator => "operator",
+            Role::Admin => "admin",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Role> {
+        match s {
+            "viewer" => Some(Role::Viewer),
+            "operator" => Some(Role::Operator),
+            "admin" => Some(Role::Admin),
+            _ => None,
+        }
+    }
+}
+
+/// The credential a request came with, by its stored hash, so that a long
+/// session (the live stream) can end when it is revoked.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Credential {
+    Token(String),
+    Session(String),
+}
+
+/// A person (or script) acting on the fleet, as the audit log names them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Actor {
+    /// An operator's name, or `token <label>` for an API token.
+    pub name: String,
+    pub role: Role,
+    pub credential: Credential,
+}
+
 /// Who is calling.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Principal {
-    Operator,
+    Person(Actor),
     Robot(i64),
 }
 
+/// The session cookie's name.
+pub const SESSION_COOKIE: &str = "aros_session";
+
 /// The bearer token of a request. The scheme is case-insensitive (RFC 7235).
-/// `?token=` is taken only on a WebSocket upgrade, because a browser cannot
-/// set headers on a WebSocket; on REST it would leak into logs and history.
-fn token_of(parts: &Parts) -> Option<&str> {
-    if let Some(h) = parts.headers.get(axum::http::header::AUTHORIZATION) {
-        let h = h.to_str().ok()?.trim();
-        let (scheme, rest) = h.split_once(' ')?;
-        return scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim()).filter(|t| !t.is_empty());
-    }
-    let upgrade = parts.headers.get(axum::http::header::UPGRADE).and_then(|v| v.to_str().ok()).is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
-    if !upgrade {
-        return None;
-    }
-    parts.uri.query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token="))).filter(|t| !t.is_empty())
+fn bearer_of(parts: &Parts) -> Option<&str> {
+    let h = parts.headers.get(axum::http::header::AUTHORIZATION)?.to_str().ok()?.trim();
+    let (scheme, rest) = h.split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim()).filter(|t| !t.is_empty())
 }
 
+/// The session cookie's secret, from any `Cookie` header (RFC 6265 §5.4).
+pub fn session_of(parts: &Parts) -> Option<&str> {
+    parts
+        .headers
+        .get_all(axum::http::header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|kv| kv.trim().strip_prefix(SESSION_COOKIE)?.strip_prefix('='))
+        .filter(|s| !s.is_empty())
+}
+
+/// The principal of an API token.
+pub async fn by_token(pool: &SqlitePool, token: &str) -> Result<Option<Principal>, sqlx::Error> {
+    let h = hash(token);
+    let row: Option<(String, Option<i64>, String)> =
+        sqlx::query_as("SELECT role, robot_id, label FROM tokens WHERE hash = ?").bind(&h).fetch_optional(pool).await?;
+    Ok(match row {
+        Some((role, _, label)) if role == "operator" => {
+            Some(Principal::Person(Actor { name: format!("token {label}"), role: Role::Admin, credential: Credential::Token(h) }))
+        }
+        Some((_, Some(id), _)) => Some(Principal::Robot(id)),
+        _ => None,
+    })
+}
+
+/// The person of a live browser session.
+pub async fn by_session(pool: &SqlitePool, secret: &str) -> Result<Option<Actor>, sqlx::Error> {
+    let h = hash(secret);
+    let row: Option<(String, String)> =
+        sqlx::query_as("SELECT o.name, o.role FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = ? AND s.expires_at > ?")
+            .bind(&h)
+            .bind(now())
+            .fetch_optional(pool)
+            .await?;
+    Ok(row.and_then(|(name, role)| Some(Actor { name, role: Role::parse(&role)?, credential: Credential::Session(h) })))
+}
+
+/// The caller of a request: its bearer token if it sends one, else its
+/// session cookie.
 pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
-    let token = token_of(parts).ok_or(ApiError::Unauthorized)?;
-    let row: Option<(String, Option<i64>)> =
-        sqlx::query_as("SELECT role, robot_id FROM tokens WHERE hash = ?").bind(hash(token)).fetch_optional(&state.pool).await?;
-    match row {
-        Some((role, _)) if role == "operator" => Ok(Principal::Operator),
-        Some((_, Some(id))) => Ok(Principal::Robot(id)),
-        _ => Err(ApiError::Unauthorized),
+    if let Some(token) = bearer_of(parts) {
+        return by_token(&state.pool, token).await?.ok_or(ApiError::Unauthorized);
+    }
+    let secret = session_of(parts).ok_or(ApiError::Unauthorized)?;
+    Ok(Principal::Person(by_session(&state.pool, secret).await?.ok_or(ApiError::Unauthorized)?))
+}
+
+/// The person calling, who must hold at least `needed`.
+async fn person(state: &AppState, parts: &Parts, needed: Role) -> Result<Actor, ApiError> {
+    match principal(state, parts).await? {
+        Principal::Person(a) if a.role >= needed => Ok(a),
+        Principal::Person(a) => Err(ApiError::Forbidden(format!("{} is signed in as {}; this needs the {} role", a.name, a.role.as_str(), needed.as_str()))),
+        Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
     }
 }
 
-/// Extractor: an operator token is required.
-pub struct Operator;
+macro_rules! role_extractor {
+    ($(#[$doc:meta])* $name:ident, $role:expr) => {
+        $(#[$doc])*
+        pub struct $name(pub Actor);
 
-impl FromRequestParts<AppState> for Operator {
-    type Rejection = ApiError;
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        match principal(state, parts).await? {
-            Principal::Operator => Ok(Operator),
-            Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
+        impl FromRequestParts<AppState> for $name {
+            type Rejection = ApiError;
+            async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+                person(state, parts, $role).await.map($name)
+            }
         }
-    }
+    };
 }
 
-/// Extractor for long-lived sessions: an operator token, with its hash, so
-/// the session can end when the token is revoked.
-pub struct OperatorSession {
-    pub token_hash: String,
-}
+role_extractor!(
+    /// Extractor: anyone signed in (viewer or above).
+    Viewer,
+    Role::Viewer
+);
+role_extractor!(
+    /// Extractor: the operator role or above.
+    Operator,
+    Role::Operator
+);
+role_extractor!(
+    /// Extractor: the admin role.
+    Admin,
+    Role::Admin
+);
 
-impl FromRequestParts<AppState> for OperatorSession {
-    type Rejection = ApiError;
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        match principal(state, parts).await? {
-            Principal::Operator => Ok(OperatorSession { token_hash: hash(token_of(parts).unwrap_or_default()) }),
-            Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
-        }
-    }
-}
-
-/// Whether a token (by hash) is still valid.
-pub async fn still_valid(pool: &SqlitePool, token_hash: &str) -> Result<bool, sqlx::Error> {
-    let row: Option<(i64,)> = sqlx::query_as("SELECT id FROM tokens WHERE hash = ?").bind(token_hash).fetch_optional(pool).await?;
+/// Whether a credential is still valid (not revoked, not signed out, not expired).
+pub async fn still_valid(pool: &SqlitePool, credential: &Credential) -> Result<bool, sqlx::Error> {
+    let row: Option<(i64,)> = match credential {
+        Credential::Token(h) => sqlx::query_as("SELECT 1 FROM tokens WHERE hash = ?").bind(h).fetch_optional(pool).await?,
+        Credential::Session(h) => sqlx::query_as("SELECT 1 FROM sessions WHERE hash = ? AND expires_at > ?").bind(h).bind(now()).fetch_optional(pool).await?,
+    };
     Ok(row.is_some())
 }

@@ -15,6 +15,10 @@ pub struct Config {
     /// Admin operator token; if unset, one is generated and printed at first start.
     #[arg(long, env = "AROS_ADMIN_TOKEN", hide_env_values = true)]
     pub admin_token: Option<String>,
+    /// Password of the `admin` account (set, and reset, at every start); if
+    /// unset, a first start with no accounts generates one and prints it.
+    #[arg(long, env = "AROS_ADMIN_PASSWORD", hide_env_values = true)]
+    pub admin_password: Option<String>,
     /// Start a simulated fleet of agents with mock motors, connected over loopback.
     #[arg(long)]
     pub demo: bool,

@@ -12,7 +12,7 @@ pub enum ApiError {
     BadRequest(String),
     #[error("{0}")]
     Invalid(String),
-    #[error("missing or malformed bearer token")]
+    #[error("not signed in: sign in, or send an API token as `Authorization: Bearer <token>`")]
     Unauthorized,
     #[error("{0}")]
     Forbidden(String),
@@ -119,6 +119,17 @@ pub fn field_of(message: &str) -> Option<String> {
         }
     }
     (!first.contains(' ')).then_some(first)
+}
+
+impl From<crate::accounts::AccountError> for ApiError {
+    fn from(e: crate::accounts::AccountError) -> Self {
+        use crate::accounts::AccountError as E;
+        match e {
+            E::Name(_) | E::Password => Self::Invalid(e.to_string()),
+            E::Hash(m) => Self::Unavailable(m),
+            E::Storage(s) => s.into(),
+        }
+    }
 }
 
 impl From<sqlx::Error> for ApiError {

@@ -2,7 +2,9 @@
 //!
 //! * [`config`]: flags and environment (`AROS_DB`, `AROS_LISTEN`, `AROS_ADMIN_TOKEN`).
 //! * [`db`]: SQLite through sqlx in WAL mode; migrations from `migrations/`.
-//! * [`auth`]: hashed bearer tokens with roles (operator, robot).
+//! * [`auth`]: who is calling (API token or session cookie) and their role (viewer, operator, admin).
+//! * [`accounts`]: named operators with Argon2id password hashes, and their sessions.
+//! * [`audit`]: the log of who started, stopped, e-stopped and released what.
 //! * [`error`]: every failure as a 4xx JSON body `{"error", "message"}`.
 //! * [`api`]: the REST resources under `/api/v1`.
 //! * [`lifecycle`]: the trial state machine.
@@ -15,7 +17,9 @@
 //! The functional core (controllers, plant, metrics) is `aros_agent`; this
 //! crate is the imperative shell around it.
 
+pub mod accounts;
 pub mod api;
+pub mod audit;
 pub mod auth;
 pub mod config;
 pub mod db;
@@ -34,12 +38,22 @@ pub mod web;
 pub use config::Config;
 pub use state::AppState;
 
+/// What a first start created, to be printed once.
+#[derive(Debug, Default)]
+pub struct Created {
+    /// The admin API token, unless `AROS_ADMIN_TOKEN` gave one.
+    pub admin_token: Option<String>,
+    /// The `admin` account's password, unless `AROS_ADMIN_PASSWORD` gave one.
+    pub admin_password: Option<String>,
+}
+
 /// Builds the app on `config`, applying migrations; returns the router and
-/// the admin token if one was created now.
-pub async fn build_app(config: &Config) -> Result<(axum::Router, Option<String>, AppState), String> {
+/// what was created now (the first admin token and password).
+pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppState), String> {
     let pool = db::connect(&config.db).await?;
-    let created = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
+    let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
+    let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(|e| format!("AROS_ADMIN_PASSWORD: {e}"))?;
     let state = AppState::new(pool);
     sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
-    Ok((api::router(state.clone(), &config.web_dir), created, state))
+    Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
 }

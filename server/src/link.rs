@@ -50,7 +50,7 @@ impl FromRequestParts<AppState> for Robot {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         match principal(state, parts).await? {
             Principal::Robot(id) => Ok(Robot(id)),
-            Principal::Operator => Err(ApiError::Forbidden("the agent link takes a robot token".into())),
+            Principal::Person(_) => Err(ApiError::Forbidden("the agent link takes a robot token".into())),
         }
     }
 }

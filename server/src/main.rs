@@ -23,11 +23,12 @@ async fn main() -> ExitCode {
     };
     let addr = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| config.listen.clone());
     println!("aros-server listening on http://{addr} (database {})", config.db);
-    if let Some(t) = &created {
-        println!("admin token (shown once; store it): {t}");
-        println!("dashboard (signs you in): http://{addr}/#token={t}");
-    } else {
-        println!("dashboard: http://{addr}/ (sign in with your operator token)");
+    println!("dashboard: http://{addr}/");
+    if let Some(p) = &created.admin_password {
+        println!("dashboard account `admin`, password (shown once; change it under Operators): {p}");
+    }
+    if let Some(t) = &created.admin_token {
+        println!("admin API token for scripts (shown once; store it): {t}");
     }
     let limits = aros_server::listener::Limits { max_connections: config.max_connections, ..Default::default() };
     let server = tokio::spawn(async move {

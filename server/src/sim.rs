@@ -13,6 +13,7 @@
 //! unfinished simulations `interrupted` at the next start.
 
 use crate::api::paths;
+use crate::audit::{self, Action, Target};
 use crate::auth::Operator;
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
@@ -51,10 +52,32 @@ pub struct CreateSimulation {
     pub controllers: Vec<ControllerSpec>,
     #[serde(default)]
     pub seed: Option<u64>,
+    /// Several seeds (1–10, distinct): every controller runs once per seed,
+    /// for mean ± σ over seeds. Not with `seed`.
+    #[serde(default)]
+    pub seeds: Option<Vec<u64>>,
     #[serde(default)]
     pub terrain: Option<String>,
     #[serde(default)]
     pub plant: Option<String>,
+}
+
+/// Most seeds in one batch.
+pub const MAX_SEEDS: usize = 10;
+
+/// The seeds a request asks for: `seeds`, else `[seed]` (default 1).
+fn seeds_of(req: &CreateSimulation) -> Result<Vec<u64>, ApiError> {
+    let Some(seeds) = &req.seeds else { return Ok(vec![req.seed.unwrap_or(1)]) };
+    if req.seed.is_some() {
+        return Err(ApiError::Invalid("`seeds`: give `seed` or `seeds`, not both".into()));
+    }
+    if seeds.is_empty() || seeds.len() > MAX_SEEDS {
+        return Err(ApiError::Invalid(format!("`seeds`: 1 to {MAX_SEEDS} seeds, got {}", seeds.len())));
+    }
+    if let Some((i, s)) = seeds.iter().enumerate().find(|(i, s)| seeds[..*i].contains(s)) {
+        return Err(ApiError::Invalid(format!("`seeds[{i}]`: seed {s} is given twice")));
+    }
+    Ok(seeds.clone())
 }
 
 /// Validated (seed, terrain, plant) of a request; defaults 1, soft, dynamic.
@@ -65,11 +88,12 @@ pub fn resolve_field(seed: Option<u64>, terrain: Option<&str>, plant: Option<&st
 }
 
 #[utoipa::path(post, path = "/api/v1/simulations", tag = "simulations", request_body(content = serde_json::Value, description = "`{path_id, controllers: [name | {controller, params}], seed?, terrain?, plant?}`"), responses((status = 202, description = "Trial ids; results are stored as trials", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
-pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+pub async fn create(Operator(a): Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     if req.controllers.is_empty() || req.controllers.len() > 12 {
         return Err(ApiError::Invalid(format!("`controllers`: 1 to 12 entries, got {}", req.controllers.len())));
     }
-    let (seed, terrain, plant) = resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
+    let (_, terrain, plant) = resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
+    let seeds = seeds_of(&req)?;
     let mut params = Vec::new();
     for (i, c) in req.controllers.iter().enumerate() {
         let (name, overrides) = match c {
@@ -87,37 +111,56 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         None => aros_agent::orchard::Orchard::simcoe(),
     };
     let path = Arc::new(path);
-    st.sims.reserve(params.len())?;
-    let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
+    // Seed-major: the first seed's runs of every controller come first.
+    let runs: Vec<(u64, ControllerParams)> = seeds.iter().flat_map(|&s| params.iter().map(move |p| (s, p.clone()))).collect();
+    st.sims.reserve(runs.len())?;
     // All the trials or none: a storage error gives back every reserved place.
-    let ids = match insert_all(&st, req.path_id, &params, &config).await {
+    let ids = match insert_all(&st, req.path_id, &runs, terrain, plant).await {
         Ok(ids) => ids,
         Err(e) => {
-            st.sims.release(params.len());
+            st.sims.release(runs.len());
             return Err(e.into());
         }
     };
-    for (id, p) in ids.iter().copied().zip(params) {
+    let batch = ids[0];
+    let (t, pl) = (json!(terrain), json!(plant));
+    let detail = format!(
+        "{} runs: {} controllers × {} seeds, {} terrain, {} plant",
+        runs.len(),
+        params.len(),
+        seeds.len(),
+        t.as_str().unwrap_or("?"),
+        pl.as_str().unwrap_or("?")
+    );
+    audit::record(&st.pool, &a, Action::SimulationStart, Target::trial(batch).detail(detail)).await;
+    for (id, (seed, p)) in ids.iter().copied().zip(runs) {
         spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
     }
-    Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "status": "queued"}))))
+    Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "batch": batch, "seeds": seeds, "status": "queued"}))))
 }
 
-/// Inserts one queued simulation trial per controller, in one transaction.
-async fn insert_all(st: &AppState, path_id: i64, params: &[ControllerParams], config: &Value) -> Result<Vec<i64>, sqlx::Error> {
+/// Inserts one queued simulation trial per run, in one transaction; the
+/// runs share a batch, named by the first trial's id.
+async fn insert_all(st: &AppState, path_id: i64, runs: &[(u64, ControllerParams)], terrain: TerrainKind, plant: PlantKind) -> Result<Vec<i64>, sqlx::Error> {
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let mut ids = Vec::with_capacity(params.len());
-    for p in params {
-        let id =
-            sqlx::query("INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?)")
-                .bind(path_id)
-                .bind(p.kind().name())
-                .bind(serde_json::to_string(p).unwrap_or_default())
-                .bind(config.to_string())
-                .bind(now())
-                .execute(&mut *tx)
-                .await?
-                .last_insert_rowid();
+    let mut ids: Vec<i64> = Vec::with_capacity(runs.len());
+    for (seed, p) in runs {
+        let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
+        let id = sqlx::query(
+            "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at, batch) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?, ?)",
+        )
+        .bind(path_id)
+        .bind(p.kind().name())
+        .bind(serde_json::to_string(p).unwrap_or_default())
+        .bind(config.to_string())
+        .bind(now())
+        .bind(ids.first().copied())
+        .execute(&mut *tx)
+        .await?
+        .last_insert_rowid();
+        if ids.is_empty() {
+            sqlx::query("UPDATE trials SET batch = id WHERE id = ?").bind(id).execute(&mut *tx).await?;
+        }
         ids.push(id);
     }
     tx.commit().await?;

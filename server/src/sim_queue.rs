@@ -8,8 +8,9 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore};
 
-/// Simulations waiting for a slot, at most.
-pub const MAX_WAITING: usize = 32;
+/// Simulations waiting for a slot, at most: room for one batch of all six
+/// controllers over ten seeds, with a few to spare.
+pub const MAX_WAITING: usize = 64;
 
 /// A cancel flag that a waiting task can also await.
 #[derive(Default)]

@@ -1,14 +1,17 @@
 //! The browser dashboard: the files that `npm --prefix web run build` writes
 //! to `web/dist`, served at `/` next to the API (there is no second server).
-//! Every response is `no-cache`, so a rebuilt dashboard shows at the next
-//! load (ServeDir revalidates with Last-Modified). When the dashboard has not been built,
-//! `/` says how to build it instead of a bare 404.
+//! Vite names every bundled asset by its content hash (`/assets/index-…js`):
+//! those are `immutable` for a year, since a rebuild gives new names. Every
+//! other file (`index.html`, which names the current assets) is `no-cache`,
+//! so a rebuilt dashboard shows at the next load (ServeDir revalidates with
+//! Last-Modified). The router compresses responses (gzip or brotli, as the
+//! browser accepts). When the dashboard has not been built, `/` says how to
+//! build it instead of a bare 404.
 
 use axum::http::{header, HeaderValue, StatusCode, Uri};
 use axum::response::{Html, IntoResponse, Response};
 use std::path::{Path, PathBuf};
 use tower_http::services::ServeDir;
-use tower_http::set_header::SetResponseHeaderLayer;
 
 /// A service for every path the API does not route.
 pub fn service(dir: &Path) -> axum::routing::MethodRouter {
@@ -17,7 +20,18 @@ pub fn service(dir: &Path) -> axum::routing::MethodRouter {
         let dir = missing_dir.clone();
         async move { not_found(&dir, &uri) }
     }));
-    axum::routing::get_service(files).layer(SetResponseHeaderLayer::overriding(header::CACHE_CONTROL, HeaderValue::from_static("no-cache")))
+    axum::routing::get_service(files).layer(axum::middleware::map_response(cache_control))
+}
+
+/// Where Vite puts the hashed assets.
+pub const HASHED_ASSETS: &str = "/assets/";
+
+/// `immutable` for a hashed asset that was found, `no-cache` for the rest.
+async fn cache_control(uri: Uri, mut res: Response) -> Response {
+    let hashed = uri.path().starts_with(HASHED_ASSETS) && res.status().is_success();
+    let value = if hashed { "public, max-age=31536000, immutable" } else { "no-cache" };
+    res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static(value));
+    res
 }
 
 /// `text` safe inside HTML element content and attribute values.

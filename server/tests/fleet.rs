@@ -157,13 +157,32 @@ async fn assert_completed_as_uninterrupted(port: u16, id: i64, kind: ControllerK
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
-    use futures_util::StreamExt;
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
     let dir = temp_dir("live");
     let port = free_port();
     let _s = server(&dir.join("aros.db"), port, 1, 50.0);
     wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
-    assert!(tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{port}/api/v1/live")).await.is_err(), "no token, no stream");
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{port}/api/v1/live?token={TOKEN}")).await.unwrap();
+    // A token in the URL is not a credential; a first message with a wrong
+    // token closes the socket (4001), one with the operator token streams.
+    let url = format!("ws://127.0.0.1:{port}/api/v1/live");
+    let (mut refused, _) = tokio_tungstenite::connect_async(format!("{url}?token={TOKEN}")).await.unwrap();
+    refused.send(Message::Text(json!({"type": "auth", "token": "aros_op_wrong"}).to_string().into())).await.unwrap();
+    let closed = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(m)) = refused.next().await {
+            match m {
+                Message::Close(f) => return f.map(|f| u16::from(f.code)),
+                Message::Text(t) => panic!("an unauthenticated socket got an event: {t}"),
+                _ => {}
+            }
+        }
+        None
+    })
+    .await
+    .expect("a refused socket is closed");
+    assert_eq!(closed, Some(4001));
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    ws.send(Message::Text(json!({"type": "auth", "token": TOKEN}).to_string().into())).await.unwrap();
     let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": 1, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201);
     let deadline = Instant::now() + Duration::from_secs(20);

@@ -32,6 +32,7 @@ fn config(dir: &std::path::Path, admin: &str) -> Config {
         db: dir.join("aros.db").to_string_lossy().into(),
         listen: "127.0.0.1:0".into(),
         admin_token: Some(admin.into()),
+        admin_password: None,
         demo: false,
         demo_robots: 0,
         time_scale: 1.0,
@@ -459,7 +460,7 @@ async fn auth_is_strict_revocable_and_rotates_with_the_admin_variable() {
     let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&op("bearer"))).await;
     assert_eq!(code, 200, "the scheme is case-insensitive");
     let (code, h, _) = s.raw("GET", &format!("/api/v1/robots?token={ADMIN}"), None, None).await;
-    assert_eq!(code, 401, "?token= is for WebSocket upgrades only");
+    assert_eq!(code, 401, "a token in the URL is never a credential");
     assert_eq!(h.get("www-authenticate").and_then(|v| v.to_str().ok()), Some("Bearer"));
     for name in ["content-security-policy", "x-content-type-options", "x-frame-options", "referrer-policy"] {
         assert!(h.get(name).is_some(), "{name} is set");
@@ -473,7 +474,9 @@ async fn auth_is_strict_revocable_and_rotates_with_the_admin_variable() {
     let tablet = t["token"].as_str().unwrap().to_string();
     let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;
     assert_eq!(code, 200);
-    let (mut live, _) = tokio_tungstenite::connect_async(format!("ws://127.0.0.1:{}/api/v1/live?token={tablet}", s.port)).await.unwrap();
+    let mut req = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(format!("ws://127.0.0.1:{}/api/v1/live", s.port)).unwrap();
+    req.headers_mut().insert("authorization", format!("Bearer {tablet}").parse().unwrap());
+    let (mut live, _) = tokio_tungstenite::connect_async(req).await.unwrap();
     let (code, _, _) = s.raw("DELETE", &format!("/api/v1/tokens/{}", t["id"]), None, Some(&op("Bearer"))).await;
     assert_eq!(code, 204);
     let (code, _, _) = s.raw("GET", "/api/v1/robots", None, Some(&format!("Bearer {tablet}"))).await;

@@ -36,6 +36,7 @@ fn fixture() -> &'static Fixture {
             db: dir.join("aros.db").to_string_lossy().into(),
             listen: "127.0.0.1:0".into(),
             admin_token: Some(ADMIN.into()),
+            admin_password: None,
             demo: false,
             demo_robots: 0,
             time_scale: 1.0,

@@ -3,7 +3,7 @@
 //! the paper's), and the T-turn analysis.
 
 use crate::api::trials;
-use crate::auth::Operator;
+use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
 use aros_agent::metrics::improvement_pct;
@@ -24,7 +24,7 @@ fn num(v: &Value, p: &[&str]) -> f64 {
 }
 
 #[utoipa::path(post, path = "/api/v1/comparisons", tag = "comparisons", request_body(content = serde_json::Value, description = "`{trial_ids: [...], baseline?}`"), responses((status = 200, description = "Table 2 and 3 metrics, T-turns, improvements over the baseline", body = serde_json::Value), (status = 409, description = "A trial has not completed", body = serde_json::Value)))]
-pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Value>> {
+pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Value>> {
     let mut ids = req.trial_ids.clone();
     if ids.is_empty() || ids.len() > 50 {
         return Err(ApiError::Invalid(format!("`trial_ids`: 1 to 50 trials, got {}", ids.len())));

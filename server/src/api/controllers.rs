@@ -3,7 +3,7 @@
 //! trial form from the defaults and checks every edit here before it sends
 //! anything, so the rules live in one place: `aros_agent::control`.
 
-use crate::auth::Operator;
+use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
 use axum::extract::Path;
@@ -43,14 +43,14 @@ fn describe(kind: ControllerKind) -> Value {
 }
 
 #[utoipa::path(get, path = "/api/v1/controllers", tag = "controllers", responses((status = 200, description = "The six controllers with their Table 1 defaults", body = serde_json::Value)))]
-pub async fn list(_: Operator) -> ApiJson<Value> {
+pub async fn list(_: Viewer) -> ApiJson<Value> {
     ApiJson(json!(ControllerKind::ALL.iter().map(|k| describe(*k)).collect::<Vec<_>>()))
 }
 
 /// Validates a parameter set (overrides on the defaults) without starting
 /// anything; the 422 message names the parameter, e.g. `weights.q`.
 #[utoipa::path(post, path = "/api/v1/controllers/{name}/validate", tag = "controllers", params(("name" = String, Path, description = "pd, clf, smc, nmpc, tbnmpc or mpsmc")), request_body(content = serde_json::Value, description = "Parameter overrides"), responses((status = 200, description = "Valid: the resolved parameters", body = serde_json::Value), (status = 422, description = "The invalid parameter, named", body = serde_json::Value)))]
-pub async fn validate(_: Operator, Path(name): Path<String>, ApiJson(params): ApiJson<Value>) -> ApiResult<ApiJson<Value>> {
+pub async fn validate(_: Viewer, Path(name): Path<String>, ApiJson(params): ApiJson<Value>) -> ApiResult<ApiJson<Value>> {
     let kind: ControllerKind = name.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
     let p = ControllerParams::from_json(kind, &params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     Ok(ApiJson(json!({"valid": true, "params": p})))

@@ -1,35 +1,93 @@
-//! `/api/v1/live`: a WebSocket for dashboards (operator token, as a Bearer
-//! header or `?token=`). It pushes robot link changes, live status (pose,
-//! fix, tracking error, command, solver time, progress), e-stops and trial
-//! state changes as JSON events. A slow client skips events rather than
-//! slowing the service. The stream ends within [`TOKEN_CHECK`] of its token
-//! being revoked.
+//! `/api/v1/live`: a WebSocket for dashboards. It pushes robot link
+//! changes, live status (pose, fix, tracking error, command, solver time,
+//! progress), e-stops and trial state changes as JSON events.
+//!
+//! It authenticates like the REST API, by the session cookie (a browser
+//! sends it on the upgrade) or an `Authorization: Bearer` header, and never
+//! by a token in the URL. A client that can set neither opens the socket
+//! and sends `{"type": "auth", "token": "…"}` as its first message within
+//! [`AUTH_WAIT`]; anything else closes it with code 4001. A slow client
+//! skips events rather than slowing the service. The stream ends within
+//! [`TOKEN_CHECK`] of its credential being revoked or signed out.
 
-use crate::auth::{still_valid, OperatorSession};
+use crate::auth::{by_token, principal, still_valid, Actor, Credential, Principal};
 use crate::state::AppState;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::State;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{FromRequestParts, State};
+use axum::http::request::Parts;
 use axum::response::Response;
+use serde::Deserialize;
+use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
 
-#[utoipa::path(get, path = "/api/v1/live", tag = "live", description = "WebSocket for dashboards (operator token, header or `?token=`): robot status, poses, trial progress.", params(("token" = Option<String>, Query, description = "Operator token")), responses((status = 101, description = "Switching to WebSocket")))]
-pub async fn live_ws(session: OperatorSession, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(64 << 10).on_upgrade(move |socket| stream(st, socket, session.token_hash))
+/// The upgrade request's credential, if it had one.
+pub struct LiveAuth(Option<Actor>);
+
+impl FromRequestParts<AppState> for LiveAuth {
+    type Rejection = crate::error::ApiError;
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
+        match principal(state, parts).await {
+            Ok(Principal::Person(a)) => Ok(LiveAuth(Some(a))),
+            Ok(Principal::Robot(_)) => Err(crate::error::ApiError::Forbidden("robot tokens may only use the agent link".into())),
+            // No credential, or a stale cookie: the first message may still
+            // authenticate. A wrong bearer token is refused at once.
+            Err(crate::error::ApiError::Unauthorized) if !parts.headers.contains_key(axum::http::header::AUTHORIZATION) => Ok(LiveAuth(None)),
+            Err(e) => Err(e),
+        }
+    }
 }
 
-/// How often a live stream checks that its token is still valid.
-pub const TOKEN_CHECK: std::time::Duration = std::time::Duration::from_secs(5);
+#[utoipa::path(get, path = "/api/v1/live", tag = "live", security(),
+    description = "WebSocket for dashboards: robot status, poses, trial progress. Authenticates by the session cookie, an `Authorization: Bearer` header, or a first message `{\"type\": \"auth\", \"token\": \"…\"}`.",
+    responses((status = 101, description = "Switching to WebSocket")))]
+pub async fn live_ws(LiveAuth(actor): LiveAuth, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(64 << 10).on_upgrade(move |socket| stream(st, socket, actor))
+}
 
-async fn stream(st: AppState, mut socket: WebSocket, token_hash: String) {
+/// How often a live stream checks that its credential is still valid.
+pub const TOKEN_CHECK: Duration = Duration::from_secs(5);
+/// How long an unauthenticated socket has to send its `auth` message.
+pub const AUTH_WAIT: Duration = Duration::from_secs(5);
+/// Close code for a refused or revoked credential.
+const CLOSE_AUTH: u16 = 4001;
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+enum FirstMessage {
+    Auth { token: String },
+}
+
+async fn close(mut socket: WebSocket, reason: &'static str) {
+    let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_AUTH, reason: reason.into() }))).await;
+}
+
+/// The actor of a first `auth` message.
+async fn first_message(st: &AppState, socket: &mut WebSocket) -> Option<Actor> {
+    let msg = tokio::time::timeout(AUTH_WAIT, socket.recv()).await.ok()??.ok()?;
+    let Message::Text(text) = msg else { return None };
+    let FirstMessage::Auth { token } = serde_json::from_str(&text).ok()?;
+    match by_token(&st.pool, token.trim()).await.ok()?? {
+        Principal::Person(a) => Some(a),
+        Principal::Robot(_) => None,
+    }
+}
+
+async fn stream(st: AppState, mut socket: WebSocket, actor: Option<Actor>) {
+    let actor = match actor {
+        Some(a) => a,
+        None => match first_message(&st, &mut socket).await {
+            Some(a) => a,
+            None => return close(socket, "not authenticated: send {\"type\": \"auth\", \"token\": …} first, or sign in").await,
+        },
+    };
+    let credential: Credential = actor.credential;
     let mut rx = st.live.subscribe();
     let mut check = tokio::time::interval(TOKEN_CHECK);
     loop {
         tokio::select! {
             _ = check.tick() => {
-                if matches!(still_valid(&st.pool, &token_hash).await, Ok(false)) {
-                    let frame = axum::extract::ws::CloseFrame { code: 4001, reason: "the token was revoked".into() };
-                    let _ = socket.send(Message::Close(Some(frame))).await;
-                    return;
+                if matches!(still_valid(&st.pool, &credential).await, Ok(false)) {
+                    return close(socket, "the credential was revoked or signed out").await;
                 }
             }
             ev = rx.recv() => match ev {

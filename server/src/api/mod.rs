@@ -1,20 +1,23 @@
 //! The REST API under `/api/v1`, JSON in and out.
 
+pub mod audit;
 pub mod comparisons;
 pub mod controllers;
 pub mod live;
 pub mod openapi;
+pub mod operators;
 pub mod orchards;
 pub mod paths;
 pub mod retention;
 pub mod robots;
+pub mod session;
 pub mod tokens;
 pub mod trials;
 
 use crate::error::{ApiError, ApiJson};
 use crate::state::AppState;
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{any, get, post};
+use axum::routing::{any, delete, get, post};
 use axum::Router;
 use serde_json::{json, Value};
 
@@ -95,14 +98,19 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/v1/robots/{id}/estop", post(robots::estop))
         .route("/api/v1/robots/{id}/release", post(robots::release))
         .route("/api/v1/estop", post(robots::estop_all))
+        .route("/api/v1/release", post(robots::release_all))
+        .route("/api/v1/session", post(session::sign_in).get(session::current).delete(session::sign_out))
+        .route("/api/v1/operators", get(operators::list).post(operators::create))
+        .route("/api/v1/operators/{id}", axum::routing::patch(operators::update).delete(operators::delete))
+        .route("/api/v1/audit", get(audit::list))
         .route("/api/v1/tokens", get(tokens::list).post(tokens::issue))
-        .route("/api/v1/tokens/{id}", axum::routing::delete(tokens::revoke))
+        .route("/api/v1/tokens/{id}", delete(tokens::revoke))
         .route("/api/v1/controllers", get(controllers::list))
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
         .route("/api/v1/agent", get(crate::link::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
         .route("/api/v1/trials", get(trials::list).post(trials::create).delete(retention::delete_before))
-        .route("/api/v1/trials/{id}", get(trials::get_one).delete(retention::delete_one))
+        .route("/api/v1/trials/{id}", get(trials::get_one).patch(trials::annotate).delete(retention::delete_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))
         .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))
         .route("/api/v1/trials/{id}/series", get(trials::series))
@@ -115,7 +123,10 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .fallback_service(crate::web::service(web_dir))
         .with_state(state);
     // Outside the routes, so that it sees axum's own rejections and `Allow` header.
+    // Compression outermost: the bundle, JSON and CSV/MCAP exports shrink
+    // 3–10×; a WebSocket upgrade has no body and is left alone.
     security_headers(Router::new().fallback_service(api).layer(axum::middleware::from_fn(errors_as_json)))
+        .layer(tower_http::compression::CompressionLayer::new().gzip(true).br(true))
 }
 
 /// Parses a stored JSON column.

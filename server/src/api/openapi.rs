@@ -15,10 +15,18 @@ impl Modify for Bearer {
         c.add_security_scheme(
             "bearer",
             SecurityScheme::Http(
-                HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("Operator token (API, live) or robot token (agent link)")).build(),
+                HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("Operator API token (acts as admin) or robot token (agent link)")).build(),
             ),
         );
-        api.security = Some(vec![utoipa::openapi::security::SecurityRequirement::new("bearer", Vec::<String>::new())]);
+        c.add_security_scheme(
+            "session",
+            SecurityScheme::ApiKey(utoipa::openapi::security::ApiKey::Cookie(utoipa::openapi::security::ApiKeyValue::with_description(
+                crate::auth::SESSION_COOKIE,
+                "The browser session that `POST /api/v1/session` sets (HttpOnly, SameSite=Strict)",
+            ))),
+        );
+        use utoipa::openapi::security::SecurityRequirement;
+        api.security = Some(vec![SecurityRequirement::new("bearer", Vec::<String>::new()), SecurityRequirement::new("session", Vec::<String>::new())]);
     }
 }
 
@@ -44,8 +52,8 @@ impl ErrorResponses {
             op.responses.responses.entry(code.to_string()).or_insert_with(|| RefOr::T(Self::response(description)));
         };
         add("400", "The query or the JSON body does not parse");
-        add("401", "No token, or an unknown one");
-        add("403", "This kind of token may not do this");
+        add("401", "Not signed in: no session or token, or an unknown one");
+        add("403", "This role or kind of token may not do this");
         if path.contains('{') {
             add("404", "No such resource");
         }
@@ -79,8 +87,11 @@ impl Modify for ErrorResponses {
         crate::api::health,
         crate::api::orchards::create, crate::api::orchards::list, crate::api::orchards::get_one,
         crate::api::paths::create, crate::api::paths::list, crate::api::paths::get_one,
-        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all,
-        crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::stop, crate::api::trials::telemetry, crate::api::trials::series,
+        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all, crate::api::robots::release_all,
+        crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::annotate, crate::api::trials::stop, crate::api::trials::telemetry, crate::api::trials::series,
+        crate::api::session::sign_in, crate::api::session::current, crate::api::session::sign_out,
+        crate::api::operators::list, crate::api::operators::create, crate::api::operators::update, crate::api::operators::delete,
+        crate::api::audit::list,
         crate::api::retention::delete_one, crate::api::retention::delete_before,
         crate::api::tokens::list, crate::api::tokens::issue, crate::api::tokens::revoke,
         crate::api::controllers::list, crate::api::controllers::validate,

@@ -14,7 +14,7 @@
 //! and their simulated GNSS fixes lie in the orchard.
 
 use crate::api::parse_json;
-use crate::auth::Operator;
+use crate::auth::{Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -168,12 +168,12 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Orchard> {
 }
 
 #[utoipa::path(get, path = "/api/v1/orchards/{id}", tag = "orchards", params(("id" = i64, Path, description = "Orchard id")), responses((status = 200, description = "The orchard as GeoJSON (trees and rows, WGS84)", body = serde_json::Value), (status = 404, description = "No such orchard", body = serde_json::Value)))]
-pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     Ok(ApiJson(to_geojson(id, &load(&st, id).await?)))
 }
 
 #[utoipa::path(get, path = "/api/v1/orchards", tag = "orchards", responses((status = 200, description = "Orchards", body = serde_json::Value)))]
-pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
     let rows: Vec<(i64, String, String, f64)> = sqlx::query_as("SELECT id, name, spec, created_at FROM orchards ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(json!(rows
         .into_iter()

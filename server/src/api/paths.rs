@@ -9,7 +9,7 @@
 //!   uploads; `?name=` and `?orchard_id=` in the query.
 
 use crate::api::orchards;
-use crate::auth::Operator;
+use crate::auth::{Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -277,7 +277,7 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i6
 }
 
 #[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = serde_json::Value), (status = 404, description = "No such path", body = serde_json::Value)))]
-pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<Value>> {
     let (name, oid, source, p) = load(&st, id).await?;
     let mut v = summary(id, &name, oid, &source, &p);
     // Samples are returned decimated to 5 Hz unless ?full=true.
@@ -293,7 +293,7 @@ pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64
 }
 
 #[utoipa::path(get, path = "/api/v1/paths", tag = "paths", responses((status = 200, description = "Paths", body = serde_json::Value)))]
-pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
     let rows: Vec<(i64, String, Option<i64>, String, f64, f64)> =
         sqlx::query_as("SELECT id, name, orchard_id, source, duration_s, length_m FROM paths ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(json!(rows

@@ -10,7 +10,8 @@
 //! trial's deletion never holds the write lock for more than a few
 //! milliseconds against the agents' inserts.
 
-use crate::auth::Operator;
+use crate::audit::{self, Action, Target};
+use crate::auth::Admin;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
 use axum::extract::{Path, Query, State};
@@ -40,7 +41,7 @@ pub struct DeleteQuery {
 
 #[utoipa::path(delete, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")),
     responses((status = 200, description = "Deleted, with its telemetry", body = Deleted), (status = 404, description = "No such trial", body = serde_json::Value), (status = 409, description = "Queued or running: stop it first", body = serde_json::Value)))]
-pub async fn delete_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Deleted>> {
+pub async fn delete_one(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Deleted>> {
     let row: Option<(String, bool)> = sqlx::query_as("SELECT status, sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
     let (status, sealed) = row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?;
     if matches!(status.as_str(), "queued" | "running") {
@@ -49,19 +50,24 @@ pub async fn delete_one(_: Operator, State(st): State<AppState>, Path(id): Path<
     if !sealed {
         return Err(ApiError::Conflict(format!("trial {id} is {status} but its agent has not yet sent its last samples; delete it once it has")));
     }
-    Ok(ApiJson(delete_trials(&st, &[id]).await?))
+    let d = delete_trials(&st, &[id]).await?;
+    audit::record(&st.pool, &a, Action::TrialDelete, Target::trial(id).detail(format!("{} samples", d.samples))).await;
+    Ok(ApiJson(d))
 }
 
 #[utoipa::path(delete, path = "/api/v1/trials", tag = "trials", params(DeleteQuery),
     responses((status = 200, description = "The finished trials created before `before`, deleted with their telemetry", body = Deleted), (status = 422, description = "`before` missing or not finite", body = serde_json::Value)))]
-pub async fn delete_before(_: Operator, State(st): State<AppState>, Query(q): Query<DeleteQuery>) -> ApiResult<ApiJson<Deleted>> {
+pub async fn delete_before(Admin(a): Admin, State(st): State<AppState>, Query(q): Query<DeleteQuery>) -> ApiResult<ApiJson<Deleted>> {
     let before = q.before.ok_or_else(|| ApiError::Invalid("`before`: required, UNIX seconds (a delete without it would remove every trial)".into()))?;
     if !before.is_finite() {
         return Err(ApiError::Invalid("`before`: must be a finite number of UNIX seconds".into()));
     }
     let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE created_at < ? AND sealed = 1 ORDER BY id").bind(before).fetch_all(&st.pool).await?;
     let ids: Vec<i64> = ids.into_iter().map(|(i,)| i).collect();
-    Ok(ApiJson(delete_trials(&st, &ids).await?))
+    let d = delete_trials(&st, &ids).await?;
+    audit::record(&st.pool, &a, Action::TrialDelete, Target::default().detail(format!("{} trials created before {before}, {} samples", d.trials, d.samples)))
+        .await;
+    Ok(ApiJson(d))
 }
 
 /// Deletes the trials (each only if it is still finished) and their

@@ -2,7 +2,8 @@
 //! (shown once, stored hashed). The agent link that reports live status
 //! arrives with `/api/v1/agent`.
 
-use crate::auth::{generate, hash, Operator};
+use crate::audit::{self, Action, Target};
+use crate::auth::{generate, hash, Admin, Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -82,7 +83,7 @@ pub struct FleetEstop {
 }
 
 #[utoipa::path(post, path = "/api/v1/robots", tag = "robots", request_body = Register, responses((status = 201, description = "The robot and its token (shown once)", body = RegisteredRobot), (status = 409, description = "Name taken")))]
-pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJson<Register>) -> ApiResult<(StatusCode, ApiJson<RegisteredRobot>)> {
+pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): ApiJson<Register>) -> ApiResult<(StatusCode, ApiJson<RegisteredRobot>)> {
     let name = r.name.trim();
     if name.is_empty() || name.len() > 100 || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         return Err(ApiError::Invalid("`name`: 1–100 characters of letters, digits, - _ .".into()));
@@ -102,6 +103,7 @@ pub async fn register(_: Operator, State(st): State<AppState>, ApiJson(r): ApiJs
         .execute(&mut *tx)
         .await?;
     tx.commit().await?;
+    audit::record(&st.pool, &a, Action::RobotRegister, Target::robot(id).detail(name)).await;
     Ok((StatusCode::CREATED, ApiJson(RegisteredRobot { id, name: name.to_string(), token })))
 }
 
@@ -115,48 +117,55 @@ fn robot(st: &AppState, (id, name, last_seen, estop, status): RobotColumns) -> R
 
 /// Latching e-stop: stored, sent to the agent (which stops the motors within
 /// one motor period and ends its trial), and re-sent when it reconnects.
+/// Anyone signed in may press it, a viewer too: stopping is always safe.
 #[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = EstopResult)))]
-pub async fn estop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
+pub async fn estop(Viewer(a): Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
     let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     let delivered = st.send_to(id, aros_agent::link::ServerMsg::Estop);
     let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
-    let robot = get_one(Operator, State(st), Path(id)).await?.0;
-    Ok(ApiJson(EstopResult { robot, delivered }))
+    audit::record(&st.pool, &a, Action::Estop, Target::robot(id).detail(if delivered { "delivered" } else { "robot offline: sent when it reconnects" })).await;
+    Ok(ApiJson(EstopResult { robot: fetch(&st, id).await?, delivered }))
 }
 
 #[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = Robot)))]
-pub async fn release(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
+pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
     let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     st.send_to(id, aros_agent::link::ServerMsg::Release);
     let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": false}));
-    get_one(Operator, State(st), Path(id)).await
+    audit::record(&st.pool, &a, Action::Release, Target::robot(id)).await;
+    Ok(ApiJson(fetch(&st, id).await?))
 }
 
 #[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = [Robot])))]
-pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<Robot>>> {
+pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<Robot>>> {
     let rows: Vec<RobotColumns> = sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(rows.into_iter().map(|r| robot(&st, r)).collect()))
 }
 
-#[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = Robot), (status = 404, description = "No such robot")))]
-pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
+/// One robot as the API shows it.
+async fn fetch(st: &AppState, id: i64) -> ApiResult<Robot> {
     let row: Option<RobotColumns> =
         sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
     let row = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
-    Ok(ApiJson(robot(&st, row)))
+    Ok(robot(st, row))
+}
+
+#[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = Robot), (status = 404, description = "No such robot")))]
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
+    Ok(ApiJson(fetch(&st, id).await?))
 }
 
 /// Fleet-wide e-stop, the dashboard's always-visible button: latches every
-/// robot at once (the same as `/robots/{id}/estop` on each). Release stays
-/// per robot, so bringing one back is a deliberate act.
-#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched; `delivered` lists the robots that were online", body = FleetEstop)))]
-pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
+/// robot at once (the same as `/robots/{id}/estop` on each). Anyone signed
+/// in may press it.
+#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched", body = FleetEstop)))]
+pub async fn estop_all(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 1 RETURNING id").fetch_all(&st.pool).await?;
     let mut delivered = Vec::new();
     for (id,) in &ids {
@@ -165,5 +174,28 @@ pub async fn estop_all(_: Operator, State(st): State<AppState>) -> ApiResult<Api
         }
         let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
     }
-    Ok(ApiJson(FleetEstop { latched: ids.iter().map(|(i,)| *i).collect(), delivered }))
+    let latched: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
+    audit::record(&st.pool, &a, Action::EstopFleet, Target::default().detail(format!("{} robots latched, {} online", latched.len(), delivered.len()))).await;
+    Ok(ApiJson(FleetEstop { latched, delivered }))
+}
+
+/// The fleet-wide release's result.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct FleetRelease {
+    /// The robots that were latched and are now released.
+    pub released: Vec<i64>,
+}
+
+/// Releases every latched robot (the dashboard asks for a confirming
+/// second press first). Needs the operator role.
+#[utoipa::path(post, path = "/api/v1/release", tag = "robots", responses((status = 200, description = "Every latched robot released", body = FleetRelease)))]
+pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetRelease>> {
+    let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 0 WHERE estop <> 0 RETURNING id").fetch_all(&st.pool).await?;
+    for (id,) in &ids {
+        st.send_to(*id, aros_agent::link::ServerMsg::Release);
+        let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": false}));
+    }
+    let released: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
+    audit::record(&st.pool, &a, Action::ReleaseFleet, Target::default().detail(format!("{} robots released", released.len()))).await;
+    Ok(ApiJson(FleetRelease { released }))
 }

@@ -4,7 +4,8 @@
 //! The admin token given by `AROS_ADMIN_TOKEN` is rotated by changing the
 //! variable (see [`crate::auth::ensure_admin`]).
 
-use crate::auth::{generate, hash, Operator};
+use crate::audit::{self, Action, Target};
+use crate::auth::{generate, hash, Admin};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -47,14 +48,14 @@ pub struct IssuedToken {
 }
 
 #[utoipa::path(get, path = "/api/v1/tokens", tag = "tokens", responses((status = 200, description = "Every token, without secrets", body = [TokenInfo])))]
-pub async fn list(_: Operator, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<TokenInfo>>> {
+pub async fn list(_: Admin, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<TokenInfo>>> {
     let rows: Vec<(i64, String, Option<i64>, String, f64)> =
         sqlx::query_as("SELECT id, role, robot_id, label, created_at FROM tokens ORDER BY id").fetch_all(&st.pool).await?;
     Ok(ApiJson(rows.into_iter().map(|(id, role, robot_id, label, created_at)| TokenInfo { id, role, robot_id, label, created_at }).collect()))
 }
 
 #[utoipa::path(post, path = "/api/v1/tokens", tag = "tokens", request_body = IssueToken, responses((status = 201, description = "The token, shown once", body = IssuedToken), (status = 422, description = "Invalid role, robot or label", body = serde_json::Value)))]
-pub async fn issue(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<IssueToken>) -> ApiResult<(StatusCode, ApiJson<IssuedToken>)> {
+pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): ApiJson<IssueToken>) -> ApiResult<(StatusCode, ApiJson<IssuedToken>)> {
     let label = req.label.trim().to_string();
     if label.is_empty() || label.chars().count() > 100 {
         return Err(ApiError::Invalid("`label`: 1–100 characters".into()));
@@ -82,11 +83,12 @@ pub async fn issue(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJso
         .execute(&st.pool)
         .await?
         .last_insert_rowid();
+    audit::record(&st.pool, &a, Action::TokenIssue, Target { robot_id, trial_id: None, detail: format!("{role} token {label}") }).await;
     Ok((StatusCode::CREATED, ApiJson(IssuedToken { info: TokenInfo { id, role: role.into(), robot_id, label, created_at }, token })))
 }
 
 #[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", params(("id" = i64, Path, description = "Token id")), responses((status = 204, description = "Revoked; a robot's link is closed"), (status = 404, description = "No such token", body = serde_json::Value), (status = 409, description = "The last operator token", body = serde_json::Value)))]
-pub async fn revoke(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
+pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
     let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;
     let (role, robot_id) = row.ok_or_else(|| ApiError::NotFound(format!("no token {id}")))?;
@@ -98,6 +100,7 @@ pub async fn revoke(_: Operator, State(st): State<AppState>, Path(id): Path<i64>
     }
     sqlx::query("DELETE FROM tokens WHERE id = ?").bind(id).execute(&mut *tx).await?;
     tx.commit().await?;
+    audit::record(&st.pool, &a, Action::TokenRevoke, Target { robot_id, trial_id: None, detail: format!("{role} token {id}") }).await;
     if let Some(robot) = robot_id {
         st.disconnect(robot, "the robot's token was revoked");
     }

@@ -1,7 +1,8 @@
 //! Trials: list with filters, read, stop, and telemetry export.
 
 use crate::api::parse_json;
-use crate::auth::Operator;
+use crate::audit::{self, Action, Target};
+use crate::auth::{Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -12,20 +13,26 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 
-type TrialRow = (i64, String, Option<i64>, i64, String, String, String, String, Option<String>, Option<String>, f64, Option<f64>, Option<f64>);
+type TrialRow =
+    (i64, String, Option<i64>, i64, String, String, String, String, Option<String>, Option<String>, f64, Option<f64>, Option<f64>, String, String, Option<i64>);
 
 macro_rules! columns {
     () => {
-        "id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created_at, started_at, finished_at"
+        "id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created_at, started_at, finished_at, notes, tags, batch"
     };
 }
 
 fn trial_json(r: TrialRow, with_params: bool) -> Value {
-    let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished) = r;
+    let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
+    // Metrics of a trial that did not complete cover only the part it ran:
+    // flagged, so that no list ranks them beside complete runs.
+    let partial = metrics.is_some() && status != "completed";
     let mut v = json!({
         "id": id, "kind": kind, "robot_id": robot_id, "path_id": path_id, "controller": controller,
         "config": parse_json(&config), "status": status, "error": error,
-        "metrics": metrics.as_deref().map(parse_json), "created_at": created, "started_at": started, "finished_at": finished,
+        "metrics": metrics.as_deref().map(parse_json), "metrics_partial": partial,
+        "created_at": created, "started_at": started, "finished_at": finished,
+        "notes": notes, "tags": parse_json(&tags), "batch": batch,
     });
     if with_params {
         v["params"] = parse_json(&params);
@@ -38,21 +45,28 @@ pub struct ListQuery {
     pub robot_id: Option<i64>,
     pub controller: Option<String>,
     pub status: Option<String>,
+    /// Only trials with this tag.
+    pub tag: Option<String>,
+    /// Only the runs of this simulation batch.
+    pub batch: Option<i64>,
     pub limit: Option<i64>,
 }
 
-#[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = serde_json::Value)))]
-pub async fn list(_: Operator, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("tag" = Option<String>, Query, description = "Only trials with this tag"), ("batch" = Option<i64>, Query, description = "Only this simulation batch"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = serde_json::Value)))]
+pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Value>> {
     let limit = q.limit.unwrap_or(200).clamp(1, 1000);
     let rows: Vec<TrialRow> = sqlx::query_as(concat!(
         "SELECT ",
         columns!(),
-        " FROM trials WHERE (?1 IS NULL OR robot_id = ?1) AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR status = ?3) ORDER BY id DESC LIMIT ?4"
+        " FROM trials WHERE (?1 IS NULL OR robot_id = ?1) AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR status = ?3) \
+         AND (?5 IS NULL OR EXISTS (SELECT 1 FROM json_each(trials.tags) WHERE value = ?5)) AND (?6 IS NULL OR batch = ?6) ORDER BY id DESC LIMIT ?4"
     ))
     .bind(q.robot_id)
     .bind(q.controller)
     .bind(q.status)
     .bind(limit)
+    .bind(q.tag)
+    .bind(q.batch)
     .fetch_all(&st.pool)
     .await?;
     Ok(ApiJson(json!(rows.into_iter().map(|r| trial_json(r, false)).collect::<Vec<_>>())))
@@ -64,11 +78,70 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
 }
 
 #[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
-pub async fn get_one(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let mut v = load(&st, id).await?;
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
     v["telemetry_samples"] = json!(n);
     Ok(ApiJson(v))
+}
+
+/// `PATCH /api/v1/trials/{id}`: a trial's notes and tags (either or both).
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Annotate {
+    /// Free text, at most 4000 characters.
+    #[serde(default)]
+    pub notes: Option<String>,
+    /// At most 20 tags of 1–32 characters: letters, digits, `-`, `_`, `.`, `:`.
+    #[serde(default)]
+    pub tags: Option<Vec<String>>,
+}
+
+/// Most tags on a trial, and longest notes.
+pub const MAX_TAGS: usize = 20;
+pub const MAX_NOTES: usize = 4000;
+
+fn check_tags(tags: &[String]) -> ApiResult<Vec<String>> {
+    if tags.len() > MAX_TAGS {
+        return Err(ApiError::Invalid(format!("`tags`: at most {MAX_TAGS} tags, got {}", tags.len())));
+    }
+    let mut out: Vec<String> = Vec::new();
+    for (i, t) in tags.iter().enumerate() {
+        let t = t.trim();
+        if t.is_empty() || t.chars().count() > 32 || !t.chars().all(|c| c.is_alphanumeric() || "-_.:".contains(c)) {
+            return Err(ApiError::Invalid(format!("`tags[{i}]`: 1–32 letters, digits, - _ . or :, got `{}`", crate::error::clip(t))));
+        }
+        if !out.iter().any(|o| o == t) {
+            out.push(t.to_string());
+        }
+    }
+    Ok(out)
+}
+
+#[utoipa::path(patch, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), request_body = Annotate, responses((status = 200, description = "The trial, annotated", body = serde_json::Value), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 422, description = "Notes too long or a bad tag", body = crate::error::ErrorBody)))]
+pub async fn annotate(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>, ApiJson(req): ApiJson<Annotate>) -> ApiResult<ApiJson<Value>> {
+    if req.notes.is_none() && req.tags.is_none() {
+        return Err(ApiError::Invalid("`notes` or `tags`: give at least one".into()));
+    }
+    if let Some(n) = &req.notes {
+        if n.chars().count() > MAX_NOTES {
+            return Err(ApiError::Invalid(format!("`notes`: at most {MAX_NOTES} characters, got {}", n.chars().count())));
+        }
+    }
+    let tags = req.tags.as_deref().map(check_tags).transpose()?;
+    let n = sqlx::query("UPDATE trials SET notes = COALESCE(?, notes), tags = COALESCE(?, tags) WHERE id = ?")
+        .bind(req.notes.as_deref())
+        .bind(tags.as_ref().map(|t| json!(t).to_string()))
+        .bind(id)
+        .execute(&st.pool)
+        .await?
+        .rows_affected();
+    if n == 0 {
+        return Err(ApiError::NotFound(format!("no trial {id}")));
+    }
+    let what = [req.notes.as_ref().map(|_| "notes".to_string()), tags.as_ref().map(|t| format!("tags [{}]", t.join(", ")))];
+    audit::record(&st.pool, &a, Action::TrialAnnotate, Target::trial(id).detail(what.into_iter().flatten().collect::<Vec<_>>().join(", "))).await;
+    Ok(ApiJson(load(&st, id).await?))
 }
 
 #[derive(Debug, Deserialize)]
@@ -90,14 +163,18 @@ pub struct CreateTrial {
 /// Starts a trial on a robot: validated first, 409 when the robot is
 /// offline, busy or e-stopped; the agent runs it onboard.
 #[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body(content = serde_json::Value, description = "`{robot_id, path_id, controller, params?, seed?, terrain?, plant?}`"), responses((status = 201, description = "Queued; the agent runs it onboard", body = serde_json::Value), (status = 409, description = "Robot offline, busy or e-stopped", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
-pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateTrial>) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
+pub async fn create(
+    Operator(a): Operator,
+    State(st): State<AppState>,
+    ApiJson(req): ApiJson<CreateTrial>,
+) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
     use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
     use aros_agent::link::ServerMsg;
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
     let params = ControllerParams::from_json(kind, &req.params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
-    let robot: Option<(i64,)> = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
-    let (estop,) = robot.ok_or_else(|| ApiError::NotFound(format!("no robot {}", req.robot_id)))?;
+    let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
+    let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
     let (_, orchard_id, _, path) = crate::api::paths::load(&st, req.path_id).await?;
     let orchard = match orchard_id {
         Some(id) => Some(Box::new(crate::api::orchards::load(&st, id).await?)),
@@ -111,10 +188,10 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
     .map_err(|e| ApiError::Unavailable(e.to_string()))?;
     crate::api::paths::fits_the_link(bytes, "path_id", path.duration())?;
     if estop != 0 {
-        return Err(ApiError::Conflict(format!("robot {} is e-stopped; release it first", req.robot_id)));
+        return Err(ApiError::Conflict(format!("robot {name} is e-stopped; release it first")));
     }
     if !st.online(req.robot_id) {
-        return Err(ApiError::Conflict(format!("robot {} is offline", req.robot_id)));
+        return Err(ApiError::Conflict(format!("robot {name} is offline")));
     }
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
     let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = ? AND status IN ('queued', 'running') LIMIT 1")
@@ -122,7 +199,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         .fetch_optional(&mut *tx)
         .await?;
     if let Some((other,)) = busy {
-        return Err(ApiError::Conflict(format!("robot {} is busy with trial {other}", req.robot_id)));
+        return Err(ApiError::Conflict(format!("robot {name} is busy with trial {other}")));
     }
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
     let id = sqlx::query(
@@ -148,8 +225,10 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
         .bind(id)
         .execute(&st.pool)
         .await?;
-        return Err(ApiError::Conflict(format!("robot {} went offline", req.robot_id)));
+        return Err(ApiError::Conflict(format!("robot {name} went offline")));
     }
+    audit::record(&st.pool, &a, Action::TrialStart, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail: format!("{} on {name}", kind.name()) })
+        .await;
     Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
 }
 
@@ -157,7 +236,7 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(req): ApiJs
 /// trial's agent is told to stop (its last samples and end report still
 /// arrive and seal it); a simulation is cancelled.
 #[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Stopped", body = serde_json::Value), (status = 409, description = "Already finished", body = serde_json::Value)))]
-pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     use crate::lifecycle::{Event, TrialStatus};
     let t = load(&st, id).await?;
     let status = t["status"].as_str().and_then(TrialStatus::parse).ok_or_else(|| ApiError::Unavailable(format!("trial {id} has an unknown status")))?;
@@ -176,6 +255,7 @@ pub async fn stop(_: Operator, State(st): State<AppState>, Path(id): Path<i64>) 
         sqlx::query("UPDATE trials SET sealed = 1 WHERE id = ?").bind(id).execute(&st.pool).await?;
     }
     let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": t["robot_id"], "status": to, "reason": "stopped by the operator"}));
+    audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t["robot_id"].as_i64(), trial_id: Some(id), detail: String::new() }).await;
     Ok(ApiJson(load(&st, id).await?))
 }
 
@@ -187,7 +267,7 @@ pub struct TelemetryQuery {
 pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
 
 #[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = serde_json::Value)))]
-pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
+pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
     let t = load(&st, id).await?;
     let fmt = q.format.as_deref().unwrap_or("csv");
     if fmt != "csv" && fmt != "mcap" {
@@ -201,12 +281,18 @@ pub async fn telemetry(_: Operator, State(st): State<AppState>, Path(id): Path<i
             crate::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
         })
         .await?;
-        return Ok(
-            ([(header::CONTENT_TYPE, "application/x-mcap"), (header::CONTENT_DISPOSITION, "attachment; filename=\"trial.mcap\"")], bytes).into_response()
-        );
+        return Ok(([(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))], bytes).into_response());
     }
     let out = blocking(move || Ok(csv(rows))).await?;
-    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment")], out).into_response())
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "csv"))], out).into_response())
+}
+
+/// `attachment; filename="trial-<id>-<controller>.<ext>"`: six downloads of
+/// one comparison get six names. The controller name is one of ours (ASCII
+/// letters), so the name needs no RFC 6266 `filename*` form.
+fn attachment(t: &Value, ext: &str) -> String {
+    let controller: String = t["controller"].as_str().unwrap_or("trial").chars().filter(|c| c.is_ascii_alphanumeric()).collect();
+    format!("attachment; filename=\"trial-{}-{controller}.{ext}\"", t["id"].as_i64().unwrap_or(0))
 }
 
 /// Runs CPU-heavy work (decoding a trial, exports) on the blocking pool, so
@@ -260,7 +346,7 @@ pub struct SeriesQuery {
 /// tracking error of Eq. (5) against the estimate (as the paper's Fig. 7),
 /// commands and reference inputs (Fig. 9), solve times and segments.
 #[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("points" = Option<usize>, Query, description = "At most this many samples (2–20000, default 2000)")), responses((status = 200, description = "Columnar time series", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
-pub async fn series(_: Operator, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Value>> {
+pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Value>> {
     let points = q.points.unwrap_or(2000);
     if !(2..=20_000).contains(&points) {
         return Err(ApiError::Invalid(format!("`points`: must be between 2 and 20000, got {points}")));

@@ -1,0 +1,188 @@
+//! Named operator accounts: Argon2id password hashes, the first admin
+//! account, and browser sessions.
+//!
+//! Passwords are hashed with the `argon2` crate's defaults (Argon2id,
+//! 19 MiB, 2 passes, 1 lane: OWASP's recommended minimum) into PHC strings,
+//! on the blocking pool so that a sign-in never stalls the agent link. A
+//! session is a random 192-bit secret, stored as its SHA-256 like an API
+//! token, valid for [`SESSION_LIFETIME`].
+
+use crate::auth::{generate, hash, Role};
+use crate::db::now;
+use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
+use argon2::Argon2;
+use rand::Rng;
+use sqlx::SqlitePool;
+
+/// How long a sign-in lasts: a field day.
+pub const SESSION_LIFETIME_S: f64 = 12.0 * 3600.0;
+
+/// The first admin account's name.
+pub const ADMIN_NAME: &str = "admin";
+
+/// Shortest and longest password taken.
+pub const PASSWORD_CHARS: std::ops::RangeInclusive<usize> = 8..=256;
+
+/// Why an account operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum AccountError {
+    #[error("`name`: {0}")]
+    Name(String),
+    #[error("`password`: must be {min}–{max} characters", min = PASSWORD_CHARS.start(), max = PASSWORD_CHARS.end())]
+    Password,
+    #[error("password hashing failed: {0}")]
+    Hash(String),
+    #[error(transparent)]
+    Storage(#[from] sqlx::Error),
+}
+
+/// An account's name: 1–64 characters, letters, digits, `.`, `_`, `-` and
+/// inner spaces (it is shown in the audit log and beside every action).
+pub fn check_name(name: &str) -> Result<&str, AccountError> {
+    let n = name.trim();
+    if n.is_empty() || n.chars().count() > 64 {
+        return Err(AccountError::Name("1–64 characters".into()));
+    }
+    if let Some(c) = n.chars().find(|c| !(c.is_alphanumeric() || matches!(c, '.' | '_' | '-' | ' '))) {
+        return Err(AccountError::Name(format!("`{c}` is not allowed; use letters, digits, spaces, `.`, `_` or `-`")));
+    }
+    Ok(n)
+}
+
+pub fn check_password(p: &str) -> Result<(), AccountError> {
+    if PASSWORD_CHARS.contains(&p.chars().count()) {
+        Ok(())
+    } else {
+        Err(AccountError::Password)
+    }
+}
+
+/// The PHC string of `password` (blocking: call on the blocking pool).
+pub fn hash_password(password: &str) -> Result<String, AccountError> {
+    let salt_bytes: [u8; 16] = rand::rng().random();
+    let salt = SaltString::encode_b64(&salt_bytes).map_err(|e| AccountError::Hash(e.to_string()))?;
+    Ok(Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| AccountError::Hash(e.to_string()))?.to_string())
+}
+
+/// Whether `password` matches a stored PHC string (blocking).
+pub fn verify_password(password: &str, phc: &str) -> bool {
+    PasswordHash::new(phc).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok())
+}
+
+/// A hash to verify against when the name is unknown, so that a wrong name
+/// takes as long as a wrong password.
+pub fn decoy_hash() -> &'static str {
+    static DECOY: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    DECOY.get_or_init(|| hash_password("not the password of anyone").unwrap_or_default())
+}
+
+/// Runs blocking hashing work off the async workers.
+pub async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, AccountError> {
+    tokio::task::spawn_blocking(f).await.map_err(|e| AccountError::Hash(e.to_string()))
+}
+
+/// Makes sure an admin account exists. `AROS_ADMIN_PASSWORD` sets (and at
+/// every start resets) the password of the account `admin`, creating it if
+/// needed. Without it, a first start with no accounts creates `admin` with
+/// a random password, returned to be printed once.
+pub async fn ensure_admin_account(pool: &SqlitePool, given: Option<&str>) -> Result<Option<String>, AccountError> {
+    if let Some(p) = given {
+        check_password(p)?;
+        let p = p.to_string();
+        let phc = blocking(move || hash_password(&p)).await??;
+        sqlx::query(
+            "INSERT INTO operators (name, role, password_hash, created_at) VALUES (?, 'admin', ?, ?) \
+             ON CONFLICT(name) DO UPDATE SET password_hash = excluded.password_hash, role = 'admin'",
+        )
+        .bind(ADMIN_NAME)
+        .bind(phc)
+        .bind(now())
+        .execute(pool)
+        .await?;
+        return Ok(None);
+    }
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators").fetch_one(pool).await?;
+    if n > 0 {
+        return Ok(None);
+    }
+    let password = generate("aros").replace('_', "-");
+    let p = password.clone();
+    let phc = blocking(move || hash_password(&p)).await??;
+    sqlx::query("INSERT INTO operators (name, role, password_hash, created_at) VALUES (?, 'admin', ?, ?)")
+        .bind(ADMIN_NAME)
+        .bind(phc)
+        .bind(now())
+        .execute(pool)
+        .await?;
+    Ok(Some(password))
+}
+
+/// A signed-in account.
+#[derive(Debug, Clone)]
+pub struct SignedIn {
+    pub operator_id: i64,
+    pub name: String,
+    pub role: Role,
+    /// The cookie's secret (shown only in `Set-Cookie`).
+    pub secret: String,
+    /// UNIX seconds.
+    pub expires_at: f64,
+}
+
+/// Checks a name and password; on a match opens a session. `None` for a
+/// wrong name or password (the caller says which of neither).
+pub async fn sign_in(pool: &SqlitePool, name: &str, password: &str) -> Result<Option<SignedIn>, AccountError> {
+    let row: Option<(i64, String, String, String)> =
+        sqlx::query_as("SELECT id, name, role, password_hash FROM operators WHERE name = ?").bind(name.trim()).fetch_optional(pool).await?;
+    let phc = row.as_ref().map(|r| r.3.clone()).unwrap_or_else(|| decoy_hash().to_string());
+    let p = password.to_string();
+    let ok = blocking(move || verify_password(&p, &phc)).await?;
+    let Some((operator_id, name, role, _)) = row.filter(|_| ok) else {
+        return Ok(None);
+    };
+    let role = Role::parse(&role).unwrap_or(Role::Viewer);
+    let secret = generate("aros_session");
+    let t = now();
+    let expires_at = t + SESSION_LIFETIME_S;
+    sqlx::query("DELETE FROM sessions WHERE expires_at <= ?").bind(t).execute(pool).await?;
+    sqlx::query("INSERT INTO sessions (hash, operator_id, created_at, expires_at) VALUES (?, ?, ?, ?)")
+        .bind(hash(&secret))
+        .bind(operator_id)
+        .bind(t)
+        .bind(expires_at)
+        .execute(pool)
+        .await?;
+    Ok(Some(SignedIn { operator_id, name, role, secret, expires_at }))
+}
+
+/// Ends a session (signing out).
+pub async fn sign_out(pool: &SqlitePool, session_hash: &str) -> Result<(), sqlx::Error> {
+    sqlx::query("DELETE FROM sessions WHERE hash = ?").bind(session_hash).execute(pool).await?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_password_verifies_against_its_own_hash_only() {
+        let h = hash_password("correct horse battery").unwrap();
+        assert!(h.starts_with("$argon2id$"), "{h}");
+        assert!(verify_password("correct horse battery", &h));
+        assert!(!verify_password("correct horse batterz", &h));
+        assert!(!verify_password("correct horse battery", "not a phc string"));
+        // Salted: the same password hashes differently.
+        assert_ne!(h, hash_password("correct horse battery").unwrap());
+    }
+
+    #[test]
+    fn names_and_passwords_are_checked_with_the_field_named() {
+        assert_eq!(check_name("  Ana María ").unwrap(), "Ana María");
+        assert!(check_name("").unwrap_err().to_string().starts_with("`name`"));
+        assert!(check_name("a<b").unwrap_err().to_string().contains("`<`"));
+        assert!(check_name(&"x".repeat(65)).is_err());
+        assert!(check_password("short").unwrap_err().to_string().starts_with("`password`"));
+        assert!(check_password("long enough").is_ok());
+    }
+}

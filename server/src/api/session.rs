@@ -1,0 +1,86 @@
+//! `/api/v1/session`: signing in with a name and password, who is signed
+//! in, and signing out.
+//!
+//! Signing in sets the `aros_session` cookie: `HttpOnly` (no script reads
+//! it), `SameSite=Strict` (no other site's page sends it, which is the
+//! CSRF defence), `Path=/`, a `Max-Age` of the session's lifetime, and
+//! `Secure` when the request came over TLS, that is through a reverse proxy
+//! that says so with `X-Forwarded-Proto: https` or `Forwarded: proto=https`
+//! (aros-server itself speaks plain HTTP on loopback or a trusted network).
+
+use crate::accounts::{self, SESSION_LIFETIME_S};
+use crate::audit::{self, Action, Target};
+use crate::auth::{Actor, Credential, Role, Viewer, SESSION_COOKIE};
+use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::state::AppState;
+use axum::extract::State;
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+
+/// `POST /api/v1/session`.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SignIn {
+    pub name: String,
+    pub password: String,
+}
+
+/// Who is signed in.
+#[derive(Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Session {
+    /// The operator's name, or `token <label>` for an API token.
+    pub name: String,
+    pub role: Role,
+    /// UNIX seconds; none for an API token.
+    pub expires_at: Option<f64>,
+}
+
+/// Whether the request reached us over TLS (through a proxy that says so).
+fn over_tls(headers: &HeaderMap) -> bool {
+    let said = |name: &str| headers.get(name).and_then(|v| v.to_str().ok()).map(|v| v.to_ascii_lowercase());
+    said("x-forwarded-proto").is_some_and(|v| v.split(',').next().is_some_and(|p| p.trim() == "https"))
+        || said("forwarded").is_some_and(|v| v.split([';', ',']).any(|kv| kv.trim() == "proto=https"))
+}
+
+fn cookie(value: &str, max_age: i64, secure: bool) -> HeaderValue {
+    let s = format!("{SESSION_COOKIE}={value}; Path=/; HttpOnly; SameSite=Strict; Max-Age={max_age}{}", if secure { "; Secure" } else { "" });
+    HeaderValue::from_str(&s).expect("cookie text is ASCII")
+}
+
+#[utoipa::path(post, path = "/api/v1/session", tag = "session", security(), request_body = SignIn, responses((status = 200, description = "Signed in; the session cookie is set", body = Session), (status = 401, description = "Wrong name or password", body = crate::error::ErrorBody)))]
+pub async fn sign_in(State(st): State<AppState>, headers: HeaderMap, ApiJson(req): ApiJson<SignIn>) -> ApiResult<Response> {
+    if req.name.len() > 256 || req.password.len() > 1024 {
+        return Err(ApiError::Invalid("`name` or `password`: too long".into()));
+    }
+    let s = accounts::sign_in(&st.pool, &req.name, &req.password).await?.ok_or(ApiError::Status(StatusCode::UNAUTHORIZED, "wrong name or password".into()))?;
+    let actor = Actor { name: s.name.clone(), role: s.role, credential: Credential::Session(crate::auth::hash(&s.secret)) };
+    audit::record(&st.pool, &actor, Action::SignIn, Target::default()).await;
+    let body = Session { name: s.name, role: s.role, expires_at: Some(s.expires_at) };
+    let mut res = ApiJson(body).into_response();
+    res.headers_mut().insert(header::SET_COOKIE, cookie(&s.secret, SESSION_LIFETIME_S as i64, over_tls(&headers)));
+    res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    Ok(res)
+}
+
+#[utoipa::path(get, path = "/api/v1/session", tag = "session", responses((status = 200, description = "Who is signed in (session cookie or API token)", body = Session)))]
+pub async fn current(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Session>> {
+    let expires_at = match &a.credential {
+        Credential::Session(h) => {
+            sqlx::query_as::<_, (f64,)>("SELECT expires_at FROM sessions WHERE hash = ?").bind(h).fetch_optional(&st.pool).await?.map(|r| r.0)
+        }
+        Credential::Token(_) => None,
+    };
+    Ok(ApiJson(Session { name: a.name, role: a.role, expires_at }))
+}
+
+#[utoipa::path(delete, path = "/api/v1/session", tag = "session", responses((status = 204, description = "Signed out; the cookie is cleared")))]
+pub async fn sign_out(Viewer(a): Viewer, State(st): State<AppState>, headers: HeaderMap) -> ApiResult<Response> {
+    if let Credential::Session(h) = &a.credential {
+        accounts::sign_out(&st.pool, h).await?;
+        audit::record(&st.pool, &a, Action::SignOut, Target::default()).await;
+    }
+    let mut res = StatusCode::NO_CONTENT.into_response();
+    res.headers_mut().insert(header::SET_COOKIE, cookie("", 0, over_tls(&headers)));
+    Ok(res)
+}

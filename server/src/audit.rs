@@ -1,0 +1,96 @@
+//! The audit log: who started, stopped, e-stopped or released what, and who
+//! changed accounts, tokens and retention.
+//!
+//! An entry is written after the action took effect. A safety action (an
+//! e-stop, a stop) is never held back by its entry: if the entry cannot be
+//! written, the action stands and the failure is printed to stderr.
+
+use crate::auth::Actor;
+use crate::db::now;
+use serde::{Deserialize, Serialize};
+use sqlx::SqlitePool;
+
+/// What was done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    TrialStart,
+    TrialStop,
+    TrialAnnotate,
+    TrialDelete,
+    SimulationStart,
+    Estop,
+    EstopFleet,
+    Release,
+    ReleaseFleet,
+    SignIn,
+    SignOut,
+    OperatorCreate,
+    OperatorUpdate,
+    OperatorDelete,
+    TokenIssue,
+    TokenRevoke,
+    RobotRegister,
+}
+
+impl Action {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Action::TrialStart => "trial_start",
+            Action::TrialStop => "trial_stop",
+            Action::TrialAnnotate => "trial_annotate",
+            Action::TrialDelete => "trial_delete",
+            Action::SimulationStart => "simulation_start",
+            Action::Estop => "estop",
+            Action::EstopFleet => "estop_fleet",
+            Action::Release => "release",
+            Action::ReleaseFleet => "release_fleet",
+            Action::SignIn => "sign_in",
+            Action::SignOut => "sign_out",
+            Action::OperatorCreate => "operator_create",
+            Action::OperatorUpdate => "operator_update",
+            Action::OperatorDelete => "operator_delete",
+            Action::TokenIssue => "token_issue",
+            Action::TokenRevoke => "token_revoke",
+            Action::RobotRegister => "robot_register",
+        }
+    }
+}
+
+/// One entry to write.
+#[derive(Debug, Clone, Default)]
+pub struct Target {
+    pub robot_id: Option<i64>,
+    pub trial_id: Option<i64>,
+    pub detail: String,
+}
+
+impl Target {
+    pub fn robot(id: i64) -> Self {
+        Target { robot_id: Some(id), ..Default::default() }
+    }
+    pub fn trial(id: i64) -> Self {
+        Target { trial_id: Some(id), ..Default::default() }
+    }
+    pub fn detail(mut self, d: impl Into<String>) -> Self {
+        self.detail = d.into();
+        self
+    }
+}
+
+/// Writes an entry; a failure is printed, never returned (see the module doc).
+pub async fn record(pool: &SqlitePool, actor: &Actor, action: Action, target: Target) {
+    let r = sqlx::query("INSERT INTO audit (at, actor, role, action, robot_id, trial_id, detail) VALUES (?, ?, ?, ?, ?, ?, ?)")
+        .bind(now())
+        .bind(&actor.name)
+        .bind(actor.role.as_str())
+        .bind(action.as_str())
+        .bind(target.robot_id)
+        .bind(target.trial_id)
+        .bind(&target.detail)
+        .execute(pool)
+        .await;
+    if let Err(e) = r {
+        eprintln!("aros-server: audit entry {} by {} not written: {e}", action.as_str(), actor.name);
+    }
+}
