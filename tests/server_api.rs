@@ -323,7 +323,7 @@ async fn controllers_list_table1_and_validation_names_the_field() {
     }
     for (ctrl, params, field) in [
         ("pd", json!({"k_px": -1.0}), "params.k_px"),
-        ("nmpc", json!({"weights": {"q": [1.0, 0.0, 1.3], "r": [0.5, 0.5]}}), "params.weights.q"),
+        ("nmpc", json!({"weights": {"q": [1.0, 0.0, 1.3], "r": [0.5, 0.5]}}), "params.weights.q[1]"),
         ("mpsmc", json!({"lambda_y": 1.5}), "params.lambda_y"),
         ("tbnmpc", json!({"horizon": 0}), "params.horizon"),
     ] {

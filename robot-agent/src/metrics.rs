@@ -111,6 +111,42 @@ pub const PAPER_TABLE3: [(&str, f64, f64, f64); 6] = [
     ("tbnmpc", 1183.1618, 176.9600, 1360.1218),
 ];
 
+/// The paper's Table 2 (field RMSE against the EKF estimate over the
+/// 1538 s trial): (controller, [x [m], y [m], θ [rad], v [m/s], ω [rad/s], sum]).
+pub const PAPER_TABLE2: [(&str, [f64; 6]); 6] = [
+    ("pd", [0.2484, 0.2045, 0.2144, 0.0505, 0.0499, 0.7678]),
+    ("clf", [0.3181, 0.1669, 0.0669, 0.0288, 0.0263, 0.6070]),
+    ("smc", [0.2447, 0.2140, 0.0636, 0.02755, 0.0337, 0.5836]),
+    ("mpsmc", [0.1750, 0.1481, 0.0766, 0.0255, 0.0327, 0.4580]),
+    ("nmpc", [0.1186, 0.1087, 0.01948, 0.0320, 0.0295, 0.3083]),
+    ("tbnmpc", [0.1015, 0.0665, 0.0230, 0.0269, 0.0300, 0.2479]),
+];
+
+/// The paper's T-turn analysis (Sec. 5): how much worse, in %, the RMSE of
+/// the large T-turn section is than the small one's, per controller.
+pub const PAPER_TTURN_CHANGE_PCT: [(&str, f64); 6] = [("pd", 113.12), ("clf", 70.41), ("smc", 0.5), ("mpsmc", 81.13), ("nmpc", 17.62), ("tbnmpc", 4.76)];
+
+/// One controller's row of the paper's results, for showing beside ours.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PaperRow {
+    pub rmse: Rmse,
+    pub iac: Iac,
+    /// Large vs small T-turn RMSE, % worse.
+    pub tturn_change_pct: f64,
+}
+
+/// The paper's results for a controller (by its API name), if it has one.
+pub fn paper_row(controller: &str) -> Option<PaperRow> {
+    let (_, r) = PAPER_TABLE2.iter().find(|r| r.0 == controller)?;
+    let (_, v, omega, sum) = PAPER_TABLE3.iter().find(|r| r.0 == controller)?;
+    let (_, tturn_change_pct) = PAPER_TTURN_CHANGE_PCT.iter().find(|r| r.0 == controller)?;
+    Some(PaperRow {
+        rmse: Rmse { x: r[0], y: r[1], theta: r[2], v: r[3], omega: r[4], sum: r[5] },
+        iac: Iac { v: *v, omega: *omega, sum: *sum },
+        tturn_change_pct: *tturn_change_pct,
+    })
+}
+
 /// (baseline / value − 1) × 100, the paper's improvement.
 pub fn improvement_pct(baseline: f64, value: f64) -> f64 {
     (baseline / value - 1.0) * 100.0
@@ -256,9 +292,13 @@ mod tests {
     /// (baseline / controller − 1) × 100.
     #[test]
     fn paper_improvements_are_reproduced_from_its_tables() {
-        let rmse_sum = [("clf", 0.6070, 26.49), ("smc", 0.5836, 31.56), ("mpsmc", 0.4580, 67.64), ("nmpc", 0.3083, 149.04), ("tbnmpc", 0.2479, 209.72)];
-        for (name, v, paper) in rmse_sum {
-            let ours = improvement_pct(0.7678, v);
+        let rmse_sum = [("clf", 26.49), ("smc", 31.56), ("mpsmc", 67.64), ("nmpc", 149.04), ("tbnmpc", 209.72)];
+        let pd = paper_row("pd").unwrap().rmse.sum;
+        for (name, paper) in rmse_sum {
+            let row = paper_row(name).unwrap();
+            let parts = row.rmse.x + row.rmse.y + row.rmse.theta + row.rmse.v + row.rmse.omega;
+            assert!((parts - row.rmse.sum).abs() < 6e-4, "{name}: the paper's sum is its columns' sum ({parts} vs {})", row.rmse.sum);
+            let ours = improvement_pct(pd, row.rmse.sum);
             assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
         let iac_pct = [("clf", 3.90), ("smc", 4.18), ("mpsmc", 5.48), ("nmpc", 4.95), ("tbnmpc", 5.39)];

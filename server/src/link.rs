@@ -25,7 +25,7 @@ use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
-use serde_json::json;
+use serde_json::{json, Value};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
@@ -219,6 +219,12 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             let rows = samples.iter().zip(&seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
             // The writer checks the trial (this robot's; sealed: resends only) in its transaction.
             let upto = st.ingest.store(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
+            // Stored: the dashboards' live charts get every sample (not only
+            // the few-hertz status), so they draw no chords between updates.
+            if st.live.receiver_count() > 0 {
+                let samples: Vec<Value> = samples.iter().map(|s| crate::api::trials::live_sample(&s.record)).collect();
+                let _ = st.live.send(json!({"type": "samples", "robot_id": robot_id, "trial_id": trial_id, "samples": samples}));
+            }
             if let Some(upto) = upto {
                 let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
             }

@@ -1,17 +1,8 @@
-// The REST client: every call carries the operator token, and every failure
+// The REST client. The browser session is an HttpOnly cookie that
+// `POST /api/v1/session` sets (no script can read it, and no token lives in
+// the page, its storage or any URL); every call sends it. Every failure
 // becomes an ApiError with the server's message and, when the server names
-// one, the request field it is about (`field`, e.g. "params.weights.q").
-
-const KEY = 'aros.operator_token';
-
-export function token() {
-  return localStorage.getItem(KEY) || '';
-}
-
-export function setToken(t) {
-  if (t) localStorage.setItem(KEY, t);
-  else localStorage.removeItem(KEY);
-}
+// one, the request field it is about (`field`, e.g. "weights.q[0]").
 
 export class ApiError extends Error {
   constructor(status, body) {
@@ -22,18 +13,19 @@ export class ApiError extends Error {
   }
 }
 
-/** Listeners for a rejected token (the app sends the user to sign in). */
+/** Listeners for a session the server no longer accepts (the app sends the user to sign in). */
 const onUnauthorized = new Set();
 export function whenUnauthorized(fn) {
   onUnauthorized.add(fn);
 }
 
-export async function api(method, path, body, tok = token()) {
+export async function api(method, path, body) {
   let res;
   try {
     res = await fetch(`/api/v1${path}`, {
       method,
-      headers: { Authorization: `Bearer ${tok}`, ...(body !== undefined ? { 'Content-Type': 'application/json' } : {}) },
+      credentials: 'same-origin',
+      headers: body !== undefined ? { 'Content-Type': 'application/json' } : {},
       body: body !== undefined ? JSON.stringify(body) : undefined,
     });
   } catch (e) {
@@ -46,7 +38,7 @@ export async function api(method, path, body, tok = token()) {
   } catch {
     data = { message: text };
   }
-  if (res.status === 401 && tok === token()) onUnauthorized.forEach((f) => f());
+  if (res.status === 401 && path !== '/session') onUnauthorized.forEach((f) => f());
   if (!res.ok) throw new ApiError(res.status, data);
   return data;
 }
@@ -54,28 +46,45 @@ export async function api(method, path, body, tok = token()) {
 export const get = (p) => api('GET', p);
 export const post = (p, b = {}) => api('POST', p, b);
 
-/** A download link. The server takes the token only as a header (a token
- * in a URL leaks into logs and history), so a click fetches the file with
- * it and saves the response; the link's own href names the resource. */
+/** Who is signed in ({name, role, expires_at}), or null. */
+export let session = null;
+const ROLES = ['viewer', 'operator', 'admin'];
+/** Whether the signed-in person holds at least `role`. */
+export const can = (role) => !!session && ROLES.indexOf(session.role) >= ROLES.indexOf(role);
+
+export async function loadSession() {
+  try {
+    session = await api('GET', '/session');
+  } catch (e) {
+    if (e.status !== 401) throw e;
+    session = null;
+  }
+  return session;
+}
+
+export async function signIn(name, password) {
+  session = await api('POST', '/session', { name, password });
+  return session;
+}
+
+export async function signOut() {
+  try {
+    await api('DELETE', '/session');
+  } finally {
+    session = null;
+  }
+}
+
+export function forgetSession() {
+  session = null;
+}
+
+/** A download link. The session cookie goes with it, and the server's
+ * Content-Disposition names the file (`trial-<id>-<controller>.csv`). */
 export function downloadLink(path, query, label) {
-  const url = `/api/v1${path}?${new URLSearchParams(query)}`;
-  const a = document.createElement('a');
-  a.href = url;
-  a.textContent = label;
-  a.addEventListener('click', async (e) => {
-    e.preventDefault();
-    const res = await fetch(url, { headers: { Authorization: `Bearer ${token()}` } });
-    if (!res.ok) {
-      a.title = `download failed: HTTP ${res.status}`;
-      return;
-    }
-    const name = `trial${path.match(/\d+/)?.[0] ?? ''}.${query.format || 'csv'}`;
-    const blob = URL.createObjectURL(await res.blob());
-    const save = Object.assign(document.createElement('a'), { href: blob, download: name });
-    document.body.append(save);
-    save.click();
-    save.remove();
-    setTimeout(() => URL.revokeObjectURL(blob), 10_000);
+  return Object.assign(document.createElement('a'), {
+    href: `/api/v1${path}?${new URLSearchParams(query)}`,
+    textContent: label,
+    download: '',
   });
-  return a;
 }

@@ -1,26 +1,83 @@
 // Charts on Chart.js, with chartjs-plugin-zoom for zoom and pan: the
 // orchard map (metres on both axes, equal scale), and time-series charts
 // for tracking errors, commands and solver times.
+//
+// How every chart behaves, the same everywhere: drag pans; the wheel zooms
+// only with Ctrl (or ⌘) held, so that scrolling the page over a chart
+// scrolls the page; pinch zooms on a tablet; a double-click or the "Reset
+// zoom" button goes back to the full view. Charts of one figure share their
+// x-range when linked (`linkX`). Tooltips and axes carry units. A replay
+// or a hover sets a cursor (a vertical line at one time) on every chart of
+// a page. Figures export as PNG and as SVG.
 
 import { Chart, registerables } from 'chart.js';
 import zoomPlugin from 'chartjs-plugin-zoom';
+import { h } from './dom.js';
 
 /** Writes the number of plotted points to the canvas's `data-points`, so
  * that tests and screen readers can tell an empty chart from a drawn one. */
 const pointCount = {
   id: 'arosPointCount',
+  afterInit(chart) {
+    // The chart behind a canvas, for the browser tests' checks of zoom,
+    // cursor and drawn ranges.
+    chart.canvas.arosChart = chart;
+  },
   afterUpdate(chart) {
     const n = chart.data.datasets.reduce((a, d) => a + d.data.filter((p) => p && p.y != null).length, 0);
     chart.canvas.dataset.points = String(n);
+    // The largest step in x of the first series of a time chart: a live
+    // chart that misses samples shows it as a gap [s].
+    if (chart.config.type === 'line') {
+      const d = chart.data.datasets[0]?.data || [];
+      let gap = 0;
+      for (let i = 1; i < d.length; i++) gap = Math.max(gap, d[i].x - d[i - 1].x);
+      chart.canvas.dataset.maxGap = String(gap);
+    }
   },
 };
 
-Chart.register(...registerables, zoomPlugin, pointCount);
+/** A white page behind the chart, so that an exported PNG is not transparent. */
+const whiteBackground = {
+  id: 'arosWhite',
+  beforeDraw(chart) {
+    const { ctx, width, height } = chart;
+    ctx.save();
+    ctx.globalCompositeOperation = 'destination-over';
+    ctx.fillStyle = '#fff';
+    ctx.fillRect(0, 0, width, height);
+    ctx.restore();
+  },
+};
+
+/** The shared time cursor: a vertical line at `chart.$cursor` [s]. */
+const cursorLine = {
+  id: 'arosCursor',
+  afterDatasetsDraw(chart) {
+    const t = chart.$cursor;
+    const x = chart.scales.x;
+    if (t == null || !x || chart.config.type === 'scatter' || t < x.min || t > x.max) return;
+    const px = x.getPixelForValue(t);
+    const { top, bottom } = chart.chartArea;
+    const ctx = chart.ctx;
+    ctx.save();
+    ctx.strokeStyle = '#111';
+    ctx.lineWidth = 1;
+    ctx.setLineDash([4, 3]);
+    ctx.beginPath();
+    ctx.moveTo(px, top);
+    ctx.lineTo(px, bottom);
+    ctx.stroke();
+    ctx.restore();
+  },
+};
+
+Chart.register(...registerables, zoomPlugin, pointCount, whiteBackground, cursorLine);
 Chart.defaults.animation = false;
 Chart.defaults.font.family = 'system-ui, sans-serif';
 Chart.defaults.maintainAspectRatio = false;
 
-/** One colour per controller, the same on every page. */
+/** One colour per controller, the same on every page (Tableau 10's first six). */
 export const CONTROLLER_COLORS = {
   pd: '#1f77b4',
   clf: '#ff7f0e',
@@ -29,13 +86,17 @@ export const CONTROLLER_COLORS = {
   tbnmpc: '#9467bd',
   mpsmc: '#8c564b',
 };
-const ROBOT_COLORS = ['#d62728', '#1f77b4', '#9467bd', '#ff7f0e', '#17becf', '#e377c2'];
-export const robotColor = (i) => ROBOT_COLORS[i % ROBOT_COLORS.length];
 
+/** One colour per robot, by its id, the same on every page; none is a
+ * segment colour. */
+const ROBOT_COLORS = ['#e6194b', '#4363d8', '#3cb44b', '#f58231', '#911eb4', '#f032e6', '#469990', '#9a6324'];
+export const robotColor = (id) => ROBOT_COLORS[((((Number(id) || 1) - 1) % ROBOT_COLORS.length) + ROBOT_COLORS.length) % ROBOT_COLORS.length];
+
+/** The path's segments: neutral colours that no controller or robot uses. */
 export const SEGMENTS = [
-  { key: 'straight', label: 'straight', color: '#4c78a8' },
-  { key: 'small_t_turn', label: 'small T-turn', color: '#f58518' },
-  { key: 'large_t_turn', label: 'large T-turn', color: '#e45756' },
+  { key: 'straight', label: 'straight', color: '#7f7f7f' },
+  { key: 'small_t_turn', label: 'small T-turn', color: '#bcbd22' },
+  { key: 'large_t_turn', label: 'large T-turn', color: '#17becf' },
 ];
 
 /** Splits path points into one dataset per segment label; a gap (null)
@@ -60,9 +121,28 @@ export function segmentDatasets(points) {
       backgroundColor: s.color,
       pointRadius: 0,
       borderWidth: 2,
+      unit: 'm',
       order: 5,
     };
   });
+}
+
+/** The orchard's trees and rows as map datasets, from its GeoJSON
+ * (map-frame coordinates in each feature's `properties.map`). */
+export function orchardDatasets(orchard) {
+  const trees = orchard.features.filter((f) => f.properties.kind === 'tree').map((f) => ({ x: f.properties.map[0], y: f.properties.map[1] }));
+  const rows = [];
+  for (const f of orchard.features.filter((f) => f.properties.kind === 'row')) {
+    const m = f.properties.map;
+    rows.push({ x: m.x_start, y: m.y }, { x: m.x_end, y: m.y }, { x: m.x_end, y: null });
+  }
+  return {
+    trees,
+    datasets: [
+      { label: 'tree rows', data: rows, showLine: true, spanGaps: false, borderColor: '#a4c49a', borderWidth: 6, pointRadius: 0, order: 9, unit: 'm' },
+      { label: 'trees', data: trees, pointRadius: 4, backgroundColor: '#2e7d32', borderColor: '#1b5e20', order: 8, unit: 'm' },
+    ],
+  };
 }
 
 /** Chart.js triangles point up; a heading θ (counter-clockwise from +x,
@@ -104,19 +184,41 @@ export function boundsOf(points) {
   return Number.isFinite(b.x0) ? b : null;
 }
 
-const zoomOptions = {
-  pan: { enabled: true, mode: 'xy' },
-  zoom: { wheel: { enabled: true }, pinch: { enabled: true }, mode: 'xy' },
-};
+/** Zoom and pan: the wheel needs Ctrl (⌘ on a Mac), drag pans, pinch zooms. */
+function zoomOptions(mode) {
+  return {
+    pan: { enabled: true, mode, onPanComplete: ({ chart }) => chart.$onRange?.(chart) },
+    zoom: { wheel: { enabled: true, modifierKey: 'ctrl' }, pinch: { enabled: true }, mode, onZoomComplete: ({ chart }) => chart.$onRange?.(chart) },
+  };
+}
 
-/** The orchard map: a scatter chart in the map frame, metres on the axes. */
+/** A value with its unit, for tooltips. */
+const withUnit = (v, unit, digits = 3) => `${Number(v).toFixed(digits)}${unit ? ` ${unit}` : ''}`;
+
+/** Back to the full view: the map refits, a time chart drops its limits. */
+function resetView(chart) {
+  if (chart.$reset) chart.$reset();
+  else chart.resetZoom('none');
+  chart.$onRange?.(chart);
+}
+
+function onDoubleClick(chart) {
+  chart.canvas.addEventListener('dblclick', () => resetView(chart));
+}
+
+/** The orchard map: a scatter chart in the map frame, metres on the axes.
+ * Its data is not sorted by x (rows, trees, trails), so Chart.js must
+ * parse it (`parsing: false` makes Chart.js take every dataset as sorted
+ * and draw only the index range it finds by bisection, which hid trees and
+ * rows inside a zoomed view) and must not be told it is sorted
+ * (`normalized: false`). */
 export function mapChart(canvas, datasets, { onResize } = {}) {
-  return new Chart(canvas, {
+  const chart = new Chart(canvas, {
     type: 'scatter',
     data: { datasets },
     options: {
-      parsing: false,
-      normalized: true,
+      parsing: true,
+      normalized: false,
       onResize,
       scales: {
         x: { type: 'linear', title: { display: true, text: 'x [m] (map frame, east)' } },
@@ -124,17 +226,20 @@ export function mapChart(canvas, datasets, { onResize } = {}) {
       },
       plugins: {
         legend: { position: 'bottom', labels: { filter: (item, data) => !data.datasets[item.datasetIndex].hideInLegend } },
-        zoom: zoomOptions,
-        tooltip: { callbacks: { label: (c) => `${c.dataset.label}: (${c.parsed.x.toFixed(2)} m, ${c.parsed.y.toFixed(2)} m)` } },
+        zoom: zoomOptions('xy'),
+        tooltip: { callbacks: { label: (c) => `${c.dataset.label}: x ${withUnit(c.parsed.x, 'm', 2)}, y ${withUnit(c.parsed.y, 'm', 2)}` } },
       },
     },
   });
+  onDoubleClick(chart);
+  return chart;
 }
 
 /** A time-series chart: x is trial time [s]; `series` are {label, color,
- * data: [{x, y}], dash?}. Wheel zooms, drag pans. */
-export function timeChart(canvas, { title, yLabel, series }) {
-  return new Chart(canvas, {
+ * data: [{x, y}], dash?, unit?}; `unit` is the y unit for the tooltip
+ * (a series may name its own). Data must be sorted by t. */
+export function timeChart(canvas, { title, yLabel, unit, series }) {
+  const chart = new Chart(canvas, {
     type: 'line',
     data: {
       datasets: series.map((s) => ({
@@ -146,6 +251,7 @@ export function timeChart(canvas, { title, yLabel, series }) {
         borderWidth: s.width || 1.5,
         pointRadius: 0,
         spanGaps: true,
+        unit: s.unit ?? unit,
       })),
     },
     options: {
@@ -156,10 +262,155 @@ export function timeChart(canvas, { title, yLabel, series }) {
       plugins: {
         title: { display: !!title, text: title },
         legend: { position: 'bottom' },
-        zoom: { ...zoomOptions, zoom: { ...zoomOptions.zoom, mode: 'x' }, pan: { enabled: true, mode: 'x' } },
+        zoom: zoomOptions('x'),
+        tooltip: {
+          callbacks: {
+            title: (items) => (items.length ? `t = ${withUnit(items[0].parsed.x, 's', 2)}` : ''),
+            label: (c) => `${c.dataset.label}: ${withUnit(c.parsed.y, c.dataset.unit)}`,
+          },
+        },
       },
     },
   });
+  onDoubleClick(chart);
+  return chart;
+}
+
+/** Links the x-range of time charts: zooming or panning one sets the
+ * others (through the zoom plugin, so that each can reset); resetting one
+ * resets all. A guard stops the plugin's callbacks from echoing back. */
+export function linkX(charts) {
+  let busy = false;
+  for (const c of charts) {
+    c.$onRange = (src) => {
+      if (busy) return;
+      busy = true;
+      try {
+        const zoomed = src.isZoomedOrPanned?.();
+        const { min, max } = src.scales.x;
+        for (const o of charts) {
+          if (o === src) continue;
+          if (zoomed) o.zoomScale('x', { min, max }, 'none');
+          else o.resetZoom('none');
+        }
+      } finally {
+        busy = false;
+      }
+    };
+  }
+}
+
+/** Sets the shared time cursor on charts (null clears it). */
+export function setCursor(charts, t) {
+  for (const c of charts) {
+    c.$cursor = t;
+    c.draw();
+  }
+}
+
+/** A chart as an SVG document, drawn from the chart's own scales: axes
+ * with their ticks and titles, every visible dataset as a polyline (a
+ * scatter dataset without a line as circles), the title and a legend. */
+export function chartSvg(chart) {
+  const { width, height } = chart;
+  const { left, right, top, bottom } = chart.chartArea;
+  const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;' })[c]);
+  const xs = chart.scales.x;
+  const ys = chart.scales.y;
+  const out = [
+    `<svg xmlns="http://www.w3.org/2000/svg" width="${width}" height="${height}" viewBox="0 0 ${width} ${height}" font-family="sans-serif" font-size="11">`,
+    `<rect width="100%" height="100%" fill="#fff"/>`,
+    `<defs><clipPath id="area"><rect x="${left}" y="${top}" width="${right - left}" height="${bottom - top}"/></clipPath></defs>`,
+  ];
+  for (const t of xs.ticks) {
+    const px = xs.getPixelForValue(t.value);
+    out.push(`<line x1="${px}" y1="${top}" x2="${px}" y2="${bottom}" stroke="#e5e5e5"/>`);
+    out.push(`<text x="${px}" y="${bottom + 14}" text-anchor="middle">${esc(t.label ?? t.value)}</text>`);
+  }
+  for (const t of ys.ticks) {
+    const py = ys.getPixelForValue(t.value);
+    out.push(`<line x1="${left}" y1="${py}" x2="${right}" y2="${py}" stroke="#e5e5e5"/>`);
+    out.push(`<text x="${left - 4}" y="${py + 4}" text-anchor="end">${esc(t.label ?? t.value)}</text>`);
+  }
+  out.push(`<rect x="${left}" y="${top}" width="${right - left}" height="${bottom - top}" fill="none" stroke="#666"/>`);
+  const xt = chart.options.scales.x.title?.text;
+  const yt = chart.options.scales.y.title?.text;
+  if (xt) out.push(`<text x="${(left + right) / 2}" y="${bottom + 30}" text-anchor="middle">${esc(xt)}</text>`);
+  if (yt) out.push(`<text transform="translate(12 ${(top + bottom) / 2}) rotate(-90)" text-anchor="middle">${esc(yt)}</text>`);
+  const title = chart.options.plugins?.title?.display ? chart.options.plugins.title.text : null;
+  if (title) out.push(`<text x="${width / 2}" y="14" text-anchor="middle" font-weight="bold">${esc(title)}</text>`);
+  out.push('<g clip-path="url(#area)">');
+  const legend = [];
+  chart.data.datasets.forEach((d, i) => {
+    if (!chart.isDatasetVisible(i)) return;
+    const color = d.borderColor || d.backgroundColor || '#000';
+    const line = chart.config.type === 'line' || d.showLine;
+    if (line) {
+      let run = [];
+      const flush = () => {
+        if (run.length > 1) {
+          const dash = d.borderDash?.length ? ` stroke-dasharray="${d.borderDash.join(' ')}"` : '';
+          out.push(`<polyline fill="none" stroke="${color}" stroke-width="${d.borderWidth || 1.5}"${dash} points="${run.join(' ')}"/>`);
+        }
+        run = [];
+      };
+      for (const p of d.data) {
+        if (p.y == null || p.x == null) flush();
+        else run.push(`${xs.getPixelForValue(p.x).toFixed(1)},${ys.getPixelForValue(p.y).toFixed(1)}`);
+      }
+      flush();
+    } else {
+      for (const p of d.data) {
+        if (p.y == null) continue;
+        out.push(
+          `<circle cx="${xs.getPixelForValue(p.x).toFixed(1)}" cy="${ys.getPixelForValue(p.y).toFixed(1)}" r="${Math.min(d.pointRadius ?? 3, 4)}" fill="${d.backgroundColor || color}"/>`,
+        );
+      }
+    }
+    if (!d.hideInLegend) legend.push([d.label, color]);
+  });
+  out.push('</g>');
+  legend.forEach(([label, color], i) => {
+    const y = top + 12 + i * 14;
+    out.push(`<rect x="${right - 150}" y="${y - 8}" width="10" height="10" fill="${color}"/><text x="${right - 136}" y="${y + 1}">${esc(label)}</text>`);
+  });
+  out.push('</svg>');
+  return out.join('\n');
+}
+
+function save(name, href) {
+  const a = h('a', { href, download: name });
+  document.body.append(a);
+  a.click();
+  a.remove();
+}
+
+/** Reset, PNG and SVG buttons for a chart; `name` is the file's stem. */
+export function chartTools(chart, name) {
+  return h(
+    'div',
+    { class: 'chart-tools' },
+    h('button', { type: 'button', class: 'small', dataset: { testid: `reset-${name}` }, onclick: () => resetView(chart) }, 'Reset zoom'),
+    h(
+      'button',
+      { type: 'button', class: 'small', dataset: { testid: `png-${name}` }, onclick: () => save(`${name}.png`, chart.toBase64Image('image/png', 1)) },
+      'PNG',
+    ),
+    h(
+      'button',
+      {
+        type: 'button',
+        class: 'small',
+        dataset: { testid: `svg-${name}` },
+        onclick: () => {
+          const url = URL.createObjectURL(new Blob([chartSvg(chart)], { type: 'image/svg+xml' }));
+          save(`${name}.svg`, url);
+          setTimeout(() => URL.revokeObjectURL(url), 10_000);
+        },
+      },
+      'SVG',
+    ),
+  );
 }
 
 /** Zips two columns into Chart.js points, dropping missing values. */

@@ -1,66 +1,76 @@
-// The e-stop that is always on screen: one press latches every robot
-// (POST /api/v1/estop); a banner lists the latched robots until each is
-// released, and release takes two presses (arm, then confirm within 5 s).
+// The e-stop that is always on screen while signed in: one press latches
+// every robot (POST /api/v1/estop); anyone signed in may press it. A banner
+// inside the sticky header (so nothing scrolls over it) lists the latched
+// robots, is announced as an alert, and stays until each is released.
+// Releasing needs the operator role and two presses: arm, then confirm
+// within 5 s; "Release all" works the same way on every latched robot.
 
-import { post } from './api.js';
+import { can, post } from './api.js';
 import { refreshRobots, store, subscribe } from './store.js';
 import { h } from './dom.js';
 
 let estopBtn;
 let banner;
+let failure = null;
 
 export function installEstop() {
   estopBtn = document.getElementById('estop');
   banner = document.getElementById('latched');
   subscribe((ev) => {
-    if (ev.type === 'estop' || ev.type === 'refresh' || ev.type === 'status') renderLatched();
+    if (['estop', 'refresh', 'status', 'connection'].includes(ev.type)) renderLatched();
   });
   estopBtn.addEventListener('click', async () => {
     estopBtn.disabled = true;
     try {
       await post('/estop');
+      failure = null;
       await refreshRobots();
     } catch (e) {
-      alertBanner(`E-stop request failed: ${e.message}. Use the robot's hardware e-stop.`);
+      failure = `E-stop request failed: ${e.message}. Use the robot's hardware e-stop.`;
+      renderLatched();
     } finally {
       estopBtn.disabled = false;
     }
   });
 }
 
-function alertBanner(text) {
-  banner.hidden = false;
-  banner.replaceChildren(h('strong', {}, text));
-}
-
 function renderLatched() {
   const latched = [...store.robots.values()].filter((r) => r.estop);
-  banner.hidden = latched.length === 0;
   estopBtn.classList.toggle('latched', latched.length > 0);
-  if (!latched.length) return;
-  banner.replaceChildren(
-    h('strong', {}, `E-STOP LATCHED: ${latched.map((r) => r.name).join(', ')}`),
-    ' Motors are held at zero until released. ',
-    ...latched.map((r) => releaseButton(r)),
-  );
+  banner.hidden = latched.length === 0 && !failure;
+  const parts = [];
+  if (failure) parts.push(h('strong', {}, failure), ' ');
+  if (latched.length) {
+    parts.push(
+      h('strong', {}, `E-STOP LATCHED: ${latched.map((r) => r.name).join(', ')}`),
+      ' Motors are held at zero until released. ',
+      ...(can('operator')
+        ? [
+            ...latched.map((r) => releaseButton(r)),
+            latched.length > 1 ? twoStep('release-all', 'Release all', 'Confirm release of all', () => post('/release')) : null,
+          ]
+        : [h('span', {}, 'An operator must release them.')]),
+    );
+  }
+  banner.replaceChildren(...parts);
 }
 
-/** The two-press release button of a latched robot. Buttons are kept per
- * robot and place, so that live redraws do not disarm a pressed one. */
-const releaseButtons = new Map();
-export function releaseButton(r, place = 'banner') {
-  const key = `${place}:${r.id}`;
-  if (releaseButtons.has(key)) return releaseButtons.get(key);
-  const b = h('button', { class: 'release', dataset: { testid: `release-${r.name}${place === 'banner' ? '' : `-${place}`}` } }, `Release ${r.name}`);
-  releaseButtons.set(key, b);
+/** Buttons are kept per key, so that live redraws do not disarm a pressed one. */
+const buttons = new Map();
+
+/** A two-press button: the first press arms it for 5 s, the second runs `act`. */
+function twoStep(key, label, confirmLabel, act) {
+  if (buttons.has(key)) return buttons.get(key);
+  const b = h('button', { class: 'release', dataset: { testid: key } }, label);
+  buttons.set(key, b);
   let armed = null;
   b.addEventListener('click', async () => {
     if (!armed) {
-      b.textContent = `Confirm release of ${r.name}`;
+      b.textContent = confirmLabel;
       b.classList.add('armed');
       armed = setTimeout(() => {
         armed = null;
-        b.textContent = `Release ${r.name}`;
+        b.textContent = label;
         b.classList.remove('armed');
       }, 5000);
       return;
@@ -69,13 +79,21 @@ export function releaseButton(r, place = 'banner') {
     armed = null;
     b.disabled = true;
     try {
-      await post(`/robots/${r.id}/release`);
-      for (const k of [...releaseButtons.keys()]) if (k.endsWith(`:${r.id}`)) releaseButtons.delete(k);
+      await act();
+      buttons.clear();
+      failure = null;
       await refreshRobots();
     } catch (e) {
       b.disabled = false;
-      alertBanner(`Release failed: ${e.message}`);
+      failure = `Release failed: ${e.message}`;
+      renderLatched();
     }
   });
   return b;
+}
+
+/** The two-press release button of a latched robot. */
+export function releaseButton(r, place = 'banner') {
+  const suffix = place === 'banner' ? '' : `-${place}`;
+  return twoStep(`release-${r.name}${suffix}`, `Release ${r.name}`, `Confirm release of ${r.name}`, () => post(`/robots/${r.id}/release`));
 }

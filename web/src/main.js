@@ -1,11 +1,13 @@
-// The AROS dashboard: sign-in, the always-visible e-stop, and a hash router
-// over the pages (fleet, orchard, start trial, live trial, trials list,
-// comparison, simulations). Each page renders into #view and returns a
-// cleanup function that the router calls when the user leaves it.
+// The AROS dashboard: sign-in with a name and password, the always-visible
+// e-stop and latch banner, and a hash router over the pages (fleet,
+// orchard, start trial, live trial and replay, trials list, comparison,
+// simulations, audit log, operator accounts). Each page renders into #view
+// and returns a cleanup function that the router calls when the user leaves
+// it. Links and pages are shown by role: a viewer sees no start or release.
 
 import './style.css';
-import { api, setToken, token, whenUnauthorized } from './api.js';
-import { connect, disconnect, subscribe } from './store.js';
+import { can, forgetSession, loadSession, session, signIn, signOut, whenUnauthorized } from './api.js';
+import { connect, disconnect, store, subscribe } from './store.js';
 import { h, route } from './dom.js';
 import { installEstop } from './estop.js';
 import * as fleet from './pages/fleet.js';
@@ -15,41 +17,53 @@ import * as live from './pages/live.js';
 import * as trials from './pages/trials.js';
 import * as compare from './pages/compare.js';
 import * as simulate from './pages/simulate.js';
+import * as audit from './pages/audit.js';
+import * as operators from './pages/operators.js';
 
-const PAGES = { fleet, orchard, start, live, trials, compare, simulate };
+const PAGES = { fleet, orchard, start, live, trials, compare, simulate, audit, operators };
 const view = document.getElementById('view');
 let cleanup = null;
 
 function signinPage(el, message) {
-  const input = h('input', { id: 'token', type: 'password', placeholder: 'aros_op_…', autocomplete: 'current-password', size: 48, required: true });
-  const err = h('p', { class: 'error', role: 'alert' }, message || '');
+  const name = h('input', { id: 'name', name: 'username', autocomplete: 'username', required: true, size: 32 });
+  const password = h('input', { id: 'password', name: 'password', type: 'password', autocomplete: 'current-password', required: true, size: 32 });
+  const err = h('p', { class: 'error', role: 'alert', dataset: { testid: 'signin-error' } }, message || '');
   const form = h(
     'form',
     {
       class: 'card signin',
       onsubmit: async (e) => {
         e.preventDefault();
-        const t = input.value.trim();
+        err.textContent = '';
         try {
-          await api('GET', '/robots', undefined, t);
-          setToken(t);
+          await signIn(name.value.trim(), password.value);
           connect();
-          location.hash = '#/fleet';
+          if (route().page === 'signin') location.hash = '#/fleet';
           render();
         } catch (x) {
-          err.textContent = x.status === 401 || x.status === 403 ? 'That token is not an operator token.' : x.message;
+          err.textContent = x.status === 401 ? 'Wrong name or password.' : x.message;
         }
       },
     },
     h('h1', {}, 'Sign in'),
-    h('p', {}, 'Paste the operator token that aros-server printed at its first start (or open the link it printed, which signs you in).'),
-    h('label', { for: 'token' }, 'Operator token'),
-    input,
-    h('button', { type: 'submit', id: 'signin' }, 'Sign in'),
+    h('p', {}, 'Sign in with your operator account. The first admin password is printed by aros-server at its first start (or set with AROS_ADMIN_PASSWORD).'),
+    h('label', { for: 'name' }, 'Name'),
+    name,
+    h('label', { for: 'password' }, 'Password'),
+    password,
+    h('button', { type: 'submit', id: 'signin', class: 'primary' }, 'Sign in'),
     err,
+    h('p', { class: 'hint' }, 'Scripts use API tokens (Authorization: Bearer) instead; see the README.'),
   );
   el.replaceChildren(form);
-  input.focus();
+  name.focus();
+}
+
+const who = document.getElementById('who');
+function showSession() {
+  document.body.classList.toggle('signed-out', !session);
+  who.textContent = session ? `${session.name} (${session.role})` : '';
+  document.querySelectorAll('#nav a[data-role]').forEach((a) => (a.hidden = !can(a.dataset.role)));
 }
 
 function render() {
@@ -57,12 +71,11 @@ function render() {
   cleanup = null;
   const r = route();
   document.querySelectorAll('#nav a').forEach((a) => a.classList.toggle('active', a.getAttribute('href') === `#/${r.page}`));
-  if (!token() || r.page === 'signin') {
-    document.body.classList.add('signed-out');
+  showSession();
+  if (!session || r.page === 'signin') {
     signinPage(view);
     return;
   }
-  document.body.classList.remove('signed-out');
   const page = PAGES[r.page];
   if (!page) {
     view.replaceChildren(h('p', { class: 'error' }, `No page “${r.page}”. `, h('a', { href: '#/fleet' }, 'Go to the fleet.')));
@@ -73,34 +86,41 @@ function render() {
 }
 
 const linkPill = document.getElementById('link-state');
-subscribe((ev) => {
-  if (ev.type === 'connection') {
-    linkPill.textContent = ev.connected ? 'live' : 'reconnecting…';
-    linkPill.classList.toggle('ok', ev.connected);
+const staleBanner = document.getElementById('stale');
+function showLink() {
+  linkPill.textContent = store.connected ? 'live' : 'reconnecting…';
+  linkPill.classList.toggle('ok', store.connected);
+  const stale = !!session && !store.connected && store.staleSince != null;
+  staleBanner.hidden = !stale;
+  if (stale) {
+    staleBanner.textContent = `No link to the AROS server since ${new Date(store.staleSince).toLocaleTimeString()}: what this page shows is stale. Reconnecting…`;
   }
+}
+subscribe((ev) => {
+  if (ev.type === 'connection') showLink();
 });
 
-document.getElementById('signout').addEventListener('click', (e) => {
+document.getElementById('signout').addEventListener('click', async (e) => {
   e.preventDefault();
-  setToken('');
   disconnect();
+  await signOut().catch(() => {});
   location.hash = '#/signin';
+  render();
 });
 
 whenUnauthorized(() => {
-  setToken('');
+  if (!session) return;
+  forgetSession();
   disconnect();
   location.hash = '#/signin';
+  render();
 });
 
-// A link that carries the token (`/#token=…`, printed by aros-server at
-// first start) signs in and drops the token from the address bar.
-const m = location.hash.match(/^#token=([^&]+)/);
-if (m) {
-  setToken(decodeURIComponent(m[1]));
-  history.replaceState(null, '', `${location.pathname}#/fleet`);
-}
 installEstop();
 window.addEventListener('hashchange', render);
-if (token()) connect();
-render();
+loadSession()
+  .catch(() => null)
+  .then(() => {
+    if (session) connect();
+    render();
+  });

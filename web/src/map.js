@@ -1,34 +1,44 @@
-// The orchard map, shared by the orchard page and the live trial view:
-// trees and rows from the orchard's GeoJSON (map-frame coordinates in each
-// feature's `properties.map`), the selected path coloured by segment, and
-// each robot's live pose (a triangle along its heading), trail and the
-// reference point it is tracking. Wheel or pinch zooms, drag pans, and
-// "Fit" restores an equal-scale view of the whole orchard.
+// The orchard map, shared by the orchard page, the live trial view and the
+// replay: trees and rows from the orchard's GeoJSON, the selected path
+// coloured by segment, and each robot's live pose (a triangle along its
+// heading), its 25 Hz trail and the reference point it is tracking, in the
+// robot's own colour. A replay draws its robot through `replay()` instead.
+// Drag pans, Ctrl + wheel or pinch zooms, and a double-click or "Fit"
+// restores an equal-scale view of the whole orchard.
 
 import { get } from './api.js';
-import { boundsOf, fitEqual, headingRotation, mapChart, robotColor, segmentDatasets } from './charts.js';
+import { boundsOf, chartTools, fitEqual, headingRotation, mapChart, orchardDatasets, robotColor, segmentDatasets } from './charts.js';
 import { deg, h } from './dom.js';
 import { hasEstimate, store, subscribe } from './store.js';
 
-/** Mounts a map in `container`; `only` limits the robots drawn to one id. */
-export function createMap(container, { orchardId, pathId, only = null, height = 520 }) {
+/** Mounts a map in `container`; `only` limits the live robots drawn to one
+ * id (-1: none, for a replay). */
+export function createMap(container, { orchardId, pathId, only = null, height = 520, name = 'orchard-map' }) {
   const canvas = h('canvas', { dataset: { testid: 'map' } });
-  const fit = h('button', { class: 'small', onclick: () => refit() }, 'Fit');
   const readout = h('div', { class: 'readout', dataset: { testid: 'map-readout' } });
-  container.append(h('div', { class: 'map-wrap', style: `height:${height}px` }, canvas), h('div', { class: 'map-tools' }, fit, readout));
+  const wrap = h('div', { class: 'map-wrap', style: `height:${height}px` }, canvas);
+  const tools = h('div', { class: 'map-tools' });
+  container.append(wrap, tools);
 
   let bounds = null;
   let closed = false; // after destroy(): late fetches and frames do nothing
   const robotSets = new Map(); // robot id -> {trail, pose, target}
+  let replaySets = null;
   const chart = mapChart(canvas, [], { onResize: () => requestAnimationFrame(refit) });
+  chart.$reset = () => {
+    chart.resetZoom('none');
+    refit();
+  };
+  const fit = h('button', { class: 'small', dataset: { testid: 'map-fit' }, onclick: () => chart.$reset() }, 'Fit');
+  tools.append(fit, chartTools(chart, name), readout);
 
   function refit() {
     if (closed) return;
     fitEqual(chart, bounds);
   }
 
-  function robotDatasets(r, i) {
-    const c = robotColor(i);
+  function robotDatasets(r) {
+    const c = robotColor(r.id);
     const sets = {
       trail: {
         label: `${r.name} trail`,
@@ -62,13 +72,13 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     if (closed) return;
     const robots = [...store.robots.values()].filter((r) => only == null || r.id === only);
     const lines = [];
-    robots.forEach((r, i) => {
-      if (!robotSets.has(r.id)) robotSets.set(r.id, robotDatasets(r, i));
+    for (const r of robots) {
+      if (!robotSets.has(r.id)) robotSets.set(r.id, robotDatasets(r));
       const sets = robotSets.get(r.id);
       const s = r.status;
       if (!hasEstimate(s)) {
         lines.push(h('span', { dataset: { testid: `map-pose-${r.name}` } }, `${r.name}: no estimate yet`));
-        return;
+        continue;
       }
       sets.pose.data = [{ x: s.x, y: s.y }];
       sets.pose.pointRotation = headingRotation(s.theta);
@@ -82,8 +92,8 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
           s.trial_id != null ? ` · trial #${s.trial_id} ${(100 * (s.progress || 0)).toFixed(0)} %` : '',
         ),
       );
-    });
-    readout.replaceChildren(...lines);
+    }
+    if (!replaySets) readout.replaceChildren(...lines);
     chart.update('none');
   }
 
@@ -93,14 +103,8 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     if (orchardId != null) {
       const o = await get(`/orchards/${orchardId}`);
       if (closed) return;
-      const trees = o.features.filter((f) => f.properties.kind === 'tree').map((f) => ({ x: f.properties.map[0], y: f.properties.map[1] }));
-      const rows = [];
-      for (const f of o.features.filter((f) => f.properties.kind === 'row')) {
-        const m = f.properties.map;
-        rows.push({ x: m.x_start, y: m.y }, { x: m.x_end, y: m.y }, { x: m.x_end, y: null });
-      }
-      ds.push({ label: 'tree rows', data: rows, showLine: true, spanGaps: false, borderColor: '#a4c49a', borderWidth: 6, pointRadius: 0, order: 9 });
-      ds.push({ label: 'trees', data: trees, pointRadius: 4, backgroundColor: '#2e7d32', borderColor: '#1b5e20', order: 8 });
+      const { trees, datasets } = orchardDatasets(o);
+      ds.push(...datasets);
       pts.push(...trees);
     }
     if (pathId != null) {
@@ -111,14 +115,37 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
     }
     chart.data.datasets = ds;
     robotSets.clear();
+    if (replaySets) chart.data.datasets.push(replaySets.trail, replaySets.pose);
     bounds = boundsOf(pts);
     updateRobots();
     refit();
   }
 
+  /** Draws a replayed robot: its trajectory so far and its pose now. */
+  function replay({ name: who, color, trail, pose }) {
+    if (!replaySets) {
+      replaySets = {
+        trail: { label: `${who} trajectory`, data: [], showLine: true, borderColor: color, backgroundColor: color, pointRadius: 0, borderWidth: 1.5, order: 2 },
+        pose: { label: who, data: [], pointStyle: 'triangle', pointRadius: 9, backgroundColor: color, borderColor: '#000', borderWidth: 1, order: 0 },
+      };
+      chart.data.datasets.push(replaySets.trail, replaySets.pose);
+    }
+    replaySets.trail.data = trail;
+    replaySets.pose.data = pose ? [{ x: pose.x, y: pose.y }] : [];
+    replaySets.pose.pointRotation = pose ? headingRotation(pose.theta) : 0;
+    readout.replaceChildren(
+      h(
+        'span',
+        { dataset: { testid: 'replay-pose' } },
+        pose ? `${who} at t = ${pose.t.toFixed(2)} s: x ${pose.x.toFixed(2)} m, y ${pose.y.toFixed(2)} m, θ ${deg(pose.theta)}°` : '',
+      ),
+    );
+    chart.update('none');
+  }
+
   let pending = false;
   const unsub = subscribe((ev) => {
-    if (ev.type !== 'status' && ev.type !== 'refresh' && ev.type !== 'robot') return;
+    if (!['status', 'refresh', 'robot', 'samples'].includes(ev.type)) return;
     if (pending) return;
     pending = true;
     requestAnimationFrame(() => {
@@ -130,6 +157,7 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
   return {
     ready,
     chart,
+    replay,
     destroy() {
       closed = true;
       unsub();

@@ -6,6 +6,7 @@
 
 import { api } from './api.js';
 import { h } from './dom.js';
+import { paramLabel } from './paraminfo.js';
 
 /** Known string choices, from the serde enums of aros_agent. */
 const CHOICES = { mode: ['converged', 'real_time_iteration'], qp_form: ['condensed', 'sparse'] };
@@ -66,7 +67,14 @@ export function paramEditor(desc, { idPrefix = 'p' } = {}) {
     input.dataset.param = f.path;
     const err = h('span', { class: 'field-error', role: 'alert', dataset: { errorFor: f.path } });
     inputs.set(f.path, { input, err, kind });
-    return h('div', { class: 'field' }, h('label', { for: id }, f.path), input, err);
+    const label = paramLabel(desc.name, f.path);
+    return h(
+      'div',
+      { class: 'field' },
+      h('label', { for: id, title: f.path }, label, label !== f.path ? h('code', { class: 'param-key' }, f.path) : null),
+      input,
+      err,
+    );
   };
   const isTable1 = (f) => desc.table1.some((k) => about(k, f.path));
   const main = fields.filter(isTable1);
@@ -100,10 +108,12 @@ export function paramEditor(desc, { idPrefix = 'p' } = {}) {
     }
   }
 
-  /** Shows `message` beside the inputs that server field `name` is about
-   * (`weights.q` marks q[0..2]); returns false when none matched. */
+  /** Shows `message` beside the inputs that server field `name` is about:
+   * exactly that input when one has the name (`weights.q[0]`), else every
+   * input under it (`weights.q` marks q[0..2]); false when none matched. */
   function showError(name, message) {
-    const hits = [...inputs.entries()].filter(([p]) => about(name, p));
+    const exact = inputs.has(name) ? [[name, inputs.get(name)]] : null;
+    const hits = exact || [...inputs.entries()].filter(([p]) => about(name, p));
     hits.forEach(([, { input }]) => {
       input.classList.add('invalid');
       input.setAttribute('aria-invalid', 'true');

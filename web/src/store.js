@@ -1,18 +1,23 @@
 // The dashboard's live picture of the fleet: robots from the REST API, kept
 // current by the `/api/v1/live` WebSocket (link changes, status with pose,
-// fix, errors, commands, solver time and progress, e-stops, trial states).
-// Pages subscribe to changes and unsubscribe when they close. The socket
-// reconnects with backoff, and the robot list is re-read after every
-// reconnect so nothing missed while offline stays stale.
+// fix, errors, commands, solver time and progress, every stored 25 Hz
+// sample of a running trial, e-stops, trial states). Pages subscribe to
+// changes and unsubscribe when they close. The socket authenticates with
+// the session cookie, reconnects with backoff, and the robot list is re-read
+// after every reconnect so nothing missed while offline stays stale. While
+// the link is down, `store.connected` is false and `staleSince` says since
+// when: pages mark what they show as stale instead of "online".
 
-import { get, token } from './api.js';
+import { get, session } from './api.js';
 
-const TRAIL_MAX = 4000;
+const TRAIL_MAX = 40000;
 
 export const store = {
   robots: new Map(), // id -> {id, name, link, estop, status}
-  trails: new Map(), // robot id -> {trial_id, points: [{x, y}]}
+  trails: new Map(), // robot id -> {trial_id, points: [{x, y}]} at 25 Hz while a trial runs
   connected: false,
+  /** Date.now() when the link to the server dropped; null while it is up. */
+  staleSince: null,
 };
 
 /** False for an agent that has not run its estimator yet: it reports
@@ -41,20 +46,22 @@ function emit(ev) {
 export async function refreshRobots() {
   const list = await get('/robots');
   store.robots = new Map(list.map((r) => [r.id, r]));
-  for (const r of list) if (r.status) trail(r.id, r.status);
+  for (const r of list) if (r.status) trail(r.id, r.status.trial_id, [{ x: r.status.x, y: r.status.y }]);
   emit({ type: 'refresh' });
   return list;
 }
 
-function trail(id, live) {
+function trail(id, trialId, points) {
   let t = store.trails.get(id);
-  if (!t || (live.trial_id != null && t.trial_id !== live.trial_id)) {
-    t = { trial_id: live.trial_id ?? null, points: [] };
+  if (!t || (trialId != null && t.trial_id !== trialId)) {
+    t = { trial_id: trialId ?? null, points: [] };
     store.trails.set(id, t);
   }
-  if (live.trial_id == null) return;
-  const last = t.points[t.points.length - 1];
-  if (!last || last.x !== live.x || last.y !== live.y) t.points.push({ x: live.x, y: live.y });
+  if (trialId == null) return;
+  for (const p of points) {
+    const last = t.points[t.points.length - 1];
+    if (!last || last.x !== p.x || last.y !== p.y) t.points.push({ x: p.x, y: p.y });
+  }
   if (t.points.length > TRAIL_MAX) t.points.splice(0, t.points.length - TRAIL_MAX);
 }
 
@@ -65,7 +72,14 @@ function apply(ev) {
     r.estop = ev.live.estop || r.estop;
     r.link = 'online';
     r.last_seen = Date.now() / 1000;
-    trail(ev.robot_id, ev.live);
+    // The trail comes from the 25 Hz samples; a status only starts it.
+    if (!store.trails.get(ev.robot_id)?.points.length) trail(ev.robot_id, ev.live.trial_id, [{ x: ev.live.x, y: ev.live.y }]);
+  } else if (ev.type === 'samples' && r) {
+    trail(
+      ev.robot_id,
+      ev.trial_id,
+      ev.samples.map((s) => ({ x: s.x_est, y: s.y_est })),
+    );
   } else if (ev.type === 'robot' && r) {
     r.link = ev.link;
   } else if (ev.type === 'estop' && r) {
@@ -78,17 +92,24 @@ function apply(ev) {
 
 let socket = null;
 let backoff = 500;
+let retry = null;
+
+function setConnected(up) {
+  store.connected = up;
+  store.staleSince = up ? null : (store.staleSince ?? Date.now());
+  emit({ type: 'connection', connected: up });
+}
 
 /** Opens the live stream (idempotent). */
 export function connect() {
-  if (socket || !token()) return;
+  if (socket || !session) return;
+  clearTimeout(retry);
   const proto = location.protocol === 'https:' ? 'wss' : 'ws';
-  const ws = new WebSocket(`${proto}://${location.host}/api/v1/live?token=${encodeURIComponent(token())}`);
+  const ws = new WebSocket(`${proto}://${location.host}/api/v1/live`);
   socket = ws;
   ws.onopen = () => {
     backoff = 500;
-    store.connected = true;
-    emit({ type: 'connection', connected: true });
+    setConnected(true);
     refreshRobots().catch(() => {});
   };
   ws.onmessage = (m) => {
@@ -99,10 +120,9 @@ export function connect() {
     }
   };
   ws.onclose = () => {
-    socket = null;
-    store.connected = false;
-    emit({ type: 'connection', connected: false });
-    if (token()) setTimeout(connect, backoff);
+    if (socket === ws) socket = null;
+    setConnected(false);
+    if (session) retry = setTimeout(connect, backoff);
     backoff = Math.min(backoff * 2, 10000);
   };
 }
@@ -110,5 +130,13 @@ export function connect() {
 export function disconnect() {
   const ws = socket;
   socket = null;
+  clearTimeout(retry);
   if (ws) ws.close();
+}
+
+/** The link state to show for a robot: its own, or "stale" while the
+ * dashboard's link to the server is down (what it last said may be old). */
+export function linkState(r) {
+  if (!store.connected && store.staleSince != null) return 'stale';
+  return r.link;
 }

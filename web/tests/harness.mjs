@@ -13,6 +13,7 @@ const here = new URL('.', import.meta.url).pathname;
 export const root = resolve(here, '..', '..');
 
 export const TOKEN = 'aros_op_browser_test_token_0123456789';
+export const ADMIN_PASSWORD = 'browser-test-admin-pw';
 
 /** The aros-server binary: AROS_SERVER_BIN, else the debug build. */
 function serverBin() {
@@ -27,7 +28,7 @@ export async function startServer({ robots = 2, timeScale = 25 } = {}) {
     serverBin(),
     ['--demo', '--demo-robots', String(robots), '--time-scale', String(timeScale), '--listen', '127.0.0.1:0', '--db', join(dir, 'aros.db')],
     {
-      env: { ...process.env, AROS_ADMIN_TOKEN: TOKEN, AROS_WEB_DIR: join(root, 'web', 'dist') },
+      env: { ...process.env, AROS_ADMIN_TOKEN: TOKEN, AROS_ADMIN_PASSWORD: ADMIN_PASSWORD, AROS_WEB_DIR: join(root, 'web', 'dist') },
       stdio: ['ignore', 'pipe', 'pipe'],
     },
   );
@@ -81,6 +82,30 @@ export async function launchBrowser() {
       '--disable-sync',
     ],
   });
+}
+
+/** Signs `page` in through the form. */
+export async function signIn(page, base, name = 'admin', password = ADMIN_PASSWORD) {
+  await page.goto(`${base}/#/signin`);
+  await page.fill('#name', name);
+  await page.fill('#password', password);
+  await page.click('#signin');
+  await page.waitForURL(/#\/fleet/);
+}
+
+/** WCAG 2 contrast ratio of two CSS colours `rgb(r, g, b)`. */
+export function contrast(a, b) {
+  const lum = (c) => {
+    const [r, g, bl] = c
+      .match(/\d+(\.\d+)?/g)
+      .slice(0, 3)
+      .map(Number)
+      .map((v) => v / 255)
+      .map((v) => (v <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4));
+    return 0.2126 * r + 0.7152 * g + 0.0722 * bl;
+  };
+  const [hi, lo] = [lum(a), lum(b)].sort((x, y) => y - x);
+  return (hi + 0.05) / (lo + 0.05);
 }
 
 /** Polls `fn` until it returns a truthy value, for at most `ms`. */

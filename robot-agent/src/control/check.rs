@@ -57,12 +57,14 @@ pub fn unit_interval(name: &str, v: f64) -> Result<(), ParamError> {
     Ok(())
 }
 
+/// A diagonal weight: every entry finite and positive. The error names the
+/// first bad entry (`weights.q[1]`), so that a form marks only that field.
 pub fn positive_definite(name: &str, w: &[f64]) -> Result<(), ParamError> {
-    for &v in w {
-        finite(name, v)?;
+    for (i, &v) in w.iter().enumerate() {
+        finite(&format!("{name}[{i}]"), v)?;
     }
-    if w.iter().any(|&v| v <= 0.0) {
-        return Err(ParamError::NotPositiveDefinite { name: name.into(), values: w.to_vec() });
+    if let Some(i) = w.iter().position(|&v| v <= 0.0) {
+        return Err(ParamError::NotPositiveDefinite { name: format!("{name}[{i}]"), values: w.to_vec() });
     }
     Ok(())
 }

@@ -55,6 +55,8 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
                 "trial_id": t["id"], "controller": t["controller"], "kind": t["kind"], "robot_id": t["robot_id"], "path_id": t["path_id"], "config": t["config"],
                 "rmse": m["rmse"], "rmse_truth": m["rmse_truth"], "iac": m["iac"],
                 "tturn": m["tturn"], "tturn_truth": m["tturn_truth"],
+                // The paper's field results for this controller, to show beside ours.
+                "paper": aros_agent::metrics::paper_row(t["controller"].as_str().unwrap_or("")),
                 "localization": m["localization"], "cross_track": m["cross_track_truth"], "max_errors": m["max_errors"], "solver": m["solver"], "duration_s": m["duration_s"],
                 "improvement_pct": {
                     "rmse_sum": improvement_pct(num(bm, &["rmse", "sum"]), num(m, &["rmse", "sum"])),

@@ -345,11 +345,11 @@ pub struct SeriesQuery {
 /// time, the true, estimated and reference positions, the robot-frame
 /// tracking error of Eq. (5) against the estimate (as the paper's Fig. 7),
 /// commands and reference inputs (Fig. 9), solve times and segments.
-#[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("points" = Option<usize>, Query, description = "At most this many samples (2–20000, default 2000)")), responses((status = 200, description = "Columnar time series", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
+#[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("points" = Option<usize>, Query, description = "At most this many samples (2–100000, default 2000)")), responses((status = 200, description = "Columnar time series", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
 pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Value>> {
     let points = q.points.unwrap_or(2000);
-    if !(2..=20_000).contains(&points) {
-        return Err(ApiError::Invalid(format!("`points`: must be between 2 and 20000, got {points}")));
+    if !(2..=MAX_SERIES_POINTS).contains(&points) {
+        return Err(ApiError::Invalid(format!("`points`: must be between 2 and {MAX_SERIES_POINTS}, got {points}")));
     }
     let t = load(&st, id).await?;
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
@@ -367,7 +367,8 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
             "t": col(&|r| r.t),
             // Ground truth: simulated worlds only; null entries otherwise.
             "x": col(&|r| r.truth.map_or(f64::NAN, |p| p.x)), "y": col(&|r| r.truth.map_or(f64::NAN, |p| p.y)),
-            "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y),
+            "theta": col(&|r| r.truth.map_or(f64::NAN, |p| p.theta)),
+            "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y), "theta_est": col(&|r| r.estimate.theta),
             "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
             "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),
             "v_cmd": col(&|r| r.command.v), "omega_cmd": col(&|r| r.command.omega),
@@ -377,6 +378,23 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
         })))
     })
     .await
+}
+
+/// The most points a series returns: every 25 Hz sample of a 66-minute
+/// trial, so that a replay draws the full-resolution trajectory.
+pub const MAX_SERIES_POINTS: usize = 100_000;
+
+/// One sample as the live stream pushes it while a trial runs (the
+/// `samples` event): the same quantities as a series row, so that live
+/// charts fill at 25 Hz between status updates.
+pub fn live_sample(r: &aros_agent::trial::TickRecord) -> Value {
+    let e = aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose());
+    json!({
+        "t": round(r.t), "x_est": round(r.estimate.x), "y_est": round(r.estimate.y), "theta_est": round(r.estimate.theta),
+        "e_x": round(e.x), "e_y": round(e.y), "e_theta": round(e.theta),
+        "v_cmd": round(r.command.v), "omega_cmd": round(r.command.omega), "v_ref": round(r.reference.v), "omega_ref": round(r.reference.omega),
+        "solve_us": round(r.solve_us), "segment": r.segment,
+    })
 }
 
 /// Five significant decimals are plenty for plots and halve the payload.

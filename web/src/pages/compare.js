@@ -1,14 +1,38 @@
 // Comparison of any set of completed trials, as the paper reports them:
 // Table 2 (RMSE per state and input, their sum), Table 3 (IAC), the T-turn
 // analysis, each with the improvement over a chosen baseline,
-// (baseline / trial − 1) × 100 %; an XY overlay of all paths (Fig. 8), the
-// tracking errors over time (Fig. 7) and the control inputs (Fig. 9); and
-// export links. Errors can be judged against the EKF estimate (the
-// paper's way) or against the simulator's ground truth.
+// (baseline / trial − 1) × 100 %, and the paper's own field values beside
+// ours; the best value of each column is marked. Runs of one controller
+// over several seeds also get mean ± σ. Then an XY overlay of all paths
+// among the orchard's trees (Fig. 8), the tracking errors over time
+// (Fig. 7) and the control inputs (Fig. 9), with linked x-zoom and PNG/SVG
+// export; and export links. Errors can be judged against the EKF estimate
+// (the paper's way) or against the simulator's ground truth.
 
 import { downloadLink, get, post } from '../api.js';
-import { CONTROLLER_COLORS, mapChart, segmentDatasets, boundsOf, fitEqual, timeChart, xy } from '../charts.js';
+import { CONTROLLER_COLORS, boundsOf, chartTools, fitEqual, linkX, mapChart, orchardDatasets, segmentDatasets, timeChart, xy } from '../charts.js';
 import { errorBox, fmt, h, pct } from '../dom.js';
+
+/** Controllers with no optimiser: their solve time is not a solver's. */
+const CLOSED_FORM = new Set(['pd', 'clf', 'smc']);
+
+/** What each number means, for the column headers' tooltips. */
+const MEANING = {
+  x: 'RMSE of the x position against the reference over the whole trial (Table 2)',
+  y: 'RMSE of the y position against the reference (Table 2)',
+  theta: 'RMSE of the heading against the reference (Table 2)',
+  v: 'RMSE of the commanded linear velocity against the reference v_r (Table 2)',
+  omega: 'RMSE of the commanded angular velocity against the reference ω_r (Table 2)',
+  sum: 'sum of the five RMSE columns, the paper’s ranking figure (Table 2)',
+  improvement: 'improvement over the baseline, (baseline / this − 1) × 100 %: positive is better',
+  iac_v: 'integral of absolute control, ∫|v| dt over the trial: the distance commanded (Table 3)',
+  iac_omega: 'integral of absolute control, ∫|ω| dt: the turning commanded (Table 3)',
+  iac_sum: 'IAC v + IAC ω (Table 3): lower is less control effort',
+  tturn: 'RMSE sum over the small and the large T-turn sections, and how much worse the large one is (Sec. 5)',
+};
+
+const mean = (a) => a.reduce((x, y) => x + y, 0) / a.length;
+const sd = (a) => (a.length > 1 ? Math.sqrt(a.reduce((x, y) => x + (y - mean(a)) ** 2, 0) / (a.length - 1)) : 0);
 
 const STATES = [
   ['x', 'x [m]'],
@@ -28,32 +52,79 @@ function colorOf(row, i) {
   return CONTROLLER_COLORS[row.controller] && i < 12 ? CONTROLLER_COLORS[row.controller] : `hsl(${(i * 67) % 360} 60% 45%)`;
 }
 
+/** A metrics table. `cols` are labels or [label, tooltip]; a row is
+ * {cells, baseline?, paper?, values?}: `values[i]` is the number in cell i
+ * that the best-of-column mark compares (lower is better), per block
+ * (our runs, the paper's rows). */
 function table(caption, cols, rows, testid) {
+  const best = new Map();
+  for (const block of [false, true]) {
+    const mine = rows.filter((r) => !!r.paper === block && r.values);
+    const n = Math.max(0, ...mine.map((r) => r.values.length));
+    for (let i = 0; i < n; i++) {
+      const vals = mine.map((r) => r.values[i]).filter((v) => v != null && Number.isFinite(v));
+      if (vals.length > 1) best.set(`${block}:${i}`, Math.min(...vals));
+    }
+  }
   return h(
-    'table',
-    { class: 'grid metrics', dataset: { testid } },
-    h('caption', {}, caption),
+    'div',
+    { class: 'table-scroll' },
     h(
-      'thead',
-      {},
+      'table',
+      { class: 'grid metrics', dataset: { testid } },
+      h('caption', {}, caption),
       h(
-        'tr',
+        'thead',
         {},
-        cols.map((c) => h('th', {}, c)),
-      ),
-    ),
-    h(
-      'tbody',
-      {},
-      rows.map((r) =>
         h(
           'tr',
-          { class: r.baseline ? 'baseline' : '' },
-          r.cells.map((c, i) => h(i === 0 ? 'th' : 'td', { class: i ? 'num' : '' }, c)),
+          {},
+          cols.map((c) => (Array.isArray(c) ? h('th', { title: c[1] }, c[0], h('sup', { class: 'hint' }, ' ⓘ')) : h('th', {}, c))),
+        ),
+      ),
+      h(
+        'tbody',
+        {},
+        rows.map((r) =>
+          h(
+            'tr',
+            { class: [r.baseline ? 'baseline' : '', r.paper ? 'paper-row' : ''].join(' ').trim() },
+            r.cells.map((c, i) => {
+              const v = r.values?.[i];
+              const isBest = v != null && best.get(`${!!r.paper}:${i}`) === v;
+              return h(
+                i === 0 ? 'th' : 'td',
+                { class: [i ? 'num' : '', isBest ? 'best' : ''].join(' ').trim(), title: isBest ? 'best in this column' : null },
+                c,
+              );
+            }),
+          ),
         ),
       ),
     ),
   );
+}
+
+/** Our runs grouped by controller when a controller ran over several seeds:
+ * [{controller, n, seeds, pick(f) → mean ± σ}] */
+function seedGroups(rows) {
+  const by = new Map();
+  for (const r of rows) {
+    if (!by.has(r.controller)) by.set(r.controller, []);
+    by.get(r.controller).push(r);
+  }
+  return [...by.entries()].filter(([, rs]) => rs.length > 1).map(([controller, rs]) => ({ controller, rows: rs, seeds: rs.map((r) => r.config?.seed) }));
+}
+
+const pm = (vals, digits) => `${fmt(mean(vals), digits)} ± ${fmt(sd(vals), digits)}`;
+
+/** The paper's own improvement of a controller over the baseline's
+ * controller, from its tables (null when the paper has no such row). */
+function paperImprovement(x, paperRows, base, group) {
+  const b = paperRows.find((p) => p.controller === base?.controller)?.paper;
+  if (!b) return null;
+  const key = 'sum';
+  return (b[group][key] / x.paper[group][key] - 1) * 100;
 }
 
 /** The comparison's numbers as CSV, for a spreadsheet. */
@@ -141,29 +212,124 @@ export function render(el, r) {
     const rows = data.trials;
     const base = rows.find((x) => x.trial_id === data.baseline);
     const bl = base ? label(base, rows) : '?';
+    const paperRows = [...new Map(rows.filter((x) => x.paper).map((x) => [x.controller, x])).values()];
+    const groups = seedGroups(rows);
+    const stateCols = STATES.map(([k, l]) => [l, MEANING[k]]);
+    const noSolver = (x) => CLOSED_FORM.has(x.controller);
+    const solve = (x, k) => (noSolver(x) ? 'n/a' : fmt(x.solver?.[k], x.solver?.[k] < 10 ? 1 : 0));
     tables.replaceChildren(
       table(
-        `Table 2: RMSE against the ${truth ? 'ground truth' : 'EKF estimate'}; improvement over ${bl}`,
-        ['Controller', ...STATES.map(([, l]) => l), 'Improvement'],
-        rows.map((x) => ({
-          baseline: x.trial_id === data.baseline,
-          cells: [label(x, rows), ...STATES.map(([k]) => fmt(x[rk][k], 4)), pct(x.improvement_pct[rk].sum)],
-        })),
+        `Table 2: RMSE against the ${truth ? 'ground truth' : 'EKF estimate'}; improvement over ${bl}. Paper: the field values of its Table 2.`,
+        ['Controller', ...stateCols, ['Improvement', MEANING.improvement]],
+        [
+          ...rows.map((x) => ({
+            baseline: x.trial_id === data.baseline,
+            cells: [label(x, rows), ...STATES.map(([k]) => fmt(x[rk][k], 4)), pct(x.improvement_pct[rk].sum)],
+            values: [null, ...STATES.map(([k]) => x[rk][k]), null],
+          })),
+          ...paperRows.map((x) => ({
+            paper: true,
+            cells: [`paper: ${x.controller.toUpperCase()}`, ...STATES.map(([k]) => fmt(x.paper.rmse[k], 4)), pct(paperImprovement(x, paperRows, base, 'rmse'))],
+            values: [null, ...STATES.map(([k]) => x.paper.rmse[k]), null],
+          })),
+        ],
         'table2',
       ),
       table(
-        `Table 3: integral of absolute control, IAC = ∫|u| dt; improvement over ${bl}`,
-        ['Controller', 'IAC v [m]', 'IAC ω [rad]', 'sum', 'Improvement'],
-        rows.map((x) => ({
-          baseline: x.trial_id === data.baseline,
-          cells: [label(x, rows), fmt(x.iac.v, 2), fmt(x.iac.omega, 2), fmt(x.iac.sum, 2), pct(x.improvement_pct.iac.sum)],
-        })),
+        `Table 3: integral of absolute control, IAC = ∫|u| dt; improvement over ${bl}. Paper: its Table 3 (1538 s field trial).`,
+        ['Controller', ['IAC v [m]', MEANING.iac_v], ['IAC ω [rad]', MEANING.iac_omega], ['sum', MEANING.iac_sum], ['Improvement', MEANING.improvement]],
+        [
+          ...rows.map((x) => ({
+            baseline: x.trial_id === data.baseline,
+            cells: [label(x, rows), fmt(x.iac.v, 2), fmt(x.iac.omega, 2), fmt(x.iac.sum, 2), pct(x.improvement_pct.iac.sum)],
+            values: [null, x.iac.v, x.iac.omega, x.iac.sum, null],
+          })),
+          ...paperRows.map((x) => ({
+            paper: true,
+            cells: [
+              `paper: ${x.controller.toUpperCase()}`,
+              fmt(x.paper.iac.v, 2),
+              fmt(x.paper.iac.omega, 2),
+              fmt(x.paper.iac.sum, 2),
+              pct(paperImprovement(x, paperRows, base, 'iac')),
+            ],
+            values: [null, x.paper.iac.v, x.paper.iac.omega, x.paper.iac.sum, null],
+          })),
+        ],
         'table3',
       ),
+      groups.length
+        ? table(
+            'Over seeds: mean ± σ (sample standard deviation) of the runs of each controller',
+            [
+              'Controller',
+              'runs (seeds)',
+              ['RMSE sum', MEANING.sum],
+              ['RMSE x [m]', MEANING.x],
+              ['RMSE y [m]', MEANING.y],
+              ['RMSE θ [rad]', MEANING.theta],
+              ['IAC sum', MEANING.iac_sum],
+              ['large vs small T-turn', MEANING.tturn],
+            ],
+            groups.map((g) => {
+              const v = (f) => g.rows.map(f).filter((n) => n != null && Number.isFinite(n));
+              return {
+                cells: [
+                  g.controller.toUpperCase(),
+                  `${g.rows.length} (${g.seeds.join(', ')})`,
+                  pm(
+                    v((x) => x[rk].sum),
+                    4,
+                  ),
+                  pm(
+                    v((x) => x[rk].x),
+                    4,
+                  ),
+                  pm(
+                    v((x) => x[rk].y),
+                    4,
+                  ),
+                  pm(
+                    v((x) => x[rk].theta),
+                    4,
+                  ),
+                  pm(
+                    v((x) => x.iac.sum),
+                    1,
+                  ),
+                  `${pm(
+                    v((x) => x[tk].change_pct),
+                    1,
+                  )} %`,
+                ],
+                values: [
+                  null,
+                  null,
+                  mean(v((x) => x[rk].sum)),
+                  mean(v((x) => x[rk].x)),
+                  mean(v((x) => x[rk].y)),
+                  mean(v((x) => x[rk].theta)),
+                  mean(v((x) => x.iac.sum)),
+                  null,
+                ],
+              };
+            }),
+            'seeds',
+          )
+        : null,
       table(
-        'T-turns: RMSE sum over the small and the large T-turn sections',
-        ['Controller', 'small T-turn', 'large T-turn', 'large vs small'],
-        rows.map((x) => ({ baseline: false, cells: [label(x, rows), fmt(x[tk].small, 4), fmt(x[tk].large, 4), pct(x[tk].change_pct)] })),
+        'T-turns: RMSE sum over the small and the large T-turn sections; paper: its Sec. 5 analysis',
+        [
+          'Controller',
+          ['small T-turn', MEANING.tturn],
+          ['large T-turn', MEANING.tturn],
+          ['large vs small', 'positive: the large turn is tracked worse'],
+          'paper: large vs small',
+        ],
+        rows.map((x) => ({
+          cells: [label(x, rows), fmt(x[tk].small, 4), fmt(x[tk].large, 4), pct(x[tk].change_pct), x.paper ? pct(x.paper.tturn_change_pct) : '–'],
+          values: [null, x[tk].small, x[tk].large, null, null],
+        })),
         'tturn',
       ),
       table(
@@ -172,11 +338,11 @@ export function render(el, r) {
           'Controller',
           'trial',
           'duration [s]',
-          'EKF position RMS [m]',
-          'max position error [m]',
-          'solve median [µs]',
-          'solve p99 [µs]',
-          'non-nominal steps',
+          ['EKF position RMS [m]', 'RMS distance between the EKF estimate and the true position (all / RTK-fixed samples); simulations only'],
+          ['max position error [m]', 'largest distance from the reference, against ground truth'],
+          ['solve median [µs]', 'median time of one controller step; n/a for the closed-form controllers (PD, CLF, SMC), which solve nothing'],
+          ['solve p99 [µs]', '99th percentile of the step time; n/a for closed-form controllers'],
+          ['non-nominal steps', 'control steps that fell back (a failed or capped solve), of all control steps'],
           'seed / terrain / plant',
         ],
         rows.map((x) => ({
@@ -187,9 +353,9 @@ export function render(el, r) {
             fmt(x.duration_s, 1),
             `${fmt(x.localization?.position_rms_m, 3)} / ${fmt(x.localization?.position_rms_rtk_m, 3)}`,
             fmt(x.max_errors?.position_m, 3),
-            fmt(x.solver?.median_us, x.solver?.median_us < 10 ? 1 : 0),
-            fmt(x.solver?.p99_us, x.solver?.p99_us < 10 ? 1 : 0),
-            x.solver ? `${x.solver.non_nominal_steps} / ${x.solver.control_steps}` : '–',
+            solve(x, 'median_us'),
+            solve(x, 'p99_us'),
+            x.solver && !noSolver(x) ? `${x.solver.non_nominal_steps} / ${x.solver.control_steps}` : noSolver(x) ? 'n/a' : '–',
             x.config ? `${x.config.seed} / ${x.config.terrain} / ${x.config.plant}` : '–',
           ],
         })),
@@ -213,6 +379,7 @@ export function render(el, r) {
     );
   };
 
+  let orchard = null; // the trials' orchard, for Fig. 8's trees
   const drawFigs = async () => {
     charts.forEach((c) => c.destroy());
     charts = [];
@@ -220,25 +387,28 @@ export function render(el, r) {
     const truth = truthSel.value === 'truth';
     const canvas = (testid) => {
       const c = h('canvas', { dataset: { testid } });
-      return [c, h('div', { class: 'chart' }, c)];
+      return [c, h('div', {}, h('div', { class: 'chart' }, c))];
     };
-    const [xyC, xyBox] = canvas('fig8');
+    const [xyC] = canvas('fig8');
     const [exC, exBox] = canvas('fig7-x');
     const [eyC, eyBox] = canvas('fig7-y');
     const [etC, etBox] = canvas('fig7-theta');
     const [vC, vBox] = canvas('fig9-v');
     const [wC, wBox] = canvas('fig9-omega');
+    const xyBox = h('div', {}, h('div', { class: 'map-wrap', style: 'height:520px' }, xyC));
     figs.replaceChildren(
-      h('h2', {}, `Fig. 8: paths in the XY plane (${truth ? 'true' : 'estimated'} positions)`),
-      h('div', { class: 'map-wrap', style: 'height:520px' }, xyC),
+      h('h2', {}, `Fig. 8: paths in the XY plane (${truth ? 'true' : 'estimated'} positions), among the orchard's trees`),
+      xyBox,
       h('h2', {}, 'Fig. 7: tracking error per state over time (robot frame, Eq. 5)'),
-      h('div', { class: 'chart-row' }, exBox, eyBox, etBox),
+      h('div', { class: 'chart-row three' }, exBox, eyBox, etBox),
       h('h2', {}, 'Fig. 9: control inputs against the reference'),
       h('div', { class: 'chart-row' }, vBox, wBox),
+      h('p', { class: 'hint' }, 'Drag to pan, Ctrl + wheel or pinch to zoom (Figs. 7 and 9 zoom together), double-click or “Reset zoom” for the whole trial.'),
     );
     const first = series[0];
     const pathPts = first.x_ref.map((x, i) => ({ x, y: first.y_ref[i], segment: first.segment[i] }));
-    const ds = segmentDatasets(pathPts).map((d) => ({ ...d, label: d.label.replace('path', 'reference'), borderWidth: 3, borderColor: `${d.borderColor}66` }));
+    const ds = segmentDatasets(pathPts).map((d) => ({ ...d, label: d.label.replace('path', 'reference'), borderWidth: 3, borderColor: `${d.borderColor}88` }));
+    if (orchard) ds.push(...orchardDatasets(orchard).datasets);
     rows.forEach((x, i) => {
       const s = series[i];
       ds.push({
@@ -249,19 +419,33 @@ export function render(el, r) {
         borderWidth: 1.2,
         borderColor: colorOf(x, i),
         backgroundColor: colorOf(x, i),
+        unit: 'm',
       });
     });
     const refit = () => !closed && fitEqual(xyChart, boundsOf(pathPts));
     const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(refit) });
+    xyChart.$reset = () => {
+      xyChart.resetZoom('none');
+      refit();
+    };
+    xyBox.append(chartTools(xyChart, `fig8-${ids.join('-')}`));
     charts.push(xyChart);
     requestAnimationFrame(refit);
     const per = (key) => rows.map((x, i) => ({ label: label(x, rows), color: colorOf(x, i), data: xy(series[i].t, series[i][key]) }));
-    charts.push(timeChart(exC, { title: 'x_e', yLabel: 'x_e [m]', series: per('e_x') }));
-    charts.push(timeChart(eyC, { title: 'y_e', yLabel: 'y_e [m]', series: per('e_y') }));
-    charts.push(timeChart(etC, { title: 'θ_e', yLabel: 'θ_e [rad]', series: per('e_theta') }));
     const ref = (key) => ({ label: 'reference', color: '#000', dash: [6, 4], width: 1, data: xy(first.t, first[key]) });
-    charts.push(timeChart(vC, { title: 'v', yLabel: 'v [m/s]', series: [...per('v_cmd'), ref('v_ref')] }));
-    charts.push(timeChart(wC, { title: 'ω', yLabel: 'ω [rad/s]', series: [...per('omega_cmd'), ref('omega_ref')] }));
+    const time = [
+      [exC, exBox, 'fig7-x', { title: 'x_e', yLabel: 'x_e [m]', unit: 'm', series: per('e_x') }],
+      [eyC, eyBox, 'fig7-y', { title: 'y_e', yLabel: 'y_e [m]', unit: 'm', series: per('e_y') }],
+      [etC, etBox, 'fig7-theta', { title: 'θ_e', yLabel: 'θ_e [rad]', unit: 'rad', series: per('e_theta') }],
+      [vC, vBox, 'fig9-v', { title: 'v', yLabel: 'v [m/s]', unit: 'm/s', series: [...per('v_cmd'), ref('v_ref')] }],
+      [wC, wBox, 'fig9-omega', { title: 'ω', yLabel: 'ω [rad/s]', unit: 'rad/s', series: [...per('omega_cmd'), ref('omega_ref')] }],
+    ].map(([c, box, name, opts]) => {
+      const chart = timeChart(c, opts);
+      box.append(chartTools(chart, `${name}-${ids.join('-')}`));
+      return chart;
+    });
+    linkX(time);
+    charts.push(...time);
   };
 
   const load = async (baseline) => {
@@ -283,6 +467,8 @@ export function render(el, r) {
     drawTables();
     if (!series) {
       series = await Promise.all(data.trials.map((x) => get(`/trials/${x.trial_id}/series?points=2000`)));
+      const path = await get(`/paths/${data.trials[0].path_id}`).catch(() => null);
+      if (path?.orchard_id != null) orchard = await get(`/orchards/${path.orchard_id}`).catch(() => null);
       if (closed) return;
       await drawFigs();
     }

@@ -17,7 +17,7 @@ export function render(el, r) {
     h(
       'p',
       { class: 'hint' },
-      'Wheel or pinch to zoom, drag to pan, Fit to see everything. Triangles are robots along their heading; crosses are the reference points they track.',
+      'Ctrl + wheel or pinch to zoom, drag to pan, double-click or Fit to see everything. Triangles are robots along their heading, in each robot’s colour; crosses are the reference points they track.',
     ),
   );
   let map = null;
