@@ -370,12 +370,13 @@ async fn simulations_are_cancellable_and_the_queue_is_bounded() {
     let s = start().await;
     let path = s.short_path().await;
     let heavy = json!({"controller": "nmpc", "params": {"horizon": 200}});
-    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
-    assert_eq!(code, 202, "{v}");
-    let mut ids: Vec<i64> = v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()).collect();
-    let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
-    assert_eq!(code, 202, "{v}");
-    ids.extend(v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()));
+    // Batches of 12 fill the queue of MAX_WAITING; the one that does not fit is refused.
+    let mut ids: Vec<i64> = Vec::new();
+    for _ in 0..aros_server::sim::MAX_WAITING / 12 {
+        let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
+        assert_eq!(code, 202, "{v}");
+        ids.extend(v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()));
+    }
     let (code, h, body) = s
         .raw(
             "POST",
