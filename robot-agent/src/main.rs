@@ -42,6 +42,14 @@ struct FieldArgs {
     /// Print one JSON document instead of tables.
     #[arg(long)]
     json: bool,
+    /// Controller variant: paper (the equations as printed, e.g. the PD
+    /// without feed-forward) or improved (today's choices).
+    #[arg(long, default_value = "improved")]
+    variant: aros_agent::control::params::Variant,
+    /// The world's disturbances as a JSON object (`aros_agent::sim::disturbance`),
+    /// e.g. '{"friction": 0.8, "gnss_fixed_sigma": 0.02}'; or @FILE.
+    #[arg(long)]
+    disturbance: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -169,14 +177,30 @@ fn fail(msg: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// `--disturbance`: a JSON object, or `@FILE` holding one; checked against
+/// each field's range.
+fn parse_disturbance(arg: &str) -> Result<aros_agent::sim::disturbance::Disturbance, String> {
+    let text = match arg.strip_prefix('@') {
+        Some(file) => std::fs::read_to_string(file).map_err(|e| format!("--disturbance: cannot read {file}: {e}"))?,
+        None => arg.to_string(),
+    };
+    let d: aros_agent::sim::disturbance::Disturbance = serde_json::from_str(&text).map_err(|e| format!("--disturbance: {e}"))?;
+    d.validate().map_err(|e| format!("--disturbance: {e}"))?;
+    Ok(d)
+}
+
 fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<ControllerParams>, field: FieldArgs) -> ExitCode {
     if !(field.duration.is_finite() && (10.0..=20000.0).contains(&field.duration)) {
         return fail(format!("--duration must be between 10 and 20000 s, got {}", field.duration));
     }
-    let mut template = TrialConfig { terrain: field.terrain, plant: field.plant, ..Default::default() };
+    let disturbance = match field.disturbance.as_deref().map(parse_disturbance).transpose() {
+        Ok(d) => d.unwrap_or_default(),
+        Err(e) => return fail(e),
+    };
+    let mut template = TrialConfig { terrain: field.terrain, plant: field.plant, disturbance, ..Default::default() };
     template.path.target_duration = field.duration;
     let path = Path::orchard(&template.orchard, &template.path);
-    let configs = compare::configs_for(&template, &kinds, &seeds, params.as_ref());
+    let configs = compare::configs_for(&template, &kinds, &seeds, params.as_ref(), field.variant);
     let show = !field.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let results = match compare::run_parallel(configs, &path, show) {
         Ok(r) => r,
@@ -192,12 +216,15 @@ fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<Control
     }
     let summaries = compare::summarize(&results, &kinds);
     if field.json {
-        let doc = compare::json_document(&summaries, seeds.len(), &template, &path);
+        let mut doc = compare::json_document(&summaries, seeds.len(), &template, &path);
+        doc["variant"] = field.variant.name().into();
+        doc["disturbance"] = serde_json::to_value(template.disturbance).unwrap_or_default();
         println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
     } else {
         println!(
-            "{} on {:?} ground, {:?} plant: path {:.0} m, {:.0} s, {} seed(s)\n",
+            "{} ({} variant) on {:?} ground, {:?} plant: path {:.0} m, {:.0} s, {} seed(s)\n",
             kinds.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "),
+            field.variant,
             field.terrain,
             field.plant,
             path.length(),
@@ -274,10 +301,13 @@ fn main() -> ExitCode {
                 Ok(k) => k,
                 Err(e) => return fail(e),
             };
-            let overrides = match params.as_deref().map(serde_json::from_str::<serde_json::Value>).transpose() {
-                Ok(v) => v.unwrap_or(serde_json::Value::Null),
+            let mut overrides = match params.as_deref().map(serde_json::from_str::<serde_json::Value>).transpose() {
+                Ok(v) => v.unwrap_or(serde_json::json!({})),
                 Err(e) => return fail(format!("--params is not valid JSON: {e}")),
             };
+            if let Some(o) = overrides.as_object_mut() {
+                o.entry("variant").or_insert_with(|| field.variant.name().into());
+            }
             let p = match ControllerParams::from_json(kind, &overrides) {
                 Ok(p) => p,
                 Err(e) => return fail(e),

@@ -43,6 +43,8 @@ pub struct TrialConfig {
     /// Seconds simulated after the path ends.
     pub settle_s: f64,
     pub safety: SafetyParams,
+    /// The world's disturbances (ground, patches, GNSS), see [`crate::sim::disturbance`].
+    pub disturbance: crate::sim::disturbance::Disturbance,
 }
 
 impl Default for TrialConfig {
@@ -59,6 +61,7 @@ impl Default for TrialConfig {
             odometry_chi: 1.5,
             settle_s: 5.0,
             safety: SafetyParams::default(),
+            disturbance: Default::default(),
         }
     }
 }
@@ -183,10 +186,12 @@ pub struct TrialRunner<W: World = SimWorld> {
 /// orchard, sensors and a simulated clock, in the orchard's frame.
 pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
     let (x0, x1, y0, y1) = cfg.orchard.extent();
-    let terrain = Terrain::orchard(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0));
+    let terrain = Terrain::orchard_with(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0), &cfg.disturbance);
     let start = path.samples[0].pose();
     let track = cfg.odometry_chi * cfg.platform.track;
-    SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track)
+    let mut w = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track);
+    w.set_gnss_noise(cfg.disturbance.gnss_fixed_sigma, cfg.disturbance.gnss_fixed_mean_s);
+    w
 }
 
 impl TrialRunner<SimWorld> {

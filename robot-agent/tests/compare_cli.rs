@@ -52,3 +52,37 @@ fn trial_prints_the_tables_and_refuses_bad_arguments() {
     let bad = agent(&["trial", "--controller", "pd", "--terrain", "ice"]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("ice"));
 }
+
+#[test]
+fn the_variant_and_the_disturbance_are_chosen_checked_and_reported() {
+    let out = agent(&[
+        "compare",
+        "--controllers",
+        "pd",
+        "--duration",
+        "60",
+        "--json",
+        "--variant",
+        "paper",
+        "--disturbance",
+        r#"{"friction": 0.8, "gnss_fixed_sigma": 0.02}"#,
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["variant"], "paper");
+    assert_eq!((doc["disturbance"]["friction"].as_f64(), doc["disturbance"]["rolling"].as_f64()), (Some(0.8), Some(1.0)));
+    // The paper's PD differs from today's: no feed-forward, so it lags more.
+    let improved = agent(&["compare", "--controllers", "pd", "--duration", "60", "--json", "--disturbance", r#"{"friction": 0.8, "gnss_fixed_sigma": 0.02}"#]);
+    let improved: serde_json::Value = serde_json::from_slice(&improved.stdout).unwrap();
+    assert_eq!(improved["variant"], "improved");
+    let x = |d: &serde_json::Value| d["controllers"]["pd"]["rmse"]["x"].as_f64().unwrap();
+    assert!(x(&doc) > x(&improved), "paper PD x RMSE {} vs improved {}", x(&doc), x(&improved));
+    for (arg, named) in [(r#"{"gnss_fixed_sigma": 0.5}"#, "gnss_fixed_sigma"), (r#"{"frction": 1}"#, "frction"), ("@/no/such/file", "/no/such/file")] {
+        let bad = agent(&["compare", "--controllers", "pd", "--duration", "60", "--disturbance", arg]);
+        assert!(!bad.status.success());
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(err.contains("--disturbance") && err.contains(named), "{arg}: {err}");
+    }
+    let bad = agent(&["compare", "--controllers", "pd", "--duration", "60", "--variant", "best"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("paper or improved"));
+}

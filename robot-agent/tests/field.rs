@@ -153,7 +153,7 @@ fn trials_are_deterministic_per_seed() {
 fn default_trial_every_controller_tracks_the_path_localizes_within_5_cm_and_matches_table_3() {
     let path = Path::orchard(&Orchard::simcoe(), &PathSpec::default());
     let template = TrialConfig::default();
-    let configs = configs_for(&template, &ControllerKind::ALL, &[1], None);
+    let configs = configs_for(&template, &ControllerKind::ALL, &[1], None, aros_agent::control::params::Variant::Improved);
     let results = run_parallel(configs, &path, false).unwrap();
     for r in &results {
         let (c, m) = (r.controller.as_str(), &r.metrics);

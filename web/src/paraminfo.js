@@ -17,7 +17,10 @@ function weights(prefix, what) {
   return out;
 }
 
+const VARIANT = ['', "variant: paper (the equations as printed) or improved (today's choices)", '–'];
+
 const LIMITS = {
+  variant: VARIANT,
   'limits.v_max': ['v_max', 'largest |v| commanded', 'm/s'],
   'limits.w_max': ['ω_max', 'largest |ω| commanded', 'rad/s'],
 };

@@ -9,7 +9,7 @@ import { h } from './dom.js';
 import { paramLabel } from './paraminfo.js';
 
 /** Known string choices, from the serde enums of aros_agent. */
-const CHOICES = { mode: ['converged', 'real_time_iteration'], qp_form: ['condensed', 'sparse'] };
+const CHOICES = { mode: ['converged', 'real_time_iteration'], qp_form: ['condensed', 'sparse'], variant: ['improved', 'paper'] };
 
 /** The editable leaves of a parameter object: `{path: 'weights.q[0]', value}`; nulls ("same as q") are not editable. */
 export function leaves(value, path, out) {
@@ -76,7 +76,7 @@ export function paramEditor(desc, { idPrefix = 'p' } = {}) {
       err,
     );
   };
-  const isTable1 = (f) => desc.table1.some((k) => about(k, f.path));
+  const isTable1 = (f) => f.path === 'variant' || desc.table1.some((k) => about(k, f.path));
   const main = fields.filter(isTable1);
   const rest = fields.filter((f) => !isTable1(f));
   const general = h('p', { class: 'field-error', role: 'alert' });
@@ -161,6 +161,25 @@ export function paramEditor(desc, { idPrefix = 'p' } = {}) {
       return false;
     }
   }
+
+  /** Switching the variant loads that variant's preset into every input
+   * (the paper's PD, say, turns its feed-forward off). */
+  async function applyVariant(variant) {
+    const r = await api('POST', `/controllers/${desc.name}/validate`, { variant });
+    for (const leaf of leaves(r.params, '', [])) {
+      const slot = inputs.get(leaf.path);
+      if (!slot) continue;
+      if (slot.kind === 'bool') slot.input.checked = leaf.value;
+      else slot.input.value = String(leaf.value);
+    }
+  }
+  inputs.get('variant')?.input.addEventListener('change', (e) => {
+    e.stopPropagation();
+    applyVariant(e.target.value)
+      .then(() => check())
+      .then((ok) => el.dispatchEvent(new CustomEvent('validity', { detail: ok })))
+      .catch((x) => (general.textContent = x.message));
+  });
 
   let timer = null;
   const onEdit = () => {

@@ -117,6 +117,14 @@ test('start a trial: labelled Table 1 defaults, an error marks only its field, t
   assert.ok(await page.locator('#start-trial').isDisabled(), 'start is disabled while a parameter is invalid');
   await kpx.fill('0.8');
   await until(async () => !(await page.locator('#start-trial').isDisabled()), 10000, 'start enabled again');
+  // The paper's PD, as printed: choosing the variant loads its preset.
+  const ff = page.locator('fieldset[data-controller="pd"] [data-param="feedforward"]');
+  assert.ok(await ff.isChecked(), 'the improved PD has feed-forward');
+  await page.selectOption('fieldset[data-controller="pd"] [data-param="variant"]', 'paper');
+  await until(async () => !(await ff.isChecked()), 10000, 'the paper PD has no feed-forward');
+  await until(async () => !(await page.locator('#start-trial').isDisabled()), 10000, 'the paper preset is valid');
+  await page.selectOption('fieldset[data-controller="pd"] [data-param="variant"]', 'improved');
+  await until(async () => ff.isChecked(), 10000, 'and back');
   // An error in Q's first entry marks that entry only.
   await page.selectOption('#controller', 'nmpc');
   const q = (i) => page.locator(`fieldset[data-controller="nmpc"] [data-param="weights.q[${i}]"]`);

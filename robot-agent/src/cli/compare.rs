@@ -6,6 +6,7 @@
 //! number is the mean over seeds (± the standard deviation in the JSON and
 //! the figures).
 
+use crate::control::params::Variant;
 use crate::control::{ControllerKind, ControllerParams};
 use crate::metrics::{improvement_pct, TrialMetrics};
 use crate::orchard::Path;
@@ -193,11 +194,13 @@ pub fn tables(summaries: &[ControllerSummary], seeds: usize) -> String {
 }
 
 /// Builds one config per controller × seed from a template.
-pub fn configs_for(template: &TrialConfig, kinds: &[ControllerKind], seeds: &[u64], params: Option<&ControllerParams>) -> Vec<TrialConfig> {
+/// Every controller × seed; a controller without `params` runs the
+/// `variant`'s preset.
+pub fn configs_for(template: &TrialConfig, kinds: &[ControllerKind], seeds: &[u64], params: Option<&ControllerParams>, variant: Variant) -> Vec<TrialConfig> {
     let mut v = Vec::new();
     for &k in kinds {
         for &seed in seeds {
-            let controller = params.filter(|p| p.kind() == k).cloned().unwrap_or_else(|| ControllerParams::default_for(k));
+            let controller = params.filter(|p| p.kind() == k).cloned().unwrap_or_else(|| ControllerParams::preset(k, variant));
             v.push(TrialConfig { controller, seed, ..template.clone() });
         }
     }

@@ -35,11 +35,13 @@ pub struct ClfParams {
     /// K_θ = 0.9
     pub k_theta: f64,
     pub limits: Limits,
+    /// Paper or improved (see `control::variant`); default improved.
+    pub variant: crate::control::variant::Variant,
 }
 
 impl Default for ClfParams {
     fn default() -> Self {
-        Self { k_x: 1.0, k_y: 0.7, k_theta: 0.9, limits: Limits::default() }
+        Self { variant: crate::control::variant::Variant::Improved, k_x: 1.0, k_y: 0.7, k_theta: 0.9, limits: Limits::default() }
     }
 }
 

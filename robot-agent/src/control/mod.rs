@@ -20,6 +20,7 @@ pub mod pd;
 pub mod smc;
 pub mod tbnmpc;
 pub mod tube;
+pub mod variant;
 
 pub use check::ParamError;
 pub use limits::Limits;

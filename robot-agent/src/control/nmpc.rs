@@ -96,11 +96,14 @@ pub struct NmpcParams {
     pub solver: SqpSettings,
     /// Consecutive failures before a safe stop. Default 3.
     pub max_failures: u32,
+    /// Paper or improved (see `control::variant`); default improved.
+    pub variant: crate::control::variant::Variant,
 }
 
 impl Default for NmpcParams {
     fn default() -> Self {
         Self {
+            variant: crate::control::variant::Variant::Improved,
             horizon: 10,
             dt: 0.2,
             weights: Weights::new([1.0, 1.0, 1.3], [0.5, 0.5]),

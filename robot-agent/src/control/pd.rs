@@ -38,11 +38,22 @@ pub struct PdParams {
     /// Add v_r cos θ_e and ω_r feed-forward (default true; see module doc).
     pub feedforward: bool,
     pub limits: Limits,
+    /// Paper or improved (see `control::variant`); default improved.
+    pub variant: crate::control::variant::Variant,
 }
 
 impl Default for PdParams {
     fn default() -> Self {
-        Self { k_px: 0.8, k_py: 0.3, k_ptheta: 0.6, k_dx: 0.1, k_dtheta: 0.1, feedforward: true, limits: Limits::default() }
+        Self {
+            variant: crate::control::variant::Variant::Improved,
+            k_px: 0.8,
+            k_py: 0.3,
+            k_ptheta: 0.6,
+            k_dx: 0.1,
+            k_dtheta: 0.1,
+            feedforward: true,
+            limits: Limits::default(),
+        }
     }
 }
 
@@ -53,6 +64,12 @@ impl PdParams {
         check::non_negative("k_ptheta", self.k_ptheta)?;
         check::non_negative("k_dx", self.k_dx)?;
         check::non_negative("k_dtheta", self.k_dtheta)?;
+        if self.variant == crate::control::variant::Variant::Paper && self.feedforward {
+            return Err(ParamError::Invalid {
+                name: "feedforward".into(),
+                message: "the paper's PD (Eqs. 9–14) has no feed-forward; turn it off or use the improved variant".into(),
+            });
+        }
         validate_limits(&self.limits)
     }
 }

@@ -47,11 +47,22 @@ pub struct SmcParams {
     /// Lower bound of the Eq. (31) denominator. Default 0.25.
     pub min_denominator: f64,
     pub limits: Limits,
+    /// Paper or improved (see `control::variant`); default improved.
+    pub variant: crate::control::variant::Variant,
 }
 
 impl Default for SmcParams {
     fn default() -> Self {
-        Self { lambda_y: 0.6, lambda_theta: 0.9, p: [0.5, 0.1], q: [0.1, 0.1], phi: [0.05, 0.05], min_denominator: 0.25, limits: Limits::default() }
+        Self {
+            variant: crate::control::variant::Variant::Improved,
+            lambda_y: 0.6,
+            lambda_theta: 0.9,
+            p: [0.5, 0.1],
+            q: [0.1, 0.1],
+            phi: [0.05, 0.05],
+            min_denominator: 0.25,
+            limits: Limits::default(),
+        }
     }
 }
 

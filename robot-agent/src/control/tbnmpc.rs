@@ -46,11 +46,14 @@ pub struct TbnmpcParams {
     pub reinit: ReinitPolicy,
     pub solver: SqpSettings,
     pub max_failures: u32,
+    /// Paper or improved (see `control::variant`); default improved.
+    pub variant: crate::control::variant::Variant,
 }
 
 impl Default for TbnmpcParams {
     fn default() -> Self {
         Self {
+            variant: crate::control::variant::Variant::Improved,
             horizon: 10,
             dt: 0.2,
             nominal: Weights::new([1.0, 1.0, 1.3], [1.0, 1.0]),

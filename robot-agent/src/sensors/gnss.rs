@@ -211,18 +211,22 @@ pub struct GnssReceiver {
     float_offset: (f64, f64),
     /// Start time of day [s] for the GGA time field.
     pub time_of_day0: f64,
+    /// RTK-fixed noise σ per axis [m].
+    pub fixed_sigma: f64,
+    /// Mean time in RTK fixed before a drop to float [s].
+    pub fixed_mean_s: f64,
 }
 
 impl GnssReceiver {
     pub fn new(frame: LocalFrame) -> Self {
         // 15:00 UTC, mid-morning at Simcoe in March.
-        Self { frame, quality: FixQuality::RtkFixed, float_offset: (0.0, 0.0), time_of_day0: 15.0 * 3600.0 }
+        Self { frame, quality: FixQuality::RtkFixed, float_offset: (0.0, 0.0), time_of_day0: 15.0 * 3600.0, fixed_sigma: 0.01, fixed_mean_s: 300.0 }
     }
 
     fn transition(&mut self, rng: &mut impl Rng) {
         let u: f64 = rng.random();
         self.quality = match self.quality {
-            FixQuality::RtkFixed if u < 0.2 / 300.0 => FixQuality::RtkFloat,
+            FixQuality::RtkFixed if u < 0.2 / self.fixed_mean_s => FixQuality::RtkFloat,
             FixQuality::RtkFloat if u < 0.2 / 60.0 => FixQuality::RtkFixed,
             FixQuality::RtkFloat if u < 0.2 / 60.0 + 0.2 / 600.0 => FixQuality::None,
             FixQuality::None if u < 0.2 / 20.0 => FixQuality::RtkFloat,
@@ -238,7 +242,7 @@ impl GnssReceiver {
         let k = 0.2 * (1.0 - phi * phi).sqrt();
         self.float_offset = (phi * self.float_offset.0 + k * n.sample(rng), phi * self.float_offset.1 + k * n.sample(rng));
         let (ex, ey, sats, hdop) = match self.quality {
-            FixQuality::RtkFixed => (0.01 * n.sample(rng), 0.01 * n.sample(rng), 16, 0.7),
+            FixQuality::RtkFixed => (self.fixed_sigma * n.sample(rng), self.fixed_sigma * n.sample(rng), 16, 0.7),
             FixQuality::RtkFloat => (self.float_offset.0 + 0.05 * n.sample(rng), self.float_offset.1 + 0.05 * n.sample(rng), 11, 1.1),
             _ => (0.0, 0.0, 4, 9.9),
         };

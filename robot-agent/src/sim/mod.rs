@@ -9,6 +9,7 @@
 //!
 //! All of it is deterministic for a given seed.
 
+pub mod disturbance;
 pub mod icr;
 pub mod params;
 pub mod plant;

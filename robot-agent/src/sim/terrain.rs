@@ -82,12 +82,28 @@ pub struct Terrain {
     pub incline_length: f64,
     waves: Vec<Wave>,
     patches: Vec<Patch>,
+    /// Scales μ_peak and μ_lateral ([`super::disturbance::Disturbance::friction`]).
+    #[serde(default = "one")]
+    pub friction_scale: f64,
+    /// Scales C_rr ([`super::disturbance::Disturbance::rolling`]).
+    #[serde(default = "one")]
+    pub rolling_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Terrain {
     /// The Simcoe site in March: 3° incline mid-row, 1–3 cm unevenness,
     /// patches of other kinds on the `base` ground over the `extent` (m).
     pub fn orchard(base: TerrainKind, seed: u64, extent: (f64, f64, f64, f64)) -> Self {
+        Self::orchard_with(base, seed, extent, &super::disturbance::Disturbance::default())
+    }
+
+    /// [`Terrain::orchard`] with the disturbance's ground: friction and
+    /// rolling scales, the number and size of the patches.
+    pub fn orchard_with(base: TerrainKind, seed: u64, extent: (f64, f64, f64, f64), d: &super::disturbance::Disturbance) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e77a1);
         let waves = (0..12)
             .map(|_| {
@@ -99,15 +115,29 @@ impl Terrain {
             .collect();
         let (x0, x1, y0, y1) = extent;
         let others: Vec<TerrainKind> = [TerrainKind::Firm, TerrainKind::Soft, TerrainKind::Snowmelt].into_iter().filter(|k| *k != base).collect();
-        let patches = (0..10)
-            .map(|i| Patch { x: rng.random_range(x0..x1), y: rng.random_range(y0..y1), radius: rng.random_range(1.0..4.0), kind: others[i % others.len()] })
+        let patches = (0..d.patches)
+            .map(|i| Patch {
+                x: rng.random_range(x0..x1),
+                y: rng.random_range(y0..y1),
+                radius: d.patch_radius * rng.random_range(1.0..4.0),
+                kind: others[i % others.len()],
+            })
             .collect();
-        Self { base, incline: 3f64.to_radians(), incline_center: 0.5 * (x0 + x1), incline_length: (x1 - x0).abs().max(1.0), waves, patches }
+        Self {
+            base,
+            incline: 3f64.to_radians(),
+            incline_center: 0.5 * (x0 + x1),
+            incline_length: (x1 - x0).abs().max(1.0),
+            waves,
+            patches,
+            friction_scale: d.friction,
+            rolling_scale: d.rolling,
+        }
     }
 
     /// Flat, uniform ground of one kind (for tests).
     pub fn flat(base: TerrainKind) -> Self {
-        Self { base, incline: 0.0, incline_center: 0.0, incline_length: 1.0, waves: Vec::new(), patches: Vec::new() }
+        Self { base, incline: 0.0, incline_center: 0.0, incline_length: 1.0, waves: Vec::new(), patches: Vec::new(), friction_scale: 1.0, rolling_scale: 1.0 }
     }
 
     /// Ground height [m] at (x, y): the incline hump plus unevenness.
@@ -137,7 +167,8 @@ impl Terrain {
     }
 
     pub fn traction_at(&self, x: f64, y: f64) -> Traction {
-        self.kind_at(x, y).traction()
+        let t = self.kind_at(x, y).traction();
+        Traction { mu_peak: t.mu_peak * self.friction_scale, mu_lateral: t.mu_lateral * self.friction_scale, rolling: t.rolling * self.rolling_scale, ..t }
     }
 }
 

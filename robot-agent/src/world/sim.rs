@@ -39,6 +39,12 @@ impl SimWorld {
         w
     }
 
+    /// The receiver's RTK-fixed noise σ [m] and mean time in fixed [s].
+    pub fn set_gnss_noise(&mut self, fixed_sigma: f64, fixed_mean_s: f64) {
+        self.gnss.fixed_sigma = fixed_sigma;
+        self.gnss.fixed_mean_s = fixed_mean_s;
+    }
+
     /// The receiver's sentence at this instant, if one is due.
     fn epoch(&mut self) {
         if self.k % GNSS_PERIOD_MS == GNSS_PHASE_MS {

@@ -52,7 +52,7 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
             };
             let states = ["x", "y", "theta", "v", "omega", "sum"];
             json!({
-                "trial_id": t["id"], "controller": t["controller"], "kind": t["kind"], "robot_id": t["robot_id"], "path_id": t["path_id"], "config": t["config"],
+                "trial_id": t["id"], "controller": t["controller"], "variant": t["params"]["variant"].as_str().unwrap_or("improved"), "kind": t["kind"], "robot_id": t["robot_id"], "path_id": t["path_id"], "config": t["config"],
                 "rmse": m["rmse"], "rmse_truth": m["rmse_truth"], "iac": m["iac"],
                 "tturn": m["tturn"], "tturn_truth": m["tturn_truth"],
                 // The paper's field results for this controller, to show beside ours.

@@ -34,8 +34,12 @@ fn trial_json(r: TrialRow, with_params: bool) -> Value {
         "created_at": created, "started_at": started, "finished_at": finished,
         "notes": notes, "tags": parse_json(&tags), "batch": batch,
     });
+    let params = parse_json(&params);
+    // Which reading of the controller ran (`aros_agent::control::variant`);
+    // trials stored before variants existed ran today's choices.
+    v["variant"] = json!(params["variant"].as_str().unwrap_or("improved"));
     if with_params {
-        v["params"] = parse_json(&params);
+        v["params"] = params;
     }
     v
 }

@@ -43,9 +43,11 @@ const STATES = [
   ['sum', 'sum'],
 ];
 
+/** "PD", "PD (paper)", "PD #3" when one controller ran more than once. */
 function label(row, all) {
   const same = all.filter((r) => r.controller === row.controller).length > 1;
-  return same ? `${row.controller.toUpperCase()} #${row.trial_id}` : row.controller.toUpperCase();
+  const name = `${row.controller.toUpperCase()}${row.variant === 'paper' ? ' (paper)' : ''}`;
+  return same ? `${name} #${row.trial_id}` : name;
 }
 
 function colorOf(row, i) {

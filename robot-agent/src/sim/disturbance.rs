@@ -1,0 +1,79 @@
+//! The world's disturbance parameters: how slippery and draggy the ground
+//! is, how patchy, and how noisy the GNSS. These are the knobs that
+//! `scripts/calibrate_twin.py` fits (least squares on the paper's NMPC row
+//! of Tables 2 and 3, over seeds) and `docs/plant.md` records. The defaults
+//! are the physics-based values of `docs/plant.md`, before any fit; each
+//! field says the range it may take (a datasheet's or the literature's).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Disturbance {
+    /// Scales μ_peak and μ_lateral of every ground kind; below 1 is
+    /// slipperier ground. Range 0.5–1.3 (the spread of the field values in
+    /// `shared/research/plant-models.md` §2 around the defaults).
+    pub friction: f64,
+    /// Scales the rolling resistance C_rr of every kind. Range 0.5–2.0.
+    pub rolling: f64,
+    /// Patches of other ground kinds on the base ground. Range 0–40.
+    pub patches: usize,
+    /// Scales the patch radii (1–4 m at 1). Range 0.5–2.0.
+    pub patch_radius: f64,
+    /// RTK-fixed horizontal noise σ per axis [m]. The Reach RS+ datasheet
+    /// gives 7 mm + 1 ppm; multipath under canopy adds to it. Range
+    /// 0.007–0.05.
+    pub gnss_fixed_sigma: f64,
+    /// Mean time in RTK fixed before a drop to float [s]. Range 30–3000.
+    pub gnss_fixed_mean_s: f64,
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Self { friction: 1.0, rolling: 1.0, patches: 10, patch_radius: 1.0, gnss_fixed_sigma: 0.01, gnss_fixed_mean_s: 300.0 }
+    }
+}
+
+/// Why a disturbance was refused; names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("disturbance `{field}` must be in {range}, got {value}")]
+pub struct DisturbanceError {
+    pub field: &'static str,
+    pub range: &'static str,
+    pub value: f64,
+}
+
+impl Disturbance {
+    /// Every field within its documented range.
+    pub fn validate(&self) -> Result<(), DisturbanceError> {
+        let check = |field: &'static str, range: &'static str, value: f64, lo: f64, hi: f64| {
+            if value.is_finite() && (lo..=hi).contains(&value) {
+                Ok(())
+            } else {
+                Err(DisturbanceError { field, range, value })
+            }
+        };
+        check("friction", "[0.5, 1.3]", self.friction, 0.5, 1.3)?;
+        check("rolling", "[0.5, 2.0]", self.rolling, 0.5, 2.0)?;
+        check("patches", "[0, 40]", self.patches as f64, 0.0, 40.0)?;
+        check("patch_radius", "[0.5, 2.0]", self.patch_radius, 0.5, 2.0)?;
+        check("gnss_fixed_sigma", "[0.007, 0.05] m", self.gnss_fixed_sigma, 0.007, 0.05)?;
+        check("gnss_fixed_mean_s", "[30, 3000] s", self.gnss_fixed_mean_s, 30.0, 3000.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_a_value_out_of_range_is_named() {
+        Disturbance::default().validate().unwrap();
+        let e = Disturbance { gnss_fixed_sigma: 0.2, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "gnss_fixed_sigma");
+        assert!(Disturbance { friction: f64::NAN, ..Default::default() }.validate().is_err());
+        let parsed: Disturbance = serde_json::from_str(r#"{"friction": 0.8}"#).unwrap();
+        assert_eq!((parsed.friction, parsed.rolling), (0.8, 1.0));
+        assert!(serde_json::from_str::<Disturbance>(r#"{"frction": 0.8}"#).is_err(), "a misspelt knob is refused");
+    }
+}

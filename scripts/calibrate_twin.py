@@ -1,0 +1,264 @@
+#!/usr/bin/env python3
+"""Calibrate the simulated world on one controller, then predict the others.
+
+The twin's disturbance parameters (`aros_agent::sim::disturbance`: ground
+friction and rolling resistance, the number and size of the patches of other
+ground, the RTK-fixed GNSS noise and how long a fix lasts) are fitted so that
+the simulated NMPC, the paper's reference optimal controller, matches the
+paper's NMPC row of Tables 2 and 3. Nothing is tuned against the other five
+rows: those are then *predicted* with the paper-faithful controllers
+(`--variant paper`) and compared with the paper, a held-out test of the twin.
+
+The fit is least squares on relative residuals, r_i = (ours_i - paper_i) /
+paper_i, over the seven numbers of the NMPC row (RMSE x, y, theta, v, omega;
+IAC v, omega), each the mean over `--seeds` seeds, minimised by Nelder-Mead
+within each parameter's documented range (a point outside is clipped to the
+range). Every evaluation runs the real trial through `aros-agent compare`.
+
+    python3 scripts/calibrate_twin.py fit --agent target/release/aros-agent --out docs/twin
+    python3 scripts/calibrate_twin.py predict --agent target/release/aros-agent --out docs/twin
+
+`fit` writes calibration.json (the fitted values, their ranges, the residuals
+and the cost of every evaluation); `predict` reads it, runs the six
+controllers over `--seeds` seeds (default 10) in the fitted world and in the
+default world, and writes prediction.json and prediction.md (prediction vs
+paper: Tables 2 and 3 with mean +- sigma, the ranking, the T-turn analysis).
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+# The paper's field results (Tables 2 and 3, Sec. 5); also in
+# robot-agent/src/metrics.rs (PAPER_TABLE2, PAPER_TABLE3, PAPER_TTURN_CHANGE_PCT).
+PAPER_RMSE = {
+    "pd": [0.2484, 0.2045, 0.2144, 0.0505, 0.0499, 0.7678],
+    "clf": [0.3181, 0.1669, 0.0669, 0.0288, 0.0263, 0.6070],
+    "smc": [0.2447, 0.2140, 0.0636, 0.02755, 0.0337, 0.5836],
+    "mpsmc": [0.1750, 0.1481, 0.0766, 0.0255, 0.0327, 0.4580],
+    "nmpc": [0.1186, 0.1087, 0.01948, 0.0320, 0.0295, 0.3083],
+    "tbnmpc": [0.1015, 0.0665, 0.0230, 0.0269, 0.0300, 0.2479],
+}
+PAPER_IAC = {
+    "pd": [1212.1937, 221.2788, 1433.4725],
+    "clf": [1190.0362, 189.6777, 1379.7139],
+    "smc": [1188.0317, 187.9554, 1375.9871],
+    "mpsmc": [1181.8350, 177.1346, 1358.9696],
+    "nmpc": [1189.6999, 176.1430, 1365.8429],
+    "tbnmpc": [1183.1618, 176.9600, 1360.1218],
+}
+PAPER_TTURN = {"pd": 113.12, "clf": 70.41, "smc": 0.5, "mpsmc": 81.13, "nmpc": 17.62, "tbnmpc": 4.76}
+STATES = ["x", "y", "theta", "v", "omega"]
+CONTROLLERS = ["pd", "clf", "smc", "nmpc", "tbnmpc", "mpsmc"]
+
+# The fitted knobs: name, range (aros_agent::sim::disturbance), start.
+KNOBS = [
+    ("friction", 0.5, 1.3, 1.0),
+    ("rolling", 0.5, 2.0, 1.0),
+    ("patches", 0, 40, 10),
+    ("gnss_fixed_sigma", 0.007, 0.05, 0.01),
+]
+
+
+def disturbance(theta):
+    d = {}
+    for (name, lo, hi, _), v in zip(KNOBS, theta):
+        v = min(hi, max(lo, v))
+        d[name] = int(round(v)) if name == "patches" else round(v, 5)
+    return d
+
+
+def run(agent, controllers, seeds, dist, variant):
+    cmd = [agent, "compare", "--controllers", ",".join(controllers), "--seeds", str(seeds), "--json", "--variant", variant]
+    if dist is not None:
+        cmd += ["--disturbance", json.dumps(dist)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def row(doc, c):
+    m = doc["controllers"][c]
+    return [m["rmse"][k] for k in STATES], [m["iac"]["v"], m["iac"]["omega"]]
+
+
+def residuals(doc):
+    rmse, iac = row(doc, "nmpc")
+    paper = PAPER_RMSE["nmpc"][:5] + PAPER_IAC["nmpc"][:2]
+    ours = rmse + iac
+    return [(o - p) / p for o, p in zip(ours, paper)]
+
+
+def nelder_mead(f, x0, steps, max_evals, log):
+    n = len(x0)
+    pts = [list(x0)] + [[x0[j] + (steps[j] if j == i else 0.0) for j in range(n)] for i in range(n)]
+    vals = [f(p) for p in pts]
+    evals = n + 1
+    while evals < max_evals:
+        order = sorted(range(n + 1), key=lambda i: vals[i])
+        pts = [pts[i] for i in order]
+        vals = [vals[i] for i in order]
+        log(f"  best cost {vals[0]:.4f} after {evals} evaluations: {disturbance(pts[0])}")
+        centroid = [sum(p[j] for p in pts[:-1]) / n for j in range(n)]
+        refl = [centroid[j] + (centroid[j] - pts[-1][j]) for j in range(n)]
+        fr = f(refl)
+        evals += 1
+        if fr < vals[0]:
+            exp = [centroid[j] + 2 * (centroid[j] - pts[-1][j]) for j in range(n)]
+            fe = f(exp)
+            evals += 1
+            pts[-1], vals[-1] = (exp, fe) if fe < fr else (refl, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = refl, fr
+        else:
+            con = [centroid[j] + 0.5 * (pts[-1][j] - centroid[j]) for j in range(n)]
+            fc = f(con)
+            evals += 1
+            if fc < vals[-1]:
+                pts[-1], vals[-1] = con, fc
+            else:
+                for i in range(1, n + 1):
+                    pts[i] = [pts[0][j] + 0.5 * (pts[i][j] - pts[0][j]) for j in range(n)]
+                    vals[i] = f(pts[i])
+                    evals += 1
+        if max(vals) - min(vals) < 1e-4:
+            break
+    best = min(range(n + 1), key=lambda i: vals[i])
+    return pts[best], vals[best], evals
+
+
+def fit(args):
+    os.makedirs(args.out, exist_ok=True)
+    history = []
+    cache = {}
+
+    def cost(theta):
+        d = disturbance(theta)
+        key = json.dumps(d, sort_keys=True)
+        if key in cache:
+            return cache[key]
+        t0 = time.time()
+        doc = run(args.agent, ["nmpc"], args.seeds, d, "paper")
+        r = residuals(doc)
+        c = sum(x * x for x in r)
+        history.append({"disturbance": d, "residuals": r, "cost": c, "seconds": round(time.time() - t0, 1)})
+        cache[key] = c
+        print(f"    {d} -> cost {c:.4f} ({time.time() - t0:.0f} s)", file=sys.stderr)
+        return c
+
+    x0 = [k[3] for k in KNOBS]
+    steps = [0.15, 0.4, 10, 0.01]
+    base_cost = cost(x0)
+    best, best_cost, evals = nelder_mead(cost, x0, steps, args.max_evals, lambda m: print(m, file=sys.stderr))
+    d = disturbance(best)
+    doc = run(args.agent, ["nmpc"], args.seeds, d, "paper")
+    rmse, iac = row(doc, "nmpc")
+    result = {
+        "method": "least squares on relative residuals of the paper's NMPC row (RMSE x, y, theta, v, omega; IAC v, omega), Nelder-Mead within the ranges",
+        "seeds": args.seeds,
+        "fitted": d,
+        "ranges": {k[0]: [k[1], k[2]] for k in KNOBS},
+        "default_cost": base_cost,
+        "fitted_cost": best_cost,
+        "evaluations": evals,
+        "nmpc": {"rmse": dict(zip(STATES, rmse)), "iac": {"v": iac[0], "omega": iac[1]}},
+        "paper_nmpc": {"rmse": dict(zip(STATES, PAPER_RMSE["nmpc"][:5])), "iac": {"v": PAPER_IAC["nmpc"][0], "omega": PAPER_IAC["nmpc"][1]}},
+        "residuals": dict(zip(STATES + ["iac_v", "iac_omega"], residuals(doc))),
+        "history": history,
+    }
+    with open(os.path.join(args.out, "calibration.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    print(json.dumps({k: result[k] for k in ["fitted", "default_cost", "fitted_cost", "evaluations", "residuals"]}, indent=2))
+
+
+def rank(values):
+    return sorted(values, key=lambda c: values[c])
+
+
+def predict(args):
+    with open(os.path.join(args.out, "calibration.json")) as f:
+        cal = json.load(f)
+    worlds = {"calibrated": cal["fitted"], "default": None}
+    docs = {name: run(args.agent, CONTROLLERS, args.seeds, d, "paper") for name, d in worlds.items()}
+    with open(os.path.join(args.out, "prediction.json"), "w") as f:
+        json.dump({"seeds": args.seeds, "variant": "paper", "worlds": worlds, "results": docs}, f, indent=2)
+    lines = [f"Prediction vs paper: the six paper-faithful controllers (`--variant paper`), {args.seeds} seeds, mean ± σ.", ""]
+    for name, doc in docs.items():
+        lines += [f"### {name} world" + (f": {json.dumps(cal['fitted'])}" if name == "calibrated" else " (the physics defaults)"), ""]
+        lines += ["| controller | paper RMSE sum | ours RMSE sum | paper x | ours x | paper θ | ours θ | paper IAC sum | ours IAC sum | paper T-turn | ours T-turn |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        sums = {}
+        for c in CONTROLLERS:
+            m = doc["controllers"][c]
+            s = m["std"]
+            sums[c] = m["rmse"]["sum"]
+            lines.append(
+                f"| {c.upper()} | {PAPER_RMSE[c][5]:.4f} | {m['rmse']['sum']:.4f} ± {s['rmse']['sum']:.4f} | {PAPER_RMSE[c][0]:.4f} | {m['rmse']['x']:.4f} | "
+                f"{PAPER_RMSE[c][2]:.4f} | {m['rmse']['theta']:.4f} | {PAPER_IAC[c][2]:.1f} | {m['iac']['sum']:.1f} ± {s['iac']['sum']:.1f} | "
+                f"{PAPER_TTURN[c]:+.1f} % | {m['tturn']['change_pct']:+.1f} % |"
+            )
+        paper_rank = rank({c: PAPER_RMSE[c][5] for c in CONTROLLERS})
+        ours_rank = rank(sums)
+        agree = sum(1 for i in range(len(CONTROLLERS)) for j in range(i + 1, len(CONTROLLERS)) if (paper_rank.index(CONTROLLERS[i]) < paper_rank.index(CONTROLLERS[j])) == (ours_rank.index(CONTROLLERS[i]) < ours_rank.index(CONTROLLERS[j])))
+        lines += ["", f"Ranking by RMSE sum: paper {' < '.join(c.upper() for c in paper_rank)}; ours {' < '.join(c.upper() for c in ours_rank)} ({agree} of 15 pairs in the paper's order).", ""]
+    with open(os.path.join(args.out, "prediction.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    if args.validation:
+        splice(args.validation, cal, lines)
+    print("\n".join(lines))
+
+
+BEGIN, END = "<!-- twin:begin (scripts/calibrate_twin.py predict writes this section) -->", "<!-- twin:end -->"
+
+
+def splice(path, cal, lines):
+    """Writes the calibration and the prediction into `path` between the
+    twin markers (appended with them the first time)."""
+    fitted = cal["fitted"]
+    res = cal["residuals"]
+    body = [
+        BEGIN,
+        "",
+        "## What the twin predicts and what it does not",
+        "",
+        f"Calibrated on the NMPC alone ({cal['seeds']} seeds, {cal['evaluations']} evaluations of `aros-agent compare`): "
+        + ", ".join(f"`{k}` = {v}" for k, v in fitted.items())
+        + f"; cost {cal['default_cost']:.3f} at the defaults → {cal['fitted_cost']:.3f}. "
+        + "Relative residuals of the NMPC row after the fit: "
+        + ", ".join(f"{k} {100 * v:+.0f} %" for k, v in res.items())
+        + ". Reproduce with `python3 scripts/calibrate_twin.py fit` and `python3 scripts/calibrate_twin.py predict --validation docs/validation.md`.",
+        "",
+        *lines,
+        END,
+    ]
+    text = open(path).read() if os.path.exists(path) else ""
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + "\n".join(body) + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + "\n".join(body) + "\n"
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("mode", choices=["fit", "predict"])
+    p.add_argument("--agent", default="target/release/aros-agent")
+    p.add_argument("--out", default="docs/twin")
+    p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
+    p.add_argument("--max-evals", type=int, default=40)
+    p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
+    args = p.parse_args()
+    if args.seeds is None:
+        args.seeds = 3 if args.mode == "fit" else 10
+    if not math.isfinite(args.seeds) or args.seeds < 1:
+        sys.exit("--seeds must be at least 1")
+    (fit if args.mode == "fit" else predict)(args)
+
+
+if __name__ == "__main__":
+    main()
