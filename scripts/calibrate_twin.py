@@ -18,11 +18,17 @@ range). Every evaluation runs the real trial through `aros-agent compare`.
     python3 scripts/calibrate_twin.py fit --agent target/release/aros-agent --out docs/twin
     python3 scripts/calibrate_twin.py predict --agent target/release/aros-agent --out docs/twin
 
+    python3 scripts/calibrate_twin.py predict --validation docs/validation.md
+    python3 scripts/calibrate_twin.py sweep --svg docs/sensitivity.svg
+
 `fit` writes calibration.json (the fitted values, their ranges, the residuals
 and the cost of every evaluation); `predict` reads it, runs the six
 controllers over `--seeds` seeds (default 10) in the fitted world and in the
 default world, and writes prediction.json and prediction.md (prediction vs
-paper: Tables 2 and 3 with mean +- sigma, the ranking, the T-turn analysis).
+paper: Tables 2 and 3 with mean +- sigma, the ranking, the T-turn analysis),
+and with `--validation` that section of docs/validation.md; `sweep` ranks the
+six under firm, soft and snow-melt ground and steady, noisy and float-prone
+GNSS, and draws the ranks as an SVG.
 """
 
 import argparse
@@ -244,20 +250,72 @@ def splice(path, cal, lines):
         f.write(text)
 
 
+# The sensitivity sweep: ground kinds, and GNSS from good RTK to a receiver
+# that keeps dropping to float (and, from float, to no fix).
+SWEEP = [
+    ("firm", "firm", {}),
+    ("soft", "soft", {}),
+    ("snowmelt", "snowmelt", {}),
+    ("RTK, steady", "soft", {"gnss_fixed_sigma": 0.007, "gnss_fixed_mean_s": 3000}),
+    ("RTK, noisy (5 cm)", "soft", {"gnss_fixed_sigma": 0.05}),
+    ("float-prone (fix lasts 30 s)", "soft", {"gnss_fixed_mean_s": 30}),
+]
+
+
+def sweep(args):
+    """How the ranking by RMSE sum moves with the ground and the GNSS: the
+    paper-faithful controllers in each condition (on top of the calibrated
+    world when there is one), `--seeds` seeds; writes sweep.json and an SVG
+    bump chart (rank per condition, one line per controller)."""
+    cal_path = os.path.join(args.out, "calibration.json")
+    base = json.load(open(cal_path))["fitted"] if os.path.exists(cal_path) else {}
+    rows = []
+    for label, terrain, extra in SWEEP:
+        d = {**base, **extra}
+        cmd = [args.agent, "compare", "--controllers", ",".join(CONTROLLERS), "--seeds", str(args.seeds), "--json", "--variant", "paper", "--terrain", terrain, "--disturbance", json.dumps(d)]
+        doc = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        sums = {c: doc["controllers"][c]["rmse"]["sum"] for c in CONTROLLERS}
+        rows.append({"condition": label, "terrain": terrain, "disturbance": d, "rmse_sum": sums, "ranking": rank(sums)})
+        print(f"{label:32s} " + " < ".join(c.upper() for c in rank(sums)), file=sys.stderr)
+    with open(os.path.join(args.out, "sweep.json"), "w") as f:
+        json.dump({"seeds": args.seeds, "variant": "paper", "rows": rows}, f, indent=2)
+    colors = {"pd": "#1f77b4", "clf": "#ff7f0e", "smc": "#2ca02c", "nmpc": "#d62728", "tbnmpc": "#9467bd", "mpsmc": "#8c564b"}
+    w, h, left, top, dx, dy = 900, 360, 150, 60, 130, 45
+    svg = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12"><rect width="100%" height="100%" fill="#fff"/>',
+           f'<text x="{w / 2}" y="20" text-anchor="middle" font-weight="bold">Ranking by RMSE sum (1 = best), paper-faithful controllers, {args.seeds} seeds per condition</text>']
+    for i, r in enumerate(rows):
+        x = left + i * dx
+        for j, part in enumerate(r["condition"].split(", ")):
+            svg.append(f'<text x="{x}" y="{top - 22 + 14 * j}" text-anchor="middle">{part}</text>')
+    for k in range(6):
+        svg.append(f'<text x="{left - 60}" y="{top + 20 + k * dy + 4}" text-anchor="end">{k + 1}</text>')
+    for c in CONTROLLERS:
+        pts = [(left + i * dx, top + 20 + r["ranking"].index(c) * dy) for i, r in enumerate(rows)]
+        svg.append(f'<polyline fill="none" stroke="{colors[c]}" stroke-width="3" points="{" ".join(f"{x},{y}" for x, y in pts)}"/>')
+        for (x, y), r in zip(pts, rows):
+            svg.append(f'<circle cx="{x}" cy="{y}" r="5" fill="{colors[c]}"><title>{c.upper()} {r["condition"]}: RMSE sum {r["rmse_sum"][c]:.4f}</title></circle>')
+        x, y = pts[0]
+        svg.append(f'<text x="{x - 12}" y="{y + 4}" text-anchor="end" fill="{colors[c]}" font-weight="bold">{c.upper()}</text>')
+    svg.append("</svg>")
+    with open(os.path.join(args.svg or os.path.join(args.out, "sensitivity.svg")), "w") as f:
+        f.write("\n".join(svg) + "\n")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=["fit", "predict"])
+    p.add_argument("mode", choices=["fit", "predict", "sweep"])
     p.add_argument("--agent", default="target/release/aros-agent")
     p.add_argument("--out", default="docs/twin")
     p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
     p.add_argument("--max-evals", type=int, default=40)
+    p.add_argument("--svg", default=None, help="sweep: where the SVG goes (default OUT/sensitivity.svg)")
     p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
     args = p.parse_args()
     if args.seeds is None:
-        args.seeds = 3 if args.mode == "fit" else 10
+        args.seeds = {"fit": 3, "predict": 10, "sweep": 3}[args.mode]
     if not math.isfinite(args.seeds) or args.seeds < 1:
         sys.exit("--seeds must be at least 1")
-    (fit if args.mode == "fit" else predict)(args)
+    {"fit": fit, "predict": predict, "sweep": sweep}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -186,6 +186,31 @@ fn default_trial_every_controller_tracks_the_path_localizes_within_5_cm_and_matc
     assert_eq!(results[0].records.len(), results[1].records.len());
 }
 
+/// The calibrated twin (`docs/twin/calibration.json`, fitted on the NMPC
+/// row only by `scripts/calibrate_twin.py`) with the paper-faithful
+/// controllers: every controller still drives the whole path and its IAC
+/// stays within ±25 % of Table 3.
+#[test]
+fn calibrated_world_paper_variants_keep_the_table_3_band() {
+    let cal: serde_json::Value = serde_json::from_str(include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/twin/calibration.json"))).unwrap();
+    let disturbance: aros_agent::sim::disturbance::Disturbance = serde_json::from_value(cal["fitted"].clone()).unwrap();
+    disturbance.validate().unwrap();
+    let path = Path::orchard(&Orchard::simcoe(), &PathSpec::default());
+    let template = TrialConfig { disturbance, ..TrialConfig::default() };
+    let configs = configs_for(&template, &ControllerKind::ALL, &[1], None, aros_agent::control::params::Variant::Paper);
+    let results = run_parallel(configs, &path, false).unwrap();
+    for r in &results {
+        let (c, m) = (r.controller.as_str(), &r.metrics);
+        assert!((m.duration_s - 1543.0).abs() < 15.0, "{c}: duration {}", m.duration_s);
+        let moving = r.records.iter().filter(|k| k.t < path.duration() - 5.0 && k.reference.v > 0.5);
+        assert!(moving.clone().all(|k| k.command.v > 0.0), "{c}: a safety stop zeroed the commands");
+        let (_, v, w, _) = PAPER_TABLE3.iter().find(|p| p.0 == c).copied().unwrap();
+        eprintln!("calibrated, paper {c}: IAC v {:.1} (paper {v}), ω {:.1} (paper {w})", m.iac.v, m.iac.omega);
+        assert!((m.iac.v / v - 1.0).abs() <= 0.25, "{c}: IAC v {:.1} vs the paper's {v}", m.iac.v);
+        assert!((m.iac.omega / w - 1.0).abs() <= 0.25, "{c}: IAC ω {:.1} vs the paper's {w}", m.iac.omega);
+    }
+}
+
 mod safety {
     use super::{Orchard, Path, PathSpec};
     use aros_agent::control::{ControllerKind, ControllerParams};

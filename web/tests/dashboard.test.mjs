@@ -227,11 +227,8 @@ test('e-stop latches every robot in a banner announced as an alert, zeroes the c
   await banner.getByText('E-STOP LATCHED').waitFor();
   assert.equal(await banner.getAttribute('role'), 'alert');
   assert.match(await banner.textContent(), /demo-1.*demo-2/);
-  await until(
-    async () => /v 0\.000 .*LATCHED/.test(await page.locator('[data-testid="live-numbers"]').textContent()),
-    10000,
-    'commanded v reads zero once latched',
-  );
+  // The live view says the commanded speed is zero, at once and after the trial ends.
+  await page.locator('[data-testid="latch-note"]').getByText('commanded v 0.000 m/s').waitFor({ timeout: 10000 });
   const t = await until(
     async () => {
       const r = await srv.api('GET', `/trials/${trialId}`);
@@ -257,6 +254,8 @@ test('e-stop latches every robot in a banner announced as an alert, zeroes the c
   assert.ok(ratio >= 4.5, `armed release button contrast ${ratio.toFixed(2)}:1`);
   await shot('release-armed');
   await all.click();
+  await page.goto(`${srv.base}/#/live/${trialId}`);
+  await until(async () => await page.locator('[data-testid="latch-note"]').isHidden(), 10000, 'the latch note goes with the latch');
   await until(async () => !(await banner.isVisible()), 10000, 'the banner to clear');
   const robots = (await srv.api('GET', '/robots')).body;
   assert.ok(

@@ -87,6 +87,8 @@ export function render(el, r) {
   const canvases = ['chart-errors', 'chart-v', 'chart-omega', 'chart-solve'].map((t) => h('canvas', { dataset: { testid: t } }));
   const chartBoxes = canvases.map((c) => h('div', {}, h('div', { class: 'chart' }, c)));
   const numbers = h('div', { class: 'readout', dataset: { testid: 'live-numbers' } });
+  // While the trial's robot is latched: its motors are held at zero, whatever it last reported.
+  const latchNote = h('div', { class: 'latch-note', dataset: { testid: 'latch-note' }, hidden: true });
   el.append(
     h('h1', {}, `Trial #${id}`),
     msg,
@@ -94,6 +96,7 @@ export function render(el, r) {
     notesHost,
     h('div', { class: 'toolbar' }, h('label', {}, 'Progress ', progress), progressText, stopBtn),
     replayBar,
+    latchNote,
     numbers,
     h('div', { class: 'live-grid' }, mapHost, h('div', { class: 'charts-col' }, ...chartBoxes)),
   );
@@ -226,6 +229,7 @@ export function render(el, r) {
     if (closed) return;
     robotId = trial.robot_id;
     showHead();
+    showLatch();
     if (!map) {
       const paths = await get('/paths');
       if (closed) return;
@@ -373,12 +377,14 @@ export function render(el, r) {
     const [v, w] = latched ? [0, 0] : s.command;
     numbers.textContent = `x_e ${fmt(s.error[0])} m · y_e ${fmt(s.error[1])} m · θ_e ${fmt(s.error[2])} rad · v ${fmt(v)} (v_r ${fmt(s.reference[0])}) m/s · ω ${fmt(w)} (ω_r ${fmt(s.reference[1])}) rad/s · solve ${fmt(s.solve_us, 0)} µs${latched ? ' · E-STOP LATCHED: motors at zero' : ''}`;
   });
-  // A latch that arrives between status reports zeroes the readout at once.
+  // The latch shows at once, between status reports and after the trial.
+  const showLatch = () => {
+    const r = store.robots.get(robotId);
+    latchNote.hidden = !r?.estop;
+    latchNote.textContent = r?.estop ? `E-STOP LATCHED on ${r.name}: commanded v 0.000 m/s, ω 0.000 rad/s (motors held at zero until released)` : '';
+  };
   const unsubEstop = subscribe((ev) => {
-    if (ev.type === 'estop' && ev.robot_id === robotId && ev.estop) {
-      numbers.textContent = numbers.textContent.replace(/ v [-\d.]+ /, ' v 0.000 ').replace(/ ω [-\d.]+ /, ' ω 0.000 ');
-      if (!/LATCHED/.test(numbers.textContent)) numbers.textContent += ' · E-STOP LATCHED: motors at zero';
-    }
+    if ((ev.type === 'estop' && ev.robot_id === robotId) || ev.type === 'refresh') showLatch();
   });
   return () => {
     closed = true;
