@@ -50,6 +50,10 @@ struct FieldArgs {
     /// e.g. '{"friction": 0.8, "gnss_fixed_sigma": 0.02}'; or @FILE.
     #[arg(long)]
     disturbance: Option<String>,
+    /// Path generator overrides as a JSON object (`aros_agent::orchard::PathSpec`),
+    /// e.g. the same-yaw-rate T-turns '{"turn_speed": 1.0, "max_yaw_rate": 0.5}'.
+    #[arg(long)]
+    path_spec: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -198,7 +202,22 @@ fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<Control
         Err(e) => return fail(e),
     };
     let mut template = TrialConfig { terrain: field.terrain, plant: field.plant, disturbance, ..Default::default() };
+    if let Some(text) = &field.path_spec {
+        let mut spec = serde_json::to_value(&template.path).unwrap_or_default();
+        match serde_json::from_str::<serde_json::Value>(text) {
+            Ok(serde_json::Value::Object(o)) => o.into_iter().for_each(|(k, v)| spec[k] = v),
+            Ok(other) => return fail(format!("--path-spec: expected a JSON object, got {other}")),
+            Err(e) => return fail(format!("--path-spec: {e}")),
+        }
+        template.path = match serde_json::from_value(spec) {
+            Ok(p) => p,
+            Err(e) => return fail(format!("--path-spec: {e}")),
+        };
+    }
     template.path.target_duration = field.duration;
+    if let Err(e) = template.path.validate() {
+        return fail(format!("--path-spec: {e}"));
+    }
     let path = Path::orchard(&template.orchard, &template.path);
     let configs = compare::configs_for(&template, &kinds, &seeds, params.as_ref(), field.variant);
     let show = !field.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -219,6 +238,7 @@ fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<Control
         let mut doc = compare::json_document(&summaries, seeds.len(), &template, &path);
         doc["variant"] = field.variant.name().into();
         doc["disturbance"] = serde_json::to_value(template.disturbance).unwrap_or_default();
+        doc["path_spec"] = serde_json::to_value(&template.path).unwrap_or_default();
         println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
     } else {
         println!(

@@ -156,6 +156,32 @@ pub struct PathSpec {
     pub max_yaw_rate: f64,
 }
 
+impl PathSpec {
+    /// Every setting within the range the generator handles; the error
+    /// names the field (`turn_speed must be between 0.05 and 1, got 3`).
+    pub fn validate(&self) -> Result<(), String> {
+        for (n, v, lo, hi) in [
+            ("straight_speed", self.straight_speed, 0.05, 1.0),
+            ("turn_speed", self.turn_speed, 0.05, 1.0),
+            ("accel", self.accel, 0.05, 3.0),
+            ("target_duration", self.target_duration, 10.0, 20000.0),
+            ("small_turn_radius", self.small_turn_radius, 0.2, 20.0),
+            ("large_turn_radius", self.large_turn_radius, 0.2, 20.0),
+            ("headland", self.headland, 0.0, 20.0),
+            ("bar_out", self.bar_out, 0.0, 20.0),
+            ("curvature_ramp", self.curvature_ramp, 0.0, 5.0),
+            ("max_speed", self.max_speed, 0.05, 1.0),
+            ("max_yaw_rate", self.max_yaw_rate, 0.05, 1.0),
+            ("dt", self.dt, 0.04, 0.04),
+        ] {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(format!("`{n}` must be between {lo} and {hi}, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for PathSpec {
     fn default() -> Self {
         Self {

@@ -83,6 +83,11 @@ fn the_variant_and_the_disturbance_are_chosen_checked_and_reported() {
         let err = String::from_utf8_lossy(&bad.stderr);
         assert!(err.contains("--disturbance") && err.contains(named), "{arg}: {err}");
     }
+    for (arg, named) in [(r#"{"turn_speed": 3}"#, "turn_speed"), (r#"{"turn_sped": 1}"#, "turn_sped"), ("[1]", "object")] {
+        let bad = agent(&["compare", "--controllers", "pd", "--duration", "60", "--path-spec", arg]);
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(!bad.status.success() && err.contains("--path-spec") && err.contains(named), "{arg}: {err}");
+    }
     let bad = agent(&["compare", "--controllers", "pd", "--duration", "60", "--variant", "best"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("paper or improved"));
 }

@@ -200,24 +200,7 @@ pub async fn create(
                 (None, Some(oid)) => {
                     let orchard = orchards::load(&st, oid).await?;
                     let spec = req.spec.unwrap_or_default();
-                    for (n, v, lo, hi) in [
-                        ("spec.straight_speed", spec.straight_speed, 0.05, 1.0),
-                        ("spec.turn_speed", spec.turn_speed, 0.05, 1.0),
-                        ("spec.accel", spec.accel, 0.05, 3.0),
-                        ("spec.target_duration", spec.target_duration, 10.0, 20000.0),
-                        ("spec.small_turn_radius", spec.small_turn_radius, 0.2, 20.0),
-                        ("spec.large_turn_radius", spec.large_turn_radius, 0.2, 20.0),
-                        ("spec.headland", spec.headland, 0.0, 20.0),
-                        ("spec.bar_out", spec.bar_out, 0.0, 20.0),
-                        ("spec.curvature_ramp", spec.curvature_ramp, 0.0, 5.0),
-                        ("spec.max_speed", spec.max_speed, 0.05, 1.0),
-                        ("spec.max_yaw_rate", spec.max_yaw_rate, 0.05, 1.0),
-                        ("spec.dt", spec.dt, 0.04, 0.04),
-                    ] {
-                        if !(v.is_finite() && v >= lo && v <= hi) {
-                            return Err(ApiError::Invalid(format!("`{n}` must be between {lo} and {hi}, got {v}")));
-                        }
-                    }
+                    spec.validate().map_err(|e| ApiError::Invalid(e.replacen('`', "`spec.", 1)))?;
                     let p = blocking(Box::new(move || Ok(TrialPath::orchard(&orchard, &spec)))).await?;
                     (req.name.unwrap_or_else(|| "generated trial path".into()), Some(oid), "generated", p)
                 }
