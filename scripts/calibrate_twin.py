@@ -301,9 +301,46 @@ def sweep(args):
         f.write("\n".join(svg) + "\n")
 
 
+GEOMETRIES = [
+    # Today's: 0.5 m/s in both turns (ω_r 0.5 and 0.31 rad/s); derived:
+    # ω_r 0.5 rad/s in both (0.5 and 0.8 m/s). See docs/validation.md.
+    ("same speed", {}),
+    ("same yaw rate", {"turn_speed": 1.0, "max_yaw_rate": 0.5}),
+]
+
+
+def tturn(args):
+    """The T-turn analysis under today's and the derived turn geometry, the
+    paper-faithful controllers in the calibrated world; writes tturn.json,
+    and with `--validation` the table between the tturn markers."""
+    cal = json.load(open(os.path.join(args.out, "calibration.json")))["fitted"]
+    docs = []
+    for label, spec in GEOMETRIES:
+        cmd = [args.agent, "compare", "--seeds", str(args.seeds), "--json", "--variant", "paper", "--disturbance", json.dumps(cal), "--path-spec", json.dumps(spec)]
+        docs.append(json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout))
+    with open(os.path.join(args.out, "tturn.json"), "w") as f:
+        json.dump({"seeds": args.seeds, "geometries": [g[0] for g in GEOMETRIES], "results": docs}, f, indent=2)
+    lines = [f"T-turn RMSE sums, paper variants, calibrated world, {args.seeds} seeds (mean ± σ of the change):", "",
+             "| controller | paper: large worse by | " + " | ".join(f"{g[0]}: small / large, change" for g in GEOMETRIES) + " |", "|---|---|" + "---|" * len(GEOMETRIES)]
+    for c in CONTROLLERS:
+        cells = []
+        for d in docs:
+            m = d["controllers"][c]
+            cells.append(f"{m['tturn']['small']:.3f} / {m['tturn']['large']:.3f}, {m['tturn']['change_pct']:+.1f} ± {m['std']['tturn']['change_pct']:.1f} %")
+        lines.append(f"| {c.upper()} | {PAPER_TTURN[c]:+.1f} % | " + " | ".join(cells) + " |")
+    if args.validation:
+        text = open(args.validation).read()
+        b, e = "<!-- tturn:begin (scripts/calibrate_twin.py tturn writes this table) -->", "<!-- tturn:end -->"
+        if b in text and e in text:
+            head, rest = text.split(b, 1)
+            text = head + b + "\n" + "\n".join(lines) + "\n" + e + rest.split(e, 1)[1]
+            open(args.validation, "w").write(text)
+    print("\n".join(lines))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=["fit", "predict", "sweep"])
+    p.add_argument("mode", choices=["fit", "predict", "sweep", "tturn"])
     p.add_argument("--agent", default="target/release/aros-agent")
     p.add_argument("--out", default="docs/twin")
     p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
@@ -312,10 +349,10 @@ def main():
     p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
     args = p.parse_args()
     if args.seeds is None:
-        args.seeds = {"fit": 3, "predict": 10, "sweep": 3}[args.mode]
+        args.seeds = {"fit": 3, "predict": 10, "sweep": 3, "tturn": 10}[args.mode]
     if not math.isfinite(args.seeds) or args.seeds < 1:
         sys.exit("--seeds must be at least 1")
-    {"fit": fit, "predict": predict, "sweep": sweep}[args.mode](args)
+    {"fit": fit, "predict": predict, "sweep": sweep, "tturn": tturn}[args.mode](args)
 
 
 if __name__ == "__main__":
