@@ -170,6 +170,7 @@ export function render(el, r) {
         {},
         `Controller `,
         h('strong', {}, trial.controller),
+        trial.variant === 'paper' ? h('span', { title: "the paper's equations as printed", dataset: { testid: 'variant' } }, ' (paper variant)') : null,
         ` · ${trial.kind === 'simulation' ? 'simulation' : `robot ${robotName()}`} · status `,
         h('strong', { dataset: { testid: 'trial-status' } }, trial.status),
         trial.error ? h('span', { class: 'error' }, ` · ${trial.error}`) : null,
