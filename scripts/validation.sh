@@ -5,7 +5,7 @@
 # docs/twin/improved_tables.md), the fit of the world on the NMPC row
 # (docs/twin/calibration.json), the prediction of the other five with the
 # paper variants (the "What the twin predicts" section), the sensitivity
-# sweep (docs/sensitivity.svg) and the T-turn geometry table. About 15
+# sweep (docs/sensitivity.svg) and the T-turn geometry table. About 5
 # minutes on 2 cores. The prose around the tables quotes figures from the
 # run it was written with; read it again after a rerun.
 set -euo pipefail
