@@ -58,7 +58,8 @@ fn closed_loop(c: &mut dyn Controller, steps: usize, record: bool, prepare: bool
             run.iterations += out.diagnostics.iterations as f64;
             pose = rk4_step(&pose, &out.command, 0.2);
             if prepare {
-                c.prepare(&traj.window(t + 0.2, 10, 0.2));
+                // The next step's t as the loop computes it: the same window bit for bit.
+                c.prepare(&traj.window((k + 1) as f64 * 0.2, 10, 0.2));
             }
         }
     }
@@ -169,6 +170,8 @@ fn main() {
     configs.push(("nmpc RTI, sparse QP".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Sparse, true, true)));
     configs.push(("nmpc converged, prepared between steps (the agent's way)".into(), || build_default("nmpc").unwrap()));
     configs.push(("nmpc RTI, condensed, prepared: feedback phase only".into(), || nmpc_variant(SqpMode::RealTimeIteration, QpForm::Condensed, true, true)));
+    configs.push(("tbnmpc prepared between steps (the agent's way)".into(), || build_default("tbnmpc").unwrap()));
+    configs.push(("mpsmc prepared between steps (the agent's way)".into(), || build_default("mpsmc").unwrap()));
     let _ = ControllerKind::ALL;
     let mut rows: Vec<Row> = configs.iter().map(|(n, _)| Row::new(n)).collect();
     let names: Vec<String> = configs.iter().map(|(n, _)| n.clone()).collect();
@@ -204,8 +207,18 @@ fn main() {
         let (m, p) = median_p99(r.times.clone());
         println!("{:<60} {m:>11.1} {p:>11.1} {:>9.2}", r.name, r.iterations);
     }
-    println!("\nPeers on the same {problems} problems per round (the states the converged NMPC met), warm-started by shifting:");
     let by_name = |name: &str| &rows.iter().find(|r| r.name.starts_with(name)).expect("bench row").round_medians;
+    let within = |a: &str, b: &str| median_p99(by_name(a).iter().zip(by_name(b)).map(|(x, y)| x / y).collect()).0;
+    println!("\nTube controllers against the NMPC (median over rounds of the ratio of medians in the round):");
+    for (tube, nmpc) in [
+        ("tbnmpc (Table 1)", "nmpc (Table 1)"),
+        ("mpsmc (Table 1)", "nmpc (Table 1)"),
+        ("tbnmpc prepared", "nmpc converged, prepared"),
+        ("mpsmc prepared", "nmpc converged, prepared"),
+    ] {
+        println!("{:<60} {:>11.2}x", format!("{tube} / {nmpc}"), within(tube, nmpc));
+    }
+    println!("\nPeers on the same {problems} problems per round (the states the converged NMPC met), warm-started by shifting:");
     let ours = by_name("nmpc (Table 1)");
     let rti = by_name("nmpc RTI, condensed");
     let cold_first = by_name("nmpc converged, no first-QP hot start");

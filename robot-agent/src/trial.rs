@@ -417,7 +417,9 @@ impl<W: World> TrialRunner<W> {
             self.last_out = Some(out);
             self.control_ran = true;
             // The command is out; prepare the next step now, off its critical path.
-            let next = t + self.timing.period_s;
+            // The next step's time exactly as that tick will compute it, so
+            // its window is bit-for-bit the prepared one.
+            let next = (k + self.period_ms) as f64 * 1e-3;
             self.controller.prepare(&self.path.window(next, self.timing.window, self.timing.period_s));
         }
         if k.is_multiple_of(40) {

@@ -219,31 +219,52 @@ fn hot_starting_with_active_state_boxes_changes_no_command() {
 /// A window other than the prepared one only costs the preparation.
 #[test]
 fn preparing_between_steps_changes_no_command() {
+    use aros_agent::control::mpsmc::MpsmcParams;
+    use aros_agent::control::tbnmpc::TbnmpcParams;
     use aros_agent::control::{build, ControllerParams};
     use aros_agent::geometry::Pose;
     use aros_agent::model::rk4_step;
     use aros_agent::reference::Trajectory;
     use aros_agent::trajectories::FigureEight;
+    let mut cases = Vec::new();
     for mode in [aros_agent::ocp::SqpMode::Converged, aros_agent::ocp::SqpMode::RealTimeIteration] {
         let mut p = NmpcParams::default();
         p.solver.mode = mode;
-        let mut a = build(&ControllerParams::Nmpc(p.clone())).unwrap();
-        let mut b = build(&ControllerParams::Nmpc(p)).unwrap();
+        cases.push((format!("nmpc {mode:?}"), ControllerParams::Nmpc(p)));
+    }
+    // TBNMPC and MPSMC prepare the whole nominal solve and the ancillary
+    // linearisation; a step that does not come as prepared undoes it.
+    cases.push(("tbnmpc".into(), ControllerParams::Tbnmpc(TbnmpcParams::default())));
+    cases.push(("mpsmc".into(), ControllerParams::Mpsmc(MpsmcParams::default())));
+    for (name, params) in cases {
+        let mut a = build(&params).unwrap();
+        let mut b = build(&params).unwrap();
         let traj = FigureEight { size: 3.0, rate: 0.1 };
+        let other = FigureEight { size: 3.3, rate: 0.1 };
         let mut pose = Pose::new(0.0, 0.5, 0.3);
         for k in 0..200 {
             let t = k as f64 * 0.2;
             let w = traj.window(t, N, 0.2);
             let (ca, cb) = (a.step(t, &pose, &w), b.step(t, &pose, &w));
-            assert_eq!(ca.command, cb.command, "{mode:?} step {k}");
-            // b prepares for the next window; every tenth time for a wrong one.
-            let next = if k % 10 == 9 { traj.window(t + 7.0, N, 0.2) } else { traj.window(t + 0.2, N, 0.2) };
+            assert_eq!(ca.command, cb.command, "{name} step {k}");
+            assert!(a.limits().contains(&ca.command), "{name} step {k}: {:?}", ca.command);
+            // b prepares for the next window; every tenth time for a wrong
+            // one at the right time, every 25th for another time.
+            let t1 = (k + 1) as f64 * 0.2;
+            let next = match k {
+                _ if k % 25 == 24 => traj.window(t + 7.0, N, 0.2),
+                _ if k % 10 == 9 => other.window(t1, N, 0.2),
+                _ => traj.window(t1, N, 0.2),
+            };
             b.prepare(&next);
             pose = rk4_step(&pose, &ca.command, 0.2);
+            // A push off the tube now and then: the nominal re-initialises.
+            if k % 37 == 36 {
+                pose.y += 0.8;
+            }
         }
     }
 }
-
 /// The controllers report how converged their plan is: the NMPC's merit and
 /// residuals in its diagnostics, none for a closed-form law.
 #[test]

@@ -31,7 +31,7 @@
 
 use crate::control::check::{self, ParamError};
 use crate::control::nmpc::{diagnostics_from, validate_box, validate_common, MpcCore, Weights};
-use crate::control::tbnmpc::ancillary_data;
+use crate::control::tbnmpc::{ancillary_data, prepare_ancillary};
 use crate::control::tube::{NominalPlanner, ReinitPolicy};
 use crate::control::{inputs_valid, ControlOutput, ControlStatus, Controller, Limits};
 use crate::geometry::{Pose, Twist};
@@ -195,6 +195,23 @@ impl MpsmcParams {
         Vector2::new((self.limits.v_max - vv).max(0.1 * self.limits.v_max), (self.limits.w_max - vw).max(0.1 * self.limits.w_max))
     }
 
+    /// Writes the tube's tightened bounds at tube time τ into the nominal
+    /// problem: inputs by Eqs. (46)–(47), state boxes by Eq. (42).
+    fn tighten(&self, d: &mut crate::ocp::OcpData, tau: f64) {
+        for (k, b) in d.input_bounds.iter_mut().enumerate() {
+            let m = self.nominal_input_max(tau + k as f64 * self.dt);
+            *b = (-m, m);
+        }
+        if let Some(x) = &self.state_box {
+            for (k, b) in d.state_bounds.iter_mut().enumerate() {
+                *b = x.shrunk(&self.state_margin(tau + (k + 1) as f64 * self.dt));
+            }
+        }
+        if let Some(x) = &self.terminal_box {
+            d.terminal_bound = Some(x.shrunk(&self.state_margin(tau + self.horizon as f64 * self.dt)));
+        }
+    }
+
     /// Nominal state-box margin at tube time τ (Eq. 42).
     pub fn state_margin(&self, tau: f64) -> Vector3<f64> {
         let s = self.boundary_layer.tube(tau);
@@ -238,21 +255,7 @@ impl Controller for Mpsmc {
             return ControlOutput::stop(ControlStatus::InvalidInput);
         }
         let tau = t - *self.t0.get_or_insert(t);
-        let p = &self.p;
-        let nom = self.nominal.step(t, state, reference, |d| {
-            for (k, b) in d.input_bounds.iter_mut().enumerate() {
-                let m = p.nominal_input_max(tau + k as f64 * p.dt);
-                *b = (-m, m);
-            }
-            if let Some(x) = &p.state_box {
-                for (k, b) in d.state_bounds.iter_mut().enumerate() {
-                    *b = x.shrunk(&p.state_margin(tau + (k + 1) as f64 * p.dt));
-                }
-            }
-            if let Some(x) = &p.terminal_box {
-                d.terminal_bound = Some(x.shrunk(&p.state_margin(tau + p.horizon as f64 * p.dt)));
-            }
-        });
+        let nom = self.nominal.step(t, state, reference, |d| self.p.tighten(d, tau));
         if nom.outcome.status == ControlStatus::SafeStop {
             return ControlOutput::stop(ControlStatus::SafeStop);
         }
@@ -265,6 +268,16 @@ impl Controller for Mpsmc {
         diagnostics.surfaces = Some(self.p.surface().eval(&TrackingError::between(state, &z)));
         let command = self.p.limits.enforce(Twist::new(anc.u0[0], anc.u0[1]));
         ControlOutput { command, diagnostics }
+    }
+
+    /// Both phases ahead, as TBNMPC prepares: the next nominal solve under
+    /// the tube's bounds at its time, then the ancillary linearisation.
+    fn prepare(&mut self, next_reference: &ReferenceWindow) {
+        let (Some(t), Some(t0)) = (next_reference.first().map(|s| s.t), self.t0) else { return };
+        self.nominal.prepare(t, next_reference, |d| self.p.tighten(d, t - t0));
+        if self.nominal.is_prepared() {
+            prepare_ancillary(&mut self.ancillary, self.nominal.plan(), &self.p.limits);
+        }
     }
 
     fn reset(&mut self) {

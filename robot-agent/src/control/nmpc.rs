@@ -143,6 +143,16 @@ pub struct CoreOutcome {
     pub u0: Vector2<f64>,
 }
 
+/// An [`MpcCore`]'s state between solves ([`MpcCore::checkpoint`]).
+#[derive(Debug, Clone)]
+pub struct CoreMemory {
+    sqp: crate::ocp::SqpMemory,
+    shifted: bool,
+    failures: u32,
+    backup_x: Vec<Vector3<f64>>,
+    backup_u: Vec<Vector2<f64>>,
+}
+
 /// Shared MPC machinery: shift, solve, fall back.
 pub struct MpcCore {
     pub sqp: SqpSolver,
@@ -199,6 +209,20 @@ impl MpcCore {
         }
         self.shift();
         self.sqp.prepare_for(data);
+    }
+
+    /// Everything the next solve depends on, saved before a solve done ahead.
+    pub fn checkpoint(&self) -> CoreMemory {
+        CoreMemory { sqp: self.sqp.memory(), shifted: self.shifted, failures: self.failures, backup_x: self.backup_x.clone(), backup_u: self.backup_u.clone() }
+    }
+
+    /// Back to a checkpoint: the next solve is the one it would have been.
+    pub fn restore(&mut self, m: &CoreMemory) {
+        self.sqp.restore(&m.sqp);
+        self.shifted = m.shifted;
+        self.failures = m.failures;
+        self.backup_x.copy_from_slice(&m.backup_x);
+        self.backup_u.copy_from_slice(&m.backup_u);
     }
 
     /// Shifts the plan (once per step) and returns its first state: where

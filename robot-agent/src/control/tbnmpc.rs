@@ -91,6 +91,21 @@ pub(crate) fn ancillary_data(core: &MpcCore, state: &Pose, nominal: (&[Vector3<f
     OcpData::new(core.sqp.structure(), x0, nominal.0.to_vec(), nominal.1.to_vec(), u_max)
 }
 
+/// The ancillary problem's preparation phase, once the next nominal plan
+/// is solved: shift the ancillary plan and linearise it around that nominal
+/// plan from the predicted state (as [`crate::control::nmpc::Nmpc`] prepares).
+pub(crate) fn prepare_ancillary(core: &mut MpcCore, nominal: (&[Vector3<f64>], &[Vector2<f64>]), limits: &Limits) {
+    let Some(x) = core.shift_and_predict() else { return };
+    let data = ancillary_data(core, &Pose::new(x[0], x[1], x[2]), nominal, limits);
+    core.prepare(&data);
+}
+
+/// Writes V = βU into the nominal problem (Eq. 36).
+fn tightened_inputs(limits: &Limits, beta: f64) -> impl FnOnce(&mut OcpData) {
+    let v_max = Vector2::new(limits.v_max, limits.w_max) * beta;
+    move |d| d.input_bounds.iter_mut().for_each(|b| *b = (-v_max, v_max))
+}
+
 /// The TBNMPC controller.
 pub struct Tbnmpc {
     p: TbnmpcParams,
@@ -132,10 +147,7 @@ impl Controller for Tbnmpc {
         if !inputs_valid(state, reference, self.p.horizon + 1) {
             return ControlOutput::stop(ControlStatus::InvalidInput);
         }
-        let v_max = Vector2::new(self.p.limits.v_max, self.p.limits.w_max) * self.p.beta;
-        let nom = self.nominal.step(t, state, reference, |d| {
-            d.input_bounds.iter_mut().for_each(|b| *b = (-v_max, v_max));
-        });
+        let nom = self.nominal.step(t, state, reference, tightened_inputs(&self.p.limits, self.p.beta));
         if nom.outcome.status == ControlStatus::SafeStop {
             return ControlOutput::stop(ControlStatus::SafeStop);
         }
@@ -146,6 +158,16 @@ impl Controller for Tbnmpc {
         diagnostics.reinitialised = nom.reinitialised;
         let command = self.p.limits.enforce(Twist::new(anc.u0[0], anc.u0[1]));
         ControlOutput { command, diagnostics }
+    }
+
+    /// Both phases ahead: the next nominal solve (it needs no measurement),
+    /// then the ancillary problem's linearisation around its plan.
+    fn prepare(&mut self, next_reference: &ReferenceWindow) {
+        let Some(t) = next_reference.first().map(|s| s.t) else { return };
+        self.nominal.prepare(t, next_reference, tightened_inputs(&self.p.limits, self.p.beta));
+        if self.nominal.is_prepared() {
+            prepare_ancillary(&mut self.ancillary, self.nominal.plan(), &self.p.limits);
+        }
     }
 
     fn reset(&mut self) {

@@ -30,4 +30,4 @@ pub mod sqp;
 
 pub use cost::{SlidingCost, StageCost, TrackingCost};
 pub use problem::{Bound, OcpData, OcpStructure, StateBox};
-pub use sqp::{ColdStart, Globalization, Hessian, QpForm, QpSettings, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};
+pub use sqp::{ColdStart, Globalization, Hessian, QpForm, QpSettings, SqpMemory, SqpMode, SqpResult, SqpSettings, SqpSolver, SqpStatus};

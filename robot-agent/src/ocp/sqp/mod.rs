@@ -67,6 +67,20 @@ enum Answer {
 /// A problem's reference states and inputs.
 type References = (Vec<Vector3<f64>>, Vec<Vector2<f64>>);
 
+/// What one solve hands on to the next: the iterate, its multipliers and
+/// the active set. [`SqpSolver::memory`] saves it before a solve done ahead
+/// of its step; [`SqpSolver::restore`] puts it back when that step does not
+/// come as prepared, so the step solves exactly as if nothing had been done.
+#[derive(Debug, Clone)]
+pub struct SqpMemory {
+    xs: Vec<Vector3<f64>>,
+    us: Vec<Vector2<f64>>,
+    lambdas: Vec<Vector3<f64>>,
+    active: Option<Vec<usize>>,
+    has_iterate: bool,
+    has_multipliers: bool,
+}
+
 /// The SQP solver: fixed pattern, persistent Clarabel solver, and iterate.
 pub struct SqpSolver {
     structure: OcpStructure,
@@ -348,6 +362,29 @@ impl SqpSolver {
             shifted.dedup();
             self.active = Some(shifted);
         }
+    }
+
+    /// The memory the next solve starts from.
+    pub fn memory(&self) -> SqpMemory {
+        SqpMemory {
+            xs: self.xs.clone(),
+            us: self.us.clone(),
+            lambdas: self.lambdas.clone(),
+            active: self.active.clone(),
+            has_iterate: self.has_iterate,
+            has_multipliers: self.has_multipliers,
+        }
+    }
+
+    /// Puts back a saved memory (and forgets any preparation).
+    pub fn restore(&mut self, m: &SqpMemory) {
+        self.xs.copy_from_slice(&m.xs);
+        self.us.copy_from_slice(&m.us);
+        self.lambdas.copy_from_slice(&m.lambdas);
+        self.active.clone_from(&m.active);
+        self.has_iterate = m.has_iterate;
+        self.has_multipliers = m.has_multipliers;
+        self.prepared_for = None;
     }
 
     /// Overwrites the iterate (e.g. to restore a fallback plan).
