@@ -291,6 +291,18 @@ async fn row(agents: usize, mode: Mode, seconds: f64) -> RowResult {
         total += stored;
         lat.append(&mut run.latencies_ms);
     }
+    // The sealed trials' rows become compact blocks in the background: wait
+    // (bounded) for that before measuring the disk.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    for (trial, _) in runs.iter() {
+        while Instant::now() < deadline {
+            let (_, t) = call(&c, port, "GET", &format!("/api/v1/trials/{trial}"), None).await;
+            if t["telemetry_compacted"] == json!(true) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
     drop(runs);
     let mut h = health.lock().await.clone();
     // Bytes on disk per sample, after a checkpoint, with the server stopped.

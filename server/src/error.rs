@@ -132,6 +132,15 @@ impl From<crate::accounts::AccountError> for ApiError {
     }
 }
 
+impl From<crate::telemetry::LoadError> for ApiError {
+    fn from(e: crate::telemetry::LoadError) -> Self {
+        match e {
+            crate::telemetry::LoadError::Db(e) => e.into(),
+            other => Self::Unavailable(other.to_string()),
+        }
+    }
+}
+
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
         match e {

@@ -33,6 +33,7 @@ pub mod mcap_export;
 pub mod sim;
 pub mod sim_queue;
 pub mod state;
+pub mod telemetry;
 pub mod web;
 
 pub use config::Config;

@@ -18,7 +18,6 @@ use crate::error::{clip, ApiError};
 use crate::lifecycle::{Event, TrialStatus};
 use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
 use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, FEATURE_ENDED, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
-use aros_agent::record::TickRecord;
 use aros_agent::trial::MOTOR_DT;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{FromRequestParts, State};
@@ -163,6 +162,12 @@ enum Reply {
     Error(String),
     /// Tell the agent and close the link (wrong protocol).
     Close(String),
+}
+
+impl From<crate::telemetry::LoadError> for Reply {
+    fn from(e: crate::telemetry::LoadError) -> Self {
+        Reply::Error(format!("storage unavailable: {e}"))
+    }
 }
 
 impl From<sqlx::Error> for Reply {
@@ -311,6 +316,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     .bind(r.trial_id)
     .execute(&st.pool)
     .await?;
+    st.compactor.wake();
     let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the last sample again; an empty trial has none to claim
     // (its end is confirmed by `ended` alone).
@@ -325,10 +331,9 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
 
 /// The paper's metrics of a trial's stored telemetry, decoded and computed
 /// on the blocking pool; None without telemetry.
-pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String>, sqlx::Error> {
-    let rows: Vec<(String,)> = sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(trial_id).fetch_all(&st.pool).await?;
+pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String>, crate::telemetry::LoadError> {
+    let records = crate::telemetry::records(&st.pool, trial_id).await?;
     let out = tokio::task::spawn_blocking(move || {
-        let records: Vec<TickRecord> = rows.iter().filter_map(|(t,)| serde_json::from_str(t).ok()).collect();
         (!records.is_empty()).then(|| serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default())
     })
     .await;

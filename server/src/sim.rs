@@ -8,8 +8,8 @@
 //! trial stopped while it waits or runs is cancelled at once (the run checks
 //! its flag every simulated second) and keeps its `stopped` status. A run
 //! that a safety stop ended early is `failed`, with the reason. Telemetry
-//! is written in transactions of [`WRITE_CHUNK`] samples, so a simulation
-//! never holds the write lock for long. A server that dies mid-run marks its
+//! is written as compact blocks of up to 1000 samples, one short
+//! transaction each, so a simulation never holds the write lock for long. A server that dies mid-run marks its
 //! unfinished simulations `interrupted` at the next start.
 
 use crate::api::paths;
@@ -31,8 +31,6 @@ use serde_json::{json, Value};
 use std::sync::Arc;
 
 pub use crate::sim_queue::MAX_WAITING;
-/// Telemetry rows per write transaction.
-pub const WRITE_CHUNK: usize = 500;
 
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
@@ -210,13 +208,17 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
     }
 }
 
-/// Stores telemetry in bounded transactions, then the outcome and metrics,
-/// unless the trial was stopped meanwhile. A safety stop makes it `failed`
-/// with the reason; its telemetry and metrics are kept for inspection.
+/// Stores telemetry as compact blocks ([`crate::telemetry::block`]), one
+/// block per short transaction, then the outcome and metrics, unless the
+/// trial was stopped meanwhile. A safety stop makes it `failed` with the
+/// reason; its telemetry and metrics are kept for inspection.
 pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::Error> {
-    for (c, chunk) in r.records.chunks(WRITE_CHUNK).enumerate() {
-        let rows: Vec<crate::ingest::Row> =
-            chunk.iter().enumerate().map(|(i, rec)| ((c * WRITE_CHUNK + i) as i64, rec.t, serde_json::to_string(rec).unwrap_or_default())).collect();
+    use crate::telemetry::block;
+    let records = r.records.clone();
+    let blocks = tokio::task::spawn_blocking(move || records.chunks(block::BLOCK_SAMPLES).map(block::encode).collect::<Vec<_>>())
+        .await
+        .map_err(|e| sqlx::Error::Protocol(format!("encoding telemetry: {e}")))?;
+    for (c, (bytes, chunk)) in blocks.into_iter().zip(r.records.chunks(block::BLOCK_SAMPLES)).enumerate() {
         // IMMEDIATE: take the write lock up front, so two writers never both
         // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
         let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
@@ -224,8 +226,13 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
         if status != "running" {
             return Ok(());
         }
-        let rows: Vec<(i64, &crate::ingest::Row)> = rows.iter().map(|r| (id, r)).collect();
-        crate::ingest::insert_rows(&mut tx, &rows).await?;
+        sqlx::query("INSERT OR IGNORE INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES (?, ?, ?, ?)")
+            .bind(id)
+            .bind((c * block::BLOCK_SAMPLES) as i64)
+            .bind(chunk.len() as i64)
+            .bind(bytes)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
     }
     let (state, error) = match r.stop {
@@ -236,15 +243,17 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
         }
     };
     let to = TrialStatus::Running.apply(Event::Ended(state)).expect("running → end");
-    sqlx::query("UPDATE trials SET status = ?, error = ?, metrics = ?, high_water = ?, sealed = 1, finished_at = ? WHERE id = ? AND status = 'running'")
-        .bind(to.as_str())
-        .bind(error)
-        .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
-        .bind(r.records.len() as i64 - 1)
-        .bind(now())
-        .bind(id)
-        .execute(&st.pool)
-        .await?;
+    sqlx::query(
+        "UPDATE trials SET status = ?, error = ?, metrics = ?, high_water = ?, sealed = 1, compacted = 1, finished_at = ? WHERE id = ? AND status = 'running'",
+    )
+    .bind(to.as_str())
+    .bind(error)
+    .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
+    .bind(r.records.len() as i64 - 1)
+    .bind(now())
+    .bind(id)
+    .execute(&st.pool)
+    .await?;
     Ok(())
 }
 

@@ -40,6 +40,8 @@ pub struct AppState {
     pub agents: AgentMap,
     /// Events for `/api/v1/live`.
     pub live: broadcast::Sender<Value>,
+    /// Rewrites sealed trials' telemetry into compact blocks.
+    pub compactor: crate::telemetry::Compactor,
 }
 
 impl AppState {
@@ -47,7 +49,8 @@ impl AppState {
     pub fn new(pool: SqlitePool) -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         let ingest = Ingest::start(pool.clone());
-        Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0 }
+        let compactor = crate::telemetry::Compactor::start(pool.clone());
+        Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0, compactor }
     }
 
     /// Registers a new session of `robot_id`, closing the one it replaces

@@ -442,15 +442,13 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     .unwrap()
     .last_insert_rowid();
     aros_server::sim::store(&st, id, &r).await.unwrap();
-    let (status, error, n): (String, Option<String>, i64) =
-        sqlx::query_as("SELECT status, error, (SELECT COUNT(*) FROM telemetry WHERE trial_id = trials.id) FROM trials WHERE id = ?")
-            .bind(id)
-            .fetch_one(&st.pool)
-            .await
-            .unwrap();
+    let (status, error): (String, Option<String>) = sqlx::query_as("SELECT status, error FROM trials WHERE id = ?").bind(id).fetch_one(&st.pool).await.unwrap();
+    let n = aros_server::telemetry::count(&st.pool, id).await.unwrap();
     assert_eq!(status, "failed");
     assert!(error.as_deref().unwrap_or("").contains("safety stop") && error.as_deref().unwrap_or("").contains("geofence"), "{error:?}");
     assert_eq!(n as usize, r.records.len(), "its telemetry is kept");
+    let back = aros_server::telemetry::records(&st.pool, id).await.unwrap();
+    assert!(back == r.records, "the stored telemetry is the simulated one, bit for bit");
     let _ = std::fs::remove_dir_all(dir);
 }
 

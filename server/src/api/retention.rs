@@ -83,8 +83,12 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
         if !sealed {
             continue;
         }
-        // Sealed: no sample can arrive any more. The telemetry chunk by
-        // chunk, then the row (its cascade then finds nothing).
+        // Sealed: no sample can arrive any more. The compacted blocks, the
+        // rows chunk by chunk, then the trial (its cascade then finds nothing).
+        let (in_blocks,): (i64,) =
+            sqlx::query_as("SELECT COALESCE(SUM(samples), 0) FROM telemetry_blocks WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
+        sqlx::query("DELETE FROM telemetry_blocks WHERE trial_id = ?").bind(id).execute(&st.pool).await?;
+        out.samples += in_blocks as u64;
         loop {
             let r = sqlx::query("DELETE FROM telemetry WHERE trial_id = ? AND seq IN (SELECT seq FROM telemetry WHERE trial_id = ? ORDER BY seq LIMIT ?)")
                 .bind(id)

@@ -84,8 +84,11 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
 #[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     let mut v = load(&st, id).await?;
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
+    let n = crate::telemetry::count(&st.pool, id).await?;
     v["telemetry_samples"] = json!(n);
+    // Whether the sealed trial's telemetry is in compact blocks yet.
+    let (compacted,): (bool,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = ?").bind(id).fetch_one(&st.pool).await?;
+    v["telemetry_compacted"] = json!(compacted);
     Ok(ApiJson(v))
 }
 
@@ -277,11 +280,11 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
     if fmt != "csv" && fmt != "mcap" {
         return Err(ApiError::Invalid(format!("`format`: `{}` is not supported; use csv or mcap", crate::error::clip(fmt))));
     }
-    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(id).fetch_all(&st.pool).await?;
+    let rows = crate::telemetry::load(&st.pool, id).await?;
     if fmt == "mcap" {
         let start = t["started_at"].as_f64().or(t["created_at"].as_f64()).unwrap_or(0.0);
         let bytes = blocking(move || {
-            let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(_, s)| serde_json::from_str(s).ok()).collect();
+            let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
             crate::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
         })
         .await?;
@@ -305,35 +308,35 @@ pub(crate) async fn blocking<T: Send + 'static>(f: impl FnOnce() -> ApiResult<T>
     tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Unavailable(format!("worker task failed: {e}")))?
 }
 
-fn csv(rows: Vec<(i64, String)>) -> String {
+fn csv(rows: Vec<(i64, aros_agent::trial::TickRecord)>) -> String {
+    use crate::telemetry::block::name_of;
     let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
     out.push_str(CSV_HEADER);
-    for (seq, text) in rows {
-        let s = parse_json(&text);
-        let f = |p: &[&str]| p.iter().fold(&s, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN);
+    for (seq, r) in rows {
         // Ground truth exists in simulated worlds only: empty otherwise.
-        let truth = |k: &str| s["truth"][k].as_f64().map(|v| format!("{v:.5}")).unwrap_or_default();
+        let truth = |f: fn(&aros_agent::geometry::Pose) -> f64| r.truth.map(|p| format!("{:.5}", f(&p))).unwrap_or_default();
+        let (e, f) = (&r.estimate, &r.reference);
         let _ = writeln!(
             out,
             "{seq},{:.3},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
-            f(&["t"]),
-            truth("x"),
-            truth("y"),
-            truth("theta"),
-            f(&["estimate", "x"]),
-            f(&["estimate", "y"]),
-            f(&["estimate", "theta"]),
-            f(&["reference", "x"]),
-            f(&["reference", "y"]),
-            f(&["reference", "theta"]),
-            f(&["reference", "v"]),
-            f(&["reference", "omega"]),
-            f(&["command", "v"]),
-            f(&["command", "omega"]),
-            s["segment"].as_str().unwrap_or(""),
-            s["fix"],
-            s["status"].as_str().unwrap_or(""),
-            f(&["solve_us"])
+            r.t,
+            truth(|p| p.x),
+            truth(|p| p.y),
+            truth(|p| p.theta),
+            e.x,
+            e.y,
+            e.theta,
+            f.x,
+            f.y,
+            f.theta,
+            f.v,
+            f.omega,
+            r.command.v,
+            r.command.omega,
+            name_of(&r.segment),
+            r.fix,
+            name_of(&r.status),
+            r.solve_us
         );
     }
     out
@@ -356,13 +359,12 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
         return Err(ApiError::Invalid(format!("`points`: must be between 2 and {MAX_SERIES_POINTS}, got {points}")));
     }
     let t = load(&st, id).await?;
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
+    let rows = crate::telemetry::load(&st.pool, id).await?;
+    let n = rows.len() as i64;
     let stride = (n as usize).div_ceil(points).max(1) as i64;
-    let rows: Vec<(String,)> =
-        sqlx::query_as("SELECT sample FROM telemetry WHERE trial_id = ? AND seq % ? = 0 ORDER BY seq").bind(id).bind(stride).fetch_all(&st.pool).await?;
     let (controller, status) = (t["controller"].clone(), t["status"].clone());
     blocking(move || {
-        let records: Vec<aros_agent::trial::TickRecord> = rows.iter().filter_map(|(s,)| serde_json::from_str(s).ok()).collect();
+        let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().filter(|(seq, _)| seq % stride == 0).map(|(_, r)| r).collect();
         let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
         let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();
         let ecol = |f: &dyn Fn(&aros_agent::tracking::TrackingError) -> f64| err.iter().map(|e| round(f(e))).collect::<Vec<_>>();

@@ -15,7 +15,7 @@
 //! change; the options and flags are one byte per sample.
 //!
 //! Measured on simulated 25 Hz trials of the orchard path (`tests` below):
-//! about 60–80 bytes per sample, against about 445 as JSON rows.
+//! 67–72 bytes per sample, against 583–596 of JSON for the same records.
 
 use aros_agent::control::ControlStatus;
 use aros_agent::geometry::{Pose, Twist};
@@ -101,7 +101,7 @@ fn predictor(column: usize) -> Predict {
 }
 
 /// The serde name of a unit enum variant.
-fn name_of<T: serde::Serialize>(v: &T) -> String {
+pub fn name_of<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
 }
 
@@ -150,11 +150,16 @@ pub fn encode(records: &[TickRecord]) -> Vec<u8> {
     raw.extend_from_slice(&sta);
     raw.extend(records.iter().map(|r| r.fix));
     raw.extend(records.iter().map(|r| {
-        u8::from(r.truth.is_some()) * HAS_TRUTH
-            | u8::from(r.truth_twist.is_some()) * HAS_TWIST
-            | u8::from(r.slip.is_some()) * HAS_SLIP
-            | u8::from(r.control_step) * CONTROL_STEP
-            | u8::from(r.reinitialised) * REINITIALISED
+        [
+            (r.truth.is_some(), HAS_TRUTH),
+            (r.truth_twist.is_some(), HAS_TWIST),
+            (r.slip.is_some(), HAS_SLIP),
+            (r.control_step, CONTROL_STEP),
+            (r.reinitialised, REINITIALISED),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .fold(0, |flags, (_, bit)| flags | bit)
     }));
     for r in records {
         put_varint(&mut raw, u64::from(r.iterations));
@@ -226,6 +231,11 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// Entry `i` of a block's dictionary.
+fn pick<T: Copy>(dict: &[T], i: u8, field: &'static str) -> Result<T, BlockError> {
+    dict.get(i as usize).copied().ok_or(BlockError::Unknown { field, value: i.to_string() })
+}
+
 /// Decodes a block back into its samples, bit for bit.
 pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
     let mut raw = Vec::new();
@@ -241,7 +251,6 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
     }
     let segments: Vec<Segment> = r.dict("the segment names")?.iter().map(|s| from_name("segment", s)).collect::<Result<_, _>>()?;
     let statuses: Vec<ControlStatus> = r.dict("the status names")?.iter().map(|s| from_name("status", s)).collect::<Result<_, _>>()?;
-    let pick = |dict: &[_], i: u8, field: &'static str| dict.get(i as usize).copied().ok_or(BlockError::Unknown { field, value: i.to_string() });
     let seg = r.take(n, "the segments")?;
     let sta = r.take(n, "the statuses")?;
     let fix = r.take(n, "the fixes")?;
@@ -283,16 +292,15 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
 mod tests {
     use super::*;
     use aros_agent::control::ControllerParams;
-    use aros_agent::orchard::Orchard;
     use aros_agent::trial::{run_trial, TrialConfig};
     use proptest::prelude::*;
 
+    /// The first `seconds` of a simulated trial of the orchard path.
     fn simulated(controller: &str, seconds: f64) -> Vec<TickRecord> {
-        let orchard = Orchard::paper();
-        let path = orchard.path().truncated(seconds);
-        let mut cfg = TrialConfig::default();
-        cfg.controller = ControllerParams::default_for(controller.parse().unwrap());
-        run_trial(&cfg, &path).records
+        let cfg = TrialConfig { controller: ControllerParams::default_for(controller.parse().unwrap()), ..TrialConfig::default() };
+        let mut records = run_trial(&cfg, &mut |_| {}).unwrap().records;
+        records.retain(|r| r.t < seconds);
+        records
     }
 
     /// Every bit comes back, and a simulated trial takes well under 100

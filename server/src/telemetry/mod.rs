@@ -1,0 +1,177 @@
+//! A trial's stored telemetry: rows while it runs, compact blocks once sealed.
+//!
+//! Samples arrive as rows of `telemetry` (trial, seq, t, the sample as the
+//! agent sent it), so ingest keeps its exactly-once primary key and its
+//! O(batch) acks. Once a trial is sealed (it holds exactly 0..total and
+//! takes no more samples), the [`Compactor`] rewrites its rows into blocks
+//! of `telemetry_blocks` ([`block`]: columnar, lossless, about 60–80 bytes a
+//! sample against about 445), one block of up to 1000 samples per
+//! transaction, so an agent's commit never waits more than a few ms on it.
+//! It also converts every sealed trial of an existing database at start
+//! (migration `0005_telemetry_blocks.sql` adds the table).
+//!
+//! Readers go through [`load`] and [`count`], which see the rows and the
+//! blocks in one read transaction, so a compaction running meanwhile never
+//! hides or doubles a sample.
+
+pub mod block;
+
+use aros_agent::record::TickRecord;
+use sqlx::SqlitePool;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::Notify;
+
+/// Why stored telemetry could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Db(#[from] sqlx::Error),
+    #[error("trial {trial_id}: the telemetry block at seq {first_seq} is damaged: {source}")]
+    Block { trial_id: i64, first_seq: i64, source: block::BlockError },
+}
+
+/// Samples stored for the trial, in rows and blocks.
+pub async fn count(pool: &SqlitePool, trial_id: i64) -> Result<i64, sqlx::Error> {
+    let (n,): (i64,) = sqlx::query_as(
+        "SELECT (SELECT COUNT(*) FROM telemetry WHERE trial_id = ?1) + (SELECT COALESCE(SUM(samples), 0) FROM telemetry_blocks WHERE trial_id = ?1)",
+    )
+    .bind(trial_id)
+    .fetch_one(pool)
+    .await?;
+    Ok(n)
+}
+
+/// Every stored sample of the trial with its seq, in seq order, decoded on
+/// the blocking pool. A row that is not a record (it cannot be one: the
+/// link checks them) is skipped, as before blocks existed.
+pub async fn load(pool: &SqlitePool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, LoadError> {
+    let mut tx = pool.begin().await?;
+    let blocks: Vec<(i64, Vec<u8>)> =
+        sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = ? ORDER BY first_seq").bind(trial_id).fetch_all(&mut *tx).await?;
+    let rows: Vec<(i64, String)> =
+        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(trial_id).fetch_all(&mut *tx).await?;
+    tx.commit().await?;
+    let decoded = tokio::task::spawn_blocking(move || -> Result<Vec<(i64, TickRecord)>, LoadError> {
+        let mut out = Vec::with_capacity(rows.len() + blocks.len() * block::BLOCK_SAMPLES);
+        for (first_seq, bytes) in &blocks {
+            let records = block::decode(bytes).map_err(|source| LoadError::Block { trial_id, first_seq: *first_seq, source })?;
+            out.extend(records.into_iter().enumerate().map(|(i, r)| (first_seq + i as i64, r)));
+        }
+        out.extend(rows.iter().filter_map(|(seq, s)| serde_json::from_str(s).ok().map(|r| (*seq, r))));
+        out.sort_by_key(|(seq, _)| *seq);
+        out.dedup_by_key(|(seq, _)| *seq);
+        Ok(out)
+    })
+    .await;
+    decoded.unwrap_or_else(|e| Err(LoadError::Db(sqlx::Error::Protocol(format!("telemetry decoding panicked: {e}")))))
+}
+
+/// Only the records, in seq order.
+pub async fn records(pool: &SqlitePool, trial_id: i64) -> Result<Vec<TickRecord>, LoadError> {
+    Ok(load(pool, trial_id).await?.into_iter().map(|(_, r)| r).collect())
+}
+
+/// Rewrites a sealed trial's rows into blocks, a block per transaction,
+/// then marks it compacted. Rows that do not decode stay rows. Returns the
+/// samples moved.
+pub async fn compact(pool: &SqlitePool, trial_id: i64) -> Result<usize, sqlx::Error> {
+    let mut after = -1i64;
+    let mut moved = 0;
+    loop {
+        let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT ?")
+            .bind(trial_id)
+            .bind(after)
+            .bind(block::BLOCK_SAMPLES as i64)
+            .fetch_all(pool)
+            .await?;
+        let Some(&(first, _)) = rows.first() else { break };
+        // A run of consecutive seqs that all decode.
+        let (run, next_after) = tokio::task::spawn_blocking(move || {
+            let mut run = Vec::new();
+            for (i, (seq, s)) in rows.iter().enumerate() {
+                match serde_json::from_str::<TickRecord>(s) {
+                    Ok(r) if *seq == first + i as i64 => run.push(r),
+                    // A gap ends the run; a row that is no record stays a row.
+                    Ok(_) => break,
+                    Err(_) if run.is_empty() => return (run, *seq),
+                    Err(_) => break,
+                }
+            }
+            let last = first + run.len() as i64 - 1;
+            (run, last)
+        })
+        .await
+        .unwrap_or((Vec::new(), first));
+        after = next_after;
+        if run.is_empty() {
+            continue;
+        }
+        let n = run.len() as i64;
+        let bytes = tokio::task::spawn_blocking(move || block::encode(&run)).await.map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
+        let mut tx = pool.begin().await?;
+        sqlx::query("INSERT INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES (?, ?, ?, ?)")
+            .bind(trial_id)
+            .bind(first)
+            .bind(n)
+            .bind(bytes)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM telemetry WHERE trial_id = ? AND seq BETWEEN ? AND ?")
+            .bind(trial_id)
+            .bind(first)
+            .bind(first + n - 1)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        moved += n as usize;
+    }
+    sqlx::query("UPDATE trials SET compacted = 1 WHERE id = ? AND sealed = 1").bind(trial_id).execute(pool).await?;
+    Ok(moved)
+}
+
+/// The background task that compacts sealed trials: woken after a seal,
+/// and every [`Compactor::PERIOD`] for seals it was not told of.
+#[derive(Clone)]
+pub struct Compactor {
+    wake: Arc<Notify>,
+}
+
+impl Compactor {
+    /// How often it looks for sealed trials without being woken.
+    pub const PERIOD: Duration = Duration::from_secs(2);
+
+    /// Starts the task on `pool` (inside a Tokio runtime).
+    pub fn start(pool: SqlitePool) -> Self {
+        let wake = Arc::new(Notify::new());
+        let w = wake.clone();
+        tokio::spawn(async move {
+            loop {
+                match Self::round(&pool).await {
+                    Ok(true) => continue,
+                    Ok(false) => {}
+                    Err(e) => eprintln!("aros-server: telemetry compaction: {e}"),
+                }
+                let _ = tokio::time::timeout(Self::PERIOD, w.notified()).await;
+                if pool.is_closed() {
+                    break;
+                }
+            }
+        });
+        Self { wake }
+    }
+
+    /// A trial was sealed: compact it soon.
+    pub fn wake(&self) {
+        self.wake.notify_one();
+    }
+
+    /// Compacts some sealed trials; true when more may wait.
+    async fn round(pool: &SqlitePool) -> Result<bool, sqlx::Error> {
+        let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE sealed = 1 AND compacted = 0 ORDER BY id LIMIT 8").fetch_all(pool).await?;
+        for &(id,) in &ids {
+            compact(pool, id).await?;
+        }
+        Ok(ids.len() == 8)
+    }
+}

@@ -1,0 +1,146 @@
+//! Compact telemetry storage: an existing database's JSON rows become
+//! blocks at start, nothing is lost or changed, readers never see a
+//! half-compacted trial, and the file shrinks.
+
+mod common;
+
+use aros_server::config::Config;
+use aros_server::telemetry;
+
+fn config(dir: &std::path::Path) -> Config {
+    Config {
+        db: dir.join("aros.db").to_string_lossy().into(),
+        listen: "127.0.0.1:0".into(),
+        admin_token: Some("aros_op_storage_test".into()),
+        admin_password: None,
+        demo: false,
+        demo_robots: 0,
+        time_scale: 1.0,
+        max_connections: 512,
+        web_dir: dir.join("no-dashboard"),
+    }
+}
+
+/// A real simulated trial's records and a trial row (sealed or not) that
+/// holds them as JSON rows, as every database before blocks stored them.
+async fn trial_with_rows(pool: &sqlx::SqlitePool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
+    let pid = sqlx::query("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0)")
+        .execute(pool)
+        .await
+        .unwrap()
+        .last_insert_rowid();
+    let id = sqlx::query(
+        "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', ?, 'pd', '{}', '{}', 'completed', ?, ?, 0)",
+    )
+    .bind(pid)
+    .bind(sealed)
+    .bind(records.len() as i64 - 1)
+    .execute(pool)
+    .await
+    .unwrap()
+    .last_insert_rowid();
+    for (seq, r) in records.iter().enumerate() {
+        sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
+            .bind(id)
+            .bind(seq as i64)
+            .bind(r.t)
+            .bind(serde_json::to_string(r).unwrap())
+            .execute(pool)
+            .await
+            .unwrap();
+    }
+    id
+}
+
+fn simulated() -> Vec<aros_agent::trial::TickRecord> {
+    let p = aros_agent::orchard::Path::orchard(
+        &aros_agent::orchard::Orchard::simcoe(),
+        &aros_agent::orchard::PathSpec { target_duration: 120.0, ..Default::default() },
+    );
+    aros_agent::trial::run_trial_on(&aros_agent::trial::TrialConfig::default(), &p, &mut |_| {}).unwrap().records
+}
+
+async fn compacted(pool: &sqlx::SqlitePool, id: i64) -> bool {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let (c,): (bool,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = ?").bind(id).fetch_one(pool).await.unwrap();
+        if c || std::time::Instant::now() > deadline {
+            return c;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}
+
+async fn used_bytes(pool: &sqlx::SqlitePool) -> i64 {
+    sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await.unwrap();
+    let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(pool).await.unwrap();
+    let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(pool).await.unwrap();
+    let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(pool).await.unwrap();
+    (pages - free) * size
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_existing_databases_rows_become_blocks_at_start_and_nothing_changes() {
+    let dir = common::temp_dir("storage");
+    let records = simulated();
+    let n = records.len();
+    // The old database: migrations applied, JSON rows, no server running.
+    let (sealed, open, before_bytes) = {
+        let pool = aros_server::db::connect(&config(&dir).db).await.unwrap();
+        let sealed = trial_with_rows(&pool, &records, true).await;
+        let open = trial_with_rows(&pool, &records[..500], false).await;
+        let b = used_bytes(&pool).await;
+        pool.close().await;
+        (sealed, open, b)
+    };
+    // The server starts: its compactor converts the sealed trial.
+    let (_, _, st) = aros_server::build_app(&config(&dir)).await.unwrap();
+    let expected: Vec<String> = records.iter().map(|r| serde_json::to_string(r).unwrap()).collect();
+    // Readers during the compaction always see every sample once, in order.
+    let mut reads = 0;
+    while !compacted(&st.pool, sealed).await || reads == 0 {
+        let got = telemetry::load(&st.pool, sealed).await.unwrap();
+        assert_eq!(got.len(), n, "read {reads}: a reader saw {} of {n} samples", got.len());
+        assert!(got.iter().enumerate().all(|(i, (seq, _))| *seq == i as i64), "read {reads}: seqs out of order");
+        reads += 1;
+        if reads > 200 {
+            break;
+        }
+    }
+    assert!(compacted(&st.pool, sealed).await, "the sealed trial was not compacted within 20 s");
+    let got = telemetry::load(&st.pool, sealed).await.unwrap();
+    let got: Vec<String> = got.iter().map(|(_, r)| serde_json::to_string(r).unwrap()).collect();
+    assert!(got == expected, "compaction changed a sample");
+    assert_eq!(telemetry::count(&st.pool, sealed).await.unwrap() as usize, n);
+    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(sealed).fetch_one(&st.pool).await.unwrap();
+    assert_eq!(rows, 0, "rows left after compaction");
+    // The running trial keeps its rows: it may still take samples.
+    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(open).fetch_one(&st.pool).await.unwrap();
+    assert_eq!(rows, 500);
+    // Compact: under 100 bytes a sample in the blocks, and the pages in use shrink.
+    let (block_bytes,): (i64,) =
+        sqlx::query_as("SELECT SUM(LENGTH(bytes)) FROM telemetry_blocks WHERE trial_id = ?").bind(sealed).fetch_one(&st.pool).await.unwrap();
+    let per = block_bytes as f64 / n as f64;
+    assert!(per < 100.0, "{per:.1} bytes a sample");
+    let after_bytes = used_bytes(&st.pool).await;
+    eprintln!("{n} samples: {per:.1} bytes a sample in blocks; pages in use {before_bytes} -> {after_bytes} bytes");
+    assert!(after_bytes < before_bytes * 2 / 3, "pages in use {before_bytes} -> {after_bytes}");
+    // The CSV reads the blocks.
+    let csv_rows = aros_server::telemetry::load(&st.pool, sealed).await.unwrap().len();
+    assert_eq!(csv_rows, n);
+}
+
+/// A damaged block is a clear error naming the trial and the block, never
+/// a panic or a silent gap.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_damaged_block_is_named() {
+    let dir = common::temp_dir("storage-damaged");
+    let (_, _, st) = aros_server::build_app(&config(&dir)).await.unwrap();
+    let records = simulated();
+    let id = trial_with_rows(&st.pool, &records[..1500], true).await;
+    st.compactor.wake();
+    assert!(compacted(&st.pool, id).await);
+    sqlx::query("UPDATE telemetry_blocks SET bytes = X'00010203' WHERE trial_id = ? AND first_seq = 1000").bind(id).execute(&st.pool).await.unwrap();
+    let e = telemetry::load(&st.pool, id).await.unwrap_err().to_string();
+    assert!(e.contains(&format!("trial {id}")) && e.contains("seq 1000"), "{e}");
+}
