@@ -28,7 +28,9 @@ default world, and writes prediction.json and prediction.md (prediction vs
 paper: Tables 2 and 3 with mean +- sigma, the ranking, the T-turn analysis),
 and with `--validation` that section of docs/validation.md; `sweep` ranks the
 six under firm, soft and snow-melt ground and steady, noisy and float-prone
-GNSS, and draws the ranks as an SVG.
+GNSS and GNSS outages, and draws the ranks as an SVG; `tturn` writes the
+T-turn table under both turn geometries; `segments` splits Table 2 between
+the lanes and the turns.
 """
 
 import argparse
@@ -259,6 +261,7 @@ SWEEP = [
     ("RTK, steady", "soft", {"gnss_fixed_sigma": 0.007, "gnss_fixed_mean_s": 3000}),
     ("RTK, noisy (5 cm)", "soft", {"gnss_fixed_sigma": 0.05}),
     ("float-prone (fix lasts 30 s)", "soft", {"gnss_fixed_mean_s": 30}),
+    ("outages (20 s every 2 min)", "soft", {"gnss_outage_s": 20, "gnss_outage_every_s": 120}),
 ]
 
 
@@ -338,9 +341,49 @@ def tturn(args):
     print("\n".join(lines))
 
 
+def segments(args):
+    """Where each paper-faithful controller's error accrues, in the
+    calibrated world: Table 2 (against the estimate) on the straight lanes
+    and on the T-turns apart, and the share of each squared error that
+    accrues in the turns (`metrics.by_segment`), mean over `--seeds` seeds
+    of `aros-agent compare`; writes segments.json and, with `--validation`,
+    the table between the segments markers."""
+    cal = json.load(open(os.path.join(args.out, "calibration.json")))["fitted"]
+    cmd = [args.agent, "compare", "--controllers", ",".join(CONTROLLERS), "--seeds", str(args.seeds), "--json", "--variant", "paper", "--disturbance", json.dumps(cal)]
+    doc = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+    rows = {}
+    for c in CONTROLLERS:
+        r = doc["controllers"][c]["by_segment"]
+        rows[c] = {
+            "turn_time": r["turn_time"],
+            **{f"{k}_{part}": r[part][k] for k in ("x", "y", "theta", "omega") for part in ("straight", "turns")},
+            **{f"{k}_turn_share": r["turn_share"][i] for i, k in enumerate(("x", "y", "theta", "v", "omega"))},
+        }
+    with open(os.path.join(args.out, "segments.json"), "w") as f:
+        json.dump({"seeds": args.seeds, "variant": "paper", "world": cal, "controllers": rows}, f, indent=2)
+    lines = [f"Table 2 on the lanes and on the T-turns apart, paper variants, calibrated world, {args.seeds} seeds (the paper gives only the whole trial):", "",
+             "| controller | paper θ | θ lanes / turns [rad] | θ² in turns | paper x | x lanes / turns [m] | x² in turns | ω lanes / turns [rad/s] | ω² in turns |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for c in CONTROLLERS:
+        r = rows[c]
+        lines.append(f"| {c.upper()} | {PAPER_RMSE[c][2]:.4f} | {r['theta_straight']:.4f} / {r['theta_turns']:.4f} | {100 * r['theta_turn_share']:.0f} % | "
+                     f"{PAPER_RMSE[c][0]:.4f} | {r['x_straight']:.4f} / {r['x_turns']:.4f} | {100 * r['x_turn_share']:.0f} % | "
+                     f"{r['omega_straight']:.4f} / {r['omega_turns']:.4f} | {100 * r['omega_turn_share']:.0f} % |")
+    lines.append("")
+    lines.append(f"The turns are {100 * rows['nmpc']['turn_time']:.0f} % of the trial's samples.")
+    if args.validation:
+        text = open(args.validation).read()
+        b, e = "<!-- segments:begin (scripts/calibrate_twin.py segments writes this table) -->", "<!-- segments:end -->"
+        if b in text and e in text:
+            head, rest = text.split(b, 1)
+            text = head + b + "\n" + "\n".join(lines) + "\n" + e + rest.split(e, 1)[1]
+            open(args.validation, "w").write(text)
+    print("\n".join(lines))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=["fit", "predict", "sweep", "tturn"])
+    p.add_argument("mode", choices=["fit", "predict", "sweep", "tturn", "segments"])
     p.add_argument("--agent", default="target/release/aros-agent")
     p.add_argument("--out", default="docs/twin")
     p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
@@ -349,10 +392,10 @@ def main():
     p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
     args = p.parse_args()
     if args.seeds is None:
-        args.seeds = {"fit": 3, "predict": 10, "sweep": 3, "tturn": 10}[args.mode]
+        args.seeds = {"fit": 3, "predict": 10, "sweep": 3, "tturn": 10, "segments": 3}[args.mode]
     if not math.isfinite(args.seeds) or args.seeds < 1:
         sys.exit("--seeds must be at least 1")
-    {"fit": fit, "predict": predict, "sweep": sweep, "tturn": tturn}[args.mode](args)
+    {"fit": fit, "predict": predict, "sweep": sweep, "tturn": tturn, "segments": segments}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@
 # docs/twin/improved_tables.md), the fit of the world on the NMPC row
 # (docs/twin/calibration.json), the prediction of the other five with the
 # paper variants (the "What the twin predicts" section), the sensitivity
-# sweep (docs/sensitivity.svg) and the T-turn geometry table. About 5
+# sweep (docs/sensitivity.svg), the T-turn geometry table and where the
+# error accrues (lanes against turns). About 5
 # minutes on 2 cores. The prose around the tables quotes figures from the
 # run it was written with; read it again after a rerun.
 set -euo pipefail
@@ -21,4 +22,5 @@ python3 scripts/calibrate_twin.py fit --agent "$agent" --out docs/twin
 python3 scripts/calibrate_twin.py predict --agent "$agent" --out docs/twin --validation docs/validation.md
 python3 scripts/calibrate_twin.py sweep --agent "$agent" --out docs/twin --svg docs/sensitivity.svg
 python3 scripts/calibrate_twin.py tturn --agent "$agent" --out docs/twin --validation docs/validation.md
+python3 scripts/calibrate_twin.py segments --agent "$agent" --out docs/twin --validation docs/validation.md
 echo "docs/validation.md, docs/twin/ and docs/sensitivity.svg regenerated"

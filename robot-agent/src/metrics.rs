@@ -41,6 +41,19 @@ pub struct TTurn {
     pub change_pct: f64,
 }
 
+/// Table 2's RMSE (against the estimate) on the straight lanes and on the
+/// T-turns apart, and each error's share of its squared sum accrued in the
+/// turns: where a trial's error comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SegmentRmse {
+    pub straight: Rmse,
+    pub turns: Rmse,
+    /// Fraction of Σe² of (x, y, θ, v, ω) that accrued in the turns, 0–1.
+    pub turn_share: [f64; 5],
+    /// Fraction of the samples in the turns, 0–1.
+    pub turn_time: f64,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Localization {
     /// RMS of the estimate's position error against ground truth [m].
@@ -90,6 +103,10 @@ pub struct TrialMetrics {
     pub iac: Iac,
     pub tturn: TTurn,
     pub tturn_truth: Option<TTurn>,
+    /// Table 2 on the lanes and on the turns apart (absent in metrics
+    /// stored before it existed).
+    #[serde(default)]
+    pub by_segment: SegmentRmse,
     /// The estimate against ground truth.
     pub localization: Option<Localization>,
     pub cross_track: CrossTrack,
@@ -207,6 +224,26 @@ fn tturn(records: &[TickRecord], truth: bool) -> TTurn {
     TTurn { small, large, change_pct: if small > 0.0 { improvement_pct(large, small) } else { 0.0 } }
 }
 
+fn by_segment(records: &[TickRecord]) -> SegmentRmse {
+    let (mut straight, mut turns) = (Acc::new(), Acc::new());
+    for r in records {
+        match r.segment {
+            Segment::Straight => straight.add(errors(r, false)),
+            Segment::SmallTTurn | Segment::LargeTTurn => turns.add(errors(r, false)),
+        }
+    }
+    let share = std::array::from_fn(|i| {
+        let total = straight.sq[i] + turns.sq[i];
+        if total > 0.0 {
+            turns.sq[i] / total
+        } else {
+            0.0
+        }
+    });
+    let n = (straight.n + turns.n).max(1) as f64;
+    SegmentRmse { straight: straight.rmse(), turns: turns.rmse(), turn_share: share, turn_time: turns.n as f64 / n }
+}
+
 fn cross(records: &[TickRecord], truth: bool) -> CrossTrack {
     let e: Vec<f64> = records.iter().map(|r| cross_track(r, truth)).collect();
     let n = e.len().max(1) as f64;
@@ -253,6 +290,7 @@ pub fn compute(records: &[TickRecord], dt: f64) -> TrialMetrics {
         iac,
         tturn: tturn(records, false),
         tturn_truth: has_truth.then(|| tturn(records, true)),
+        by_segment: by_segment(records),
         localization: has_truth.then(|| Localization {
             position_rms_m: (loc_sq / n).sqrt(),
             position_rms_rtk_m: if n_rtk > 0 { (loc_rtk_sq / n_rtk as f64).sqrt() } else { f64::NAN },
@@ -308,5 +346,33 @@ mod tests {
             let ours = improvement_pct(sum_of("pd"), v);
             assert!((ours - paper).abs() < 0.006, "{name}: {ours:.3} vs paper {paper}");
         }
+    }
+
+    /// Lane and turn RMSE are computed over their own samples, and the
+    /// shares add the squared errors: 3 lane samples with y error 0.1 and
+    /// 1 turn sample with y error 0.2 give 0.04 / (0.03 + 0.04).
+    #[test]
+    fn errors_are_split_between_lanes_and_turns() {
+        let rec = |segment, y_err: f64| TickRecord {
+            t: 0.0,
+            truth: None,
+            truth_twist: None,
+            estimate: crate::geometry::Pose::new(0.0, y_err, 0.0),
+            reference: Default::default(),
+            command: Default::default(),
+            segment,
+            fix: 4,
+            control_step: false,
+            status: crate::control::ControlStatus::Ok,
+            solve_us: 0.0,
+            iterations: 0,
+            slip: None,
+            reinitialised: false,
+        };
+        let records = [rec(Segment::Straight, 0.1), rec(Segment::Straight, -0.1), rec(Segment::Straight, 0.1), rec(Segment::LargeTTurn, 0.2)];
+        let m = compute(&records, 0.04).by_segment;
+        assert!((m.straight.y - 0.1).abs() < 1e-12 && (m.turns.y - 0.2).abs() < 1e-12, "{m:?}");
+        assert!((m.turn_share[1] - 0.04 / 0.07).abs() < 1e-12, "{m:?}");
+        assert_eq!((m.turn_share[0], m.turn_time), (0.0, 0.25));
     }
 }

@@ -191,6 +191,7 @@ pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
     let track = cfg.odometry_chi * cfg.platform.track;
     let mut w = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track);
     w.set_gnss_noise(cfg.disturbance.gnss_fixed_sigma, cfg.disturbance.gnss_fixed_mean_s);
+    w.set_gnss_outages(cfg.disturbance.gnss_outage_s, cfg.disturbance.gnss_outage_every_s);
     w
 }
 

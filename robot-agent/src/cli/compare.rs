@@ -55,6 +55,8 @@ fn mean_std(ms: &[TrialMetrics]) -> (Value, Value) {
     fn walk(vs: &[&Value], std: bool) -> Value {
         match vs.first() {
             Some(Value::Object(o)) => Value::Object(o.keys().map(|k| (k.clone(), walk(&vs.iter().map(|v| &v[k]).collect::<Vec<_>>(), std))).collect()),
+            // Element by element (e.g. `by_segment.turn_share`).
+            Some(Value::Array(a)) => Value::Array((0..a.len()).map(|i| walk(&vs.iter().map(|v| &v[i]).collect::<Vec<_>>(), std)).collect()),
             Some(Value::Number(_)) => {
                 let xs: Vec<f64> = vs.iter().filter_map(|v| v.as_f64()).collect();
                 let n = xs.len().max(1) as f64;
@@ -103,6 +105,7 @@ pub fn json_document(summaries: &[ControllerSummary], seeds: usize, cfg: &TrialC
             "rmse": m["rmse"], "rmse_truth": m["rmse_truth"],
             "iac": m["iac"],
             "tturn": m["tturn"], "tturn_truth": m["tturn_truth"],
+            "by_segment": m["by_segment"],
             "localization": m["localization"],
             "cross_track": m["cross_track"], "cross_track_truth": m["cross_track_truth"],
             "max_errors": m["max_errors"], "solver": m["solver"],

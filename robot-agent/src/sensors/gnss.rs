@@ -10,6 +10,8 @@
 //!   60 s before re-fix (the Reach RS+ needs 1–2 min), none 20 s.
 //! * **Errors.** Fixed: white 1 cm (7 mm + 1 ppm). Float: a Gauss–Markov
 //!   offset, σ 0.2 m, τ 30 s, plus white 5 cm. None: empty position fields.
+//! * **Outages** (optional, [`Outages`]): no fix at all for a set time,
+//!   periodically, as under a canopy; the receiver comes back in float.
 
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -215,12 +217,39 @@ pub struct GnssReceiver {
     pub fixed_sigma: f64,
     /// Mean time in RTK fixed before a drop to float [s].
     pub fixed_mean_s: f64,
+    /// Scheduled outages, if any.
+    pub outages: Option<Outages>,
+}
+
+/// Periodic outages: no fix during [(k + ½)·every, (k + ½)·every + length).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outages {
+    /// Each outage's length [s].
+    pub length_s: f64,
+    /// Their period [s].
+    pub every_s: f64,
+}
+
+impl Outages {
+    /// Whether time `t` [s] falls in an outage.
+    pub fn covers(&self, t: f64) -> bool {
+        let phase = (t - 0.5 * self.every_s).rem_euclid(self.every_s);
+        t >= 0.5 * self.every_s && phase < self.length_s
+    }
 }
 
 impl GnssReceiver {
     pub fn new(frame: LocalFrame) -> Self {
         // 15:00 UTC, mid-morning at Simcoe in March.
-        Self { frame, quality: FixQuality::RtkFixed, float_offset: (0.0, 0.0), time_of_day0: 15.0 * 3600.0, fixed_sigma: 0.01, fixed_mean_s: 300.0 }
+        Self {
+            frame,
+            quality: FixQuality::RtkFixed,
+            float_offset: (0.0, 0.0),
+            time_of_day0: 15.0 * 3600.0,
+            fixed_sigma: 0.01,
+            fixed_mean_s: 300.0,
+            outages: None,
+        }
     }
 
     fn transition(&mut self, rng: &mut impl Rng) {
@@ -237,6 +266,13 @@ impl GnssReceiver {
     /// One 5 Hz epoch at time t for the true antenna position (map frame).
     pub fn epoch(&mut self, t: f64, x: f64, y: f64, rng: &mut impl Rng) -> String {
         self.transition(rng);
+        // In a scheduled outage there is no fix; the first epoch after it
+        // is float, as an RTK receiver re-acquires.
+        match self.outages {
+            Some(o) if o.covers(t) => self.quality = FixQuality::None,
+            Some(o) if self.quality == FixQuality::None && o.covers(t - 0.2) => self.quality = FixQuality::RtkFloat,
+            _ => {}
+        }
         let n = Normal::new(0.0, 1.0).unwrap();
         let phi = (-0.2f64 / 30.0).exp();
         let k = 0.2 * (1.0 - phi * phi).sqrt();
@@ -248,6 +284,35 @@ impl GnssReceiver {
         };
         let latlon = self.frame.to_wgs84(x + ex, y + ey).ok();
         format_gga(self.time_of_day0 + t, latlon, self.quality, sats, hdop, 1.0)
+    }
+}
+
+#[cfg(test)]
+mod outage_tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// An outage of 20 s every 120 s: no fix in it, float right after, and
+    /// the chain's own states elsewhere.
+    #[test]
+    fn outages_have_no_fix_and_end_in_float() {
+        let mut g = GnssReceiver::new(LocalFrame::simcoe());
+        g.outages = Some(Outages { length_s: 20.0, every_s: 120.0 });
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut none_in_outage = 0;
+        for k in 0..3000 {
+            let t = k as f64 * 0.2;
+            let gga = g.epoch(t, 1.0, 2.0, &mut rng);
+            let in_outage = (60.0..80.0).contains(&t) || (180.0..200.0).contains(&t);
+            if in_outage {
+                assert_eq!(g.quality, FixQuality::None, "t {t}: {gga}");
+                none_in_outage += 1;
+            }
+            if (t - 80.0).abs() < 1e-9 || (t - 200.0).abs() < 1e-9 {
+                assert_eq!(g.quality, FixQuality::RtkFloat, "t {t}: back in float");
+            }
+        }
+        assert_eq!(none_in_outage, 200);
     }
 }
 

@@ -26,11 +26,28 @@ pub struct Disturbance {
     pub gnss_fixed_sigma: f64,
     /// Mean time in RTK fixed before a drop to float [s]. Range 30–3000.
     pub gnss_fixed_mean_s: f64,
+    /// GNSS outages (canopy, a building): no fix at all for this long
+    /// [s], once every `gnss_outage_every_s`; the receiver comes back in
+    /// float. 0 (the default) is none. Range 0–50, under the safety
+    /// layer's 60 s GNSS-loss stop.
+    pub gnss_outage_s: f64,
+    /// The outages' period [s]; the first starts half a period in.
+    /// Range 60–600.
+    pub gnss_outage_every_s: f64,
 }
 
 impl Default for Disturbance {
     fn default() -> Self {
-        Self { friction: 1.0, rolling: 1.0, patches: 10, patch_radius: 1.0, gnss_fixed_sigma: 0.01, gnss_fixed_mean_s: 300.0 }
+        Self {
+            friction: 1.0,
+            rolling: 1.0,
+            patches: 10,
+            patch_radius: 1.0,
+            gnss_fixed_sigma: 0.01,
+            gnss_fixed_mean_s: 300.0,
+            gnss_outage_s: 0.0,
+            gnss_outage_every_s: 120.0,
+        }
     }
 }
 
@@ -58,7 +75,9 @@ impl Disturbance {
         check("patches", "[0, 40]", self.patches as f64, 0.0, 40.0)?;
         check("patch_radius", "[0.5, 2.0]", self.patch_radius, 0.5, 2.0)?;
         check("gnss_fixed_sigma", "[0.007, 0.05] m", self.gnss_fixed_sigma, 0.007, 0.05)?;
-        check("gnss_fixed_mean_s", "[30, 3000] s", self.gnss_fixed_mean_s, 30.0, 3000.0)
+        check("gnss_fixed_mean_s", "[30, 3000] s", self.gnss_fixed_mean_s, 30.0, 3000.0)?;
+        check("gnss_outage_s", "[0, 50] s", self.gnss_outage_s, 0.0, 50.0)?;
+        check("gnss_outage_every_s", "[60, 600] s", self.gnss_outage_every_s, 60.0, 600.0)
     }
 }
 

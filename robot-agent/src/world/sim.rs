@@ -45,6 +45,11 @@ impl SimWorld {
         self.gnss.fixed_mean_s = fixed_mean_s;
     }
 
+    /// Schedules GNSS outages (none when `length_s` is 0).
+    pub fn set_gnss_outages(&mut self, length_s: f64, every_s: f64) {
+        self.gnss.outages = (length_s > 0.0).then_some(crate::sensors::gnss::Outages { length_s, every_s });
+    }
+
     /// The receiver's sentence at this instant, if one is due.
     fn epoch(&mut self) {
         if self.k % GNSS_PERIOD_MS == GNSS_PHASE_MS {
