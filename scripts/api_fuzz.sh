@@ -30,6 +30,26 @@ for _ in range(200):
     except Exception:
         time.sleep(0.1)
 PY
+# Real data for the documented examples (trials 1 and 2): two finished
+# simulations, so that the trial, series, telemetry and comparison bodies
+# are checked against their schemas with content, not only as 404s.
+python3 - "$port" <<'PY'
+import json, sys, time, urllib.request
+base = f"http://127.0.0.1:{sys.argv[1]}/api/v1"
+def call(method, path, body=None):
+    req = urllib.request.Request(base + path, method=method, data=None if body is None else json.dumps(body).encode(),
+                                 headers={"Authorization": "Bearer aros_op_fuzz", "Content-Type": "application/json"})
+    return json.load(urllib.request.urlopen(req, timeout=10))
+rows = [{"y": 3.0 * i, "x_start": 0.0, "x_end": 20.0, "spacing": 4.0} for i in range(3)]
+orchard = call("POST", "/orchards", {"name": "fuzz", "rows": rows})
+path = call("POST", "/paths", {"orchard_id": orchard["id"], "name": "fuzz", "spec": {"target_duration": 60}})
+ids = call("POST", "/simulations", {"path_id": path["id"], "controllers": ["pd", "nmpc"]})["trial_ids"]
+deadline = time.time() + 120
+while time.time() < deadline and not all(call("GET", f"/trials/{i}")["status"] == "completed" for i in ids):
+    time.sleep(0.5)
+assert all(call("GET", f"/trials/{i}")["status"] == "completed" for i in ids), "the seed simulations did not complete"
+print("seeded trials", ids)
+PY
 # The WebSockets are tested by the Rust suites; the e-stops would latch the demo robot.
 # From the temp directory: schemathesis keeps its cache in the working directory.
 st="$PWD/$venv/bin/schemathesis"

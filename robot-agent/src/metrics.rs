@@ -14,7 +14,13 @@ use crate::orchard::Segment;
 use crate::record::TickRecord;
 use serde::{Deserialize, Serialize};
 
+/// A number that may be NaN: serde_json writes NaN as null, so null reads back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Rmse {
     pub x: f64,
     pub y: f64,
@@ -25,6 +31,7 @@ pub struct Rmse {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Iac {
     pub v: f64,
     pub omega: f64,
@@ -32,6 +39,7 @@ pub struct Iac {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TTurn {
     /// RMSE sum over the small T-turn sections.
     pub small: f64,
@@ -45,6 +53,7 @@ pub struct TTurn {
 /// T-turns apart, and each error's share of its squared sum accrued in the
 /// turns: where a trial's error comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SegmentRmse {
     pub straight: Rmse,
     pub turns: Rmse,
@@ -55,10 +64,13 @@ pub struct SegmentRmse {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Localization {
     /// RMS of the estimate's position error against ground truth [m].
     pub position_rms_m: f64,
-    /// The same, over samples in RTK fix.
+    /// The same, over samples in RTK fix; NaN (JSON null) with none.
+    #[serde(deserialize_with = "nan_if_null")]
+    #[cfg_attr(feature = "openapi", schema(nullable))]
     pub position_rms_rtk_m: f64,
     pub position_max_m: f64,
     pub heading_rms_rad: f64,
@@ -67,6 +79,7 @@ pub struct Localization {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CrossTrack {
     /// RMS of the signed cross-track error (left of the path positive) [m].
     pub rms_m: f64,
@@ -76,8 +89,14 @@ pub struct CrossTrack {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SolverStats {
+    /// Median solve time of the control steps [µs]; NaN (JSON null) without any.
+    #[serde(deserialize_with = "nan_if_null")]
+    #[cfg_attr(feature = "openapi", schema(nullable))]
     pub median_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    #[cfg_attr(feature = "openapi", schema(nullable))]
     pub p99_us: f64,
     pub max_us: f64,
     /// Control steps whose status was not nominal (fallback, safe stop, …).
@@ -86,6 +105,7 @@ pub struct SolverStats {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MaxErrors {
     pub position_m: f64,
     pub theta_rad: f64,
@@ -93,6 +113,7 @@ pub struct MaxErrors {
 
 /// Everything a trial is judged by.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TrialMetrics {
     /// Table 2 against the EKF estimate (the paper's way).
     pub rmse: Rmse,
@@ -145,6 +166,7 @@ pub const PAPER_TTURN_CHANGE_PCT: [(&str, f64); 6] = [("pd", 113.12), ("clf", 70
 
 /// One controller's row of the paper's results, for showing beside ours.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PaperRow {
     pub rmse: Rmse,
     pub iac: Iac,

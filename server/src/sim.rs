@@ -32,18 +32,24 @@ use std::sync::Arc;
 
 pub use crate::sim_queue::MAX_WAITING;
 
-#[derive(Debug, Deserialize)]
+/// A controller to simulate: its name (Table 1's parameters), or its name
+/// with overrides.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum ControllerSpec {
+    /// `pd`, `clf`, `smc`, `nmpc`, `tbnmpc` or `mpsmc`.
     Name(String),
     WithParams {
         controller: String,
+        /// Overrides of Table 1 (`aros_agent::control::ControllerParams`).
         #[serde(default)]
+        #[schema(value_type = Object)]
         params: Value,
     },
 }
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/simulations`: controllers to run on a path, server-side.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CreateSimulation {
     pub path_id: i64,
@@ -85,8 +91,12 @@ pub fn resolve_field(seed: Option<u64>, terrain: Option<&str>, plant: Option<&st
     Ok((seed.unwrap_or(1), terrain, plant))
 }
 
-#[utoipa::path(post, path = "/api/v1/simulations", tag = "simulations", request_body(content = serde_json::Value, description = "`{path_id, controllers: [name | {controller, params}], seed?, terrain?, plant?}`"), responses((status = 202, description = "Trial ids; results are stored as trials", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
-pub async fn create(Operator(a): Operator, State(st): State<AppState>, ApiJson(req): ApiJson<CreateSimulation>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+#[utoipa::path(post, path = "/api/v1/simulations", tag = "simulations", request_body = CreateSimulation, responses((status = 202, description = "Trial ids; results are stored as trials", body = SimulationsQueued), (status = 404, description = "No such path", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody), (status = 503, description = "The queue is full: retry after `Retry-After` seconds", body = crate::error::ErrorBody)))]
+pub async fn create(
+    Operator(a): Operator,
+    State(st): State<AppState>,
+    ApiJson(req): ApiJson<CreateSimulation>,
+) -> ApiResult<(StatusCode, ApiJson<SimulationsQueued>)> {
     if req.controllers.is_empty() || req.controllers.len() > 12 {
         return Err(ApiError::Invalid(format!("`controllers`: 1 to 12 entries, got {}", req.controllers.len())));
     }
@@ -134,7 +144,18 @@ pub async fn create(Operator(a): Operator, State(st): State<AppState>, ApiJson(r
     for (id, (seed, p)) in ids.iter().copied().zip(runs) {
         spawn_run(&st, id, TrialConfig { controller: p, seed, terrain, plant, orchard: orchard.clone(), ..Default::default() }, path.clone());
     }
-    Ok((StatusCode::ACCEPTED, ApiJson(json!({"trial_ids": ids, "batch": batch, "seeds": seeds, "status": "queued"}))))
+    Ok((StatusCode::ACCEPTED, ApiJson(SimulationsQueued { trial_ids: ids, batch, seeds, status: TrialStatus::Queued })))
+}
+
+/// The answer to `POST /api/v1/simulations`: the queued trials.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct SimulationsQueued {
+    /// One trial per controller and seed, in that order.
+    pub trial_ids: Vec<i64>,
+    /// The batch's id (its first trial's), for `GET /api/v1/trials?batch=`.
+    pub batch: i64,
+    pub seeds: Vec<u64>,
+    pub status: TrialStatus,
 }
 
 /// Inserts one queued simulation trial per run, in one transaction; the

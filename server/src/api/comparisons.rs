@@ -5,26 +5,78 @@
 use crate::api::trials;
 use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::lifecycle::TrialStatus;
 use crate::state::AppState;
-use aros_agent::metrics::improvement_pct;
+use aros_agent::metrics::{improvement_pct, CrossTrack, Iac, Localization, MaxErrors, PaperRow, Rmse, SolverStats, TTurn};
 use axum::extract::State;
-use serde::Deserialize;
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/comparisons`: which trials, and the baseline of the improvements.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"trial_ids": [1, 2], "baseline": 1}))]
 pub struct CreateComparison {
+    /// 1 to 50 completed trials.
     pub trial_ids: Vec<i64>,
+    /// The trial the improvements are over (default: the first).
     #[serde(default)]
     pub baseline: Option<i64>,
 }
 
-fn num(v: &Value, p: &[&str]) -> f64 {
-    p.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN)
+/// The comparison: one row per trial, the baseline's first.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Comparison {
+    pub baseline: i64,
+    pub trials: Vec<ComparisonRow>,
 }
 
-#[utoipa::path(post, path = "/api/v1/comparisons", tag = "comparisons", request_body(content = serde_json::Value, description = "`{trial_ids: [...], baseline?}`"), responses((status = 200, description = "Table 2 and 3 metrics, T-turns, improvements over the baseline", body = serde_json::Value), (status = 409, description = "A trial has not completed", body = serde_json::Value)))]
-pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Value>> {
+/// One trial's Tables 2 and 3, T-turns and improvements over the baseline.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ComparisonRow {
+    pub trial_id: i64,
+    pub controller: String,
+    /// `paper` or `improved`.
+    pub variant: String,
+    pub kind: trials::TrialKind,
+    pub robot_id: Option<i64>,
+    pub path_id: i64,
+    /// The run's seed, terrain and plant.
+    #[schema(value_type = Object)]
+    pub config: Value,
+    pub rmse: Rmse,
+    pub rmse_truth: Option<Rmse>,
+    pub iac: Iac,
+    pub tturn: TTurn,
+    pub tturn_truth: Option<TTurn>,
+    /// The paper's field results for this controller, to show beside ours.
+    pub paper: Option<PaperRow>,
+    pub localization: Option<Localization>,
+    /// Against ground truth (simulations only).
+    pub cross_track: Option<CrossTrack>,
+    pub max_errors: Option<MaxErrors>,
+    pub solver: SolverStats,
+    pub duration_s: f64,
+    pub improvement_pct: Improvement,
+}
+
+/// (baseline / trial − 1) × 100 per figure, the paper's improvement.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Improvement {
+    pub rmse_sum: f64,
+    pub iac_sum: f64,
+    pub rmse: Rmse,
+    pub rmse_truth: Option<Rmse>,
+    pub iac: Iac,
+}
+
+fn rmse_imp(b: &Rmse, m: &Rmse) -> Rmse {
+    let i = improvement_pct;
+    Rmse { x: i(b.x, m.x), y: i(b.y, m.y), theta: i(b.theta, m.theta), v: i(b.v, m.v), omega: i(b.omega, m.omega), sum: i(b.sum, m.sum) }
+}
+
+#[utoipa::path(post, path = "/api/v1/comparisons", tag = "comparisons", request_body = CreateComparison, responses((status = 200, description = "Table 2 and 3 metrics, T-turns, improvements over the baseline", body = Comparison), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 409, description = "A trial has not completed", body = crate::error::ErrorBody), (status = 422, description = "No trials, or more than 50", body = crate::error::ErrorBody)))]
+pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson<CreateComparison>) -> ApiResult<ApiJson<Comparison>> {
     let mut ids = req.trial_ids.clone();
     if ids.is_empty() || ids.len() > 50 {
         return Err(ApiError::Invalid(format!("`trial_ids`: 1 to 50 trials, got {}", ids.len())));
@@ -36,35 +88,46 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
     let mut loaded = Vec::new();
     for id in &ids {
         let t = trials::load(&st, *id).await?;
-        if t["status"] != "completed" || t["metrics"].is_null() {
-            return Err(ApiError::Conflict(format!("trial {id} is {}, not completed: it has no metrics yet", t["status"].as_str().unwrap_or("?"))));
-        }
-        loaded.push(t);
+        let m = match (t.status, t.metrics) {
+            (TrialStatus::Completed, Some(m)) => m,
+            _ => return Err(ApiError::Conflict(format!("trial {id} is {}, not completed: it has no metrics yet", t.status))),
+        };
+        loaded.push((t, m));
     }
-    let base = loaded.iter().find(|t| t["id"] == baseline).cloned().unwrap_or(Value::Null);
-    let bm = &base["metrics"];
-    let rows: Vec<Value> = loaded
-        .iter()
-        .map(|t| {
-            let m = &t["metrics"];
-            let imp = |group: &str, keys: &[&str]| -> Value {
-                keys.iter().map(|k| (k.to_string(), json!(improvement_pct(num(bm, &[group, k]), num(m, &[group, k]))))).collect::<serde_json::Map<_, _>>().into()
-            };
-            let states = ["x", "y", "theta", "v", "omega", "sum"];
-            json!({
-                "trial_id": t["id"], "controller": t["controller"], "variant": t["params"]["variant"].as_str().unwrap_or("improved"), "kind": t["kind"], "robot_id": t["robot_id"], "path_id": t["path_id"], "config": t["config"],
-                "rmse": m["rmse"], "rmse_truth": m["rmse_truth"], "iac": m["iac"],
-                "tturn": m["tturn"], "tturn_truth": m["tturn_truth"],
-                // The paper's field results for this controller, to show beside ours.
-                "paper": aros_agent::metrics::paper_row(t["controller"].as_str().unwrap_or("")),
-                "localization": m["localization"], "cross_track": m["cross_track_truth"], "max_errors": m["max_errors"], "solver": m["solver"], "duration_s": m["duration_s"],
-                "improvement_pct": {
-                    "rmse_sum": improvement_pct(num(bm, &["rmse", "sum"]), num(m, &["rmse", "sum"])),
-                    "iac_sum": improvement_pct(num(bm, &["iac", "sum"]), num(m, &["iac", "sum"])),
-                    "rmse": imp("rmse", &states), "rmse_truth": if m["rmse_truth"].is_null() || bm["rmse_truth"].is_null() { Value::Null } else { imp("rmse_truth", &states) }, "iac": imp("iac", &["v", "omega", "sum"]),
+    let bm = loaded.iter().find(|(t, _)| t.id == baseline).map(|(_, m)| *m).unwrap_or_default();
+    let rows = loaded
+        .into_iter()
+        .map(|(t, m)| ComparisonRow {
+            trial_id: t.id,
+            paper: aros_agent::metrics::paper_row(&t.controller),
+            controller: t.controller,
+            variant: t.variant,
+            kind: t.kind,
+            robot_id: t.robot_id,
+            path_id: t.path_id,
+            config: t.config,
+            rmse: m.rmse,
+            rmse_truth: m.rmse_truth,
+            iac: m.iac,
+            tturn: m.tturn,
+            tturn_truth: m.tturn_truth,
+            localization: m.localization,
+            cross_track: m.cross_track_truth,
+            max_errors: m.max_errors,
+            solver: m.solver,
+            duration_s: m.duration_s,
+            improvement_pct: Improvement {
+                rmse_sum: improvement_pct(bm.rmse.sum, m.rmse.sum),
+                iac_sum: improvement_pct(bm.iac.sum, m.iac.sum),
+                rmse: rmse_imp(&bm.rmse, &m.rmse),
+                rmse_truth: bm.rmse_truth.zip(m.rmse_truth).map(|(b, m)| rmse_imp(&b, &m)),
+                iac: Iac {
+                    v: improvement_pct(bm.iac.v, m.iac.v),
+                    omega: improvement_pct(bm.iac.omega, m.iac.omega),
+                    sum: improvement_pct(bm.iac.sum, m.iac.sum),
                 },
-            })
+            },
         })
         .collect();
-    Ok(ApiJson(json!({"baseline": baseline, "trials": rows})))
+    Ok(ApiJson(Comparison { baseline, trials: rows }))
 }

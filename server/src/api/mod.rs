@@ -19,15 +19,25 @@ use crate::state::AppState;
 use axum::extract::DefaultBodyLimit;
 use axum::routing::{any, delete, get, post};
 use axum::Router;
-use serde_json::{json, Value};
+use serde_json::Value;
 
 /// Largest request body in general, and for path uploads.
 pub const BODY_LIMIT: usize = 1 << 20;
 pub const PATH_BODY_LIMIT: usize = 16 << 20;
 
-#[utoipa::path(get, path = "/api/v1/health", tag = "service", security(), responses((status = 200, description = "The service is up", body = serde_json::Value)))]
-pub async fn health() -> ApiJson<Value> {
-    ApiJson(json!({"status": "ok", "service": "aros-server", "version": env!("CARGO_PKG_VERSION")}))
+/// `GET /api/v1/health`.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// `ok`.
+    pub status: &'static str,
+    /// `aros-server`.
+    pub service: &'static str,
+    pub version: &'static str,
+}
+
+#[utoipa::path(get, path = "/api/v1/health", tag = "service", security(), responses((status = 200, description = "The service is up", body = Health)))]
+pub async fn health() -> ApiJson<Health> {
+    ApiJson(Health { status: "ok", service: "aros-server", version: env!("CARGO_PKG_VERSION") })
 }
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {

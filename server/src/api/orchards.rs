@@ -126,7 +126,7 @@ pub fn to_geojson(id: i64, o: &Orchard) -> Value {
     json!({"type": "FeatureCollection", "id": id, "name": o.name, "features": features, "properties": {"id": id, "name": o.name, "frame": "map (ENU on the UTM grid, x east, y north, from origin)", "origin": o.origin(), "lanes_y": o.lanes(), "rows": o.rows}})
 }
 
-#[utoipa::path(post, path = "/api/v1/orchards", tag = "orchards", request_body(content = serde_json::Value, description = "`{\"name\", \"rows\": [{y, x_start, x_end, spacing}]}` in the map frame, or `{\"name\", \"geojson\": FeatureCollection of LineString rows in WGS84}`"), responses((status = 201, description = "The orchard as GeoJSON", body = serde_json::Value), (status = 422, description = "Invalid rows, naming the field", body = serde_json::Value)))]
+#[utoipa::path(post, path = "/api/v1/orchards", tag = "orchards", request_body(content = serde_json::Value, description = "`{\"name\", \"rows\": [{y, x_start, x_end, spacing}]}` in the map frame, or `{\"name\", \"geojson\": FeatureCollection of LineString rows in WGS84}`"), responses((status = 201, description = "The orchard as GeoJSON", body = serde_json::Value), (status = 422, description = "Invalid rows, naming the field", body = crate::error::ErrorBody)))]
 pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJson<CreateOrchard>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
     let name = body.name.trim().to_string();
     if name.is_empty() || name.len() > 200 {
@@ -167,7 +167,7 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Orchard> {
     serde_json::from_str(&spec).map_err(|e| ApiError::Unavailable(format!("orchard {id} is corrupt: {e}")))
 }
 
-#[utoipa::path(get, path = "/api/v1/orchards/{id}", tag = "orchards", params(("id" = i64, Path, description = "Orchard id")), responses((status = 200, description = "The orchard as GeoJSON (trees and rows, WGS84)", body = serde_json::Value), (status = 404, description = "No such orchard", body = serde_json::Value)))]
+#[utoipa::path(get, path = "/api/v1/orchards/{id}", tag = "orchards", params(("id" = i64, Path, description = "Orchard id")), responses((status = 200, description = "The orchard as GeoJSON (trees and rows, WGS84)", body = serde_json::Value), (status = 404, description = "No such orchard", body = crate::error::ErrorBody)))]
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
     Ok(ApiJson(to_geojson(id, &load(&st, id).await?)))
 }

@@ -169,7 +169,7 @@ fn summary(id: i64, name: &str, orchard_id: Option<i64>, source: &str, p: &Trial
     json!({"id": id, "name": name, "orchard_id": orchard_id, "source": source, "duration_s": p.duration(), "length_m": p.length(), "samples": p.samples.len()})
 }
 
-#[utoipa::path(post, path = "/api/v1/paths", tag = "paths", params(("name" = Option<String>, Query, description = "Name, for CSV uploads"), ("orchard_id" = Option<i64>, Query, description = "Orchard, for CSV uploads")), request_body(content = serde_json::Value, description = "JSON `{orchard_id, name?, spec?}` generates; JSON `{name, samples: [{t,x,y,theta,v,omega,segment?}]}` or `text/csv` with header `t,x,y,theta,v,omega[,segment]` uploads"), responses((status = 201, description = "Path summary", body = serde_json::Value), (status = 422, description = "Invalid samples, naming the field", body = serde_json::Value)))]
+#[utoipa::path(post, path = "/api/v1/paths", tag = "paths", params(("name" = Option<String>, Query, description = "Name, for CSV uploads"), ("orchard_id" = Option<i64>, Query, description = "Orchard, for CSV uploads")), request_body(content = serde_json::Value, description = "JSON `{orchard_id, name?, spec?}` generates; JSON `{name, samples: [{t,x,y,theta,v,omega,segment?}]}` or `text/csv` with header `t,x,y,theta,v,omega[,segment]` uploads"), responses((status = 201, description = "Path summary", body = serde_json::Value), (status = 422, description = "Invalid samples, naming the field", body = crate::error::ErrorBody)))]
 pub async fn create(
     _: Operator,
     State(st): State<AppState>,
@@ -259,7 +259,7 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i6
     Ok((name, oid, source, p))
 }
 
-#[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = serde_json::Value), (status = 404, description = "No such path", body = serde_json::Value)))]
+#[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = serde_json::Value), (status = 404, description = "No such path", body = crate::error::ErrorBody)))]
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<Value>> {
     let (name, oid, source, p) = load(&st, id).await?;
     let mut v = summary(id, &name, oid, &source, &p);

@@ -40,7 +40,7 @@ pub struct DeleteQuery {
 }
 
 #[utoipa::path(delete, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")),
-    responses((status = 200, description = "Deleted, with its telemetry", body = Deleted), (status = 404, description = "No such trial", body = serde_json::Value), (status = 409, description = "Queued or running: stop it first", body = serde_json::Value)))]
+    responses((status = 200, description = "Deleted, with its telemetry", body = Deleted), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 409, description = "Queued or running: stop it first", body = crate::error::ErrorBody)))]
 pub async fn delete_one(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Deleted>> {
     let row: Option<(String, bool)> = sqlx::query_as("SELECT status, sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
     let (status, sealed) = row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?;
@@ -56,7 +56,7 @@ pub async fn delete_one(Admin(a): Admin, State(st): State<AppState>, Path(id): P
 }
 
 #[utoipa::path(delete, path = "/api/v1/trials", tag = "trials", params(DeleteQuery),
-    responses((status = 200, description = "The finished trials created before `before`, deleted with their telemetry", body = Deleted), (status = 422, description = "`before` missing or not finite", body = serde_json::Value)))]
+    responses((status = 200, description = "The finished trials created before `before`, deleted with their telemetry", body = Deleted), (status = 422, description = "`before` missing or not finite", body = crate::error::ErrorBody)))]
 pub async fn delete_before(Admin(a): Admin, State(st): State<AppState>, Query(q): Query<DeleteQuery>) -> ApiResult<ApiJson<Deleted>> {
     let before = q.before.ok_or_else(|| ApiError::Invalid("`before`: required, UNIX seconds (a delete without it would remove every trial)".into()))?;
     if !before.is_finite() {

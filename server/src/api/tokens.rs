@@ -54,7 +54,7 @@ pub async fn list(_: Admin, State(st): State<AppState>) -> ApiResult<ApiJson<Vec
     Ok(ApiJson(rows.into_iter().map(|(id, role, robot_id, label, created_at)| TokenInfo { id, role, robot_id, label, created_at }).collect()))
 }
 
-#[utoipa::path(post, path = "/api/v1/tokens", tag = "tokens", request_body = IssueToken, responses((status = 201, description = "The token, shown once", body = IssuedToken), (status = 422, description = "Invalid role, robot or label", body = serde_json::Value)))]
+#[utoipa::path(post, path = "/api/v1/tokens", tag = "tokens", request_body = IssueToken, responses((status = 201, description = "The token, shown once", body = IssuedToken), (status = 422, description = "Invalid role, robot or label", body = crate::error::ErrorBody)))]
 pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): ApiJson<IssueToken>) -> ApiResult<(StatusCode, ApiJson<IssuedToken>)> {
     let label = req.label.trim().to_string();
     if label.is_empty() || label.chars().count() > 100 {
@@ -87,7 +87,7 @@ pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): Ap
     Ok((StatusCode::CREATED, ApiJson(IssuedToken { info: TokenInfo { id, role: role.into(), robot_id, label, created_at }, token })))
 }
 
-#[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", params(("id" = i64, Path, description = "Token id")), responses((status = 204, description = "Revoked; a robot's link is closed"), (status = 404, description = "No such token", body = serde_json::Value), (status = 409, description = "The last operator token", body = serde_json::Value)))]
+#[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", params(("id" = i64, Path, description = "Token id")), responses((status = 204, description = "Revoked; a robot's link is closed"), (status = 404, description = "No such token", body = crate::error::ErrorBody), (status = 409, description = "The last operator token", body = crate::error::ErrorBody)))]
 pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
     let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;

@@ -9,7 +9,7 @@ use crate::state::AppState;
 use axum::extract::{Path, Query, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 
@@ -22,26 +22,92 @@ macro_rules! columns {
     };
 }
 
-fn trial_json(r: TrialRow, with_params: bool) -> Value {
-    let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
-    // Metrics of a trial that did not complete cover only the part it ran:
-    // flagged, so that no list ranks them beside complete runs.
-    let partial = metrics.is_some() && status != "completed";
-    let mut v = json!({
-        "id": id, "kind": kind, "robot_id": robot_id, "path_id": path_id, "controller": controller,
-        "config": parse_json(&config), "status": status, "error": error,
-        "metrics": metrics.as_deref().map(parse_json), "metrics_partial": partial,
-        "created_at": created, "started_at": started, "finished_at": finished,
-        "notes": notes, "tags": parse_json(&tags), "batch": batch,
-    });
-    let params = parse_json(&params);
-    // Which reading of the controller ran (`aros_agent::control::variant`);
-    // trials stored before variants existed ran today's choices.
-    v["variant"] = json!(params["variant"].as_str().unwrap_or("improved"));
-    if with_params {
-        v["params"] = params;
+/// Who ran a trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialKind {
+    /// A robot's agent, onboard.
+    Robot,
+    /// The server's simulator.
+    Simulation,
+}
+
+/// A trial as the API returns it.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct Trial {
+    pub id: i64,
+    pub kind: TrialKind,
+    /// The robot of a robot trial; null for a simulation.
+    pub robot_id: Option<i64>,
+    pub path_id: i64,
+    /// `pd`, `clf`, `smc`, `nmpc`, `tbnmpc` or `mpsmc`.
+    pub controller: String,
+    /// Which reading of the controller ran (`aros_agent::control::variant`):
+    /// `paper` or `improved`; trials stored before variants existed ran
+    /// today's choices.
+    pub variant: String,
+    /// The run's seed, terrain and plant (a simulation's also its world).
+    #[schema(value_type = Object)]
+    pub config: Value,
+    pub status: crate::lifecycle::TrialStatus,
+    /// Why it failed, stopped or was interrupted.
+    pub error: Option<String>,
+    /// Tables 2 and 3 and more, from the stored telemetry.
+    pub metrics: Option<aros_agent::metrics::TrialMetrics>,
+    /// The metrics cover only the part that ran (the trial did not complete).
+    pub metrics_partial: bool,
+    /// UNIX seconds.
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+    pub notes: String,
+    pub tags: Vec<String>,
+    /// The simulation batch (its first trial's id); null for a robot trial.
+    pub batch: Option<i64>,
+    /// The validated controller parameters (`aros_agent::control::ControllerParams`);
+    /// in a single trial's answer only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub params: Option<Value>,
+    /// Samples stored; in `GET /api/v1/trials/{id}` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub telemetry_samples: Option<i64>,
+    /// The sealed trial's telemetry is in compact blocks; in `GET /api/v1/trials/{id}` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub telemetry_compacted: Option<bool>,
+}
+
+impl Trial {
+    fn from_row(r: TrialRow, with_params: bool) -> Self {
+        let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
+        let status = crate::lifecycle::TrialStatus::parse(&status).unwrap_or(crate::lifecycle::TrialStatus::Failed);
+        let params = parse_json(&params);
+        // Metrics of a trial that did not complete cover only the part it
+        // ran: flagged, so that no list ranks them beside complete runs.
+        let metrics: Option<aros_agent::metrics::TrialMetrics> = metrics.as_deref().and_then(|m| serde_json::from_str(m).ok());
+        Self {
+            id,
+            kind: if kind == "robot" { TrialKind::Robot } else { TrialKind::Simulation },
+            robot_id,
+            path_id,
+            controller,
+            variant: params["variant"].as_str().unwrap_or("improved").to_string(),
+            config: parse_json(&config),
+            status,
+            error,
+            metrics_partial: metrics.is_some() && status != crate::lifecycle::TrialStatus::Completed,
+            metrics,
+            created_at: created,
+            started_at: started,
+            finished_at: finished,
+            notes,
+            tags: serde_json::from_str(&tags).unwrap_or_default(),
+            batch,
+            params: with_params.then_some(params),
+            telemetry_samples: None,
+            telemetry_compacted: None,
+        }
     }
-    v
 }
 
 #[derive(Debug, Deserialize)]
@@ -56,8 +122,8 @@ pub struct ListQuery {
     pub limit: Option<i64>,
 }
 
-#[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("tag" = Option<String>, Query, description = "Only trials with this tag"), ("batch" = Option<i64>, Query, description = "Only this simulation batch"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = serde_json::Value)))]
-pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("tag" = Option<String>, Query, description = "Only trials with this tag"), ("batch" = Option<i64>, Query, description = "Only this simulation batch"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = Vec<Trial>)))]
+pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Vec<Trial>>> {
     let limit = q.limit.unwrap_or(200).clamp(1, 1000);
     let rows: Vec<TrialRow> = sqlx::query_as(concat!(
         "SELECT ",
@@ -73,22 +139,20 @@ pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQue
     .bind(q.batch)
     .fetch_all(&st.pool)
     .await?;
-    Ok(ApiJson(json!(rows.into_iter().map(|r| trial_json(r, false)).collect::<Vec<_>>())))
+    Ok(ApiJson(rows.into_iter().map(|r| Trial::from_row(r, false)).collect()))
 }
 
-pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Value> {
+pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Trial> {
     let row: Option<TrialRow> = sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = ?")).bind(id).fetch_optional(&st.pool).await?;
-    Ok(trial_json(row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?, true))
+    Ok(Trial::from_row(row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?, true))
 }
 
-#[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
-pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1)), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = Trial), (status = 404, description = "No such trial", body = crate::error::ErrorBody)))]
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Trial>> {
     let mut v = load(&st, id).await?;
-    let n = crate::telemetry::count(&st.pool, id).await?;
-    v["telemetry_samples"] = json!(n);
-    // Whether the sealed trial's telemetry is in compact blocks yet.
+    v.telemetry_samples = Some(crate::telemetry::count(&st.pool, id).await?);
     let (compacted,): (bool,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = ?").bind(id).fetch_one(&st.pool).await?;
-    v["telemetry_compacted"] = json!(compacted);
+    v.telemetry_compacted = Some(compacted);
     Ok(ApiJson(v))
 }
 
@@ -125,8 +189,8 @@ fn check_tags(tags: &[String]) -> ApiResult<Vec<String>> {
     Ok(out)
 }
 
-#[utoipa::path(patch, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")), request_body = Annotate, responses((status = 200, description = "The trial, annotated", body = serde_json::Value), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 422, description = "Notes too long or a bad tag", body = crate::error::ErrorBody)))]
-pub async fn annotate(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>, ApiJson(req): ApiJson<Annotate>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(patch, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1)), request_body = Annotate, responses((status = 200, description = "The trial, annotated", body = Trial), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 422, description = "Notes too long or a bad tag", body = crate::error::ErrorBody)))]
+pub async fn annotate(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>, ApiJson(req): ApiJson<Annotate>) -> ApiResult<ApiJson<Trial>> {
     if req.notes.is_none() && req.tags.is_none() {
         return Err(ApiError::Invalid("`notes` or `tags`: give at least one".into()));
     }
@@ -151,30 +215,37 @@ pub async fn annotate(Operator(a): Operator, State(st): State<AppState>, Path(id
     Ok(ApiJson(load(&st, id).await?))
 }
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/trials`: a trial for a robot's agent to run onboard.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CreateTrial {
     pub robot_id: i64,
     pub path_id: i64,
+    /// `pd`, `clf`, `smc`, `nmpc`, `tbnmpc` or `mpsmc`.
     pub controller: String,
+    /// Overrides of the controller's Table 1 parameters
+    /// (`aros_agent::control::ControllerParams`), e.g. `{"variant": "paper"}`.
     #[serde(default)]
+    #[schema(value_type = Object)]
     pub params: Value,
     #[serde(default)]
     pub seed: Option<u64>,
+    /// `firm`, `soft` or `snowmelt` (what the mock robot simulates).
     #[serde(default)]
     pub terrain: Option<String>,
+    /// `dynamic` or `icr`.
     #[serde(default)]
     pub plant: Option<String>,
 }
 
 /// Starts a trial on a robot: validated first, 409 when the robot is
 /// offline, busy or e-stopped; the agent runs it onboard.
-#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body(content = serde_json::Value, description = "`{robot_id, path_id, controller, params?, seed?, terrain?, plant?}`"), responses((status = 201, description = "Queued; the agent runs it onboard", body = serde_json::Value), (status = 409, description = "Robot offline, busy or e-stopped", body = serde_json::Value), (status = 422, description = "Unknown controller or invalid parameter", body = serde_json::Value)))]
+#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body = CreateTrial, responses((status = 201, description = "Queued; the agent runs it onboard", body = Trial), (status = 409, description = "Robot offline, busy or e-stopped", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody)))]
 pub async fn create(
     Operator(a): Operator,
     State(st): State<AppState>,
     ApiJson(req): ApiJson<CreateTrial>,
-) -> ApiResult<(axum::http::StatusCode, ApiJson<Value>)> {
+) -> ApiResult<(axum::http::StatusCode, ApiJson<Trial>)> {
     use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
     use aros_agent::link::ServerMsg;
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
@@ -242,12 +313,11 @@ pub async fn create(
 /// Stops a queued or running trial; a finished one is a conflict. A robot
 /// trial's agent is told to stop (its last samples and end report still
 /// arrive and seal it); a simulation is cancelled.
-#[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id")), responses((status = 200, description = "Stopped", body = serde_json::Value), (status = 409, description = "Already finished", body = serde_json::Value)))]
-pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
-    use crate::lifecycle::{Event, TrialStatus};
+#[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1)), responses((status = 200, description = "Stopped", body = Trial), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 409, description = "Already finished", body = crate::error::ErrorBody)))]
+pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Trial>> {
+    use crate::lifecycle::Event;
     let t = load(&st, id).await?;
-    let status = t["status"].as_str().and_then(TrialStatus::parse).ok_or_else(|| ApiError::Unavailable(format!("trial {id} has an unknown status")))?;
-    let to = status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {status}")))?;
+    let to = t.status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {}", t.status)))?;
     sqlx::query(
         "UPDATE trials SET status = ?, error = COALESCE(error, 'stopped by the operator'), finished_at = ? WHERE id = ? AND status IN ('queued', 'running')",
     )
@@ -256,13 +326,13 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
     .bind(id)
     .execute(&st.pool)
     .await?;
-    if let Some(robot) = t["robot_id"].as_i64() {
+    if let Some(robot) = t.robot_id {
         st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
     } else if st.sims.cancel(id) {
         sqlx::query("UPDATE trials SET sealed = 1 WHERE id = ?").bind(id).execute(&st.pool).await?;
     }
-    let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": t["robot_id"], "status": to, "reason": "stopped by the operator"}));
-    audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t["robot_id"].as_i64(), trial_id: Some(id), detail: String::new() }).await;
+    let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": t.robot_id, "status": to, "reason": "stopped by the operator"}));
+    audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t.robot_id, trial_id: Some(id), detail: String::new() }).await;
     Ok(ApiJson(load(&st, id).await?))
 }
 
@@ -273,7 +343,7 @@ pub struct TelemetryQuery {
 
 pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
 
-#[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = serde_json::Value)))]
+#[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = crate::error::ErrorBody)))]
 pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
     let t = load(&st, id).await?;
     let fmt = q.format.as_deref().unwrap_or("csv");
@@ -282,7 +352,7 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
     }
     let rows = crate::telemetry::load(&st.pool, id).await?;
     if fmt == "mcap" {
-        let start = t["started_at"].as_f64().or(t["created_at"].as_f64()).unwrap_or(0.0);
+        let start = t.started_at.unwrap_or(t.created_at);
         let bytes = blocking(move || {
             let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
             crate::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
@@ -297,9 +367,9 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
 /// `attachment; filename="trial-<id>-<controller>.<ext>"`: six downloads of
 /// one comparison get six names. The controller name is one of ours (ASCII
 /// letters), so the name needs no RFC 6266 `filename*` form.
-fn attachment(t: &Value, ext: &str) -> String {
-    let controller: String = t["controller"].as_str().unwrap_or("trial").chars().filter(|c| c.is_ascii_alphanumeric()).collect();
-    format!("attachment; filename=\"trial-{}-{controller}.{ext}\"", t["id"].as_i64().unwrap_or(0))
+fn attachment(t: &Trial, ext: &str) -> String {
+    let controller: String = t.controller.chars().filter(|c| c.is_ascii_alphanumeric()).collect();
+    format!("attachment; filename=\"trial-{}-{controller}.{ext}\"", t.id)
 }
 
 /// Runs CPU-heavy work (decoding a trial, exports) on the blocking pool, so
@@ -352,8 +422,8 @@ pub struct SeriesQuery {
 /// time, the true, estimated and reference positions, the robot-frame
 /// tracking error of Eq. (5) against the estimate (as the paper's Fig. 7),
 /// commands and reference inputs (Fig. 9), solve times and segments.
-#[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id"), ("points" = Option<usize>, Query, description = "At most this many samples (2–100000, default 2000)")), responses((status = 200, description = "Columnar time series", body = serde_json::Value), (status = 404, description = "No such trial", body = serde_json::Value)))]
-pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/trials/{id}/series", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1), ("points" = Option<usize>, Query, description = "At most this many samples (2–100000, default 2000)")), responses((status = 200, description = "Columnar time series", body = Series), (status = 404, description = "No such trial", body = crate::error::ErrorBody)))]
+pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<SeriesQuery>) -> ApiResult<ApiJson<Series>> {
     let points = q.points.unwrap_or(2000);
     if !(2..=MAX_SERIES_POINTS).contains(&points) {
         return Err(ApiError::Invalid(format!("`points`: must be between 2 and {MAX_SERIES_POINTS}, got {points}")));
@@ -362,28 +432,78 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
     let rows = crate::telemetry::load(&st.pool, id).await?;
     let n = rows.len() as i64;
     let stride = (n as usize).div_ceil(points).max(1) as i64;
-    let (controller, status) = (t["controller"].clone(), t["status"].clone());
     blocking(move || {
         let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().filter(|(seq, _)| seq % stride == 0).map(|(_, r)| r).collect();
         let col = |f: &dyn Fn(&aros_agent::trial::TickRecord) -> f64| records.iter().map(|r| round(f(r))).collect::<Vec<_>>();
         let err: Vec<_> = records.iter().map(|r| aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose())).collect();
         let ecol = |f: &dyn Fn(&aros_agent::tracking::TrackingError) -> f64| err.iter().map(|e| round(f(e))).collect::<Vec<_>>();
-        Ok(ApiJson(json!({
-            "trial_id": id, "controller": controller, "status": status, "samples": n, "stride": stride,
-            "t": col(&|r| r.t),
-            // Ground truth: simulated worlds only; null entries otherwise.
-            "x": col(&|r| r.truth.map_or(f64::NAN, |p| p.x)), "y": col(&|r| r.truth.map_or(f64::NAN, |p| p.y)),
-            "theta": col(&|r| r.truth.map_or(f64::NAN, |p| p.theta)),
-            "x_est": col(&|r| r.estimate.x), "y_est": col(&|r| r.estimate.y), "theta_est": col(&|r| r.estimate.theta),
-            "x_ref": col(&|r| r.reference.x), "y_ref": col(&|r| r.reference.y),
-            "e_x": ecol(&|e| e.x), "e_y": ecol(&|e| e.y), "e_theta": ecol(&|e| e.theta),
-            "v_cmd": col(&|r| r.command.v), "omega_cmd": col(&|r| r.command.omega),
-            "v_ref": col(&|r| r.reference.v), "omega_ref": col(&|r| r.reference.omega),
-            "solve_us": col(&|r| r.solve_us),
-            "segment": records.iter().map(|r| r.segment).collect::<Vec<_>>(),
-        })))
+        Ok(ApiJson(Series {
+            trial_id: id,
+            controller: t.controller,
+            status: t.status,
+            samples: n,
+            stride,
+            t: col(&|r| r.t),
+            x: col(&|r| r.truth.map_or(f64::NAN, |p| p.x)),
+            y: col(&|r| r.truth.map_or(f64::NAN, |p| p.y)),
+            theta: col(&|r| r.truth.map_or(f64::NAN, |p| p.theta)),
+            x_est: col(&|r| r.estimate.x),
+            y_est: col(&|r| r.estimate.y),
+            theta_est: col(&|r| r.estimate.theta),
+            x_ref: col(&|r| r.reference.x),
+            y_ref: col(&|r| r.reference.y),
+            e_x: ecol(&|e| e.x),
+            e_y: ecol(&|e| e.y),
+            e_theta: ecol(&|e| e.theta),
+            v_cmd: col(&|r| r.command.v),
+            omega_cmd: col(&|r| r.command.omega),
+            v_ref: col(&|r| r.reference.v),
+            omega_ref: col(&|r| r.reference.omega),
+            solve_us: col(&|r| r.solve_us),
+            segment: records.iter().map(|r| crate::telemetry::block::name_of(&r.segment)).collect(),
+        }))
     })
     .await
+}
+
+/// A trial's telemetry by column, every `stride`-th sample; each column
+/// has one entry per sample. Numbers have five decimals; null where a
+/// value does not exist (ground truth on a real robot).
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Series {
+    pub trial_id: i64,
+    pub controller: String,
+    pub status: crate::lifecycle::TrialStatus,
+    /// Samples stored.
+    pub samples: i64,
+    /// Every `stride`-th sample is here.
+    pub stride: i64,
+    /// Time [s].
+    pub t: Vec<Option<f64>>,
+    /// Ground truth [m, m, rad]: simulated worlds only.
+    pub x: Vec<Option<f64>>,
+    pub y: Vec<Option<f64>>,
+    pub theta: Vec<Option<f64>>,
+    /// The EKF's estimate [m, m, rad].
+    pub x_est: Vec<Option<f64>>,
+    pub y_est: Vec<Option<f64>>,
+    pub theta_est: Vec<Option<f64>>,
+    /// The reference position [m].
+    pub x_ref: Vec<Option<f64>>,
+    pub y_ref: Vec<Option<f64>>,
+    /// Robot-frame tracking error of Eq. (5) against the estimate [m, m, rad].
+    pub e_x: Vec<Option<f64>>,
+    pub e_y: Vec<Option<f64>>,
+    pub e_theta: Vec<Option<f64>>,
+    /// Commanded and reference inputs [m/s, rad/s].
+    pub v_cmd: Vec<Option<f64>>,
+    pub omega_cmd: Vec<Option<f64>>,
+    pub v_ref: Vec<Option<f64>>,
+    pub omega_ref: Vec<Option<f64>>,
+    /// The controller's solve time [µs].
+    pub solve_us: Vec<Option<f64>>,
+    /// `straight`, `small_t_turn` or `large_t_turn`.
+    pub segment: Vec<String>,
 }
 
 /// The most points a series returns: every 25 Hz sample of a 66-minute
