@@ -20,7 +20,7 @@ use axum::body::Bytes;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use serde::Deserialize;
-use serde_json::{json, Value};
+use serde_json::json;
 use std::collections::HashMap;
 
 pub const MAX_SAMPLES: usize = 500_000;
@@ -33,30 +33,76 @@ pub const PATH_DT: f64 = 0.04;
 /// and not only by the samples it sends.
 pub const MAX_DURATION_S: f64 = (MAX_SAMPLES - 1) as f64 * PATH_DT;
 
-#[derive(Debug, Deserialize)]
+/// One uploaded sample: time [s], pose [m, m, rad], reference inputs [m/s, rad/s].
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct UploadSample {
+pub(crate) struct UploadSample {
     t: f64,
     x: f64,
     y: f64,
     theta: f64,
     v: f64,
     omega: f64,
+    /// `straight`, `small_t_turn` or `large_t_turn`.
     #[serde(default)]
+    #[schema(value_type = Option<String>)]
     segment: Option<Segment>,
 }
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/paths` as JSON: `orchard_id` (and optionally `spec`)
+/// generates the paper's trial path; `samples` uploads one.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct CreatePath {
+pub(crate) struct CreatePath {
     #[serde(default)]
     orchard_id: Option<i64>,
     #[serde(default)]
     name: Option<String>,
+    /// The generator's settings (`aros_agent::orchard::PathSpec`).
     #[serde(default)]
+    #[schema(value_type = Option<Object>)]
     spec: Option<PathSpec>,
     #[serde(default)]
     samples: Option<Vec<UploadSample>>,
+}
+
+/// A stored path.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct PathSummary {
+    pub id: i64,
+    pub name: String,
+    pub orchard_id: Option<i64>,
+    /// `generated` or `uploaded`.
+    pub source: String,
+    /// [s]
+    pub duration_s: f64,
+    /// [m]
+    pub length_m: f64,
+    /// 25 Hz samples; not in the list.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub samples: Option<usize>,
+}
+
+/// A path with its points.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct PathDetail {
+    #[serde(flatten)]
+    pub summary: PathSummary,
+    /// At 5 Hz, or 25 Hz with `?full=true`.
+    pub points: Vec<PathPoint>,
+}
+
+/// One point of a path: time [s], pose [m, m, rad], reference inputs [m/s, rad/s].
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct PathPoint {
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub omega: f64,
+    /// `straight`, `small_t_turn` or `large_t_turn`.
+    pub segment: String,
 }
 
 /// Validates uploaded samples and builds the path.
@@ -165,18 +211,26 @@ fn parse_csv(text: &str) -> Result<Vec<UploadSample>, ApiError> {
     Ok(out)
 }
 
-fn summary(id: i64, name: &str, orchard_id: Option<i64>, source: &str, p: &TrialPath) -> Value {
-    json!({"id": id, "name": name, "orchard_id": orchard_id, "source": source, "duration_s": p.duration(), "length_m": p.length(), "samples": p.samples.len()})
+fn summary(id: i64, name: &str, orchard_id: Option<i64>, source: &str, p: &TrialPath) -> PathSummary {
+    PathSummary {
+        id,
+        name: name.to_string(),
+        orchard_id,
+        source: source.to_string(),
+        duration_s: p.duration(),
+        length_m: p.length(),
+        samples: Some(p.samples.len()),
+    }
 }
 
-#[utoipa::path(post, path = "/api/v1/paths", tag = "paths", params(("name" = Option<String>, Query, description = "Name, for CSV uploads"), ("orchard_id" = Option<i64>, Query, description = "Orchard, for CSV uploads")), request_body(content = serde_json::Value, description = "JSON `{orchard_id, name?, spec?}` generates; JSON `{name, samples: [{t,x,y,theta,v,omega,segment?}]}` or `text/csv` with header `t,x,y,theta,v,omega[,segment]` uploads"), responses((status = 201, description = "Path summary", body = serde_json::Value), (status = 422, description = "Invalid samples, naming the field", body = crate::error::ErrorBody)))]
+#[utoipa::path(post, path = "/api/v1/paths", tag = "paths", params(("name" = Option<String>, Query, description = "Name, for CSV uploads"), ("orchard_id" = Option<i64>, Query, description = "Orchard, for CSV uploads")), request_body(content((CreatePath = "application/json"), (String = "text/csv")), description = "JSON `{orchard_id, name?, spec?}` generates; JSON `{name, samples: [{t,x,y,theta,v,omega,segment?}]}` or `text/csv` with header `t,x,y,theta,v,omega[,segment]` uploads"), responses((status = 201, description = "Path summary", body = PathSummary), (status = 404, description = "No such orchard", body = crate::error::ErrorBody), (status = 422, description = "Invalid samples, naming the field", body = crate::error::ErrorBody)))]
 pub async fn create(
     _: Operator,
     State(st): State<AppState>,
     headers: HeaderMap,
     Query(q): Query<HashMap<String, String>>,
     body: Bytes,
-) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+) -> ApiResult<(StatusCode, ApiJson<PathSummary>)> {
     let blocking = |f: Box<dyn FnOnce() -> ApiResult<TrialPath> + Send>| async move {
         tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Unavailable(format!("path task failed: {e}")))?
     };
@@ -259,30 +313,31 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i6
     Ok((name, oid, source, p))
 }
 
-#[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = serde_json::Value), (status = 404, description = "No such path", body = crate::error::ErrorBody)))]
-pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = PathDetail), (status = 404, description = "No such path", body = crate::error::ErrorBody)))]
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<PathDetail>> {
     let (name, oid, source, p) = load(&st, id).await?;
-    let mut v = summary(id, &name, oid, &source, &p);
+    let summary = summary(id, &name, oid, &source, &p);
     // Samples are returned decimated to 5 Hz unless ?full=true.
     let stride = if q.get("full").is_some_and(|f| f == "true") { 1 } else { 5 };
-    v["points"] = json!(p
+    let points = p
         .samples
         .iter()
         .zip(&p.segments)
         .step_by(stride)
-        .map(|(s, g)| json!({"t": s.t, "x": s.x, "y": s.y, "theta": s.theta, "v": s.v, "omega": s.omega, "segment": g}))
-        .collect::<Vec<_>>());
-    Ok(ApiJson(v))
+        .map(|(s, g)| PathPoint { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega, segment: crate::telemetry::block::name_of(g) })
+        .collect();
+    Ok(ApiJson(PathDetail { summary, points }))
 }
 
-#[utoipa::path(get, path = "/api/v1/paths", tag = "paths", responses((status = 200, description = "Paths", body = serde_json::Value)))]
-pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/paths", tag = "paths", responses((status = 200, description = "Paths", body = Vec<PathSummary>)))]
+pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<PathSummary>>> {
     let rows: Vec<(i64, String, Option<i64>, String, f64, f64)> =
         sqlx::query_as("SELECT id, name, orchard_id, source, duration_s, length_m FROM paths ORDER BY id").fetch_all(&st.pool).await?;
-    Ok(ApiJson(json!(rows
-        .into_iter()
-        .map(|(id, name, oid, source, d, l)| json!({"id": id, "name": name, "orchard_id": oid, "source": source, "duration_s": d, "length_m": l}))
-        .collect::<Vec<_>>())))
+    Ok(ApiJson(
+        rows.into_iter()
+            .map(|(id, name, orchard_id, source, duration_s, length_m)| PathSummary { id, name, orchard_id, source, duration_s, length_m, samples: None })
+            .collect(),
+    ))
 }
 
 #[cfg(test)]

@@ -240,7 +240,7 @@ pub struct CreateTrial {
 
 /// Starts a trial on a robot: validated first, 409 when the robot is
 /// offline, busy or e-stopped; the agent runs it onboard.
-#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body = CreateTrial, responses((status = 201, description = "Queued; the agent runs it onboard", body = Trial), (status = 409, description = "Robot offline, busy or e-stopped", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody)))]
+#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body = CreateTrial, responses((status = 201, description = "Queued; the agent runs it onboard", body = Trial), (status = 404, description = "No such robot or path", body = crate::error::ErrorBody), (status = 409, description = "Robot offline, busy or e-stopped", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody)))]
 pub async fn create(
     Operator(a): Operator,
     State(st): State<AppState>,
