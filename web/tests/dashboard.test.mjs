@@ -280,12 +280,15 @@ test('a finished trial replays: full trajectory on the map, scrubber, play at 50
     assert.ok(Math.abs(cursor - max / 2) < 0.1, `${c} cursor at ${cursor}`);
   }
   await page.selectOption('[data-testid="speed"]', '50');
+  // From the start, so that a slow machine's extra wall time cannot run the
+  // replay into its end (where Play would start it over).
+  await scrub.fill(await scrub.getAttribute('min'));
   const t0 = await poseT();
   await page.click('[data-testid="play"]');
   await page.waitForTimeout(1500);
-  await page.click('[data-testid="play"]');
   const t1 = await poseT();
-  assert.ok(t1 - t0 > 30, `50× plays about 75 s of trial in 1.5 s: ${t0} → ${t1}`);
+  if ((await page.textContent('[data-testid="play"]')).includes('Pause')) await page.click('[data-testid="play"]');
+  assert.ok(t1 - t0 > 30 || Math.abs(t1 - max) < 0.1, `50× plays about 75 s of trial in 1.5 s: ${t0} → ${t1} (end ${max})`);
   // Notes and tags on the record.
   await page.fill('#trial-notes', 'stopped by the e-stop test');
   await page.fill('#trial-tags', 'estop, browser-test');
