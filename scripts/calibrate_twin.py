@@ -312,6 +312,17 @@ GEOMETRIES = [
 ]
 
 
+def write_table(path, mode, lines):
+    """Replaces what stands between the `mode` markers of `path` (a mode's
+    table in docs/validation.md) with `lines`; a file without them is left
+    as it is."""
+    b, e = f"<!-- {mode}:begin (scripts/calibrate_twin.py {mode} writes this table) -->", f"<!-- {mode}:end -->"
+    text = open(path).read()
+    if b in text and e in text:
+        head, rest = text.split(b, 1)
+        open(path, "w").write(head + b + "\n" + "\n".join(lines) + "\n" + e + rest.split(e, 1)[1])
+
+
 def tturn(args):
     """The T-turn analysis under today's and the derived turn geometry, the
     paper-faithful controllers in the calibrated world; writes tturn.json,
@@ -332,12 +343,7 @@ def tturn(args):
             cells.append(f"{m['tturn']['small']:.3f} / {m['tturn']['large']:.3f}, {m['tturn']['change_pct']:+.1f} ± {m['std']['tturn']['change_pct']:.1f} %")
         lines.append(f"| {c.upper()} | {PAPER_TTURN[c]:+.1f} % | " + " | ".join(cells) + " |")
     if args.validation:
-        text = open(args.validation).read()
-        b, e = "<!-- tturn:begin (scripts/calibrate_twin.py tturn writes this table) -->", "<!-- tturn:end -->"
-        if b in text and e in text:
-            head, rest = text.split(b, 1)
-            text = head + b + "\n" + "\n".join(lines) + "\n" + e + rest.split(e, 1)[1]
-            open(args.validation, "w").write(text)
+        write_table(args.validation, "tturn", lines)
     print("\n".join(lines))
 
 
@@ -372,12 +378,7 @@ def segments(args):
     lines.append("")
     lines.append(f"The turns are {100 * rows['nmpc']['turn_time']:.0f} % of the trial's samples.")
     if args.validation:
-        text = open(args.validation).read()
-        b, e = "<!-- segments:begin (scripts/calibrate_twin.py segments writes this table) -->", "<!-- segments:end -->"
-        if b in text and e in text:
-            head, rest = text.split(b, 1)
-            text = head + b + "\n" + "\n".join(lines) + "\n" + e + rest.split(e, 1)[1]
-            open(args.validation, "w").write(text)
+        write_table(args.validation, "segments", lines)
     print("\n".join(lines))
 
 

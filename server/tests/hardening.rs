@@ -5,8 +5,11 @@
 //! errors. Every loop is bounded in count and time; traffic goes only to
 //! 127.0.0.1.
 
+mod common;
+
+use aros_server::build_app;
 use aros_server::listener::Limits;
-use aros_server::{build_app, Config};
+use common::config;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
@@ -24,20 +27,6 @@ struct Server {
 impl Drop for Server {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-fn config(dir: &std::path::Path, admin: &str) -> Config {
-    Config {
-        db: dir.join("aros.db").to_string_lossy().into(),
-        listen: "127.0.0.1:0".into(),
-        admin_token: Some(admin.into()),
-        admin_password: None,
-        demo: false,
-        demo_robots: 0,
-        time_scale: 1.0,
-        max_connections: 512,
-        web_dir: dir.join("no-dashboard"),
     }
 }
 

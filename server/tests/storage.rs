@@ -4,21 +4,10 @@
 
 mod common;
 
-use aros_server::config::Config;
 use aros_server::telemetry;
 
-fn config(dir: &std::path::Path) -> Config {
-    Config {
-        db: dir.join("aros.db").to_string_lossy().into(),
-        listen: "127.0.0.1:0".into(),
-        admin_token: Some("aros_op_storage_test".into()),
-        admin_password: None,
-        demo: false,
-        demo_robots: 0,
-        time_scale: 1.0,
-        max_connections: 512,
-        web_dir: dir.join("no-dashboard"),
-    }
+fn config(dir: &std::path::Path) -> aros_server::config::Config {
+    common::config(dir, "aros_op_storage_test")
 }
 
 /// A real simulated trial's records and a trial row (sealed or not) that

@@ -62,9 +62,11 @@ enum Predict {
     Clock,
 }
 
-/// The f64 columns, in stored order: a getter and how it is predicted.
+/// How many f64 columns a sample has.
 const COLUMNS: usize = 19;
 
+/// A sample's f64 columns, in stored order (absent options as 0, with
+/// their presence in the flags).
 fn columns(r: &TickRecord) -> [f64; COLUMNS] {
     let p = r.truth.unwrap_or_default();
     let w = r.truth_twist.unwrap_or_default();

@@ -120,3 +120,19 @@ pub async fn telemetry_csv(port: u16, trial: i64) -> String {
     let url = format!("http://127.0.0.1:{port}/api/v1/trials/{trial}/telemetry?format=csv");
     reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap().text().await.unwrap()
 }
+
+/// An in-process server's config on `dir`'s database, with `admin` as the
+/// admin token, no demo fleet and no dashboard.
+pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config {
+    aros_server::config::Config {
+        db: dir.join("aros.db").to_string_lossy().into(),
+        listen: "127.0.0.1:0".into(),
+        admin_token: Some(admin.into()),
+        admin_password: None,
+        demo: false,
+        demo_robots: 0,
+        time_scale: 1.0,
+        max_connections: 512,
+        web_dir: dir.join("no-dashboard"),
+    }
+}
