@@ -9,10 +9,10 @@
 
 use crate::auth::{generate, hash, Role};
 use crate::db::now;
+use crate::db::Pool;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
 use argon2::Argon2;
 use rand::Rng;
-use sqlx::SqlitePool;
 
 /// How long a sign-in lasts: a field day.
 pub const SESSION_LIFETIME_S: f64 = 12.0 * 3600.0;
@@ -85,13 +85,13 @@ pub async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static)
 /// every start resets) the password of the account `admin`, creating it if
 /// needed. Without it, a first start with no accounts creates `admin` with
 /// a random password, returned to be printed once.
-pub async fn ensure_admin_account(pool: &SqlitePool, given: Option<&str>) -> Result<Option<String>, AccountError> {
+pub async fn ensure_admin_account(pool: &Pool, given: Option<&str>) -> Result<Option<String>, AccountError> {
     if let Some(p) = given {
         check_password(p)?;
         let p = p.to_string();
         let phc = blocking(move || hash_password(&p)).await??;
         sqlx::query(
-            "INSERT INTO operators (name, role, password_hash, created_at) VALUES (?, 'admin', ?, ?) \
+            "INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, 'admin', $2, $3) \
              ON CONFLICT(name) DO UPDATE SET password_hash = excluded.password_hash, role = 'admin'",
         )
         .bind(ADMIN_NAME)
@@ -108,7 +108,7 @@ pub async fn ensure_admin_account(pool: &SqlitePool, given: Option<&str>) -> Res
     let password = generate("aros").replace('_', "-");
     let p = password.clone();
     let phc = blocking(move || hash_password(&p)).await??;
-    sqlx::query("INSERT INTO operators (name, role, password_hash, created_at) VALUES (?, 'admin', ?, ?)")
+    sqlx::query("INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, 'admin', $2, $3)")
         .bind(ADMIN_NAME)
         .bind(phc)
         .bind(now())
@@ -131,9 +131,9 @@ pub struct SignedIn {
 
 /// Checks a name and password; on a match opens a session. `None` for a
 /// wrong name or password (the caller says which of neither).
-pub async fn sign_in(pool: &SqlitePool, name: &str, password: &str) -> Result<Option<SignedIn>, AccountError> {
+pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<SignedIn>, AccountError> {
     let row: Option<(i64, String, String, String)> =
-        sqlx::query_as("SELECT id, name, role, password_hash FROM operators WHERE name = ?").bind(name.trim()).fetch_optional(pool).await?;
+        sqlx::query_as("SELECT id, name, role, password_hash FROM operators WHERE name = $1").bind(name.trim()).fetch_optional(pool).await?;
     let phc = row.as_ref().map(|r| r.3.clone()).unwrap_or_else(|| decoy_hash().to_string());
     let p = password.to_string();
     let ok = blocking(move || verify_password(&p, &phc)).await?;
@@ -144,8 +144,8 @@ pub async fn sign_in(pool: &SqlitePool, name: &str, password: &str) -> Result<Op
     let secret = generate("aros_session");
     let t = now();
     let expires_at = t + SESSION_LIFETIME_S;
-    sqlx::query("DELETE FROM sessions WHERE expires_at <= ?").bind(t).execute(pool).await?;
-    sqlx::query("INSERT INTO sessions (hash, operator_id, created_at, expires_at) VALUES (?, ?, ?, ?)")
+    sqlx::query("DELETE FROM sessions WHERE expires_at <= $1").bind(t).execute(pool).await?;
+    sqlx::query("INSERT INTO sessions (hash, operator_id, created_at, expires_at) VALUES ($1, $2, $3, $4)")
         .bind(hash(&secret))
         .bind(operator_id)
         .bind(t)
@@ -156,8 +156,8 @@ pub async fn sign_in(pool: &SqlitePool, name: &str, password: &str) -> Result<Op
 }
 
 /// Ends a session (signing out).
-pub async fn sign_out(pool: &SqlitePool, session_hash: &str) -> Result<(), sqlx::Error> {
-    sqlx::query("DELETE FROM sessions WHERE hash = ?").bind(session_hash).execute(pool).await?;
+pub async fn sign_out(pool: &Pool, session_hash: &str) -> Result<(), sqlx::Error> {
+    sqlx::query("DELETE FROM sessions WHERE hash = $1").bind(session_hash).execute(pool).await?;
     Ok(())
 }
 

@@ -7,8 +7,8 @@
 
 use crate::auth::Actor;
 use crate::db::now;
+use crate::db::Pool;
 use serde::{Deserialize, Serialize};
-use sqlx::SqlitePool;
 
 /// What was done.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -79,8 +79,8 @@ impl Target {
 }
 
 /// Writes an entry; a failure is printed, never returned (see the module doc).
-pub async fn record(pool: &SqlitePool, actor: &Actor, action: Action, target: Target) {
-    let r = sqlx::query("INSERT INTO audit (at, actor, role, action, robot_id, trial_id, detail) VALUES (?, ?, ?, ?, ?, ?, ?)")
+pub async fn record(pool: &Pool, actor: &Actor, action: Action, target: Target) {
+    let r = sqlx::query("INSERT INTO audit (at, actor, role, action, robot_id, trial_id, detail) VALUES ($1, $2, $3, $4, $5, $6, $7)")
         .bind(now())
         .bind(&actor.name)
         .bind(actor.role.as_str())

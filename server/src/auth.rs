@@ -20,6 +20,7 @@
 //! `AROS_ADMIN_TOKEN` provides one.
 
 use crate::db::now;
+use crate::db::Pool;
 use crate::error::ApiError;
 use crate::state::AppState;
 use axum::extract::FromRequestParts;
@@ -27,7 +28,6 @@ use axum::http::request::Parts;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use sqlx::SqlitePool;
 
 pub fn hash(token: &str) -> String {
     hex::encode(Sha256::digest(token.as_bytes()))
@@ -47,17 +47,17 @@ const ENV_ADMIN_LABEL: &str = "admin (AROS_ADMIN_TOKEN)";
 /// generated now (to be printed). A token given by `AROS_ADMIN_TOKEN`
 /// replaces every earlier admin token (given or generated), so changing the
 /// variable and restarting rotates it; other operator tokens stay.
-pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Option<String>, sqlx::Error> {
+pub async fn ensure_admin(pool: &Pool, given: Option<&str>) -> Result<Option<String>, sqlx::Error> {
     if let Some(t) = given {
         let h = hash(t.trim());
         let mut tx = pool.begin().await?;
-        sqlx::query("DELETE FROM tokens WHERE role = 'operator' AND label IN (?, ?) AND hash <> ?")
+        sqlx::query("DELETE FROM tokens WHERE role = 'operator' AND label IN ($1, $2) AND hash <> $3")
             .bind(ADMIN_LABEL)
             .bind(ENV_ADMIN_LABEL)
             .bind(&h)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("INSERT OR IGNORE INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)")
+        sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES ($1, 'operator', $2, $3) ON CONFLICT DO NOTHING")
             .bind(&h)
             .bind(ENV_ADMIN_LABEL)
             .bind(now())
@@ -71,7 +71,7 @@ pub async fn ensure_admin(pool: &SqlitePool, given: Option<&str>) -> Result<Opti
         return Ok(None);
     }
     let t = generate("aros_op");
-    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES (?, 'operator', ?, ?)")
+    sqlx::query("INSERT INTO tokens (hash, role, label, created_at) VALUES ($1, 'operator', $2, $3)")
         .bind(hash(&t))
         .bind(ADMIN_LABEL)
         .bind(now())
@@ -159,10 +159,10 @@ pub fn session_of(parts: &Parts) -> Option<&str> {
 }
 
 /// The principal of an API token.
-pub async fn by_token(pool: &SqlitePool, token: &str) -> Result<Option<Principal>, sqlx::Error> {
+pub async fn by_token(pool: &Pool, token: &str) -> Result<Option<Principal>, sqlx::Error> {
     let h = hash(token);
     let row: Option<(String, Option<i64>, String)> =
-        sqlx::query_as("SELECT role, robot_id, label FROM tokens WHERE hash = ?").bind(&h).fetch_optional(pool).await?;
+        sqlx::query_as("SELECT role, robot_id, label FROM tokens WHERE hash = $1").bind(&h).fetch_optional(pool).await?;
     Ok(match row {
         Some((role, _, label)) if role == "operator" => {
             Some(Principal::Person(Actor { name: format!("token {label}"), role: Role::Admin, credential: Credential::Token(h) }))
@@ -173,10 +173,10 @@ pub async fn by_token(pool: &SqlitePool, token: &str) -> Result<Option<Principal
 }
 
 /// The person of a live browser session.
-pub async fn by_session(pool: &SqlitePool, secret: &str) -> Result<Option<Actor>, sqlx::Error> {
+pub async fn by_session(pool: &Pool, secret: &str) -> Result<Option<Actor>, sqlx::Error> {
     let h = hash(secret);
     let row: Option<(String, String)> =
-        sqlx::query_as("SELECT o.name, o.role FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = ? AND s.expires_at > ?")
+        sqlx::query_as("SELECT o.name, o.role FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = $1 AND s.expires_at > $2")
             .bind(&h)
             .bind(now())
             .fetch_optional(pool)
@@ -234,10 +234,10 @@ role_extractor!(
 );
 
 /// Whether a credential is still valid (not revoked, not signed out, not expired).
-pub async fn still_valid(pool: &SqlitePool, credential: &Credential) -> Result<bool, sqlx::Error> {
+pub async fn still_valid(pool: &Pool, credential: &Credential) -> Result<bool, sqlx::Error> {
     let row: Option<(i64,)> = match credential {
-        Credential::Token(h) => sqlx::query_as("SELECT 1 FROM tokens WHERE hash = ?").bind(h).fetch_optional(pool).await?,
-        Credential::Session(h) => sqlx::query_as("SELECT 1 FROM sessions WHERE hash = ? AND expires_at > ?").bind(h).bind(now()).fetch_optional(pool).await?,
+        Credential::Token(h) => sqlx::query_as("SELECT 1 FROM tokens WHERE hash = $1").bind(h).fetch_optional(pool).await?,
+        Credential::Session(h) => sqlx::query_as("SELECT 1 FROM sessions WHERE hash = $1 AND expires_at > $2").bind(h).bind(now()).fetch_optional(pool).await?,
     };
     Ok(row.is_some())
 }

@@ -1,32 +1,191 @@
-//! The database: SQLite in WAL mode, migrations applied at start.
+//! The database: SQLite (the embedded default, in WAL mode) or PostgreSQL
+//! (`AROS_DB=postgres://…`, for several replicas on one database), through
+//! sqlx's `Any` driver, with each backend's migrations applied at start.
+//!
+//! The queries are written once, in the dialect both backends agree on:
+//! `$N` placeholders, `INSERT … ON CONFLICT DO NOTHING`, `RETURNING id`,
+//! 0/1 integer flags and BIGINT integers (`migrations/postgres/` keeps
+//! SQLite's column meanings). What differs lives here: how a write
+//! transaction takes the single-writer lock ([`begin_write`]), and the
+//! fragments in [`Backend`].
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::SqlitePool;
+use sqlx::any::{AnyConnectOptions, AnyPoolOptions};
+use sqlx::{AnyPool, Executor};
 use std::str::FromStr;
 use std::time::Duration;
 
-/// Opens (creating if needed) the database file and migrates it.
-pub async fn connect(path: &str) -> Result<SqlitePool, String> {
-    let opts = SqliteConnectOptions::from_str(&format!("sqlite://{path}"))
-        .map_err(|e| format!("invalid database path `{path}`: {e}"))?
-        .create_if_missing(true)
-        .journal_mode(SqliteJournalMode::Wal)
-        .synchronous(SqliteSynchronous::Normal)
-        .foreign_keys(true)
-        .busy_timeout(Duration::from_secs(5))
-        // Telemetry of many concurrent trials touches many pages per
-        // commit: a 64 MiB page cache per connection, reads through mmap,
-        // and checkpoints every 8192 pages (32 MiB of WAL) instead of 1000,
-        // so a page rewritten by successive rounds is checkpointed once.
-        .pragma("cache_size", "-65536")
-        .pragma("mmap_size", "268435456")
-        .pragma("wal_autocheckpoint", "8192");
-    let pool = SqlitePoolOptions::new().max_connections(8).connect_with(opts).await.map_err(|e| format!("cannot open database `{path}`: {e}"))?;
-    sqlx::migrate!("../migrations").run(&pool).await.map_err(|e| format!("cannot migrate database `{path}`: {e}"))?;
+/// The pool every part of the service shares.
+pub type Pool = AnyPool;
+/// One connection or transaction of [`Pool`].
+pub type Conn = sqlx::AnyConnection;
+/// A transaction on [`Pool`].
+pub type Tx = sqlx::Transaction<'static, sqlx::Any>;
+
+/// Which database a pool talks to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+impl Backend {
+    /// The backend of `AROS_DB`: a `postgres://` or `postgresql://` URL, or
+    /// else an SQLite file (a path, or a `sqlite://` URL).
+    pub fn of(db: &str) -> Self {
+        if db.starts_with("postgres://") || db.starts_with("postgresql://") {
+            Self::Postgres
+        } else {
+            Self::Sqlite
+        }
+    }
+
+    /// The backend `pool` was opened on.
+    pub fn of_pool(pool: &Pool) -> Self {
+        match pool.connect_options().database_url.scheme() {
+            "postgres" | "postgresql" => Self::Postgres,
+            _ => Self::Sqlite,
+        }
+    }
+
+    /// A condition true when the JSON array of strings in column `column`
+    /// holds the text bound at `$param`.
+    pub fn json_array_holds(self, column: &str, param: usize) -> String {
+        match self {
+            Self::Sqlite => format!("EXISTS (SELECT 1 FROM json_each({column}) WHERE value = ${param})"),
+            Self::Postgres => format!("EXISTS (SELECT 1 FROM json_array_elements_text({column}::json) AS e(value) WHERE e.value = ${param})"),
+        }
+    }
+}
+
+/// Why the database could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("invalid database `{db}`: {source}")]
+    Invalid { db: String, source: sqlx::Error },
+    #[error("cannot open database `{db}`: {source}")]
+    Open { db: String, source: sqlx::Error },
+    #[error("cannot migrate database `{db}`: {source}")]
+    Migrate { db: String, source: sqlx::migrate::MigrateError },
+}
+
+/// Opens (creating an SQLite file if needed) the database `db` and migrates it.
+pub async fn connect(db: &str) -> Result<Pool, OpenError> {
+    sqlx::any::install_default_drivers();
+    let backend = Backend::of(db);
+    let url = match backend {
+        Backend::Postgres => db.to_string(),
+        Backend::Sqlite if db.starts_with("sqlite:") => db.to_string(),
+        Backend::Sqlite => format!("sqlite://{db}?mode=rwc"),
+    };
+    let invalid = |source| OpenError::Invalid { db: db.to_string(), source };
+    let opts = AnyConnectOptions::from_str(&url).map_err(invalid)?;
+    let pool = match backend {
+        Backend::Sqlite => {
+            AnyPoolOptions::new()
+                .max_connections(8)
+                .after_connect(|conn, _| {
+                    Box::pin(async move {
+                        // WAL with NORMAL sync; foreign keys; a 5 s busy wait.
+                        // Telemetry of many concurrent trials touches many
+                        // pages per commit: a 64 MiB page cache per
+                        // connection, reads through mmap, and checkpoints
+                        // every 8192 pages (32 MiB of WAL) instead of 1000,
+                        // so a page rewritten by successive rounds is
+                        // checkpointed once.
+                        for pragma in [
+                            "PRAGMA journal_mode = WAL",
+                            "PRAGMA synchronous = NORMAL",
+                            "PRAGMA foreign_keys = ON",
+                            "PRAGMA busy_timeout = 5000",
+                            "PRAGMA cache_size = -65536",
+                            "PRAGMA mmap_size = 268435456",
+                            "PRAGMA wal_autocheckpoint = 8192",
+                        ] {
+                            conn.execute(pragma).await?;
+                        }
+                        Ok(())
+                    })
+                })
+                .connect_with(opts)
+                .await
+        }
+        Backend::Postgres => AnyPoolOptions::new().max_connections(16).acquire_timeout(Duration::from_secs(10)).connect_with(opts).await,
+    }
+    .map_err(|source| OpenError::Open { db: db.to_string(), source })?;
+    let migrated = match backend {
+        Backend::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&pool).await,
+        Backend::Postgres => sqlx::migrate!("../migrations/postgres").run(&pool).await,
+    };
+    migrated.map_err(|source| OpenError::Migrate { db: db.to_string(), source })?;
     Ok(pool)
+}
+
+/// Key of the advisory lock that stands for SQLite's single writer on
+/// PostgreSQL ("AROS" in ASCII).
+const WRITE_LOCK: i64 = 0x4152_4f53;
+
+/// Begins a transaction that checks and then writes (a robot's trial
+/// start, the last operator token, a simulation's rows), serialised with
+/// every other such transaction: `BEGIN IMMEDIATE` on SQLite (it takes the
+/// write lock first, so two of them never deadlock on the upgrade), and on
+/// PostgreSQL a transaction-scoped advisory lock, which serialises them
+/// across replicas too.
+pub async fn begin_write(pool: &Pool) -> Result<Tx, sqlx::Error> {
+    match Backend::of_pool(pool) {
+        Backend::Sqlite => pool.begin_with("BEGIN IMMEDIATE").await,
+        Backend::Postgres => {
+            let mut tx = pool.begin().await?;
+            sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock($1)) AS locked").bind(WRITE_LOCK).execute(&mut *tx).await?;
+            Ok(tx)
+        }
+    }
 }
 
 /// Seconds since the UNIX epoch.
 pub fn now() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+/// `rows` tuples of `cols` placeholders, numbered from `$first`:
+/// `($1, $2), ($3, $4)` for (1, 2, 2). Multi-row statements are built with
+/// it, since sqlx's `QueryBuilder` writes `?` for the `Any` driver, which
+/// PostgreSQL does not take.
+pub fn placeholders(first: usize, rows: usize, cols: usize) -> String {
+    let mut s = String::with_capacity(rows * cols * 6);
+    for r in 0..rows {
+        if r > 0 {
+            s.push_str(", ");
+        }
+        s.push('(');
+        for c in 0..cols {
+            if c > 0 {
+                s.push_str(", ");
+            }
+            s.push('$');
+            s.push_str(&(first + r * cols + c).to_string());
+        }
+        s.push(')');
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn placeholders_number_rows_and_columns_in_order() {
+        assert_eq!(placeholders(1, 2, 2), "($1, $2), ($3, $4)");
+        assert_eq!(placeholders(3, 1, 3), "($3, $4, $5)");
+        assert_eq!(placeholders(1, 3, 1), "($1), ($2), ($3)");
+        assert_eq!(placeholders(1, 0, 4), "");
+    }
+
+    #[test]
+    fn backends_are_told_by_the_url() {
+        assert_eq!(Backend::of("postgres://aros@127.0.0.1/aros"), Backend::Postgres);
+        assert_eq!(Backend::of("postgresql://h/db"), Backend::Postgres);
+        assert_eq!(Backend::of("./aros.db"), Backend::Sqlite);
+        assert_eq!(Backend::of("sqlite://x.db"), Backend::Sqlite);
+    }
 }

@@ -19,19 +19,18 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
     let (orchards,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM orchards").fetch_one(&st.pool).await.map_err(e)?;
     if orchards == 0 {
         let o = Orchard::simcoe();
-        let oid = sqlx::query("INSERT INTO orchards (name, spec, created_at) VALUES (?, ?, ?)")
+        let oid = sqlx::query_scalar::<_, i64>("INSERT INTO orchards (name, spec, created_at) VALUES ($1, $2, $3) RETURNING id")
             .bind(&o.name)
             .bind(serde_json::to_string(&o).unwrap_or_default())
             .bind(now())
-            .execute(&st.pool)
+            .fetch_one(&st.pool)
             .await
-            .map_err(e)?
-            .last_insert_rowid();
+            .map_err(e)?;
         for (name, dur) in [("Simcoe trial (1538 s, the paper's)", 1538.0), ("Simcoe short (5 min)", 300.0)] {
             let spec = PathSpec { target_duration: dur, ..Default::default() };
             let oc = o.clone();
             let p = tokio::task::spawn_blocking(move || Path::orchard(&oc, &spec)).await.map_err(|e| e.to_string())?;
-            sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES (?, ?, 'generated', ?, ?, ?, ?)")
+            sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES ($1, $2, 'generated', $3, $4, $5, $6)")
                 .bind(oid)
                 .bind(name)
                 .bind(serde_json::to_string(&p).unwrap_or_default())
@@ -46,20 +45,19 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
     let shutdown = Arc::new(Notify::new());
     for i in 1..=robots {
         let name = format!("demo-{i}");
-        let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = ?").bind(&name).fetch_optional(&st.pool).await.map_err(e)?;
+        let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = $1").bind(&name).fetch_optional(&st.pool).await.map_err(e)?;
         let id = match existing {
             Some((id,)) => id,
-            None => sqlx::query("INSERT INTO robots (name, created_at) VALUES (?, ?)")
+            None => sqlx::query_scalar::<_, i64>("INSERT INTO robots (name, created_at) VALUES ($1, $2) RETURNING id")
                 .bind(&name)
                 .bind(now())
-                .execute(&st.pool)
+                .fetch_one(&st.pool)
                 .await
-                .map_err(e)?
-                .last_insert_rowid(),
+                .map_err(e)?,
         };
-        sqlx::query("DELETE FROM tokens WHERE role = 'robot' AND robot_id = ?").bind(id).execute(&st.pool).await.map_err(e)?;
+        sqlx::query("DELETE FROM tokens WHERE role = 'robot' AND robot_id = $1").bind(id).execute(&st.pool).await.map_err(e)?;
         let token = generate("aros_robot");
-        sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, 'robot', ?, ?, ?)")
+        sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES ($1, 'robot', $2, $3, $4)")
             .bind(hash(&token))
             .bind(id)
             .bind(&name)

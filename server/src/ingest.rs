@@ -16,9 +16,9 @@
 //! fails answers each of its jobs with the error, and the agents resend
 //! what was not acknowledged.
 
-use crate::db::now;
+use crate::db::Pool;
+use crate::db::{now, placeholders};
 use crate::lifecycle::{Event, TrialStatus};
-use sqlx::SqlitePool;
 use std::collections::HashMap;
 use tokio::sync::{mpsc, oneshot};
 
@@ -64,7 +64,7 @@ pub struct Ingest {
 
 impl Ingest {
     /// Starts the writer on `pool` (inside a Tokio runtime).
-    pub fn start(pool: SqlitePool) -> Self {
+    pub fn start(pool: Pool) -> Self {
         let (jobs, rx) = mpsc::channel(QUEUE);
         tokio::spawn(writer(pool, rx));
         Self { jobs }
@@ -88,7 +88,7 @@ impl Ingest {
     }
 }
 
-async fn writer(pool: SqlitePool, mut rx: mpsc::Receiver<Job>) {
+async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     while let Some(first) = rx.recv().await {
         let mut round = vec![first];
         let mut samples = round_samples(&round[0]);
@@ -123,7 +123,7 @@ fn round_samples(j: &Job) -> usize {
 }
 
 /// `id, robot_id, status, high_water, sealed` of a trial.
-type TrialColumns = (i64, Option<i64>, String, Option<i64>, bool);
+type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64);
 
 /// A trial as the writer checks it.
 #[derive(Debug, Clone)]
@@ -144,24 +144,23 @@ const LIST: usize = 500;
 /// samples in multi-row inserts, the new high-water marks computed from
 /// the round's seqs and confirmed with one lookup of each mark's successor,
 /// then one `UPDATE … FROM` for the marks and one for the statuses.
-async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
+async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
-    let mut tx = pool.begin_with("BEGIN IMMEDIATE").await.map_err(storage)?;
+    let mut tx = crate::db::begin_write(&pool).await.map_err(storage)?;
     // The round's trials.
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
     ids.dedup();
     let mut trials: HashMap<i64, TrialRow> = HashMap::with_capacity(ids.len());
     for chunk in ids.chunks(LIST) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN (");
-        let mut sep = q.separated(", ");
+        let sql = format!("SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN ({})", list(1, chunk.len()));
+        let mut q = sqlx::query_as::<_, TrialColumns>(sqlx::AssertSqlSafe(sql));
         for id in chunk {
-            sep.push_bind(*id);
+            q = q.bind(*id);
         }
-        q.push(")");
-        let rows: Vec<TrialColumns> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
+        let rows = q.fetch_all(&mut *tx).await.map_err(storage)?;
         for (id, robot_id, status, high_water, sealed) in rows {
-            trials.insert(id, TrialRow { robot_id, status, high_water, sealed });
+            trials.insert(id, TrialRow { robot_id, status, high_water, sealed: sealed != 0 });
         }
     }
     // Each job's verdict. Ok(true): store it; Ok(false): a resend of a
@@ -221,10 +220,12 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
     let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m + 1)).collect();
     let mut followed = Vec::new();
     for chunk in probes.chunks(LIST) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES ");
-        push_pairs(&mut q, chunk);
-        q.push(")");
-        let hit: Vec<(i64,)> = q.build_query_as().fetch_all(&mut *tx).await.map_err(storage)?;
+        let sql = format!("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES {})", placeholders(1, chunk.len(), 2));
+        let mut q = sqlx::query_as::<_, (i64,)>(sqlx::AssertSqlSafe(sql));
+        for (a, b) in chunk {
+            q = q.bind(*a).bind(*b);
+        }
+        let hit = q.fetch_all(&mut *tx).await.map_err(storage)?;
         followed.extend(hit.into_iter().map(|(t,)| t));
     }
     for trial_id in followed {
@@ -233,10 +234,12 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
     }
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
     for chunk in changed.chunks(LIST) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH m(id, hw) AS (VALUES ");
-        push_pairs(&mut q, chunk);
-        q.push(") UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id");
-        q.build().execute(&mut *tx).await.map_err(storage)?;
+        let sql = format!("WITH m(id, hw) AS (VALUES {}) UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id", placeholders(1, chunk.len(), 2));
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (a, b) in chunk {
+            q = q.bind(*a).bind(*b);
+        }
+        q.execute(&mut *tx).await.map_err(storage)?;
     }
     // Queued trials that got their first samples start.
     for job in stored() {
@@ -244,7 +247,7 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
         let status = TrialStatus::parse(&trials[trial_id].status).expect("checked above");
         if status == TrialStatus::Queued && !rows.is_empty() {
             let next = status.apply(Event::Started)?;
-            sqlx::query("UPDATE trials SET status = ?, started_at = COALESCE(started_at, ?) WHERE id = ? AND status = 'queued'")
+            sqlx::query("UPDATE trials SET status = $1, started_at = COALESCE(started_at, $2) WHERE id = $3 AND status = 'queued'")
                 .bind(next.as_str())
                 .bind(now())
                 .bind(trial_id)
@@ -262,19 +265,15 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
     }
     let latest: Vec<(i64, (&str, f64))> = latest.into_iter().collect();
     for chunk in latest.chunks(LIST) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH s(id, at, status) AS (VALUES ");
-        let mut sep = q.separated(", ");
+        let sql = format!(
+            "WITH s(id, at, status) AS (VALUES {}) UPDATE robots SET last_seen = s.at, status = s.status FROM s WHERE robots.id = s.id",
+            placeholders(1, chunk.len(), 3)
+        );
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (id, (status, at)) in chunk {
-            sep.push("(")
-                .push_bind_unseparated(*id)
-                .push_unseparated(", ")
-                .push_bind_unseparated(*at)
-                .push_unseparated(", ")
-                .push_bind_unseparated(*status)
-                .push_unseparated(")");
+            q = q.bind(*id).bind(*at).bind(*status);
         }
-        q.push(") UPDATE robots SET last_seen = s.at, status = s.status FROM s WHERE robots.id = s.id");
-        q.build().execute(&mut *tx).await.map_err(storage)?;
+        q.execute(&mut *tx).await.map_err(storage)?;
     }
     tx.commit().await.map_err(storage)?;
     let mut v = verdicts.into_iter();
@@ -297,30 +296,28 @@ async fn commit(pool: &SqlitePool, round: &[Job]) -> Result<Vec<Result<Option<i6
 /// Stores `(trial_id, (seq, t, record JSON))` rows in multi-row inserts;
 /// a (trial, seq) already stored is left as it is. The link's writer and
 /// the simulations both store telemetry through this.
-pub async fn insert_rows(conn: &mut sqlx::SqliteConnection, rows: &[(i64, &Row)]) -> Result<(), sqlx::Error> {
+pub async fn insert_rows(conn: &mut crate::db::Conn, rows: &[(i64, &Row)]) -> Result<(), sqlx::Error> {
     for chunk in rows.chunks(INSERT_ROWS) {
-        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new("INSERT OR IGNORE INTO telemetry (trial_id, seq, t, sample) ");
-        q.push_values(chunk, |mut b, (trial_id, (seq, t, text))| {
-            b.push_bind(*trial_id).push_bind(*seq).push_bind(*t).push_bind(text.as_str());
-        });
-        q.build().execute(&mut *conn).await?;
+        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {} ON CONFLICT DO NOTHING", placeholders(1, chunk.len(), 4));
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (trial_id, (seq, t, text)) in chunk {
+            q = q.bind(*trial_id).bind(*seq).bind(*t).bind(text.as_str());
+        }
+        q.execute(&mut *conn).await?;
     }
     Ok(())
 }
 
-/// Appends `(a, b), (c, d), …` as bound parameters.
-fn push_pairs(q: &mut sqlx::QueryBuilder<sqlx::Sqlite>, pairs: &[(i64, i64)]) {
-    let mut sep = q.separated(", ");
-    for (a, b) in pairs {
-        sep.push("(").push_bind_unseparated(*a).push_unseparated(", ").push_bind_unseparated(*b).push_unseparated(")");
-    }
+/// `$first, $first+1, …`: `n` placeholders for an `IN (…)` list.
+fn list(first: usize, n: usize) -> String {
+    (first..first + n).map(|i| format!("${i}")).collect::<Vec<_>>().join(", ")
 }
 
 /// Advances a trial's high-water mark from `mark` over the contiguous
 /// seqs stored after it: O(new samples), not a scan of the trial.
-async fn advance_mark(tx: &mut sqlx::SqliteConnection, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
+async fn advance_mark(tx: &mut crate::db::Conn, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
     loop {
-        let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT 1000")
+        let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT 1000")
             .bind(trial_id)
             .bind(mark)
             .fetch_all(&mut *tx)

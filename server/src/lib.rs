@@ -1,7 +1,8 @@
 //! AROS fleet service: the control plane and logbook.
 //!
 //! * [`config`]: flags and environment (`AROS_DB`, `AROS_LISTEN`, `AROS_ADMIN_TOKEN`).
-//! * [`db`]: SQLite through sqlx in WAL mode; migrations from `migrations/`.
+//! * [`db`]: SQLite (embedded, WAL) or PostgreSQL through sqlx; migrations from `migrations/<backend>/`.
+//! * [`replicas`]: several servers on one PostgreSQL: presence, relayed commands, live events (LISTEN/NOTIFY).
 //! * [`auth`]: who is calling (API token or session cookie) and their role (viewer, operator, admin).
 //! * [`accounts`]: named operators with Argon2id password hashes, and their sessions.
 //! * [`audit`]: the log of who started, stopped, e-stopped and released what.
@@ -30,6 +31,7 @@ pub mod lifecycle;
 pub mod link;
 pub mod listener;
 pub mod mcap_export;
+pub mod replicas;
 pub mod sim;
 pub mod sim_queue;
 pub mod state;
@@ -51,10 +53,11 @@ pub struct Created {
 /// Builds the app on `config`, applying migrations; returns the router and
 /// what was created now (the first admin token and password).
 pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppState), String> {
-    let pool = db::connect(&config.db).await?;
+    let pool = db::connect(&config.db).await.map_err(|e| e.to_string())?;
     let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
     let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(|e| format!("AROS_ADMIN_PASSWORD: {e}"))?;
-    let state = AppState::new(pool);
+    let replicas = replicas::Replicas::join(&config.db, &pool).await.map_err(|e| format!("cannot listen for the other replicas on `{}`: {e}", config.db))?;
+    let state = AppState::new(pool, replicas);
     sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
     Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
 }

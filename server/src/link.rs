@@ -73,8 +73,8 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     let (kick, mut kicked) = watch::channel(None::<String>);
     let (close_tx, mut close_rx) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
-    st.attach(robot_id, AgentSession { conn, control, kick });
-    let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
+    st.attach(robot_id, AgentSession { conn, control, kick }).await;
+    st.publish(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
     // The writer: commands before replies; a close reason ends it with a close frame.
     let writer = tokio::spawn(async move {
         loop {
@@ -135,8 +135,8 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     let _ = close_tx.send(reason.clone());
     drop(reply);
     let _ = tokio::time::timeout(SEND_TIMEOUT * 2, writer).await;
-    if st.detach(robot_id, conn) {
-        let _ = st.live.send(json!({"type": "robot", "robot_id": robot_id, "link": "offline", "reason": reason}));
+    if st.detach(robot_id, conn).await {
+        st.publish(json!({"type": "robot", "robot_id": robot_id, "link": "offline", "reason": reason}));
     }
 }
 
@@ -185,7 +185,7 @@ struct TrialRow {
 
 async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRow, Reply> {
     let row: Option<(Option<i64>, String, Option<i64>, i64)> =
-        sqlx::query_as("SELECT robot_id, status, high_water, sealed FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&st.pool).await?;
+        sqlx::query_as("SELECT robot_id, status, high_water, sealed FROM trials WHERE id = $1").bind(trial_id).fetch_optional(&st.pool).await?;
     match row {
         Some((Some(owner), status, high_water, sealed)) if owner == robot_id => Ok(TrialRow {
             status: TrialStatus::parse(&status).ok_or_else(|| Reply::Error(format!("trial {trial_id} has an unknown status `{status}`")))?,
@@ -208,13 +208,13 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
                 return Err(Reply::Close(format!("protocol {protocol} is not supported; this server speaks {PROTOCOL_VERSION}")));
             }
             peer.ended = capabilities.features.iter().any(|f| f == FEATURE_ENDED);
-            sqlx::query("UPDATE robots SET last_seen = ? WHERE id = ?").bind(now()).bind(robot_id).execute(&st.pool).await?;
-            let _ = st.live.send(json!({"type": "hello", "robot_id": robot_id, "robot": clip(&robot), "capabilities": capabilities}));
+            sqlx::query("UPDATE robots SET last_seen = $1 WHERE id = $2").bind(now()).bind(robot_id).execute(&st.pool).await?;
+            st.publish(json!({"type": "hello", "robot_id": robot_id, "robot": clip(&robot), "capabilities": capabilities}));
             if let Some(held) = trials {
                 reconcile(st, robot_id, &held).await?;
             }
             // A robot that reconnects while e-stopped gets the latch again.
-            let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = ?").bind(robot_id).fetch_one(&st.pool).await?;
+            let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = $1").bind(robot_id).fetch_one(&st.pool).await?;
             if estop != 0 {
                 st.send_to(robot_id, ServerMsg::Estop);
             }
@@ -228,7 +228,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             // the few-hertz status), so they draw no chords between updates.
             if st.live.receiver_count() > 0 {
                 let samples: Vec<Value> = samples.iter().map(|s| crate::api::trials::live_sample(&s.record)).collect();
-                let _ = st.live.send(json!({"type": "samples", "robot_id": robot_id, "trial_id": trial_id, "samples": samples}));
+                st.publish(json!({"type": "samples", "robot_id": robot_id, "trial_id": trial_id, "samples": samples}));
             }
             if let Some(upto) = upto {
                 let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
@@ -238,7 +238,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             live.fault = live.fault.as_deref().map(clip);
             let status = serde_json::to_string(&live).unwrap_or_default();
             st.ingest.status(robot_id, status).await.map_err(|e| Reply::Error(e.to_string()))?;
-            let _ = st.live.send(json!({"type": "status", "robot_id": robot_id, "live": live}));
+            st.publish(json!({"type": "status", "robot_id": robot_id, "live": live}));
             if let Some(r) = trial {
                 on_report(st, robot_id, r, reply, peer).await?;
             }
@@ -251,7 +251,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
 /// can never finish, so they end `interrupted`, with the reason.
 async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Reply> {
     let active: Vec<(i64, String)> =
-        sqlx::query_as("SELECT id, status FROM trials WHERE robot_id = ? AND kind = 'robot' AND sealed = 0").bind(robot_id).fetch_all(&st.pool).await?;
+        sqlx::query_as("SELECT id, status FROM trials WHERE robot_id = $1 AND kind = 'robot' AND sealed = 0").bind(robot_id).fetch_all(&st.pool).await?;
     for (id, status) in active {
         if held.contains(&id) {
             continue;
@@ -261,14 +261,16 @@ async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Rep
         // An operator-stopped trial keeps its status; it is only sealed.
         let to = if from == TrialStatus::Stopped { Ok(TrialStatus::Stopped) } else { from.apply(Event::Interrupt) };
         let Ok(to) = to else { continue };
-        sqlx::query("UPDATE trials SET status = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0")
-            .bind(to.as_str())
-            .bind(reason)
-            .bind(now())
-            .bind(id)
-            .execute(&st.pool)
-            .await?;
-        let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": robot_id, "status": to, "reason": reason}));
+        sqlx::query(
+            "UPDATE trials SET status = $1, error = COALESCE(error, $2), sealed = 1, finished_at = COALESCE(finished_at, $3) WHERE id = $4 AND sealed = 0",
+        )
+        .bind(to.as_str())
+        .bind(reason)
+        .bind(now())
+        .bind(id)
+        .execute(&st.pool)
+        .await?;
+        st.publish(json!({"type": "trial", "trial_id": id, "robot_id": robot_id, "status": to, "reason": reason}));
     }
     Ok(())
 }
@@ -285,7 +287,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let hw = trial.high_water.unwrap_or(-1);
     // Complete means exactly 0..total stored: nothing missing, nothing beyond.
     let (beyond,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ? AND seq >= ?").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
+        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = $1 AND seq >= $2").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
     if hw + 1 != total || beyond > 0 {
         return Err(Reply::Error(format!(
             "trial {} ended with {total} samples but the server holds 0..={hw}{}; resend",
@@ -307,7 +309,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let metrics = trial_metrics(st, r.trial_id).await?;
     let reason = r.reason.as_deref().map(clip);
     sqlx::query(
-        "UPDATE trials SET status = ?, metrics = ?, error = COALESCE(error, ?), sealed = 1, finished_at = COALESCE(finished_at, ?) WHERE id = ? AND sealed = 0",
+        "UPDATE trials SET status = $1, metrics = $2, error = COALESCE(error, $3), sealed = 1, finished_at = COALESCE(finished_at, $4) WHERE id = $5 AND sealed = 0",
     )
     .bind(to.as_str())
     .bind(metrics)
@@ -317,7 +319,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     .execute(&st.pool)
     .await?;
     st.compactor.wake();
-    let _ = st.live.send(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
+    st.publish(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
     // Acknowledge the last sample again; an empty trial has none to claim
     // (its end is confirmed by `ended` alone).
     if total > 0 {

@@ -161,12 +161,12 @@ pub struct SimulationsQueued {
 /// Inserts one queued simulation trial per run, in one transaction; the
 /// runs share a batch, named by the first trial's id.
 async fn insert_all(st: &AppState, path_id: i64, runs: &[(u64, ControllerParams)], terrain: TerrainKind, plant: PlantKind) -> Result<Vec<i64>, sqlx::Error> {
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
+    let mut tx = crate::db::begin_write(&st.pool).await?;
     let mut ids: Vec<i64> = Vec::with_capacity(runs.len());
     for (seed, p) in runs {
         let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
-        let id = sqlx::query(
-            "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at, batch) VALUES ('simulation', ?, ?, ?, ?, 'queued', ?, ?)",
+        let id = sqlx::query_scalar::<_, i64>(
+            "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at, batch) VALUES ('simulation', $1, $2, $3, $4, 'queued', $5, $6) RETURNING id",
         )
         .bind(path_id)
         .bind(p.kind().name())
@@ -174,11 +174,10 @@ async fn insert_all(st: &AppState, path_id: i64, runs: &[(u64, ControllerParams)
         .bind(config.to_string())
         .bind(now())
         .bind(ids.first().copied())
-        .execute(&mut *tx)
-        .await?
-        .last_insert_rowid();
+        .fetch_one(&mut *tx)
+        .await?;
         if ids.is_empty() {
-            sqlx::query("UPDATE trials SET batch = id WHERE id = ?").bind(id).execute(&mut *tx).await?;
+            sqlx::query("UPDATE trials SET batch = id WHERE id = $1").bind(id).execute(&mut *tx).await?;
         }
         ids.push(id);
     }
@@ -200,7 +199,7 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
         return; // cancelled while it waited
     };
     let next = TrialStatus::Queued.apply(Event::Started).expect("queued → running");
-    let started = sqlx::query("UPDATE trials SET status = ?, started_at = ? WHERE id = ? AND status = 'queued'")
+    let started = sqlx::query("UPDATE trials SET status = $1, started_at = $2 WHERE id = $3 AND status = 'queued'")
         .bind(next.as_str())
         .bind(now())
         .bind(id)
@@ -219,7 +218,7 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
     };
     if let Err(e) = outcome {
         let to = TrialStatus::Running.apply(Event::Fail).expect("running → failed");
-        let _ = sqlx::query("UPDATE trials SET status = ?, error = ?, sealed = 1, finished_at = ? WHERE id = ? AND status = 'running'")
+        let _ = sqlx::query("UPDATE trials SET status = $1, error = $2, sealed = 1, finished_at = $3 WHERE id = $4 AND status = 'running'")
             .bind(to.as_str())
             .bind(e)
             .bind(now())
@@ -242,12 +241,12 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
     for (c, (bytes, chunk)) in blocks.into_iter().zip(r.records.chunks(block::BLOCK_SAMPLES)).enumerate() {
         // IMMEDIATE: take the write lock up front, so two writers never both
         // hold read locks and deadlock on the upgrade (SQLITE_BUSY).
-        let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = ?").bind(id).fetch_one(&mut *tx).await?;
+        let mut tx = crate::db::begin_write(&st.pool).await?;
+        let (status,): (String,) = sqlx::query_as("SELECT status FROM trials WHERE id = $1").bind(id).fetch_one(&mut *tx).await?;
         if status != "running" {
             return Ok(());
         }
-        sqlx::query("INSERT OR IGNORE INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES (?, ?, ?, ?)")
+        sqlx::query("INSERT INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES ($1, $2, $3, $4) ON CONFLICT DO NOTHING")
             .bind(id)
             .bind((c * block::BLOCK_SAMPLES) as i64)
             .bind(chunk.len() as i64)
@@ -265,7 +264,7 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
     };
     let to = TrialStatus::Running.apply(Event::Ended(state)).expect("running → end");
     sqlx::query(
-        "UPDATE trials SET status = ?, error = ?, metrics = ?, high_water = ?, sealed = 1, compacted = 1, finished_at = ? WHERE id = ? AND status = 'running'",
+        "UPDATE trials SET status = $1, error = $2, metrics = $3, high_water = $4, sealed = 1, compacted = 1, finished_at = $5 WHERE id = $6 AND status = 'running'",
     )
     .bind(to.as_str())
     .bind(error)
@@ -280,7 +279,7 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
 
 /// Marks simulations left unfinished by a previous process as interrupted.
 pub async fn recover_interrupted(st: &AppState) -> Result<(), sqlx::Error> {
-    sqlx::query("UPDATE trials SET status = 'interrupted', error = 'the server stopped while this simulation ran', sealed = 1, finished_at = ? WHERE kind = 'simulation' AND status IN ('queued', 'running')")
+    sqlx::query("UPDATE trials SET status = 'interrupted', error = 'the server stopped while this simulation ran', sealed = 1, finished_at = $1 WHERE kind = 'simulation' AND status IN ('queued', 'running')")
         .bind(now())
         .execute(&st.pool)
         .await?;

@@ -1,13 +1,18 @@
 //! Shared state of the service: the database, the link's writer, the
-//! connected agents (one session per robot), the live event bus, and the
-//! simulation queue.
+//! connected agents (one session per robot), the live event bus, the
+//! simulation queue, and the other replicas on a shared database.
+//!
+//! A robot's commands and the live events go through [`AppState::command`]
+//! and [`AppState::publish`], which reach an agent or a dashboard on this
+//! replica directly and on another one through [`crate::replicas`].
 
+use crate::db::Pool;
 use crate::ingest::Ingest;
+use crate::replicas::{Incoming, Relay, Replicas};
 use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
 use serde_json::Value;
-use sqlx::SqlitePool;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, mpsc, watch};
 
@@ -31,7 +36,7 @@ pub type AgentMap = Arc<Mutex<HashMap<i64, AgentSession>>>;
 
 #[derive(Clone)]
 pub struct AppState {
-    pub pool: SqlitePool,
+    pub pool: Pool,
     /// The agent link's group-commit writer of telemetry and statuses.
     pub ingest: Ingest,
     /// Simulations: the bounded queue, its slots and cancel flags.
@@ -42,48 +47,123 @@ pub struct AppState {
     pub live: broadcast::Sender<Value>,
     /// Rewrites sealed trials' telemetry into compact blocks.
     pub compactor: crate::telemetry::Compactor,
+    /// The other replicas on the same PostgreSQL database, if any.
+    pub replicas: Replicas,
 }
 
 impl AppState {
-    /// The state on `pool`; starts the link's writer (inside a Tokio runtime).
-    pub fn new(pool: SqlitePool) -> Self {
+    /// The state on `pool`; starts the link's writer and the compactor,
+    /// and with `replicas` from [`Replicas::join`] the relay of commands and
+    /// live events between replicas (inside a Tokio runtime).
+    pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         let ingest = Ingest::start(pool.clone());
         let compactor = crate::telemetry::Compactor::start(pool.clone());
-        Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0, compactor }
+        let st = Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0, compactor, replicas };
+        if let Some(rx) = incoming {
+            tokio::spawn(st.clone().relayed(rx));
+            tokio::spawn(st.clone().heartbeat());
+        }
+        st
+    }
+
+    /// Carries out what other replicas relay here.
+    async fn relayed(self, mut rx: mpsc::Receiver<Incoming>) {
+        while let Some(m) = rx.recv().await {
+            match m {
+                Incoming::Command { robot_id, relay: Relay::Send { msg } } => {
+                    self.send_to(robot_id, msg);
+                }
+                Incoming::Command { robot_id, relay: Relay::Close { conn, reason } } => {
+                    let agents = self.agents.lock().expect("agents lock");
+                    if let Some(s) = agents.get(&robot_id).filter(|s| conn.is_none_or(|c| c == s.conn)) {
+                        let _ = s.kick.send(Some(reason));
+                    }
+                }
+                Incoming::Live(event) => {
+                    let _ = self.live.send(event);
+                }
+            }
+        }
+    }
+
+    /// Renews the presence of this replica's sessions.
+    async fn heartbeat(self) {
+        let mut tick = tokio::time::interval(crate::replicas::HEARTBEAT);
+        loop {
+            tick.tick().await;
+            let held: Vec<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
+            let _ = self.replicas.renew(&held).await;
+        }
+    }
+
+    /// Sends a live event to every dashboard, on every replica.
+    pub fn publish(&self, event: Value) {
+        self.replicas.publish(&event);
+        let _ = self.live.send(event);
     }
 
     /// Registers a new session of `robot_id`, closing the one it replaces
-    /// (which is told why). Only one connection per robot is ever live, so
-    /// an e-stop always reaches the connected agent.
-    pub fn attach(&self, robot_id: i64, session: AgentSession) {
+    /// here or on another replica (which is told why). Only one connection
+    /// per robot is ever live, so an e-stop always reaches the connected
+    /// agent.
+    pub async fn attach(&self, robot_id: i64, session: AgentSession) {
+        let conn = session.conn;
         let old = self.agents.lock().expect("agents lock").insert(robot_id, session);
+        let replaced = "replaced by a newer connection of the same robot";
         if let Some(old) = old {
-            let _ = old.kick.send(Some("replaced by a newer connection of the same robot".into()));
+            let _ = old.kick.send(Some(replaced.into()));
+        }
+        if let Ok(Some((replica, old_conn))) = self.replicas.hold(robot_id, conn).await {
+            let _ = self.replicas.relay(&replica, robot_id, &Relay::Close { conn: Some(old_conn), reason: replaced.into() }).await;
         }
     }
 
     /// Removes `conn`'s session of `robot_id` if it is still the current one;
     /// true when it was (the robot is now offline).
-    pub fn detach(&self, robot_id: i64, conn: u64) -> bool {
-        let mut agents = self.agents.lock().expect("agents lock");
-        if agents.get(&robot_id).is_some_and(|s| s.conn == conn) {
-            agents.remove(&robot_id);
-            return true;
+    pub async fn detach(&self, robot_id: i64, conn: u64) -> bool {
+        let current = {
+            let mut agents = self.agents.lock().expect("agents lock");
+            let current = agents.get(&robot_id).is_some_and(|s| s.conn == conn);
+            if current {
+                agents.remove(&robot_id);
+            }
+            current
+        };
+        if current {
+            let _ = self.replicas.release(robot_id, conn).await;
         }
-        false
+        current
     }
 
-    /// Closes a robot's session, if any, telling the agent why.
-    pub fn disconnect(&self, robot_id: i64, reason: &str) {
+    /// Closes a robot's session, here or on the replica that holds it,
+    /// telling the agent why.
+    pub async fn disconnect(&self, robot_id: i64, reason: &str) {
         if let Some(s) = self.agents.lock().expect("agents lock").get(&robot_id) {
             let _ = s.kick.send(Some(reason.to_string()));
         }
+        if let Ok(Some(replica)) = self.replicas.holder(robot_id).await {
+            let _ = self.replicas.relay(&replica, robot_id, &Relay::Close { conn: None, reason: reason.to_string() }).await;
+        }
     }
 
-    /// Sends a command to a robot's agent; false when it is offline. An
-    /// agent whose command queue is full is not reading: it is disconnected
-    /// (the latch is re-sent at its next hello) and this returns false.
+    /// Sends a command to a robot's agent, on this replica or the one that
+    /// holds its link; false when it is offline (or its replica cannot be
+    /// reached).
+    pub async fn command(&self, robot_id: i64, msg: ServerMsg) -> bool {
+        if self.online_here(robot_id) {
+            return self.send_to(robot_id, msg);
+        }
+        match self.replicas.holder(robot_id).await {
+            Ok(Some(replica)) => self.replicas.relay(&replica, robot_id, &Relay::Send { msg }).await.is_ok(),
+            _ => false,
+        }
+    }
+
+    /// Sends a command to an agent on this replica; false when it is not
+    /// here. An agent whose command queue is full is not reading: it is
+    /// disconnected (the latch is re-sent at its next hello) and this
+    /// returns false.
     pub fn send_to(&self, robot_id: i64, msg: ServerMsg) -> bool {
         let agents = self.agents.lock().expect("agents lock");
         let Some(s) = agents.get(&robot_id) else {
@@ -99,7 +179,20 @@ impl AppState {
         }
     }
 
-    pub fn online(&self, robot_id: i64) -> bool {
+    /// True when the robot's agent is connected to this replica.
+    pub fn online_here(&self, robot_id: i64) -> bool {
         self.agents.lock().expect("agents lock").contains_key(&robot_id)
+    }
+
+    /// True when the robot's agent is connected to any replica.
+    pub async fn online(&self, robot_id: i64) -> bool {
+        self.online_here(robot_id) || matches!(self.replicas.holder(robot_id).await, Ok(Some(_)))
+    }
+
+    /// The robots whose agents are connected to any replica.
+    pub async fn online_robots(&self) -> HashSet<i64> {
+        let mut ids: HashSet<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
+        ids.extend(self.replicas.held_elsewhere().await.unwrap_or_default());
+        ids
     }
 }

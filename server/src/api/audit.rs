@@ -44,7 +44,7 @@ pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<AuditQu
     }
     let rows: Vec<Row> = sqlx::query_as(
         "SELECT id, at, actor, role, action, robot_id, trial_id, detail FROM audit \
-         WHERE (?1 IS NULL OR id < ?1) AND (?2 IS NULL OR action = ?2) ORDER BY id DESC LIMIT ?3",
+         WHERE ($1 IS NULL OR id < $1) AND ($2 IS NULL OR action = $2) ORDER BY id DESC LIMIT $3",
     )
     .bind(q.before)
     .bind(q.action.as_deref())

@@ -59,7 +59,7 @@ fn info((id, name, role, created_at): Row) -> OperatorInfo {
 }
 
 async fn one(st: &AppState, id: i64) -> ApiResult<OperatorInfo> {
-    let row: Option<Row> = sqlx::query_as("SELECT id, name, role, created_at FROM operators WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+    let row: Option<Row> = sqlx::query_as("SELECT id, name, role, created_at FROM operators WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
     row.map(info).ok_or_else(|| ApiError::NotFound(format!("no operator {id}")))
 }
 
@@ -74,31 +74,30 @@ pub async fn create(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): A
     let name = check_name(&req.name)?.to_string();
     let role = role_of(&req.role)?;
     check_password(&req.password)?;
-    let taken: Option<(i64,)> = sqlx::query_as("SELECT id FROM operators WHERE name = ?").bind(&name).fetch_optional(&st.pool).await?;
+    let taken: Option<(i64,)> = sqlx::query_as("SELECT id FROM operators WHERE name = $1").bind(&name).fetch_optional(&st.pool).await?;
     if taken.is_some() {
         return Err(ApiError::Conflict(format!("`name`: an operator named {name} exists")));
     }
     let p = req.password;
     let phc = blocking(move || hash_password(&p)).await??;
-    let id = sqlx::query("INSERT INTO operators (name, role, password_hash, created_at) VALUES (?, ?, ?, ?)")
+    let id = sqlx::query_scalar::<_, i64>("INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, $2, $3, $4) RETURNING id")
         .bind(&name)
         .bind(role.as_str())
         .bind(phc)
         .bind(now())
-        .execute(&st.pool)
+        .fetch_one(&st.pool)
         .await
         .map_err(|e| match e {
             sqlx::Error::Database(d) if d.is_unique_violation() => ApiError::Conflict(format!("`name`: an operator named {name} exists")),
             e => e.into(),
-        })?
-        .last_insert_rowid();
+        })?;
     audit::record(&st.pool, &a, Action::OperatorCreate, Target::default().detail(format!("{name} as {}", role.as_str()))).await;
     Ok((StatusCode::CREATED, ApiJson(one(&st, id).await?)))
 }
 
 /// Refuses a change that would leave no admin.
 async fn keep_an_admin(st: &AppState, id: i64) -> ApiResult<()> {
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators WHERE role = 'admin' AND id <> ?").bind(id).fetch_one(&st.pool).await?;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators WHERE role = 'admin' AND id <> $1").bind(id).fetch_one(&st.pool).await?;
     if n == 0 {
         return Err(ApiError::Conflict(format!("operator {id} is the last admin; make another admin first")));
     }
@@ -122,16 +121,16 @@ pub async fn update(
         if before.role == Role::Admin {
             keep_an_admin(&st, id).await?;
         }
-        sqlx::query("UPDATE operators SET role = ? WHERE id = ?").bind(role.as_str()).bind(id).execute(&st.pool).await?;
+        sqlx::query("UPDATE operators SET role = $1 WHERE id = $2").bind(role.as_str()).bind(id).execute(&st.pool).await?;
         changes.push(format!("role {} → {}", before.role.as_str(), role.as_str()));
     }
     if let Some(p) = req.password {
         check_password(&p)?;
         let phc = blocking(move || hash_password(&p)).await??;
-        sqlx::query("UPDATE operators SET password_hash = ? WHERE id = ?").bind(phc).bind(id).execute(&st.pool).await?;
+        sqlx::query("UPDATE operators SET password_hash = $1 WHERE id = $2").bind(phc).bind(id).execute(&st.pool).await?;
         changes.push("password".into());
     }
-    sqlx::query("DELETE FROM sessions WHERE operator_id = ?").bind(id).execute(&st.pool).await?;
+    sqlx::query("DELETE FROM sessions WHERE operator_id = $1").bind(id).execute(&st.pool).await?;
     audit::record(&st.pool, &a, Action::OperatorUpdate, Target::default().detail(format!("{}: {}", before.name, changes.join(", ")))).await;
     Ok(ApiJson(one(&st, id).await?))
 }
@@ -142,7 +141,7 @@ pub async fn delete(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<
     if before.role == Role::Admin {
         keep_an_admin(&st, id).await?;
     }
-    sqlx::query("DELETE FROM operators WHERE id = ?").bind(id).execute(&st.pool).await?;
+    sqlx::query("DELETE FROM operators WHERE id = $1").bind(id).execute(&st.pool).await?;
     audit::record(&st.pool, &a, Action::OperatorDelete, Target::default().detail(before.name)).await;
     Ok(StatusCode::NO_CONTENT)
 }

@@ -151,18 +151,17 @@ pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJ
     validate_rows(&rows)?;
     let o = Orchard { name, rows, origin };
     let spec = serde_json::to_string(&o).map_err(|e| ApiError::Invalid(e.to_string()))?;
-    let id = sqlx::query("INSERT INTO orchards (name, spec, created_at) VALUES (?, ?, ?)")
+    let id = sqlx::query_scalar::<_, i64>("INSERT INTO orchards (name, spec, created_at) VALUES ($1, $2, $3) RETURNING id")
         .bind(&o.name)
         .bind(spec)
         .bind(now())
-        .execute(&st.pool)
-        .await?
-        .last_insert_rowid();
+        .fetch_one(&st.pool)
+        .await?;
     Ok((StatusCode::CREATED, ApiJson(to_geojson(id, &o))))
 }
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Orchard> {
-    let row: Option<(String,)> = sqlx::query_as("SELECT spec FROM orchards WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+    let row: Option<(String,)> = sqlx::query_as("SELECT spec FROM orchards WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
     let (spec,) = row.ok_or_else(|| ApiError::NotFound(format!("no orchard {id}")))?;
     serde_json::from_str(&spec).map_err(|e| ApiError::Unavailable(format!("orchard {id} is corrupt: {e}")))
 }

@@ -271,17 +271,18 @@ pub async fn create(
     .map_err(|e| ApiError::Unavailable(format!("path task failed: {e}")))?;
     let text = text.map_err(|e| ApiError::Invalid(e.to_string()))?;
     fits_the_link(text.len(), if source == "generated" { "spec.target_duration" } else { "samples" }, path.duration())?;
-    let id = sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)")
-        .bind(orchard_id)
-        .bind(&name)
-        .bind(source)
-        .bind(text)
-        .bind(path.duration())
-        .bind(path.length())
-        .bind(now())
-        .execute(&st.pool)
-        .await?
-        .last_insert_rowid();
+    let id = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES ($1, $2, $3, $4, $5, $6, $7) RETURNING id",
+    )
+    .bind(orchard_id)
+    .bind(&name)
+    .bind(source)
+    .bind(text)
+    .bind(path.duration())
+    .bind(path.length())
+    .bind(now())
+    .fetch_one(&st.pool)
+    .await?;
     Ok((StatusCode::CREATED, ApiJson(summary(id, &name, orchard_id, source, &path))))
 }
 
@@ -307,7 +308,7 @@ const START_TRIAL_HEADROOM: usize = 64 << 10;
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i64>, String, TrialPath)> {
     let row: Option<(String, Option<i64>, String, String)> =
-        sqlx::query_as("SELECT name, orchard_id, source, samples FROM paths WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+        sqlx::query_as("SELECT name, orchard_id, source, samples FROM paths WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
     let (name, oid, source, text) = row.ok_or_else(|| ApiError::NotFound(format!("no path {id}")))?;
     let p = serde_json::from_str(&text).map_err(|e| ApiError::Unavailable(format!("path {id} is corrupt: {e}")))?;
     Ok((name, oid, source, p))

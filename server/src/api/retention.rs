@@ -12,6 +12,7 @@
 
 use crate::audit::{self, Action, Target};
 use crate::auth::Admin;
+use crate::db::Backend;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
 use axum::extract::{Path, Query, State};
@@ -42,8 +43,9 @@ pub struct DeleteQuery {
 #[utoipa::path(delete, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id")),
     responses((status = 200, description = "Deleted, with its telemetry", body = Deleted), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 409, description = "Queued or running: stop it first", body = crate::error::ErrorBody)))]
 pub async fn delete_one(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Deleted>> {
-    let row: Option<(String, bool)> = sqlx::query_as("SELECT status, sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+    let row: Option<(String, i64)> = sqlx::query_as("SELECT status, sealed FROM trials WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
     let (status, sealed) = row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?;
+    let sealed = sealed != 0;
     if matches!(status.as_str(), "queued" | "running") {
         return Err(ApiError::Conflict(format!("trial {id} is {status}: stop it before deleting it")));
     }
@@ -62,7 +64,7 @@ pub async fn delete_before(Admin(a): Admin, State(st): State<AppState>, Query(q)
     if !before.is_finite() {
         return Err(ApiError::Invalid("`before`: must be a finite number of UNIX seconds".into()));
     }
-    let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE created_at < ? AND sealed = 1 ORDER BY id").bind(before).fetch_all(&st.pool).await?;
+    let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE created_at < $1 AND sealed = 1 ORDER BY id").bind(before).fetch_all(&st.pool).await?;
     let ids: Vec<i64> = ids.into_iter().map(|(i,)| i).collect();
     let d = delete_trials(&st, &ids).await?;
     audit::record(&st.pool, &a, Action::TrialDelete, Target::default().detail(format!("{} trials created before {before}, {} samples", d.trials, d.samples)))
@@ -76,21 +78,21 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
     let size_before = file_bytes(st).await?;
     let mut out = Deleted { trials: 0, samples: 0, freed_bytes: 0 };
     for &id in ids {
-        let (sealed,): (bool,) = match sqlx::query_as("SELECT sealed FROM trials WHERE id = ?").bind(id).fetch_optional(&st.pool).await? {
+        let (sealed,): (i64,) = match sqlx::query_as("SELECT sealed FROM trials WHERE id = $1").bind(id).fetch_optional(&st.pool).await? {
             Some(r) => r,
             None => continue,
         };
-        if !sealed {
+        if sealed == 0 {
             continue;
         }
         // Sealed: no sample can arrive any more. The compacted blocks, the
         // rows chunk by chunk, then the trial (its cascade then finds nothing).
         let (in_blocks,): (i64,) =
-            sqlx::query_as("SELECT COALESCE(SUM(samples), 0) FROM telemetry_blocks WHERE trial_id = ?").bind(id).fetch_one(&st.pool).await?;
-        sqlx::query("DELETE FROM telemetry_blocks WHERE trial_id = ?").bind(id).execute(&st.pool).await?;
+            sqlx::query_as("SELECT CAST(COALESCE(SUM(samples), 0) AS BIGINT) FROM telemetry_blocks WHERE trial_id = $1").bind(id).fetch_one(&st.pool).await?;
+        sqlx::query("DELETE FROM telemetry_blocks WHERE trial_id = $1").bind(id).execute(&st.pool).await?;
         out.samples += in_blocks as u64;
         loop {
-            let r = sqlx::query("DELETE FROM telemetry WHERE trial_id = ? AND seq IN (SELECT seq FROM telemetry WHERE trial_id = ? ORDER BY seq LIMIT ?)")
+            let r = sqlx::query("DELETE FROM telemetry WHERE trial_id = $1 AND seq IN (SELECT seq FROM telemetry WHERE trial_id = $2 ORDER BY seq LIMIT $3)")
                 .bind(id)
                 .bind(id)
                 .bind(DELETE_CHUNK)
@@ -101,20 +103,35 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
                 break;
             }
         }
-        let gone = sqlx::query("DELETE FROM trials WHERE id = ? AND sealed = 1").bind(id).execute(&st.pool).await?;
+        let gone = sqlx::query("DELETE FROM trials WHERE id = $1 AND sealed = 1").bind(id).execute(&st.pool).await?;
         out.trials += gone.rows_affected();
     }
     if out.trials > 0 {
-        sqlx::query("PRAGMA incremental_vacuum").execute(&st.pool).await?;
-        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&st.pool).await?;
+        match Backend::of_pool(&st.pool) {
+            Backend::Sqlite => {
+                sqlx::query("PRAGMA incremental_vacuum").execute(&st.pool).await?;
+                sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&st.pool).await?;
+            }
+            // Plain VACUUM (no lock on readers) truncates the tables' empty
+            // tail pages and makes the rest reusable.
+            Backend::Postgres => {
+                sqlx::query("VACUUM telemetry, telemetry_blocks, trials").execute(&st.pool).await?;
+            }
+        }
     }
-    out.freed_bytes = size_before - file_bytes(st).await?;
+    out.freed_bytes = (size_before - file_bytes(st).await?).max(0);
     Ok(out)
 }
 
-/// The database's size: its pages in use or free [bytes].
+/// The database's size [bytes]: SQLite's pages in use or free, or
+/// PostgreSQL's database on disk.
 async fn file_bytes(st: &AppState) -> ApiResult<i64> {
-    let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(&st.pool).await?;
-    let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(&st.pool).await?;
-    Ok(pages * size)
+    match Backend::of_pool(&st.pool) {
+        Backend::Sqlite => {
+            let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(&st.pool).await?;
+            let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(&st.pool).await?;
+            Ok(pages * size)
+        }
+        Backend::Postgres => Ok(sqlx::query_scalar::<_, i64>("SELECT pg_database_size(current_database())").fetch_one(&st.pool).await?),
+    }
 }

@@ -88,14 +88,15 @@ pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): A
     if name.is_empty() || name.len() > 100 || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         return Err(ApiError::Invalid("`name`: 1–100 characters of letters, digits, - _ .".into()));
     }
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = ?").bind(name).fetch_optional(&mut *tx).await?;
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = $1").bind(name).fetch_optional(&mut *tx).await?;
     if exists.is_some() {
         return Err(ApiError::Conflict(format!("a robot named `{name}` is already registered")));
     }
-    let id = sqlx::query("INSERT INTO robots (name, created_at) VALUES (?, ?)").bind(name).bind(now()).execute(&mut *tx).await?.last_insert_rowid();
+    let id =
+        sqlx::query_scalar::<_, i64>("INSERT INTO robots (name, created_at) VALUES ($1, $2) RETURNING id").bind(name).bind(now()).fetch_one(&mut *tx).await?;
     let token = generate("aros_robot");
-    sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, 'robot', ?, ?, ?)")
+    sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES ($1, 'robot', $2, $3, $4)")
         .bind(hash(&token))
         .bind(id)
         .bind(name)
@@ -110,9 +111,9 @@ pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): A
 /// `id, name, last_seen, estop, status` of a robot.
 type RobotColumns = (i64, String, Option<f64>, i64, String);
 
-fn robot(st: &AppState, (id, name, last_seen, estop, status): RobotColumns) -> Robot {
+fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, status): RobotColumns) -> Robot {
     let status = serde_json::from_str::<LiveStatus>(&status).map(RobotStatus::Reported).unwrap_or(RobotStatus::None(NoStatus {}));
-    Robot { id, name, link: if st.online(id) { Link::Online } else { Link::Offline }, last_seen, estop: estop != 0, status }
+    Robot { id, name, link: if online.contains(&id) { Link::Online } else { Link::Offline }, last_seen, estop: estop != 0, status }
 }
 
 /// Latching e-stop: stored, sent to the agent (which stops the motors within
@@ -120,24 +121,24 @@ fn robot(st: &AppState, (id, name, last_seen, estop, status): RobotColumns) -> R
 /// Anyone signed in may press it, a viewer too: stopping is always safe.
 #[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = EstopResult)))]
 pub async fn estop(Viewer(a): Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
-    let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
+    let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = $1").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
-    let delivered = st.send_to(id, aros_agent::link::ServerMsg::Estop);
-    let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
+    let delivered = st.command(id, aros_agent::link::ServerMsg::Estop).await;
+    st.publish(json!({"type": "estop", "robot_id": id, "estop": true}));
     audit::record(&st.pool, &a, Action::Estop, Target::robot(id).detail(if delivered { "delivered" } else { "robot offline: sent when it reconnects" })).await;
     Ok(ApiJson(EstopResult { robot: fetch(&st, id).await?, delivered }))
 }
 
 #[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = Robot)))]
 pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
-    let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = ?").bind(id).execute(&st.pool).await?.rows_affected();
+    let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = $1").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
-    st.send_to(id, aros_agent::link::ServerMsg::Release);
-    let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": false}));
+    st.command(id, aros_agent::link::ServerMsg::Release).await;
+    st.publish(json!({"type": "estop", "robot_id": id, "estop": false}));
     audit::record(&st.pool, &a, Action::Release, Target::robot(id)).await;
     Ok(ApiJson(fetch(&st, id).await?))
 }
@@ -145,15 +146,16 @@ pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id)
 #[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = [Robot])))]
 pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<Robot>>> {
     let rows: Vec<RobotColumns> = sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
-    Ok(ApiJson(rows.into_iter().map(|r| robot(&st, r)).collect()))
+    let online = st.online_robots().await;
+    Ok(ApiJson(rows.into_iter().map(|r| robot(&online, r)).collect()))
 }
 
 /// One robot as the API shows it.
 async fn fetch(st: &AppState, id: i64) -> ApiResult<Robot> {
     let row: Option<RobotColumns> =
-        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
     let row = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
-    Ok(robot(st, row))
+    Ok(robot(&st.online_robots().await, row))
 }
 
 #[utoipa::path(get, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Robot", body = Robot), (status = 404, description = "No such robot")))]
@@ -169,10 +171,10 @@ pub async fn estop_all(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResu
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 1 RETURNING id").fetch_all(&st.pool).await?;
     let mut delivered = Vec::new();
     for (id,) in &ids {
-        if st.send_to(*id, aros_agent::link::ServerMsg::Estop) {
+        if st.command(*id, aros_agent::link::ServerMsg::Estop).await {
             delivered.push(*id);
         }
-        let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": true}));
+        st.publish(json!({"type": "estop", "robot_id": id, "estop": true}));
     }
     let latched: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
     audit::record(&st.pool, &a, Action::EstopFleet, Target::default().detail(format!("{} robots latched, {} online", latched.len(), delivered.len()))).await;
@@ -192,8 +194,8 @@ pub struct FleetRelease {
 pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetRelease>> {
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 0 WHERE estop <> 0 RETURNING id").fetch_all(&st.pool).await?;
     for (id,) in &ids {
-        st.send_to(*id, aros_agent::link::ServerMsg::Release);
-        let _ = st.live.send(json!({"type": "estop", "robot_id": id, "estop": false}));
+        st.command(*id, aros_agent::link::ServerMsg::Release).await;
+        st.publish(json!({"type": "estop", "robot_id": id, "estop": false}));
     }
     let released: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
     audit::record(&st.pool, &a, Action::ReleaseFleet, Target::default().detail(format!("{} robots released", released.len()))).await;

@@ -67,7 +67,7 @@ pub async fn sign_in(State(st): State<AppState>, headers: HeaderMap, ApiJson(req
 pub async fn current(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Session>> {
     let expires_at = match &a.credential {
         Credential::Session(h) => {
-            sqlx::query_as::<_, (f64,)>("SELECT expires_at FROM sessions WHERE hash = ?").bind(h).fetch_optional(&st.pool).await?.map(|r| r.0)
+            sqlx::query_as::<_, (f64,)>("SELECT expires_at FROM sessions WHERE hash = $1").bind(h).fetch_optional(&st.pool).await?.map(|r| r.0)
         }
         Credential::Token(_) => None,
     };

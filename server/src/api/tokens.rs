@@ -65,7 +65,7 @@ pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): Ap
         ("operator", None) => None,
         ("operator", Some(_)) => return Err(ApiError::Invalid("`robot_id`: only a robot token names a robot".into())),
         ("robot", Some(id)) => {
-            let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE id = ?").bind(id).fetch_optional(&st.pool).await?;
+            let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
             exists.ok_or_else(|| ApiError::Invalid(format!("`robot_id`: no robot {id}")))?;
             Some(id)
         }
@@ -74,23 +74,22 @@ pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): Ap
     };
     let token = generate(if robot_id.is_some() { "aros_robot" } else { "aros_op" });
     let created_at = now();
-    let id = sqlx::query("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES (?, ?, ?, ?, ?)")
+    let id = sqlx::query_scalar::<_, i64>("INSERT INTO tokens (hash, role, robot_id, label, created_at) VALUES ($1, $2, $3, $4, $5) RETURNING id")
         .bind(hash(&token))
         .bind(role)
         .bind(robot_id)
         .bind(&label)
         .bind(created_at)
-        .execute(&st.pool)
-        .await?
-        .last_insert_rowid();
+        .fetch_one(&st.pool)
+        .await?;
     audit::record(&st.pool, &a, Action::TokenIssue, Target { robot_id, trial_id: None, detail: format!("{role} token {label}") }).await;
     Ok((StatusCode::CREATED, ApiJson(IssuedToken { info: TokenInfo { id, role: role.into(), robot_id, label, created_at }, token })))
 }
 
 #[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", params(("id" = i64, Path, description = "Token id")), responses((status = 204, description = "Revoked; a robot's link is closed"), (status = 404, description = "No such token", body = crate::error::ErrorBody), (status = 409, description = "The last operator token", body = crate::error::ErrorBody)))]
 pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE id = ?").bind(id).fetch_optional(&mut *tx).await?;
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE id = $1").bind(id).fetch_optional(&mut *tx).await?;
     let (role, robot_id) = row.ok_or_else(|| ApiError::NotFound(format!("no token {id}")))?;
     if role == "operator" {
         let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM tokens WHERE role = 'operator'").fetch_one(&mut *tx).await?;
@@ -98,11 +97,11 @@ pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<
             return Err(ApiError::Conflict(format!("token {id} is the last operator token; issue another before revoking it")));
         }
     }
-    sqlx::query("DELETE FROM tokens WHERE id = ?").bind(id).execute(&mut *tx).await?;
+    sqlx::query("DELETE FROM tokens WHERE id = $1").bind(id).execute(&mut *tx).await?;
     tx.commit().await?;
     audit::record(&st.pool, &a, Action::TokenRevoke, Target { robot_id, trial_id: None, detail: format!("{role} token {id}") }).await;
     if let Some(robot) = robot_id {
-        st.disconnect(robot, "the robot's token was revoked");
+        st.disconnect(robot, "the robot's token was revoked").await;
     }
     Ok(StatusCode::NO_CONTENT)
 }

@@ -125,25 +125,26 @@ pub struct ListQuery {
 #[utoipa::path(get, path = "/api/v1/trials", tag = "trials", params(("robot_id" = Option<i64>, Query, description = "Filter"), ("controller" = Option<String>, Query, description = "Filter"), ("status" = Option<String>, Query, description = "Filter"), ("tag" = Option<String>, Query, description = "Only trials with this tag"), ("batch" = Option<i64>, Query, description = "Only this simulation batch"), ("limit" = Option<i64>, Query, description = "At most this many (1–1000)")), responses((status = 200, description = "Trials, newest first", body = Vec<Trial>)))]
 pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQuery>) -> ApiResult<ApiJson<Vec<Trial>>> {
     let limit = q.limit.unwrap_or(200).clamp(1, 1000);
-    let rows: Vec<TrialRow> = sqlx::query_as(concat!(
-        "SELECT ",
+    let sql = format!(
+        "SELECT {} FROM trials WHERE ($1 IS NULL OR robot_id = $1) AND ($2 IS NULL OR controller = $2) AND ($3 IS NULL OR status = $3) \
+         AND ($5 IS NULL OR {}) AND ($6 IS NULL OR batch = $6) ORDER BY id DESC LIMIT $4",
         columns!(),
-        " FROM trials WHERE (?1 IS NULL OR robot_id = ?1) AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR status = ?3) \
-         AND (?5 IS NULL OR EXISTS (SELECT 1 FROM json_each(trials.tags) WHERE value = ?5)) AND (?6 IS NULL OR batch = ?6) ORDER BY id DESC LIMIT ?4"
-    ))
-    .bind(q.robot_id)
-    .bind(q.controller)
-    .bind(q.status)
-    .bind(limit)
-    .bind(q.tag)
-    .bind(q.batch)
-    .fetch_all(&st.pool)
-    .await?;
+        crate::db::Backend::of_pool(&st.pool).json_array_holds("trials.tags", 5)
+    );
+    let rows: Vec<TrialRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
+        .bind(q.robot_id)
+        .bind(q.controller)
+        .bind(q.status)
+        .bind(limit)
+        .bind(q.tag)
+        .bind(q.batch)
+        .fetch_all(&st.pool)
+        .await?;
     Ok(ApiJson(rows.into_iter().map(|r| Trial::from_row(r, false)).collect()))
 }
 
 pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Trial> {
-    let row: Option<TrialRow> = sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = ?")).bind(id).fetch_optional(&st.pool).await?;
+    let row: Option<TrialRow> = sqlx::query_as(concat!("SELECT ", columns!(), " FROM trials WHERE id = $1")).bind(id).fetch_optional(&st.pool).await?;
     Ok(Trial::from_row(row.ok_or_else(|| ApiError::NotFound(format!("no trial {id}")))?, true))
 }
 
@@ -151,8 +152,8 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Trial> {
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Trial>> {
     let mut v = load(&st, id).await?;
     v.telemetry_samples = Some(crate::telemetry::count(&st.pool, id).await?);
-    let (compacted,): (bool,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = ?").bind(id).fetch_one(&st.pool).await?;
-    v.telemetry_compacted = Some(compacted);
+    let (compacted,): (i64,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await?;
+    v.telemetry_compacted = Some(compacted != 0);
     Ok(ApiJson(v))
 }
 
@@ -200,7 +201,7 @@ pub async fn annotate(Operator(a): Operator, State(st): State<AppState>, Path(id
         }
     }
     let tags = req.tags.as_deref().map(check_tags).transpose()?;
-    let n = sqlx::query("UPDATE trials SET notes = COALESCE(?, notes), tags = COALESCE(?, tags) WHERE id = ?")
+    let n = sqlx::query("UPDATE trials SET notes = COALESCE($1, notes), tags = COALESCE($2, tags) WHERE id = $3")
         .bind(req.notes.as_deref())
         .bind(tags.as_ref().map(|t| json!(t).to_string()))
         .bind(id)
@@ -251,7 +252,7 @@ pub async fn create(
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
     let params = ControllerParams::from_json(kind, &req.params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
-    let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = ?").bind(req.robot_id).fetch_optional(&st.pool).await?;
+    let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = $1").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
     let (_, orchard_id, _, path) = crate::api::paths::load(&st, req.path_id).await?;
     let orchard = match orchard_id {
@@ -268,11 +269,11 @@ pub async fn create(
     if estop != 0 {
         return Err(ApiError::Conflict(format!("robot {name} is e-stopped; release it first")));
     }
-    if !st.online(req.robot_id) {
+    if !st.online(req.robot_id).await {
         return Err(ApiError::Conflict(format!("robot {name} is offline")));
     }
-    let mut tx = st.pool.begin_with("BEGIN IMMEDIATE").await?;
-    let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = ? AND status IN ('queued', 'running') LIMIT 1")
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1")
         .bind(req.robot_id)
         .fetch_optional(&mut *tx)
         .await?;
@@ -280,8 +281,8 @@ pub async fn create(
         return Err(ApiError::Conflict(format!("robot {name} is busy with trial {other}")));
     }
     let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
-    let id = sqlx::query(
-        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', ?, ?, ?, ?, ?, 'queued', ?)",
+    let id = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', $1, $2, $3, $4, $5, 'queued', $6) RETURNING id",
     )
     .bind(req.robot_id)
     .bind(req.path_id)
@@ -289,15 +290,15 @@ pub async fn create(
     .bind(serde_json::to_string(&params).unwrap_or_default())
     .bind(config.to_string())
     .bind(now())
-    .execute(&mut *tx)
-    .await?
-    .last_insert_rowid();
+    .fetch_one(&mut *tx)
+    .await?;
     tx.commit().await?;
-    let sent =
-        st.send_to(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant, orchard });
+    let sent = st
+        .command(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant, orchard })
+        .await;
     if !sent {
         sqlx::query(
-            "UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = ? WHERE id = ?",
+            "UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = $1 WHERE id = $2",
         )
         .bind(now())
         .bind(id)
@@ -319,7 +320,7 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
     let t = load(&st, id).await?;
     let to = t.status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {}", t.status)))?;
     sqlx::query(
-        "UPDATE trials SET status = ?, error = COALESCE(error, 'stopped by the operator'), finished_at = ? WHERE id = ? AND status IN ('queued', 'running')",
+        "UPDATE trials SET status = $1, error = COALESCE(error, 'stopped by the operator'), finished_at = $2 WHERE id = $3 AND status IN ('queued', 'running')",
     )
     .bind(to.as_str())
     .bind(now())
@@ -327,11 +328,11 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
     .execute(&st.pool)
     .await?;
     if let Some(robot) = t.robot_id {
-        st.send_to(robot, aros_agent::link::ServerMsg::Stop { trial_id: id });
+        st.command(robot, aros_agent::link::ServerMsg::Stop { trial_id: id }).await;
     } else if st.sims.cancel(id) {
-        sqlx::query("UPDATE trials SET sealed = 1 WHERE id = ?").bind(id).execute(&st.pool).await?;
+        sqlx::query("UPDATE trials SET sealed = 1 WHERE id = $1").bind(id).execute(&st.pool).await?;
     }
-    let _ = st.live.send(json!({"type": "trial", "trial_id": id, "robot_id": t.robot_id, "status": to, "reason": "stopped by the operator"}));
+    st.publish(json!({"type": "trial", "trial_id": id, "robot_id": t.robot_id, "status": to, "reason": "stopped by the operator"}));
     audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t.robot_id, trial_id: Some(id), detail: String::new() }).await;
     Ok(ApiJson(load(&st, id).await?))
 }

@@ -16,8 +16,8 @@
 
 pub mod block;
 
+use crate::db::Pool;
 use aros_agent::record::TickRecord;
-use sqlx::SqlitePool;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::Notify;
@@ -32,9 +32,9 @@ pub enum LoadError {
 }
 
 /// Samples stored for the trial, in rows and blocks.
-pub async fn count(pool: &SqlitePool, trial_id: i64) -> Result<i64, sqlx::Error> {
+pub async fn count(pool: &Pool, trial_id: i64) -> Result<i64, sqlx::Error> {
     let (n,): (i64,) = sqlx::query_as(
-        "SELECT (SELECT COUNT(*) FROM telemetry WHERE trial_id = ?1) + (SELECT COALESCE(SUM(samples), 0) FROM telemetry_blocks WHERE trial_id = ?1)",
+        "SELECT (SELECT COUNT(*) FROM telemetry WHERE trial_id = $1) + (SELECT CAST(COALESCE(SUM(samples), 0) AS BIGINT) FROM telemetry_blocks WHERE trial_id = $1)",
     )
     .bind(trial_id)
     .fetch_one(pool)
@@ -45,12 +45,12 @@ pub async fn count(pool: &SqlitePool, trial_id: i64) -> Result<i64, sqlx::Error>
 /// Every stored sample of the trial with its seq, in seq order, decoded on
 /// the blocking pool. A row that is not a record (it cannot be one: the
 /// link checks them) is skipped, as before blocks existed.
-pub async fn load(pool: &SqlitePool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, LoadError> {
+pub async fn load(pool: &Pool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, LoadError> {
     let mut tx = pool.begin().await?;
     let blocks: Vec<(i64, Vec<u8>)> =
-        sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = ? ORDER BY first_seq").bind(trial_id).fetch_all(&mut *tx).await?;
+        sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 ORDER BY first_seq").bind(trial_id).fetch_all(&mut *tx).await?;
     let rows: Vec<(i64, String)> =
-        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? ORDER BY seq").bind(trial_id).fetch_all(&mut *tx).await?;
+        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = $1 ORDER BY seq").bind(trial_id).fetch_all(&mut *tx).await?;
     tx.commit().await?;
     let decoded = tokio::task::spawn_blocking(move || -> Result<Vec<(i64, TickRecord)>, LoadError> {
         let mut out = Vec::with_capacity(rows.len() + blocks.len() * block::BLOCK_SAMPLES);
@@ -68,18 +68,18 @@ pub async fn load(pool: &SqlitePool, trial_id: i64) -> Result<Vec<(i64, TickReco
 }
 
 /// Only the records, in seq order.
-pub async fn records(pool: &SqlitePool, trial_id: i64) -> Result<Vec<TickRecord>, LoadError> {
+pub async fn records(pool: &Pool, trial_id: i64) -> Result<Vec<TickRecord>, LoadError> {
     Ok(load(pool, trial_id).await?.into_iter().map(|(_, r)| r).collect())
 }
 
 /// Rewrites a sealed trial's rows into blocks, a block per transaction,
 /// then marks it compacted. Rows that do not decode stay rows. Returns the
 /// samples moved.
-pub async fn compact(pool: &SqlitePool, trial_id: i64) -> Result<usize, sqlx::Error> {
+pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
     let mut after = -1i64;
     let mut moved = 0;
     loop {
-        let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = ? AND seq > ? ORDER BY seq LIMIT ?")
+        let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT $3")
             .bind(trial_id)
             .bind(after)
             .bind(block::BLOCK_SAMPLES as i64)
@@ -110,14 +110,14 @@ pub async fn compact(pool: &SqlitePool, trial_id: i64) -> Result<usize, sqlx::Er
         let n = run.len() as i64;
         let bytes = tokio::task::spawn_blocking(move || block::encode(&run)).await.map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
         let mut tx = pool.begin().await?;
-        sqlx::query("INSERT INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES (?, ?, ?, ?)")
+        sqlx::query("INSERT INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES ($1, $2, $3, $4)")
             .bind(trial_id)
             .bind(first)
             .bind(n)
             .bind(bytes)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("DELETE FROM telemetry WHERE trial_id = ? AND seq BETWEEN ? AND ?")
+        sqlx::query("DELETE FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3")
             .bind(trial_id)
             .bind(first)
             .bind(first + n - 1)
@@ -126,7 +126,7 @@ pub async fn compact(pool: &SqlitePool, trial_id: i64) -> Result<usize, sqlx::Er
         tx.commit().await?;
         moved += n as usize;
     }
-    sqlx::query("UPDATE trials SET compacted = 1 WHERE id = ? AND sealed = 1").bind(trial_id).execute(pool).await?;
+    sqlx::query("UPDATE trials SET compacted = 1 WHERE id = $1 AND sealed = 1").bind(trial_id).execute(pool).await?;
     Ok(moved)
 }
 
@@ -142,7 +142,7 @@ impl Compactor {
     pub const PERIOD: Duration = Duration::from_secs(2);
 
     /// Starts the task on `pool` (inside a Tokio runtime).
-    pub fn start(pool: SqlitePool) -> Self {
+    pub fn start(pool: Pool) -> Self {
         let wake = Arc::new(Notify::new());
         let w = wake.clone();
         tokio::spawn(async move {
@@ -167,7 +167,7 @@ impl Compactor {
     }
 
     /// Compacts some sealed trials; true when more may wait.
-    async fn round(pool: &SqlitePool) -> Result<bool, sqlx::Error> {
+    async fn round(pool: &Pool) -> Result<bool, sqlx::Error> {
         let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE sealed = 1 AND compacted = 0 ORDER BY id LIMIT 8").fetch_all(pool).await?;
         for &(id,) in &ids {
             compact(pool, id).await?;

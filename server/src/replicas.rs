@@ -1,0 +1,351 @@
+//! Replicas: several `aros-server` processes on one PostgreSQL database,
+//! behind a reverse proxy (docs/deploy.md).
+//!
+//! An agent holds its link with one replica; an operator's request may
+//! land on any. Three things cross replicas, all through PostgreSQL:
+//!
+//! * **Presence**: each replica keeps a row per robot it holds a session
+//!   of in `agent_presence`, renewed every [`HEARTBEAT`]; a row older than
+//!   [`PRESENCE_TTL`] (a replica that died) counts as offline.
+//! * **Commands** to an agent held elsewhere (start, stop, e-stop, release,
+//!   close the session): a row in `agent_commands` addressed to the holding
+//!   replica and a `NOTIFY aros_command`; the holder takes the row and sends
+//!   the message down its link. Rows are also swept every [`SWEEP`], so a
+//!   notification lost in a reconnect delays a command by at most that. An
+//!   e-stop is latched in `robots.estop` before it is relayed, so even a
+//!   command lost with its replica is sent again at the agent's next hello.
+//! * **Live events** for `/api/v1/live`: `NOTIFY aros_live` with the event
+//!   and its origin; every other replica passes it to its own dashboards.
+//!
+//! On SQLite (one process) there are no peers and this is all local.
+
+use crate::db::{now, Backend, Pool};
+use aros_agent::link::ServerMsg;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sqlx::postgres::{PgListener, PgPool, PgPoolOptions};
+use std::time::Duration;
+use tokio::sync::mpsc;
+
+/// How often a replica renews its robots' presence rows and sweeps its commands.
+pub const HEARTBEAT: Duration = Duration::from_secs(2);
+/// A presence row not renewed for this long is a dead replica's.
+pub const PRESENCE_TTL: Duration = Duration::from_secs(10);
+/// How often a replica looks for commands it was not notified of.
+pub const SWEEP: Duration = Duration::from_secs(2);
+/// A command not taken for this long (its robot's replica died) is dropped.
+const COMMAND_TTL: f64 = 60.0;
+/// PostgreSQL's NOTIFY payload limit is 8000 bytes.
+const MAX_PAYLOAD: usize = 7900;
+/// Live events waiting to be published; past it they are dropped, as a
+/// slow dashboard's are.
+const PUBLISH_QUEUE: usize = 4096;
+
+const LIVE_CHANNEL: &str = "aros_live";
+const COMMAND_CHANNEL: &str = "aros_command";
+
+/// What one replica asks of the replica that holds a robot's link.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "relay", rename_all = "snake_case")]
+pub enum Relay {
+    /// Send this message down the link.
+    Send { msg: ServerMsg },
+    /// Close the session (`conn`: only that connection), telling the agent why.
+    Close { conn: Option<u64>, reason: String },
+}
+
+/// A live event as it crosses replicas.
+#[derive(Debug, Serialize, Deserialize)]
+struct LiveNote {
+    origin: String,
+    event: Value,
+}
+
+/// This replica's side of the shared database; a no-op on SQLite.
+#[derive(Clone)]
+pub struct Replicas {
+    /// A random name of this process, in its presence rows and notifications.
+    pub id: String,
+    peers: Option<Peers>,
+}
+
+#[derive(Clone)]
+struct Peers {
+    pg: PgPool,
+    publish: mpsc::Sender<Value>,
+}
+
+/// Why a relay failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RelayError {
+    #[error("cannot relay to the robot's replica: {0}")]
+    Storage(#[from] sqlx::Error),
+    #[error("cannot encode the command: {0}")]
+    Encode(#[from] serde_json::Error),
+}
+
+/// What a replica's listener hands to the service.
+pub enum Incoming {
+    /// A relayed command for a robot this replica holds.
+    Command { robot_id: i64, relay: Relay },
+    /// Another replica's live event.
+    Live(Value),
+}
+
+impl Replicas {
+    /// A single process's (SQLite): no peers.
+    pub fn alone() -> Self {
+        Self { id: replica_id(), peers: None }
+    }
+
+    /// Joins the replicas on `db` when it is PostgreSQL; the listener's
+    /// messages arrive on the returned receiver.
+    pub async fn join(db: &str, pool: &Pool) -> Result<(Self, Option<mpsc::Receiver<Incoming>>), sqlx::Error> {
+        if Backend::of_pool(pool) != Backend::Postgres {
+            return Ok((Self::alone(), None));
+        }
+        let id = replica_id();
+        let pg = PgPoolOptions::new().max_connections(4).connect(db).await?;
+        let mut listener = PgListener::connect(db).await?;
+        listener.listen_all([LIVE_CHANNEL, COMMAND_CHANNEL]).await?;
+        let (publish, publish_rx) = mpsc::channel(PUBLISH_QUEUE);
+        let (incoming, incoming_rx) = mpsc::channel(1024);
+        tokio::spawn(publisher(pg.clone(), id.clone(), publish_rx));
+        tokio::spawn(listen(pg.clone(), id.clone(), listener, incoming));
+        Ok((Self { id, peers: Some(Peers { pg, publish }) }, Some(incoming_rx)))
+    }
+
+    /// True when other replicas may share the database.
+    pub fn shared(&self) -> bool {
+        self.peers.is_some()
+    }
+
+    /// Passes a live event to the other replicas' dashboards (never waits).
+    pub fn publish(&self, event: &Value) {
+        if let Some(p) = &self.peers {
+            let _ = p.publish.try_send(event.clone());
+        }
+    }
+
+    /// Records that this replica now holds `robot_id`'s link (connection
+    /// `conn`); returns the replica and connection it replaces, if another
+    /// replica held it.
+    pub async fn hold(&self, robot_id: i64, conn: u64) -> Result<Option<(String, u64)>, sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(None) };
+        let before: Option<(String, i64, f64)> =
+            sqlx::query_as("SELECT replica, conn, seen FROM agent_presence WHERE robot_id = $1").bind(robot_id).fetch_optional(&p.pg).await?;
+        sqlx::query(
+            "INSERT INTO agent_presence (robot_id, replica, conn, seen) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (robot_id) DO UPDATE SET replica = excluded.replica, conn = excluded.conn, seen = excluded.seen",
+        )
+        .bind(robot_id)
+        .bind(&self.id)
+        .bind(conn as i64)
+        .bind(now())
+        .execute(&p.pg)
+        .await?;
+        Ok(before.filter(|(r, _, seen)| *r != self.id && fresh(*seen)).map(|(r, c, _)| (r, c as u64)))
+    }
+
+    /// Records that connection `conn` of `robot_id` ended here.
+    pub async fn release(&self, robot_id: i64, conn: u64) -> Result<(), sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(()) };
+        sqlx::query("DELETE FROM agent_presence WHERE robot_id = $1 AND replica = $2 AND conn = $3")
+            .bind(robot_id)
+            .bind(&self.id)
+            .bind(conn as i64)
+            .execute(&p.pg)
+            .await?;
+        Ok(())
+    }
+
+    /// Renews the presence of the robots this replica holds.
+    pub async fn renew(&self, held: &[i64]) -> Result<(), sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(()) };
+        if held.is_empty() {
+            return Ok(());
+        }
+        let ids: Vec<i64> = held.to_vec();
+        sqlx::query("UPDATE agent_presence SET seen = $1 WHERE replica = $2 AND robot_id = ANY($3)")
+            .bind(now())
+            .bind(&self.id)
+            .bind(ids)
+            .execute(&p.pg)
+            .await?;
+        Ok(())
+    }
+
+    /// The replica that holds `robot_id`'s link, if another one does.
+    pub async fn holder(&self, robot_id: i64) -> Result<Option<String>, sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(None) };
+        let row: Option<(String, f64)> =
+            sqlx::query_as("SELECT replica, seen FROM agent_presence WHERE robot_id = $1").bind(robot_id).fetch_optional(&p.pg).await?;
+        Ok(row.filter(|(r, seen)| *r != self.id && fresh(*seen)).map(|(r, _)| r))
+    }
+
+    /// The robots whose link another live replica holds.
+    pub async fn held_elsewhere(&self) -> Result<Vec<i64>, sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(Vec::new()) };
+        let rows: Vec<(i64,)> = sqlx::query_as("SELECT robot_id FROM agent_presence WHERE replica <> $1 AND seen > $2")
+            .bind(&self.id)
+            .bind(now() - PRESENCE_TTL.as_secs_f64())
+            .fetch_all(&p.pg)
+            .await?;
+        Ok(rows.into_iter().map(|(r,)| r).collect())
+    }
+
+    /// Hands `relay` for `robot_id` to `replica` (which holds its link).
+    pub async fn relay(&self, replica: &str, robot_id: i64, relay: &Relay) -> Result<(), RelayError> {
+        let Some(p) = &self.peers else { return Ok(()) };
+        let body = serde_json::to_string(relay)?;
+        let mut tx = p.pg.begin().await?;
+        let (id,): (i64,) = sqlx::query_as("INSERT INTO agent_commands (replica, robot_id, body, created_at) VALUES ($1, $2, $3, $4) RETURNING id")
+            .bind(replica)
+            .bind(robot_id)
+            .bind(body)
+            .bind(now())
+            .fetch_one(&mut *tx)
+            .await?;
+        sqlx::query("SELECT pg_notify($1, $2)").bind(COMMAND_CHANNEL).bind(format!("{replica} {id}")).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+}
+
+/// A presence renewed within [`PRESENCE_TTL`].
+fn fresh(seen: f64) -> bool {
+    now() - seen < PRESENCE_TTL.as_secs_f64()
+}
+
+fn replica_id() -> String {
+    use rand::Rng;
+    format!("{:016x}", rand::rng().random::<u64>())
+}
+
+/// Publishes live events, splitting a `samples` event too large for one
+/// notification.
+async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<Value>) {
+    while let Some(event) = rx.recv().await {
+        for part in fit(event) {
+            let Ok(payload) = serde_json::to_string(&LiveNote { origin: origin.clone(), event: part }) else { continue };
+            if payload.len() > MAX_PAYLOAD {
+                continue;
+            }
+            let _ = sqlx::query("SELECT pg_notify($1, $2)").bind(LIVE_CHANNEL).bind(payload).execute(&pg).await;
+        }
+    }
+}
+
+/// `event` as events that each fit one notification: a `samples` event
+/// is split into halves until they do; anything else that does not fit
+/// is left to this replica's own dashboards.
+fn fit(event: Value) -> Vec<Value> {
+    let size = serde_json::to_string(&event).map(|s| s.len()).unwrap_or(usize::MAX);
+    if size + 64 <= MAX_PAYLOAD {
+        return vec![event];
+    }
+    let Some(samples) = event.get("samples").and_then(Value::as_array).filter(|s| s.len() > 1) else {
+        return Vec::new();
+    };
+    let (a, b) = samples.split_at(samples.len() / 2);
+    let half = |part: &[Value]| {
+        let mut e = event.clone();
+        e["samples"] = Value::Array(part.to_vec());
+        e
+    };
+    let mut out = fit(half(a));
+    out.extend(fit(half(b)));
+    out
+}
+
+/// Receives notifications; takes this replica's commands (notified or
+/// swept) and other replicas' live events.
+async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sender<Incoming>) {
+    let mut sweep = tokio::time::interval(SWEEP);
+    loop {
+        let note = tokio::select! {
+            _ = sweep.tick() => {
+                if take_commands(&pg, &me, None, &out).await.is_err() {
+                    continue;
+                }
+                continue;
+            }
+            n = listener.try_recv() => n,
+        };
+        match note {
+            Ok(Some(n)) if n.channel() == LIVE_CHANNEL => {
+                if let Ok(note) = serde_json::from_str::<LiveNote>(n.payload()) {
+                    if note.origin != me && out.send(Incoming::Live(note.event)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+            Ok(Some(n)) => {
+                let mut parts = n.payload().split(' ');
+                if parts.next() == Some(me.as_str()) {
+                    let id = parts.next().and_then(|s| s.parse::<i64>().ok());
+                    let _ = take_commands(&pg, &me, id, &out).await;
+                }
+            }
+            // The connection was lost and is back: what was notified in
+            // between is swept now.
+            Ok(None) => {
+                let _ = take_commands(&pg, &me, None, &out).await;
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(500)).await,
+        }
+        if out.is_closed() {
+            return;
+        }
+    }
+}
+
+/// Takes (deletes and hands on) this replica's command `id`, or all of
+/// them; drops any replica's commands older than [`COMMAND_TTL`].
+async fn take_commands(pg: &PgPool, me: &str, id: Option<i64>, out: &mpsc::Sender<Incoming>) -> Result<(), sqlx::Error> {
+    let rows: Vec<(i64, String)> = match id {
+        Some(id) => {
+            sqlx::query_as("DELETE FROM agent_commands WHERE id = $1 AND replica = $2 RETURNING robot_id, body").bind(id).bind(me).fetch_all(pg).await?
+        }
+        None => {
+            sqlx::query("DELETE FROM agent_commands WHERE created_at < $1").bind(now() - COMMAND_TTL).execute(pg).await?;
+            sqlx::query_as("DELETE FROM agent_commands WHERE replica = $1 RETURNING robot_id, body").bind(me).fetch_all(pg).await?
+        }
+    };
+    for (robot_id, body) in rows {
+        if let Ok(relay) = serde_json::from_str::<Relay>(&body) {
+            let _ = out.send(Incoming::Command { robot_id, relay }).await;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn a_large_samples_event_is_split_into_notifications_that_fit_and_keep_every_sample() {
+        let samples: Vec<Value> = (0..400).map(|i| json!({"seq": i, "t": i as f64 * 0.04, "x": 1.234567, "y": -0.5})).collect();
+        let event = json!({"type": "samples", "robot_id": 3, "trial_id": 9, "samples": samples});
+        let parts = fit(event);
+        assert!(parts.len() > 1);
+        let mut seqs = Vec::new();
+        for p in &parts {
+            assert!(serde_json::to_string(p).unwrap().len() + 64 <= MAX_PAYLOAD);
+            assert_eq!(p["trial_id"], 9);
+            seqs.extend(p["samples"].as_array().unwrap().iter().map(|s| s["seq"].as_i64().unwrap()));
+        }
+        assert_eq!(seqs, (0..400).collect::<Vec<_>>());
+        assert_eq!(fit(json!({"type": "estop", "robot_id": 1, "estop": true})).len(), 1);
+    }
+
+    #[test]
+    fn relays_round_trip_as_json() {
+        for r in [Relay::Send { msg: ServerMsg::Estop }, Relay::Close { conn: Some(4), reason: "replaced".into() }] {
+            let s = serde_json::to_string(&r).unwrap();
+            assert_eq!(serde_json::from_str::<Relay>(&s).unwrap(), r);
+        }
+    }
+}
