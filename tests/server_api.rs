@@ -26,7 +26,8 @@ async fn start() -> Server {
     let dir = std::env::temp_dir().join(format!("aros-e2e-{}-{}", std::process::id(), rand_suffix()));
     std::fs::create_dir_all(&dir).unwrap();
     let config = Config {
-        db: dir.join("aros.db").to_string_lossy().into(),
+        // The SQLite file, or a PostgreSQL database when AROS_TEST_POSTGRES is set.
+        db: aros_server::db::scratch_database(&dir.join("aros.db")).await.unwrap(),
         listen: "127.0.0.1:0".into(),
         admin_token: None,
         admin_password: None,

@@ -141,6 +141,33 @@ pub async fn begin_write(pool: &Pool) -> Result<Tx, sqlx::Error> {
     }
 }
 
+/// The variable that points the tests and the ingest benchmark at a
+/// PostgreSQL server (`scripts/postgres.sh` starts one and sets it):
+/// its maintenance URL, e.g. `postgres://aros@127.0.0.1:5432/postgres`.
+pub const TEST_POSTGRES: &str = "AROS_TEST_POSTGRES";
+
+/// The database a test or benchmark keeps in `file`: the SQLite file itself,
+/// or, when [`TEST_POSTGRES`] is set, a PostgreSQL database named after the
+/// file's path, created on that server if it does not exist yet (so a test
+/// that restarts its server finds its data again).
+pub async fn scratch_database(file: &std::path::Path) -> Result<String, sqlx::Error> {
+    let Ok(server) = std::env::var(TEST_POSTGRES) else {
+        return Ok(file.to_string_lossy().into_owned());
+    };
+    use sha2::Digest;
+    let name = format!("aros_{}", &hex::encode(sha2::Sha256::digest(file.to_string_lossy().as_bytes()))[..20]);
+    sqlx::any::install_default_drivers();
+    let admin = AnyPoolOptions::new().max_connections(1).connect(&server).await?;
+    let exists: Option<(i32,)> = sqlx::query_as("SELECT 1 FROM pg_database WHERE datname = $1").bind(&name).fetch_optional(&admin).await?;
+    if exists.is_none() {
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}"))).execute(&admin).await?;
+    }
+    admin.close().await;
+    let mut url = url::Url::parse(&server).map_err(|e| sqlx::Error::Configuration(e.into()))?;
+    url.set_path(&name);
+    Ok(url.to_string())
+}
+
 /// Seconds since the UNIX epoch.
 pub fn now() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)

@@ -225,8 +225,9 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             // The writer checks the trial (this robot's; sealed: resends only) in its transaction.
             let upto = st.ingest.store(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
             // Stored: the dashboards' live charts get every sample (not only
-            // the few-hertz status), so they draw no chords between updates.
-            if st.live.receiver_count() > 0 {
+            // the few-hertz status), so they draw no chords between updates;
+            // with replicas, a dashboard may be on another one.
+            if st.live.receiver_count() > 0 || st.replicas.shared() {
                 let samples: Vec<Value> = samples.iter().map(|s| crate::api::trials::live_sample(&s.record)).collect();
                 st.publish(json!({"type": "samples", "robot_id": robot_id, "trial_id": trial_id, "samples": samples}));
             }

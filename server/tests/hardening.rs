@@ -416,22 +416,20 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     let r = aros_agent::trial::run_trial_on(&cfg, &p, &mut |_| {}).unwrap();
     assert_eq!(r.stop, Some(aros_agent::trial::SafetyStop::Geofence));
     let text = serde_json::to_string(&p).unwrap();
-    let pid = sqlx::query("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', ?, 30, 1, 0)")
+    let pid = sqlx::query_scalar::<_, i64>("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', $1, 30, 1, 0) RETURNING id")
         .bind(text)
-        .execute(&st.pool)
+        .fetch_one(&st.pool)
         .await
-        .unwrap()
-        .last_insert_rowid();
-    let id = sqlx::query(
-        "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', ?, 'pd', '{}', '{}', 'running', 0)",
+        .unwrap();
+    let id = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'running', 0) RETURNING id",
     )
     .bind(pid)
-    .execute(&st.pool)
+    .fetch_one(&st.pool)
     .await
-    .unwrap()
-    .last_insert_rowid();
+    .unwrap();
     aros_server::sim::store(&st, id, &r).await.unwrap();
-    let (status, error): (String, Option<String>) = sqlx::query_as("SELECT status, error FROM trials WHERE id = ?").bind(id).fetch_one(&st.pool).await.unwrap();
+    let (status, error): (String, Option<String>) = sqlx::query_as("SELECT status, error FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await.unwrap();
     let n = aros_server::telemetry::count(&st.pool, id).await.unwrap();
     assert_eq!(status, "failed");
     assert!(error.as_deref().unwrap_or("").contains("safety stop") && error.as_deref().unwrap_or("").contains("geofence"), "{error:?}");

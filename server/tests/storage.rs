@@ -12,24 +12,22 @@ fn config(dir: &std::path::Path) -> aros_server::config::Config {
 
 /// A real simulated trial's records and a trial row (sealed or not) that
 /// holds them as JSON rows, as every database before blocks stored them.
-async fn trial_with_rows(pool: &sqlx::SqlitePool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
-    let pid = sqlx::query("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0)")
-        .execute(pool)
+async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
+    let pid = sqlx::query_scalar::<_, i64>("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id")
+        .fetch_one(pool)
         .await
-        .unwrap()
-        .last_insert_rowid();
-    let id = sqlx::query(
-        "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', ?, 'pd', '{}', '{}', 'completed', ?, ?, 0)",
+        .unwrap();
+    let id = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'completed', $2, $3, 0) RETURNING id",
     )
     .bind(pid)
     .bind(sealed)
     .bind(records.len() as i64 - 1)
-    .execute(pool)
+    .fetch_one(pool)
     .await
-    .unwrap()
-    .last_insert_rowid();
+    .unwrap();
     for (seq, r) in records.iter().enumerate() {
-        sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (?, ?, ?, ?)")
+        sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES ($1, $2, $3, $4)")
             .bind(id)
             .bind(seq as i64)
             .bind(r.t)
@@ -49,18 +47,18 @@ fn simulated() -> Vec<aros_agent::trial::TickRecord> {
     aros_agent::trial::run_trial_on(&aros_agent::trial::TrialConfig::default(), &p, &mut |_| {}).unwrap().records
 }
 
-async fn compacted(pool: &sqlx::SqlitePool, id: i64) -> bool {
+async fn compacted(pool: &aros_server::db::Pool, id: i64) -> bool {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
     loop {
-        let (c,): (bool,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = ?").bind(id).fetch_one(pool).await.unwrap();
-        if c || std::time::Instant::now() > deadline {
-            return c;
+        let (c,): (i64,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = $1").bind(id).fetch_one(pool).await.unwrap();
+        if c != 0 || std::time::Instant::now() > deadline {
+            return c != 0;
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
 }
 
-async fn used_bytes(pool: &sqlx::SqlitePool) -> i64 {
+async fn used_bytes(pool: &aros_server::db::Pool) -> i64 {
     sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await.unwrap();
     let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(pool).await.unwrap();
     let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(pool).await.unwrap();
@@ -101,14 +99,14 @@ async fn an_existing_databases_rows_become_blocks_at_start_and_nothing_changes()
     let got: Vec<String> = got.iter().map(|(_, r)| serde_json::to_string(r).unwrap()).collect();
     assert!(got == expected, "compaction changed a sample");
     assert_eq!(telemetry::count(&st.pool, sealed).await.unwrap() as usize, n);
-    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(sealed).fetch_one(&st.pool).await.unwrap();
+    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = $1").bind(sealed).fetch_one(&st.pool).await.unwrap();
     assert_eq!(rows, 0, "rows left after compaction");
     // The running trial keeps its rows: it may still take samples.
-    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = ?").bind(open).fetch_one(&st.pool).await.unwrap();
+    let (rows,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = $1").bind(open).fetch_one(&st.pool).await.unwrap();
     assert_eq!(rows, 500);
     // Compact: under 100 bytes a sample in the blocks, and the pages in use shrink.
     let (block_bytes,): (i64,) =
-        sqlx::query_as("SELECT SUM(LENGTH(bytes)) FROM telemetry_blocks WHERE trial_id = ?").bind(sealed).fetch_one(&st.pool).await.unwrap();
+        sqlx::query_as("SELECT SUM(LENGTH(bytes)) FROM telemetry_blocks WHERE trial_id = $1").bind(sealed).fetch_one(&st.pool).await.unwrap();
     let per = block_bytes as f64 / n as f64;
     assert!(per < 100.0, "{per:.1} bytes a sample");
     let after_bytes = used_bytes(&st.pool).await;
@@ -129,7 +127,7 @@ async fn a_damaged_block_is_named() {
     let id = trial_with_rows(&st.pool, &records[..1500], true).await;
     st.compactor.wake();
     assert!(compacted(&st.pool, id).await);
-    sqlx::query("UPDATE telemetry_blocks SET bytes = X'00010203' WHERE trial_id = ? AND first_seq = 1000").bind(id).execute(&st.pool).await.unwrap();
+    sqlx::query("UPDATE telemetry_blocks SET bytes = X'00010203' WHERE trial_id = $1 AND first_seq = 1000").bind(id).execute(&st.pool).await.unwrap();
     let e = telemetry::load(&st.pool, id).await.unwrap_err().to_string();
     assert!(e.contains(&format!("trial {id}")) && e.contains("seq 1000"), "{e}");
 }

@@ -65,10 +65,23 @@ pub fn server(db: &std::path::Path, port: u16, demo: usize, scale: f64) -> Proc 
     server_with(db, port, scale, if demo > 0 { &flags } else { &[] })
 }
 
+/// The database of the test file `db`: that SQLite file, or with
+/// `AROS_TEST_POSTGRES` set (scripts/test.sh's second pass) a PostgreSQL
+/// database of its own, the same one for the same file.
+pub fn database(db: &std::path::Path) -> String {
+    let db = db.to_path_buf();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(aros_server::db::scratch_database(&db)).expect("a scratch database on AROS_TEST_POSTGRES")
+    })
+    .join()
+    .unwrap()
+}
+
 /// [`server`] with extra flags (`--demo --demo-robots 0`: the demo's orchard and paths, no robots).
 pub fn server_with(db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_aros-server"));
-    cmd.args(["--db", db.to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
+    cmd.args(["--db", &database(db), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
         .args(extra)
         .env("AROS_ADMIN_TOKEN", TOKEN)
         .stdout(Stdio::piped())
@@ -125,7 +138,7 @@ pub async fn telemetry_csv(port: u16, trial: i64) -> String {
 /// admin token, no demo fleet and no dashboard.
 pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config {
     aros_server::config::Config {
-        db: dir.join("aros.db").to_string_lossy().into(),
+        db: database(&dir.join("aros.db")),
         listen: "127.0.0.1:0".into(),
         admin_token: Some(admin.into()),
         admin_password: None,
