@@ -3,8 +3,9 @@
 # the dashboard's browser tests (playwright-core in Debian's chromium,
 # installed here with apt-get when missing), and a schemathesis run over the
 # whole REST API (installed from PyPI into target/venv), and the ROS 2
-# interop and bridge tests against a Cyclone DDS peer and robot base (PyPI, into target/dds-venv). This is the README's test
-# command, and .ci/run calls exactly this script.
+# interop and bridge tests against a Cyclone DDS peer and robot base (PyPI, into target/dds-venv), and the API, fleet and
+# replica tests again on a real PostgreSQL (Debian's postgresql, installed with apt-get when missing, a throwaway
+# cluster in a temp dir: scripts/postgres.sh). This is the README's test command, and .ci/run calls exactly this script.
 set -euo pipefail
 # A clean clone gains nothing from incremental artifacts, and they double the
 # target directory.
@@ -26,11 +27,23 @@ echo "== cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
 log=$(mktemp)
-trap 'rm -f "$log"' EXIT
+pg=$(mktemp -d)
+trap 'bash scripts/postgres.sh stop "$pg"; rm -rf "$log" "$pg"' EXIT
 set +e
 echo "== cargo test"
 cargo test --workspace --locked 2>&1 | tee "$log"
 rust=${PIPESTATUS[0]}
+echo "== PostgreSQL: the API, fleet and replica tests on a real server (scripts/postgres.sh)"
+if started=$(bash scripts/postgres.sh start "$pg"); then
+  eval "$started"
+  # The same binaries as above, now on PostgreSQL; replicas.rs needs it (ignored without it).
+  cargo test --workspace --locked --test server_api --test fleet --test hardening --test accounts --test link_fuzz --test replicas -- --include-ignored 2>&1 | tee -a "$log"
+  postgres=${PIPESTATUS[0]}
+  unset AROS_TEST_POSTGRES
+else
+  echo "PostgreSQL did not start (above); its tests did not run"
+  postgres=1
+fi
 echo "== browser tests (web/tests)"
 # `cargo test` built the server binary (server/tests use it); building it
 # again with `-p` would re-resolve features and recompile half the tree.
@@ -54,4 +67,4 @@ set -e
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      /^# pass [0-9]+$/ { p += $3 } /^# fail [0-9]+$/ { f += $3 }
      END { printf "total: %d passed, %d failed\n", p, f }' "$log"
-[ "$rust" -eq 0 ] && [ "$web" -eq 0 ] && [ "$dds" -eq 0 ] && [ "$fuzz" -eq 0 ]
+[ "$rust" -eq 0 ] && [ "$postgres" -eq 0 ] && [ "$web" -eq 0 ] && [ "$dds" -eq 0 ] && [ "$fuzz" -eq 0 ]

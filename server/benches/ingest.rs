@@ -17,7 +17,11 @@
 //! cargo bench -p aros-server --bench ingest -- --quick       # short rows
 //! cargo bench -p aros-server --bench ingest -- flood:10 rt:200 --seconds 5
 //! AROS_INGEST_SERVER=old/aros-server cargo bench -p aros-server --bench ingest   # another build
+//! eval "$(bash scripts/postgres.sh start /tmp/pg)"; cargo bench -p aros-server --bench ingest   # SQLite and PostgreSQL
 //! ```
+//! With `AROS_TEST_POSTGRES` set, every row runs on SQLite and then on a
+//! new database of that PostgreSQL server; there, bytes per sample are the
+//! telemetry tables' and indexes' size (`pg_total_relation_size`).
 //! Traffic goes only to loopback; every wait is bounded.
 
 use futures_util::{SinkExt, StreamExt};
@@ -47,6 +51,14 @@ struct Server {
     child: Child,
     port: u16,
     dir: std::path::PathBuf,
+    /// What `--db` was: the SQLite file's path or the PostgreSQL URL.
+    db: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Backend {
+    Sqlite,
+    Postgres,
 }
 
 impl Drop for Server {
@@ -63,13 +75,18 @@ fn server_binary() -> std::path::PathBuf {
     std::env::var_os("AROS_INGEST_SERVER").map(Into::into).unwrap_or_else(|| env!("CARGO_BIN_EXE_aros-server").into())
 }
 
-fn start_server(tag: &str) -> Server {
+async fn start_server(tag: &str, backend: Backend) -> Server {
     let dir = std::env::temp_dir().join(format!("aros-ingest-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("aros-{}.db", std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()));
+    let db = match backend {
+        Backend::Sqlite => file.to_string_lossy().into_owned(),
+        Backend::Postgres => aros_server::db::scratch_database(&file).await.expect("a database on AROS_TEST_POSTGRES"),
+    };
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut child = Command::new(server_binary())
-        .args(["--db", dir.join("aros.db").to_str().unwrap(), "--listen", &format!("127.0.0.1:{port}"), "--max-connections", "4096"])
+        .args(["--db", &db, "--listen", &format!("127.0.0.1:{port}"), "--max-connections", "4096"])
         .args(["--web-dir", dir.to_str().unwrap()])
         .env("AROS_ADMIN_TOKEN", TOKEN)
         .stdout(Stdio::piped())
@@ -81,7 +98,7 @@ fn start_server(tag: &str) -> Server {
     std::io::BufRead::read_line(&mut out, &mut first).unwrap();
     assert!(first.contains("listening on"), "{first}");
     std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    Server { child, port, dir }
+    Server { child, port, dir, db }
 }
 
 async fn call(c: &reqwest::Client, port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
@@ -217,9 +234,9 @@ struct RowResult {
     duplicated: u64,
 }
 
-async fn row(agents: usize, mode: Mode, seconds: f64) -> RowResult {
+async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowResult {
     let tag = format!("{}-{agents}", if mode == Mode::Flood { "flood" } else { "rt" });
-    let server = start_server(&tag);
+    let server = start_server(&tag, backend).await;
     let port = server.port;
     let c = reqwest::Client::new();
     let (_, o) =
@@ -307,11 +324,14 @@ async fn row(agents: usize, mode: Mode, seconds: f64) -> RowResult {
     let mut h = health.lock().await.clone();
     // Bytes on disk per sample, after a checkpoint, with the server stopped.
     drop(c);
-    let db = server.dir.join("aros.db");
+    let db = server.db.clone();
     let mut child = server;
     let _ = child.child.kill();
     let _ = child.child.wait();
-    let bytes = disk_bytes(&db).await;
+    let bytes = match backend {
+        Backend::Sqlite => disk_bytes(std::path::Path::new(&db)).await,
+        Backend::Postgres => pg_bytes(&db).await,
+    };
     RowResult {
         samples_per_s: total as f64 / elapsed,
         ack_p50: percentile(&mut lat, 0.5),
@@ -331,6 +351,18 @@ async fn disk_bytes(db: &std::path::Path) -> u64 {
     let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(&mut conn).await.unwrap();
     let (size,): (i64,) = sqlx::query_as("PRAGMA page_size").fetch_one(&mut conn).await.unwrap();
     ((pages - free) * size) as u64
+}
+
+/// The telemetry tables' size on PostgreSQL, with their indexes and TOAST.
+async fn pg_bytes(url: &str) -> u64 {
+    sqlx::any::install_default_drivers();
+    let pool = sqlx::any::AnyPoolOptions::new().max_connections(1).connect(url).await.expect("opens the bench database");
+    let _ = sqlx::query("VACUUM telemetry, telemetry_blocks").execute(&pool).await;
+    let (n,): (i64,) = sqlx::query_as("SELECT CAST(pg_total_relation_size('telemetry') + pg_total_relation_size('telemetry_blocks') AS BIGINT)")
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    n as u64
 }
 
 fn main() {
@@ -357,24 +389,28 @@ fn main() {
         }
     }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
-    println!("AROS ingest benchmark: {} on 127.0.0.1, SQLite, link protocol v1 over WebSocket,", server_binary().display());
+    let backends: &[Backend] = if std::env::var(aros_server::db::TEST_POSTGRES).is_ok() { &[Backend::Sqlite, Backend::Postgres] } else { &[Backend::Sqlite] };
+    println!("AROS ingest benchmark: {} on 127.0.0.1, {backends:?}, link protocol v1 over WebSocket,", server_binary().display());
     println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms per agent.\n");
     println!(
-        "{:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>13} {:>5} {:>5}",
-        "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "bytes/sample", "lost", "dup"
+        "{:<10} {:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>13} {:>5} {:>5}",
+        "backend", "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "bytes/sample", "lost", "dup"
     );
     for (mode, agents) in rows {
-        let r = rt.block_on(row(agents, mode, seconds));
-        println!(
-            "{:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
-            if mode == Mode::Flood { "flood" } else { "rt 25 Hz" },
-            r.samples_per_s,
-            r.ack_p50,
-            r.ack_p99,
-            r.health_p99,
-            r.bytes_per_sample,
-            r.lost,
-            r.duplicated
-        );
+        for &backend in backends {
+            let r = rt.block_on(row(agents, mode, seconds, backend));
+            println!(
+                "{:<10} {:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
+                if backend == Backend::Sqlite { "sqlite" } else { "postgres" },
+                if mode == Mode::Flood { "flood" } else { "rt 25 Hz" },
+                r.samples_per_s,
+                r.ack_p50,
+                r.ack_p99,
+                r.health_p99,
+                r.bytes_per_sample,
+                r.lost,
+                r.duplicated
+            );
+        }
     }
 }

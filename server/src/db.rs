@@ -47,6 +47,15 @@ impl Backend {
         }
     }
 
+    /// The backend `conn` talks to.
+    pub fn of_conn(conn: &Conn) -> Self {
+        if conn.backend_name() == <sqlx::Postgres as sqlx::Database>::NAME {
+            Self::Postgres
+        } else {
+            Self::Sqlite
+        }
+    }
+
     /// A condition true when the JSON array of strings in column `column`
     /// holds the text bound at `$param`.
     pub fn json_array_holds(self, column: &str, param: usize) -> String {
@@ -173,11 +182,14 @@ pub fn now() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
-/// `rows` tuples of `cols` placeholders, numbered from `$first`:
-/// `($1, $2), ($3, $4)` for (1, 2, 2). Multi-row statements are built with
-/// it, since sqlx's `QueryBuilder` writes `?` for the `Any` driver, which
-/// PostgreSQL does not take.
-pub fn placeholders(first: usize, rows: usize, cols: usize) -> String {
+/// `rows` tuples of `cols` placeholders for a multi-row statement whose
+/// only parameters they are: `($1, $2), ($3, $4)` for (Postgres, 1, 2, 2),
+/// `(?, ?), (?, ?)` on SQLite. sqlx's `QueryBuilder` writes `?` for the
+/// `Any` driver, which PostgreSQL does not take; and SQLite looks a `$N`
+/// parameter's name up in a list (`sqlite3_bind_parameter_name`), which
+/// makes binding a 2000-parameter insert quadratic (18 % of the server's
+/// time in a flood), while anonymous `?` are bound by position.
+pub fn placeholders(backend: Backend, first: usize, rows: usize, cols: usize) -> String {
     let mut s = String::with_capacity(rows * cols * 6);
     for r in 0..rows {
         if r > 0 {
@@ -188,8 +200,13 @@ pub fn placeholders(first: usize, rows: usize, cols: usize) -> String {
             if c > 0 {
                 s.push_str(", ");
             }
-            s.push('$');
-            s.push_str(&(first + r * cols + c).to_string());
+            match backend {
+                Backend::Sqlite => s.push('?'),
+                Backend::Postgres => {
+                    s.push('$');
+                    s.push_str(&(first + r * cols + c).to_string());
+                }
+            }
         }
         s.push(')');
     }
@@ -202,10 +219,12 @@ mod tests {
 
     #[test]
     fn placeholders_number_rows_and_columns_in_order() {
-        assert_eq!(placeholders(1, 2, 2), "($1, $2), ($3, $4)");
-        assert_eq!(placeholders(3, 1, 3), "($3, $4, $5)");
-        assert_eq!(placeholders(1, 3, 1), "($1), ($2), ($3)");
-        assert_eq!(placeholders(1, 0, 4), "");
+        let pg = Backend::Postgres;
+        assert_eq!(placeholders(pg, 1, 2, 2), "($1, $2), ($3, $4)");
+        assert_eq!(placeholders(pg, 3, 1, 3), "($3, $4, $5)");
+        assert_eq!(placeholders(pg, 1, 3, 1), "($1), ($2), ($3)");
+        assert_eq!(placeholders(pg, 1, 0, 4), "");
+        assert_eq!(placeholders(Backend::Sqlite, 1, 2, 2), "(?, ?), (?, ?)");
     }
 
     #[test]

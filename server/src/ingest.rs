@@ -17,7 +17,7 @@
 //! what was not acknowledged.
 
 use crate::db::Pool;
-use crate::db::{now, placeholders};
+use crate::db::{now, placeholders, Backend};
 use crate::lifecycle::{Event, TrialStatus};
 use std::collections::HashMap;
 use tokio::sync::{mpsc, oneshot};
@@ -146,14 +146,18 @@ const LIST: usize = 500;
 /// then one `UPDATE … FROM` for the marks and one for the statuses.
 async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
-    let mut tx = crate::db::begin_write(&pool).await.map_err(storage)?;
+    let backend = Backend::of_pool(pool);
+    let mut tx = crate::db::begin_write(pool).await.map_err(storage)?;
     // The round's trials.
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
     ids.dedup();
     let mut trials: HashMap<i64, TrialRow> = HashMap::with_capacity(ids.len());
     for chunk in ids.chunks(LIST) {
-        let sql = format!("SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN ({})", list(1, chunk.len()));
+        let sql = format!(
+            "SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN ({})",
+            placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
+        );
         let mut q = sqlx::query_as::<_, TrialColumns>(sqlx::AssertSqlSafe(sql));
         for id in chunk {
             q = q.bind(*id);
@@ -220,7 +224,7 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m + 1)).collect();
     let mut followed = Vec::new();
     for chunk in probes.chunks(LIST) {
-        let sql = format!("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES {})", placeholders(1, chunk.len(), 2));
+        let sql = format!("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES {})", placeholders(backend, 1, chunk.len(), 2));
         let mut q = sqlx::query_as::<_, (i64,)>(sqlx::AssertSqlSafe(sql));
         for (a, b) in chunk {
             q = q.bind(*a).bind(*b);
@@ -234,7 +238,10 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     }
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
     for chunk in changed.chunks(LIST) {
-        let sql = format!("WITH m(id, hw) AS (VALUES {}) UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id", placeholders(1, chunk.len(), 2));
+        let sql = format!(
+            "WITH m(id, hw) AS (VALUES {}) UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id",
+            placeholders(backend, 1, chunk.len(), 2)
+        );
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (a, b) in chunk {
             q = q.bind(*a).bind(*b);
@@ -267,7 +274,7 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     for chunk in latest.chunks(LIST) {
         let sql = format!(
             "WITH s(id, at, status) AS (VALUES {}) UPDATE robots SET last_seen = s.at, status = s.status FROM s WHERE robots.id = s.id",
-            placeholders(1, chunk.len(), 3)
+            placeholders(backend, 1, chunk.len(), 3)
         );
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (id, (status, at)) in chunk {
@@ -297,8 +304,9 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
 /// a (trial, seq) already stored is left as it is. The link's writer and
 /// the simulations both store telemetry through this.
 pub async fn insert_rows(conn: &mut crate::db::Conn, rows: &[(i64, &Row)]) -> Result<(), sqlx::Error> {
+    let backend = Backend::of_conn(conn);
     for chunk in rows.chunks(INSERT_ROWS) {
-        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {} ON CONFLICT DO NOTHING", placeholders(1, chunk.len(), 4));
+        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {} ON CONFLICT DO NOTHING", placeholders(backend, 1, chunk.len(), 4));
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (trial_id, (seq, t, text)) in chunk {
             q = q.bind(*trial_id).bind(*seq).bind(*t).bind(text.as_str());
@@ -306,11 +314,6 @@ pub async fn insert_rows(conn: &mut crate::db::Conn, rows: &[(i64, &Row)]) -> Re
         q.execute(&mut *conn).await?;
     }
     Ok(())
-}
-
-/// `$first, $first+1, …`: `n` placeholders for an `IN (…)` list.
-fn list(first: usize, n: usize) -> String {
-    (first..first + n).map(|i| format!("${i}")).collect::<Vec<_>>().join(", ")
 }
 
 /// Advances a trial's high-water mark from `mark` over the contiguous

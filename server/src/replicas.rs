@@ -16,6 +16,8 @@
 //!   command lost with its replica is sent again at the agent's next hello.
 //! * **Live events** for `/api/v1/live`: `NOTIFY aros_live` with the event
 //!   and its origin; every other replica passes it to its own dashboards.
+//! * **Simulation stops**: a simulation runs on the replica that queued it;
+//!   a stop pressed elsewhere is `NOTIFY aros_cancel` with its trial id.
 //!
 //! On SQLite (one process) there are no peers and this is all local.
 
@@ -43,6 +45,7 @@ const PUBLISH_QUEUE: usize = 4096;
 
 const LIVE_CHANNEL: &str = "aros_live";
 const COMMAND_CHANNEL: &str = "aros_command";
+const CANCEL_CHANNEL: &str = "aros_cancel";
 
 /// What one replica asks of the replica that holds a robot's link.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -90,6 +93,8 @@ pub enum Incoming {
     Command { robot_id: i64, relay: Relay },
     /// Another replica's live event.
     Live(Value),
+    /// A stop of simulation trial `id`, which may be running here.
+    Cancel(i64),
 }
 
 impl Replicas {
@@ -107,7 +112,7 @@ impl Replicas {
         let id = replica_id();
         let pg = PgPoolOptions::new().max_connections(4).connect(db).await?;
         let mut listener = PgListener::connect(db).await?;
-        listener.listen_all([LIVE_CHANNEL, COMMAND_CHANNEL]).await?;
+        listener.listen_all([LIVE_CHANNEL, COMMAND_CHANNEL, CANCEL_CHANNEL]).await?;
         let (publish, publish_rx) = mpsc::channel(PUBLISH_QUEUE);
         let (incoming, incoming_rx) = mpsc::channel(1024);
         tokio::spawn(publisher(pg.clone(), id.clone(), publish_rx));
@@ -194,6 +199,13 @@ impl Replicas {
         Ok(rows.into_iter().map(|(r,)| r).collect())
     }
 
+    /// Asks every replica to cancel simulation `trial_id` if it runs it.
+    pub async fn cancel_simulation(&self, trial_id: i64) -> Result<(), sqlx::Error> {
+        let Some(p) = &self.peers else { return Ok(()) };
+        sqlx::query("SELECT pg_notify($1, $2)").bind(CANCEL_CHANNEL).bind(trial_id.to_string()).execute(&p.pg).await?;
+        Ok(())
+    }
+
     /// Hands `relay` for `robot_id` to `replica` (which holds its link).
     pub async fn relay(&self, replica: &str, robot_id: i64, relay: &Relay) -> Result<(), RelayError> {
         let Some(p) = &self.peers else { return Ok(()) };
@@ -276,6 +288,13 @@ async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sen
             Ok(Some(n)) if n.channel() == LIVE_CHANNEL => {
                 if let Ok(note) = serde_json::from_str::<LiveNote>(n.payload()) {
                     if note.origin != me && out.send(Incoming::Live(note.event)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+            Ok(Some(n)) if n.channel() == CANCEL_CHANNEL => {
+                if let Ok(id) = n.payload().parse::<i64>() {
+                    if out.send(Incoming::Cancel(id)).await.is_err() {
                         return;
                     }
                 }

@@ -83,6 +83,11 @@ impl AppState {
                 Incoming::Live(event) => {
                     let _ = self.live.send(event);
                 }
+                Incoming::Cancel(id) => {
+                    if self.sims.cancel(id) {
+                        let _ = sqlx::query("UPDATE trials SET sealed = 1 WHERE id = $1").bind(id).execute(&self.pool).await;
+                    }
+                }
             }
         }
     }

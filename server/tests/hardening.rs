@@ -416,11 +416,13 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     let r = aros_agent::trial::run_trial_on(&cfg, &p, &mut |_| {}).unwrap();
     assert_eq!(r.stop, Some(aros_agent::trial::SafetyStop::Geofence));
     let text = serde_json::to_string(&p).unwrap();
-    let pid = sqlx::query_scalar::<_, i64>("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', $1, 30, 1, 0) RETURNING id")
-        .bind(text)
-        .fetch_one(&st.pool)
-        .await
-        .unwrap();
+    let pid = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', $1, 30, 1, 0) RETURNING id",
+    )
+    .bind(text)
+    .fetch_one(&st.pool)
+    .await
+    .unwrap();
     let id = sqlx::query_scalar::<_, i64>(
         "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'running', 0) RETURNING id",
     )
@@ -429,7 +431,8 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     .await
     .unwrap();
     aros_server::sim::store(&st, id, &r).await.unwrap();
-    let (status, error): (String, Option<String>) = sqlx::query_as("SELECT status, error FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await.unwrap();
+    let (status, error): (String, Option<String>) =
+        sqlx::query_as("SELECT status, error FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await.unwrap();
     let n = aros_server::telemetry::count(&st.pool, id).await.unwrap();
     assert_eq!(status, "failed");
     assert!(error.as_deref().unwrap_or("").contains("safety stop") && error.as_deref().unwrap_or("").contains("geofence"), "{error:?}");
@@ -643,9 +646,13 @@ async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file()
     assert!(d["freed_bytes"].as_i64().unwrap() > 0, "{d}");
     let (_, left) = s.call("GET", "/api/v1/trials", None).await;
     assert_eq!(left.as_array().unwrap().iter().map(|t| t["id"].as_i64().unwrap()).collect::<Vec<_>>(), vec![busy]);
-    let size_after = on_disk();
-    eprintln!("on disk: {size_full} -> {size_after} bytes; {d}");
-    assert!(size_after * 2 < size_full, "the file shrinks: {size_full} -> {size_after} bytes");
+    // SQLite's file shrinks (incremental vacuum); PostgreSQL keeps its
+    // files and reports what VACUUM gave back, checked above.
+    if std::env::var(aros_server::db::TEST_POSTGRES).is_err() {
+        let size_after = on_disk();
+        eprintln!("on disk: {size_full} -> {size_after} bytes; {d}");
+        assert!(size_after * 2 < size_full, "the file shrinks: {size_full} -> {size_after} bytes");
+    }
 
     let (code, _) = s.call("POST", &format!("/api/v1/trials/{busy}/stop"), None).await;
     assert_eq!(code, 200);

@@ -98,6 +98,25 @@ async fn an_operator_on_one_replica_runs_watches_and_estops_a_robot_held_by_anot
     assert_eq!(code, 200);
     let released = next_where(&mut live, Duration::from_secs(10), |v| v["type"] == "estop" && v["robot_id"] == robot && v["estop"] == false).await;
     assert!(released.is_some(), "A's release event did not reach B");
+
+    // A simulation runs where it was queued (A); a stop pressed on B cancels
+    // and seals it there, so it can be deleted.
+    let (code, v) =
+        call(a, "POST", "/api/v1/simulations", Some(json!({"path_id": 1, "controllers": [{"controller": "nmpc", "params": {"horizon": 200}}]}))).await;
+    assert_eq!(code, 202, "{v}");
+    let sim = v["trial_ids"][0].as_i64().unwrap();
+    wait_for(b, &format!("/api/v1/trials/{sim}"), Duration::from_secs(30), |v| v["status"] == "running").await;
+    let (code, v) = call(b, "POST", &format!("/api/v1/trials/{sim}/stop"), None).await;
+    assert_eq!(code, 200, "{v}");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let (code, d) = call(b, "DELETE", &format!("/api/v1/trials/{sim}"), None).await;
+        if code == 200 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the simulation stopped on B was never sealed on A: {code} {d}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

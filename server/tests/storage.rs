@@ -13,10 +13,12 @@ fn config(dir: &std::path::Path) -> aros_server::config::Config {
 /// A real simulated trial's records and a trial row (sealed or not) that
 /// holds them as JSON rows, as every database before blocks stored them.
 async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
-    let pid = sqlx::query_scalar::<_, i64>("INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id")
-        .fetch_one(pool)
-        .await
-        .unwrap();
+    let pid = sqlx::query_scalar::<_, i64>(
+        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
+    )
+    .fetch_one(pool)
+    .await
+    .unwrap();
     let id = sqlx::query_scalar::<_, i64>(
         "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'completed', $2, $3, 0) RETURNING id",
     )

@@ -11,12 +11,13 @@ import { after, before, test } from 'node:test';
 import assert from 'node:assert/strict';
 import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
-import { ADMIN_PASSWORD, contrast, launchBrowser, signIn, startServer, until } from './harness.mjs';
+import { ADMIN_PASSWORD, contrast, launchBrowser, signIn, startServer, until, checkApiCalls, recordApiCalls } from './harness.mjs';
 
 let srv;
 let browser;
 let context;
 let page;
+let calls;
 const errors = [];
 const foreign = [];
 const shots = process.env.AROS_SCREENSHOTS;
@@ -64,6 +65,7 @@ before(async () => {
   browser = await launchBrowser();
   context = await browser.newContext({ viewport: { width: 1440, height: 900 }, acceptDownloads: true });
   page = await context.newPage();
+  calls = recordApiCalls(page);
   page.on('pageerror', (e) => errors.push(e.message));
   page.on('request', (r) => {
     const u = new URL(r.url());
@@ -463,4 +465,10 @@ test('the bundle is compressed and its hashed assets are cached as immutable', a
 test('the page raised no script errors and loaded nothing from another host', () => {
   assert.deepEqual(errors, []);
   assert.deepEqual(foreign, [], 'everything is bundled: no CDN');
+});
+
+test('every REST call this page made is an operation of the OpenAPI document, with the documented status and bodies', async () => {
+  const problems = await checkApiCalls(srv.base, calls);
+  assert.ok(calls.length > 20, `only ${calls.length} calls were recorded`);
+  assert.deepEqual(problems, [], problems.join('\n'));
 });

@@ -10,11 +10,12 @@ import { after, before, test } from 'node:test';
 import assert from 'node:assert/strict';
 import { mkdirSync } from 'node:fs';
 import { join } from 'node:path';
-import { launchBrowser, signIn, startServer, until } from './harness.mjs';
+import { launchBrowser, signIn, startServer, until, checkApiCalls, recordApiCalls } from './harness.mjs';
 
 let srv;
 let browser;
 let page;
+let calls;
 const errors = [];
 const shots = process.env.AROS_SCREENSHOTS;
 
@@ -33,6 +34,7 @@ before(async () => {
   browser = await launchBrowser();
   const context = await browser.newContext({ viewport: { width: 390, height: 844 }, isMobile: true, hasTouch: true, deviceScaleFactor: 2 });
   page = await context.newPage();
+  calls = recordApiCalls(page);
   page.on('pageerror', (e) => errors.push(e.message));
   page.setDefaultTimeout(30000);
 });
@@ -134,4 +136,10 @@ test('the phone pages raised no script errors', () => {
     errors.filter((e) => !/Failed to fetch|cannot reach/.test(e)),
     [],
   );
+});
+
+test('every REST call this page made is an operation of the OpenAPI document, with the documented status and bodies', async () => {
+  const problems = await checkApiCalls(srv.base, calls);
+  assert.ok(calls.length > 20, `only ${calls.length} calls were recorded`);
+  assert.deepEqual(problems, [], problems.join('\n'));
 });

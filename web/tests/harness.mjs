@@ -123,3 +123,87 @@ export async function until(fn, ms = 30000, what = 'condition') {
   }
   throw new Error(`timed out after ${ms} ms waiting for ${what} (last: ${last})`);
 }
+
+/**
+ * Records every REST call `page` makes to `/api/v1`: method, path, status,
+ * the JSON it sent and the JSON it got. {@link checkApiCalls} then holds
+ * them against the server's OpenAPI document, so the dashboard cannot
+ * drift from the server's types.
+ */
+export function recordApiCalls(page) {
+  const calls = [];
+  const pending = [];
+  page.on('response', (res) => {
+    const req = res.request();
+    const u = new URL(res.url());
+    if (!u.pathname.startsWith('/api/v1/') || !['fetch', 'xhr'].includes(req.resourceType())) return;
+    const type = res.headers()['content-type'] || '';
+    pending.push(
+      (async () => {
+        let body;
+        if (type.startsWith('application/json')) body = await res.json().catch(() => undefined);
+        let sent;
+        try {
+          sent = req.postData() ? JSON.parse(req.postData()) : undefined;
+        } catch {
+          sent = undefined;
+        }
+        calls.push({ method: req.method().toLowerCase(), path: u.pathname, status: res.status(), type, sent, body });
+      })(),
+    );
+  });
+  calls.settled = () => Promise.all(pending);
+  return calls;
+}
+
+/** `s` as a JSON pointer segment inside a URI fragment. */
+const segment = (s) => encodeURIComponent(String(s).replace(/~/g, '~0').replace(/\//g, '~1'));
+
+/**
+ * The recorded calls that the OpenAPI document at `base` does not describe:
+ * an unknown path or method, an undocumented status, a request body or a
+ * JSON response that does not match its schema. Each is a line naming the
+ * call and what is wrong.
+ */
+export async function checkApiCalls(base, calls) {
+  await calls.settled();
+  const { default: Ajv } = await import('ajv/dist/2020.js');
+  const doc = await (await fetch(`${base}/api/openapi.json`)).json();
+  const ajv = new Ajv({ strict: false, validateFormats: false, allErrors: false });
+  ajv.addSchema({ ...doc, $id: 'openapi.json' });
+  const templates = Object.keys(doc.paths).map((t) => ({
+    t,
+    re: new RegExp(`^${t.replace(/[.*+?^$()|[\]\\]/g, '\\$&').replace(/\\?\{[^}]+\\?\}/g, '[^/]+')}$`),
+  }));
+  const problems = [];
+  const check = (pointer, value, what) => {
+    const validate = ajv.compile({ $ref: `openapi.json#${pointer}` });
+    if (!validate(value)) problems.push(`${what}: ${ajv.errorsText(validate.errors)}`);
+  };
+  for (const c of calls) {
+    const name = `${c.method.toUpperCase()} ${c.path} → ${c.status}`;
+    const found = templates.find(({ re }) => re.test(c.path));
+    const op = found && doc.paths[found.t][c.method];
+    if (!op) {
+      problems.push(`${name}: no such operation in the OpenAPI document`);
+      continue;
+    }
+    const at = `/paths/${segment(found.t)}/${c.method}`;
+    if (c.sent !== undefined) {
+      if (op.requestBody?.content?.['application/json']?.schema)
+        check(`${at}/requestBody/content/${segment('application/json')}/schema`, c.sent, `${name}, request body`);
+      else problems.push(`${name}: sends a JSON body the operation does not take`);
+    }
+    const resp = op.responses?.[String(c.status)];
+    if (!resp) {
+      problems.push(`${name}: status ${c.status} is not documented`);
+      continue;
+    }
+    if (c.body !== undefined && c.type.startsWith('application/json')) {
+      if (resp.content?.['application/json']?.schema)
+        check(`${at}/responses/${c.status}/content/${segment('application/json')}/schema`, c.body, `${name}, response`);
+      else problems.push(`${name}: returns JSON the document does not describe`);
+    }
+  }
+  return problems;
+}

@@ -331,6 +331,9 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
         st.command(robot, aros_agent::link::ServerMsg::Stop { trial_id: id }).await;
     } else if st.sims.cancel(id) {
         sqlx::query("UPDATE trials SET sealed = 1 WHERE id = $1").bind(id).execute(&st.pool).await?;
+    } else {
+        // Queued or running on another replica: it seals it there.
+        st.replicas.cancel_simulation(id).await?;
     }
     st.publish(json!({"type": "trial", "trial_id": id, "robot_id": t.robot_id, "status": to, "reason": "stopped by the operator"}));
     audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t.robot_id, trial_id: Some(id), detail: String::new() }).await;
