@@ -44,7 +44,10 @@ export async function api(method, path, body) {
 }
 
 export const get = (p) => api('GET', p);
-export const post = (p, b = {}) => api('POST', p, b);
+/** A POST; `b` is its JSON body, and without one nothing is sent (the
+ * actions such as `/estop` take none: the OpenAPI check in the browser
+ * tests holds every call to the document). */
+export const post = (p, b) => api('POST', p, b);
 
 /** Who is signed in ({name, role, expires_at}), or null. */
 export let session = null;

@@ -16,6 +16,7 @@ let srv;
 let browser;
 let page;
 let calls;
+let openapi;
 const errors = [];
 const shots = process.env.AROS_SCREENSHOTS;
 
@@ -35,6 +36,8 @@ before(async () => {
   const context = await browser.newContext({ viewport: { width: 390, height: 844 }, isMobile: true, hasTouch: true, deviceScaleFactor: 2 });
   page = await context.newPage();
   calls = recordApiCalls(page);
+  // The document is read now: a test below stops the server.
+  openapi = await (await fetch(`${srv.base}/api/openapi.json`)).json();
   page.on('pageerror', (e) => errors.push(e.message));
   page.setDefaultTimeout(30000);
 });
@@ -139,7 +142,7 @@ test('the phone pages raised no script errors', () => {
 });
 
 test('every REST call this page made is an operation of the OpenAPI document, with the documented status and bodies', async () => {
-  const problems = await checkApiCalls(srv.base, calls);
+  const problems = await checkApiCalls(openapi, calls);
   assert.ok(calls.length > 20, `only ${calls.length} calls were recorded`);
   assert.deepEqual(problems, [], problems.join('\n'));
 });

@@ -160,7 +160,8 @@ export function recordApiCalls(page) {
 const segment = (s) => encodeURIComponent(String(s).replace(/~/g, '~0').replace(/\//g, '~1'));
 
 /**
- * The recorded calls that the OpenAPI document at `base` does not describe:
+ * The recorded calls that the OpenAPI document at `base` (a server's URL,
+ * or the document itself) does not describe:
  * an unknown path or method, an undocumented status, a request body or a
  * JSON response that does not match its schema. Each is a line naming the
  * call and what is wrong.
@@ -168,7 +169,7 @@ const segment = (s) => encodeURIComponent(String(s).replace(/~/g, '~0').replace(
 export async function checkApiCalls(base, calls) {
   await calls.settled();
   const { default: Ajv } = await import('ajv/dist/2020.js');
-  const doc = await (await fetch(`${base}/api/openapi.json`)).json();
+  const doc = typeof base === 'string' ? await (await fetch(`${base}/api/openapi.json`)).json() : base;
   const ajv = new Ajv({ strict: false, validateFormats: false, allErrors: false });
   ajv.addSchema({ ...doc, $id: 'openapi.json' });
   const templates = Object.keys(doc.paths).map((t) => ({
