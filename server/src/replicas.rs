@@ -277,9 +277,7 @@ async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sen
     loop {
         let note = tokio::select! {
             _ = sweep.tick() => {
-                if take_commands(&pg, &me, None, &out).await.is_err() {
-                    continue;
-                }
+                let _ = take_commands(&pg, &me, None, &out).await;
                 continue;
             }
             n = listener.try_recv() => n,
