@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 #[ignore = "needs the Cyclone DDS peer: run by scripts/test.sh"]
 fn a_cyclone_dds_peer_decodes_the_agents_odometry() {
     let python = std::env::var("AROS_DDS_PYTHON").expect("AROS_DDS_PYTHON: a python with `cyclonedds` (scripts/test.sh installs it into target/dds-venv)");
-    let domain = 150 + (std::process::id() % 60) as u16;
+    // 96–101: below RTPS's ports in Linux's ephemeral range (domain ≤ 101),
+    // and apart from `ros2_bridge`'s 1–95.
+    let domain = 96 + (std::process::id() % 6) as u16;
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/ros2_peer.py");
     let mut peer = Command::new(python)
         .args([script, "echo-odometry", &domain.to_string(), "/aros/odometry", "5", "20"])

@@ -19,9 +19,13 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// A domain per test: the process id spreads parallel runs, the offset
-/// separates this binary's tests.
+/// separates this binary's tests. Domains stay in 1–95: RTPS maps domain d
+/// to UDP ports 7400 + 250·d + …, and above d = 101 those fall in Linux's
+/// ephemeral range (32768–60999), where any socket on the machine may hold
+/// the port a participant needs (ROS 2's "The ROS_DOMAIN_ID" concept page
+/// says the same). 96–101 are `ros2_interop`'s.
 fn domain(offset: u16) -> u16 {
-    100 + (std::process::id() % 20) as u16 * 5 + offset
+    1 + (std::process::id() % 19) as u16 * 5 + offset
 }
 
 /// The base's output, as it comes.
@@ -76,7 +80,7 @@ impl Base {
                 }
             }
         });
-        let base = Base { proc: Proc(child), stdin, log };
+        let mut base = Base { proc: Proc(child), stdin, log };
         base.wait_until(Duration::from_secs(20), "ready", |l| l.lines().iter().any(|v| v.get("ready").is_some()));
         base
     }
@@ -86,9 +90,12 @@ impl Base {
         self.stdin.flush().unwrap();
     }
 
-    fn wait_until(&self, timeout: Duration, what: &str, pred: impl Fn(&BaseLog) -> bool) {
+    fn wait_until(&mut self, timeout: Duration, what: &str, pred: impl Fn(&BaseLog) -> bool) {
         let deadline = Instant::now() + timeout;
         while !pred(&self.log) {
+            if let Ok(Some(status)) = self.proc.0.try_wait() {
+                panic!("the base exited ({status}) while the test waited for: {what} (its stderr is above)");
+            }
             assert!(Instant::now() < deadline, "timed out waiting for the base: {what}");
             std::thread::sleep(Duration::from_millis(20));
         }
@@ -237,7 +244,7 @@ async fn an_estop_through_rest_reaches_the_base_as_a_zero_twist() {
     let presses: usize = std::env::var("AROS_ESTOP_PRESSES").ok().and_then(|n| n.parse().ok()).unwrap_or(3);
     let topic = "/diff_drive_controller/cmd_vel";
     let remap = format!("/cmd_vel:={topic}");
-    let rig = Rig::start("estop", domain(1), 300.0, &["--stamped", "--cmd-topic", topic], &["--cmd-vel-stamped", "-r", &remap]).await;
+    let mut rig = Rig::start("estop", domain(1), 300.0, &["--stamped", "--cmd-topic", topic], &["--cmd-vel-stamped", "-r", &remap]).await;
     let mut latencies = Vec::new();
     for _ in 0..presses {
         let id = rig.start_trial("pd").await;

@@ -104,8 +104,14 @@ impl RobotArgs {
             Some(g) => GnssFeed::Nmea(g.parse()?),
             None => GnssFeed::Topic,
         };
-        let cfg =
-            BridgeConfig { domain: self.domain.unwrap_or_else(crate::ros2::domain_from_env), node_name: self.node_name.clone(), topics: self.topics()?, gnss };
+        let domain = self.domain.unwrap_or_else(crate::ros2::domain_from_env);
+        if domain > crate::ros2::SAFE_DOMAIN_MAX {
+            eprintln!(
+                "aros-agent: ROS_DOMAIN_ID {domain} maps to UDP ports in Linux's ephemeral range; joining can fail when another socket holds one. ROS 2 advises 0 to {}",
+                crate::ros2::SAFE_DOMAIN_MAX
+            );
+        }
+        let cfg = BridgeConfig { domain, node_name: self.node_name.clone(), topics: self.topics()?, gnss };
         Ok(Robot::Ros2(Ros2Bridge::start(cfg)?))
     }
 }

@@ -38,6 +38,12 @@ pub fn type_name(package: &str, message: &str) -> String {
     format!("{package}::msg::dds_::{message}_")
 }
 
+/// The highest domain whose RTPS ports (7400 + 250·d + …) stay below
+/// Linux's ephemeral port range (32768–60999). Domains up to 232 are valid,
+/// but above this one another process's ephemeral socket may hold the port
+/// a participant needs; ROS 2's domain-ID guide gives the same bound.
+pub const SAFE_DOMAIN_MAX: u16 = 101;
+
 /// `ROS_DOMAIN_ID` from the environment (0 when unset or not a number
 /// from 0 to 232, as ROS 2 does).
 pub fn domain_from_env() -> u16 {
