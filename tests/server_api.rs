@@ -134,6 +134,26 @@ async fn auth_is_required_and_roles_are_enforced() {
     }
     let (code, body) = s.op("GET", "/api/v1/nothing/here", None).await;
     assert_eq!((code, body["error"].as_str()), (404, Some("not_found")));
+    // Every body the document describes is a typed schema: no free-form
+    // object (a `serde_json::Value` body) and no empty schema anywhere.
+    fn untyped(v: &Value, at: &str, found: &mut Vec<String>) {
+        match v {
+            Value::Object(o) => {
+                let free = o.get("type") == Some(&json!("object")) && !o.contains_key("properties") && !o.contains_key("additionalProperties");
+                if o.is_empty() || free {
+                    found.push(at.to_string());
+                }
+                for (k, x) in o {
+                    untyped(x, &format!("{at}/{k}"), found);
+                }
+            }
+            Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| untyped(x, &format!("{at}/{i}"), found)),
+            _ => {}
+        }
+    }
+    let mut found = Vec::new();
+    untyped(&doc, "", &mut found);
+    assert!(found.is_empty(), "untyped schemas in the OpenAPI document: {found:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -145,6 +165,16 @@ async fn bad_input_gets_a_4xx_naming_the_field() {
     let (code, body) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "x", "rowz": []}))).await;
     assert_eq!(code, 400);
     assert!(body["message"].as_str().unwrap().contains("rowz"), "{body}");
+    // A typed body's error names where in the body it is.
+    let polygon = json!({"type": "FeatureCollection", "features": [{"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [[[0.0, 0.0]]]}}]});
+    let (code, body) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "x", "geojson": polygon}))).await;
+    assert_eq!(code, 400);
+    assert_eq!(body["field"], "geojson.features[0].geometry.type", "{body}");
+    assert!(body["message"].as_str().unwrap().contains("Polygon"), "{body}");
+    let (code, body) =
+        s.op("POST", "/api/v1/simulations", Some(json!({"path_id": 1, "controllers": [{"controller": "nmpc", "params": {"weights": {"q": "heavy"}}}]}))).await;
+    assert_eq!((code, body["field"].as_str()), (422, Some("controllers[0].params.weights.q")), "{body}");
+    assert!(body["message"].as_str().unwrap().contains("`weights.q`"), "{body}");
     let (_, o) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": simcoe_rows()}))).await;
     // Uploaded path whose time goes backwards.
     let samples =

@@ -45,6 +45,7 @@ pub enum Segment {
 }
 
 /// A tree row: a line of trees at constant y.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TreeRow {
     pub y: f64,
@@ -61,6 +62,7 @@ impl TreeRow {
 }
 
 /// A WGS84 position [degrees].
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GeoPoint {
     pub lat: f64,

@@ -32,8 +32,9 @@ pub fn sat(s: f64, phi: f64) -> f64 {
 }
 
 /// Widths of the smooth approximations used inside the MPSMC's OCP.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Smoothing {
     /// ε_s [m] in sign(y_e) ≈ tanh(y_e/ε_s). Default 0.02 m.
     pub sign_width: f64,

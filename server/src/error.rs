@@ -176,7 +176,18 @@ pub fn body_kind(headers: &axum::http::HeaderMap) -> Option<BodyKind> {
 /// or it is refused, naming what it was.
 pub fn parse_object<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
     match body.iter().find(|b| !b.is_ascii_whitespace()) {
-        Some(b'{') => serde_json::from_slice(body).map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {}", clip(&e.to_string())))),
+        Some(b'{') => {
+            // The error names the field it is in (`geojson.features[0].geometry`),
+            // which serde's own message does not.
+            serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_slice(body)).map_err(|e| {
+                let path = e.path().to_string();
+                let inner = clip(&e.into_inner().to_string());
+                match path.as_str() {
+                    "." | "" => ApiError::BadRequest(format!("invalid JSON body: {inner}")),
+                    _ => ApiError::BadRequest(format!("invalid JSON body: `{path}`: {inner}")),
+                }
+            })
+        }
         Some(b'[') => Err(ApiError::BadRequest("invalid JSON body: expected an object, got an array".into())),
         None => Err(ApiError::BadRequest("invalid JSON body: the body is empty; expected an object".into())),
         Some(_) => match serde_json::from_slice::<serde_json::Value>(body) {

@@ -54,7 +54,7 @@ impl FromRequestParts<AppState> for Robot {
     }
 }
 
-#[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = serde_json::Value)))]
+#[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
 pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
     ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| handle(st, robot_id, socket))
 }

@@ -27,7 +27,7 @@ use aros_agent::trial::{run_trial_cancellable, TrialConfig, TrialResult};
 use axum::extract::State;
 use axum::http::StatusCode;
 use serde::Deserialize;
-use serde_json::{json, Value};
+use serde_json::json;
 use std::sync::Arc;
 
 pub use crate::sim_queue::MAX_WAITING;
@@ -41,10 +41,9 @@ pub enum ControllerSpec {
     Name(String),
     WithParams {
         controller: String,
-        /// Overrides of Table 1 (`aros_agent::control::ControllerParams`).
+        /// Overrides of Table 1; absent or null for Table 1.
         #[serde(default)]
-        #[schema(value_type = Object)]
-        params: Value,
+        params: Option<aros_agent::control::ParamOverrides>,
     },
 }
 
@@ -105,11 +104,11 @@ pub async fn create(
     let mut params = Vec::new();
     for (i, c) in req.controllers.iter().enumerate() {
         let (name, overrides) = match c {
-            ControllerSpec::Name(n) => (n.as_str(), Value::Null),
-            ControllerSpec::WithParams { controller, params } => (controller.as_str(), params.clone()),
+            ControllerSpec::Name(n) => (n.as_str(), None),
+            ControllerSpec::WithParams { controller, params } => (controller.as_str(), params.as_ref()),
         };
         let kind: ControllerKind = name.parse().map_err(|e: aros_agent::control::ParamError| ApiError::Invalid(format!("`controllers[{i}]`: {e}")))?;
-        params.push(ControllerParams::from_json(kind, &overrides).map_err(|e| ApiError::Invalid(format!("`controllers[{i}].params`: {e}")))?);
+        params.push(ControllerParams::resolve(kind, overrides).map_err(|e| ApiError::Invalid(format!("`controllers[{i}].params`: {e}")))?);
     }
     let (_, orchard_id, _, path) = paths::load(&st, req.path_id).await?;
     // The world is the path's orchard (its trees, terrain extent and map
@@ -164,14 +163,14 @@ async fn insert_all(st: &AppState, path_id: i64, runs: &[(u64, ControllerParams)
     let mut tx = crate::db::begin_write(&st.pool).await?;
     let mut ids: Vec<i64> = Vec::with_capacity(runs.len());
     for (seed, p) in runs {
-        let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
+        let config = crate::api::trials::TrialConfig::new(*seed, terrain, plant);
         let id = sqlx::query_scalar::<_, i64>(
             "INSERT INTO trials (kind, path_id, controller, params, config, status, created_at, batch) VALUES ('simulation', $1, $2, $3, $4, 'queued', $5, $6) RETURNING id",
         )
         .bind(path_id)
         .bind(p.kind().name())
         .bind(serde_json::to_string(p).unwrap_or_default())
-        .bind(config.to_string())
+        .bind(config.to_text())
         .bind(now())
         .bind(ids.first().copied())
         .fetch_one(&mut *tx)

@@ -41,7 +41,9 @@ export const about = (name, path) => path === name || path.startsWith(`${name}[`
 
 /** Builds an editor for controller `desc` ({name, title, table1, defaults}). */
 export function paramEditor(desc, { idPrefix = 'p' } = {}) {
-  const fields = leaves(desc.defaults, '', []);
+  // `controller` is the defaults' tag (which controller), not a parameter.
+  const { controller: _tag, ...defaults } = desc.defaults;
+  const fields = leaves(defaults, '', []);
   const inputs = new Map(); // path -> {input, err, kind}
   const row = (f) => {
     const id = `${idPrefix}-${desc.name}-${f.path.replace(/[^a-z0-9]+/gi, '-')}`;

@@ -25,6 +25,7 @@ use crate::tracking::TrackingError;
 use serde::{Deserialize, Serialize};
 
 /// CLF gains, Table 1.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClfParams {

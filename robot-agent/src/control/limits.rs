@@ -5,8 +5,9 @@ use crate::geometry::Twist;
 use serde::{Deserialize, Serialize};
 
 /// Symmetric box on the command.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Limits {
     /// Maximum |v| [m/s]. Default 1.0.
     pub v_max: f64,

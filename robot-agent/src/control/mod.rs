@@ -24,7 +24,7 @@ pub mod variant;
 
 pub use check::ParamError;
 pub use limits::Limits;
-pub use params::{ControllerKind, ControllerParams};
+pub use params::{ControllerKind, ControllerParams, ParamOverrides};
 
 use crate::geometry::{Pose, Twist};
 use crate::reference::ReferenceWindow;

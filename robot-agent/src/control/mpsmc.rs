@@ -44,6 +44,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// The time-varying boundary layer (Eq. 41) and tube (Eq. 43).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BoundaryLayer {
@@ -101,6 +102,7 @@ impl BoundaryLayer {
 }
 
 /// MPSMC parameters, Table 1.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpsmcParams {

@@ -19,10 +19,18 @@ use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// Diagonal tracking weights Q, R and terminal P (P = Q when omitted).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Weights {
+    /// Q = diag[q_x, q_y, q_θ]. Always present in stored parameters; an
+    /// override may give `q` or `r` alone, the other keeping its default
+    /// (`ControllerParams::from_json` merges key by key), hence not
+    /// required in the schema.
+    #[cfg_attr(feature = "openapi", schema(required = false))]
     pub q: [f64; 3],
+    /// R = diag[r_v, r_ω]; see `q`.
+    #[cfg_attr(feature = "openapi", schema(required = false))]
     pub r: [f64; 2],
     #[serde(default)]
     pub p: Option<[f64; 3]>,
@@ -79,6 +87,7 @@ pub(crate) fn validate_common(horizon: usize, dt: f64, limits: &Limits, solver: 
 }
 
 /// NMPC parameters, Table 1 (T = 0.2 s, N = 10).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NmpcParams {

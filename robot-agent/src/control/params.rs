@@ -16,6 +16,7 @@ use std::fmt;
 use std::str::FromStr;
 
 /// The six controllers of the paper.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerKind {
@@ -126,10 +127,37 @@ impl ControllerParams {
         };
         let mut base = serde_json::to_value(Self::preset(kind, variant)).map_err(|e| ParamError::Invalid { name: "params".into(), message: e.to_string() })?;
         merge(&mut base, serde_json::Value::Object(obj));
-        base["controller"] = kind.name().into();
-        let p: Self = serde_json::from_value(base).map_err(|e| ParamError::Invalid { name: "params".into(), message: e.to_string() })?;
+        // The tag is `kind`'s, whatever the overrides said; the object is
+        // read as that controller's struct, not through the tagged enum,
+        // whose buffering would lose the path that names the parameter
+        // (`weights.q`).
+        if let Some(o) = base.as_object_mut() {
+            o.remove("controller");
+        }
+        fn typed<T: serde::de::DeserializeOwned>(v: serde_json::Value) -> Result<T, ParamError> {
+            serde_path_to_error::deserialize(v).map_err(|e| {
+                let name = e.path().to_string();
+                ParamError::Invalid { name: if name == "." { "params".into() } else { name }, message: e.into_inner().to_string() }
+            })
+        }
+        let p = match kind {
+            ControllerKind::Pd => Self::Pd(typed(base)?),
+            ControllerKind::Clf => Self::Clf(typed(base)?),
+            ControllerKind::Smc => Self::Smc(typed(base)?),
+            ControllerKind::Nmpc => Self::Nmpc(typed(base)?),
+            ControllerKind::Tbnmpc => Self::Tbnmpc(typed(base)?),
+            ControllerKind::Mpsmc => Self::Mpsmc(typed(base)?),
+        };
         p.validate()?;
         Ok(p)
+    }
+
+    /// [`Self::from_json`] of typed overrides (`None` gives the preset).
+    pub fn resolve(kind: ControllerKind, overrides: Option<&ParamOverrides>) -> Result<Self, ParamError> {
+        match overrides {
+            Some(o) => Self::from_json(kind, &serde_json::Value::Object(o.0.clone())),
+            None => Self::from_json(kind, &serde_json::Value::Null),
+        }
     }
 
     pub fn kind(&self) -> ControllerKind {
@@ -163,6 +191,95 @@ impl ControllerParams {
             Self::Tbnmpc(p) => p.validate(),
             Self::Mpsmc(p) => p.validate(),
         }
+    }
+}
+
+/// Overrides of a controller's parameters, as a request gives them: any
+/// subset of that controller's parameter object (`PdParams`, …,
+/// `MpsmcParams`), nested objects key by key, e.g. `{"variant": "paper",
+/// "limits": {"v_max": 0.8}}`. Which controller they are for comes beside
+/// them (`controller`), so they are kept as the object they came as and
+/// typed by [`ControllerParams::resolve`], whose error names the field.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ParamOverrides(pub serde_json::Map<String, serde_json::Value>);
+
+/// The schema of [`ParamOverrides`]: any of the six parameter objects,
+/// whose fields are all optional (their defaults are in the schema).
+#[cfg(feature = "openapi")]
+impl utoipa::PartialSchema for ParamOverrides {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{AnyOfBuilder, Ref};
+        let mut any = AnyOfBuilder::new().description(Some(
+            "Overrides of the controller's Table 1 parameters: any subset of its parameter object, nested objects key by key; `variant: \"paper\"` starts from the paper-faithful preset.",
+        ));
+        for name in Self::ALTERNATIVES {
+            any = any.item(Ref::from_schema_name(name));
+        }
+        any.into()
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::ToSchema for ParamOverrides {
+    fn schemas(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+        use utoipa::ToSchema;
+        fn add<T: ToSchema>(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+            schemas.push((T::name().into_owned(), T::schema()));
+            T::schemas(schemas);
+        }
+        add::<PdParams>(schemas);
+        add::<ClfParams>(schemas);
+        add::<SmcParams>(schemas);
+        add::<NmpcParams>(schemas);
+        add::<TbnmpcParams>(schemas);
+        add::<MpsmcParams>(schemas);
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl ParamOverrides {
+    const ALTERNATIVES: [&'static str; 6] = ["PdParams", "ClfParams", "SmcParams", "NmpcParams", "TbnmpcParams", "MpsmcParams"];
+}
+
+/// The schema of [`ControllerParams`]: one of the six parameter objects
+/// with its `controller` tag added. Written out rather than derived: the
+/// derive composes `allOf [PdParams, {controller}]`, which no object
+/// satisfies, since the parameter objects allow no other properties.
+#[cfg(feature = "openapi")]
+impl utoipa::PartialSchema for ControllerParams {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{Object, OneOfBuilder, Schema, Type};
+        use utoipa::openapi::RefOr;
+        fn tagged(kind: ControllerKind, schema: RefOr<Schema>) -> RefOr<Schema> {
+            let RefOr::T(Schema::Object(mut o)) = schema else { return schema };
+            let tag = Object::builder().schema_type(Type::String).enum_values(Some([kind.name()])).description(Some("Which controller."));
+            o.properties.insert("controller".into(), tag.into());
+            o.required.insert(0, "controller".into());
+            RefOr::T(Schema::Object(o))
+        }
+        OneOfBuilder::new()
+            .description(Some("Parameters of one controller, tagged by `controller`."))
+            .item(tagged(ControllerKind::Pd, PdParams::schema()))
+            .item(tagged(ControllerKind::Clf, ClfParams::schema()))
+            .item(tagged(ControllerKind::Smc, SmcParams::schema()))
+            .item(tagged(ControllerKind::Nmpc, NmpcParams::schema()))
+            .item(tagged(ControllerKind::Tbnmpc, TbnmpcParams::schema()))
+            .item(tagged(ControllerKind::Mpsmc, MpsmcParams::schema()))
+            .into()
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::ToSchema for ControllerParams {
+    fn schemas(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+        // The six objects are inlined above; what they refer to is not.
+        PdParams::schemas(schemas);
+        ClfParams::schemas(schemas);
+        SmcParams::schemas(schemas);
+        NmpcParams::schemas(schemas);
+        TbnmpcParams::schemas(schemas);
+        MpsmcParams::schemas(schemas);
     }
 }
 

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// TBNMPC parameters, Table 1.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TbnmpcParams {

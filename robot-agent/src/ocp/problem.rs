@@ -19,14 +19,18 @@ pub type Bound = Option<[f64; 2]>;
 
 /// A box on the state `(x, y, θ)`; `None` components are unconstrained, and
 /// are left out of the QP rather than given huge bounds.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StateBox {
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<[f64; 2]>))]
     pub x: Bound,
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<[f64; 2]>))]
     pub y: Bound,
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<[f64; 2]>))]
     pub theta: Bound,
 }
 

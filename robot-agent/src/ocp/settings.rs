@@ -6,6 +6,7 @@ use clarabel::solver::{DefaultSettings, SolverStatus};
 use serde::{Deserialize, Serialize};
 
 /// How many QPs a call solves.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SqpMode {
@@ -26,6 +27,7 @@ pub enum SqpMode {
 /// taken as it is. A QP whose answer is not polished (sparse form, or polish
 /// off) is always solved at `exact_tol`: a less accurate step costs the SQP
 /// more iterations than a cheaper QP saves.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
@@ -81,6 +83,7 @@ impl QpSettings {
 }
 
 /// SQP settings.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SqpSettings {
@@ -154,6 +157,7 @@ pub struct SqpSettings {
 }
 
 /// The second-order model of each QP.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Hessian {
@@ -170,6 +174,7 @@ pub enum Hessian {
 }
 
 /// How the QP's step is taken (converged mode; RTI always takes it whole).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Globalization {
@@ -184,6 +189,7 @@ pub enum Globalization {
 }
 
 /// A cold initial guess (no previous solution to shift).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ColdStart {
@@ -205,6 +211,7 @@ impl ColdStart {
 }
 
 /// How each SQP subproblem is posed.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QpForm {

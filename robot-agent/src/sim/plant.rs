@@ -24,6 +24,7 @@ use crate::sim::terrain::Terrain;
 use serde::{Deserialize, Serialize};
 
 /// Which plant model a trial runs on.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PlantKind {

@@ -10,7 +10,6 @@ use crate::state::AppState;
 use aros_agent::metrics::{improvement_pct, CrossTrack, Iac, Localization, MaxErrors, PaperRow, Rmse, SolverStats, TTurn};
 use axum::extract::State;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 /// `POST /api/v1/comparisons`: which trials, and the baseline of the improvements.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -42,8 +41,7 @@ pub struct ComparisonRow {
     pub robot_id: Option<i64>,
     pub path_id: i64,
     /// The run's seed, terrain and plant.
-    #[schema(value_type = Object)]
-    pub config: Value,
+    pub config: trials::TrialConfig,
     pub rmse: Rmse,
     pub rmse_truth: Option<Rmse>,
     pub iac: Iac,

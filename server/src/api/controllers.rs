@@ -5,9 +5,8 @@
 
 use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
-use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
+use aros_agent::control::{ControllerKind, ControllerParams, ParamError, ParamOverrides};
 use axum::extract::Path;
-use serde_json::Value;
 
 /// The paper section of each controller, for the dashboard's labels.
 fn section(kind: ControllerKind) -> &'static str {
@@ -43,17 +42,12 @@ pub struct ControllerInfo {
     pub title: &'static str,
     /// The parameters Table 1 gives (the others are ours, documented).
     pub table1: Vec<&'static str>,
-    /// Every parameter at its default (`aros_agent::control::ControllerParams`).
-    #[schema(value_type = Object)]
-    pub defaults: Value,
+    /// Every parameter at its default, tagged by `controller`.
+    pub defaults: ControllerParams,
 }
 
 fn describe(kind: ControllerKind) -> ControllerInfo {
-    let mut defaults = serde_json::to_value(ControllerParams::default_for(kind)).unwrap_or(Value::Null);
-    if let Some(o) = defaults.as_object_mut() {
-        o.remove("controller");
-    }
-    ControllerInfo { name: kind.name(), title: section(kind), table1: table1_keys(kind).to_vec(), defaults }
+    ControllerInfo { name: kind.name(), title: section(kind), table1: table1_keys(kind).to_vec(), defaults: ControllerParams::default_for(kind) }
 }
 
 #[utoipa::path(get, path = "/api/v1/controllers", tag = "controllers", responses((status = 200, description = "The six controllers with their Table 1 defaults", body = Vec<ControllerInfo>)))]
@@ -67,15 +61,14 @@ pub struct Validated {
     /// Always true (an invalid set is a 422 naming the parameter).
     pub valid: bool,
     /// The resolved parameters: the overrides on the defaults.
-    #[schema(value_type = Object)]
     pub params: ControllerParams,
 }
 
 /// Validates a parameter set (overrides on the defaults) without starting
 /// anything; the 422 message names the parameter, e.g. `weights.q`.
-#[utoipa::path(post, path = "/api/v1/controllers/{name}/validate", tag = "controllers", params(("name" = String, Path, description = "pd, clf, smc, nmpc, tbnmpc or mpsmc")), request_body(content = Object, description = "Parameter overrides (`aros_agent::control::ControllerParams` fields)"), responses((status = 200, description = "Valid: the resolved parameters", body = Validated), (status = 422, description = "The invalid parameter, named", body = crate::error::ErrorBody)))]
-pub async fn validate(_: Viewer, Path(name): Path<String>, ApiJson(params): ApiJson<Value>) -> ApiResult<ApiJson<Validated>> {
+#[utoipa::path(post, path = "/api/v1/controllers/{name}/validate", tag = "controllers", params(("name" = String, Path, description = "pd, clf, smc, nmpc, tbnmpc or mpsmc")), request_body(content = ParamOverrides, description = "Parameter overrides: any subset of the controller's parameter object"), responses((status = 200, description = "Valid: the resolved parameters", body = Validated), (status = 422, description = "The invalid parameter, named", body = crate::error::ErrorBody)))]
+pub async fn validate(_: Viewer, Path(name): Path<String>, ApiJson(params): ApiJson<ParamOverrides>) -> ApiResult<ApiJson<Validated>> {
     let kind: ControllerKind = name.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
-    let p = ControllerParams::from_json(kind, &params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    let p = ControllerParams::resolve(kind, Some(&params)).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     Ok(ApiJson(Validated { valid: true, params: p }))
 }

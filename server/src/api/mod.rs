@@ -3,6 +3,7 @@
 pub mod audit;
 pub mod comparisons;
 pub mod controllers;
+pub mod geojson;
 pub mod live;
 pub mod openapi;
 pub mod operators;
@@ -19,7 +20,6 @@ use crate::state::AppState;
 use axum::extract::DefaultBodyLimit;
 use axum::routing::{any, delete, get, post};
 use axum::Router;
-use serde_json::Value;
 
 /// Largest request body in general, and for path uploads.
 pub const BODY_LIMIT: usize = 1 << 20;
@@ -137,9 +137,4 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
     // 3–10×; a WebSocket upgrade has no body and is left alone.
     security_headers(Router::new().fallback_service(api).layer(axum::middleware::from_fn(errors_as_json)))
         .layer(tower_http::compression::CompressionLayer::new().gzip(true).br(true))
-}
-
-/// Parses a stored JSON column.
-pub(crate) fn parse_json(text: &str) -> Value {
-    serde_json::from_str(text).unwrap_or(Value::Null)
 }

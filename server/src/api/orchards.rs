@@ -13,7 +13,9 @@
 //! before origins existed). Simulations of its paths drive in that frame,
 //! and their simulated GNSS fixes lie in the orchard.
 
-use crate::api::parse_json;
+use crate::api::geojson::{
+    FeatureCollectionType, FeatureType, Geometry, OrchardCollection, OrchardFeature, OrchardFeatureProperties, OrchardProperties, RowCollection, RowExtent,
+};
 use crate::auth::{Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
@@ -22,17 +24,20 @@ use aros_agent::orchard::{GeoPoint, Orchard, TreeRow};
 use aros_agent::sensors::gnss::LocalFrame;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use serde::Deserialize;
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Deserialize)]
+/// `POST /api/v1/orchards`: a name and exactly one of `rows` or `geojson`.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CreateOrchard {
+    /// 1 to 200 characters.
     pub name: String,
+    /// Tree rows in the map frame [m].
     #[serde(default)]
     pub rows: Option<Vec<TreeRow>>,
+    /// Rows as GeoJSON LineStrings in WGS84.
     #[serde(default)]
-    pub geojson: Option<Value>,
+    pub geojson: Option<RowCollection>,
     /// The map frame's origin, for `rows`.
     #[serde(default)]
     pub origin: Option<GeoPoint>,
@@ -48,18 +53,24 @@ fn validate_origin(o: &GeoPoint) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// A row's positions as (lat, lon), or the named reason they are not a row.
+fn row_positions(g: &RowCollection, i: usize) -> Result<Vec<(f64, f64)>, ApiError> {
+    let Geometry::LineString { coordinates } = &g.features[i].geometry else {
+        return Err(ApiError::Invalid(format!("`geojson.features[{i}].geometry`: rows must be LineString geometries")));
+    };
+    let pts: Option<Vec<(f64, f64)>> = coordinates.iter().map(|c| (c.len() == 2 || c.len() == 3).then(|| (c[1], c[0]))).collect();
+    pts.filter(|p| p.len() >= 2).ok_or_else(|| ApiError::Invalid(format!("`geojson.features[{i}].geometry`: need at least two [lon, lat] positions")))
+}
+
 /// The first position of a GeoJSON orchard's first row: its map origin.
-fn geojson_origin(g: &Value) -> Result<GeoPoint, ApiError> {
-    let c = &g["features"][0]["geometry"]["coordinates"][0];
-    match (c[1].as_f64(), c[0].as_f64()) {
-        (Some(lat), Some(lon)) => {
-            let o = GeoPoint { lat, lon };
-            validate_origin(&o)
-                .map_err(|_| ApiError::Invalid(format!("`geojson.features[0]`: position ({lon}, {lat}) is not WGS84 lon/lat within the UTM domain")))?;
-            Ok(o)
-        }
-        _ => Err(ApiError::Invalid("`geojson.features[0]`: rows must be LineString geometries of [lon, lat] positions".into())),
+fn geojson_origin(g: &RowCollection) -> Result<GeoPoint, ApiError> {
+    if g.features.is_empty() {
+        return Err(ApiError::Invalid("`geojson.features`: at least one row required".into()));
     }
+    let (lat, lon) = row_positions(g, 0)?[0];
+    let o = GeoPoint { lat, lon };
+    validate_origin(&o).map_err(|_| ApiError::Invalid(format!("`geojson.features[0]`: position ({lon}, {lat}) is not WGS84 lon/lat within the UTM domain")))?;
+    Ok(o)
 }
 
 fn validate_rows(rows: &[TreeRow]) -> Result<(), ApiError> {
@@ -80,14 +91,10 @@ fn validate_rows(rows: &[TreeRow]) -> Result<(), ApiError> {
     Ok(())
 }
 
-fn rows_from_geojson(g: &Value, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiError> {
-    let feats = g["features"].as_array().ok_or_else(|| ApiError::Invalid("`geojson`: expected a FeatureCollection with `features`".into()))?;
+fn rows_from_geojson(g: &RowCollection, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiError> {
     let mut rows = Vec::new();
-    for (i, f) in feats.iter().enumerate() {
-        let coords = f["geometry"]["coordinates"].as_array().filter(|_| f["geometry"]["type"] == "LineString");
-        let coords = coords.ok_or_else(|| ApiError::Invalid(format!("`geojson.features[{i}]`: rows must be LineString geometries")))?;
-        let pts: Option<Vec<(f64, f64)>> = coords.iter().map(|c| Some((c[1].as_f64()?, c[0].as_f64()?))).collect();
-        let pts = pts.filter(|p| p.len() >= 2).ok_or_else(|| ApiError::Invalid(format!("`geojson.features[{i}]`: need at least two [lon, lat] positions")))?;
+    for (i, f) in g.features.iter().enumerate() {
+        let pts = row_positions(g, i)?;
         for &(lat, lon) in &pts {
             if !(-90.0..=90.0).contains(&lat) || !(-180.0..=180.0).contains(&lon) {
                 return Err(ApiError::Invalid(format!("`geojson.features[{i}]`: position ({lon}, {lat}) is not WGS84 lon/lat")));
@@ -99,35 +106,56 @@ fn rows_from_geojson(g: &Value, frame: &LocalFrame) -> Result<Vec<TreeRow>, ApiE
         if off > 5.0 {
             return Err(ApiError::Invalid(format!("`geojson.features[{i}]`: rows must run east–west within 5°, this one is {off:.1}° off")));
         }
-        let spacing = f["properties"]["spacing"].as_f64().unwrap_or(1.0);
+        let spacing = f.properties.as_ref().and_then(|p| p.spacing).unwrap_or(1.0);
         rows.push(TreeRow { y: 0.5 * (a.1 + b.1), x_start: a.0.min(b.0), x_end: a.0.max(b.0), spacing });
     }
     Ok(rows)
 }
 
-/// The orchard as GeoJSON (WGS84): tree Points and row LineStrings.
-pub fn to_geojson(id: i64, o: &Orchard) -> Value {
+/// The orchard as GeoJSON (WGS84): row LineStrings, then tree Points. A
+/// position the frame cannot express (outside the UTM domain, which the
+/// origin checks rule out) leaves its feature out rather than writing an
+/// invalid one.
+pub fn to_geojson(id: i64, o: &Orchard) -> OrchardCollection {
     let frame = o.frame();
-    let ll = |x: f64, y: f64| frame.to_wgs84(x, y).map(|(lat, lon)| json!([lon, lat])).unwrap_or(Value::Null);
-    let mut features: Vec<Value> = o
-        .rows
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [ll(r.x_start, r.y), ll(r.x_end, r.y)]},
-            "properties": {"kind": "row", "row": i, "spacing": r.spacing, "map": {"y": r.y, "x_start": r.x_start, "x_end": r.x_end}}})
-        })
-        .collect();
-    features.extend(
-        o.trees()
-            .into_iter()
-            .map(|(x, y)| json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": ll(x, y)}, "properties": {"kind": "tree", "map": [x, y]}})),
-    );
-    json!({"type": "FeatureCollection", "id": id, "name": o.name, "features": features, "properties": {"id": id, "name": o.name, "frame": "map (ENU on the UTM grid, x east, y north, from origin)", "origin": o.origin(), "lanes_y": o.lanes(), "rows": o.rows}})
+    let ll = |x: f64, y: f64| frame.to_wgs84(x, y).ok().map(|(lat, lon)| vec![lon, lat]);
+    let feature = |geometry, properties| OrchardFeature { kind: FeatureType::Feature, geometry, properties };
+    let rows = o.rows.iter().enumerate().filter_map(|(i, r)| {
+        let coordinates = vec![ll(r.x_start, r.y)?, ll(r.x_end, r.y)?];
+        let map = RowExtent { y: r.y, x_start: r.x_start, x_end: r.x_end };
+        Some(feature(Geometry::LineString { coordinates }, OrchardFeatureProperties::Row { row: i, spacing: r.spacing, map }))
+    });
+    let trees =
+        o.trees().into_iter().filter_map(|(x, y)| Some(feature(Geometry::Point { coordinates: ll(x, y)? }, OrchardFeatureProperties::Tree { map: [x, y] })));
+    OrchardCollection {
+        kind: FeatureCollectionType::FeatureCollection,
+        id,
+        name: o.name.clone(),
+        features: rows.chain(trees).collect(),
+        properties: OrchardProperties {
+            id,
+            name: o.name.clone(),
+            frame: "map (ENU on the UTM grid, x east, y north, from origin)".into(),
+            origin: o.origin(),
+            lanes_y: o.lanes(),
+            rows: o.rows.clone(),
+        },
+    }
 }
 
-#[utoipa::path(post, path = "/api/v1/orchards", tag = "orchards", request_body(content = serde_json::Value, description = "`{\"name\", \"rows\": [{y, x_start, x_end, spacing}]}` in the map frame, or `{\"name\", \"geojson\": FeatureCollection of LineString rows in WGS84}`"), responses((status = 201, description = "The orchard as GeoJSON", body = serde_json::Value), (status = 422, description = "Invalid rows, naming the field", body = crate::error::ErrorBody)))]
-pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJson<CreateOrchard>) -> ApiResult<(StatusCode, ApiJson<Value>)> {
+/// An orchard in the list.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct OrchardSummary {
+    pub id: i64,
+    pub name: String,
+    /// How many tree rows.
+    pub rows: usize,
+    /// UNIX seconds.
+    pub created_at: f64,
+}
+
+#[utoipa::path(post, path = "/api/v1/orchards", tag = "orchards", request_body = CreateOrchard, responses((status = 201, description = "The orchard as GeoJSON", body = OrchardCollection), (status = 422, description = "Invalid rows, naming the field", body = crate::error::ErrorBody)))]
+pub async fn create(_: Operator, State(st): State<AppState>, ApiJson(body): ApiJson<CreateOrchard>) -> ApiResult<(StatusCode, ApiJson<OrchardCollection>)> {
     let name = body.name.trim().to_string();
     if name.is_empty() || name.len() > 200 {
         return Err(ApiError::Invalid("`name`: 1 to 200 characters".into()));
@@ -166,19 +194,20 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Orchard> {
     serde_json::from_str(&spec).map_err(|e| ApiError::Unavailable(format!("orchard {id} is corrupt: {e}")))
 }
 
-#[utoipa::path(get, path = "/api/v1/orchards/{id}", tag = "orchards", params(("id" = i64, Path, description = "Orchard id")), responses((status = 200, description = "The orchard as GeoJSON (trees and rows, WGS84)", body = serde_json::Value), (status = 404, description = "No such orchard", body = crate::error::ErrorBody)))]
-pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/orchards/{id}", tag = "orchards", params(("id" = i64, Path, description = "Orchard id")), responses((status = 200, description = "The orchard as GeoJSON (trees and rows, WGS84)", body = OrchardCollection), (status = 404, description = "No such orchard", body = crate::error::ErrorBody)))]
+pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<OrchardCollection>> {
     Ok(ApiJson(to_geojson(id, &load(&st, id).await?)))
 }
 
-#[utoipa::path(get, path = "/api/v1/orchards", tag = "orchards", responses((status = 200, description = "Orchards", body = serde_json::Value)))]
-pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Value>> {
+#[utoipa::path(get, path = "/api/v1/orchards", tag = "orchards", responses((status = 200, description = "Orchards, oldest first", body = Vec<OrchardSummary>)))]
+pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<OrchardSummary>>> {
     let rows: Vec<(i64, String, String, f64)> = sqlx::query_as("SELECT id, name, spec, created_at FROM orchards ORDER BY id").fetch_all(&st.pool).await?;
-    Ok(ApiJson(json!(rows
-        .into_iter()
-        .map(|(id, name, spec, created)| {
-            let spec = parse_json(&spec);
-            json!({"id": id, "name": name, "rows": spec["rows"].as_array().map(|a| a.len()).unwrap_or(0), "created_at": created})
-        })
-        .collect::<Vec<_>>())))
+    Ok(ApiJson(
+        rows.into_iter()
+            .map(|(id, name, spec, created_at)| {
+                let rows = serde_json::from_str::<Orchard>(&spec).map_or(0, |o| o.rows.len());
+                OrchardSummary { id, name, rows, created_at }
+            })
+            .collect(),
+    ))
 }

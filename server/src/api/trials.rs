@@ -1,6 +1,5 @@
 //! Trials: list with filters, read, stop, and telemetry export.
 
-use crate::api::parse_json;
 use crate::audit::{self, Action, Target};
 use crate::auth::{Operator, Viewer};
 use crate::db::now;
@@ -46,9 +45,8 @@ pub struct Trial {
     /// `paper` or `improved`; trials stored before variants existed ran
     /// today's choices.
     pub variant: String,
-    /// The run's seed, terrain and plant (a simulation's also its world).
-    #[schema(value_type = Object)]
-    pub config: Value,
+    /// The run's seed, terrain and plant.
+    pub config: TrialConfig,
     pub status: crate::lifecycle::TrialStatus,
     /// Why it failed, stopped or was interrupted.
     pub error: Option<String>,
@@ -64,11 +62,10 @@ pub struct Trial {
     pub tags: Vec<String>,
     /// The simulation batch (its first trial's id); null for a robot trial.
     pub batch: Option<i64>,
-    /// The validated controller parameters (`aros_agent::control::ControllerParams`);
-    /// in a single trial's answer only.
+    /// The validated controller parameters, tagged by `controller`; in a
+    /// single trial's answer only.
     #[serde(skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
-    pub params: Option<Value>,
+    pub params: Option<aros_agent::control::ControllerParams>,
     /// Samples stored; in `GET /api/v1/trials/{id}` only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub telemetry_samples: Option<i64>,
@@ -77,11 +74,40 @@ pub struct Trial {
     pub telemetry_compacted: Option<bool>,
 }
 
+/// What a trial ran on besides its controller and path, stored with it
+/// (`trials.config`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct TrialConfig {
+    /// The run's seed (sensor noise, terrain patches). Null only on trials
+    /// stored before configs were.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// The ground the simulated plant drives on.
+    #[serde(default)]
+    pub terrain: Option<aros_agent::sim::terrain::TerrainKind>,
+    /// The simulated plant's model.
+    #[serde(default)]
+    pub plant: Option<aros_agent::sim::plant::PlantKind>,
+}
+
+impl TrialConfig {
+    pub fn new(seed: u64, terrain: aros_agent::sim::terrain::TerrainKind, plant: aros_agent::sim::plant::PlantKind) -> Self {
+        Self { seed: Some(seed), terrain: Some(terrain), plant: Some(plant) }
+    }
+
+    /// The stored form.
+    pub fn to_text(&self) -> String {
+        serde_json::to_string(self).unwrap_or_else(|_| "{}".into())
+    }
+}
+
 impl Trial {
     fn from_row(r: TrialRow, with_params: bool) -> Self {
         let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
         let status = crate::lifecycle::TrialStatus::parse(&status).unwrap_or(crate::lifecycle::TrialStatus::Failed);
-        let params = parse_json(&params);
+        // Stored by this server as `ControllerParams`; the parameter structs
+        // default missing fields, so rows from older versions parse too.
+        let params: Option<aros_agent::control::ControllerParams> = serde_json::from_str(&params).ok();
         // Metrics of a trial that did not complete cover only the part it
         // ran: flagged, so that no list ranks them beside complete runs.
         let metrics: Option<aros_agent::metrics::TrialMetrics> = metrics.as_deref().and_then(|m| serde_json::from_str(m).ok());
@@ -91,8 +117,8 @@ impl Trial {
             robot_id,
             path_id,
             controller,
-            variant: params["variant"].as_str().unwrap_or("improved").to_string(),
-            config: parse_json(&config),
+            variant: params.as_ref().map_or(aros_agent::control::variant::Variant::Improved, |p| p.variant()).to_string(),
+            config: serde_json::from_str(&config).unwrap_or_default(),
             status,
             error,
             metrics_partial: metrics.is_some() && status != crate::lifecycle::TrialStatus::Completed,
@@ -103,7 +129,7 @@ impl Trial {
             notes,
             tags: serde_json::from_str(&tags).unwrap_or_default(),
             batch,
-            params: with_params.then_some(params),
+            params: params.filter(|_| with_params),
             telemetry_samples: None,
             telemetry_compacted: None,
         }
@@ -224,11 +250,10 @@ pub struct CreateTrial {
     pub path_id: i64,
     /// `pd`, `clf`, `smc`, `nmpc`, `tbnmpc` or `mpsmc`.
     pub controller: String,
-    /// Overrides of the controller's Table 1 parameters
-    /// (`aros_agent::control::ControllerParams`), e.g. `{"variant": "paper"}`.
+    /// Overrides of the controller's Table 1 parameters, e.g.
+    /// `{"variant": "paper"}`; absent or null for Table 1.
     #[serde(default)]
-    #[schema(value_type = Object)]
-    pub params: Value,
+    pub params: Option<aros_agent::control::ParamOverrides>,
     #[serde(default)]
     pub seed: Option<u64>,
     /// `firm`, `soft` or `snowmelt` (what the mock robot simulates).
@@ -250,7 +275,7 @@ pub async fn create(
     use aros_agent::control::{ControllerKind, ControllerParams, ParamError};
     use aros_agent::link::ServerMsg;
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
-    let params = ControllerParams::from_json(kind, &req.params).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    let params = ControllerParams::resolve(kind, req.params.as_ref()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = $1").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
@@ -280,7 +305,7 @@ pub async fn create(
     if let Some((other,)) = busy {
         return Err(ApiError::Conflict(format!("robot {name} is busy with trial {other}")));
     }
-    let config = json!({"seed": seed, "terrain": terrain, "plant": plant});
+    let config = TrialConfig::new(seed, terrain, plant);
     let id = sqlx::query_scalar::<_, i64>(
         "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', $1, $2, $3, $4, $5, 'queued', $6) RETURNING id",
     )
@@ -288,7 +313,7 @@ pub async fn create(
     .bind(req.path_id)
     .bind(kind.name())
     .bind(serde_json::to_string(&params).unwrap_or_default())
-    .bind(config.to_string())
+    .bind(config.to_text())
     .bind(now())
     .fetch_one(&mut *tx)
     .await?;
