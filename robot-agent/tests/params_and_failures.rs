@@ -67,9 +67,12 @@ fn invalid_parameters_are_refused_by_name() {
     assert!(refused("tbnmpc", json!({"ancillary": {"q": [1.0, 1.0, -1.0], "r": [1.0, 1.0]}})).contains("ancillary.q"));
     assert!(refused("mpsmc", json!({"f_aux": [1.0, 0.0]})).contains("f_aux"));
     assert!(refused("mpsmc", json!({"boundary_layer": {"rho": 0.0}})).contains("boundary_layer.rho"));
-    // Unknown fields and wrong types are refused with serde's message naming them.
+    // Unknown fields and wrong types are refused with serde's message,
+    // named by their path.
     assert!(refused("pd", json!({"kp": 1.0})).contains("kp"));
-    assert!(refused("nmpc", json!({"horizon": "ten"})).contains("params"));
+    assert!(refused("nmpc", json!({"horizon": "ten"})).contains("`horizon`"));
+    assert!(refused("tbnmpc", json!({"nominal": {"r": [1.0]}})).contains("`nominal.r`"));
+    assert!(refused("mpsmc", json!({"limits": {"v_max": 1.0, "vmax": 2.0}})).contains("`limits"));
     // Non-finite numbers cannot be written in JSON; in Rust they are refused too.
     let p = NmpcParams { dt: f64::NAN, ..Default::default() };
     match build(&ControllerParams::Nmpc(p)) {

@@ -30,6 +30,7 @@ pub mod ingest;
 pub mod lifecycle;
 pub mod link;
 pub mod listener;
+pub mod live_event;
 pub mod mcap_export;
 pub mod replicas;
 pub mod sim;

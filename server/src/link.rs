@@ -16,6 +16,7 @@ use crate::auth::{principal, Principal};
 use crate::db::now;
 use crate::error::{clip, ApiError};
 use crate::lifecycle::{Event, TrialStatus};
+use crate::live_event::{LinkState, LiveEvent, LiveSample};
 use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
 use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, FEATURE_ENDED, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
 use aros_agent::trial::MOTOR_DT;
@@ -24,7 +25,6 @@ use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
-use serde_json::{json, Value};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
@@ -74,7 +74,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     let (close_tx, mut close_rx) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     st.attach(robot_id, AgentSession { conn, control, kick }).await;
-    st.publish(json!({"type": "robot", "robot_id": robot_id, "link": "online"}));
+    st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
     // The writer: commands before replies; a close reason ends it with a close frame.
     let writer = tokio::spawn(async move {
         loop {
@@ -136,7 +136,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     drop(reply);
     let _ = tokio::time::timeout(SEND_TIMEOUT * 2, writer).await;
     if st.detach(robot_id, conn).await {
-        st.publish(json!({"type": "robot", "robot_id": robot_id, "link": "offline", "reason": reason}));
+        st.publish(LiveEvent::Robot { robot_id, link: LinkState::Offline, reason });
     }
 }
 
@@ -209,7 +209,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             }
             peer.ended = capabilities.features.iter().any(|f| f == FEATURE_ENDED);
             sqlx::query("UPDATE robots SET last_seen = $1 WHERE id = $2").bind(now()).bind(robot_id).execute(&st.pool).await?;
-            st.publish(json!({"type": "hello", "robot_id": robot_id, "robot": clip(&robot), "capabilities": capabilities}));
+            st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities });
             if let Some(held) = trials {
                 reconcile(st, robot_id, &held).await?;
             }
@@ -228,8 +228,8 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             // the few-hertz status), so they draw no chords between updates;
             // with replicas, a dashboard may be on another one.
             if st.live.receiver_count() > 0 || st.replicas.shared() {
-                let samples: Vec<Value> = samples.iter().map(|s| crate::api::trials::live_sample(&s.record)).collect();
-                st.publish(json!({"type": "samples", "robot_id": robot_id, "trial_id": trial_id, "samples": samples}));
+                let samples = samples.iter().map(|s| LiveSample::of(&s.record)).collect();
+                st.publish(LiveEvent::Samples { robot_id, trial_id, samples });
             }
             if let Some(upto) = upto {
                 let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
@@ -239,7 +239,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             live.fault = live.fault.as_deref().map(clip);
             let status = serde_json::to_string(&live).unwrap_or_default();
             st.ingest.status(robot_id, status).await.map_err(|e| Reply::Error(e.to_string()))?;
-            st.publish(json!({"type": "status", "robot_id": robot_id, "live": live}));
+            st.publish(LiveEvent::Status { robot_id, live });
             if let Some(r) = trial {
                 on_report(st, robot_id, r, reply, peer).await?;
             }
@@ -271,7 +271,7 @@ async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Rep
         .bind(id)
         .execute(&st.pool)
         .await?;
-        st.publish(json!({"type": "trial", "trial_id": id, "robot_id": robot_id, "status": to, "reason": reason}));
+        st.publish(LiveEvent::Trial { trial_id: id, robot_id: Some(robot_id), status: to, reason: Some(reason.into()) });
     }
     Ok(())
 }
@@ -320,7 +320,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     .execute(&st.pool)
     .await?;
     st.compactor.wake();
-    st.publish(json!({"type": "trial", "trial_id": r.trial_id, "robot_id": robot_id, "status": to, "reason": reason}));
+    st.publish(LiveEvent::Trial { trial_id: r.trial_id, robot_id: Some(robot_id), status: to, reason });
     // Acknowledge the last sample again; an empty trial has none to claim
     // (its end is confirmed by `ended` alone).
     if total > 0 {

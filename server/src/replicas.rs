@@ -22,9 +22,9 @@
 //! On SQLite (one process) there are no peers and this is all local.
 
 use crate::db::{now, Backend, Pool};
+use crate::live_event::LiveEvent;
 use aros_agent::link::ServerMsg;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use sqlx::postgres::{PgListener, PgPool, PgPoolOptions};
 use std::time::Duration;
 use tokio::sync::mpsc;
@@ -61,7 +61,7 @@ pub enum Relay {
 #[derive(Debug, Serialize, Deserialize)]
 struct LiveNote {
     origin: String,
-    event: Value,
+    event: LiveEvent,
 }
 
 /// This replica's side of the shared database; a no-op on SQLite.
@@ -75,7 +75,7 @@ pub struct Replicas {
 #[derive(Clone)]
 struct Peers {
     pg: PgPool,
-    publish: mpsc::Sender<Value>,
+    publish: mpsc::Sender<LiveEvent>,
 }
 
 /// Why a relay failed.
@@ -92,7 +92,7 @@ pub enum Incoming {
     /// A relayed command for a robot this replica holds.
     Command { robot_id: i64, relay: Relay },
     /// Another replica's live event.
-    Live(Value),
+    Live(LiveEvent),
     /// A stop of simulation trial `id`, which may be running here.
     Cancel(i64),
 }
@@ -126,7 +126,7 @@ impl Replicas {
     }
 
     /// Passes a live event to the other replicas' dashboards (never waits).
-    pub fn publish(&self, event: &Value) {
+    pub fn publish(&self, event: &LiveEvent) {
         if let Some(p) = &self.peers {
             let _ = p.publish.try_send(event.clone());
         }
@@ -236,7 +236,7 @@ fn replica_id() -> String {
 
 /// Publishes live events, splitting a `samples` event too large for one
 /// notification.
-async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<Value>) {
+async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<LiveEvent>) {
     while let Some(event) = rx.recv().await {
         for part in fit(event) {
             let Ok(payload) = serde_json::to_string(&LiveNote { origin: origin.clone(), event: part }) else { continue };
@@ -251,22 +251,18 @@ async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<Value>) {
 /// `event` as events that each fit one notification: a `samples` event
 /// is split into halves until they do; anything else that does not fit
 /// is left to this replica's own dashboards.
-fn fit(event: Value) -> Vec<Value> {
+fn fit(event: LiveEvent) -> Vec<LiveEvent> {
     let size = serde_json::to_string(&event).map(|s| s.len()).unwrap_or(usize::MAX);
     if size + 64 <= MAX_PAYLOAD {
         return vec![event];
     }
-    let Some(samples) = event.get("samples").and_then(Value::as_array).filter(|s| s.len() > 1) else {
+    let LiveEvent::Samples { robot_id, trial_id, mut samples } = event else { return Vec::new() };
+    if samples.len() < 2 {
         return Vec::new();
-    };
-    let (a, b) = samples.split_at(samples.len() / 2);
-    let half = |part: &[Value]| {
-        let mut e = event.clone();
-        e["samples"] = Value::Array(part.to_vec());
-        e
-    };
-    let mut out = fit(half(a));
-    out.extend(fit(half(b)));
+    }
+    let rest = samples.split_off(samples.len() / 2);
+    let mut out = fit(LiveEvent::Samples { robot_id, trial_id, samples });
+    out.extend(fit(LiveEvent::Samples { robot_id, trial_id, samples: rest }));
     out
 }
 
@@ -340,22 +336,37 @@ async fn take_commands(pg: &PgPool, me: &str, id: Option<i64>, out: &mpsc::Sende
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::json;
 
     #[test]
     fn a_large_samples_event_is_split_into_notifications_that_fit_and_keep_every_sample() {
-        let samples: Vec<Value> = (0..400).map(|i| json!({"seq": i, "t": i as f64 * 0.04, "x": 1.234567, "y": -0.5})).collect();
-        let event = json!({"type": "samples", "robot_id": 3, "trial_id": 9, "samples": samples});
+        use crate::live_event::LiveSample;
+        use aros_agent::orchard::Segment;
+        let sample = |i: usize| LiveSample {
+            t: Some(i as f64 * 0.04),
+            x_est: Some(1.234567),
+            y_est: Some(-0.5),
+            theta_est: Some(0.1),
+            e_x: Some(0.01),
+            e_y: Some(-0.02),
+            e_theta: Some(0.003),
+            v_cmd: Some(0.88),
+            omega_cmd: Some(0.0),
+            v_ref: Some(0.88),
+            omega_ref: Some(0.0),
+            solve_us: Some(i as f64),
+            segment: Segment::Straight,
+        };
+        let event = LiveEvent::Samples { robot_id: 3, trial_id: 9, samples: (0..400).map(sample).collect() };
         let parts = fit(event);
         assert!(parts.len() > 1);
-        let mut seqs = Vec::new();
+        let mut seen = Vec::new();
         for p in &parts {
             assert!(serde_json::to_string(p).unwrap().len() + 64 <= MAX_PAYLOAD);
-            assert_eq!(p["trial_id"], 9);
-            seqs.extend(p["samples"].as_array().unwrap().iter().map(|s| s["seq"].as_i64().unwrap()));
+            let LiveEvent::Samples { trial_id: 9, samples, .. } = p else { panic!("not trial 9's samples: {p:?}") };
+            seen.extend(samples.iter().map(|s| s.solve_us.unwrap() as usize));
         }
-        assert_eq!(seqs, (0..400).collect::<Vec<_>>());
-        assert_eq!(fit(json!({"type": "estop", "robot_id": 1, "estop": true})).len(), 1);
+        assert_eq!(seen, (0..400).collect::<Vec<_>>());
+        assert_eq!(fit(LiveEvent::Estop { robot_id: 1, estop: true }).len(), 1);
     }
 
     #[test]

@@ -8,10 +8,10 @@
 
 use crate::db::Pool;
 use crate::ingest::Ingest;
+use crate::live_event::LiveEvent;
 use crate::replicas::{Incoming, Relay, Replicas};
 use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
-use serde_json::Value;
 use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use tokio::sync::{broadcast, mpsc, watch};
@@ -44,7 +44,7 @@ pub struct AppState {
     /// Connected agents by robot id, with a connection number.
     pub agents: AgentMap,
     /// Events for `/api/v1/live`.
-    pub live: broadcast::Sender<Value>,
+    pub live: broadcast::Sender<LiveEvent>,
     /// Rewrites sealed trials' telemetry into compact blocks.
     pub compactor: crate::telemetry::Compactor,
     /// The other replicas on the same PostgreSQL database, if any.
@@ -103,7 +103,7 @@ impl AppState {
     }
 
     /// Sends a live event to every dashboard, on every replica.
-    pub fn publish(&self, event: Value) {
+    pub fn publish(&self, event: LiveEvent) {
         self.replicas.publish(&event);
         let _ = self.live.send(event);
     }

@@ -11,6 +11,7 @@
 //! [`TOKEN_CHECK`] of its credential being revoked or signed out.
 
 use crate::auth::{by_token, principal, still_valid, Actor, Credential, Principal};
+use crate::live_event::LiveEvent;
 use crate::state::AppState;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{FromRequestParts, State};
@@ -72,6 +73,11 @@ async fn first_message(st: &AppState, socket: &mut WebSocket) -> Option<Actor> {
     }
 }
 
+async fn send(socket: &mut WebSocket, event: &LiveEvent) -> Result<(), axum::Error> {
+    let text = serde_json::to_string(event).unwrap_or_default();
+    socket.send(Message::Text(text.into())).await
+}
+
 async fn stream(st: AppState, mut socket: WebSocket, actor: Option<Actor>) {
     let actor = match actor {
         Some(a) => a,
@@ -91,13 +97,13 @@ async fn stream(st: AppState, mut socket: WebSocket, actor: Option<Actor>) {
                 }
             }
             ev = rx.recv() => match ev {
-                Ok(v) => {
-                    if socket.send(Message::Text(v.to_string().into())).await.is_err() {
+                Ok(event) => {
+                    if send(&mut socket, &event).await.is_err() {
                         return;
                     }
                 }
-                Err(RecvError::Lagged(n)) => {
-                    let _ = socket.send(Message::Text(serde_json::json!({"type": "lagged", "skipped": n}).to_string().into())).await;
+                Err(RecvError::Lagged(skipped)) => {
+                    let _ = send(&mut socket, &LiveEvent::Lagged { skipped }).await;
                 }
                 Err(RecvError::Closed) => return,
             },

@@ -11,7 +11,6 @@ use aros_agent::link::LiveStatus;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
-use serde_json::json;
 
 /// `POST /api/v1/robots`.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -126,7 +125,7 @@ pub async fn estop(Viewer(a): Viewer, State(st): State<AppState>, Path(id): Path
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     let delivered = st.command(id, aros_agent::link::ServerMsg::Estop).await;
-    st.publish(json!({"type": "estop", "robot_id": id, "estop": true}));
+    st.publish(crate::live_event::LiveEvent::Estop { robot_id: id, estop: true });
     audit::record(&st.pool, &a, Action::Estop, Target::robot(id).detail(if delivered { "delivered" } else { "robot offline: sent when it reconnects" })).await;
     Ok(ApiJson(EstopResult { robot: fetch(&st, id).await?, delivered }))
 }
@@ -138,7 +137,7 @@ pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id)
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     st.command(id, aros_agent::link::ServerMsg::Release).await;
-    st.publish(json!({"type": "estop", "robot_id": id, "estop": false}));
+    st.publish(crate::live_event::LiveEvent::Estop { robot_id: id, estop: false });
     audit::record(&st.pool, &a, Action::Release, Target::robot(id)).await;
     Ok(ApiJson(fetch(&st, id).await?))
 }
@@ -174,7 +173,7 @@ pub async fn estop_all(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResu
         if st.command(*id, aros_agent::link::ServerMsg::Estop).await {
             delivered.push(*id);
         }
-        st.publish(json!({"type": "estop", "robot_id": id, "estop": true}));
+        st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: true });
     }
     let latched: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
     audit::record(&st.pool, &a, Action::EstopFleet, Target::default().detail(format!("{} robots latched, {} online", latched.len(), delivered.len()))).await;
@@ -195,7 +194,7 @@ pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> A
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 0 WHERE estop <> 0 RETURNING id").fetch_all(&st.pool).await?;
     for (id,) in &ids {
         st.command(*id, aros_agent::link::ServerMsg::Release).await;
-        st.publish(json!({"type": "estop", "robot_id": id, "estop": false}));
+        st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: false });
     }
     let released: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
     audit::record(&st.pool, &a, Action::ReleaseFleet, Target::default().detail(format!("{} robots released", released.len()))).await;

@@ -4,12 +4,13 @@ use crate::audit::{self, Action, Target};
 use crate::auth::{Operator, Viewer};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::live_event::{round, LiveEvent};
 use crate::state::AppState;
 use axum::extract::{Path, Query, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::json;
 use std::fmt::Write as _;
 
 type TrialRow =
@@ -360,7 +361,7 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
         // Queued or running on another replica: it seals it there.
         st.replicas.cancel_simulation(id).await?;
     }
-    st.publish(json!({"type": "trial", "trial_id": id, "robot_id": t.robot_id, "status": to, "reason": "stopped by the operator"}));
+    st.publish(LiveEvent::Trial { trial_id: id, robot_id: t.robot_id, status: to, reason: Some("stopped by the operator".into()) });
     audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t.robot_id, trial_id: Some(id), detail: String::new() }).await;
     Ok(ApiJson(load(&st, id).await?))
 }
@@ -538,21 +539,3 @@ pub struct Series {
 /// The most points a series returns: every 25 Hz sample of a 66-minute
 /// trial, so that a replay draws the full-resolution trajectory.
 pub const MAX_SERIES_POINTS: usize = 100_000;
-
-/// One sample as the live stream pushes it while a trial runs (the
-/// `samples` event): the same quantities as a series row, so that live
-/// charts fill at 25 Hz between status updates.
-pub fn live_sample(r: &aros_agent::trial::TickRecord) -> Value {
-    let e = aros_agent::tracking::TrackingError::between(&r.estimate, &r.reference.pose());
-    json!({
-        "t": round(r.t), "x_est": round(r.estimate.x), "y_est": round(r.estimate.y), "theta_est": round(r.estimate.theta),
-        "e_x": round(e.x), "e_y": round(e.y), "e_theta": round(e.theta),
-        "v_cmd": round(r.command.v), "omega_cmd": round(r.command.omega), "v_ref": round(r.reference.v), "omega_ref": round(r.reference.omega),
-        "solve_us": round(r.solve_us), "segment": r.segment,
-    })
-}
-
-/// Five significant decimals are plenty for plots and halve the payload.
-fn round(v: f64) -> Option<f64> {
-    v.is_finite().then(|| (v * 1e5).round() / 1e5)
-}

@@ -1,0 +1,93 @@
+//! The events the live WebSocket (`GET /api/v1/live`) sends to dashboards,
+//! and that replicas pass to each other over `NOTIFY aros_live`: one
+//! typed enum, tagged by `type`, so every sender and the dashboard agree on
+//! each event's fields.
+
+use crate::lifecycle::TrialStatus;
+use aros_agent::link::{Capabilities, LiveStatus};
+use aros_agent::orchard::Segment;
+use aros_agent::tracking::TrackingError;
+use aros_agent::trial::TickRecord;
+use serde::{Deserialize, Serialize};
+
+/// Whether a robot's agent link is up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkState {
+    Online,
+    Offline,
+}
+
+/// One live event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+pub enum LiveEvent {
+    /// A robot's link came up or went down (with why).
+    Robot {
+        robot_id: i64,
+        link: LinkState,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        reason: Option<String>,
+    },
+    /// An agent introduced itself.
+    Hello { robot_id: i64, robot: String, capabilities: Capabilities },
+    /// Stored telemetry of a running trial, every sample (25 Hz).
+    Samples { robot_id: i64, trial_id: i64, samples: Vec<LiveSample> },
+    /// An agent's live state (a few hertz).
+    Status { robot_id: i64, live: LiveStatus },
+    /// A trial changed state.
+    Trial { trial_id: i64, robot_id: Option<i64>, status: TrialStatus, reason: Option<String> },
+    /// A robot's e-stop latch was set or released.
+    Estop { robot_id: i64, estop: bool },
+    /// This dashboard fell behind and missed `skipped` events.
+    Lagged { skipped: u64 },
+}
+
+/// A telemetry sample as the live charts draw it: SI units (m, rad, m/s,
+/// rad/s, µs), five decimals; null where the value was not finite.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveSample {
+    /// Trial time [s].
+    pub t: Option<f64>,
+    pub x_est: Option<f64>,
+    pub y_est: Option<f64>,
+    pub theta_est: Option<f64>,
+    /// Tracking error in the robot frame (Eq. 5).
+    pub e_x: Option<f64>,
+    pub e_y: Option<f64>,
+    pub e_theta: Option<f64>,
+    pub v_cmd: Option<f64>,
+    pub omega_cmd: Option<f64>,
+    pub v_ref: Option<f64>,
+    pub omega_ref: Option<f64>,
+    /// The controller's compute time [µs].
+    pub solve_us: Option<f64>,
+    pub segment: Segment,
+}
+
+impl LiveSample {
+    pub fn of(r: &TickRecord) -> Self {
+        let e = TrackingError::between(&r.estimate, &r.reference.pose());
+        Self {
+            t: round(r.t),
+            x_est: round(r.estimate.x),
+            y_est: round(r.estimate.y),
+            theta_est: round(r.estimate.theta),
+            e_x: round(e.x),
+            e_y: round(e.y),
+            e_theta: round(e.theta),
+            v_cmd: round(r.command.v),
+            omega_cmd: round(r.command.omega),
+            v_ref: round(r.reference.v),
+            omega_ref: round(r.reference.omega),
+            solve_us: round(r.solve_us),
+            segment: r.segment,
+        }
+    }
+}
+
+/// Five decimals are plenty for plots and halve the payload (live samples
+/// and series alike).
+pub(crate) fn round(v: f64) -> Option<f64> {
+    v.is_finite().then(|| (v * 1e5).round() / 1e5)
+}
