@@ -31,13 +31,13 @@ pg=$(mktemp -d)
 trap 'bash scripts/postgres.sh stop "$pg"; rm -rf "$log" "$pg"' EXIT
 set +e
 echo "== cargo test"
-cargo test --workspace --locked 2>&1 | tee "$log"
+cargo test --workspace --locked --no-fail-fast 2>&1 | tee "$log"
 rust=${PIPESTATUS[0]}
 echo "== PostgreSQL: the API, fleet and replica tests on a real server (scripts/postgres.sh)"
 if started=$(bash scripts/postgres.sh start "$pg"); then
   eval "$started"
   # The same binaries as above, now on PostgreSQL; replicas.rs needs it (ignored without it).
-  cargo test --workspace --locked --test server_api --test fleet --test hardening --test accounts --test link_fuzz --test replicas -- --include-ignored 2>&1 | tee -a "$log"
+  cargo test --workspace --locked --no-fail-fast --test server_api --test fleet --test hardening --test accounts --test link_fuzz --test replicas -- --include-ignored 2>&1 | tee -a "$log"
   postgres=${PIPESTATUS[0]}
   unset AROS_TEST_POSTGRES
 else
@@ -56,7 +56,7 @@ if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'impor
 fi
 # --workspace (not -p): the same feature resolution as `cargo test` above, so nothing is rebuilt.
 # The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
-AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked -- --ignored --test-threads 5 2>&1 | tee -a "$log"
+AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked --no-fail-fast -- --ignored --test-threads 5 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
 echo "== API fuzz (schemathesis against /api/openapi.json: no 5xx, every response as documented)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
