@@ -106,6 +106,7 @@ pub enum AgentMsg {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Capabilities {
     pub controllers: Vec<String>,
     pub motors: String,

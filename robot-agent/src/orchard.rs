@@ -36,6 +36,7 @@ use crate::reference::{ReferenceSample, Trajectory};
 use serde::{Deserialize, Serialize};
 
 /// Path segment label.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Segment {

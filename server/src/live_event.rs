@@ -11,15 +11,16 @@ use aros_agent::trial::TickRecord;
 use serde::{Deserialize, Serialize};
 
 /// Whether a robot's agent link is up.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum LinkState {
     Online,
     Offline,
 }
 
-/// One live event.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One live event: a WebSocket text message of `GET /api/v1/live`. In
+/// the OpenAPI document as the `LiveEvent` component.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "lowercase")]
 pub enum LiveEvent {
     /// A robot's link came up or went down (with why).
@@ -45,7 +46,7 @@ pub enum LiveEvent {
 
 /// A telemetry sample as the live charts draw it: SI units (m, rad, m/s,
 /// rad/s, µs), five decimals; null where the value was not finite.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct LiveSample {
     /// Trial time [s].
     pub t: Option<f64>,

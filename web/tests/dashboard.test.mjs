@@ -470,5 +470,6 @@ test('the page raised no script errors and loaded nothing from another host', ()
 test('every REST call this page made is an operation of the OpenAPI document, with the documented status and bodies', async () => {
   const problems = await checkApiCalls(srv.base, calls);
   assert.ok(calls.length > 20, `only ${calls.length} calls were recorded`);
+  assert.ok(calls.live.length > 20, `only ${calls.live.length} live events were recorded`);
   assert.deepEqual(problems, [], problems.join('\n'));
 });

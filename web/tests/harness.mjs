@@ -128,11 +128,19 @@ export async function until(fn, ms = 30000, what = 'condition') {
  * Records every REST call `page` makes to `/api/v1`: method, path, status,
  * the JSON it sent and the JSON it got. {@link checkApiCalls} then holds
  * them against the server's OpenAPI document, so the dashboard cannot
- * drift from the server's types.
+ * drift from the server's types. The live socket's messages are kept too
+ * (`calls.live`, the first 5000), to be checked against `LiveEvent`.
  */
 export function recordApiCalls(page) {
   const calls = [];
   const pending = [];
+  calls.live = [];
+  page.on('websocket', (ws) => {
+    if (new URL(ws.url()).pathname !== '/api/v1/live') return;
+    ws.on('framereceived', ({ payload }) => {
+      if (typeof payload === 'string' && calls.live.length < 5000) calls.live.push(payload);
+    });
+  });
   page.on('response', (res) => {
     const req = res.request();
     const u = new URL(res.url());
@@ -204,6 +212,19 @@ export async function checkApiCalls(base, calls) {
       if (resp.content?.['application/json']?.schema)
         check(`${at}/responses/${c.status}/content/${segment('application/json')}/schema`, c.body, `${name}, response`);
       else problems.push(`${name}: returns JSON the document does not describe`);
+    }
+  }
+  if (calls.live?.length) {
+    const validate = ajv.compile({ $ref: 'openapi.json#/components/schemas/LiveEvent' });
+    for (const text of calls.live) {
+      let event;
+      try {
+        event = JSON.parse(text);
+      } catch {
+        problems.push(`live: a message that is not JSON: ${text.slice(0, 80)}`);
+        continue;
+      }
+      if (!validate(event)) problems.push(`live ${event?.type} event: ${ajv.errorsText(validate.errors)}`);
     }
   }
   return problems;

@@ -39,7 +39,7 @@ impl FromRequestParts<AppState> for LiveAuth {
 }
 
 #[utoipa::path(get, path = "/api/v1/live", tag = "live", security(),
-    description = "WebSocket for dashboards: robot status, poses, trial progress. Authenticates by the session cookie, an `Authorization: Bearer` header, or a first message `{\"type\": \"auth\", \"token\": \"…\"}`.",
+    description = "WebSocket for dashboards: robot status, poses, trial progress. Authenticates by the session cookie, an `Authorization: Bearer` header, or a first message `{\"type\": \"auth\", \"token\": \"…\"}`. Every message it sends is a `LiveEvent` (components), tagged by `type`.",
     responses((status = 101, description = "Switching to WebSocket")))]
 pub async fn live_ws(LiveAuth(actor): LiveAuth, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
     ws.max_message_size(64 << 10).on_upgrade(move |socket| stream(st, socket, actor))

@@ -100,7 +100,7 @@ impl Modify for ErrorResponses {
         crate::link::agent_ws,
         crate::api::live::live_ws,
     ),
-    components(schemas(ErrorBody, crate::api::retention::Deleted, crate::api::tokens::TokenInfo, crate::api::tokens::IssueToken, crate::api::tokens::IssuedToken)),
+    components(schemas(ErrorBody, crate::live_event::LiveEvent, crate::api::retention::Deleted, crate::api::tokens::TokenInfo, crate::api::tokens::IssueToken, crate::api::tokens::IssuedToken)),
     modifiers(&Bearer, &ErrorResponses)
 )]
 pub struct ApiDoc;
