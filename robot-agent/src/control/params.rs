@@ -204,42 +204,55 @@ impl ControllerParams {
 #[serde(transparent)]
 pub struct ParamOverrides(pub serde_json::Map<String, serde_json::Value>);
 
+/// The six parameter objects' schemas, with their controller and name:
+/// the one list both schemas below are built from.
+#[cfg(feature = "openapi")]
+fn param_objects() -> [(ControllerKind, String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>); 6] {
+    use utoipa::ToSchema;
+    fn of<T: ToSchema>(kind: ControllerKind) -> (ControllerKind, String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>) {
+        (kind, T::name().into_owned(), T::schema())
+    }
+    [
+        of::<PdParams>(ControllerKind::Pd),
+        of::<ClfParams>(ControllerKind::Clf),
+        of::<SmcParams>(ControllerKind::Smc),
+        of::<NmpcParams>(ControllerKind::Nmpc),
+        of::<TbnmpcParams>(ControllerKind::Tbnmpc),
+        of::<MpsmcParams>(ControllerKind::Mpsmc),
+    ]
+}
+
+/// What the six parameter objects refer to (`Limits`, `Weights`, …).
+#[cfg(feature = "openapi")]
+fn param_object_references(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
+    use utoipa::ToSchema;
+    PdParams::schemas(schemas);
+    ClfParams::schemas(schemas);
+    SmcParams::schemas(schemas);
+    NmpcParams::schemas(schemas);
+    TbnmpcParams::schemas(schemas);
+    MpsmcParams::schemas(schemas);
+}
+
 /// The schema of [`ParamOverrides`]: any of the six parameter objects,
 /// whose fields are all optional (their defaults are in the schema).
 #[cfg(feature = "openapi")]
 impl utoipa::PartialSchema for ParamOverrides {
     fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
         use utoipa::openapi::schema::{AnyOfBuilder, Ref};
-        let mut any = AnyOfBuilder::new().description(Some(
+        let any = AnyOfBuilder::new().description(Some(
             "Overrides of the controller's Table 1 parameters: any subset of its parameter object, nested objects key by key; `variant: \"paper\"` starts from the paper-faithful preset.",
         ));
-        for name in Self::ALTERNATIVES {
-            any = any.item(Ref::from_schema_name(name));
-        }
-        any.into()
+        param_objects().into_iter().fold(any, |any, (_, name, _)| any.item(Ref::from_schema_name(name))).into()
     }
 }
 
 #[cfg(feature = "openapi")]
 impl utoipa::ToSchema for ParamOverrides {
     fn schemas(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
-        use utoipa::ToSchema;
-        fn add<T: ToSchema>(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
-            schemas.push((T::name().into_owned(), T::schema()));
-            T::schemas(schemas);
-        }
-        add::<PdParams>(schemas);
-        add::<ClfParams>(schemas);
-        add::<SmcParams>(schemas);
-        add::<NmpcParams>(schemas);
-        add::<TbnmpcParams>(schemas);
-        add::<MpsmcParams>(schemas);
+        schemas.extend(param_objects().into_iter().map(|(_, name, schema)| (name, schema)));
+        param_object_references(schemas);
     }
-}
-
-#[cfg(feature = "openapi")]
-impl ParamOverrides {
-    const ALTERNATIVES: [&'static str; 6] = ["PdParams", "ClfParams", "SmcParams", "NmpcParams", "TbnmpcParams", "MpsmcParams"];
 }
 
 /// The schema of [`ControllerParams`]: one of the six parameter objects
@@ -258,15 +271,8 @@ impl utoipa::PartialSchema for ControllerParams {
             o.required.insert(0, "controller".into());
             RefOr::T(Schema::Object(o))
         }
-        OneOfBuilder::new()
-            .description(Some("Parameters of one controller, tagged by `controller`."))
-            .item(tagged(ControllerKind::Pd, PdParams::schema()))
-            .item(tagged(ControllerKind::Clf, ClfParams::schema()))
-            .item(tagged(ControllerKind::Smc, SmcParams::schema()))
-            .item(tagged(ControllerKind::Nmpc, NmpcParams::schema()))
-            .item(tagged(ControllerKind::Tbnmpc, TbnmpcParams::schema()))
-            .item(tagged(ControllerKind::Mpsmc, MpsmcParams::schema()))
-            .into()
+        let one = OneOfBuilder::new().description(Some("Parameters of one controller, tagged by `controller`."));
+        param_objects().into_iter().fold(one, |one, (kind, _, schema)| one.item(tagged(kind, schema))).into()
     }
 }
 
@@ -274,12 +280,7 @@ impl utoipa::PartialSchema for ControllerParams {
 impl utoipa::ToSchema for ControllerParams {
     fn schemas(schemas: &mut Vec<(String, utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>)>) {
         // The six objects are inlined above; what they refer to is not.
-        PdParams::schemas(schemas);
-        ClfParams::schemas(schemas);
-        SmcParams::schemas(schemas);
-        NmpcParams::schemas(schemas);
-        TbnmpcParams::schemas(schemas);
-        MpsmcParams::schemas(schemas);
+        param_object_references(schemas);
     }
 }
 
