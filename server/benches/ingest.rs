@@ -113,28 +113,72 @@ async fn call(c: &reqwest::Client, port: u16, method: &str, path: &str, body: Op
 
 type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
+/// tungstenite zero-fills its whole read buffer (128 KiB by default) before
+/// every read, a wake-up that finds nothing included: a 25 Hz agent's
+/// timer wake-ups cost 3 GB/s of memset at 1000 agents, on the cores the
+/// server under test needs. A robot's agent reads a few small frames a
+/// second; 4 KiB holds any of them.
+fn ws_config() -> tokio_tungstenite::tungstenite::protocol::WebSocketConfig {
+    tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(4096)
+}
+
 async fn connect(port: u16, token: &str, name: &str) -> Ws {
     let mut req = format!("ws://127.0.0.1:{port}/api/v1/agent").into_client_request().unwrap();
     req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
-    let (mut ws, _) = tokio::time::timeout(Duration::from_secs(30), tokio_tungstenite::connect_async(req)).await.expect("connects in 30 s").expect("connects");
+    let (mut ws, _) = tokio::time::timeout(Duration::from_secs(30), tokio_tungstenite::connect_async_with_config(req, Some(ws_config()), false))
+        .await
+        .expect("connects in 30 s")
+        .expect("connects");
     let hello = json!({"type": "hello", "protocol": 1, "robot": name, "trials": [],
         "capabilities": {"controllers": ["pd"], "motors": "sim", "time_scale": 1.0, "features": ["ended"]}});
     ws.send(Message::Text(hello.to_string().into())).await.unwrap();
     ws
 }
 
-/// A plausible record: a robot on a line at 0.5 m/s, small errors.
-fn record(seq: u64) -> Value {
+/// A plausible record: a robot on a line at 0.5 m/s, small errors. Written
+/// straight into `out`, as a robot's agent would serialise its typed
+/// record: the benchmark's agents share the server's 2 cores, so what they
+/// spend building messages is taken from the server under test.
+fn record(out: &mut String, seq: u64) {
+    use std::fmt::Write;
     let t = seq as f64 * 0.04;
-    json!({"t": t, "estimate": {"x": 0.5 * t + 0.01, "y": 0.02 * (t * 0.3).sin(), "theta": 0.01 * (t * 0.5).cos()},
-        "reference": {"t": t, "x": 0.5 * t, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0},
-        "command": {"v": 0.5 + 0.01 * (t * 0.7).sin(), "omega": 0.02 * (t * 0.9).cos()}, "segment": "straight", "fix": 4,
-        "control_step": seq.is_multiple_of(5), "status": "ok", "solve_us": 14.0 + (seq % 7) as f64, "iterations": 2})
+    let _ = write!(
+        out,
+        r#"{{"t":{t},"estimate":{{"x":{},"y":{},"theta":{}}},"reference":{{"t":{t},"x":{},"y":0.0,"theta":0.0,"v":0.5,"omega":0.0}},"command":{{"v":{},"omega":{}}},"segment":"straight","fix":4,"control_step":{},"status":"ok","solve_us":{},"iterations":2}}"#,
+        0.5 * t + 0.01,
+        0.02 * (t * 0.3).sin(),
+        0.01 * (t * 0.5).cos(),
+        0.5 * t,
+        0.5 + 0.01 * (t * 0.7).sin(),
+        0.02 * (t * 0.9).cos(),
+        seq.is_multiple_of(5),
+        14.0 + (seq % 7) as f64
+    );
 }
 
 fn telemetry(trial: i64, seqs: std::ops::Range<u64>) -> Message {
-    let samples: Vec<Value> = seqs.map(|s| json!({"seq": s, "record": record(s)})).collect();
-    Message::Text(json!({"type": "telemetry", "trial_id": trial, "samples": samples}).to_string().into())
+    use std::fmt::Write;
+    let mut out = String::with_capacity(64 + 480 * (seqs.end - seqs.start) as usize);
+    let _ = write!(out, r#"{{"type":"telemetry","trial_id":{trial},"samples":["#);
+    for s in seqs {
+        if !out.ends_with('[') {
+            out.push(',');
+        }
+        let _ = write!(out, r#"{{"seq":{s},"record":"#);
+        record(&mut out, s);
+        out.push('}');
+    }
+    out.push_str("]}");
+    Message::Text(out.into())
+}
+
+/// An `ack` from the server (other messages fail to parse as one).
+#[derive(serde::Deserialize)]
+struct Ack {
+    #[serde(rename = "type")]
+    kind: String,
+    trial_id: i64,
+    upto: u64,
 }
 
 fn end_report(trial: i64, total: u64) -> Message {
@@ -173,9 +217,9 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
     // (last seq of the batch, when it was sent)
     let mut outstanding: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut next_send = Instant::now();
-    let on_ack = |v: &Value, outstanding: &mut VecDeque<(u64, Instant)>, run: &mut AgentRun| {
-        if v["type"] == "ack" && v["trial_id"] == trial {
-            let upto = v["upto"].as_u64().unwrap_or(0);
+    let on_ack = |text: &str, outstanding: &mut VecDeque<(u64, Instant)>, run: &mut AgentRun| {
+        let Ok(Ack { kind, trial_id, upto }) = serde_json::from_str::<Ack>(text) else { return };
+        if kind == "ack" && trial_id == trial {
             run.acked = run.acked.max(upto + 1);
             while outstanding.front().is_some_and(|&(last, _)| last <= upto) {
                 let (_, at) = outstanding.pop_front().unwrap();
@@ -200,7 +244,7 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
             Mode::RealTime => next_send.saturating_duration_since(Instant::now()),
         };
         match tokio::time::timeout(wait, ws.next()).await {
-            Ok(Some(Ok(Message::Text(t)))) => on_ack(&serde_json::from_str(&t).unwrap_or(Value::Null), &mut outstanding, &mut run),
+            Ok(Some(Ok(Message::Text(t)))) => on_ack(&t, &mut outstanding, &mut run),
             Ok(Some(Ok(_))) | Err(_) => {}
             Ok(None) | Ok(Some(Err(_))) => panic!("the link of trial {trial} closed"),
         }
@@ -209,7 +253,7 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
     let deadline = Instant::now() + Duration::from_secs(60);
     while run.acked < run.sent && Instant::now() < deadline {
         if let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await {
-            on_ack(&serde_json::from_str(&t).unwrap_or(Value::Null), &mut outstanding, &mut run);
+            on_ack(&t, &mut outstanding, &mut run);
         }
     }
     ws.send(end_report(trial, run.sent)).await.expect("send end");

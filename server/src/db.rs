@@ -97,10 +97,9 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
                         // WAL with NORMAL sync; foreign keys; a 5 s busy wait.
                         // Telemetry of many concurrent trials touches many
                         // pages per commit: a 64 MiB page cache per
-                        // connection, reads through mmap, and checkpoints
-                        // every 8192 pages (32 MiB of WAL) instead of 1000,
-                        // so a page rewritten by successive rounds is
-                        // checkpointed once.
+                        // connection and reads through mmap. No commit
+                        // checkpoints: `crate::wal` does, in the background,
+                        // so the link writer's commits never copy the WAL.
                         for pragma in [
                             "PRAGMA journal_mode = WAL",
                             "PRAGMA synchronous = NORMAL",
@@ -108,7 +107,7 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
                             "PRAGMA busy_timeout = 5000",
                             "PRAGMA cache_size = -65536",
                             "PRAGMA mmap_size = 268435456",
-                            "PRAGMA wal_autocheckpoint = 8192",
+                            "PRAGMA wal_autocheckpoint = 0",
                         ] {
                             conn.execute(pragma).await?;
                         }

@@ -11,6 +11,10 @@
 //! lock, the WAL append and sync) is shared; at rest a round is one batch
 //! and waits for nothing. Statuses are kept per robot, the latest wins.
 //!
+//! The writer runs on its own thread ([`Ingest::start`]), and a session
+//! does not wait for its batch's commit before it reads the next one
+//! ([`crate::acks`]), so one agent's batches can share a round.
+//!
 //! The queue is bounded ([`QUEUE`]): a session waits for room, so a flood
 //! slows its agents through TCP instead of growing memory. A round that
 //! fails answers each of its jobs with the error, and the agents resend
@@ -25,7 +29,7 @@ use tokio::sync::{mpsc, oneshot};
 /// Jobs waiting for the writer.
 pub const QUEUE: usize = 4096;
 /// Jobs committed in one round at most.
-pub const MAX_ROUND_JOBS: usize = 1024;
+pub const MAX_ROUND_JOBS: usize = 4096;
 /// Samples committed in one round at most (a round closes at the first job past it).
 pub const MAX_ROUND_SAMPLES: usize = 20_000;
 /// Rows per multi-row INSERT (4 parameters each, well under SQLite's limit).
@@ -56,6 +60,16 @@ enum Job {
     Status { robot_id: i64, status: String, at: f64 },
 }
 
+/// A submitted batch's answer: the trial's high-water mark once committed.
+pub struct Pending(oneshot::Receiver<Result<Option<i64>, IngestError>>);
+
+impl Pending {
+    /// Waits for the round that holds the batch to commit.
+    pub async fn answer(self) -> Result<Option<i64>, IngestError> {
+        self.0.await.map_err(|_| IngestError::Stopped)?
+    }
+}
+
 /// The handle sessions use; cheap to clone.
 #[derive(Clone)]
 pub struct Ingest {
@@ -63,10 +77,21 @@ pub struct Ingest {
 }
 
 impl Ingest {
-    /// Starts the writer on `pool` (inside a Tokio runtime).
+    /// Starts the writer on `pool`, on a thread of its own with its own
+    /// (single-threaded) runtime: under load the async workers run a
+    /// thousand sessions, and a round awaits its database a dozen times, so
+    /// on a shared worker it would queue behind them at every await (on
+    /// 2 cores, 1000 agents: 12 000 → 15 700 samples/s stored with its own
+    /// thread).
     pub fn start(pool: Pool) -> Self {
         let (jobs, rx) = mpsc::channel(QUEUE);
-        tokio::spawn(writer(pool, rx));
+        std::thread::Builder::new()
+            .name("aros-ingest".into())
+            .spawn(move || {
+                let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the writer's runtime");
+                rt.block_on(writer(pool, rx));
+            })
+            .expect("the writer's thread");
         Self { jobs }
     }
 
@@ -77,9 +102,17 @@ impl Ingest {
     /// what is stored is answered with the mark again and anything newer is
     /// refused.
     pub async fn store(&self, robot_id: i64, trial_id: i64, rows: Vec<Row>) -> Result<Option<i64>, IngestError> {
+        self.submit(robot_id, trial_id, rows).await?.answer().await
+    }
+
+    /// Queues a batch as [`Ingest::store`] does (waiting only for room in
+    /// the queue) and returns its answer to come, so a session can read its
+    /// agent's next message while this one is committed. Answers come in
+    /// the order of submission.
+    pub async fn submit(&self, robot_id: i64, trial_id: i64, rows: Vec<Row>) -> Result<Pending, IngestError> {
         let (done, answer) = oneshot::channel();
         self.jobs.send(Job::Telemetry { robot_id, trial_id, rows, done }).await.map_err(|_| IngestError::Stopped)?;
-        answer.await.map_err(|_| IngestError::Stopped)?
+        Ok(Pending(answer))
     }
 
     /// Records a robot's latest live status (written with the next round).

@@ -11,6 +11,8 @@
 //! * [`lifecycle`]: the trial state machine.
 //! * [`link`]: the agent link, one session per robot.
 //! * [`ingest`]: the link's writer, telemetry and statuses in group commits.
+//! * [`acks`]: a link session's batches in flight, acknowledged in order once committed.
+//! * [`wal`]: SQLite's WAL checkpoints, in the background instead of in the writer's commits.
 //! * [`listener`]: the HTTP listener: header-read and idle timeouts, a connection cap.
 //! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
 //! * [`web`]: the browser dashboard's built files (`web/`), served at `/`.
@@ -19,6 +21,7 @@
 //! crate is the imperative shell around it.
 
 pub mod accounts;
+pub mod acks;
 pub mod api;
 pub mod audit;
 pub mod auth;
@@ -37,6 +40,7 @@ pub mod sim;
 pub mod sim_queue;
 pub mod state;
 pub mod telemetry;
+pub mod wal;
 pub mod web;
 
 pub use config::Config;

@@ -12,6 +12,7 @@
 //! [`IDLE_TIMEOUT`], closes the session. Error replies quote at most
 //! [`crate::error::MAX_ECHO`] bytes of the input.
 
+use crate::acks::Acks;
 use crate::auth::{principal, Principal};
 use crate::db::now;
 use crate::error::{clip, ApiError};
@@ -31,6 +32,11 @@ use tokio::sync::{mpsc, watch};
 
 /// Largest agent message.
 pub const MAX_MESSAGE: usize = MAX_AGENT_MESSAGE;
+/// The session's WebSocket read buffer [bytes]. tungstenite zero-fills the
+/// whole buffer before every read (128 KiB by default): at 1000 agents at
+/// 25 Hz that is 3 GB/s of memset and 128 MiB of buffers. A 25 Hz batch is
+/// about 500 bytes, a flood batch of 100 samples about 48 KiB (three reads).
+pub const READ_BUFFER: usize = 16 << 10;
 /// Replies waiting to be written to one agent.
 pub const REPLY_QUEUE: usize = 256;
 /// A frame to the agent must be written within this.
@@ -56,7 +62,7 @@ impl FromRequestParts<AppState> for Robot {
 
 #[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
 pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| handle(st, robot_id, socket))
+    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).read_buffer_size(READ_BUFFER).on_upgrade(move |socket| handle(st, robot_id, socket))
 }
 
 /// Why a session ended, for the close frame.
@@ -102,6 +108,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
         }
     });
     let mut peer = Peer::default();
+    let acks = Acks::start(st.clone(), robot_id, reply.clone());
     let end = loop {
         let next = tokio::select! {
             _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
@@ -114,7 +121,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
             Ok(Some(Ok(_))) => continue,
         };
         let outcome = match serde_json::from_str::<AgentMsg>(&text) {
-            Ok(m) => on_message(&st, robot_id, m, &reply, &mut peer).await,
+            Ok(m) => on_message(&st, robot_id, m, &reply, &acks, &mut peer).await,
             Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
         };
         match outcome {
@@ -132,6 +139,8 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
         End::Quiet => None,
         End::Kicked(r) | End::Refused(r) => Some(r),
     };
+    // The batches already committed are acknowledged before the close.
+    let _ = tokio::time::timeout(SEND_TIMEOUT, acks.finish()).await;
     let _ = close_tx.send(reason.clone());
     drop(reply);
     let _ = tokio::time::timeout(SEND_TIMEOUT * 2, writer).await;
@@ -201,7 +210,7 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
     i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>, peer: &mut Peer) -> Result<(), Reply> {
+async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>, acks: &Acks, peer: &mut Peer) -> Result<(), Reply> {
     match m {
         AgentMsg::Hello { protocol, robot, capabilities, trials } => {
             if protocol != PROTOCOL_VERSION {
@@ -222,18 +231,12 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
         AgentMsg::Telemetry { trial_id, samples } => {
             let seqs = samples.iter().map(checked_seq).collect::<Result<Vec<_>, _>>()?;
             let rows = samples.iter().zip(&seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
-            // The writer checks the trial (this robot's; sealed: resends only) in its transaction.
-            let upto = st.ingest.store(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
-            // Stored: the dashboards' live charts get every sample (not only
-            // the few-hertz status), so they draw no chords between updates;
-            // with replicas, a dashboard may be on another one.
-            if st.live.receiver_count() > 0 || st.replicas.shared() {
-                let samples = samples.iter().map(|s| LiveSample::of(&s.record)).collect();
-                st.publish(LiveEvent::Samples { robot_id, trial_id, samples });
-            }
-            if let Some(upto) = upto {
-                let _ = reply.send(ServerMsg::Ack { trial_id, upto: upto as u64 }).await;
-            }
+            // The writer checks the trial (this robot's; sealed: resends
+            // only) in its transaction; the ack (and the live samples) follow
+            // the commit, in order, while this session reads on.
+            let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
+            let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
+            acks.push(trial_id, pending, live).await;
         }
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
@@ -241,6 +244,9 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             st.ingest.status(robot_id, status).await.map_err(|e| Reply::Error(e.to_string()))?;
             st.publish(LiveEvent::Status { robot_id, live });
             if let Some(r) = trial {
+                // The report is checked against what is stored: the
+                // telemetry sent before it first.
+                acks.flush().await;
                 on_report(st, robot_id, r, reply, peer).await?;
             }
         }

@@ -58,6 +58,9 @@ impl AppState {
     pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         let ingest = Ingest::start(pool.clone());
+        if crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite {
+            crate::wal::start(pool.clone());
+        }
         let compactor = crate::telemetry::Compactor::start(pool.clone());
         let st = Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0, compactor, replicas };
         if let Some(rx) = incoming {
