@@ -2,9 +2,9 @@
 //! batches and robot statuses together, one transaction per round (group
 //! commit), instead of one SQLite write transaction per message.
 //!
-//! A session hands its batch to [`Ingest::store`] and waits for the
-//! trial's new high-water mark, which it then acknowledges: an ack still
-//! means "stored". The writer takes what is queued (up to [`MAX_ROUND_JOBS`]
+//! A session hands its batch to [`Ingest::submit`] and gets the trial's
+//! new high-water mark once the round is committed, which it then
+//! acknowledges: an ack still means "stored". The writer takes what is queued (up to [`MAX_ROUND_JOBS`]
 //! jobs and [`MAX_ROUND_SAMPLES`] samples), writes it in one `BEGIN
 //! IMMEDIATE` transaction, and answers every job of the round. Under load a
 //! round carries hundreds of batches, so the per-transaction cost (the
@@ -80,9 +80,7 @@ impl Ingest {
     /// Starts the writer on `pool`, on a thread of its own with its own
     /// (single-threaded) runtime: under load the async workers run a
     /// thousand sessions, and a round awaits its database a dozen times, so
-    /// on a shared worker it would queue behind them at every await (on
-    /// 2 cores, 1000 agents: 12 000 → 15 700 samples/s stored with its own
-    /// thread).
+    /// on a shared worker it would queue behind them at every await.
     pub fn start(pool: Pool) -> Self {
         let (jobs, rx) = mpsc::channel(QUEUE);
         std::thread::Builder::new()
@@ -95,20 +93,15 @@ impl Ingest {
         Self { jobs }
     }
 
-    /// Stores a batch of `robot_id`'s trial, starts the trial if it was
-    /// queued, and returns its high-water mark: every seq up to it is stored
-    /// (None: no seq 0 yet). The trial is checked in the round's
-    /// transaction: another robot's is refused; of a sealed one, a resend of
-    /// what is stored is answered with the mark again and anything newer is
-    /// refused.
-    pub async fn store(&self, robot_id: i64, trial_id: i64, rows: Vec<Row>) -> Result<Option<i64>, IngestError> {
-        self.submit(robot_id, trial_id, rows).await?.answer().await
-    }
-
-    /// Queues a batch as [`Ingest::store`] does (waiting only for room in
-    /// the queue) and returns its answer to come, so a session can read its
-    /// agent's next message while this one is committed. Answers come in
-    /// the order of submission.
+    /// Queues a batch of `robot_id`'s trial (waiting only for room in the
+    /// queue) and returns its answer to come, so a session can read its
+    /// agent's next message while this one is committed; answers come in
+    /// the order of submission. Once committed, the trial is started if it
+    /// was queued, and the answer is its high-water mark: every seq up to
+    /// it is stored (None: no seq 0 yet). The trial is checked in the
+    /// round's transaction: another robot's is refused; of a sealed one, a
+    /// resend of what is stored is answered with the mark again and
+    /// anything newer is refused.
     pub async fn submit(&self, robot_id: i64, trial_id: i64, rows: Vec<Row>) -> Result<Pending, IngestError> {
         let (done, answer) = oneshot::channel();
         self.jobs.send(Job::Telemetry { robot_id, trial_id, rows, done }).await.map_err(|_| IngestError::Stopped)?;

@@ -2,9 +2,8 @@
 //!
 //! SQLite normally checkpoints inside the commit that takes the WAL past
 //! `wal_autocheckpoint` pages: that commit copies every frame back into the
-//! database file before it returns. With 32 MiB of WAL that is 200–300 ms on
-//! the 2-core VM, and the commit is the link writer's, so every agent's ack
-//! waits for it. Our connections turn the automatic checkpoint off
+//! database file before it returns. That commit is the link writer's, so
+//! every agent's ack waits for the copy. Our connections turn the automatic checkpoint off
 //! (`PRAGMA wal_autocheckpoint = 0`, [`crate::db::connect`]) and this task
 //! runs a `PASSIVE` checkpoint every [`PERIOD`] on a connection of its own
 //! from the pool: it copies what no reader still needs, never waits for a
