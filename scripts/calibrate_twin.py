@@ -30,7 +30,8 @@ and with `--validation` that section of docs/validation.md; `sweep` ranks the
 six under firm, soft and snow-melt ground and steady, noisy and float-prone
 GNSS and GNSS outages, and draws the ranks as an SVG; `tturn` writes the
 T-turn table under both turn geometries; `segments` splits Table 2 between
-the lanes and the turns.
+the lanes and the turns; `causes` runs the experiments on the gaps the
+prediction leaves (the CLF's x RMSE, the NMPC's heading on the lanes).
 """
 
 import argparse
@@ -70,6 +71,10 @@ KNOBS = [
     ("patches", 0, 40, 10),
     ("gnss_fixed_sigma", 0.007, 0.05, 0.01),
 ]
+
+
+def log(message):
+    print(message, file=sys.stderr)
 
 
 def disturbance(theta):
@@ -382,9 +387,106 @@ def segments(args):
     print("\n".join(lines))
 
 
+def clf_identity(path, k_x):
+    """Eq. (17) in a trial's CSV (`aros-agent trial --out`): the body-frame
+    along-track error x_e, the cross-track error y_e, the v RMSE, and the RMS
+    of K_x x_e, which Eq. (17) says the v RMSE equals up to v_r (cos th_e - 1)
+    and the limits."""
+    import csv
+    n, sa, sc, sv = 0, 0.0, 0.0, 0.0
+    for r in csv.DictReader(open(path)):
+        ex, ey = float(r["x_ref"]) - float(r["x_est"]), float(r["y_ref"]) - float(r["y_est"])
+        th = float(r["theta_est"])
+        along, across = math.cos(th) * ex + math.sin(th) * ey, -math.sin(th) * ex + math.cos(th) * ey
+        n, sa, sc, sv = n + 1, sa + along * along, sc + across * across, sv + (float(r["v_cmd"]) - float(r["v_ref"])) ** 2
+    return {"along": math.sqrt(sa / n), "across": math.sqrt(sc / n), "v_rmse": math.sqrt(sv / n), "kx_along": k_x * math.sqrt(sa / n)}
+
+
+def causes(args):
+    """Experiments on the two gaps the prediction leaves: the paper's CLF x
+    RMSE and the NMPC's heading error on the lanes. Writes causes.json and,
+    with `--validation`, the table between the causes markers.
+
+    1. Eq. (17) in the paper's own CLF row: v - v_r = v_r (cos th_e - 1) +
+       K_x x_e, so the v RMSE bounds the along-track error; checked on our
+       CLF trials first.
+    2. World knobs the fit did not use (actuator lag, command transport
+       delay) on the CLF and the NMPC: does any make the CLF's x error grow
+       faster than the NMPC's, as in the paper (x ratio 2.68)?
+    3. The CLF's lateral gain K_y below Table 1's (the paper says its field
+       CLF was retuned, without the values): the direction of its row.
+    4. The NMPC's lane heading error by plant and ground.
+    """
+    cal = json.load(open(os.path.join(args.out, "calibration.json")))["fitted"]
+    seeds = list(range(1, args.seeds + 1))
+    doc = {"seeds": args.seeds, "world": cal}
+    # 1 and 3: CLF trials with gains overridden.
+    clf = []
+    tmp = os.path.join(args.out, "causes-tmp")
+    for k_y in (0.7, 0.3, 0.15, 0.07):
+        ms, ids = [], []
+        for s in seeds:
+            out = os.path.join(tmp, f"ky{k_y}-s{s}")
+            cmd = [args.agent, "trial", "--controller", "clf", "--seed", str(s), "--json", "--variant", "paper", "--params", json.dumps({"k_y": k_y}),
+                   "--disturbance", json.dumps(cal), "--out", out]
+            ms.append(json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)["controllers"]["clf"])
+            ids.append(clf_identity(os.path.join(out, f"clf_seed{s}.csv"), 1.0))
+        mean = lambda xs: sum(xs) / len(xs)
+        clf.append({"k_y": k_y, **{k: mean([m["rmse"][k] for m in ms]) for k in STATES},
+                    **{k: mean([i[k] for i in ids]) for k in ("along", "across", "v_rmse", "kx_along")}})
+        log(f"  CLF K_y {k_y}: {clf[-1]}")
+    subprocess.run(["rm", "-rf", tmp], check=True)
+    doc["clf_gain"] = clf
+    # 2: world knobs, CLF against NMPC.
+    world = []
+    for label, extra in (("fitted world", {}), ("actuator lag x3 (tau 0.45 s)", {"actuator_lag": 3.0}), ("actuator lag x6 (tau 0.9 s)", {"actuator_lag": 6.0}),
+                         ("command delay 0.1 s", {"command_delay_s": 0.1}), ("command delay 0.2 s", {"command_delay_s": 0.2})):
+        d = run(args.agent, ["clf", "nmpc"], args.seeds, {**cal, **extra}, "paper")
+        world.append({"condition": label, "disturbance": {**cal, **extra},
+                      **{f"{c}_{k}": d["controllers"][c]["rmse"][k] for c in ("clf", "nmpc") for k in ("x", "y", "theta", "sum")}})
+        log(f"  {label}: {world[-1]}")
+    doc["world"] = world
+    # 4: the NMPC on the lanes by plant and ground.
+    lanes = []
+    for plant in ("dynamic", "icr"):
+        for terrain in ("soft", "firm"):
+            cmd = [args.agent, "compare", "--controllers", "nmpc", "--seeds", str(args.seeds), "--json", "--variant", "paper", "--plant", plant, "--terrain", terrain,
+                   "--disturbance", json.dumps(cal)]
+            m = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)["controllers"]["nmpc"]
+            lanes.append({"plant": plant, "terrain": terrain, "theta": m["rmse"]["theta"], "theta_lanes": m["by_segment"]["straight"]["theta"],
+                          "theta_turns": m["by_segment"]["turns"]["theta"], "y_lanes": m["by_segment"]["straight"]["y"]})
+            log(f"  NMPC {plant} {terrain}: {lanes[-1]}")
+    doc["nmpc_lanes"] = lanes
+    with open(os.path.join(args.out, "causes.json"), "w") as f:
+        json.dump(doc, f, indent=2)
+    px, pv, py = PAPER_RMSE["clf"][0], PAPER_RMSE["clf"][3], PAPER_RMSE["clf"][1]
+    pos = math.hypot(px, py)
+    base = clf[0]
+    lines = [f"Experiments on the two unexplained gaps, paper variants, calibrated world, {args.seeds} seeds (`python3 scripts/calibrate_twin.py causes`).", "",
+             f"**1. Eq. (17) in the CLF's row.** v − v_r = v_r (cos θ_e − 1) + K_x x_e, so with K_x = 1 the v RMSE is the RMS of the body-frame along-track error x_e, "
+             f"up to v_r θ_e²/2 and the limits. On our CLF trials: v RMSE {base['v_rmse']:.4f} against K_x·RMS(x_e) {base['kx_along']:.4f}. "
+             f"In the paper's row the v RMSE is {pv:.4f}, so its along-track error is about {pv:.3f} m, and of its position RMS √(x² + y²) = {pos:.3f} m at least "
+             f"{math.sqrt(max(pos ** 2 - (pv * 1.2) ** 2, 0)):.3f} m is cross-track (allowing 20 % for the limits). Ours: along {base['along']:.3f} m, across {base['across']:.3f} m.", "",
+             "**2. World knobs the fit did not use**, CLF against NMPC (the paper's x ratio CLF/NMPC is %.2f):" % (px / PAPER_RMSE["nmpc"][0]), "",
+             "| condition | CLF x | NMPC x | x ratio | CLF sum | NMPC sum |", "|---|---|---|---|---|---|"]
+    for w in world:
+        lines.append(f"| {w['condition']} | {w['clf_x']:.4f} | {w['nmpc_x']:.4f} | {w['clf_x'] / w['nmpc_x']:.2f} | {w['clf_sum']:.4f} | {w['nmpc_sum']:.4f} |")
+    lines += ["", "**3. The CLF's lateral gain** (Table 1: K_y = 0.7; paper row: x %.4f, y %.4f, θ %.4f, v %.4f, ω %.4f):" % tuple(PAPER_RMSE["clf"][:5]), "",
+              "| K_y | x | y | θ | v | ω | along-track | cross-track |", "|---|---|---|---|---|---|---|---|"]
+    for c in clf:
+        lines.append(f"| {c['k_y']} | {c['x']:.4f} | {c['y']:.4f} | {c['theta']:.4f} | {c['v']:.4f} | {c['omega']:.4f} | {c['along']:.4f} | {c['across']:.4f} |")
+    lines += ["", "**4. The NMPC's heading error on the lanes** by plant and ground (paper, whole trial: θ %.4f):" % PAPER_RMSE["nmpc"][2], "",
+              "| plant | ground | θ whole | θ lanes | θ turns | y lanes |", "|---|---|---|---|---|---|"]
+    for l in lanes:
+        lines.append(f"| {l['plant']} | {l['terrain']} | {l['theta']:.4f} | {l['theta_lanes']:.4f} | {l['theta_turns']:.4f} | {l['y_lanes']:.4f} |")
+    if args.validation:
+        write_table(args.validation, "causes", lines)
+    print("\n".join(lines))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=["fit", "predict", "sweep", "tturn", "segments"])
+    p.add_argument("mode", choices=["fit", "predict", "sweep", "tturn", "segments", "causes"])
     p.add_argument("--agent", default="target/release/aros-agent")
     p.add_argument("--out", default="docs/twin")
     p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
@@ -393,10 +495,10 @@ def main():
     p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
     args = p.parse_args()
     if args.seeds is None:
-        args.seeds = {"fit": 3, "predict": 10, "sweep": 3, "tturn": 10, "segments": 3}[args.mode]
+        args.seeds = {"fit": 3, "predict": 10, "sweep": 3, "tturn": 10, "segments": 3, "causes": 3}[args.mode]
     if not math.isfinite(args.seeds) or args.seeds < 1:
         sys.exit("--seeds must be at least 1")
-    {"fit": fit, "predict": predict, "sweep": sweep, "tturn": tturn, "segments": segments}[args.mode](args)
+    {"fit": fit, "predict": predict, "sweep": sweep, "tturn": tturn, "segments": segments, "causes": causes}[args.mode](args)
 
 
 if __name__ == "__main__":

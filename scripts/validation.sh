@@ -6,7 +6,8 @@
 # (docs/twin/calibration.json), the prediction of the other five with the
 # paper variants (the "What the twin predicts" section), the sensitivity
 # sweep (docs/sensitivity.svg), the T-turn geometry table and where the
-# error accrues (lanes against turns). About 5
+# error accrues (lanes against turns), and the experiments on the gaps
+# the prediction leaves (causes). About 28
 # minutes on 2 cores. The prose around the tables quotes figures from the
 # run it was written with; read it again after a rerun.
 set -euo pipefail
@@ -23,4 +24,5 @@ python3 scripts/calibrate_twin.py predict --agent "$agent" --out docs/twin --val
 python3 scripts/calibrate_twin.py sweep --agent "$agent" --out docs/twin --svg docs/sensitivity.svg
 python3 scripts/calibrate_twin.py tturn --agent "$agent" --out docs/twin --validation docs/validation.md
 python3 scripts/calibrate_twin.py segments --agent "$agent" --out docs/twin --validation docs/validation.md
+python3 scripts/calibrate_twin.py causes --agent "$agent" --out docs/twin --validation docs/validation.md
 echo "docs/validation.md, docs/twin/ and docs/sensitivity.svg regenerated"

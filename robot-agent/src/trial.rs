@@ -189,9 +189,11 @@ pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
     let terrain = Terrain::orchard_with(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0), &cfg.disturbance);
     let start = path.samples[0].pose();
     let track = cfg.odometry_chi * cfg.platform.track;
-    let mut w = SimWorld::new(cfg.seed, cfg.plant, cfg.platform.clone(), start, terrain, cfg.orchard.frame(), track);
+    let platform = PlatformParams { motor_tau: cfg.platform.motor_tau * cfg.disturbance.actuator_lag, ..cfg.platform.clone() };
+    let mut w = SimWorld::new(cfg.seed, cfg.plant, platform, start, terrain, cfg.orchard.frame(), track);
     w.set_gnss_noise(cfg.disturbance.gnss_fixed_sigma, cfg.disturbance.gnss_fixed_mean_s);
     w.set_gnss_outages(cfg.disturbance.gnss_outage_s, cfg.disturbance.gnss_outage_every_s);
+    w.set_command_delay(cfg.disturbance.command_delay_s);
     w
 }
 

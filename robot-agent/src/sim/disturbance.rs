@@ -1,5 +1,5 @@
 //! The world's disturbance parameters: how slippery and draggy the ground
-//! is, how patchy, and how noisy the GNSS. These are the knobs that
+//! is, how patchy, how noisy the GNSS, and how slow and late the motors. These are the knobs that
 //! `scripts/calibrate_twin.py` fits (least squares on the paper's NMPC row
 //! of Tables 2 and 3, over seeds) and `docs/plant.md` records. The defaults
 //! are the physics-based values of `docs/plant.md`, before any fit; each
@@ -34,6 +34,16 @@ pub struct Disturbance {
     /// The outages' period [s]; the first starts half a period in.
     /// Range 60–600.
     pub gnss_outage_every_s: f64,
+    /// Scales the motor speed loops' first-order lag
+    /// ([`PlatformParams::motor_tau`](crate::sim::PlatformParams), 0.15 s
+    /// at 1). A field robot's loop on soft ground, with its drivetrain's
+    /// backlash and tyre compliance, is slower than its bench figure.
+    /// Range 0.5–6 (τ 0.075–0.9 s).
+    pub actuator_lag: f64,
+    /// Transport delay from the controller's command to the motors acting
+    /// on it [s]: the serial or CAN link and the motor controllers' own
+    /// cycle. 0 (the default) is none. Range 0–0.2 (five 25 Hz periods).
+    pub command_delay_s: f64,
 }
 
 impl Default for Disturbance {
@@ -47,6 +57,8 @@ impl Default for Disturbance {
             gnss_fixed_mean_s: 300.0,
             gnss_outage_s: 0.0,
             gnss_outage_every_s: 120.0,
+            actuator_lag: 1.0,
+            command_delay_s: 0.0,
         }
     }
 }
@@ -77,7 +89,9 @@ impl Disturbance {
         check("gnss_fixed_sigma", "[0.007, 0.05] m", self.gnss_fixed_sigma, 0.007, 0.05)?;
         check("gnss_fixed_mean_s", "[30, 3000] s", self.gnss_fixed_mean_s, 30.0, 3000.0)?;
         check("gnss_outage_s", "[0, 50] s", self.gnss_outage_s, 0.0, 50.0)?;
-        check("gnss_outage_every_s", "[60, 600] s", self.gnss_outage_every_s, 60.0, 600.0)
+        check("gnss_outage_every_s", "[60, 600] s", self.gnss_outage_every_s, 60.0, 600.0)?;
+        check("actuator_lag", "[0.5, 6]", self.actuator_lag, 0.5, 6.0)?;
+        check("command_delay_s", "[0, 0.2] s", self.command_delay_s, 0.0, 0.2)
     }
 }
 
@@ -94,5 +108,7 @@ mod tests {
         let parsed: Disturbance = serde_json::from_str(r#"{"friction": 0.8}"#).unwrap();
         assert_eq!((parsed.friction, parsed.rolling), (0.8, 1.0));
         assert!(serde_json::from_str::<Disturbance>(r#"{"frction": 0.8}"#).is_err(), "a misspelt knob is refused");
+        assert_eq!(Disturbance { command_delay_s: 0.5, ..Default::default() }.validate().unwrap_err().field, "command_delay_s");
+        assert_eq!(Disturbance { actuator_lag: 0.0, ..Default::default() }.validate().unwrap_err().field, "actuator_lag");
     }
 }

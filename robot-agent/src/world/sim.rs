@@ -25,6 +25,10 @@ pub struct SimWorld {
     k: u64,
     pending_gga: Option<(f64, String)>,
     last_gga: Option<String>,
+    /// Transport delay of motor commands [ms], and the commands sent but
+    /// not yet acted on, with the step they act at.
+    command_delay_ms: u64,
+    in_transit: std::collections::VecDeque<(u64, Twist)>,
 }
 
 impl SimWorld {
@@ -34,7 +38,17 @@ impl SimWorld {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let imu = ImuModel::new(&mut rng);
         let motors = SimMotors::new(plant, platform, start, terrain, odometry_track);
-        let mut w = Self { motors, imu, gnss: GnssReceiver::new(frame), rng, k: 0, pending_gga: None, last_gga: None };
+        let mut w = Self {
+            motors,
+            imu,
+            gnss: GnssReceiver::new(frame),
+            rng,
+            k: 0,
+            pending_gga: None,
+            last_gga: None,
+            command_delay_ms: 0,
+            in_transit: std::collections::VecDeque::new(),
+        };
         w.epoch();
         w
     }
@@ -48,6 +62,12 @@ impl SimWorld {
     /// Schedules GNSS outages (none when `length_s` is 0).
     pub fn set_gnss_outages(&mut self, length_s: f64, every_s: f64) {
         self.gnss.outages = (length_s > 0.0).then_some(crate::sensors::gnss::Outages { length_s, every_s });
+    }
+
+    /// Motor commands act `delay_s` after they are sent (rounded to the
+    /// 1 ms physics step; 0 is at once).
+    pub fn set_command_delay(&mut self, delay_s: f64) {
+        self.command_delay_ms = (delay_s * 1000.0).round().max(0.0) as u64;
     }
 
     /// The receiver's sentence at this instant, if one is due.
@@ -69,7 +89,8 @@ impl SimWorld {
 
 impl Motors for SimWorld {
     fn command(&mut self, cmd: Twist) {
-        self.motors.command(cmd);
+        // Acted on before the next physics step, after the delay.
+        self.in_transit.push_back((self.k + self.command_delay_ms, cmd));
     }
     fn odometry(&mut self, t: f64) -> Option<crate::geometry::Twist> {
         self.motors.odometry(t)
@@ -93,6 +114,13 @@ impl World for SimWorld {
     fn advance_to(&mut self, t: f64) {
         let k_end = (t * 1000.0).round() as u64;
         while self.k < k_end {
+            while let Some(&(due, cmd)) = self.in_transit.front() {
+                if due > self.k {
+                    break;
+                }
+                self.motors.command(cmd);
+                self.in_transit.pop_front();
+            }
             self.motors.advance(1e-3);
             self.k += 1;
             self.epoch();
@@ -101,5 +129,36 @@ impl World for SimWorld {
     fn ground_truth(&self) -> Option<GroundTruth> {
         let s = self.motors.truth();
         Some(GroundTruth { pose: s.pose, twist: s.twist(), slip: s.slip })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::TerrainKind;
+
+    fn world(delay_s: f64) -> SimWorld {
+        let terrain = Terrain::orchard(TerrainKind::Firm, 1, (-10.0, 10.0, -10.0, 10.0));
+        let mut w = SimWorld::new(1, PlantKind::Dynamic, PlatformParams::default(), Pose::default(), terrain, LocalFrame::new(44.4, -79.7), 0.99);
+        w.set_command_delay(delay_s);
+        w
+    }
+
+    #[test]
+    fn a_delayed_command_acts_only_after_its_delay() {
+        let (mut now, mut late) = (world(0.0), world(0.1));
+        for w in [&mut now, &mut late] {
+            w.command(Twist::new(0.5, 0.0));
+            w.advance_to(0.099);
+        }
+        let speed = |w: &SimWorld| w.ground_truth().unwrap().twist.v;
+        assert!(speed(&now) > 0.05, "undelayed: {}", speed(&now));
+        assert_eq!(speed(&late), 0.0, "the delayed command must not act before 0.1 s");
+        late.advance_to(0.3);
+        assert!(speed(&late) > 0.05, "the delayed command acts after 0.1 s: {}", speed(&late));
+        // A stop is delayed the same way, and nothing is lost or reordered.
+        late.command(Twist::ZERO);
+        late.advance_to(3.0);
+        assert!(speed(&late).abs() < 1e-3, "the stop arrived: {}", speed(&late));
     }
 }
