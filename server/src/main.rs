@@ -38,7 +38,7 @@ async fn main() -> ExitCode {
         .await
     });
     if config.demo {
-        let spool = std::path::PathBuf::from(format!("{}-spool", config.db));
+        let spool = demo_spool(&config.db);
         match demo::start(&state, &format!("http://{addr}"), config.demo_robots, config.time_scale, spool).await {
             Ok(_) => println!("demo fleet: {} simulated robots with mock motors at {}× real time", config.demo_robots, config.time_scale),
             Err(e) => {
@@ -56,6 +56,26 @@ async fn main() -> ExitCode {
         Err(e) => {
             eprintln!("aros-server: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// Where the demo fleet's agents keep their spools: beside the SQLite
+/// file, or, for a PostgreSQL URL (which is not a path), in the system's
+/// temp directory under a name made from the URL without its password.
+fn demo_spool(db: &str) -> std::path::PathBuf {
+    match aros_server::db::Backend::of(db) {
+        aros_server::db::Backend::Sqlite => std::path::PathBuf::from(format!("{db}-spool")),
+        aros_server::db::Backend::Postgres => {
+            let public = match url::Url::parse(db) {
+                Ok(mut u) => {
+                    let _ = u.set_password(None);
+                    u.to_string()
+                }
+                Err(_) => db.to_string(),
+            };
+            let name: String = public.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
+            std::env::temp_dir().join(format!("aros-demo-spool-{name}"))
         }
     }
 }

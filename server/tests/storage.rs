@@ -23,7 +23,7 @@ async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::tr
         "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'completed', $2, $3, 0) RETURNING id",
     )
     .bind(pid)
-    .bind(sealed)
+    .bind(false)
     .bind(records.len() as i64 - 1)
     .fetch_one(pool)
     .await
@@ -38,6 +38,9 @@ async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::tr
             .await
             .unwrap();
     }
+    // Sealed only once every row is in, as the link seals a trial: a
+    // compactor running meanwhile must not see a sealed trial half stored.
+    sqlx::query("UPDATE trials SET sealed = $1 WHERE id = $2").bind(sealed).bind(id).execute(pool).await.unwrap();
     id
 }
 
@@ -132,4 +135,65 @@ async fn a_damaged_block_is_named() {
     sqlx::query("UPDATE telemetry_blocks SET bytes = X'00010203' WHERE trial_id = $1 AND first_seq = 1000").bind(id).execute(&st.pool).await.unwrap();
     let e = telemetry::load(&st.pool, id).await.unwrap_err().to_string();
     assert!(e.contains(&format!("trial {id}")) && e.contains("seq 1000"), "{e}");
+}
+
+/// Migration 0006 rebuilds SQLite's `telemetry` as a rowid table with a
+/// UNIQUE (trial_id, seq) index. A database from before it keeps every row
+/// of its running trial, bit for bit, and the key still refuses a second
+/// copy of a sample.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once() {
+    let dir = common::temp_dir("storage-0006");
+    let records = simulated();
+    let records = &records[..300];
+    // SQLite's migration, so a SQLite file whatever the test pass.
+    let file = dir.join("before-0006.db");
+    let db = file.to_string_lossy().into_owned();
+    {
+        // The database as 0001–0005 left it: a clustered WITHOUT ROWID table.
+        let opts = sqlx::sqlite::SqliteConnectOptions::new().filename(&file).create_if_missing(true);
+        let pool = sqlx::sqlite::SqlitePoolOptions::new().max_connections(1).connect_with(opts).await.unwrap();
+        let mut before = sqlx::migrate!("../migrations/sqlite");
+        before.migrations = before.migrations.iter().filter(|m| m.version <= 5).cloned().collect::<Vec<_>>().into();
+        before.run(&pool).await.unwrap();
+        let (ddl,): (String,) = sqlx::query_as("SELECT sql FROM sqlite_master WHERE name = 'telemetry'").fetch_one(&pool).await.unwrap();
+        assert!(ddl.contains("WITHOUT ROWID"), "{ddl}");
+        let pid: i64 = sqlx::query_scalar(
+            "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
+        )
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+        sqlx::query("INSERT INTO trials (id, kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES (7, 'simulation', ?, 'pd', '{}', '{}', 'running', 0, ?, 0)")
+            .bind(pid)
+            .bind(records.len() as i64 - 1)
+            .execute(&pool)
+            .await
+            .unwrap();
+        for (seq, r) in records.iter().enumerate() {
+            sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (7, ?, ?, ?)")
+                .bind(seq as i64)
+                .bind(r.t)
+                .bind(serde_json::to_string(r).unwrap())
+                .execute(&pool)
+                .await
+                .unwrap();
+        }
+        pool.close().await;
+    }
+    let pool = aros_server::db::connect(&db).await.unwrap();
+    let (ddl,): (String,) = sqlx::query_as("SELECT sql FROM sqlite_master WHERE name = 'telemetry'").fetch_one(&pool).await.unwrap();
+    assert!(!ddl.contains("WITHOUT ROWID") && ddl.contains("UNIQUE (trial_id, seq)"), "{ddl}");
+    let got = telemetry::load(&pool, 7).await.unwrap();
+    assert_eq!(got.len(), records.len(), "rows lost by the migration");
+    for (i, (seq, r)) in got.iter().enumerate() {
+        assert_eq!(*seq, i as i64);
+        assert_eq!(serde_json::to_string(r).unwrap(), serde_json::to_string(&records[i]).unwrap(), "sample {i} changed");
+    }
+    // Exactly once: the ingest's insert skips a sample it already has, and
+    // a plain insert of one is refused by the key.
+    sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (7, 3, 0, '{}') ON CONFLICT DO NOTHING").execute(&pool).await.unwrap();
+    assert!(sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (7, 3, 0, '{}')").execute(&pool).await.is_err());
+    assert_eq!(telemetry::count(&pool, 7).await.unwrap() as usize, records.len());
+    pool.close().await;
 }

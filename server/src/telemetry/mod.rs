@@ -1,7 +1,7 @@
 //! A trial's stored telemetry: rows while it runs, compact blocks once sealed.
 //!
 //! Samples arrive as rows of `telemetry` (trial, seq, t, the sample as the
-//! agent sent it), so ingest keeps its exactly-once primary key and its
+//! agent sent it), so ingest keeps its exactly-once (trial, seq) key and its
 //! O(batch) acks. Once a trial is sealed (it holds exactly 0..total and
 //! takes no more samples), the [`Compactor`] rewrites its rows into blocks
 //! of `telemetry_blocks` ([`block`]: columnar, lossless, about 60–80 bytes a
@@ -47,6 +47,13 @@ pub async fn count(pool: &Pool, trial_id: i64) -> Result<i64, sqlx::Error> {
 /// link checks them) is skipped, as before blocks existed.
 pub async fn load(pool: &Pool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, LoadError> {
     let mut tx = pool.begin().await?;
+    // One snapshot for both reads. SQLite's read transaction is one; on
+    // PostgreSQL, READ COMMITTED (the default) takes a snapshot per
+    // statement, so a block the compactor committed between the two reads
+    // would be in neither.
+    if crate::db::Backend::of_pool(pool) == crate::db::Backend::Postgres {
+        sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ").execute(&mut *tx).await?;
+    }
     let blocks: Vec<(i64, Vec<u8>)> =
         sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 ORDER BY first_seq").bind(trial_id).fetch_all(&mut *tx).await?;
     let rows: Vec<(i64, String)> =
