@@ -28,9 +28,7 @@ use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::collections::VecDeque;
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::Mutex;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
@@ -260,6 +258,33 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
     (ws, run)
 }
 
+/// Polls `/api/v1/health` every 20 ms until `stop` and returns each
+/// answer's latency [ms] (infinite for a failure). It runs on a thread and
+/// runtime of its own: on the agents' runtime each poll would wait behind
+/// up to a thousand agent tasks at every wake-up, and it would time the
+/// benchmark's scheduler, not the server.
+fn poll_health(port: u16, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the poller's runtime");
+        rt.block_on(async move {
+            let c = reqwest::Client::new();
+            let mut out = Vec::new();
+            while Instant::now() < stop {
+                let t0 = Instant::now();
+                let ok = c
+                    .get(format!("http://127.0.0.1:{port}/api/v1/health"))
+                    .timeout(Duration::from_secs(10))
+                    .send()
+                    .await
+                    .is_ok_and(|r| r.status().is_success());
+                out.push(if ok { t0.elapsed().as_secs_f64() * 1e3 } else { f64::INFINITY });
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            out
+        })
+    })
+}
+
 fn percentile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -309,30 +334,14 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowRe
     // The load, with health polled alongside.
     let started = Instant::now();
     let stop = started + Duration::from_secs_f64(seconds);
-    let health = Arc::new(Mutex::new(Vec::new()));
-    let poller = {
-        let (health, c) = (health.clone(), c.clone());
-        tokio::spawn(async move {
-            while Instant::now() < stop {
-                let t0 = Instant::now();
-                let ok = c
-                    .get(format!("http://127.0.0.1:{port}/api/v1/health"))
-                    .timeout(Duration::from_secs(10))
-                    .send()
-                    .await
-                    .is_ok_and(|r| r.status().is_success());
-                health.lock().await.push(if ok { t0.elapsed().as_secs_f64() * 1e3 } else { f64::INFINITY });
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-        })
-    };
+    let poller = poll_health(port, stop);
     let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, stop).await) })).collect();
     let mut runs = Vec::new();
     for t in tasks {
         runs.push(t.await.expect("agent task"));
     }
     let elapsed = started.elapsed().as_secs_f64();
-    poller.await.unwrap();
+    let mut h = tokio::task::spawn_blocking(move || poller.join().expect("the health poller")).await.expect("the health poller");
     // Nothing lost, nothing twice: every trial's stored count and ack.
     let (mut lost, mut duplicated, mut total, mut lat) = (0, 0, 0, Vec::new());
     for (trial, (ws, run)) in runs.iter_mut() {
@@ -365,7 +374,6 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowRe
         }
     }
     drop(runs);
-    let mut h = health.lock().await.clone();
     // Bytes on disk per sample, after a checkpoint, with the server stopped.
     drop(c);
     let db = server.db.clone();

@@ -10,6 +10,7 @@
 //! * [`api`]: the REST resources under `/api/v1`.
 //! * [`lifecycle`]: the trial state machine.
 //! * [`link`]: the agent link, one session per robot.
+//! * [`sessions`]: the workers the link's sessions run on, apart from the API's.
 //! * [`ingest`]: the link's writer, telemetry and statuses in group commits.
 //! * [`acks`]: a link session's batches in flight, acknowledged in order once committed.
 //! * [`wal`]: SQLite's WAL checkpoints, in the background instead of in the writer's commits.
@@ -36,6 +37,7 @@ pub mod listener;
 pub mod live_event;
 pub mod mcap_export;
 pub mod replicas;
+pub mod sessions;
 pub mod sim;
 pub mod sim_queue;
 pub mod state;
@@ -62,7 +64,9 @@ pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppSta
     let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
     let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(|e| format!("AROS_ADMIN_PASSWORD: {e}"))?;
     let replicas = replicas::Replicas::join(&config.db, &pool).await.map_err(|e| format!("cannot listen for the other replicas on `{}`: {e}", config.db))?;
-    let state = AppState::new(pool, replicas);
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    let sessions = sessions::Sessions::start(cores).map_err(|e| format!("cannot start the agent sessions' workers: {e}"))?;
+    let state = AppState::new(pool, replicas, sessions);
     sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
     Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
 }

@@ -62,7 +62,11 @@ impl FromRequestParts<AppState> for Robot {
 
 #[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
 pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).read_buffer_size(READ_BUFFER).on_upgrade(move |socket| handle(st, robot_id, socket))
+    // The session runs on the sessions' workers, not on the API's (see `crate::sessions`).
+    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).read_buffer_size(READ_BUFFER).on_upgrade(move |socket| async move {
+        let sessions = st.sessions.clone();
+        let _ = sessions.spawn(handle(st, robot_id, socket)).await;
+    })
 }
 
 /// Why a session ended, for the close frame.
@@ -120,7 +124,7 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
             Ok(Some(Ok(Message::Text(t)))) => t,
             Ok(Some(Ok(_))) => continue,
         };
-        let outcome = match serde_json::from_str::<AgentMsg>(&text) {
+        let outcome = match Incoming::parse(&text) {
             Ok(m) => on_message(&st, robot_id, m, &reply, &acks, &mut peer).await,
             Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
         };
@@ -205,12 +209,73 @@ async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRo
     }
 }
 
+/// An agent message as the session reads it: a telemetry batch with each
+/// sample's record both typed and as the agent wrote it (the row stores
+/// that text, so it is not written out again), or any other message.
+enum Incoming<'a> {
+    Telemetry { trial_id: i64, samples: Vec<(Sample, &'a str)> },
+    Other(AgentMsg),
+}
+
+/// A telemetry batch read straight into its fields (see [`Incoming::parse`]).
+#[derive(serde::Deserialize)]
+struct TelemetryFrame<'a> {
+    #[serde(rename = "type")]
+    _kind: TelemetryTag,
+    trial_id: i64,
+    #[serde(borrow)]
+    samples: Vec<RawSample<'a>>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum TelemetryTag {
+    Telemetry,
+}
+
+#[derive(serde::Deserialize)]
+struct RawSample<'a> {
+    seq: u64,
+    #[serde(borrow)]
+    record: &'a serde_json::value::RawValue,
+}
+
+impl<'a> Incoming<'a> {
+    /// Parses one agent message. serde reads an internally tagged enum
+    /// such as [`AgentMsg`] by buffering the whole message into a tree
+    /// (its tag may come last) and then reading the tree: twice the work on
+    /// the link's most frequent message. A telemetry batch whose tag comes
+    /// first, as serde and so every `aros-agent` writes it, is read straight
+    /// into its fields instead; anything else, and any message the fast
+    /// path refuses, takes the general path, so the messages accepted and
+    /// the errors reported are [`AgentMsg`]'s.
+    fn parse(text: &'a str) -> Result<Self, serde_json::Error> {
+        if text.starts_with(r#"{"type":"telemetry","#) {
+            if let Ok(frame) = serde_json::from_str::<TelemetryFrame<'a>>(text) {
+                let samples: Result<Vec<_>, _> = frame
+                    .samples
+                    .into_iter()
+                    .map(|s| serde_json::from_str(s.record.get()).map(|record| (Sample { seq: s.seq, record }, s.record.get())))
+                    .collect();
+                if let Ok(samples) = samples {
+                    return Ok(Incoming::Telemetry { trial_id: frame.trial_id, samples });
+                }
+            }
+        }
+        serde_json::from_str::<AgentMsg>(text).map(Incoming::Other)
+    }
+}
+
 /// Sequence numbers are stored as SQL integers: at most `i64::MAX`.
 fn checked_seq(s: &Sample) -> Result<i64, Reply> {
     i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sender<ServerMsg>, acks: &Acks, peer: &mut Peer) -> Result<(), Reply> {
+async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, reply: &mpsc::Sender<ServerMsg>, acks: &Acks, peer: &mut Peer) -> Result<(), Reply> {
+    let m = match m {
+        Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, acks).await,
+        Incoming::Other(m) => m,
+    };
     match m {
         AgentMsg::Hello { protocol, robot, capabilities, trials } => {
             if protocol != PROTOCOL_VERSION {
@@ -229,14 +294,9 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             }
         }
         AgentMsg::Telemetry { trial_id, samples } => {
-            let seqs = samples.iter().map(checked_seq).collect::<Result<Vec<_>, _>>()?;
-            let rows = samples.iter().zip(&seqs).map(|(s, &q)| (q, s.record.t, serde_json::to_string(&s.record).unwrap_or_default())).collect();
-            // The writer checks the trial (this robot's; sealed: resends
-            // only) in its transaction; the ack (and the live samples) follow
-            // the commit, in order, while this session reads on.
-            let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
-            let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
-            acks.push(trial_id, pending, live).await;
+            // Read by the general path: its records are written out again.
+            let texts: Vec<String> = samples.iter().map(|s| serde_json::to_string(&s.record).unwrap_or_default()).collect();
+            on_telemetry(st, robot_id, trial_id, samples.into_iter().zip(texts.iter().map(String::as_str)).collect(), acks).await?;
         }
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
@@ -251,6 +311,18 @@ async fn on_message(st: &AppState, robot_id: i64, m: AgentMsg, reply: &mpsc::Sen
             }
         }
     }
+    Ok(())
+}
+
+/// A telemetry batch, each sample with its record's JSON text: handed to
+/// the writer, which checks the trial (this robot's; sealed: resends only)
+/// in its transaction; the ack (and the live samples) follow the commit,
+/// in order, while the session reads on.
+async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<(Sample, &str)>, acks: &Acks) -> Result<(), Reply> {
+    let rows = samples.iter().map(|(s, text)| Ok((checked_seq(s)?, s.record.t, text.to_string()))).collect::<Result<Vec<_>, Reply>>()?;
+    let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
+    let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|(s, _)| LiveSample::of(&s.record)).collect());
+    acks.push(trial_id, pending, live).await;
     Ok(())
 }
 

@@ -1,6 +1,7 @@
 //! Shared state of the service: the database, the link's writer, the
-//! connected agents (one session per robot), the live event bus, the
-//! simulation queue, and the other replicas on a shared database.
+//! connected agents (one session per robot) and the workers they run on,
+//! the live event bus, the simulation queue, and the other replicas on a
+//! shared database.
 //!
 //! A robot's commands and the live events go through [`AppState::command`]
 //! and [`AppState::publish`], which reach an agent or a dashboard on this
@@ -10,6 +11,7 @@ use crate::db::Pool;
 use crate::ingest::Ingest;
 use crate::live_event::LiveEvent;
 use crate::replicas::{Incoming, Relay, Replicas};
+use crate::sessions::Sessions;
 use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
 use std::collections::{HashMap, HashSet};
@@ -49,20 +51,32 @@ pub struct AppState {
     pub compactor: crate::telemetry::Compactor,
     /// The other replicas on the same PostgreSQL database, if any.
     pub replicas: Replicas,
+    /// The workers the agent link's sessions run on, apart from the API's.
+    pub sessions: Sessions,
 }
 
 impl AppState {
     /// The state on `pool`; starts the link's writer and the compactor,
     /// and with `replicas` from [`Replicas::join`] the relay of commands and
-    /// live events between replicas (inside a Tokio runtime).
-    pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> Self {
+    /// live events between replicas (inside a Tokio runtime); sessions run
+    /// on `sessions`.
+    pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>), sessions: Sessions) -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         let ingest = Ingest::start(pool.clone());
         if crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite {
             crate::wal::start(pool.clone());
         }
         let compactor = crate::telemetry::Compactor::start(pool.clone());
-        let st = Self { pool, ingest, sims: Arc::new(SimQueue::new(cores)), agents: Arc::default(), live: broadcast::channel(1024).0, compactor, replicas };
+        let st = Self {
+            pool,
+            ingest,
+            sims: Arc::new(SimQueue::new(cores)),
+            agents: Arc::default(),
+            live: broadcast::channel(1024).0,
+            compactor,
+            replicas,
+            sessions,
+        };
         if let Some(rx) = incoming {
             tokio::spawn(st.clone().relayed(rx));
             tokio::spawn(st.clone().heartbeat());

@@ -1,0 +1,53 @@
+//! The runtime the agent link's sessions run on, apart from the workers
+//! that serve the HTTP API: the data plane beside the control plane.
+//!
+//! A thousand robots at 25 Hz send 25 000 telemetry messages a second and
+//! get as many acks. On the API's workers every health check, dashboard
+//! request and operator's e-stop request would wait behind those sessions'
+//! wake-ups in one run queue. So each upgraded link is handed to workers of
+//! its own ([`Sessions::spawn`]); its socket stays registered with the
+//! listener's reactor, which only wakes the session, and the API's workers
+//! stay free for requests. What the operating system gives each side is
+//! its business: both are ordinary threads.
+//!
+//! The runtime is owned by [`crate::AppState`] and shut down (without
+//! waiting) when the last clone of the state is dropped.
+
+use std::future::Future;
+use std::sync::Arc;
+use tokio::runtime::{Builder, Runtime};
+use tokio::task::JoinHandle;
+
+/// The sessions' runtime; cheap to clone.
+#[derive(Clone)]
+pub struct Sessions(Arc<Owned>);
+
+struct Owned(Option<Runtime>);
+
+impl Drop for Owned {
+    fn drop(&mut self) {
+        // Dropping a runtime inside another one's context would panic;
+        // shutting it down in the background does not, and a server that
+        // is going away does not wait for its sessions' last wake-ups.
+        if let Some(rt) = self.0.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+impl Sessions {
+    /// A runtime with `workers` threads (at least one), named `aros-link`.
+    pub fn start(workers: usize) -> std::io::Result<Self> {
+        let rt = Builder::new_multi_thread().worker_threads(workers.max(1)).thread_name("aros-link").enable_all().build()?;
+        Ok(Self(Arc::new(Owned(Some(rt)))))
+    }
+
+    /// Runs a session on the sessions' workers; what it spawns runs there too.
+    pub fn spawn<F>(&self, session: F) -> JoinHandle<F::Output>
+    where
+        F: Future + Send + 'static,
+        F::Output: Send + 'static,
+    {
+        self.0 .0.as_ref().expect("the sessions' runtime lives as long as the state").spawn(session)
+    }
+}
