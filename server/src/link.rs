@@ -420,3 +420,53 @@ pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String
     .await;
     Ok(out.unwrap_or(None))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(t: f64) -> String {
+        format!(
+            r#"{{"t":{t},"estimate":{{"x":1.0,"y":0.5,"theta":0.1}},"reference":{{"t":{t},"x":1.1,"y":0.5,"theta":0.1,"v":0.5,"omega":0.0}},"command":{{"v":0.5,"omega":0.01}},"segment":"straight","fix":4,"control_step":true,"status":"ok","solve_us":12.0,"iterations":2}}"#
+        )
+    }
+
+    fn samples() -> String {
+        format!(r#"[{{"seq":0,"record":{}}},{{"seq":1,"record":{}}}]"#, record(0.0), record(0.04))
+    }
+
+    #[test]
+    fn the_fast_path_reads_a_batch_as_the_general_path_does() {
+        let tag_first = format!(r#"{{"type":"telemetry","trial_id":7,"samples":{}}}"#, samples());
+        let tag_last = format!(r#"{{"trial_id":7,"samples":{},"type":"telemetry"}}"#, samples());
+        let Ok(Incoming::Telemetry { trial_id, samples: fast }) = Incoming::parse(&tag_first) else { panic!("the tag-first batch takes the fast path") };
+        let Ok(Incoming::Other(AgentMsg::Telemetry { trial_id: general_id, samples: general })) = Incoming::parse(&tag_last) else {
+            panic!("the tag-last batch takes the general path")
+        };
+        assert_eq!(trial_id, general_id);
+        assert_eq!(fast.iter().map(|(s, _)| s.clone()).collect::<Vec<_>>(), general);
+        // The stored text is the record as sent, and reads back as the same record.
+        for ((s, text), t) in fast.iter().zip([0.0, 0.04]) {
+            assert_eq!(*text, record(t));
+            assert_eq!(serde_json::from_str::<aros_agent::record::TickRecord>(text).unwrap(), s.record);
+        }
+    }
+
+    #[test]
+    fn a_batch_the_fast_path_refuses_gets_the_general_paths_error() {
+        let bad = [
+            // A record without its time.
+            format!(r#"{{"type":"telemetry","trial_id":7,"samples":[{{"seq":0,"record":{}}}]}}"#, record(0.0).replacen(r#""t":0,"#, "", 1)),
+            // A negative sequence number.
+            format!(r#"{{"type":"telemetry","trial_id":7,"samples":[{{"seq":-1,"record":{}}}]}}"#, record(0.0)),
+            // Two tags.
+            r#"{"type":"telemetry","trial_id":7,"samples":[],"type":"status"}"#.to_string(),
+            // Not JSON.
+            r#"{"type":"telemetry","trial_id":7,"samples":["#.to_string(),
+        ];
+        for text in bad {
+            let general = serde_json::from_str::<AgentMsg>(&text).expect_err(&text).to_string();
+            assert_eq!(Incoming::parse(&text).err().map(|e| e.to_string()), Some(general), "{text}");
+        }
+    }
+}
