@@ -191,6 +191,12 @@ def rank(values):
     return sorted(values, key=lambda c: values[c])
 
 
+def pairs_in_order(paper_rank, ours_rank):
+    """How many of the 15 controller pairs two rankings order alike."""
+    return sum(1 for i in range(len(CONTROLLERS)) for j in range(i + 1, len(CONTROLLERS))
+               if (paper_rank.index(CONTROLLERS[i]) < paper_rank.index(CONTROLLERS[j])) == (ours_rank.index(CONTROLLERS[i]) < ours_rank.index(CONTROLLERS[j])))
+
+
 def predict(args):
     with open(os.path.join(args.out, "calibration.json")) as f:
         cal = json.load(f)
@@ -214,7 +220,7 @@ def predict(args):
             )
         paper_rank = rank({c: PAPER_RMSE[c][5] for c in CONTROLLERS})
         ours_rank = rank(sums)
-        agree = sum(1 for i in range(len(CONTROLLERS)) for j in range(i + 1, len(CONTROLLERS)) if (paper_rank.index(CONTROLLERS[i]) < paper_rank.index(CONTROLLERS[j])) == (ours_rank.index(CONTROLLERS[i]) < ours_rank.index(CONTROLLERS[j])))
+        agree = pairs_in_order(paper_rank, ours_rank)
         lines += ["", f"Ranking by RMSE sum: paper {' < '.join(c.upper() for c in paper_rank)}; ours {' < '.join(c.upper() for c in ours_rank)} ({agree} of 15 pairs in the paper's order).", ""]
     with open(os.path.join(args.out, "prediction.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -402,9 +408,30 @@ def clf_identity(path, k_x):
     return {"along": math.sqrt(sa / n), "across": math.sqrt(sc / n), "v_rmse": math.sqrt(sv / n), "kx_along": k_x * math.sqrt(sa / n)}
 
 
+def shifted_pose_rmse(path, shift):
+    """RMSE of x, y, theta in a trial's CSV (`aros-agent trial --out`, one
+    row per 40 ms tick) with each estimate compared to the reference `shift`
+    ticks away (negative: an earlier reference)."""
+    import csv
+    rows = list(csv.DictReader(open(path)))
+    est = [(float(r["x_est"]), float(r["y_est"]), float(r["theta_est"])) for r in rows]
+    ref = [(float(r["x_ref"]), float(r["y_ref"]), float(r["theta_ref"])) for r in rows]
+    n, sx, sy, st = 0, 0.0, 0.0, 0.0
+    for i in range(max(0, -shift), min(len(rows), len(rows) - shift)):
+        (xe, ye, te), (xr, yr, tr) = est[i], ref[i + shift]
+        d = math.atan2(math.sin(tr - te), math.cos(tr - te))
+        n, sx, sy, st = n + 1, sx + (xr - xe) ** 2, sy + (yr - ye) ** 2, st + d * d
+    return {"x": math.sqrt(sx / n), "y": math.sqrt(sy / n), "theta": math.sqrt(st / n)}
+
+
+# Time offsets between the logged reference and the logged pose, in 40 ms ticks.
+OFFSET_TICKS = (0, -2, -4, -6)
+
+
 def causes(args):
-    """Experiments on the two gaps the prediction leaves: the paper's CLF x
-    RMSE and the NMPC's heading error on the lanes. Writes causes.json and,
+    """Experiments on the gaps the prediction leaves: the paper's CLF x
+    RMSE, the NMPC's heading error on the lanes, and the absolute level
+    (position error with little heading error). Writes causes.json and,
     with `--validation`, the table between the causes markers.
 
     1. Eq. (17) in the paper's own CLF row: v - v_r = v_r (cos th_e - 1) +
@@ -416,6 +443,10 @@ def causes(args):
     3. The CLF's lateral gain K_y below Table 1's (the paper says its field
        CLF was retuned, without the values): the direction of its row.
     4. The NMPC's lane heading error by plant and ground.
+    5. A time offset between the logged reference and the logged pose: the
+       six controllers' x, y, theta RMSE against a reference 0-0.24 s
+       earlier. Does one offset give our rows the paper's shape (position
+       error with little heading error)?
     """
     cal = json.load(open(os.path.join(args.out, "calibration.json")))["fitted"]
     seeds = list(range(1, args.seeds + 1))
@@ -457,12 +488,28 @@ def causes(args):
                           "theta_turns": m["by_segment"]["turns"]["theta"], "y_lanes": m["by_segment"]["straight"]["y"]})
             log(f"  NMPC {plant} {terrain}: {lanes[-1]}")
     doc["nmpc_lanes"] = lanes
+    # 5: a time offset between the logged reference and pose, all six.
+    offsets = {}
+    for c in CONTROLLERS:
+        per_seed, vw = [], []
+        for s in seeds:
+            out = os.path.join(tmp, f"{c}-s{s}")
+            cmd = [args.agent, "trial", "--controller", c, "--seed", str(s), "--json", "--variant", "paper", "--disturbance", json.dumps(cal), "--out", out]
+            m = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)["controllers"][c]
+            vw.append(m["rmse"]["v"] + m["rmse"]["omega"])
+            per_seed.append({k: shifted_pose_rmse(os.path.join(out, f"{c}_seed{s}.csv"), k) for k in OFFSET_TICKS})
+        offsets[c] = {f"{k * 0.04:+.2f}": {st: sum(p[k][st] for p in per_seed) / len(per_seed) for st in ("x", "y", "theta")} for k in OFFSET_TICKS}
+        for k in offsets[c].values():
+            k["sum"] = k["x"] + k["y"] + k["theta"] + sum(vw) / len(vw)
+        log(f"  offsets {c}: {offsets[c]}")
+    subprocess.run(["rm", "-rf", tmp], check=True)
+    doc["offsets"] = offsets
     with open(os.path.join(args.out, "causes.json"), "w") as f:
         json.dump(doc, f, indent=2)
     px, pv, py = PAPER_RMSE["clf"][0], PAPER_RMSE["clf"][3], PAPER_RMSE["clf"][1]
     pos = math.hypot(px, py)
     base = clf[0]
-    lines = [f"Experiments on the two unexplained gaps, paper variants, calibrated world, {args.seeds} seeds (`python3 scripts/calibrate_twin.py causes`).", "",
+    lines = [f"Experiments on the gaps the prediction leaves, paper variants, calibrated world, {args.seeds} seeds (`python3 scripts/calibrate_twin.py causes`).", "",
              f"**1. Eq. (17) in the CLF's row.** v − v_r = v_r (cos θ_e − 1) + K_x x_e, so with K_x = 1 the v RMSE is the RMS of the body-frame along-track error x_e, "
              f"up to v_r θ_e²/2 and the limits. On our CLF trials: v RMSE {base['v_rmse']:.4f} against K_x·RMS(x_e) {base['kx_along']:.4f}. "
              f"In the paper's row the v RMSE is {pv:.4f}, so its along-track error is about {pv:.3f} m, and of its position RMS √(x² + y²) = {pos:.3f} m at least "
@@ -479,6 +526,19 @@ def causes(args):
               "| plant | ground | θ whole | θ lanes | θ turns | y lanes |", "|---|---|---|---|---|---|"]
     for l in lanes:
         lines.append(f"| {l['plant']} | {l['terrain']} | {l['theta']:.4f} | {l['theta_lanes']:.4f} | {l['theta_turns']:.4f} | {l['y_lanes']:.4f} |")
+    per_m = lambda x, y, th: th / math.hypot(x, y)
+    keys = [f"{k * 0.04:+.2f}" for k in OFFSET_TICKS]
+    lines += ["", "**5. A time offset between the logged reference and pose**: x, y, θ RMSE of the same trials against the reference 0–0.24 s earlier "
+              "(x / θ / θ per metre of √(x² + y²); v and ω unchanged):", "",
+              "| controller | paper | " + " | ".join(f"{k} s" for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+    for c in CONTROLLERS:
+        px, py, pt = PAPER_RMSE[c][:3]
+        cells = [f"{o['x']:.3f} / {o['theta']:.3f} / {per_m(o['x'], o['y'], o['theta']):.2f}" for o in (offsets[c][k] for k in keys)]
+        lines.append(f"| {c.upper()} | {px:.3f} / {pt:.3f} / {per_m(px, py, pt):.2f} | " + " | ".join(cells) + " |")
+    paper_rank = rank({c: PAPER_RMSE[c][5] for c in CONTROLLERS})
+    ranks = [rank({c: offsets[c][k]["sum"] for c in CONTROLLERS}) for k in keys]
+    lines.append("| ranking (pairs in the paper's order of 15) | " + " < ".join(c.upper() for c in paper_rank) + " | "
+                 + " | ".join(f"{' < '.join(c.upper() for c in r)} ({pairs_in_order(paper_rank, r)})" for r in ranks) + " |")
     if args.validation:
         write_table(args.validation, "causes", lines)
     print("\n".join(lines))
