@@ -451,6 +451,7 @@ def causes(args):
     cal = json.load(open(os.path.join(args.out, "calibration.json")))["fitted"]
     seeds = list(range(1, args.seeds + 1))
     doc = {"seeds": args.seeds, "world": cal}
+    mean = lambda xs: sum(xs) / len(xs)
     # 1 and 3: CLF trials with gains overridden.
     clf = []
     tmp = os.path.join(args.out, "causes-tmp")
@@ -462,7 +463,6 @@ def causes(args):
                    "--disturbance", json.dumps(cal), "--out", out]
             ms.append(json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)["controllers"]["clf"])
             ids.append(clf_identity(os.path.join(out, f"clf_seed{s}.csv"), 1.0))
-        mean = lambda xs: sum(xs) / len(xs)
         clf.append({"k_y": k_y, **{k: mean([m["rmse"][k] for m in ms]) for k in STATES},
                     **{k: mean([i[k] for i in ids]) for k in ("along", "across", "v_rmse", "kx_along")}})
         log(f"  CLF K_y {k_y}: {clf[-1]}")
@@ -498,9 +498,9 @@ def causes(args):
             m = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)["controllers"][c]
             vw.append(m["rmse"]["v"] + m["rmse"]["omega"])
             per_seed.append({k: shifted_pose_rmse(os.path.join(out, f"{c}_seed{s}.csv"), k) for k in OFFSET_TICKS})
-        offsets[c] = {f"{k * 0.04:+.2f}": {st: sum(p[k][st] for p in per_seed) / len(per_seed) for st in ("x", "y", "theta")} for k in OFFSET_TICKS}
-        for k in offsets[c].values():
-            k["sum"] = k["x"] + k["y"] + k["theta"] + sum(vw) / len(vw)
+        offsets[c] = {f"{k * 0.04:+.2f}": {st: mean([p[k][st] for p in per_seed]) for st in ("x", "y", "theta")} for k in OFFSET_TICKS}
+        for o in offsets[c].values():
+            o["sum"] = o["x"] + o["y"] + o["theta"] + mean(vw)
         log(f"  offsets {c}: {offsets[c]}")
     subprocess.run(["rm", "-rf", tmp], check=True)
     doc["offsets"] = offsets

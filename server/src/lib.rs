@@ -64,9 +64,7 @@ pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppSta
     let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
     let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(|e| format!("AROS_ADMIN_PASSWORD: {e}"))?;
     let replicas = replicas::Replicas::join(&config.db, &pool).await.map_err(|e| format!("cannot listen for the other replicas on `{}`: {e}", config.db))?;
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
-    let sessions = sessions::Sessions::start(cores).map_err(|e| format!("cannot start the agent sessions' workers: {e}"))?;
-    let state = AppState::new(pool, replicas, sessions);
+    let state = AppState::new(pool, replicas).map_err(|e| format!("cannot start the agent sessions' workers: {e}"))?;
     sim::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
     Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
 }

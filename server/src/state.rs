@@ -58,10 +58,11 @@ pub struct AppState {
 impl AppState {
     /// The state on `pool`; starts the link's writer and the compactor,
     /// and with `replicas` from [`Replicas::join`] the relay of commands and
-    /// live events between replicas (inside a Tokio runtime); sessions run
-    /// on `sessions`.
-    pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>), sessions: Sessions) -> Self {
+    /// live events between replicas (inside a Tokio runtime), and the
+    /// sessions' workers, one per core; fails only when those cannot start.
+    pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> std::io::Result<Self> {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        let sessions = Sessions::start(cores)?;
         let ingest = Ingest::start(pool.clone());
         if crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite {
             crate::wal::start(pool.clone());
@@ -81,7 +82,7 @@ impl AppState {
             tokio::spawn(st.clone().relayed(rx));
             tokio::spawn(st.clone().heartbeat());
         }
-        st
+        Ok(st)
     }
 
     /// Carries out what other replicas relay here.
