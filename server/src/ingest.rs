@@ -23,6 +23,7 @@
 use crate::db::Pool;
 use crate::db::{now, placeholders, Backend};
 use crate::lifecycle::{Event, TrialStatus};
+use crate::telemetry::rows::{self, NewRow, TailIndexing};
 use std::collections::HashMap;
 use tokio::sync::{mpsc, oneshot};
 
@@ -32,8 +33,6 @@ pub const QUEUE: usize = 4096;
 pub const MAX_ROUND_JOBS: usize = 4096;
 /// Samples committed in one round at most (a round closes at the first job past it).
 pub const MAX_ROUND_SAMPLES: usize = 20_000;
-/// Rows per multi-row INSERT (4 parameters each, well under SQLite's limit).
-const INSERT_ROWS: usize = 500;
 
 /// One stored sample: seq, trial time, the record as JSON.
 pub type Row = (i64, f64, String);
@@ -115,7 +114,41 @@ impl Ingest {
 }
 
 async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
-    while let Some(first) = rx.recv().await {
+    let mut since = std::time::Instant::now();
+    let mut indexing: Option<TailIndexing> = None;
+    loop {
+        // SQLite's tail of rows gets its index about once a period (see
+        // `crate::telemetry::rows`), a part between two rounds, idle or not.
+        let wait = if indexing.is_some() { std::time::Duration::ZERO } else { rows::INDEX_PERIOD.saturating_sub(since.elapsed()) };
+        let first = match tokio::time::timeout(wait, rx.recv()).await {
+            Ok(Some(j)) => Some(j),
+            Ok(None) => return,
+            Err(_) => None,
+        };
+        if indexing.is_none() && since.elapsed() >= rows::INDEX_PERIOD {
+            since = std::time::Instant::now();
+            indexing = match pool.acquire().await {
+                Ok(mut c) => TailIndexing::start(&mut c).await.unwrap_or_else(|e| {
+                    eprintln!("aros-server: indexing telemetry: {e}");
+                    None
+                }),
+                Err(e) => {
+                    eprintln!("aros-server: indexing telemetry: {e}");
+                    None
+                }
+            };
+        }
+        if let Some(ix) = indexing.as_mut() {
+            match index_step(&pool, ix).await {
+                Ok(false) => {}
+                Ok(true) => indexing = None,
+                Err(e) => {
+                    eprintln!("aros-server: indexing telemetry: {e}");
+                    indexing = None;
+                }
+            }
+        }
+        let Some(first) = first else { continue };
         let mut round = vec![first];
         let mut samples = round_samples(&round[0]);
         while round.len() < MAX_ROUND_JOBS && samples < MAX_ROUND_SAMPLES {
@@ -139,6 +172,14 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
             }
         }
     }
+}
+
+/// One part of an indexing in a write transaction of its own; true when done.
+async fn index_step(pool: &Pool, ix: &mut TailIndexing) -> Result<bool, sqlx::Error> {
+    let mut tx = crate::db::begin_write(pool).await?;
+    let (done, _) = ix.step(&mut tx).await?;
+    tx.commit().await?;
+    Ok(done)
 }
 
 fn round_samples(j: &Job) -> usize {
@@ -219,46 +260,42 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
         })
         .collect();
     let stored = || round.iter().filter(|j| matches!(j, Job::Telemetry { .. })).zip(&verdicts).filter(|(_, v)| matches!(v, Ok(true))).map(|(j, _)| j);
-    let rows: Vec<(i64, &Row)> = stored()
-        .flat_map(|j| match j {
-            Job::Telemetry { trial_id, rows, .. } => rows.iter().map(|r| (*trial_id, r)).collect::<Vec<_>>(),
-            Job::Status { .. } => Vec::new(),
-        })
-        .collect();
-    insert_rows(&mut tx, &rows).await.map_err(storage)?;
-    // New marks from the round's seqs: each trial's mark advances over the
-    // seqs that follow it without a gap.
-    let mut seqs: HashMap<i64, Vec<i64>> = HashMap::new();
-    for (trial_id, r) in &rows {
-        seqs.entry(*trial_id).or_default().push(r.0);
+    // Each trial's rows past its mark, once each, in seq order: the chain
+    // that continues the mark cannot be stored yet; what comes after a gap
+    // may be (a resend), and is checked. At or below the mark: stored.
+    let mut by_trial: HashMap<i64, Vec<&Row>> = HashMap::new();
+    for job in stored() {
+        if let Job::Telemetry { trial_id, rows, .. } = job {
+            by_trial.entry(*trial_id).or_default().extend(rows.iter());
+        }
     }
-    let mut marks: HashMap<i64, i64> = HashMap::with_capacity(seqs.len());
-    for (trial_id, mut s) in seqs {
-        s.sort_unstable();
+    let mut chains: Vec<NewRow<'_>> = Vec::new();
+    let mut ahead: Vec<NewRow<'_>> = Vec::new();
+    let mut marks: HashMap<i64, i64> = HashMap::with_capacity(by_trial.len());
+    for (&trial_id, rows) in by_trial.iter_mut() {
+        rows.sort_by_key(|r| r.0);
+        rows.dedup_by_key(|r| r.0);
         let mut mark = trials[&trial_id].high_water.unwrap_or(-1);
-        for q in s {
-            if q == mark + 1 {
-                mark = q;
-            } else if q > mark + 1 {
-                break;
+        let stored_upto = mark;
+        for r in rows.iter().filter(|r| r.0 > stored_upto) {
+            let row = (trial_id, r.0, r.1, r.2.as_str());
+            // Sorted: once a seq skips, every later one is past the gap.
+            if r.0 == mark + 1 {
+                mark = r.0;
+                chains.push(row);
+            } else {
+                ahead.push(row);
             }
         }
         marks.insert(trial_id, mark);
     }
+    let appended = rows::insert_new(&mut tx, &chains, by_trial.len()).await.map_err(storage)?;
+    let appended = appended.then(rows::insert_checked(&mut tx, &ahead).await.map_err(storage)?);
+    appended.settle(&mut tx).await.map_err(storage)?;
     // A mark whose successor is already stored (samples that came early,
     // after a gap) goes on with the stored rows.
-    let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m + 1)).collect();
-    let mut followed = Vec::new();
-    for chunk in probes.chunks(LIST) {
-        let sql = format!("SELECT trial_id FROM telemetry WHERE (trial_id, seq) IN (VALUES {})", placeholders(backend, 1, chunk.len(), 2));
-        let mut q = sqlx::query_as::<_, (i64,)>(sqlx::AssertSqlSafe(sql));
-        for (a, b) in chunk {
-            q = q.bind(*a).bind(*b);
-        }
-        let hit = q.fetch_all(&mut *tx).await.map_err(storage)?;
-        followed.extend(hit.into_iter().map(|(t,)| t));
-    }
-    for trial_id in followed {
+    let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m)).collect();
+    for trial_id in rows::successors_stored(&mut tx, &probes).await.map_err(storage)? {
         let m = advance_mark(&mut tx, trial_id, marks[&trial_id]).await.map_err(storage)?;
         marks.insert(trial_id, m);
     }
@@ -326,39 +363,19 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
         .collect())
 }
 
-/// Stores `(trial_id, (seq, t, record JSON))` rows in multi-row inserts;
-/// a (trial, seq) already stored is left as it is. The link's writer and
-/// the simulations both store telemetry through this.
-pub async fn insert_rows(conn: &mut crate::db::Conn, rows: &[(i64, &Row)]) -> Result<(), sqlx::Error> {
-    let backend = Backend::of_conn(conn);
-    for chunk in rows.chunks(INSERT_ROWS) {
-        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {} ON CONFLICT DO NOTHING", placeholders(backend, 1, chunk.len(), 4));
-        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
-        for (trial_id, (seq, t, text)) in chunk {
-            q = q.bind(*trial_id).bind(*seq).bind(*t).bind(text.as_str());
-        }
-        q.execute(&mut *conn).await?;
-    }
-    Ok(())
-}
-
 /// Advances a trial's high-water mark from `mark` over the contiguous
 /// seqs stored after it: O(new samples), not a scan of the trial.
 async fn advance_mark(tx: &mut crate::db::Conn, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
     loop {
-        let next: Vec<(i64,)> = sqlx::query_as("SELECT seq FROM telemetry WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT 1000")
-            .bind(trial_id)
-            .bind(mark)
-            .fetch_all(&mut *tx)
-            .await?;
-        for (s,) in &next {
+        let next = rows::seqs_after(tx, trial_id, mark, 1000).await?;
+        for s in &next {
             if *s != mark + 1 {
                 break;
             }
             mark = *s;
         }
         // Go on only when this whole page was contiguous and there may be more.
-        if next.len() < 1000 || next.last().is_some_and(|&(l,)| l != mark) {
+        if next.len() < 1000 || next.last().is_some_and(|&l| l != mark) {
             return Ok(mark);
         }
     }

@@ -365,8 +365,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     let total = i64::try_from(total).map_err(|_| Reply::Error(format!("`total_samples` {total} is over {}", i64::MAX)))?;
     let hw = trial.high_water.unwrap_or(-1);
     // Complete means exactly 0..total stored: nothing missing, nothing beyond.
-    let (beyond,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM telemetry WHERE trial_id = $1 AND seq >= $2").bind(r.trial_id).bind(total).fetch_one(&st.pool).await?;
+    let beyond = crate::telemetry::rows::count(&mut *st.pool.acquire().await?, r.trial_id, total, i64::MAX).await?;
     if hw + 1 != total || beyond > 0 {
         return Err(Reply::Error(format!(
             "trial {} ended with {total} samples but the server holds 0..={hw}{}; resend",

@@ -137,10 +137,10 @@ async fn a_damaged_block_is_named() {
     assert!(e.contains(&format!("trial {id}")) && e.contains("seq 1000"), "{e}");
 }
 
-/// Migration 0006 rebuilds SQLite's `telemetry` as a rowid table with a
-/// UNIQUE (trial_id, seq) index. A database from before it keeps every row
-/// of its running trial, bit for bit, and the key still refuses a second
-/// copy of a sample.
+/// Migrations 0006 and 0007 rebuild SQLite's `telemetry` as a log in
+/// arrival order with its per-trial index kept beside it. A database from
+/// before them keeps every row of its running trial, bit for bit, all of
+/// them indexed, and the ingest still stores a sample once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once() {
     let dir = common::temp_dir("storage-0006");
@@ -183,17 +183,21 @@ async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once(
     }
     let pool = aros_server::db::connect(&db).await.unwrap();
     let (ddl,): (String,) = sqlx::query_as("SELECT sql FROM sqlite_master WHERE name = 'telemetry'").fetch_one(&pool).await.unwrap();
-    assert!(!ddl.contains("WITHOUT ROWID") && ddl.contains("UNIQUE (trial_id, seq)"), "{ddl}");
+    assert!(!ddl.contains("WITHOUT ROWID") && ddl.contains("AUTOINCREMENT") && !ddl.contains("UNIQUE"), "{ddl}");
+    let (indexed,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry_index WHERE trial_id = 7").fetch_one(&pool).await.unwrap();
+    assert_eq!(indexed as usize, records.len(), "every migrated row is indexed");
     let got = telemetry::load(&pool, 7).await.unwrap();
     assert_eq!(got.len(), records.len(), "rows lost by the migration");
     for (i, (seq, r)) in got.iter().enumerate() {
         assert_eq!(*seq, i as i64);
         assert_eq!(serde_json::to_string(r).unwrap(), serde_json::to_string(&records[i]).unwrap(), "sample {i} changed");
     }
-    // Exactly once: the ingest's insert skips a sample it already has, and
-    // a plain insert of one is refused by the key.
-    sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (7, 3, 0, '{}') ON CONFLICT DO NOTHING").execute(&pool).await.unwrap();
-    assert!(sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES (7, 3, 0, '{}')").execute(&pool).await.is_err());
+    // Exactly once: a resend of a migrated sample through the ingest's
+    // checked insert is skipped.
+    let text = serde_json::to_string(&records[3]).unwrap();
+    let mut conn = pool.acquire().await.unwrap();
+    telemetry::rows::insert_checked(&mut conn, &[(7, 3, records[3].t, text.as_str())]).await.unwrap();
+    drop(conn);
     assert_eq!(telemetry::count(&pool, 7).await.unwrap() as usize, records.len());
     pool.close().await;
 }

@@ -15,6 +15,7 @@ use crate::auth::Admin;
 use crate::db::Backend;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use crate::telemetry::rows;
 use axum::extract::{Path, Query, State};
 use serde::{Deserialize, Serialize};
 
@@ -91,17 +92,12 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
             sqlx::query_as("SELECT CAST(COALESCE(SUM(samples), 0) AS BIGINT) FROM telemetry_blocks WHERE trial_id = $1").bind(id).fetch_one(&st.pool).await?;
         sqlx::query("DELETE FROM telemetry_blocks WHERE trial_id = $1").bind(id).execute(&st.pool).await?;
         out.samples += in_blocks as u64;
-        loop {
-            let r = sqlx::query("DELETE FROM telemetry WHERE trial_id = $1 AND seq IN (SELECT seq FROM telemetry WHERE trial_id = $2 ORDER BY seq LIMIT $3)")
-                .bind(id)
-                .bind(id)
-                .bind(DELETE_CHUNK)
-                .execute(&st.pool)
-                .await?;
-            out.samples += r.rows_affected();
-            if r.rows_affected() < DELETE_CHUNK as u64 {
-                break;
-            }
+        let mut from = 0;
+        while rows::count(&mut *st.pool.acquire().await?, id, from, i64::MAX).await? > 0 {
+            let mut tx = crate::db::begin_write(&st.pool).await?;
+            out.samples += rows::delete(&mut tx, id, from, from + DELETE_CHUNK - 1).await?;
+            tx.commit().await?;
+            from += DELETE_CHUNK;
         }
         let gone = sqlx::query("DELETE FROM trials WHERE id = $1 AND sealed = 1").bind(id).execute(&st.pool).await?;
         out.trials += gone.rows_affected();

@@ -1,10 +1,12 @@
 //! A trial's stored telemetry: rows while it runs, compact blocks once sealed.
 //!
-//! Samples arrive as rows of `telemetry` (trial, seq, t, the sample as the
-//! agent sent it), so ingest keeps its exactly-once (trial, seq) key and its
-//! O(batch) acks. Once a trial is sealed (it holds exactly 0..total and
-//! takes no more samples), the [`Compactor`] rewrites its rows into blocks
-//! of `telemetry_blocks` ([`block`]: columnar, lossless, about 60–80 bytes a
+//! Samples arrive as rows (trial, seq, t, the sample as the agent sent it),
+//! stored exactly once per (trial, seq) with O(batch) acks; where each
+//! backend keeps them and how they are read by trial is [`rows`]'s (on
+//! SQLite a log in arrival order with its per-trial index built about once
+//! a second). Once a trial is sealed (it holds exactly 0..total and takes
+//! no more samples), the [`Compactor`] rewrites its rows into blocks of
+//! `telemetry_blocks` ([`block`]: columnar, lossless, about 60–80 bytes a
 //! sample against about 445), one block of up to 1000 samples per
 //! transaction, so an agent's commit never waits more than a few ms on it.
 //! It also converts every sealed trial of an existing database at start
@@ -15,6 +17,7 @@
 //! hides or doubles a sample.
 
 pub mod block;
+pub mod rows;
 
 use crate::db::Pool;
 use aros_agent::record::TickRecord;
@@ -31,15 +34,26 @@ pub enum LoadError {
     Block { trial_id: i64, first_seq: i64, source: block::BlockError },
 }
 
-/// Samples stored for the trial, in rows and blocks.
+/// Samples stored for the trial, in rows and blocks (one read transaction).
 pub async fn count(pool: &Pool, trial_id: i64) -> Result<i64, sqlx::Error> {
-    let (n,): (i64,) = sqlx::query_as(
-        "SELECT (SELECT COUNT(*) FROM telemetry WHERE trial_id = $1) + (SELECT CAST(COALESCE(SUM(samples), 0) AS BIGINT) FROM telemetry_blocks WHERE trial_id = $1)",
-    )
-    .bind(trial_id)
-    .fetch_one(pool)
-    .await?;
-    Ok(n)
+    let mut tx = pool.begin().await?;
+    repeatable(pool, &mut tx).await?;
+    let (in_blocks,): (i64,) =
+        sqlx::query_as("SELECT CAST(COALESCE(SUM(samples), 0) AS BIGINT) FROM telemetry_blocks WHERE trial_id = $1").bind(trial_id).fetch_one(&mut *tx).await?;
+    let in_rows = rows::count(&mut tx, trial_id, 0, i64::MAX).await?;
+    tx.commit().await?;
+    Ok(in_blocks + in_rows)
+}
+
+/// One snapshot for every read of a transaction. SQLite's read transaction
+/// is one; on PostgreSQL, READ COMMITTED (the default) takes a snapshot per
+/// statement, so a block the compactor committed between two reads would
+/// be in neither.
+async fn repeatable(pool: &Pool, tx: &mut crate::db::Tx) -> Result<(), sqlx::Error> {
+    if crate::db::Backend::of_pool(pool) == crate::db::Backend::Postgres {
+        sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ").execute(&mut **tx).await?;
+    }
+    Ok(())
 }
 
 /// Every stored sample of the trial with its seq, in seq order, decoded on
@@ -47,17 +61,10 @@ pub async fn count(pool: &Pool, trial_id: i64) -> Result<i64, sqlx::Error> {
 /// link checks them) is skipped, as before blocks existed.
 pub async fn load(pool: &Pool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, LoadError> {
     let mut tx = pool.begin().await?;
-    // One snapshot for both reads. SQLite's read transaction is one; on
-    // PostgreSQL, READ COMMITTED (the default) takes a snapshot per
-    // statement, so a block the compactor committed between the two reads
-    // would be in neither.
-    if crate::db::Backend::of_pool(pool) == crate::db::Backend::Postgres {
-        sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ").execute(&mut *tx).await?;
-    }
+    repeatable(pool, &mut tx).await?;
     let blocks: Vec<(i64, Vec<u8>)> =
         sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 ORDER BY first_seq").bind(trial_id).fetch_all(&mut *tx).await?;
-    let rows: Vec<(i64, String)> =
-        sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = $1 ORDER BY seq").bind(trial_id).fetch_all(&mut *tx).await?;
+    let rows = rows::read(&mut tx, trial_id, 0, i64::MAX, i64::MAX).await?;
     tx.commit().await?;
     let decoded = tokio::task::spawn_blocking(move || -> Result<Vec<(i64, TickRecord)>, LoadError> {
         let mut out = Vec::with_capacity(rows.len() + blocks.len() * block::BLOCK_SAMPLES);
@@ -86,12 +93,7 @@ pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
     let mut after = -1i64;
     let mut moved = 0;
     loop {
-        let rows: Vec<(i64, String)> = sqlx::query_as("SELECT seq, sample FROM telemetry WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT $3")
-            .bind(trial_id)
-            .bind(after)
-            .bind(block::BLOCK_SAMPLES as i64)
-            .fetch_all(pool)
-            .await?;
+        let rows = rows::read(&mut *pool.acquire().await?, trial_id, after + 1, i64::MAX, block::BLOCK_SAMPLES as i64).await?;
         let Some(&(first, _)) = rows.first() else { break };
         // A run of consecutive seqs that all decode.
         let (run, next_after) = tokio::task::spawn_blocking(move || {
@@ -124,12 +126,7 @@ pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
             .bind(bytes)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("DELETE FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3")
-            .bind(trial_id)
-            .bind(first)
-            .bind(first + n - 1)
-            .execute(&mut *tx)
-            .await?;
+        rows::delete(&mut tx, trial_id, first, first + n - 1).await?;
         tx.commit().await?;
         moved += n as usize;
     }

@@ -1,0 +1,322 @@
+//! Where each backend keeps a running trial's rows, and how they are
+//! written and read by trial: the one place that knows.
+//!
+//! **PostgreSQL** keeps them in `telemetry`, keyed on (trial_id, seq): its
+//! B-tree inserts are logged as small records, and the key makes storage
+//! exactly-once by itself (`ON CONFLICT DO NOTHING`).
+//!
+//! **SQLite** logs whole pages. With an index on (trial_id, seq), each
+//! sample lands in the leaf of its own trial, so a round carrying one
+//! sample of each of a thousand trials writes a thousand 4 KiB index pages
+//! to the WAL: at 25 Hz that is one page per sample, 100 MB/s, and the
+//! link's writer was busy 100 % of the time at 1000 agents (README,
+//! "Ingest benchmark"). So on SQLite `telemetry` is a log in arrival order
+//! with no per-trial index (migration `0007_telemetry_log.sql`), and the
+//! per-trial index is kept by hand and built late:
+//!
+//! - `telemetry_index (trial_id, seq) → row` holds every row up to the
+//!   watermark `telemetry_indexed.upto`, and every row that came ahead of a
+//!   gap (indexed as it is stored, so the ingest's gap lookups find it).
+//! - [`TailIndexing`], run by the writer about once a second
+//!   ([`INDEX_PERIOD`]), indexes the rows past the watermark sorted by
+//!   trial, a few trials at a time between rounds: each trial's leaf is
+//!   written once per second, not once per sample.
+//! - Readers take the indexed rows and the tail (rows past the watermark,
+//!   a second of the fleet's samples at most), the tail without what is
+//!   indexed already, in one read transaction.
+//!
+//! Exactly-once on SQLite rests on the high-water mark, which the writer
+//! reads and advances in its transaction (SQLite has one writer): a row
+//! at or below a trial's mark is stored already and is dropped; the chain
+//! that continues the mark cannot be stored yet (the mark would cover
+//! it); a row further ahead is looked up in the index, where every stored
+//! row past the mark is.
+
+use crate::db::{placeholders, Backend, Conn};
+use std::time::Duration;
+
+/// How often the writer indexes SQLite's tail ([`TailIndexing`]).
+pub const INDEX_PERIOD: Duration = Duration::from_secs(1);
+/// Entries per `VALUES` list (three parameters each at most).
+const LIST: usize = 300;
+
+/// One row to store: trial, seq, trial time [s], the record as JSON.
+pub type NewRow<'a> = (i64, i64, f64, &'a str);
+
+/// Rows on SQLite's tail not yet in the index (`$1`: the trial).
+macro_rules! sqlite_tail {
+    () => {
+        "FROM telemetry WHERE id > (SELECT upto FROM telemetry_indexed) AND trial_id = $1 \
+         AND NOT EXISTS (SELECT 1 FROM telemetry_index i WHERE i.trial_id = telemetry.trial_id AND i.seq = telemetry.seq)"
+    };
+}
+const SQLITE_TAIL: &str = sqlite_tail!();
+/// Those of them with seq in `$2..=$3`, deleted.
+const SQLITE_TAIL_DELETE: &str = concat!("DELETE ", sqlite_tail!(), " AND seq BETWEEN $2 AND $3");
+
+/// Samples per trial in one insert from which SQLite indexes them at once:
+/// a flood's rounds carry hundreds per trial, so each trial's leaf is
+/// written once for many entries anyway, and deferring would only read
+/// them again; a 25 Hz fleet's rounds carry about one.
+pub const INDEX_AT_ONCE: usize = 8;
+
+/// Stores rows known not to be stored (the chains that continue each
+/// trial's mark) of `trials` trials: on SQLite, appended to the log and
+/// left to [`TailIndexing`], or indexed at once when they are at least
+/// [`INDEX_AT_ONCE`] per trial; on PostgreSQL, inserted under the key.
+pub async fn insert_new(conn: &mut Conn, rows: &[NewRow<'_>], trials: usize) -> Result<Appended, sqlx::Error> {
+    insert(conn, rows, rows.len() >= INDEX_AT_ONCE * trials.max(1)).await
+}
+
+/// Stores rows that may be stored already (ahead of a gap, or written
+/// outside the link): each (trial, seq) once. On SQLite the stored ones
+/// are looked up in the index first, and the new ones are indexed at once.
+pub async fn insert_checked(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<Appended, sqlx::Error> {
+    match Backend::of_conn(conn) {
+        Backend::Postgres => insert(conn, rows, false).await,
+        Backend::Sqlite => {
+            let mut rows: Vec<NewRow<'_>> = rows.to_vec();
+            rows.sort_by_key(|r| (r.0, r.1));
+            rows.dedup_by_key(|r| (r.0, r.1));
+            let keys: Vec<(i64, i64)> = rows.iter().map(|r| (r.0, r.1)).collect();
+            let stored = stored_of(conn, &keys).await?;
+            rows.retain(|r| !stored.contains(&(r.0, r.1)));
+            insert(conn, &rows, true).await
+        }
+    }
+}
+
+/// Which of `keys` (trial, seq) are stored, on SQLite: each in the index
+/// or in the tail.
+async fn stored_of(conn: &mut Conn, keys: &[(i64, i64)]) -> Result<std::collections::HashSet<(i64, i64)>, sqlx::Error> {
+    let mut out = std::collections::HashSet::new();
+    for chunk in keys.chunks(LIST) {
+        let list = placeholders(Backend::Sqlite, 1, chunk.len(), 2);
+        let sql = format!(
+            "SELECT trial_id, seq FROM telemetry_index WHERE (trial_id, seq) IN (VALUES {list}) \
+             UNION SELECT trial_id, seq FROM telemetry WHERE id > (SELECT upto FROM telemetry_indexed) AND (trial_id, seq) IN (VALUES {list})"
+        );
+        let mut q = sqlx::query_as::<_, (i64, i64)>(sqlx::AssertSqlSafe(sql));
+        for _ in 0..2 {
+            for (t, s) in chunk {
+                q = q.bind(*t).bind(*s);
+            }
+        }
+        out.extend(q.fetch_all(&mut *conn).await?);
+    }
+    Ok(out)
+}
+
+/// What one transaction appended to SQLite's log, for [`Appended::settle`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Appended {
+    /// No rows, or PostgreSQL's.
+    Nothing,
+    /// Rows `first..=last` (ids), every one indexed.
+    Indexed { first: i64, last: i64 },
+    /// Some rows left to the tail's indexing.
+    Deferred,
+}
+
+impl Appended {
+    /// Both appends, in this order.
+    pub fn then(self, next: Appended) -> Appended {
+        match (self, next) {
+            (Appended::Deferred, _) | (_, Appended::Deferred) => Appended::Deferred,
+            (Appended::Nothing, a) | (a, Appended::Nothing) => a,
+            (Appended::Indexed { first, .. }, Appended::Indexed { last, .. }) => Appended::Indexed { first, last },
+        }
+    }
+
+    /// Moves SQLite's watermark over rows appended already indexed when
+    /// nothing before them waits for the tail's indexing, so that a
+    /// flood's rows never join the tail (ids grow and are never reused:
+    /// `AUTOINCREMENT`).
+    pub async fn settle(self, conn: &mut Conn) -> Result<(), sqlx::Error> {
+        if let Appended::Indexed { first, last } = self {
+            sqlx::query("UPDATE telemetry_indexed SET upto = $1 WHERE upto >= $2").bind(last).bind(first - 1).execute(&mut *conn).await?;
+        }
+        Ok(())
+    }
+}
+
+async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result<Appended, sqlx::Error> {
+    let backend = Backend::of_conn(conn);
+    let mut out = Appended::Nothing;
+    for chunk in rows.chunks(LIST) {
+        let values = placeholders(backend, 1, chunk.len(), 4);
+        if backend == Backend::Sqlite && index_now {
+            let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {values} RETURNING trial_id, seq, id");
+            let mut q = sqlx::query_as::<_, (i64, i64, i64)>(sqlx::AssertSqlSafe(sql));
+            for (trial_id, seq, t, text) in chunk {
+                q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
+            }
+            let entries = q.fetch_all(&mut *conn).await?;
+            if let (Some(first), Some(last)) = (entries.iter().map(|e| e.2).min(), entries.iter().map(|e| e.2).max()) {
+                out = out.then(Appended::Indexed { first, last });
+            }
+            let sql = format!("INSERT INTO telemetry_index (trial_id, seq, row) VALUES {}", placeholders(backend, 1, entries.len(), 3));
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            for (t, s, id) in &entries {
+                q = q.bind(*t).bind(*s).bind(*id);
+            }
+            q.execute(&mut *conn).await?;
+        } else {
+            let conflict = if backend == Backend::Postgres { " ON CONFLICT DO NOTHING" } else { "" };
+            let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {values}{conflict}");
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+            for (trial_id, seq, t, text) in chunk {
+                q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
+            }
+            q.execute(&mut *conn).await?;
+            if backend == Backend::Sqlite {
+                out = Appended::Deferred;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// SQLite's indexing of the rows past the watermark, a part at a time:
+/// part `k` indexes the trials with `trial_id % PARTS == k`, sorted by
+/// trial, so each trial's leaf is still written once per indexing, and the
+/// writer runs one part between two rounds instead of stalling one round
+/// for all of them. The last part moves the watermark. Meanwhile readers
+/// find an indexed row once: the tail leaves out what is indexed.
+#[derive(Debug, Clone, Copy)]
+pub struct TailIndexing {
+    upto: i64,
+    last: i64,
+    part: i64,
+}
+
+impl TailIndexing {
+    /// Parts of one indexing.
+    pub const PARTS: i64 = 8;
+
+    /// The indexing of the rows stored so far past the watermark; None on
+    /// PostgreSQL, or when there are none.
+    pub async fn start(conn: &mut Conn) -> Result<Option<Self>, sqlx::Error> {
+        if Backend::of_conn(conn) == Backend::Postgres {
+            return Ok(None);
+        }
+        let (upto, last): (i64, Option<i64>) =
+            sqlx::query_as("SELECT upto, (SELECT MAX(id) FROM telemetry) FROM telemetry_indexed").fetch_one(&mut *conn).await?;
+        Ok(last.filter(|&l| l > upto).map(|last| Self { upto, last, part: 0 }))
+    }
+
+    /// Indexes the next part (in the caller's write transaction); true when
+    /// that was the last one and the watermark has moved. Returns the rows
+    /// indexed too.
+    pub async fn step(&mut self, conn: &mut Conn) -> Result<(bool, u64), sqlx::Error> {
+        let r = sqlx::query(
+            "INSERT INTO telemetry_index (trial_id, seq, row) SELECT trial_id, seq, id FROM telemetry \
+             WHERE id > $1 AND id <= $2 AND trial_id % $3 = $4 ORDER BY trial_id, seq ON CONFLICT DO NOTHING",
+        )
+        .bind(self.upto)
+        .bind(self.last)
+        .bind(Self::PARTS)
+        .bind(self.part)
+        .execute(&mut *conn)
+        .await?;
+        self.part += 1;
+        let done = self.part == Self::PARTS;
+        if done {
+            sqlx::query("UPDATE telemetry_indexed SET upto = $1").bind(self.last).execute(&mut *conn).await?;
+        }
+        Ok((done, r.rows_affected()))
+    }
+
+    /// Every part at once (a test's, or a caller's that wants the tail empty).
+    pub async fn run(conn: &mut Conn) -> Result<u64, sqlx::Error> {
+        let mut n = 0;
+        if let Some(mut ix) = Self::start(conn).await? {
+            loop {
+                let (done, k) = ix.step(conn).await?;
+                n += k;
+                if done {
+                    break;
+                }
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// The first stored seq after each (trial, mark) that is stored: which
+/// trials' marks go on over rows stored earlier, ahead of a gap.
+pub async fn successors_stored(conn: &mut Conn, probes: &[(i64, i64)]) -> Result<Vec<i64>, sqlx::Error> {
+    let backend = Backend::of_conn(conn);
+    let table = match backend {
+        Backend::Sqlite => "telemetry_index",
+        Backend::Postgres => "telemetry",
+    };
+    let mut out = Vec::new();
+    for chunk in probes.chunks(LIST) {
+        let sql = format!("SELECT trial_id FROM {table} WHERE (trial_id, seq) IN (VALUES {})", placeholders(backend, 1, chunk.len(), 2));
+        let mut q = sqlx::query_as::<_, (i64,)>(sqlx::AssertSqlSafe(sql));
+        for (t, m) in chunk {
+            q = q.bind(*t).bind(*m + 1);
+        }
+        out.extend(q.fetch_all(&mut *conn).await?.into_iter().map(|(t,)| t));
+    }
+    Ok(out)
+}
+
+/// Up to `limit` stored seqs of the trial after `after`, in order, of the
+/// rows past the trial's mark (on SQLite, all in the index).
+pub async fn seqs_after(conn: &mut Conn, trial_id: i64, after: i64, limit: i64) -> Result<Vec<i64>, sqlx::Error> {
+    let sql = match Backend::of_conn(conn) {
+        Backend::Sqlite => "SELECT seq FROM telemetry_index WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT $3",
+        Backend::Postgres => "SELECT seq FROM telemetry WHERE trial_id = $1 AND seq > $2 ORDER BY seq LIMIT $3",
+    };
+    let rows: Vec<(i64,)> = sqlx::query_as(sql).bind(trial_id).bind(after).bind(limit).fetch_all(&mut *conn).await?;
+    Ok(rows.into_iter().map(|(s,)| s).collect())
+}
+
+/// The trial's rows with seq in `from..=to`, in seq order, at most `limit`:
+/// seq and the record as stored.
+pub async fn read(conn: &mut Conn, trial_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<(i64, String)>, sqlx::Error> {
+    let sql = match Backend::of_conn(conn) {
+        Backend::Sqlite => format!(
+            "SELECT seq, sample FROM (SELECT i.seq AS seq, t.sample AS sample FROM telemetry_index i JOIN telemetry t ON t.id = i.row \
+             WHERE i.trial_id = $1 AND i.seq BETWEEN $2 AND $3 UNION ALL SELECT seq, sample {SQLITE_TAIL} AND seq BETWEEN $2 AND $3) ORDER BY seq LIMIT $4"
+        ),
+        Backend::Postgres => "SELECT seq, sample FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3 ORDER BY seq LIMIT $4".to_string(),
+    };
+    sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(trial_id).bind(from).bind(to).bind(limit).fetch_all(&mut *conn).await
+}
+
+/// How many rows the trial has with seq in `from..=to`.
+pub async fn count(conn: &mut Conn, trial_id: i64, from: i64, to: i64) -> Result<i64, sqlx::Error> {
+    let sql = match Backend::of_conn(conn) {
+        Backend::Sqlite => format!(
+            "SELECT (SELECT COUNT(*) FROM telemetry_index WHERE trial_id = $1 AND seq BETWEEN $2 AND $3) \
+             + (SELECT COUNT(*) {SQLITE_TAIL} AND seq BETWEEN $2 AND $3)"
+        ),
+        Backend::Postgres => "SELECT COUNT(*) FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3".to_string(),
+    };
+    let (n,): (i64,) = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(trial_id).bind(from).bind(to).fetch_one(&mut *conn).await?;
+    Ok(n)
+}
+
+/// Deletes the trial's rows with seq in `from..=to`; returns how many.
+pub async fn delete(conn: &mut Conn, trial_id: i64, from: i64, to: i64) -> Result<u64, sqlx::Error> {
+    let statements: &[(&str, bool)] = match Backend::of_conn(conn) {
+        Backend::Postgres => &[("DELETE FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3", true)],
+        // The tail's rows, the indexed rows, then their entries (counted once).
+        Backend::Sqlite => &[
+            (SQLITE_TAIL_DELETE, true),
+            ("DELETE FROM telemetry WHERE id IN (SELECT row FROM telemetry_index WHERE trial_id = $1 AND seq BETWEEN $2 AND $3)", false),
+            ("DELETE FROM telemetry_index WHERE trial_id = $1 AND seq BETWEEN $2 AND $3", true),
+        ],
+    };
+    let mut n = 0;
+    for &(sql, counted) in statements {
+        let r = sqlx::query(sql).bind(trial_id).bind(from).bind(to).execute(&mut *conn).await?;
+        if counted {
+            n += r.rows_affected();
+        }
+    }
+    Ok(n)
+}

@@ -1,0 +1,101 @@
+//! The link's writer stores each (trial, seq) once and acknowledges a
+//! high-water mark only over stored samples, whatever the order the
+//! samples come in: on SQLite's log (before and after its tail is indexed,
+//! `server/src/telemetry/rows.rs`) and under PostgreSQL's key
+//! (`AROS_TEST_POSTGRES`, as `scripts/test.sh` runs it).
+
+mod common;
+
+use aros_server::telemetry;
+
+fn simulated() -> Vec<aros_agent::trial::TickRecord> {
+    let p = aros_agent::orchard::Path::orchard(
+        &aros_agent::orchard::Orchard::simcoe(),
+        &aros_agent::orchard::PathSpec { target_duration: 30.0, ..Default::default() },
+    );
+    aros_agent::trial::run_trial_on(&aros_agent::trial::TrialConfig::default(), &p, &mut |_| {}).unwrap().records
+}
+
+/// Resends, duplicates in one batch, samples ahead of a gap and the gap
+/// filled late; the oracle is the set of seqs sent.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_writer_stores_every_sample_once_whatever_the_order() {
+    let dir = common::temp_dir("ingest-once");
+    let db = aros_server::db::scratch_database(&dir.join("once.db")).await.unwrap();
+    let pool = aros_server::db::connect(&db).await.unwrap();
+    let records = simulated();
+    let n = 400usize.min(records.len());
+    let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(&pool).await.unwrap();
+    let pid: i64 = sqlx::query_scalar(
+        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
+    )
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    let tid: i64 = sqlx::query_scalar(
+        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
+         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
+    )
+    .bind(rid)
+    .bind(pid)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    let row = |s: usize| (s as i64, records[s].t, serde_json::to_string(&records[s]).unwrap());
+    // A deterministic shuffle of batches (xorshift).
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut sent = std::collections::BTreeSet::new();
+    let mut mark: Option<i64> = None;
+    let mut s = 0usize;
+    while s < n {
+        let len = 1 + (next() % 6) as usize;
+        let mut batch: Vec<usize> = (s..(s + len).min(n)).collect();
+        match next() % 5 {
+            0 if s > 10 => batch.extend((s - 10)..(s - 5)),      // a resend of stored ones
+            1 => batch.extend(batch.clone()),                    // each twice in one batch
+            2 if s + 40 < n => batch.extend((s + 30)..(s + 33)), // ahead of a gap
+            _ => {}
+        }
+        sent.extend(batch.iter().copied());
+        let answer = ingest.submit(rid, tid, batch.iter().map(|&q| row(q)).collect()).await.unwrap().answer().await.unwrap();
+        // The mark only grows, and every seq up to it was sent.
+        assert!(answer >= mark, "the mark went back from {mark:?} to {answer:?}");
+        if let Some(m) = answer {
+            assert!((0..=m).all(|q| sent.contains(&(q as usize))), "mark {m} covers a seq never sent");
+        }
+        mark = answer;
+        s += len;
+        if next() % 50 == 0 {
+            // Long enough for the writer to index SQLite's tail.
+            tokio::time::sleep(telemetry::rows::INDEX_PERIOD + std::time::Duration::from_millis(200)).await;
+        }
+    }
+    assert_eq!(mark, Some(n as i64 - 1));
+    let check = |got: Vec<(i64, aros_agent::trial::TickRecord)>| {
+        assert_eq!(got.len(), n, "stored {} samples of {n}", got.len());
+        for (i, (seq, r)) in got.iter().enumerate() {
+            assert_eq!(*seq, i as i64);
+            assert_eq!(serde_json::to_string(r).unwrap(), row(i).2, "sample {i}");
+        }
+    };
+    check(telemetry::load(&pool, tid).await.unwrap());
+    assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, n);
+    // Once the whole tail is indexed, the same.
+    let mut conn = pool.acquire().await.unwrap();
+    telemetry::rows::TailIndexing::run(&mut conn).await.unwrap();
+    drop(conn);
+    check(telemetry::load(&pool, tid).await.unwrap());
+    assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, n);
+    // A resend of everything stores nothing more.
+    let again = ingest.submit(rid, tid, (0..n).map(row).collect()).await.unwrap().answer().await.unwrap();
+    assert_eq!(again, Some(n as i64 - 1));
+    assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, n);
+    check(telemetry::load(&pool, tid).await.unwrap());
+}
