@@ -272,15 +272,20 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     let mut chains: Vec<NewRow<'_>> = Vec::new();
     let mut ahead: Vec<NewRow<'_>> = Vec::new();
     let mut marks: HashMap<i64, i64> = HashMap::with_capacity(by_trial.len());
+    // Rows stored earlier ahead of a gap: where each trial's are, if any.
+    let from: Vec<(i64, i64)> = by_trial.keys().map(|&t| (t, trials[&t].high_water.unwrap_or(-1))).collect();
+    let stored_ahead = rows::first_stored_after(&mut tx, &from).await.map_err(storage)?;
     for (&trial_id, rows) in by_trial.iter_mut() {
         rows.sort_by_key(|r| r.0);
         rows.dedup_by_key(|r| r.0);
         let mut mark = trials[&trial_id].high_water.unwrap_or(-1);
         let stored_upto = mark;
+        let first_ahead = stored_ahead.get(&trial_id).copied().unwrap_or(i64::MAX);
         for r in rows.iter().filter(|r| r.0 > stored_upto) {
             let row = (trial_id, r.0, r.1, r.2.as_str());
-            // Sorted: once a seq skips, every later one is past the gap.
-            if r.0 == mark + 1 {
+            // Sorted: once a seq skips, every later one is past the gap;
+            // the chain also stops where rows stored earlier begin.
+            if r.0 == mark + 1 && r.0 < first_ahead {
                 mark = r.0;
                 chains.push(row);
             } else {
@@ -292,12 +297,13 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     let appended = rows::insert_new(&mut tx, &chains, by_trial.len()).await.map_err(storage)?;
     let appended = appended.then(rows::insert_checked(&mut tx, &ahead).await.map_err(storage)?);
     appended.settle(&mut tx).await.map_err(storage)?;
-    // A mark whose successor is already stored (samples that came early,
-    // after a gap) goes on with the stored rows.
-    let probes: Vec<(i64, i64)> = marks.iter().map(|(&t, &m)| (t, m)).collect();
-    for trial_id in rows::successors_stored(&mut tx, &probes).await.map_err(storage)? {
-        let m = advance_mark(&mut tx, trial_id, marks[&trial_id]).await.map_err(storage)?;
-        marks.insert(trial_id, m);
+    // A mark that reached the rows stored earlier goes on over them (and
+    // over this round's rows that follow them).
+    for (&trial_id, &first) in &stored_ahead {
+        if marks.get(&trial_id) == Some(&(first - 1)) {
+            let m = advance_mark(&mut tx, trial_id, first - 1).await.map_err(storage)?;
+            marks.insert(trial_id, m);
+        }
     }
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
     for chunk in changed.chunks(LIST) {

@@ -55,7 +55,9 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     let mut mark: Option<i64> = None;
     let mut s = 0usize;
     while s < n {
-        let len = 1 + (next() % 6) as usize;
+        // Mostly a 25 Hz agent's few samples (left to SQLite's tail),
+        // now and then a burst (indexed at once: `rows::INDEX_AT_ONCE`).
+        let len = if next() % 7 == 0 { 12 + (next() % 20) as usize } else { 1 + (next() % 6) as usize };
         let mut batch: Vec<usize> = (s..(s + len).min(n)).collect();
         match next() % 5 {
             0 if s > 10 => batch.extend((s - 10)..(s - 5)),      // a resend of stored ones

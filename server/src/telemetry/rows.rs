@@ -25,12 +25,15 @@
 //!   a second of the fleet's samples at most), the tail without what is
 //!   indexed already, in one read transaction.
 //!
-//! Exactly-once on SQLite rests on the high-water mark, which the writer
-//! reads and advances in its transaction (SQLite has one writer): a row
-//! at or below a trial's mark is stored already and is dropped; the chain
-//! that continues the mark cannot be stored yet (the mark would cover
-//! it); a row further ahead is looked up in the index, where every stored
-//! row past the mark is.
+//! Exactly-once rests on the high-water mark, which the writer reads and
+//! advances in its transaction (one writer at a time on either backend): a
+//! row at or below a trial's mark is stored already and is dropped; the
+//! chain that continues the mark is new up to the first row stored earlier
+//! ahead of a gap (one lookup per trial and round finds it: every stored
+//! row past the mark is in SQLite's index); the rows from there on are
+//! looked up one by one ([`insert_checked`]). SQLite's log ids come from
+//! `AUTOINCREMENT`, so a row appended after a delete can never fall at or
+//! below the watermark unindexed.
 
 use crate::db::{placeholders, Backend, Conn};
 use std::time::Duration;
@@ -39,6 +42,8 @@ use std::time::Duration;
 pub const INDEX_PERIOD: Duration = Duration::from_secs(1);
 /// Entries per `VALUES` list (three parameters each at most).
 const LIST: usize = 300;
+/// Rows per multi-row INSERT (4 parameters each, well under SQLite's limit).
+const INSERT_ROWS: usize = 500;
 
 /// One row to store: trial, seq, trial time [s], the record as JSON.
 pub type NewRow<'a> = (i64, i64, f64, &'a str);
@@ -142,39 +147,36 @@ impl Appended {
 
 async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result<Appended, sqlx::Error> {
     let backend = Backend::of_conn(conn);
-    let mut out = Appended::Nothing;
-    for chunk in rows.chunks(LIST) {
-        let values = placeholders(backend, 1, chunk.len(), 4);
-        if backend == Backend::Sqlite && index_now {
-            let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {values} RETURNING trial_id, seq, id");
-            let mut q = sqlx::query_as::<_, (i64, i64, i64)>(sqlx::AssertSqlSafe(sql));
-            for (trial_id, seq, t, text) in chunk {
-                q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
-            }
-            let entries = q.fetch_all(&mut *conn).await?;
-            if let (Some(first), Some(last)) = (entries.iter().map(|e| e.2).min(), entries.iter().map(|e| e.2).max()) {
-                out = out.then(Appended::Indexed { first, last });
-            }
-            let sql = format!("INSERT INTO telemetry_index (trial_id, seq, row) VALUES {}", placeholders(backend, 1, entries.len(), 3));
-            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
-            for (t, s, id) in &entries {
-                q = q.bind(*t).bind(*s).bind(*id);
-            }
-            q.execute(&mut *conn).await?;
-        } else {
-            let conflict = if backend == Backend::Postgres { " ON CONFLICT DO NOTHING" } else { "" };
-            let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {values}{conflict}");
-            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
-            for (trial_id, seq, t, text) in chunk {
-                q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
-            }
-            q.execute(&mut *conn).await?;
-            if backend == Backend::Sqlite {
-                out = Appended::Deferred;
-            }
+    if rows.is_empty() {
+        return Ok(Appended::Nothing);
+    }
+    // SQLite: the rows get the ids after the largest one (single writer,
+    // in the caller's transaction), so they are indexed in one statement.
+    let before = match backend {
+        Backend::Sqlite if index_now => Some(sqlx::query_scalar::<_, i64>("SELECT COALESCE(MAX(id), 0) FROM telemetry").fetch_one(&mut *conn).await?),
+        _ => None,
+    };
+    let conflict = if backend == Backend::Postgres { " ON CONFLICT DO NOTHING" } else { "" };
+    for chunk in rows.chunks(INSERT_ROWS) {
+        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {}{conflict}", placeholders(backend, 1, chunk.len(), 4));
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (trial_id, seq, t, text) in chunk {
+            q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
+        }
+        q.execute(&mut *conn).await?;
+    }
+    match (backend, before) {
+        (Backend::Postgres, _) => Ok(Appended::Nothing),
+        (Backend::Sqlite, None) => Ok(Appended::Deferred),
+        (Backend::Sqlite, Some(before)) => {
+            sqlx::query("INSERT INTO telemetry_index (trial_id, seq, row) SELECT trial_id, seq, id FROM telemetry WHERE id > $1 ORDER BY trial_id, seq")
+                .bind(before)
+                .execute(&mut *conn)
+                .await?;
+            let last: i64 = sqlx::query_scalar("SELECT MAX(id) FROM telemetry").fetch_one(&mut *conn).await?;
+            Ok(Appended::Indexed { first: before + 1, last })
         }
     }
-    Ok(out)
 }
 
 /// SQLite's indexing of the rows past the watermark, a part at a time:
@@ -243,22 +245,26 @@ impl TailIndexing {
     }
 }
 
-/// The first stored seq after each (trial, mark) that is stored: which
-/// trials' marks go on over rows stored earlier, ahead of a gap.
-pub async fn successors_stored(conn: &mut Conn, probes: &[(i64, i64)]) -> Result<Vec<i64>, sqlx::Error> {
+/// For each (trial, mark), the first stored seq past the mark, if any: a
+/// row that came ahead of a gap. The rows past the mark are all in
+/// SQLite's index (the tail holds none: see the module's doc).
+pub async fn first_stored_after(conn: &mut Conn, marks: &[(i64, i64)]) -> Result<std::collections::HashMap<i64, i64>, sqlx::Error> {
     let backend = Backend::of_conn(conn);
     let table = match backend {
         Backend::Sqlite => "telemetry_index",
         Backend::Postgres => "telemetry",
     };
-    let mut out = Vec::new();
-    for chunk in probes.chunks(LIST) {
-        let sql = format!("SELECT trial_id FROM {table} WHERE (trial_id, seq) IN (VALUES {})", placeholders(backend, 1, chunk.len(), 2));
-        let mut q = sqlx::query_as::<_, (i64,)>(sqlx::AssertSqlSafe(sql));
+    let mut out = std::collections::HashMap::new();
+    for chunk in marks.chunks(LIST) {
+        let sql = format!(
+            "WITH m(t, hw) AS (VALUES {}) SELECT m.t, (SELECT MIN(seq) FROM {table} WHERE trial_id = m.t AND seq > m.hw) FROM m",
+            placeholders(backend, 1, chunk.len(), 2)
+        );
+        let mut q = sqlx::query_as::<_, (i64, Option<i64>)>(sqlx::AssertSqlSafe(sql));
         for (t, m) in chunk {
-            q = q.bind(*t).bind(*m + 1);
+            q = q.bind(*t).bind(*m);
         }
-        out.extend(q.fetch_all(&mut *conn).await?.into_iter().map(|(t,)| t));
+        out.extend(q.fetch_all(&mut *conn).await?.into_iter().filter_map(|(t, first)| first.map(|f| (t, f))));
     }
     Ok(out)
 }
