@@ -207,10 +207,11 @@ const LIST: usize = 500;
 /// One round in one transaction: each telemetry job's answer, in order.
 /// A handful of statements whatever the number of agents (SQLite runs each
 /// statement on its connection's thread, so a statement per trial would
-/// cost a thread hop each): the round's trials in one `SELECT … IN`, the
-/// samples in multi-row inserts, the new high-water marks computed from
-/// the round's seqs and confirmed with one lookup of each mark's successor,
-/// then one `UPDATE … FROM` for the marks and one for the statuses.
+/// cost a thread hop each): the round's trials in one `SELECT … IN`, one
+/// lookup of the first row each trial has stored ahead of its mark, the
+/// samples in multi-row inserts ([`rows`]: on SQLite, appended to the log
+/// or indexed at once), the new high-water marks computed from the round's
+/// seqs, then one `UPDATE … FROM` for the marks and one for the statuses.
 async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
     let backend = Backend::of_pool(pool);
