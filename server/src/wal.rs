@@ -9,7 +9,12 @@
 //! from the pool: it copies what no reader still needs, never waits for a
 //! lock and never blocks a writer. A checkpoint that copied everything lets
 //! the next write transaction start the WAL over, so the file stays the size
-//! of about one period of writes.
+//! of about one period of writes. Under a steady ingest the writer appends
+//! while a pass copies (60–90 ms at 1000 agents), so one pass never copies
+//! everything: the WAL grew by ~7000 frames a second to [`RESTART_FRAMES`]
+//! and a `RESTART` stalled the writer every ~9 s. So each checkpoint makes
+//! up to [`PASSES`] passes, each copying what the one before missed, until
+//! one finds nothing new.
 //!
 //! Should the WAL still grow past [`RESTART_FRAMES`] (a reader that never
 //! lets go), a `RESTART` checkpoint waits for the readers and resets it.
@@ -19,6 +24,8 @@ use std::time::Duration;
 
 /// How often the WAL is checkpointed.
 pub const PERIOD: Duration = Duration::from_secs(1);
+/// Passes of one checkpoint at most (see [`start`]).
+pub const PASSES: usize = 8;
 /// WAL frames (pages) beyond which the checkpoint waits for readers: 256 MiB of 4 KiB pages.
 pub const RESTART_FRAMES: i64 = 65_536;
 
@@ -32,14 +39,31 @@ pub fn start(pool: Pool) {
             if pool.is_closed() {
                 return;
             }
-            match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)").fetch_one(&pool).await {
-                Ok((_, log, _)) if log > RESTART_FRAMES => {
-                    if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(RESTART)").execute(&pool).await {
-                        eprintln!("aros-server: WAL checkpoint (restart) failed: {e}");
+            // A pass copies the frames that were there when it began; the
+            // writer appends meanwhile, so the WAL is whole in the file only
+            // after a pass that finds nothing new, and only then does the
+            // next write start it over. Later passes copy what the one
+            // before missed: a few ms each.
+            let mut seen = None;
+            for _ in 0..PASSES {
+                match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)").fetch_one(&pool).await {
+                    Ok((_, log, _)) if log > RESTART_FRAMES => {
+                        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(RESTART)").execute(&pool).await {
+                            eprintln!("aros-server: WAL checkpoint (restart) failed: {e}");
+                        }
+                        break;
+                    }
+                    Ok((_, log, done)) => {
+                        if log == done && seen == Some(log) {
+                            break;
+                        }
+                        seen = Some(log);
+                    }
+                    Err(e) => {
+                        eprintln!("aros-server: WAL checkpoint failed: {e}");
+                        break;
                     }
                 }
-                Ok(_) => {}
-                Err(e) => eprintln!("aros-server: WAL checkpoint failed: {e}"),
             }
         }
     });
