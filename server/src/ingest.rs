@@ -211,7 +211,9 @@ const LIST: usize = 500;
 /// lookup of the first row each trial has stored ahead of its mark, the
 /// samples in multi-row inserts ([`rows`]: on SQLite, appended to the log
 /// or indexed at once), the new high-water marks computed from the round's
-/// seqs, then one `UPDATE … FROM` for the marks and one for the statuses.
+/// seqs, then one upsert of the marks (into the narrow `trial_marks`, so a
+/// round writes a few pages for them, not every active trial's row) and
+/// one `UPDATE … FROM` for the statuses.
 async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
     let backend = Backend::of_pool(pool);
@@ -223,7 +225,7 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
     let mut trials: HashMap<i64, TrialRow> = HashMap::with_capacity(ids.len());
     for chunk in ids.chunks(LIST) {
         let sql = format!(
-            "SELECT id, robot_id, status, high_water, sealed FROM trials WHERE id IN ({})",
+            "SELECT t.id, t.robot_id, t.status, m.high_water, t.sealed FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
             placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
         );
         let mut q = sqlx::query_as::<_, TrialColumns>(sqlx::AssertSqlSafe(sql));
@@ -307,17 +309,7 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
         }
     }
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
-    for chunk in changed.chunks(LIST) {
-        let sql = format!(
-            "WITH m(id, hw) AS (VALUES {}) UPDATE trials SET high_water = m.hw FROM m WHERE trials.id = m.id",
-            placeholders(backend, 1, chunk.len(), 2)
-        );
-        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
-        for (a, b) in chunk {
-            q = q.bind(*a).bind(*b);
-        }
-        q.execute(&mut *tx).await.map_err(storage)?;
-    }
+    set_marks(&mut tx, &changed).await.map_err(storage)?;
     // Queued trials that got their first samples start.
     for job in stored() {
         let Job::Telemetry { trial_id, rows, .. } = job else { continue };
@@ -368,6 +360,25 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
             })
         })
         .collect())
+}
+
+/// Sets trials' high-water marks, `(trial_id, mark)`: an upsert into the
+/// narrow `trial_marks` (migrations/sqlite/0008), a statement per
+/// [`LIST`] trials.
+pub(crate) async fn set_marks(tx: &mut crate::db::Conn, marks: &[(i64, i64)]) -> Result<(), sqlx::Error> {
+    let backend = Backend::of_conn(tx);
+    for chunk in marks.chunks(LIST) {
+        let sql = format!(
+            "INSERT INTO trial_marks (trial_id, high_water) VALUES {} ON CONFLICT (trial_id) DO UPDATE SET high_water = excluded.high_water",
+            placeholders(backend, 1, chunk.len(), 2)
+        );
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for (a, b) in chunk {
+            q = q.bind(*a).bind(*b);
+        }
+        q.execute(&mut *tx).await?;
+    }
+    Ok(())
 }
 
 /// Advances a trial's high-water mark from `mark` over the contiguous

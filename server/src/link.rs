@@ -198,7 +198,10 @@ struct TrialRow {
 
 async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRow, Reply> {
     let row: Option<(Option<i64>, String, Option<i64>, i64)> =
-        sqlx::query_as("SELECT robot_id, status, high_water, sealed FROM trials WHERE id = $1").bind(trial_id).fetch_optional(&st.pool).await?;
+        sqlx::query_as("SELECT t.robot_id, t.status, m.high_water, t.sealed FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id = $1")
+            .bind(trial_id)
+            .fetch_optional(&st.pool)
+            .await?;
     match row {
         Some((Some(owner), status, high_water, sealed)) if owner == robot_id => Ok(TrialRow {
             status: TrialStatus::parse(&status).ok_or_else(|| Reply::Error(format!("trial {trial_id} has an unknown status `{status}`")))?,

@@ -262,17 +262,21 @@ pub async fn store(st: &AppState, id: i64, r: &TrialResult) -> Result<(), sqlx::
         }
     };
     let to = TrialStatus::Running.apply(Event::Ended(state)).expect("running → end");
-    sqlx::query(
-        "UPDATE trials SET status = $1, error = $2, metrics = $3, high_water = $4, sealed = 1, compacted = 1, finished_at = $5 WHERE id = $6 AND status = 'running'",
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let ended = sqlx::query(
+        "UPDATE trials SET status = $1, error = $2, metrics = $3, sealed = 1, compacted = 1, finished_at = $4 WHERE id = $5 AND status = 'running'",
     )
     .bind(to.as_str())
     .bind(error)
     .bind(serde_json::to_string(&r.metrics).unwrap_or_default())
-    .bind(r.records.len() as i64 - 1)
     .bind(now())
     .bind(id)
-    .execute(&st.pool)
+    .execute(&mut *tx)
     .await?;
+    if ended.rows_affected() == 1 && !r.records.is_empty() {
+        crate::ingest::set_marks(&mut tx, &[(id, r.records.len() as i64 - 1)]).await?;
+    }
+    tx.commit().await?;
     Ok(())
 }
 

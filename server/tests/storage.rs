@@ -20,14 +20,14 @@ async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::tr
     .await
     .unwrap();
     let id = sqlx::query_scalar::<_, i64>(
-        "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, high_water, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'completed', $2, $3, 0) RETURNING id",
+        "INSERT INTO trials (kind, path_id, controller, params, config, status, sealed, created_at) VALUES ('simulation', $1, 'pd', '{}', '{}', 'completed', $2, 0) RETURNING id",
     )
     .bind(pid)
     .bind(false)
-    .bind(records.len() as i64 - 1)
     .fetch_one(pool)
     .await
     .unwrap();
+    sqlx::query("INSERT INTO trial_marks (trial_id, high_water) VALUES ($1, $2)").bind(id).bind(records.len() as i64 - 1).execute(pool).await.unwrap();
     for (seq, r) in records.iter().enumerate() {
         sqlx::query("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES ($1, $2, $3, $4)")
             .bind(id)
@@ -186,6 +186,8 @@ async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once(
     assert!(!ddl.contains("WITHOUT ROWID") && ddl.contains("AUTOINCREMENT") && !ddl.contains("UNIQUE"), "{ddl}");
     let (indexed,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry_index WHERE trial_id = 7").fetch_one(&pool).await.unwrap();
     assert_eq!(indexed as usize, records.len(), "every migrated row is indexed");
+    let (mark,): (i64,) = sqlx::query_as("SELECT high_water FROM trial_marks WHERE trial_id = 7").fetch_one(&pool).await.unwrap();
+    assert_eq!(mark, records.len() as i64 - 1, "the high-water mark moved to trial_marks");
     let got = telemetry::load(&pool, 7).await.unwrap();
     assert_eq!(got.len(), records.len(), "rows lost by the migration");
     for (i, (seq, r)) in got.iter().enumerate() {
