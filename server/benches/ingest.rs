@@ -2,7 +2,8 @@
 //! N fake agents speaking link protocol v1 over real WebSockets, each
 //! holding one robot trial and sending its 25 Hz samples, either as fast as
 //! the acks let it (flood: batches of 100, at most 4 unacknowledged) or in
-//! real time (one sample every 40 ms, as `aros-agent` sends them).
+//! real time (one sample every 40 ms and a live status every 250 ms, as
+//! `aros-agent` sends them).
 //!
 //! Each row prints samples stored per second, the ack latency (a batch's
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
@@ -38,6 +39,8 @@ const FLOOD_BATCH: u64 = 100;
 const FLOOD_WINDOW: usize = 4;
 /// The real-time agents' sample period [s].
 const PERIOD: Duration = Duration::from_millis(40);
+/// The real-time agents' live-status period, as `aros-agent`'s (4 Hz).
+const STATUS_PERIOD: Duration = Duration::from_millis(250);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Mode {
@@ -179,11 +182,21 @@ struct Ack {
     upto: u64,
 }
 
+fn live(trial: Option<i64>, progress: f64) -> Value {
+    json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": trial, "progress": progress,
+        "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0})
+}
+
+/// The live status a running agent sends every [`STATUS_PERIOD`].
+fn status(trial: i64, seq: u64) -> Message {
+    Message::Text(json!({"type": "status", "live": live(Some(trial), seq as f64 / 10_000.0), "trial": null}).to_string().into())
+}
+
 fn end_report(trial: i64, total: u64) -> Message {
-    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 1.0,
-        "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
     Message::Text(
-        json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": "completed", "total_samples": total, "reason": null}}).to_string().into(),
+        json!({"type": "status", "live": live(None, 1.0), "trial": {"trial_id": trial, "state": "completed", "total_samples": total, "reason": null}})
+            .to_string()
+            .into(),
     )
 }
 
@@ -215,6 +228,8 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
     // (last seq of the batch, when it was sent)
     let mut outstanding: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut next_send = Instant::now();
+    // Statuses spread over the period, as a fleet's agents are not in step.
+    let mut next_status = Instant::now() + STATUS_PERIOD.mul_f64((trial % 97) as f64 / 97.0);
     let on_ack = |text: &str, outstanding: &mut VecDeque<(u64, Instant)>, run: &mut AgentRun| {
         let Ok(Ack { kind, trial_id, upto }) = serde_json::from_str::<Ack>(text) else { return };
         if kind == "ack" && trial_id == trial {
@@ -237,9 +252,14 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
             next_send += PERIOD;
             continue;
         }
+        if mode == Mode::RealTime && Instant::now() >= next_status {
+            ws.send(status(trial, run.sent)).await.expect("send status");
+            next_status += STATUS_PERIOD;
+            continue;
+        }
         let wait = match mode {
             Mode::Flood => Duration::from_secs(10),
-            Mode::RealTime => next_send.saturating_duration_since(Instant::now()),
+            Mode::RealTime => next_send.min(next_status).saturating_duration_since(Instant::now()),
         };
         match tokio::time::timeout(wait, ws.next()).await {
             Ok(Some(Ok(Message::Text(t)))) => on_ack(&t, &mut outstanding, &mut run),
@@ -443,7 +463,7 @@ fn main() {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     let backends: &[Backend] = if std::env::var(aros_server::db::TEST_POSTGRES).is_ok() { &[Backend::Sqlite, Backend::Postgres] } else { &[Backend::Sqlite] };
     println!("AROS ingest benchmark: {} on 127.0.0.1, {backends:?}, link protocol v1 over WebSocket,", server_binary().display());
-    println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms per agent.\n");
+    println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms and a status every 250 ms per agent.\n");
     println!(
         "{:<10} {:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>13} {:>5} {:>5}",
         "backend", "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "bytes/sample", "lost", "dup"

@@ -9,7 +9,11 @@
 //! IMMEDIATE` transaction, and answers every job of the round. Under load a
 //! round carries hundreds of batches, so the per-transaction cost (the
 //! lock, the WAL append and sync) is shared; at rest a round is one batch
-//! and waits for nothing. Statuses are kept per robot, the latest wins.
+//! and waits for nothing. Statuses are kept per robot, the latest wins,
+//! and a robot's is written at most once per [`STATUS_WRITE_PERIOD`]
+//! ([`Statuses`]): an agent sends its live status at 4 Hz, watchers get
+//! every one as a live event, and the stored copy (`GET /robots`) is at
+//! most that period old.
 //!
 //! The writer runs on its own thread ([`Ingest::start`]), and a session
 //! does not wait for its batch's commit before it reads the next one
@@ -33,6 +37,12 @@ pub const QUEUE: usize = 4096;
 pub const MAX_ROUND_JOBS: usize = 4096;
 /// Samples committed in one round at most (a round closes at the first job past it).
 pub const MAX_ROUND_SAMPLES: usize = 20_000;
+
+/// How often a robot's live status is written at most [s]. Each write
+/// rewrites the robot's row's page; at 1000 agents sending 4 Hz statuses,
+/// writing every one cost the ingest benchmark's rt 1000 row ~50 ms of
+/// ack p99 (README, "Ingest benchmark").
+pub const STATUS_WRITE_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// One stored sample: seq, trial time, the record as JSON.
 pub type Row = (i64, f64, String);
@@ -113,13 +123,58 @@ impl Ingest {
     }
 }
 
+/// Robots' latest statuses, written at most once per
+/// [`STATUS_WRITE_PERIOD`] each: a status that comes sooner waits (and is
+/// replaced by a newer one), and is written once its robot's period is up.
+#[derive(Default)]
+struct Statuses {
+    /// Not written yet: robot → (status, when it came).
+    pending: HashMap<i64, (String, f64)>,
+    /// When each robot's status was last written.
+    written: HashMap<i64, std::time::Instant>,
+}
+
+impl Statuses {
+    fn offer(&mut self, robot_id: i64, status: String, at: f64) {
+        self.pending.insert(robot_id, (status, at));
+    }
+
+    /// How long until the first pending status is due (None: none pending).
+    fn next_due(&self, now: std::time::Instant) -> Option<std::time::Duration> {
+        self.pending.keys().map(|r| self.written.get(r).map_or(std::time::Duration::ZERO, |w| STATUS_WRITE_PERIOD.saturating_sub(now - *w))).min()
+    }
+
+    /// Takes the pending statuses that are due.
+    fn take_due(&mut self, now: std::time::Instant) -> Vec<(i64, (String, f64))> {
+        let due: Vec<i64> = self.pending.keys().copied().filter(|r| self.written.get(r).is_none_or(|w| now - *w >= STATUS_WRITE_PERIOD)).collect();
+        due.into_iter().filter_map(|r| self.pending.remove(&r).map(|s| (r, s))).collect()
+    }
+
+    /// Records a round's outcome: written, or back to pending (unless a newer one came).
+    fn settle(&mut self, taken: Vec<(i64, (String, f64))>, written: bool, now: std::time::Instant) {
+        for (r, s) in taken {
+            if written {
+                self.written.insert(r, now);
+            } else {
+                self.pending.entry(r).or_insert(s);
+            }
+        }
+        if self.written.len() > 2 * self.pending.len() + 4096 {
+            self.written.retain(|_, w| now - *w < STATUS_WRITE_PERIOD);
+        }
+    }
+}
+
 async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     let mut since = std::time::Instant::now();
     let mut indexing: Option<TailIndexing> = None;
+    let mut statuses = Statuses::default();
     loop {
         // SQLite's tail of rows gets its index about once a period (see
-        // `crate::telemetry::rows`), a part between two rounds, idle or not.
+        // `crate::telemetry::rows`), a part between two rounds, idle or not;
+        // statuses that wait are written once due, idle or not.
         let wait = if indexing.is_some() { std::time::Duration::ZERO } else { rows::INDEX_PERIOD.saturating_sub(since.elapsed()) };
+        let wait = statuses.next_due(std::time::Instant::now()).map_or(wait, |d| wait.min(d));
         let first = match tokio::time::timeout(wait, rx.recv()).await {
             Ok(Some(j)) => Some(j),
             Ok(None) => return,
@@ -148,10 +203,9 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
                 }
             }
         }
-        let Some(first) = first else { continue };
-        let mut round = vec![first];
-        let mut samples = round_samples(&round[0]);
-        while round.len() < MAX_ROUND_JOBS && samples < MAX_ROUND_SAMPLES {
+        let mut round: Vec<Job> = first.into_iter().collect();
+        let mut samples = round.first().map_or(0, round_samples);
+        while !round.is_empty() && round.len() < MAX_ROUND_JOBS && samples < MAX_ROUND_SAMPLES {
             match rx.try_recv() {
                 Ok(j) => {
                     samples += round_samples(&j);
@@ -160,7 +214,23 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
                 Err(_) => break,
             }
         }
-        let result = commit(&pool, &round).await;
+        let round: Vec<Job> = round
+            .into_iter()
+            .filter_map(|j| match j {
+                Job::Status { robot_id, status, at } => {
+                    statuses.offer(robot_id, status, at);
+                    None
+                }
+                j => Some(j),
+            })
+            .collect();
+        let now = std::time::Instant::now();
+        let due = statuses.take_due(now);
+        if round.is_empty() && due.is_empty() {
+            continue;
+        }
+        let result = commit(&pool, &round, &due).await;
+        statuses.settle(due, result.is_ok(), now);
         let mut i = 0;
         for job in round {
             if let Job::Telemetry { done, .. } = job {
@@ -214,7 +284,7 @@ const LIST: usize = 500;
 /// seqs, then one upsert of the marks (into the narrow `trial_marks`, so a
 /// round writes a few pages for them, not every active trial's row) and
 /// one `UPDATE … FROM` for the statuses.
-async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
+async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
     let backend = Backend::of_pool(pool);
     let mut tx = crate::db::begin_write(pool).await.map_err(storage)?;
@@ -325,22 +395,15 @@ async fn commit(pool: &Pool, round: &[Job]) -> Result<Vec<Result<Option<i64>, In
                 .map_err(storage)?;
         }
     }
-    // Statuses: the latest of each robot, in one statement per chunk.
-    let mut latest: HashMap<i64, (&str, f64)> = HashMap::new();
-    for job in round {
-        if let Job::Status { robot_id, status, at } = job {
-            latest.insert(*robot_id, (status, *at));
-        }
-    }
-    let latest: Vec<(i64, (&str, f64))> = latest.into_iter().collect();
-    for chunk in latest.chunks(LIST) {
+    // Statuses that are due, in one statement per chunk.
+    for chunk in statuses.chunks(LIST) {
         let sql = format!(
             "WITH s(id, at, status) AS (VALUES {}) UPDATE robots SET last_seen = s.at, status = s.status FROM s WHERE robots.id = s.id",
             placeholders(backend, 1, chunk.len(), 3)
         );
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (id, (status, at)) in chunk {
-            q = q.bind(*id).bind(*at).bind(*status);
+            q = q.bind(*id).bind(*at).bind(status.as_str());
         }
         q.execute(&mut *tx).await.map_err(storage)?;
     }
@@ -396,5 +459,41 @@ async fn advance_mark(tx: &mut crate::db::Conn, trial_id: i64, mut mark: i64) ->
         if next.len() < 1000 || next.last().is_some_and(|&l| l != mark) {
             return Ok(mark);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Statuses, STATUS_WRITE_PERIOD};
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_robots_status_is_written_at_most_once_a_period_and_the_latest_is_never_lost() {
+        let t0 = Instant::now();
+        let mut s = Statuses::default();
+        s.offer(1, "a".into(), 0.0);
+        let due = s.take_due(t0);
+        assert_eq!(due, vec![(1, ("a".to_string(), 0.0))], "a robot's first status is written at once");
+        s.settle(due, true, t0);
+        // Three more within the period: none is written, the latest waits.
+        for (i, text) in ["b", "c", "d"].iter().enumerate() {
+            let at = t0 + Duration::from_millis(250 * (i as u64 + 1));
+            s.offer(1, text.to_string(), i as f64);
+            assert!(s.take_due(at).is_empty(), "status {text} written within the period");
+        }
+        assert_eq!(s.next_due(t0 + Duration::from_millis(750)), Some(Duration::from_millis(250)));
+        // Once due, the latest is written; a failed write keeps it pending,
+        // unless a newer one came meanwhile.
+        let due = s.take_due(t0 + STATUS_WRITE_PERIOD);
+        assert_eq!(due, vec![(1, ("d".to_string(), 2.0))]);
+        s.settle(due.clone(), false, t0 + STATUS_WRITE_PERIOD);
+        assert_eq!(s.take_due(t0 + STATUS_WRITE_PERIOD), due, "a failed write is retried");
+        s.offer(1, "e".into(), 3.0);
+        s.settle(due, false, t0 + STATUS_WRITE_PERIOD);
+        assert_eq!(s.take_due(t0 + STATUS_WRITE_PERIOD), vec![(1, ("e".to_string(), 3.0))], "a newer status wins over a failed one");
+        // Another robot is not held back by the first.
+        s.offer(2, "x".into(), 0.0);
+        assert_eq!(s.take_due(t0 + STATUS_WRITE_PERIOD).len(), 1);
+        assert_eq!(s.next_due(t0), None, "nothing pending");
     }
 }
