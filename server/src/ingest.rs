@@ -75,7 +75,16 @@ pub struct Pending(oneshot::Receiver<Result<Option<i64>, IngestError>>);
 impl Pending {
     /// Waits for the round that holds the batch to commit.
     pub async fn answer(self) -> Result<Option<i64>, IngestError> {
-        self.0.await.map_err(|_| IngestError::Stopped)?
+        self.await
+    }
+}
+
+/// Waiting by reference ([`crate::outbox`] waits for one batch at a time
+/// while it serves other messages).
+impl std::future::Future for Pending {
+    type Output = Result<Option<i64>, IngestError>;
+    fn poll(mut self: std::pin::Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> std::task::Poll<Self::Output> {
+        std::pin::Pin::new(&mut self.0).poll(cx).map(|r| r.unwrap_or(Err(IngestError::Stopped)))
     }
 }
 

@@ -12,7 +12,7 @@
 //! * [`link`]: the agent link, one session per robot.
 //! * [`sessions`]: the workers the link's sessions run on, apart from the API's.
 //! * [`ingest`]: the link's writer, telemetry and statuses in group commits.
-//! * [`acks`]: a link session's batches in flight, acknowledged in order once committed.
+//! * [`outbox`]: a link session's one socket writer: control first, then replies and the acks of batches in flight, in order.
 //! * [`wal`]: SQLite's WAL checkpoints, in the background instead of in the writer's commits.
 //! * [`listener`]: the HTTP listener: header-read and idle timeouts, a connection cap.
 //! * [`sim`]: simulations, the trial runner of `aros_agent` in-process.
@@ -22,7 +22,6 @@
 //! crate is the imperative shell around it.
 
 pub mod accounts;
-pub mod acks;
 pub mod api;
 pub mod audit;
 pub mod auth;
@@ -36,6 +35,7 @@ pub mod link;
 pub mod listener;
 pub mod live_event;
 pub mod mcap_export;
+pub mod outbox;
 pub mod replicas;
 pub mod sessions;
 pub mod sim;

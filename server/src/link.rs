@@ -6,26 +6,27 @@
 //! status for dashboards. Metrics of a finished robot trial are computed
 //! here from the stored telemetry with the CLI's code, off the async workers.
 //!
-//! Every queue is bounded. Replies (acks, errors) wait for room, so an agent
-//! that sends without reading is slowed by TCP, not buffered; a send that
-//! does not finish within [`SEND_TIMEOUT`], or a link silent for
+//! Every queue is bounded. Replies (acks, errors) wait for room in the
+//! session's [`crate::outbox`], so an agent that sends without reading is
+//! slowed by TCP, not buffered; a send that does not finish within
+//! [`crate::outbox::SEND_TIMEOUT`], or a link silent for
 //! [`IDLE_TIMEOUT`], closes the session. Error replies quote at most
 //! [`crate::error::MAX_ECHO`] bytes of the input.
 
-use crate::acks::Acks;
 use crate::auth::{principal, Principal};
 use crate::db::now;
 use crate::error::{clip, ApiError};
 use crate::lifecycle::{Event, TrialStatus};
 use crate::live_event::{LinkState, LiveEvent, LiveSample};
+use crate::outbox::{Outbox, SEND_TIMEOUT};
 use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
 use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, FEATURE_ENDED, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
 use aros_agent::trial::MOTOR_DT;
-use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::response::Response;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::StreamExt;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
@@ -37,14 +38,8 @@ pub const MAX_MESSAGE: usize = MAX_AGENT_MESSAGE;
 /// 25 Hz that is 3 GB/s of memset and 128 MiB of buffers. A 25 Hz batch is
 /// about 500 bytes, a flood batch of 100 samples about 48 KiB (three reads).
 pub const READ_BUFFER: usize = 16 << 10;
-/// Replies waiting to be written to one agent.
-pub const REPLY_QUEUE: usize = 256;
-/// A frame to the agent must be written within this.
-pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
 /// An agent sends a status every 250 ms; a link silent this long is dead.
 pub const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
-/// WebSocket close code for a session the server ends (replaced, revoked, refused).
-const CLOSE_POLICY: u16 = 4000;
 
 static CONNECTION: AtomicU64 = AtomicU64::new(1);
 
@@ -77,42 +72,14 @@ enum End {
 }
 
 async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
-    let (mut tx, mut rx) = socket.split();
-    let (control, mut control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
-    let (reply, mut reply_rx) = mpsc::channel::<ServerMsg>(REPLY_QUEUE);
+    let (tx, mut rx) = socket.split();
+    let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
-    let (close_tx, mut close_rx) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     st.attach(robot_id, AgentSession { conn, control, kick }).await;
     st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
-    // The writer: commands before replies; a close reason ends it with a close frame.
-    let writer = tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                biased;
-                r = close_rx.changed() => {
-                    let reason = if r.is_ok() { close_rx.borrow().clone() } else { None };
-                    if let Some(reason) = reason {
-                        let text = serde_json::to_string(&ServerMsg::Error { message: reason.clone() }).unwrap_or_default();
-                        let _ = tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Text(text.into()))).await;
-                        let frame = CloseFrame { code: CLOSE_POLICY, reason: clip_close(&reason).into() };
-                        let _ = tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Close(Some(frame)))).await;
-                    }
-                    return;
-                }
-                Some(m) = control_rx.recv() => m,
-                Some(m) = reply_rx.recv() => m,
-                else => return,
-            };
-            let Ok(text) = serde_json::to_string(&msg) else { continue };
-            match tokio::time::timeout(SEND_TIMEOUT, tx.send(Message::Text(text.into()))).await {
-                Ok(Ok(())) => {}
-                _ => return,
-            }
-        }
-    });
+    let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
     let mut peer = Peer::default();
-    let acks = Acks::start(st.clone(), robot_id, reply.clone());
     let end = loop {
         let next = tokio::select! {
             _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
@@ -125,17 +92,18 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
             Ok(Some(Ok(_))) => continue,
         };
         let outcome = match Incoming::parse(&text) {
-            Ok(m) => on_message(&st, robot_id, m, &reply, &acks, &mut peer).await,
+            Ok(m) => on_message(&st, robot_id, m, &out, &mut peer).await,
             Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
         };
         match outcome {
             Ok(()) => {}
             Err(Reply::Error(e)) => {
                 // Waits for room: an agent that does not read is slowed, not buffered.
-                if reply.send(ServerMsg::Error { message: clip(&e) }).await.is_err() {
+                if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
                     break End::Quiet;
                 }
             }
+            Err(Reply::Closed) => break End::Quiet,
             Err(Reply::Close(e)) => break End::Refused(e),
         }
     };
@@ -144,22 +112,10 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
         End::Kicked(r) | End::Refused(r) => Some(r),
     };
     // The batches already committed are acknowledged before the close.
-    let _ = tokio::time::timeout(SEND_TIMEOUT, acks.finish()).await;
-    let _ = close_tx.send(reason.clone());
-    drop(reply);
-    let _ = tokio::time::timeout(SEND_TIMEOUT * 2, writer).await;
+    out.close(reason.clone(), SEND_TIMEOUT * 3).await;
     if st.detach(robot_id, conn).await {
         st.publish(LiveEvent::Robot { robot_id, link: LinkState::Offline, reason });
     }
-}
-
-/// A close frame's reason is at most 123 bytes.
-fn clip_close(reason: &str) -> String {
-    let mut end = reason.len().min(120);
-    while !reason.is_char_boundary(end) {
-        end -= 1;
-    }
-    reason[..end].to_string()
 }
 
 /// What the server knows of the peer from its hello.
@@ -175,6 +131,14 @@ enum Reply {
     Error(String),
     /// Tell the agent and close the link (wrong protocol).
     Close(String),
+    /// The socket is gone ([`crate::outbox::Closed`]): end the session.
+    Closed,
+}
+
+impl From<crate::outbox::Closed> for Reply {
+    fn from(_: crate::outbox::Closed) -> Self {
+        Reply::Closed
+    }
 }
 
 impl From<crate::telemetry::LoadError> for Reply {
@@ -274,9 +238,9 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
     i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, reply: &mpsc::Sender<ServerMsg>, acks: &Acks, peer: &mut Peer) -> Result<(), Reply> {
+async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, out: &Outbox, peer: &mut Peer) -> Result<(), Reply> {
     let m = match m {
-        Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, acks).await,
+        Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, out).await,
         Incoming::Other(m) => m,
     };
     match m {
@@ -299,7 +263,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, reply: &mpsc:
         AgentMsg::Telemetry { trial_id, samples } => {
             // Read by the general path: its records are written out again.
             let texts: Vec<String> = samples.iter().map(|s| serde_json::to_string(&s.record).unwrap_or_default()).collect();
-            on_telemetry(st, robot_id, trial_id, samples.into_iter().zip(texts.iter().map(String::as_str)).collect(), acks).await?;
+            on_telemetry(st, robot_id, trial_id, samples.into_iter().zip(texts.iter().map(String::as_str)).collect(), out).await?;
         }
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
@@ -309,8 +273,8 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, reply: &mpsc:
             if let Some(r) = trial {
                 // The report is checked against what is stored: the
                 // telemetry sent before it first.
-                acks.flush().await;
-                on_report(st, robot_id, r, reply, peer).await?;
+                out.flush().await;
+                on_report(st, robot_id, r, out, peer).await?;
             }
         }
     }
@@ -321,11 +285,11 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, reply: &mpsc:
 /// the writer, which checks the trial (this robot's; sealed: resends only)
 /// in its transaction; the ack (and the live samples) follow the commit,
 /// in order, while the session reads on.
-async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<(Sample, &str)>, acks: &Acks) -> Result<(), Reply> {
+async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<(Sample, &str)>, out: &Outbox) -> Result<(), Reply> {
     let rows = samples.iter().map(|(s, text)| Ok((checked_seq(s)?, s.record.t, text.to_string()))).collect::<Result<Vec<_>, Reply>>()?;
     let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
     let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|(s, _)| LiveSample::of(&s.record)).collect());
-    acks.push(trial_id, pending, live).await;
+    out.push(trial_id, pending, live).await?;
     Ok(())
 }
 
@@ -357,7 +321,7 @@ async fn reconcile(st: &AppState, robot_id: i64, held: &[i64]) -> Result<(), Rep
     Ok(())
 }
 
-async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::Sender<ServerMsg>, peer: &Peer) -> Result<(), Reply> {
+async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &Outbox, peer: &Peer) -> Result<(), Reply> {
     let trial = trial_of(st, robot_id, r.trial_id).await?;
     if r.state == TrialState::Running {
         return Ok(());
@@ -379,10 +343,10 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     if trial.sealed {
         // Already settled: acknowledge again so the agent drops its spool, change nothing.
         if total > 0 {
-            let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
+            out.reply(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await?;
         }
         if peer.ended {
-            let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+            out.reply(ServerMsg::Ended { trial_id: r.trial_id }).await?;
         }
         return Ok(());
     }
@@ -404,10 +368,10 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, reply: &mpsc::S
     // Acknowledge the last sample again; an empty trial has none to claim
     // (its end is confirmed by `ended` alone).
     if total > 0 {
-        let _ = reply.send(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await;
+        out.reply(ServerMsg::Ack { trial_id: r.trial_id, upto: (total - 1) as u64 }).await?;
     }
     if peer.ended {
-        let _ = reply.send(ServerMsg::Ended { trial_id: r.trial_id }).await;
+        out.reply(ServerMsg::Ended { trial_id: r.trial_id }).await?;
     }
     Ok(())
 }
