@@ -2,8 +2,9 @@
 """Calibrate the simulated world on one controller, then predict the others.
 
 The twin's disturbance parameters (`aros_agent::sim::disturbance`: ground
-friction and rolling resistance, the number and size of the patches of other
-ground, the RTK-fixed GNSS noise and how long a fix lasts) are fitted so that
+friction and rolling resistance, the number of the patches of other ground,
+the RTK-fixed GNSS noise, the IMU's gyro noise and its yaw's magnetic error)
+are fitted so that
 the simulated NMPC, the paper's reference optimal controller, matches the
 paper's NMPC row of Tables 2 and 3. Nothing is tuned against the other five
 rows: those are then *predicted* with the paper-faithful controllers
@@ -70,6 +71,8 @@ KNOBS = [
     ("rolling", 0.5, 2.0, 1.0),
     ("patches", 0, 40, 10),
     ("gnss_fixed_sigma", 0.007, 0.05, 0.01),
+    ("imu_gyro_noise", 0.0003, 0.003, 0.001),
+    ("imu_yaw_error_deg", 0.5, 3.0, 1.0),
 ]
 
 
@@ -81,7 +84,7 @@ def disturbance(theta):
     d = {}
     for (name, lo, hi, _), v in zip(KNOBS, theta):
         v = min(hi, max(lo, v))
-        d[name] = int(round(v)) if name == "patches" else round(v, 5)
+        d[name] = int(round(v)) if name == "patches" else round(v, 6 if name == "imu_gyro_noise" else 5)
     return d
 
 
@@ -163,7 +166,7 @@ def fit(args):
         return c
 
     x0 = [k[3] for k in KNOBS]
-    steps = [0.15, 0.4, 10, 0.01]
+    steps = [0.15, 0.4, 10, 0.01, 0.0005, 0.5]
     base_cost = cost(x0)
     best, best_cost, evals = nelder_mead(cost, x0, steps, args.max_evals, lambda m: print(m, file=sys.stderr))
     d = disturbance(best)
@@ -550,7 +553,7 @@ def main():
     p.add_argument("--agent", default="target/release/aros-agent")
     p.add_argument("--out", default="docs/twin")
     p.add_argument("--seeds", type=int, default=None, help="fit: 3, predict: 10")
-    p.add_argument("--max-evals", type=int, default=40)
+    p.add_argument("--max-evals", type=int, default=60)
     p.add_argument("--svg", default=None, help="sweep: where the SVG goes (default OUT/sensitivity.svg)")
     p.add_argument("--validation", default=None, help="predict: also write the section into this Markdown file (docs/validation.md)")
     args = p.parse_args()

@@ -194,6 +194,7 @@ pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
     w.set_gnss_noise(cfg.disturbance.gnss_fixed_sigma, cfg.disturbance.gnss_fixed_mean_s);
     w.set_gnss_outages(cfg.disturbance.gnss_outage_s, cfg.disturbance.gnss_outage_every_s);
     w.set_command_delay(cfg.disturbance.command_delay_s);
+    w.set_imu_noise(cfg.disturbance.imu_gyro_noise, cfg.disturbance.imu_yaw_error_deg.to_radians());
     w
 }
 

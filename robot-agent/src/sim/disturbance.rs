@@ -44,6 +44,18 @@ pub struct Disturbance {
     /// on it [s]: the serial or CAN link and the motor controllers' own
     /// cycle. 0 (the default) is none. Range 0–0.2 (five 25 Hz periods).
     pub command_delay_s: f64,
+    /// The IMU's gyro white noise σ [rad/s], per sample at the 14 Hz the
+    /// estimator takes it. 1e-3 is the UM7 ROS driver's 0.06 °/s
+    /// ("obtained experimentally, no device spec exists"); a MEMS gyro of
+    /// its class (MPU-6000: 0.30 °/√h angular random walk) gives 0.33e-3
+    /// at 14 Hz, and vibration on a field chassis adds to it. Range
+    /// 0.3e-3–3e-3.
+    pub imu_gyro_noise: f64,
+    /// σ of the IMU yaw's slowly wandering magnetic error [°] (τ 60 s):
+    /// steel posts and wires in the rows bend the field. The UM7 ROS
+    /// driver gives 3° per axis, from the datasheet's dynamic accuracy.
+    /// Range 0.5–3.
+    pub imu_yaw_error_deg: f64,
 }
 
 impl Default for Disturbance {
@@ -59,6 +71,8 @@ impl Default for Disturbance {
             gnss_outage_every_s: 120.0,
             actuator_lag: 1.0,
             command_delay_s: 0.0,
+            imu_gyro_noise: 1e-3,
+            imu_yaw_error_deg: 1.0,
         }
     }
 }
@@ -91,7 +105,9 @@ impl Disturbance {
         check("gnss_outage_s", "[0, 50] s", self.gnss_outage_s, 0.0, 50.0)?;
         check("gnss_outage_every_s", "[60, 600] s", self.gnss_outage_every_s, 60.0, 600.0)?;
         check("actuator_lag", "[0.5, 6]", self.actuator_lag, 0.5, 6.0)?;
-        check("command_delay_s", "[0, 0.2] s", self.command_delay_s, 0.0, 0.2)
+        check("command_delay_s", "[0, 0.2] s", self.command_delay_s, 0.0, 0.2)?;
+        check("imu_gyro_noise", "[0.0003, 0.003] rad/s", self.imu_gyro_noise, 0.0003, 0.003)?;
+        check("imu_yaw_error_deg", "[0.5, 3] °", self.imu_yaw_error_deg, 0.5, 3.0)
     }
 }
 
@@ -110,5 +126,7 @@ mod tests {
         assert!(serde_json::from_str::<Disturbance>(r#"{"frction": 0.8}"#).is_err(), "a misspelt knob is refused");
         assert_eq!(Disturbance { command_delay_s: 0.5, ..Default::default() }.validate().unwrap_err().field, "command_delay_s");
         assert_eq!(Disturbance { actuator_lag: 0.0, ..Default::default() }.validate().unwrap_err().field, "actuator_lag");
+        assert_eq!(Disturbance { imu_gyro_noise: 0.01, ..Default::default() }.validate().unwrap_err().field, "imu_gyro_noise");
+        assert_eq!(Disturbance { imu_yaw_error_deg: 0.0, ..Default::default() }.validate().unwrap_err().field, "imu_yaw_error_deg");
     }
 }

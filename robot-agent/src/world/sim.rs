@@ -59,6 +59,12 @@ impl SimWorld {
         self.gnss.fixed_mean_s = fixed_mean_s;
     }
 
+    /// The IMU's gyro white noise σ [rad/s] and its yaw's magnetic error σ [rad].
+    pub fn set_imu_noise(&mut self, gyro_noise: f64, yaw_error_sigma: f64) {
+        self.imu.gyro_noise = gyro_noise;
+        self.imu.yaw_error_sigma = yaw_error_sigma;
+    }
+
     /// Schedules GNSS outages (none when `length_s` is 0).
     pub fn set_gnss_outages(&mut self, length_s: f64, every_s: f64) {
         self.gnss.outages = (length_s > 0.0).then_some(crate::sensors::gnss::Outages { length_s, every_s });
