@@ -7,7 +7,7 @@
 # paper variants (the "What the twin predicts" section), the sensitivity
 # sweep (docs/sensitivity.svg), the T-turn geometry table and where the
 # error accrues (lanes against turns), and the experiments on the gaps
-# the prediction leaves (causes). 18 to 28
+# the prediction leaves (causes). 17 to 28
 # minutes on 2 cores. The prose around the tables quotes figures from the
 # run it was written with; read it again after a rerun.
 set -euo pipefail
