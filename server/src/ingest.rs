@@ -40,8 +40,9 @@ pub const MAX_ROUND_SAMPLES: usize = 20_000;
 
 /// How often a robot's live status is written at most [s]. Each write
 /// rewrites the robot's row's page; at 1000 agents sending 4 Hz statuses,
-/// writing every one cost the ingest benchmark's rt 1000 row ~50 ms of
-/// ack p99 (README, "Ingest benchmark").
+/// writing each robot's at most once a second took 5–41 ms off the ingest
+/// benchmark's rt 1000 ack p99 (two pairs, README, "Telemetry ingest at
+/// scale").
 pub const STATUS_WRITE_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// One stored sample: seq, trial time, the record as JSON.
@@ -167,9 +168,6 @@ impl Statuses {
             } else {
                 self.pending.entry(r).or_insert(s);
             }
-        }
-        if self.written.len() > 2 * self.pending.len() + 4096 {
-            self.written.retain(|_, w| now - *w < STATUS_WRITE_PERIOD);
         }
     }
 }
