@@ -31,6 +31,7 @@ pub mod demo;
 pub mod error;
 pub mod ingest;
 pub mod lifecycle;
+pub mod linger;
 pub mod link;
 pub mod listener;
 pub mod live_event;

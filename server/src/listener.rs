@@ -18,6 +18,10 @@
 //!   [`Limits::request_timeout`]; WebSocket sessions, once upgraded, have
 //!   their own idle timeouts.
 //!
+//! * **Lingering close** ([`crate::linger`]): a connection closed while its
+//!   client is still sending (after a `413`, say) is drained for up to 2 s
+//!   first, so the client reads the answer instead of a reset.
+//!
 //! Shutdown is graceful: connections finish their requests, bounded by 5 s.
 
 use axum::Router;
@@ -104,6 +108,7 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
     let app = layers(app, &limits);
     let permits = Arc::new(Semaphore::new(limits.max_connections.max(1)));
     let pool = Arc::new(Pool::default());
+    let lingerers = crate::linger::Lingerers::default();
     let mut builder = Builder::new(TokioExecutor::new());
     builder.http1().timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout.min(Duration::from_secs(30))).keep_alive(true);
     builder.http2().timer(TokioTimer::new()).keep_alive_interval(Some(Duration::from_secs(20)));
@@ -141,7 +146,7 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
             marker.requested.store(true, Ordering::Relaxed);
             req
         }));
-        let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), svc).into_owned();
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers.clone())), svc).into_owned();
         let conn = graceful.watch(conn);
         let pool = pool.clone();
         tokio::spawn(async move {
