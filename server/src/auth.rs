@@ -133,7 +133,8 @@ pub struct Actor {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Principal {
     Person(Actor),
-    Robot(i64),
+    /// A robot, and the token it used (a session re-checks it once attached).
+    Robot(i64, Credential),
 }
 
 /// The session cookie's name.
@@ -167,7 +168,7 @@ pub async fn by_token(pool: &Pool, token: &str) -> Result<Option<Principal>, sql
         Some((role, _, label)) if role == "operator" => {
             Some(Principal::Person(Actor { name: format!("token {label}"), role: Role::Admin, credential: Credential::Token(h) }))
         }
-        Some((_, Some(id), _)) => Some(Principal::Robot(id)),
+        Some((_, Some(id), _)) => Some(Principal::Robot(id, Credential::Token(h))),
         _ => None,
     })
 }
@@ -199,7 +200,7 @@ async fn person(state: &AppState, parts: &Parts, needed: Role) -> Result<Actor, 
     match principal(state, parts).await? {
         Principal::Person(a) if a.role >= needed => Ok(a),
         Principal::Person(a) => Err(ApiError::Forbidden(format!("{} is signed in as {}; this needs the {} role", a.name, a.role.as_str(), needed.as_str()))),
-        Principal::Robot(_) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
+        Principal::Robot(..) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
     }
 }
 

@@ -17,7 +17,7 @@
 //!
 //! The writer runs on its own thread ([`Ingest::start`]), and a session
 //! does not wait for its batch's commit before it reads the next one
-//! ([`crate::acks`]), so one agent's batches can share a round.
+//! ([`crate::outbox`]), so one agent's batches can share a round.
 //!
 //! The queue is bounded ([`QUEUE`]): a session waits for room, so a flood
 //! slows its agents through TCP instead of growing memory. A round that

@@ -13,7 +13,7 @@
 //! [`IDLE_TIMEOUT`], closes the session. Error replies quote at most
 //! [`crate::error::MAX_ECHO`] bytes of the input.
 
-use crate::auth::{principal, Principal};
+use crate::auth::{principal, still_valid, Credential, Principal};
 use crate::db::now;
 use crate::error::{clip, ApiError};
 use crate::lifecycle::{Event, TrialStatus};
@@ -41,26 +41,29 @@ pub const READ_BUFFER: usize = 16 << 10;
 /// An agent sends a status every 250 ms; a link silent this long is dead.
 pub const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 
+/// Why a session ends when its robot's token is revoked.
+pub const TOKEN_REVOKED: &str = "the robot's token was revoked";
+
 static CONNECTION: AtomicU64 = AtomicU64::new(1);
 
-pub struct Robot(pub i64);
+pub struct Robot(pub i64, pub Credential);
 
 impl FromRequestParts<AppState> for Robot {
     type Rejection = ApiError;
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         match principal(state, parts).await? {
-            Principal::Robot(id) => Ok(Robot(id)),
+            Principal::Robot(id, credential) => Ok(Robot(id, credential)),
             Principal::Person(_) => Err(ApiError::Forbidden("the agent link takes a robot token".into())),
         }
     }
 }
 
 #[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
-pub async fn agent_ws(Robot(robot_id): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
+pub async fn agent_ws(Robot(robot_id, credential): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
     // The session runs on the sessions' workers, not on the API's (see `crate::sessions`).
     ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).read_buffer_size(READ_BUFFER).on_upgrade(move |socket| async move {
         let sessions = st.sessions.clone();
-        let _ = sessions.spawn(handle(st, robot_id, socket)).await;
+        let _ = sessions.spawn(handle(st, robot_id, credential, socket)).await;
     })
 }
 
@@ -71,7 +74,7 @@ enum End {
     Refused(String),
 }
 
-async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
+async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: WebSocket) {
     let (tx, mut rx) = socket.split();
     let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
@@ -80,31 +83,38 @@ async fn handle(st: AppState, robot_id: i64, socket: WebSocket) {
     st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
     let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
     let mut peer = Peer::default();
-    let end = loop {
-        let next = tokio::select! {
-            _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
-            n = tokio::time::timeout(IDLE_TIMEOUT, rx.next()) => n,
-        };
-        let text = match next {
-            Err(_) => break End::Refused(format!("no message for {} s", IDLE_TIMEOUT.as_secs())),
-            Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break End::Quiet,
-            Ok(Some(Ok(Message::Text(t)))) => t,
-            Ok(Some(Ok(_))) => continue,
-        };
-        let outcome = match Incoming::parse(&text) {
-            Ok(m) => on_message(&st, robot_id, m, &out, &mut peer).await,
-            Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
-        };
-        match outcome {
-            Ok(()) => {}
-            Err(Reply::Error(e)) => {
-                // Waits for room: an agent that does not read is slowed, not buffered.
-                if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
-                    break End::Quiet;
+    // A token revoked after the upgrade checked it but before the session
+    // was attached found no session to close: checked again once attached.
+    let revoked = matches!(still_valid(&st.pool, &credential).await, Ok(false));
+    let end = if revoked {
+        End::Kicked(TOKEN_REVOKED.into())
+    } else {
+        loop {
+            let next = tokio::select! {
+                _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
+                n = tokio::time::timeout(IDLE_TIMEOUT, rx.next()) => n,
+            };
+            let text = match next {
+                Err(_) => break End::Refused(format!("no message for {} s", IDLE_TIMEOUT.as_secs())),
+                Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break End::Quiet,
+                Ok(Some(Ok(Message::Text(t)))) => t,
+                Ok(Some(Ok(_))) => continue,
+            };
+            let outcome = match Incoming::parse(&text) {
+                Ok(m) => on_message(&st, robot_id, m, &out, &mut peer).await,
+                Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
+            };
+            match outcome {
+                Ok(()) => {}
+                Err(Reply::Error(e)) => {
+                    // Waits for room: an agent that does not read is slowed, not buffered.
+                    if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
+                        break End::Quiet;
+                    }
                 }
+                Err(Reply::Closed) => break End::Quiet,
+                Err(Reply::Close(e)) => break End::Refused(e),
             }
-            Err(Reply::Closed) => break End::Quiet,
-            Err(Reply::Close(e)) => break End::Refused(e),
         }
     };
     let reason = match end {

@@ -29,7 +29,7 @@ impl FromRequestParts<AppState> for LiveAuth {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
         match principal(state, parts).await {
             Ok(Principal::Person(a)) => Ok(LiveAuth(Some(a))),
-            Ok(Principal::Robot(_)) => Err(crate::error::ApiError::Forbidden("robot tokens may only use the agent link".into())),
+            Ok(Principal::Robot(..)) => Err(crate::error::ApiError::Forbidden("robot tokens may only use the agent link".into())),
             // No credential, or a stale cookie: the first message may still
             // authenticate. A wrong bearer token is refused at once.
             Err(crate::error::ApiError::Unauthorized) if !parts.headers.contains_key(axum::http::header::AUTHORIZATION) => Ok(LiveAuth(None)),
@@ -69,7 +69,7 @@ async fn first_message(st: &AppState, socket: &mut WebSocket) -> Option<Actor> {
     let FirstMessage::Auth { token } = serde_json::from_str(&text).ok()?;
     match by_token(&st.pool, token.trim()).await.ok()?? {
         Principal::Person(a) => Some(a),
-        Principal::Robot(_) => None,
+        Principal::Robot(..) => None,
     }
 }
 

@@ -101,7 +101,7 @@ pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<
     tx.commit().await?;
     audit::record(&st.pool, &a, Action::TokenRevoke, Target { robot_id, trial_id: None, detail: format!("{role} token {id}") }).await;
     if let Some(robot) = robot_id {
-        st.disconnect(robot, "the robot's token was revoked").await;
+        st.disconnect(robot, crate::link::TOKEN_REVOKED).await;
     }
     Ok(StatusCode::NO_CONTENT)
 }
