@@ -45,8 +45,8 @@ pub const MAX_ROUND_SAMPLES: usize = 20_000;
 /// scale").
 pub const STATUS_WRITE_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
-/// One stored sample: seq, trial time, the record as JSON.
-pub type Row = (i64, f64, String);
+/// One stored sample: seq, trial time, the record's row ([`crate::telemetry::row`]).
+pub type Row = (i64, f64, Vec<u8>);
 
 /// Why a batch was not stored.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -362,7 +362,7 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
         let stored_upto = mark;
         let first_ahead = stored_ahead.get(&trial_id).copied().unwrap_or(i64::MAX);
         for r in rows.iter().filter(|r| r.0 > stored_upto) {
-            let row = (trial_id, r.0, r.1, r.2.as_str());
+            let row = (trial_id, r.0, r.1, r.2.as_slice());
             // Sorted: once a seq skips, every later one is past the gap;
             // the chain also stops where rows stored earlier begin.
             if r.0 == mark + 1 && r.0 < first_ahead {

@@ -186,22 +186,20 @@ async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRo
     }
 }
 
-/// An agent message as the session reads it: a telemetry batch with each
-/// sample's record both typed and as the agent wrote it (the row stores
-/// that text, so it is not written out again), or any other message.
-enum Incoming<'a> {
-    Telemetry { trial_id: i64, samples: Vec<(Sample, &'a str)> },
+/// An agent message as the session reads it: a telemetry batch, or any
+/// other message.
+enum Incoming {
+    Telemetry { trial_id: i64, samples: Vec<Sample> },
     Other(AgentMsg),
 }
 
 /// A telemetry batch read straight into its fields (see [`Incoming::parse`]).
 #[derive(serde::Deserialize)]
-struct TelemetryFrame<'a> {
+struct TelemetryFrame {
     #[serde(rename = "type")]
     _kind: TelemetryTag,
     trial_id: i64,
-    #[serde(borrow)]
-    samples: Vec<RawSample<'a>>,
+    samples: Vec<Sample>,
 }
 
 #[derive(serde::Deserialize)]
@@ -210,14 +208,7 @@ enum TelemetryTag {
     Telemetry,
 }
 
-#[derive(serde::Deserialize)]
-struct RawSample<'a> {
-    seq: u64,
-    #[serde(borrow)]
-    record: &'a serde_json::value::RawValue,
-}
-
-impl<'a> Incoming<'a> {
+impl Incoming {
     /// Parses one agent message. serde reads an internally tagged enum
     /// such as [`AgentMsg`] by buffering the whole message into a tree
     /// (its tag may come last) and then reading the tree: twice the work on
@@ -226,17 +217,10 @@ impl<'a> Incoming<'a> {
     /// into its fields instead; anything else, and any message the fast
     /// path refuses, takes the general path, so the messages accepted and
     /// the errors reported are [`AgentMsg`]'s.
-    fn parse(text: &'a str) -> Result<Self, serde_json::Error> {
+    fn parse(text: &str) -> Result<Self, serde_json::Error> {
         if text.starts_with(r#"{"type":"telemetry","#) {
-            if let Ok(frame) = serde_json::from_str::<TelemetryFrame<'a>>(text) {
-                let samples: Result<Vec<_>, _> = frame
-                    .samples
-                    .into_iter()
-                    .map(|s| serde_json::from_str(s.record.get()).map(|record| (Sample { seq: s.seq, record }, s.record.get())))
-                    .collect();
-                if let Ok(samples) = samples {
-                    return Ok(Incoming::Telemetry { trial_id: frame.trial_id, samples });
-                }
+            if let Ok(frame) = serde_json::from_str::<TelemetryFrame>(text) {
+                return Ok(Incoming::Telemetry { trial_id: frame.trial_id, samples: frame.samples });
             }
         }
         serde_json::from_str::<AgentMsg>(text).map(Incoming::Other)
@@ -248,7 +232,7 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
     i64::try_from(s.seq).map_err(|_| Reply::Error(format!("`seq` {} is over the largest sequence number {}", s.seq, i64::MAX)))
 }
 
-async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, out: &Outbox, peer: &mut Peer) -> Result<(), Reply> {
+async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, peer: &mut Peer) -> Result<(), Reply> {
     let m = match m {
         Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, out).await,
         Incoming::Other(m) => m,
@@ -270,11 +254,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, out: &Outbox,
                 st.send_to(robot_id, ServerMsg::Estop);
             }
         }
-        AgentMsg::Telemetry { trial_id, samples } => {
-            // Read by the general path: its records are written out again.
-            let texts: Vec<String> = samples.iter().map(|s| serde_json::to_string(&s.record).unwrap_or_default()).collect();
-            on_telemetry(st, robot_id, trial_id, samples.into_iter().zip(texts.iter().map(String::as_str)).collect(), out).await?;
-        }
+        AgentMsg::Telemetry { trial_id, samples } => on_telemetry(st, robot_id, trial_id, samples, out).await?,
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
             let status = serde_json::to_string(&live).unwrap_or_default();
@@ -291,14 +271,14 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming<'_>, out: &Outbox,
     Ok(())
 }
 
-/// A telemetry batch, each sample with its record's JSON text: handed to
-/// the writer, which checks the trial (this robot's; sealed: resends only)
-/// in its transaction; the ack (and the live samples) follow the commit,
-/// in order, while the session reads on.
-async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<(Sample, &str)>, out: &Outbox) -> Result<(), Reply> {
-    let rows = samples.iter().map(|(s, text)| Ok((checked_seq(s)?, s.record.t, text.to_string()))).collect::<Result<Vec<_>, Reply>>()?;
+/// A telemetry batch, each sample as its row ([`crate::telemetry::row`]):
+/// handed to the writer, which checks the trial (this robot's; sealed:
+/// resends only) in its transaction; the ack (and the live samples) follow
+/// the commit, in order, while the session reads on.
+async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<Sample>, out: &Outbox) -> Result<(), Reply> {
+    let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, crate::telemetry::row::encode(&s.record)))).collect::<Result<Vec<_>, Reply>>()?;
     let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
-    let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|(s, _)| LiveSample::of(&s.record)).collect());
+    let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
     out.push(trial_id, pending, live).await?;
     Ok(())
 }
@@ -420,11 +400,9 @@ mod tests {
             panic!("the tag-last batch takes the general path")
         };
         assert_eq!(trial_id, general_id);
-        assert_eq!(fast.iter().map(|(s, _)| s.clone()).collect::<Vec<_>>(), general);
-        // The stored text is the record as sent, and reads back as the same record.
-        for ((s, text), t) in fast.iter().zip([0.0, 0.04]) {
-            assert_eq!(*text, record(t));
-            assert_eq!(serde_json::from_str::<aros_agent::record::TickRecord>(text).unwrap(), s.record);
+        assert_eq!(fast, general);
+        for (s, t) in fast.iter().zip([0.0, 0.04]) {
+            assert_eq!(s.record, serde_json::from_str::<aros_agent::record::TickRecord>(&record(t)).unwrap());
         }
     }
 

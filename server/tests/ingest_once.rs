@@ -42,7 +42,7 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     .await
     .unwrap();
     let ingest = aros_server::ingest::Ingest::start(pool.clone());
-    let row = |s: usize| (s as i64, records[s].t, serde_json::to_string(&records[s]).unwrap());
+    let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
     // A deterministic shuffle of batches (xorshift).
     let mut rng = 0x2545_f491_4f6c_dd1du64;
     let mut next = || {
@@ -84,7 +84,7 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
         assert_eq!(got.len(), n, "stored {} samples of {n}", got.len());
         for (i, (seq, r)) in got.iter().enumerate() {
             assert_eq!(*seq, i as i64);
-            assert_eq!(serde_json::to_string(r).unwrap(), row(i).2, "sample {i}");
+            assert_eq!(serde_json::to_string(r).unwrap(), serde_json::to_string(&records[i]).unwrap(), "sample {i}");
         }
     };
     check(telemetry::load(&pool, tid).await.unwrap());

@@ -195,11 +195,18 @@ async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once(
         assert_eq!(serde_json::to_string(r).unwrap(), serde_json::to_string(&records[i]).unwrap(), "sample {i} changed");
     }
     // Exactly once: a resend of a migrated sample through the ingest's
-    // checked insert is skipped.
-    let text = serde_json::to_string(&records[3]).unwrap();
+    // checked insert is skipped; the next sample, stored in today's binary
+    // row, reads back beside the JSON rows.
+    let all = simulated();
     let mut conn = pool.acquire().await.unwrap();
-    telemetry::rows::insert_checked(&mut conn, &[(7, 3, records[3].t, text.as_str())]).await.unwrap();
+    for seq in [3, records.len()] {
+        let row = telemetry::row::encode(&all[seq]);
+        telemetry::rows::insert_checked(&mut conn, &[(7, seq as i64, all[seq].t, row.as_slice())]).await.unwrap();
+    }
     drop(conn);
-    assert_eq!(telemetry::count(&pool, 7).await.unwrap() as usize, records.len());
+    assert_eq!(telemetry::count(&pool, 7).await.unwrap() as usize, records.len() + 1);
+    let got = telemetry::load(&pool, 7).await.unwrap();
+    let (seq, last) = got.last().unwrap();
+    assert_eq!((*seq as usize, serde_json::to_string(last).unwrap()), (records.len(), serde_json::to_string(&all[records.len()]).unwrap()));
     pool.close().await;
 }

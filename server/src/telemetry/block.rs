@@ -31,7 +31,7 @@ pub const BLOCK_SAMPLES: usize = 1000;
 
 const VERSION: u8 = 1;
 
-/// Why a stored block cannot be decoded.
+/// Why a stored block (or row, [`super::row`]) cannot be decoded.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum BlockError {
     #[error("the block is not deflate data: {0}")]
@@ -44,14 +44,18 @@ pub enum BlockError {
     Unknown { field: &'static str, value: String },
     #[error("the block holds {0} samples; at most {BLOCK_SAMPLES} fit")]
     TooMany(usize),
+    #[error("the row is JSON that is not a record: {0}")]
+    Json(String),
+    #[error("the row has {0} bytes past its end")]
+    Trailing(usize),
 }
 
-/// The presence flags of one sample.
-const HAS_TRUTH: u8 = 1;
-const HAS_TWIST: u8 = 2;
-const HAS_SLIP: u8 = 4;
-const CONTROL_STEP: u8 = 8;
-const REINITIALISED: u8 = 16;
+/// The presence flags of one sample (a block's and a row's, [`super::row`]).
+pub(super) const HAS_TRUTH: u8 = 1;
+pub(super) const HAS_TWIST: u8 = 2;
+pub(super) const HAS_SLIP: u8 = 4;
+pub(super) const CONTROL_STEP: u8 = 8;
+pub(super) const REINITIALISED: u8 = 16;
 
 /// How a column's values are predicted before the XOR.
 #[derive(Clone, Copy)]
@@ -107,7 +111,7 @@ pub fn name_of<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
 }
 
-fn from_name<T: serde::de::DeserializeOwned>(field: &'static str, name: &str) -> Result<T, BlockError> {
+pub(super) fn from_name<T: serde::de::DeserializeOwned>(field: &'static str, name: &str) -> Result<T, BlockError> {
     serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| BlockError::Unknown { field, value: name.to_string() })
 }
 
@@ -122,7 +126,7 @@ fn intern(dict: &mut Vec<String>, name: String) -> u8 {
     }
 }
 
-fn put_varint(out: &mut Vec<u8>, mut v: u64) {
+pub(super) fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         out.push((v as u8) | 0x80);
         v >>= 7;
@@ -193,24 +197,24 @@ fn predict(p: Predict, values: &[[f64; COLUMNS]], i: usize, c: usize) -> f64 {
     }
 }
 
-/// A cursor over the inflated bytes.
-struct Reader<'a> {
-    bytes: &'a [u8],
-    at: usize,
+/// A cursor over the inflated bytes (or a row's).
+pub(super) struct Reader<'a> {
+    pub(super) bytes: &'a [u8],
+    pub(super) at: usize,
 }
 
 impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], BlockError> {
+    pub(super) fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], BlockError> {
         let s = self.bytes.get(self.at..self.at + n).ok_or(BlockError::Truncated(what))?;
         self.at += n;
         Ok(s)
     }
 
-    fn byte(&mut self, what: &'static str) -> Result<u8, BlockError> {
+    pub(super) fn byte(&mut self, what: &'static str) -> Result<u8, BlockError> {
         Ok(self.take(1, what)?[0])
     }
 
-    fn varint(&mut self, what: &'static str) -> Result<u64, BlockError> {
+    pub(super) fn varint(&mut self, what: &'static str) -> Result<u64, BlockError> {
         let mut v = 0u64;
         for shift in (0..64).step_by(7) {
             let b = self.byte(what)?;
@@ -224,12 +228,18 @@ impl<'a> Reader<'a> {
 
     fn dict(&mut self, what: &'static str) -> Result<Vec<String>, BlockError> {
         let k = self.byte(what)?;
-        (0..k)
-            .map(|_| {
-                let len = self.byte(what)? as usize;
-                Ok(String::from_utf8_lossy(self.take(len, what)?).into_owned())
-            })
-            .collect()
+        (0..k).map(|_| self.name(what)).collect()
+    }
+
+    /// A name: its length in a byte, then its UTF-8.
+    pub(super) fn name(&mut self, what: &'static str) -> Result<String, BlockError> {
+        let len = self.byte(what)? as usize;
+        Ok(String::from_utf8_lossy(self.take(len, what)?).into_owned())
+    }
+
+    pub(super) fn f64(&mut self, what: &'static str) -> Result<f64, BlockError> {
+        let b = self.take(8, what)?;
+        Ok(f64::from_le_bytes(b.try_into().expect("8 bytes")))
     }
 }
 
@@ -291,7 +301,7 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use aros_agent::control::ControllerParams;
     use aros_agent::trial::{run_trial, TrialConfig};
@@ -353,34 +363,52 @@ mod tests {
         prop_oneof![any::<f64>(), -1e4..1e4f64, Just(0.0), Just(-0.0), Just(f64::NAN)]
     }
 
-    proptest! {
-        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
-        /// Any samples at all, NaNs and infinities included, come back with
-        /// the same bits.
-        #[test]
-        fn any_samples_round_trip(raw in proptest::collection::vec((proptest::collection::vec(arb_f64(), COLUMNS), any::<u8>(), any::<u32>(), 0..3u8), 0..60)) {
-            let records: Vec<TickRecord> = raw.iter().map(|(v, flags, its, seg)| TickRecord {
+    /// Any sample at all: NaNs, infinities, each option present or not, the
+    /// reference's clock the sample's or its own.
+    pub(in crate::telemetry) fn arb_record() -> impl Strategy<Value = TickRecord> {
+        (proptest::collection::vec(arb_f64(), COLUMNS), any::<u8>(), any::<u32>(), 0..3u8, any::<bool>()).prop_map(|(v, flags, its, seg, own_clock)| {
+            let mut r = TickRecord {
                 t: v[0],
                 truth: (flags & 1 != 0).then(|| Pose::new(v[2], v[3], v[4])),
                 truth_twist: (flags & 2 != 0).then(|| Twist::new(v[5], v[6])),
                 estimate: Pose::new(v[7], v[8], v[9]),
                 reference: ReferenceSample { t: v[1], x: v[10], y: v[11], theta: v[12], v: v[13], omega: v[14] },
                 command: Twist::new(v[15], v[16]),
-                segment: [Segment::Straight, Segment::SmallTTurn, Segment::LargeTTurn][*seg as usize],
-                fix: *flags,
+                segment: [Segment::Straight, Segment::SmallTTurn, Segment::LargeTTurn][seg as usize],
+                fix: flags,
                 control_step: flags & 8 != 0,
                 status: if flags & 32 != 0 { ControlStatus::SafeStop } else { ControlStatus::Ok },
                 solve_us: v[17],
-                iterations: *its,
+                iterations: its,
                 slip: (flags & 4 != 0).then_some(v[18]),
                 reinitialised: flags & 16 != 0,
-            }).collect();
+            };
+            // Most records' reference is sampled at their own `t`.
+            if !own_clock {
+                r.reference.t = r.t;
+            }
+            r
+        })
+    }
+
+    /// Both records, field by field, bit for bit.
+    pub(in crate::telemetry) fn same_bits(a: &TickRecord, b: &TickRecord) -> bool {
+        columns(a).map(f64::to_bits) == columns(b).map(f64::to_bits)
+            && (a.truth.is_some(), a.truth_twist.is_some(), a.slip.is_some()) == (b.truth.is_some(), b.truth_twist.is_some(), b.slip.is_some())
+            && (a.segment, a.status, a.fix, a.control_step, a.iterations, a.reinitialised)
+                == (b.segment, b.status, b.fix, b.control_step, b.iterations, b.reinitialised)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+        /// Any samples at all, NaNs and infinities included, come back with
+        /// the same bits.
+        #[test]
+        fn any_samples_round_trip(records in proptest::collection::vec(arb_record(), 0..60)) {
             let back = decode(&encode(&records)).unwrap();
             prop_assert_eq!(back.len(), records.len());
             for (a, b) in records.iter().zip(&back) {
-                prop_assert_eq!(columns(a).map(f64::to_bits), columns(b).map(f64::to_bits));
-                prop_assert_eq!((a.truth.is_some(), a.truth_twist.is_some(), a.slip.is_some()), (b.truth.is_some(), b.truth_twist.is_some(), b.slip.is_some()));
-                prop_assert_eq!((a.segment, a.status, a.fix, a.control_step, a.iterations, a.reinitialised), (b.segment, b.status, b.fix, b.control_step, b.iterations, b.reinitialised));
+                prop_assert!(same_bits(a, b), "{a:?} came back as {b:?}");
             }
         }
     }

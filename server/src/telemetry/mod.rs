@@ -1,13 +1,13 @@
 //! A trial's stored telemetry: rows while it runs, compact blocks once sealed.
 //!
-//! Samples arrive as rows (trial, seq, t, the sample as the agent sent it),
-//! stored exactly once per (trial, seq) with O(batch) acks; where each
+//! Samples arrive as rows (trial, seq, t, the sample in [`row`]'s binary
+//! layout, 112–160 bytes), stored exactly once per (trial, seq) with O(batch) acks; where each
 //! backend keeps them and how they are read by trial is [`rows`]'s (on
 //! SQLite a log in arrival order with its per-trial index built about once
 //! a second). Once a trial is sealed (it holds exactly 0..total and takes
 //! no more samples), the [`Compactor`] rewrites its rows into blocks of
-//! `telemetry_blocks` ([`block`]: columnar, lossless, about 60–80 bytes a
-//! sample against about 445), one block of up to 1000 samples per
+//! `telemetry_blocks` ([`block`]: columnar, XOR-predicted and deflated,
+//! lossless, about 60–80 bytes a sample), one block of up to 1000 samples per
 //! transaction, so an agent's commit never waits more than a few ms on it.
 //! It also converts every sealed trial of an existing database at start
 //! (migration `0005_telemetry_blocks.sql` adds the table).
@@ -17,6 +17,7 @@
 //! hides or doubles a sample.
 
 pub mod block;
+pub mod row;
 pub mod rows;
 
 use crate::db::Pool;
@@ -72,7 +73,7 @@ pub async fn load(pool: &Pool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, 
             let records = block::decode(bytes).map_err(|source| LoadError::Block { trial_id, first_seq: *first_seq, source })?;
             out.extend(records.into_iter().enumerate().map(|(i, r)| (first_seq + i as i64, r)));
         }
-        out.extend(rows.iter().filter_map(|(seq, s)| serde_json::from_str(s).ok().map(|r| (*seq, r))));
+        out.extend(rows.iter().filter_map(|(seq, s)| row::decode(s).ok().map(|r| (*seq, r))));
         out.sort_by_key(|(seq, _)| *seq);
         out.dedup_by_key(|(seq, _)| *seq);
         Ok(out)
@@ -99,7 +100,7 @@ pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
         let (run, next_after) = tokio::task::spawn_blocking(move || {
             let mut run = Vec::new();
             for (i, (seq, s)) in rows.iter().enumerate() {
-                match serde_json::from_str::<TickRecord>(s) {
+                match row::decode(s) {
                     Ok(r) if *seq == first + i as i64 => run.push(r),
                     // A gap ends the run; a row that is no record stays a row.
                     Ok(_) => break,

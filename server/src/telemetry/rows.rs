@@ -45,8 +45,8 @@ const LIST: usize = 300;
 /// Rows per multi-row INSERT (4 parameters each, well under SQLite's limit).
 const INSERT_ROWS: usize = 500;
 
-/// One row to store: trial, seq, trial time [s], the record as JSON.
-pub type NewRow<'a> = (i64, i64, f64, &'a str);
+/// One row to store: trial, seq, trial time [s], the record's row ([`super::row`]).
+pub type NewRow<'a> = (i64, i64, f64, &'a [u8]);
 
 /// Rows on SQLite's tail not yet in the index (`$1`: the trial).
 macro_rules! sqlite_tail {
@@ -160,8 +160,8 @@ async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result
     for chunk in rows.chunks(INSERT_ROWS) {
         let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {}{conflict}", placeholders(backend, 1, chunk.len(), 4));
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
-        for (trial_id, seq, t, text) in chunk {
-            q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*text);
+        for (trial_id, seq, t, row) in chunk {
+            q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*row);
         }
         q.execute(&mut *conn).await?;
     }
@@ -281,11 +281,12 @@ pub async fn seqs_after(conn: &mut Conn, trial_id: i64, after: i64, limit: i64) 
 }
 
 /// The trial's rows with seq in `from..=to`, in seq order, at most `limit`:
-/// seq and the record as stored.
-pub async fn read(conn: &mut Conn, trial_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<(i64, String)>, sqlx::Error> {
+/// seq and the row's bytes ([`super::row`]; older rows are JSON text, read
+/// as its bytes).
+pub async fn read(conn: &mut Conn, trial_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<(i64, Vec<u8>)>, sqlx::Error> {
     let sql = match Backend::of_conn(conn) {
         Backend::Sqlite => format!(
-            "SELECT seq, sample FROM (SELECT i.seq AS seq, t.sample AS sample FROM telemetry_index i JOIN telemetry t ON t.id = i.row \
+            "SELECT seq, CAST(sample AS BLOB) FROM (SELECT i.seq AS seq, t.sample AS sample FROM telemetry_index i JOIN telemetry t ON t.id = i.row \
              WHERE i.trial_id = $1 AND i.seq BETWEEN $2 AND $3 UNION ALL SELECT seq, sample {SQLITE_TAIL} AND seq BETWEEN $2 AND $3) ORDER BY seq LIMIT $4"
         ),
         Backend::Postgres => "SELECT seq, sample FROM telemetry WHERE trial_id = $1 AND seq BETWEEN $2 AND $3 ORDER BY seq LIMIT $4".to_string(),
