@@ -78,43 +78,44 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
     let (tx, mut rx) = socket.split();
     let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
+    let kick_self = kick.clone();
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     st.attach(robot_id, AgentSession { conn, control, kick }).await;
     st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
     let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
     let mut peer = Peer::default();
     // A token revoked after the upgrade checked it but before the session
-    // was attached found no session to close: checked again once attached.
-    let revoked = matches!(still_valid(&st.pool, &credential).await, Ok(false));
-    let end = if revoked {
-        End::Kicked(TOKEN_REVOKED.into())
-    } else {
-        loop {
-            let next = tokio::select! {
-                _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
-                n = tokio::time::timeout(IDLE_TIMEOUT, rx.next()) => n,
-            };
-            let text = match next {
-                Err(_) => break End::Refused(format!("no message for {} s", IDLE_TIMEOUT.as_secs())),
-                Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break End::Quiet,
-                Ok(Some(Ok(Message::Text(t)))) => t,
-                Ok(Some(Ok(_))) => continue,
-            };
-            let outcome = match Incoming::parse(&text) {
-                Ok(m) => on_message(&st, robot_id, m, &out, &mut peer).await,
-                Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
-            };
-            match outcome {
-                Ok(()) => {}
-                Err(Reply::Error(e)) => {
-                    // Waits for room: an agent that does not read is slowed, not buffered.
-                    if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
-                        break End::Quiet;
-                    }
+    // was attached found no session to kick: checked again once attached.
+    if matches!(still_valid(&st.pool, &credential).await, Ok(false)) {
+        let _ = kick_self.send(Some(TOKEN_REVOKED.into()));
+    }
+    let end = loop {
+        let next = tokio::select! {
+            // A kick goes before any message that came with it.
+            biased;
+            _ = kicked.changed() => break End::Kicked(kicked.borrow().clone().unwrap_or_else(|| "the server closed the session".into())),
+            n = tokio::time::timeout(IDLE_TIMEOUT, rx.next()) => n,
+        };
+        let text = match next {
+            Err(_) => break End::Refused(format!("no message for {} s", IDLE_TIMEOUT.as_secs())),
+            Ok(None) | Ok(Some(Err(_))) | Ok(Some(Ok(Message::Close(_)))) => break End::Quiet,
+            Ok(Some(Ok(Message::Text(t)))) => t,
+            Ok(Some(Ok(_))) => continue,
+        };
+        let outcome = match Incoming::parse(&text) {
+            Ok(m) => on_message(&st, robot_id, m, &out, &mut peer).await,
+            Err(e) => Err(Reply::Error(format!("cannot parse message: {e}"))),
+        };
+        match outcome {
+            Ok(()) => {}
+            Err(Reply::Error(e)) => {
+                // Waits for room: an agent that does not read is slowed, not buffered.
+                if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
+                    break End::Quiet;
                 }
-                Err(Reply::Closed) => break End::Quiet,
-                Err(Reply::Close(e)) => break End::Refused(e),
             }
+            Err(Reply::Closed) => break End::Quiet,
+            Err(Reply::Close(e)) => break End::Refused(e),
         }
     };
     let reason = match end {

@@ -126,6 +126,26 @@ fn intern(dict: &mut Vec<String>, name: String) -> u8 {
     }
 }
 
+/// A sample's presence flags and booleans.
+pub(super) fn flags_of(r: &TickRecord) -> u8 {
+    [
+        (r.truth.is_some(), HAS_TRUTH),
+        (r.truth_twist.is_some(), HAS_TWIST),
+        (r.slip.is_some(), HAS_SLIP),
+        (r.control_step, CONTROL_STEP),
+        (r.reinitialised, REINITIALISED),
+    ]
+    .iter()
+    .filter(|(on, _)| *on)
+    .fold(0, |flags, (_, bit)| flags | bit)
+}
+
+/// A name as [`Reader::name`] reads it: its length in a byte, then its UTF-8.
+pub(super) fn put_name(out: &mut Vec<u8>, name: &str) {
+    out.push(name.len() as u8);
+    out.extend_from_slice(name.as_bytes());
+}
+
 pub(super) fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         out.push((v as u8) | 0x80);
@@ -148,25 +168,13 @@ pub fn encode(records: &[TickRecord]) -> Vec<u8> {
     for dict in [&segments, &statuses] {
         raw.push(dict.len() as u8);
         for name in dict {
-            raw.push(name.len() as u8);
-            raw.extend_from_slice(name.as_bytes());
+            put_name(&mut raw, name);
         }
     }
     raw.extend_from_slice(&seg);
     raw.extend_from_slice(&sta);
     raw.extend(records.iter().map(|r| r.fix));
-    raw.extend(records.iter().map(|r| {
-        [
-            (r.truth.is_some(), HAS_TRUTH),
-            (r.truth_twist.is_some(), HAS_TWIST),
-            (r.slip.is_some(), HAS_SLIP),
-            (r.control_step, CONTROL_STEP),
-            (r.reinitialised, REINITIALISED),
-        ]
-        .iter()
-        .filter(|(on, _)| *on)
-        .fold(0, |flags, (_, bit)| flags | bit)
-    }));
+    raw.extend(records.iter().map(flags_of));
     for r in records {
         put_varint(&mut raw, u64::from(r.iterations));
     }

@@ -6,9 +6,9 @@
 //! record, 590 for a simulated one with ground truth); on SQLite every byte
 //! is written to the WAL in whole pages, then checkpointed, so at 1000
 //! agents at 25 Hz the row size set how many pages each commit wrote and
-//! the ack latency with it. Padding each row by 370 bytes of JSON
-//! whitespace raised the ingest benchmark's rt 1000 ack p99 from 199/208 ms
-//! to 289/346 ms (two pairs, 20 s each). So rows are this fixed binary
+//! the ack latency with it (README, "Telemetry ingest at scale", session 4:
+//! a test build that padded each row raised the rt 1000 ack p99 by about
+//! half, and binary rows took the 100-agent flood 29 % higher). So rows are this fixed binary
 //! layout instead, 112 bytes for a robot's record and 160 for a simulated
 //! one, lossless (every `f64` bit by bit):
 //!
@@ -29,7 +29,7 @@
 //! SQLite's keeps its declared `TEXT`, since SQLite stores a BLOB as a BLOB
 //! whatever a column's affinity ([`super::rows::read`] reads both as bytes).
 
-use super::block::{from_name, name_of, put_varint, BlockError, Reader, CONTROL_STEP, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED};
+use super::block::{flags_of, from_name, name_of, put_name, put_varint, BlockError, Reader, CONTROL_STEP, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED};
 use aros_agent::geometry::{Pose, Twist};
 use aros_agent::record::TickRecord;
 use aros_agent::reference::ReferenceSample;
@@ -42,22 +42,11 @@ pub const OWN_CLOCK: u8 = 32;
 pub fn encode(r: &TickRecord) -> Vec<u8> {
     let mut out = Vec::with_capacity(176);
     let own_clock = r.reference.t.to_bits() != r.t.to_bits();
-    let flags = [
-        (r.truth.is_some(), HAS_TRUTH),
-        (r.truth_twist.is_some(), HAS_TWIST),
-        (r.slip.is_some(), HAS_SLIP),
-        (r.control_step, CONTROL_STEP),
-        (r.reinitialised, REINITIALISED),
-        (own_clock, OWN_CLOCK),
-    ]
-    .iter()
-    .filter(|(on, _)| *on)
-    .fold(0, |flags, (_, bit)| flags | bit);
+    let flags = flags_of(r) | if own_clock { OWN_CLOCK } else { 0 };
     out.extend([VERSION, flags, r.fix]);
     put_varint(&mut out, u64::from(r.iterations));
     for name in [name_of(&r.segment), name_of(&r.status)] {
-        out.push(name.len() as u8);
-        out.extend_from_slice(name.as_bytes());
+        put_name(&mut out, &name);
     }
     let f = &r.reference;
     let mut put = |v: f64| out.extend_from_slice(&v.to_le_bytes());
