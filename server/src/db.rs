@@ -92,6 +92,11 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
         Backend::Sqlite => {
             AnyPoolOptions::new()
                 .max_connections(8)
+                // A file's connection has no peer to lose; the ping sqlx
+                // sends before each acquire is a round trip to the
+                // connection's thread, one per write round of the link's
+                // writer (README, "Telemetry ingest at scale").
+                .test_before_acquire(false)
                 .after_connect(|conn, _| {
                     Box::pin(async move {
                         // WAL with NORMAL sync; foreign keys; a 5 s busy wait.

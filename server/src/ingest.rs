@@ -175,30 +175,41 @@ impl Statuses {
 async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     let mut since = std::time::Instant::now();
     let mut indexing: Option<TailIndexing> = None;
+    // The indexing's read of the tail, on a task (and a connection) of its own.
+    let mut reading: Option<tokio::task::JoinHandle<Result<Option<TailIndexing>, sqlx::Error>>> = None;
     let mut statuses = Statuses::default();
     loop {
         // SQLite's tail of rows gets its index about once a period (see
-        // `crate::telemetry::rows`), a part between two rounds, idle or not;
-        // statuses that wait are written once due, idle or not.
-        let wait = if indexing.is_some() { std::time::Duration::ZERO } else { rows::INDEX_PERIOD.saturating_sub(since.elapsed()) };
-        let wait = statuses.next_due(std::time::Instant::now()).map_or(wait, |d| wait.min(d));
-        let first = match tokio::time::timeout(wait, rx.recv()).await {
-            Ok(Some(j)) => Some(j),
-            Ok(None) => return,
-            Err(_) => None,
+        // `crate::telemetry::rows`): its keys are read beside the rounds,
+        // then indexed a part between two rounds, idle or not; statuses
+        // that wait are written once due, idle or not.
+        let wait = match (&indexing, &reading) {
+            (Some(_), _) => std::time::Duration::ZERO,
+            (None, Some(_)) => rows::INDEX_PERIOD,
+            (None, None) => rows::INDEX_PERIOD.saturating_sub(since.elapsed()),
         };
-        if indexing.is_none() && since.elapsed() >= rows::INDEX_PERIOD {
+        let wait = statuses.next_due(std::time::Instant::now()).map_or(wait, |d| wait.min(d));
+        // Biased: a waiting job goes first, so parts run between rounds.
+        let first = tokio::select! {
+            biased;
+            j = rx.recv() => match j {
+                Some(j) => Some(j),
+                None => return,
+            },
+            read = async { reading.as_mut().expect("guarded by the precondition").await }, if reading.is_some() => {
+                reading = None;
+                indexing = read.map_err(|e| sqlx::Error::Io(e.into())).and_then(|r| r).unwrap_or_else(|e| {
+                    eprintln!("aros-server: indexing telemetry: {e}");
+                    None
+                });
+                None
+            }
+            _ = tokio::time::sleep(wait) => None,
+        };
+        if indexing.is_none() && reading.is_none() && since.elapsed() >= rows::INDEX_PERIOD {
             since = std::time::Instant::now();
-            indexing = match pool.acquire().await {
-                Ok(mut c) => TailIndexing::start(&mut c).await.unwrap_or_else(|e| {
-                    eprintln!("aros-server: indexing telemetry: {e}");
-                    None
-                }),
-                Err(e) => {
-                    eprintln!("aros-server: indexing telemetry: {e}");
-                    None
-                }
-            };
+            let pool = pool.clone();
+            reading = Some(tokio::spawn(async move { TailIndexing::start(&mut *pool.acquire().await?).await }));
         }
         if let Some(ix) = indexing.as_mut() {
             match index_step(&pool, ix).await {
@@ -266,9 +277,6 @@ fn round_samples(j: &Job) -> usize {
     }
 }
 
-/// `id, robot_id, status, high_water, sealed` of a trial.
-type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64);
-
 /// A trial as the writer checks it.
 #[derive(Debug, Clone)]
 struct TrialRow {
@@ -276,6 +284,44 @@ struct TrialRow {
     status: String,
     high_water: Option<i64>,
     sealed: bool,
+    /// The first seq stored past the mark (a row that came ahead of a gap).
+    first_ahead: Option<i64>,
+}
+
+/// `id, robot_id, status, high_water, sealed, first_ahead` of a trial.
+type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
+
+/// The round's trials, with each one's first row stored ahead of its mark,
+/// [`LIST`] trials per statement. Each statement returns them as one row,
+/// a JSON array: SQLite's connection runs on a thread of its own and hands
+/// every row of a result over to the caller one at a time, so a thousand
+/// trials as rows cost a thousand thread hand-overs (README, "Telemetry
+/// ingest at scale").
+async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
+    let backend = Backend::of_conn(tx);
+    let (agg, array) = match backend {
+        Backend::Sqlite => ("json_group_array", "json_array"),
+        Backend::Postgres => ("json_agg", "json_build_array"),
+    };
+    let first = rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)");
+    let mut trials = HashMap::with_capacity(ids.len());
+    for chunk in ids.chunks(LIST) {
+        let sql = format!(
+            "SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT) \
+             FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
+            placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
+        );
+        let mut q = sqlx::query_scalar::<_, Option<String>>(sqlx::AssertSqlSafe(sql));
+        for id in chunk {
+            q = q.bind(*id);
+        }
+        let Some(json) = q.fetch_one(&mut *tx).await? else { continue };
+        let rows: Vec<TrialColumns> = serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
+        for (id, robot_id, status, high_water, sealed, first_ahead) in rows {
+            trials.insert(id, TrialRow { robot_id, status, high_water, sealed: sealed != 0, first_ahead });
+        }
+    }
+    Ok(trials)
 }
 
 /// Entries per `VALUES` list or `IN (…)` list (two parameters each at most).
@@ -284,8 +330,8 @@ const LIST: usize = 500;
 /// One round in one transaction: each telemetry job's answer, in order.
 /// A handful of statements whatever the number of agents (SQLite runs each
 /// statement on its connection's thread, so a statement per trial would
-/// cost a thread hop each): the round's trials in one `SELECT … IN`, one
-/// lookup of the first row each trial has stored ahead of its mark, the
+/// cost a thread hop each): the round's trials, each with the first row it
+/// has stored ahead of its mark, in one `SELECT … IN` ([`trials_of`]), the
 /// samples in multi-row inserts ([`rows`]: on SQLite, appended to the log
 /// or indexed at once), the new high-water marks computed from the round's
 /// seqs, then one upsert of the marks (into the narrow `trial_marks`, so a
@@ -299,21 +345,7 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
     ids.dedup();
-    let mut trials: HashMap<i64, TrialRow> = HashMap::with_capacity(ids.len());
-    for chunk in ids.chunks(LIST) {
-        let sql = format!(
-            "SELECT t.id, t.robot_id, t.status, m.high_water, t.sealed FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
-            placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
-        );
-        let mut q = sqlx::query_as::<_, TrialColumns>(sqlx::AssertSqlSafe(sql));
-        for id in chunk {
-            q = q.bind(*id);
-        }
-        let rows = q.fetch_all(&mut *tx).await.map_err(storage)?;
-        for (id, robot_id, status, high_water, sealed) in rows {
-            trials.insert(id, TrialRow { robot_id, status, high_water, sealed: sealed != 0 });
-        }
-    }
+    let trials = trials_of(&mut tx, &ids).await.map_err(storage)?;
     // Each job's verdict. Ok(true): store it; Ok(false): a resend of a
     // sealed trial's stored samples.
     let verdicts: Vec<Result<bool, IngestError>> = round
@@ -353,8 +385,7 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
     let mut ahead: Vec<NewRow<'_>> = Vec::new();
     let mut marks: HashMap<i64, i64> = HashMap::with_capacity(by_trial.len());
     // Rows stored earlier ahead of a gap: where each trial's are, if any.
-    let from: Vec<(i64, i64)> = by_trial.keys().map(|&t| (t, trials[&t].high_water.unwrap_or(-1))).collect();
-    let stored_ahead = rows::first_stored_after(&mut tx, &from).await.map_err(storage)?;
+    let stored_ahead: HashMap<i64, i64> = by_trial.keys().filter_map(|t| trials[t].first_ahead.map(|f| (*t, f))).collect();
     for (&trial_id, rows) in by_trial.iter_mut() {
         rows.sort_by_key(|r| r.0);
         rows.dedup_by_key(|r| r.0);

@@ -80,6 +80,25 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
         }
     }
     assert_eq!(mark, Some(n as i64 - 1));
+    // On SQLite the writer indexes the whole tail by itself, within a
+    // period or two (a bounded wait).
+    if aros_server::db::Backend::of_pool(&pool) == aros_server::db::Backend::Sqlite {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        loop {
+            let (upto, last, indexed): (i64, i64, i64) = sqlx::query_as(
+                "SELECT (SELECT upto FROM telemetry_indexed), (SELECT MAX(id) FROM telemetry), (SELECT COUNT(*) FROM telemetry_index WHERE trial_id = $1)",
+            )
+            .bind(tid)
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+            if upto == last && indexed == n as i64 {
+                break;
+            }
+            assert!(std::time::Instant::now() < deadline, "the writer indexed up to row {upto} of {last}, {indexed} of {n} samples");
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+    }
     let check = |got: Vec<(i64, aros_agent::trial::TickRecord)>| {
         assert_eq!(got.len(), n, "stored {} samples of {n}", got.len());
         for (i, (seq, r)) in got.iter().enumerate() {

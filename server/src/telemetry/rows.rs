@@ -18,9 +18,10 @@
 //!   watermark `telemetry_indexed.upto`, and every row that came ahead of a
 //!   gap (indexed as it is stored, so the ingest's gap lookups find it).
 //! - [`TailIndexing`], run by the writer about once a second
-//!   ([`INDEX_PERIOD`]), indexes the rows past the watermark sorted by
-//!   trial, a few trials at a time between rounds: each trial's leaf is
-//!   written once per second, not once per sample.
+//!   ([`INDEX_PERIOD`]), reads the keys of the rows past the watermark
+//!   once, outside the write lock, and indexes them sorted by trial, a
+//!   part at a time between rounds: each trial's leaf is written once per
+//!   second, not once per sample.
 //! - Readers take the indexed rows and the tail (rows past the watermark,
 //!   a second of the fleet's samples at most), the tail without what is
 //!   indexed already, in one read transaction.
@@ -179,52 +180,88 @@ async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result
     }
 }
 
-/// SQLite's indexing of the rows past the watermark, a part at a time:
-/// part `k` indexes the trials with `trial_id % PARTS == k`, sorted by
-/// trial, so each trial's leaf is still written once per indexing, and the
-/// writer runs one part between two rounds instead of stalling one round
-/// for all of them. The last part moves the watermark. Meanwhile readers
-/// find an indexed row once: the tail leaves out what is indexed.
-#[derive(Debug, Clone, Copy)]
+/// SQLite's indexing of the rows past the watermark, a part at a time.
+/// [`TailIndexing::start`] reads the tail's keys `(trial, seq, row)` once,
+/// as one row (a JSON array), on a connection of its own and outside the
+/// write lock, and sorts them by trial; each [`TailIndexing::step`]
+/// indexes the next [`TailIndexing::PART`] of them (or a
+/// [`TailIndexing::MAX_PARTS`]th) in the writer's
+/// transaction, so each trial's leaf is still written about once per
+/// indexing and the writer runs one small part between two rounds. The
+/// last part moves the watermark. A row deleted meanwhile (its trial
+/// deleted or compacted) is not indexed. Each part used to scan the whole
+/// tail for its trials (`trial_id % 8`): eight scans of a second's rows
+/// each second, up to 68 ms a part at 1000 agents (README, "Telemetry
+/// ingest at scale"). Meanwhile readers find an indexed row once: the
+/// tail leaves out what is indexed.
+#[derive(Debug, Clone)]
 pub struct TailIndexing {
-    upto: i64,
+    /// The tail's keys as read, sorted by (trial, seq).
+    keys: Vec<(i64, i64, i64)>,
+    /// Keys indexed so far.
+    done: usize,
+    /// The tail's last row as read: the watermark once all are indexed.
     last: i64,
-    part: i64,
 }
 
 impl TailIndexing {
-    /// Parts of one indexing.
-    pub const PARTS: i64 = 8;
+    /// Keys indexed per part, unless that would take more than
+    /// [`TailIndexing::MAX_PARTS`] parts.
+    pub const PART: usize = 2000;
+    /// Parts of one indexing at most: the writer runs one part between two
+    /// rounds, so a tail of any size (a flood beside a 25 Hz fleet) is
+    /// indexed within this many rounds and the tail cannot outgrow it.
+    pub const MAX_PARTS: usize = 16;
 
-    /// The indexing of the rows stored so far past the watermark; None on
-    /// PostgreSQL, or when there are none.
+    /// Keys in each part of this indexing.
+    fn part_len(&self) -> usize {
+        Self::PART.max(self.keys.len().div_ceil(Self::MAX_PARTS))
+    }
+
+    /// The indexing of the rows stored so far past the watermark, read in
+    /// one statement (one snapshot); None on PostgreSQL, or when there are
+    /// none.
     pub async fn start(conn: &mut Conn) -> Result<Option<Self>, sqlx::Error> {
         if Backend::of_conn(conn) == Backend::Postgres {
             return Ok(None);
         }
-        let (upto, last): (i64, Option<i64>) =
-            sqlx::query_as("SELECT upto, (SELECT MAX(id) FROM telemetry) FROM telemetry_indexed").fetch_one(&mut *conn).await?;
-        Ok(last.filter(|&l| l > upto).map(|last| Self { upto, last, part: 0 }))
+        let (last, keys): (Option<i64>, String) = sqlx::query_as(
+            "SELECT MAX(id), CAST(json_group_array(json_array(trial_id, seq, id)) AS TEXT) FROM telemetry \
+             WHERE id > (SELECT upto FROM telemetry_indexed)",
+        )
+        .fetch_one(&mut *conn)
+        .await?;
+        let Some(last) = last else { return Ok(None) };
+        // A second of a fleet's keys (25 000 at 1000 agents) is parsed and
+        // sorted on a blocking thread, not the caller's (the writer's).
+        let keys = tokio::task::spawn_blocking(move || {
+            let mut keys: Vec<(i64, i64, i64)> = serde_json::from_str(&keys)?;
+            keys.sort_unstable();
+            Ok::<_, serde_json::Error>(keys)
+        })
+        .await
+        .map_err(|e| sqlx::Error::Decode(Box::new(e)))?
+        .map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
+        Ok(Some(Self { keys, done: 0, last }))
     }
 
     /// Indexes the next part (in the caller's write transaction); true when
     /// that was the last one and the watermark has moved. Returns the rows
     /// indexed too.
     pub async fn step(&mut self, conn: &mut Conn) -> Result<(bool, u64), sqlx::Error> {
+        let end = (self.done + self.part_len()).min(self.keys.len());
+        let part = serde_json::to_string(&self.keys[self.done..end]).map_err(|e| sqlx::Error::Encode(Box::new(e)))?;
         let r = sqlx::query(
-            "INSERT INTO telemetry_index (trial_id, seq, row) SELECT trial_id, seq, id FROM telemetry \
-             WHERE id > $1 AND id <= $2 AND trial_id % $3 = $4 ORDER BY trial_id, seq ON CONFLICT DO NOTHING",
+            "INSERT INTO telemetry_index (trial_id, seq, row) SELECT value->>0, value->>1, value->>2 FROM json_each($1) \
+             WHERE EXISTS (SELECT 1 FROM telemetry WHERE id = value->>2) ON CONFLICT DO NOTHING",
         )
-        .bind(self.upto)
-        .bind(self.last)
-        .bind(Self::PARTS)
-        .bind(self.part)
+        .bind(part)
         .execute(&mut *conn)
         .await?;
-        self.part += 1;
-        let done = self.part == Self::PARTS;
+        self.done = end;
+        let done = self.done == self.keys.len();
         if done {
-            sqlx::query("UPDATE telemetry_indexed SET upto = $1").bind(self.last).execute(&mut *conn).await?;
+            sqlx::query("UPDATE telemetry_indexed SET upto = MAX(upto, $1)").bind(self.last).execute(&mut *conn).await?;
         }
         Ok((done, r.rows_affected()))
     }
@@ -245,28 +282,16 @@ impl TailIndexing {
     }
 }
 
-/// For each (trial, mark), the first stored seq past the mark, if any: a
-/// row that came ahead of a gap. The rows past the mark are all in
-/// SQLite's index (the tail holds none: see the module's doc).
-pub async fn first_stored_after(conn: &mut Conn, marks: &[(i64, i64)]) -> Result<std::collections::HashMap<i64, i64>, sqlx::Error> {
-    let backend = Backend::of_conn(conn);
+/// The SQL expression for the first seq stored past a trial's mark (a row
+/// that came ahead of a gap), `trial` and `mark` being SQL expressions:
+/// every stored row past the mark is in SQLite's index (the tail holds
+/// none: see the module's doc).
+pub fn first_after_sql(backend: Backend, trial: &str, mark: &str) -> String {
     let table = match backend {
         Backend::Sqlite => "telemetry_index",
         Backend::Postgres => "telemetry",
     };
-    let mut out = std::collections::HashMap::new();
-    for chunk in marks.chunks(LIST) {
-        let sql = format!(
-            "WITH m(t, hw) AS (VALUES {}) SELECT m.t, (SELECT MIN(seq) FROM {table} WHERE trial_id = m.t AND seq > m.hw) FROM m",
-            placeholders(backend, 1, chunk.len(), 2)
-        );
-        let mut q = sqlx::query_as::<_, (i64, Option<i64>)>(sqlx::AssertSqlSafe(sql));
-        for (t, m) in chunk {
-            q = q.bind(*t).bind(*m);
-        }
-        out.extend(q.fetch_all(&mut *conn).await?.into_iter().filter_map(|(t, first)| first.map(|f| (t, f))));
-    }
-    Ok(out)
+    format!("(SELECT MIN(seq) FROM {table} WHERE trial_id = {trial} AND seq > {mark})")
 }
 
 /// Up to `limit` stored seqs of the trial after `after`, in order, of the
@@ -326,4 +351,22 @@ pub async fn delete(conn: &mut Conn, trial_id: i64, from: i64, to: i64) -> Resul
         }
     }
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TailIndexing;
+
+    #[test]
+    fn an_indexing_of_any_size_takes_at_most_max_parts_parts() {
+        for n in [0usize, 1, 1999, 2000, 25_000, 32_001, 250_000, 1_000_003] {
+            let ix = TailIndexing { keys: vec![(0, 0, 0); n], done: 0, last: 1 };
+            let len = ix.part_len();
+            assert!(len >= TailIndexing::PART, "{n} keys: parts of {len}");
+            assert!(n.div_ceil(len) <= TailIndexing::MAX_PARTS, "{n} keys: {} parts", n.div_ceil(len));
+            if n <= TailIndexing::PART * TailIndexing::MAX_PARTS {
+                assert_eq!(len, TailIndexing::PART, "{n} keys: a small tail keeps small parts");
+            }
+        }
+    }
 }
