@@ -21,7 +21,8 @@
 //! eval "$(bash scripts/postgres.sh start /tmp/pg)"; cargo bench -p aros-server --bench ingest   # SQLite and PostgreSQL
 //! ```
 //! With `AROS_TEST_POSTGRES` set, every row runs on SQLite and then on a
-//! new database of that PostgreSQL server; there, bytes per sample are the
+//! new database of that PostgreSQL server (`--backend sqlite` or
+//! `--backend postgres`: on that one only); there, bytes per sample are the
 //! telemetry tables' and indexes' size (`pg_total_relation_size`).
 //! Traffic goes only to loopback; every wait is bounded.
 
@@ -461,7 +462,15 @@ fn main() {
         }
     }
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
-    let backends: &[Backend] = if std::env::var(aros_server::db::TEST_POSTGRES).is_ok() { &[Backend::Sqlite, Backend::Postgres] } else { &[Backend::Sqlite] };
+    let postgres = std::env::var(aros_server::db::TEST_POSTGRES).is_ok();
+    let backends: &[Backend] = match args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map(String::as_str) {
+        Some("sqlite") => &[Backend::Sqlite],
+        Some("postgres") if postgres => &[Backend::Postgres],
+        Some("postgres") => panic!("--backend postgres needs {} (scripts/postgres.sh start DIR sets it)", aros_server::db::TEST_POSTGRES),
+        Some(other) => panic!("--backend {other}: sqlite or postgres"),
+        None if postgres => &[Backend::Sqlite, Backend::Postgres],
+        None => &[Backend::Sqlite],
+    };
     println!("AROS ingest benchmark: {} on 127.0.0.1, {backends:?}, link protocol v1 over WebSocket,", server_binary().display());
     println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms and a status every 250 ms per agent.\n");
     println!(

@@ -14,8 +14,11 @@
 //!   notification lost in a reconnect delays a command by at most that. An
 //!   e-stop is latched in `robots.estop` before it is relayed, so even a
 //!   command lost with its replica is sent again at the agent's next hello.
-//! * **Live events** for `/api/v1/live`: `NOTIFY aros_live` with the event
-//!   and its origin; every other replica passes it to its own dashboards.
+//! * **Live events** for `/api/v1/live`: `NOTIFY aros_live` with the
+//!   events and their origin, as many events per notification as fit and
+//!   the notifications of up to [`PUBLISH_BATCH`] events in one statement
+//!   (a fleet at 25 Hz makes tens of thousands of events a second); every
+//!   other replica passes them to its own dashboards.
 //! * **Simulation stops**: a simulation runs on the replica that queued it;
 //!   a stop pressed elsewhere is `NOTIFY aros_cancel` with its trial id.
 //!
@@ -42,6 +45,8 @@ const MAX_PAYLOAD: usize = 7900;
 /// Live events waiting to be published; past it they are dropped, as a
 /// slow dashboard's are.
 const PUBLISH_QUEUE: usize = 4096;
+/// Live events published in one statement (one transaction) at most.
+const PUBLISH_BATCH: usize = 1024;
 
 const LIVE_CHANNEL: &str = "aros_live";
 const COMMAND_CHANNEL: &str = "aros_command";
@@ -57,11 +62,18 @@ pub enum Relay {
     Close { conn: Option<u64>, reason: String },
 }
 
-/// A live event as it crosses replicas.
+/// Live events as they cross replicas: one `aros_live` notification's
+/// payload, written by [`notes`].
 #[derive(Debug, Serialize, Deserialize)]
 struct LiveNote {
     origin: String,
-    event: LiveEvent,
+    events: Vec<LiveEvent>,
+}
+
+/// How every payload of `origin`'s notes begins ([`notes`] writes it so),
+/// for the listener to skip its own replica's without parsing them.
+fn note_head(origin: &str) -> String {
+    format!("{{\"origin\":{},\"events\":[", serde_json::Value::String(origin.to_string()))
 }
 
 /// This replica's side of the shared database; a no-op on SQLite.
@@ -234,26 +246,58 @@ fn replica_id() -> String {
     format!("{:016x}", rand::rng().random::<u64>())
 }
 
-/// Publishes live events, splitting a `samples` event too large for one
-/// notification.
+/// Publishes live events: what waits (up to [`PUBLISH_BATCH`] events) as
+/// [`notes`], all of them in one statement. One notification per event
+/// took a transaction each, and at 1000 agents at 25 Hz the publisher
+/// kept up with about 4 000 of their 29 000 events a second (the rest
+/// were dropped at its queue) while PostgreSQL committed each (README,
+/// "Telemetry ingest at scale").
 async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<LiveEvent>) {
-    while let Some(event) = rx.recv().await {
-        for part in fit(event) {
-            let Ok(payload) = serde_json::to_string(&LiveNote { origin: origin.clone(), event: part }) else { continue };
-            if payload.len() > MAX_PAYLOAD {
-                continue;
-            }
-            let _ = sqlx::query("SELECT pg_notify($1, $2)").bind(LIVE_CHANNEL).bind(payload).execute(&pg).await;
-        }
+    let mut events = Vec::with_capacity(PUBLISH_BATCH);
+    while rx.recv_many(&mut events, PUBLISH_BATCH).await > 0 {
+        let payloads = notes(&origin, events.drain(..));
+        // Notifications of one transaction are delivered in the order sent.
+        let _ = sqlx::query("SELECT pg_notify($1, p) FROM UNNEST($2::text[]) AS p").bind(LIVE_CHANNEL).bind(payloads).execute(&pg).await;
     }
 }
 
-/// `event` as events that each fit one notification: a `samples` event
-/// is split into halves until they do; anything else that does not fit
-/// is left to this replica's own dashboards.
-fn fit(event: LiveEvent) -> Vec<LiveEvent> {
+/// `origin`'s `events`, in order, as [`LiveNote`] payloads of at most
+/// [`MAX_PAYLOAD`] bytes, each holding as many events as fit: a
+/// `samples` event too large for one is split ([`fit`]); anything else
+/// too large is left to this replica's own dashboards.
+fn notes(origin: &str, events: impl IntoIterator<Item = LiveEvent>) -> Vec<String> {
+    let head = note_head(origin);
+    // Room for one event's JSON in a payload of its own (`]}` closes it).
+    let room = MAX_PAYLOAD - head.len() - 2;
+    let mut out = Vec::new();
+    let mut note = head.clone();
+    for event in events {
+        let Ok(json) = serde_json::to_string(&event) else { continue };
+        let parts = if json.len() <= room { vec![json] } else { fit(event, room).iter().filter_map(|e| serde_json::to_string(e).ok()).collect() };
+        for json in parts.into_iter().filter(|j| j.len() <= room) {
+            if note.len() + 1 + json.len() + 2 > MAX_PAYLOAD {
+                note.push_str("]}");
+                out.push(std::mem::replace(&mut note, head.clone()));
+            }
+            if note.len() > head.len() {
+                note.push(',');
+            }
+            note.push_str(&json);
+        }
+    }
+    if note.len() > head.len() {
+        note.push_str("]}");
+        out.push(note);
+    }
+    out
+}
+
+/// `event` as events of at most `room` bytes of JSON each: a `samples`
+/// event is split into halves until they fit; anything else that does
+/// not fit is dropped (left to this replica's own dashboards).
+fn fit(event: LiveEvent, room: usize) -> Vec<LiveEvent> {
     let size = serde_json::to_string(&event).map(|s| s.len()).unwrap_or(usize::MAX);
-    if size + 64 <= MAX_PAYLOAD {
+    if size <= room {
         return vec![event];
     }
     let LiveEvent::Samples { robot_id, trial_id, mut samples } = event else { return Vec::new() };
@@ -261,8 +305,8 @@ fn fit(event: LiveEvent) -> Vec<LiveEvent> {
         return Vec::new();
     }
     let rest = samples.split_off(samples.len() / 2);
-    let mut out = fit(LiveEvent::Samples { robot_id, trial_id, samples });
-    out.extend(fit(LiveEvent::Samples { robot_id, trial_id, samples: rest }));
+    let mut out = fit(LiveEvent::Samples { robot_id, trial_id, samples }, room);
+    out.extend(fit(LiveEvent::Samples { robot_id, trial_id, samples: rest }, room));
     out
 }
 
@@ -270,6 +314,8 @@ fn fit(event: LiveEvent) -> Vec<LiveEvent> {
 /// swept) and other replicas' live events.
 async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sender<Incoming>) {
     let mut sweep = tokio::time::interval(SWEEP);
+    // This replica's own notes come back too: skipped unparsed.
+    let own = note_head(&me);
     loop {
         let note = tokio::select! {
             _ = sweep.tick() => {
@@ -280,9 +326,14 @@ async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sen
         };
         match note {
             Ok(Some(n)) if n.channel() == LIVE_CHANNEL => {
+                if n.payload().starts_with(&own) {
+                    continue;
+                }
                 if let Ok(note) = serde_json::from_str::<LiveNote>(n.payload()) {
-                    if note.origin != me && out.send(Incoming::Live(note.event)).await.is_err() {
-                        return;
+                    for event in note.events {
+                        if out.send(Incoming::Live(event)).await.is_err() {
+                            return;
+                        }
                     }
                 }
             }
@@ -338,7 +389,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_large_samples_event_is_split_into_notifications_that_fit_and_keep_every_sample() {
+    fn live_events_cross_in_notes_that_fit_and_keep_every_event_in_order() {
         use crate::live_event::LiveSample;
         use aros_agent::orchard::Segment;
         let sample = |i: usize| LiveSample {
@@ -356,17 +407,31 @@ mod tests {
             solve_us: Some(i as f64),
             segment: Segment::Straight,
         };
-        let event = LiveEvent::Samples { robot_id: 3, trial_id: 9, samples: (0..400).map(sample).collect() };
-        let parts = fit(event);
-        assert!(parts.len() > 1);
+        // A fleet's traffic: one-sample events of many trials, an e-stop,
+        // and one samples event far larger than a notification.
+        let mut events: Vec<LiveEvent> = (0..300).map(|i| LiveEvent::Samples { robot_id: i % 7, trial_id: i % 7, samples: vec![sample(i as usize)] }).collect();
+        events.insert(150, LiveEvent::Estop { robot_id: 1, estop: true });
+        events.push(LiveEvent::Samples { robot_id: 3, trial_id: 9, samples: (1000..1400).map(sample).collect() });
+        let origin = "0123456789abcdef";
+        let payloads = notes(origin, events.clone());
+        let mut got = Vec::new();
+        for p in &payloads {
+            assert!(p.len() <= MAX_PAYLOAD, "a payload of {} bytes", p.len());
+            assert!(p.starts_with(&note_head(origin)), "the listener tells its own notes by their head: {}", &p[..40]);
+            let note: LiveNote = serde_json::from_str(p).expect("a note parses");
+            assert_eq!(note.origin, origin);
+            got.extend(note.events);
+        }
+        assert!(payloads.len() < 40, "{} notes for {} events: many events per note", payloads.len(), events.len());
+        // Every event, in order; the large one as parts that keep every sample.
+        assert_eq!(&got[..301], &events[..301]);
         let mut seen = Vec::new();
-        for p in &parts {
-            assert!(serde_json::to_string(p).unwrap().len() + 64 <= MAX_PAYLOAD);
-            let LiveEvent::Samples { trial_id: 9, samples, .. } = p else { panic!("not trial 9's samples: {p:?}") };
+        for e in &got[301..] {
+            let LiveEvent::Samples { trial_id: 9, samples, .. } = e else { panic!("not trial 9's samples: {e:?}") };
             seen.extend(samples.iter().map(|s| s.solve_us.unwrap() as usize));
         }
-        assert_eq!(seen, (0..400).collect::<Vec<_>>());
-        assert_eq!(fit(LiveEvent::Estop { robot_id: 1, estop: true }).len(), 1);
+        assert_eq!(seen, (1000..1400).collect::<Vec<_>>());
+        assert!(notes(origin, Vec::new()).is_empty());
     }
 
     #[test]
