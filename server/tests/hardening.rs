@@ -658,4 +658,13 @@ async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file()
     assert_eq!(code, 200);
     let (code, d) = s.call("DELETE", &format!("/api/v1/trials/{busy}"), None).await;
     assert_eq!(code, 200, "a stopped simulation is sealed and goes: {d}");
+    // No row outlives its trial (PostgreSQL's rows have no foreign key).
+    let pool = aros_server::db::connect(&config(&s.dir, ADMIN).db).await.unwrap();
+    for table in ["telemetry", "telemetry_blocks"] {
+        let (orphans,): (i64,) = sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM {table} WHERE trial_id NOT IN (SELECT id FROM trials)")))
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        assert_eq!(orphans, 0, "{table} keeps {orphans} rows of deleted trials");
+    }
 }

@@ -99,7 +99,14 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
             tx.commit().await?;
             from += DELETE_CHUNK;
         }
-        let gone = sqlx::query("DELETE FROM trials WHERE id = $1 AND sealed = 1").bind(id).execute(&st.pool).await?;
+        // The trial and any row left of it together, serialised with the
+        // link's writer: on PostgreSQL no foreign key holds a row to its
+        // trial (migrations/postgres/0005), so a row of a batch checked
+        // before the trial was sealed, and committed since, goes here.
+        let mut tx = crate::db::begin_write(&st.pool).await?;
+        out.samples += rows::delete(&mut tx, id, i64::MIN, i64::MAX).await?;
+        let gone = sqlx::query("DELETE FROM trials WHERE id = $1 AND sealed = 1").bind(id).execute(&mut *tx).await?;
+        tx.commit().await?;
         out.trials += gone.rows_affected();
     }
     if out.trials > 0 {

@@ -3,7 +3,10 @@
 //!
 //! **PostgreSQL** keeps them in `telemetry`, keyed on (trial_id, seq): its
 //! B-tree inserts are logged as small records, and the key makes storage
-//! exactly-once by itself (`ON CONFLICT DO NOTHING`).
+//! exactly-once by itself (`ON CONFLICT DO NOTHING`). No foreign key ties
+//! a row to its trial (its per-row trigger was a third of an insert's
+//! cost, migration `0005_telemetry_without_fk.sql`): the writer checks the
+//! trial, and a trial is deleted with its last rows under the write lock.
 //!
 //! **SQLite** logs whole pages. With an index on (trial_id, seq), each
 //! sample lands in the leaf of its own trial, so a round carrying one
