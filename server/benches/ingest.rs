@@ -438,6 +438,12 @@ async fn pg_bytes(url: &str) -> u64 {
     n as u64
 }
 
+/// Stops the benchmark on a bad argument, naming it.
+fn usage(problem: &str) -> ! {
+    eprintln!("ingest bench: {problem}");
+    std::process::exit(2)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let quick = args.iter().any(|a| a == "--quick");
@@ -466,8 +472,8 @@ fn main() {
     let backends: &[Backend] = match args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map(String::as_str) {
         Some("sqlite") => &[Backend::Sqlite],
         Some("postgres") if postgres => &[Backend::Postgres],
-        Some("postgres") => panic!("--backend postgres needs {} (scripts/postgres.sh start DIR sets it)", aros_server::db::TEST_POSTGRES),
-        Some(other) => panic!("--backend {other}: sqlite or postgres"),
+        Some("postgres") => usage(&format!("--backend postgres needs {} (scripts/postgres.sh start DIR sets it)", aros_server::db::TEST_POSTGRES)),
+        Some(other) => usage(&format!("--backend `{other}`: sqlite or postgres")),
         None if postgres => &[Backend::Sqlite, Backend::Postgres],
         None => &[Backend::Sqlite],
     };
