@@ -271,19 +271,15 @@ fn notes(origin: &str, events: impl IntoIterator<Item = LiveEvent>) -> Vec<Strin
     let room = MAX_PAYLOAD - head.len() - 2;
     let mut out = Vec::new();
     let mut note = head.clone();
-    for event in events {
-        let Ok(json) = serde_json::to_string(&event) else { continue };
-        let parts = if json.len() <= room { vec![json] } else { fit(event, room).iter().filter_map(|e| serde_json::to_string(e).ok()).collect() };
-        for json in parts.into_iter().filter(|j| j.len() <= room) {
-            if note.len() + 1 + json.len() + 2 > MAX_PAYLOAD {
-                note.push_str("]}");
-                out.push(std::mem::replace(&mut note, head.clone()));
-            }
-            if note.len() > head.len() {
-                note.push(',');
-            }
-            note.push_str(&json);
+    for json in events.into_iter().flat_map(|e| fit(e, room)) {
+        if note.len() + 1 + json.len() + 2 > MAX_PAYLOAD {
+            note.push_str("]}");
+            out.push(std::mem::replace(&mut note, head.clone()));
         }
+        if note.len() > head.len() {
+            note.push(',');
+        }
+        note.push_str(&json);
     }
     if note.len() > head.len() {
         note.push_str("]}");
@@ -292,13 +288,13 @@ fn notes(origin: &str, events: impl IntoIterator<Item = LiveEvent>) -> Vec<Strin
     out
 }
 
-/// `event` as events of at most `room` bytes of JSON each: a `samples`
-/// event is split into halves until they fit; anything else that does
-/// not fit is dropped (left to this replica's own dashboards).
-fn fit(event: LiveEvent, room: usize) -> Vec<LiveEvent> {
-    let size = serde_json::to_string(&event).map(|s| s.len()).unwrap_or(usize::MAX);
-    if size <= room {
-        return vec![event];
+/// `event`'s JSON, as the JSON of events of at most `room` bytes each: a
+/// `samples` event is split into halves until they fit; anything else
+/// that does not fit is dropped (left to this replica's own dashboards).
+fn fit(event: LiveEvent, room: usize) -> Vec<String> {
+    let Ok(json) = serde_json::to_string(&event) else { return Vec::new() };
+    if json.len() <= room {
+        return vec![json];
     }
     let LiveEvent::Samples { robot_id, trial_id, mut samples } = event else { return Vec::new() };
     if samples.len() < 2 {
