@@ -217,6 +217,28 @@ pub fn placeholders(backend: Backend, first: usize, rows: usize, cols: usize) ->
     s
 }
 
+/// A PostgreSQL array literal of numbers, `{1,2,3}`, bound as one text
+/// parameter and cast in the statement (`$1::text::int8[]`): sqlx's `Any`
+/// driver binds no arrays, and one array parameter keeps a statement's
+/// text the same whatever the number of rows, so PostgreSQL parses and
+/// plans it once per connection, where a `VALUES` list of as many
+/// placeholders as rows is a new statement at each new length (README,
+/// "Telemetry ingest at scale"). Rust writes integers and floats (`NaN`,
+/// `inf` included) as `float8in` and `int8in` read them, floats to the
+/// last bit.
+pub fn pg_array<T: std::fmt::Display>(items: impl IntoIterator<Item = T>) -> String {
+    use std::fmt::Write;
+    let mut s = String::from("{");
+    for (i, x) in items.into_iter().enumerate() {
+        if i > 0 {
+            s.push(',');
+        }
+        let _ = write!(s, "{x}");
+    }
+    s.push('}');
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,6 +251,16 @@ mod tests {
         assert_eq!(placeholders(pg, 1, 3, 1), "($1), ($2), ($3)");
         assert_eq!(placeholders(pg, 1, 0, 4), "");
         assert_eq!(placeholders(Backend::Sqlite, 1, 2, 2), "(?, ?), (?, ?)");
+    }
+
+    #[test]
+    fn numbers_make_array_literals_that_read_back_exactly() {
+        assert_eq!(pg_array([1i64, -2, 3]), "{1,-2,3}");
+        assert_eq!(pg_array(Vec::<i64>::new()), "{}");
+        let xs = [0.1f64, 1.0 / 3.0, -2.5e-300, 1e300, f64::MAX];
+        let lit = pg_array(xs);
+        let back: Vec<f64> = lit.trim_matches(['{', '}']).split(',').map(|x| x.parse().unwrap()).collect();
+        assert_eq!(back, xs, "floats survive the literal to the last bit");
     }
 
     #[test]

@@ -25,7 +25,7 @@
 //! what was not acknowledged.
 
 use crate::db::Pool;
-use crate::db::{now, placeholders, Backend};
+use crate::db::{now, pg_array, placeholders, Backend};
 use crate::lifecycle::{Event, TrialStatus};
 use crate::telemetry::rows::{self, NewRow, TailIndexing};
 use std::collections::HashMap;
@@ -292,7 +292,8 @@ struct TrialRow {
 type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 
 /// The round's trials, with each one's first row stored ahead of its mark,
-/// [`LIST`] trials per statement. Each statement returns them as one row,
+/// [`LIST`] trials per statement on SQLite, all in one on PostgreSQL (an
+/// array parameter, [`pg_array`]). Each statement returns them as one row,
 /// a JSON array: SQLite's connection runs on a thread of its own and hands
 /// every row of a result over to the caller one at a time, so a thousand
 /// trials as rows cost a thousand thread hand-overs (README, "Telemetry
@@ -305,16 +306,28 @@ async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<HashMap<i64,
     };
     let first = rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)");
     let mut trials = HashMap::with_capacity(ids.len());
-    for chunk in ids.chunks(LIST) {
-        let sql = format!(
-            "SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT) \
-             FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
-            placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
-        );
-        let mut q = sqlx::query_scalar::<_, Option<String>>(sqlx::AssertSqlSafe(sql));
-        for id in chunk {
-            q = q.bind(*id);
-        }
+    // SQLite: an `IN` list per chunk; PostgreSQL: all of them in one array.
+    let chunks: Vec<&[i64]> = match backend {
+        Backend::Sqlite => ids.chunks(LIST).collect(),
+        Backend::Postgres => vec![ids],
+    };
+    for chunk in chunks.into_iter().filter(|c| !c.is_empty()) {
+        let select = format!("SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT)");
+        let q = match backend {
+            Backend::Sqlite => {
+                let sql = format!(
+                    "{select} FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
+                    placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
+                );
+                chunk.iter().fold(sqlx::query_scalar::<_, Option<String>>(sqlx::AssertSqlSafe(sql)), |q, id| q.bind(*id))
+            }
+            // Joined to the array's rows: `t.id = ANY($1::text::int8[])`
+            // would read the literal again for each trial it scans.
+            Backend::Postgres => sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
+                "{select} FROM unnest($1::text::int8[]) AS q(id) JOIN trials t ON t.id = q.id LEFT JOIN trial_marks m ON m.trial_id = t.id"
+            )))
+            .bind(pg_array(chunk.iter())),
+        };
         let Some(json) = q.fetch_one(&mut *tx).await? else { continue };
         let rows: Vec<TrialColumns> = serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
         for (id, robot_id, status, high_water, sealed, first_ahead) in rows {
@@ -465,9 +478,22 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
 
 /// Sets trials' high-water marks, `(trial_id, mark)`: an upsert into the
 /// narrow `trial_marks` (migrations/sqlite/0008), a statement per
-/// [`LIST`] trials.
+/// [`LIST`] trials on SQLite, one of two arrays on PostgreSQL.
 pub(crate) async fn set_marks(tx: &mut crate::db::Conn, marks: &[(i64, i64)]) -> Result<(), sqlx::Error> {
     let backend = Backend::of_conn(tx);
+    if backend == Backend::Postgres {
+        if !marks.is_empty() {
+            sqlx::query(
+                "INSERT INTO trial_marks (trial_id, high_water) SELECT * FROM unnest($1::text::int8[], $2::text::int8[]) \
+                 ON CONFLICT (trial_id) DO UPDATE SET high_water = excluded.high_water",
+            )
+            .bind(pg_array(marks.iter().map(|m| m.0)))
+            .bind(pg_array(marks.iter().map(|m| m.1)))
+            .execute(&mut *tx)
+            .await?;
+        }
+        return Ok(());
+    }
     for chunk in marks.chunks(LIST) {
         let sql = format!(
             "INSERT INTO trial_marks (trial_id, high_water) VALUES {} ON CONFLICT (trial_id) DO UPDATE SET high_water = excluded.high_water",

@@ -46,7 +46,7 @@ use std::time::Duration;
 pub const INDEX_PERIOD: Duration = Duration::from_secs(1);
 /// Entries per `VALUES` list (three parameters each at most).
 const LIST: usize = 300;
-/// Rows per multi-row INSERT (4 parameters each, well under SQLite's limit).
+/// Rows per multi-row INSERT on SQLite (4 parameters each, well under its limit).
 const INSERT_ROWS: usize = 500;
 
 /// One row to store: trial, seq, trial time [s], the record's row ([`super::row`]).
@@ -150,37 +150,70 @@ impl Appended {
 }
 
 async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result<Appended, sqlx::Error> {
-    let backend = Backend::of_conn(conn);
     if rows.is_empty() {
+        return Ok(Appended::Nothing);
+    }
+    if Backend::of_conn(conn) == Backend::Postgres {
+        for chunk in rows.chunks(POSTGRES_INSERT_ROWS) {
+            insert_postgres(conn, chunk).await?;
+        }
         return Ok(Appended::Nothing);
     }
     // SQLite: the rows get the ids after the largest one (single writer,
     // in the caller's transaction), so they are indexed in one statement.
-    let before = match backend {
-        Backend::Sqlite if index_now => Some(sqlx::query_scalar::<_, i64>("SELECT COALESCE(MAX(id), 0) FROM telemetry").fetch_one(&mut *conn).await?),
-        _ => None,
+    let before = match index_now {
+        true => Some(sqlx::query_scalar::<_, i64>("SELECT COALESCE(MAX(id), 0) FROM telemetry").fetch_one(&mut *conn).await?),
+        false => None,
     };
-    let conflict = if backend == Backend::Postgres { " ON CONFLICT DO NOTHING" } else { "" };
     for chunk in rows.chunks(INSERT_ROWS) {
-        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {}{conflict}", placeholders(backend, 1, chunk.len(), 4));
+        let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {}", placeholders(Backend::Sqlite, 1, chunk.len(), 4));
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
         for (trial_id, seq, t, row) in chunk {
             q = q.bind(*trial_id).bind(*seq).bind(*t).bind(*row);
         }
         q.execute(&mut *conn).await?;
     }
-    match (backend, before) {
-        (Backend::Postgres, _) => Ok(Appended::Nothing),
-        (Backend::Sqlite, None) => Ok(Appended::Deferred),
-        (Backend::Sqlite, Some(before)) => {
-            sqlx::query("INSERT INTO telemetry_index (trial_id, seq, row) SELECT trial_id, seq, id FROM telemetry WHERE id > $1 ORDER BY trial_id, seq")
-                .bind(before)
-                .execute(&mut *conn)
-                .await?;
-            let last: i64 = sqlx::query_scalar("SELECT MAX(id) FROM telemetry").fetch_one(&mut *conn).await?;
-            Ok(Appended::Indexed { first: before + 1, last })
-        }
+    let Some(before) = before else { return Ok(Appended::Deferred) };
+    sqlx::query("INSERT INTO telemetry_index (trial_id, seq, row) SELECT trial_id, seq, id FROM telemetry WHERE id > $1 ORDER BY trial_id, seq")
+        .bind(before)
+        .execute(&mut *conn)
+        .await?;
+    let last: i64 = sqlx::query_scalar("SELECT MAX(id) FROM telemetry").fetch_one(&mut *conn).await?;
+    Ok(Appended::Indexed { first: before + 1, last })
+}
+
+/// Rows per PostgreSQL insert at most (a round's 20 000 samples are one).
+const POSTGRES_INSERT_ROWS: usize = 20_000;
+
+/// PostgreSQL's insert of any number of rows in one statement of six
+/// parameters, the same text every time ([`crate::db::pg_array`]): the
+/// keys and times as array literals, the records' bytes end to end in one
+/// `bytea` with each one's offset and length. Against 500-row `VALUES`
+/// lists (2000 parameters, and a new statement to parse and plan for each
+/// round's last, shorter list): README, "Telemetry ingest at scale".
+async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
+    use crate::db::pg_array;
+    let mut bytes = Vec::with_capacity(rows.iter().map(|r| r.3.len()).sum());
+    let mut offsets = Vec::with_capacity(rows.len());
+    for r in rows {
+        offsets.push(bytes.len() + 1);
+        bytes.extend_from_slice(r.3);
     }
+    sqlx::query(
+        "INSERT INTO telemetry (trial_id, seq, t, sample) \
+         SELECT u.trial_id, u.seq, u.t, substring($4::bytea FROM u.off FOR u.len) \
+         FROM unnest($1::text::int8[], $2::text::int8[], $3::text::float8[], $5::text::int4[], $6::text::int4[]) AS u(trial_id, seq, t, off, len) \
+         ON CONFLICT DO NOTHING",
+    )
+    .bind(pg_array(rows.iter().map(|r| r.0)))
+    .bind(pg_array(rows.iter().map(|r| r.1)))
+    .bind(pg_array(rows.iter().map(|r| r.2)))
+    .bind(bytes)
+    .bind(pg_array(offsets))
+    .bind(pg_array(rows.iter().map(|r| r.3.len())))
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 /// SQLite's indexing of the rows past the watermark, a part at a time.
