@@ -28,7 +28,7 @@ use crate::db::Pool;
 use crate::db::{now, pg_array, placeholders, Backend};
 use crate::lifecycle::{Event, TrialStatus};
 use crate::telemetry::rows::{self, NewRow, TailIndexing};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use tokio::sync::{mpsc, oneshot};
 
 /// Jobs waiting for the writer.
@@ -178,6 +178,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     // The indexing's read of the tail, on a task (and a connection) of its own.
     let mut reading: Option<tokio::task::JoinHandle<Result<Option<TailIndexing>, sqlx::Error>>> = None;
     let mut statuses = Statuses::default();
+    let mut clear = Clear::default();
     loop {
         // SQLite's tail of rows gets its index about once a period (see
         // `crate::telemetry::rows`): its keys are read beside the rounds,
@@ -247,7 +248,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
         if round.is_empty() && due.is_empty() {
             continue;
         }
-        let result = commit(&pool, &round, &due).await;
+        let result = commit(&pool, &round, &due, &mut clear).await;
         statuses.settle(due, result.is_ok(), now);
         let mut i = 0;
         for job in round {
@@ -277,6 +278,48 @@ fn round_samples(j: &Job) -> usize {
     }
 }
 
+/// The trials this writer knows to have no row stored past their mark:
+/// its own last commit of each stored only rows that continued the mark.
+/// A round looks up the first row ahead of a gap ([`rows::first_after_sql`])
+/// only for the others: that lookup was about 40 % of the round's lookup
+/// of its trials at 1000 agents (README, "Telemetry ingest at scale").
+/// Only this writer stores SQLite's rows, so there the set is exact. On
+/// PostgreSQL another replica's writer may store a trial's rows meanwhile
+/// (its agent moved there): this writer's chain then runs over them, the
+/// insert skips them under the key, and the mark stops at the round's
+/// last row where the rows stored past it could have taken it further,
+/// a mark lower than it could be, never one over a missing row; the
+/// agent resends past it and the mark moves on.
+#[derive(Debug, Default)]
+struct Clear(HashSet<i64>);
+
+impl Clear {
+    /// Trials kept at most; past it the set starts again (a trial's first
+    /// round after that looks its rows up once more).
+    const MAX: usize = 1 << 16;
+
+    fn holds(&self, trial_id: i64) -> bool {
+        self.0.contains(&trial_id)
+    }
+
+    /// Forgets a round's trials until it commits: a round that fails, or
+    /// whose commit's outcome is unknown, leaves them to be looked up.
+    fn forget(&mut self, round: &[i64]) {
+        for id in round {
+            self.0.remove(id);
+        }
+    }
+
+    /// After a commit, the round's trials that are clear: what each stored
+    /// continued its mark, and it had no row ahead before.
+    fn add(&mut self, clear: impl IntoIterator<Item = i64>) {
+        if self.0.len() >= Self::MAX {
+            self.0.clear();
+        }
+        self.0.extend(clear);
+    }
+}
+
 /// A trial as the writer checks it.
 #[derive(Debug, Clone)]
 struct TrialRow {
@@ -291,20 +334,23 @@ struct TrialRow {
 /// `id, robot_id, status, high_water, sealed, first_ahead` of a trial.
 type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 
-/// The round's trials, with each one's first row stored ahead of its mark,
-/// [`LIST`] trials per statement on SQLite, all in one on PostgreSQL (an
+/// The round's trials, with each one's first row stored ahead of its mark
+/// when `ahead` (else None), [`LIST`] trials per statement on SQLite, all in one on PostgreSQL (an
 /// array parameter, [`pg_array`]). Each statement returns them as one row,
 /// a JSON array: SQLite's connection runs on a thread of its own and hands
 /// every row of a result over to the caller one at a time, so a thousand
 /// trials as rows cost a thousand thread hand-overs (README, "Telemetry
 /// ingest at scale").
-async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
+async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64], ahead: bool) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
     let backend = Backend::of_conn(tx);
     let (agg, array) = match backend {
         Backend::Sqlite => ("json_group_array", "json_array"),
         Backend::Postgres => ("json_agg", "json_build_array"),
     };
-    let first = rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)");
+    let first = match ahead {
+        true => rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)"),
+        false => "NULL".to_string(),
+    };
     let mut trials = HashMap::with_capacity(ids.len());
     // SQLite: an `IN` list per chunk; PostgreSQL: all of them in one array.
     let chunks: Vec<&[i64]> = match backend {
@@ -350,7 +396,12 @@ const LIST: usize = 500;
 /// seqs, then one upsert of the marks (into the narrow `trial_marks`, so a
 /// round writes a few pages for them, not every active trial's row) and
 /// one `UPDATE … FROM` for the statuses.
-async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
+async fn commit(
+    pool: &Pool,
+    round: &[Job],
+    statuses: &[(i64, (String, f64))],
+    clear: &mut Clear,
+) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
     let backend = Backend::of_pool(pool);
     let mut tx = crate::db::begin_write(pool).await.map_err(storage)?;
@@ -358,7 +409,10 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
     ids.dedup();
-    let trials = trials_of(&mut tx, &ids).await.map_err(storage)?;
+    let (known, unknown): (Vec<i64>, Vec<i64>) = ids.iter().copied().partition(|id| clear.holds(*id));
+    clear.forget(&ids);
+    let mut trials = trials_of(&mut tx, &known, false).await.map_err(storage)?;
+    trials.extend(trials_of(&mut tx, &unknown, true).await.map_err(storage)?);
     // Each job's verdict. Ok(true): store it; Ok(false): a resend of a
     // sealed trial's stored samples.
     let verdicts: Vec<Result<bool, IngestError>> = round
@@ -459,6 +513,8 @@ async fn commit(pool: &Pool, round: &[Job], statuses: &[(i64, (String, f64))]) -
         q.execute(&mut *tx).await.map_err(storage)?;
     }
     tx.commit().await.map_err(storage)?;
+    let went_ahead: HashSet<i64> = ahead.iter().map(|r| r.0).collect();
+    clear.add(by_trial.keys().copied().filter(|t| trials[t].first_ahead.is_none() && !went_ahead.contains(t)));
     let mut v = verdicts.into_iter();
     Ok(round
         .iter()
