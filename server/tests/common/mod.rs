@@ -84,6 +84,9 @@ pub fn server_with(db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) 
     cmd.args(["--db", &database(db), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
         .args(extra)
         .env("AROS_ADMIN_TOKEN", TOKEN)
+        // On PostgreSQL the demo fleet spools under the temp directory
+        // (`demo_spool` in main.rs): the test's own, removed with it.
+        .env("TMPDIR", db.parent().unwrap_or(std::path::Path::new(".")))
         .stdout(Stdio::piped())
         .stderr(std::fs::OpenOptions::new().create(true).append(true).open(db.with_extension("log")).map(Stdio::from).unwrap_or(Stdio::null()));
     let mut child = cmd.spawn().unwrap();
