@@ -335,12 +335,12 @@ struct TrialRow {
 type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 
 /// The round's trials, with each one's first row stored ahead of its mark
-/// when `ahead` (else None), [`LIST`] trials per statement on SQLite, all in one on PostgreSQL (an
-/// array parameter, [`pg_array`]). Each statement returns them as one row,
-/// a JSON array: SQLite's connection runs on a thread of its own and hands
-/// every row of a result over to the caller one at a time, so a thousand
-/// trials as rows cost a thousand thread hand-overs (README, "Telemetry
-/// ingest at scale").
+/// when `ahead` (else None): [`LIST`] trials per statement on SQLite, all
+/// in one on PostgreSQL (an array parameter, [`pg_array`]). Each statement
+/// returns them as one row, a JSON array: SQLite's connection runs on a
+/// thread of its own and hands every row of a result over to the caller
+/// one at a time, so a thousand trials as rows cost a thousand thread
+/// hand-overs (README, "Telemetry ingest at scale").
 async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64], ahead: bool) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
     let backend = Backend::of_conn(tx);
     let (agg, array) = match backend {
