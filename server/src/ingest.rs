@@ -347,10 +347,8 @@ async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64], ahead: bool) -> Result
         Backend::Sqlite => ("json_group_array", "json_array"),
         Backend::Postgres => ("json_agg", "json_build_array"),
     };
-    let first = match ahead {
-        true => rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)"),
-        false => "NULL".to_string(),
-    };
+    let first = if ahead { rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)") } else { "NULL".to_string() };
+    let select = format!("SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT)");
     let mut trials = HashMap::with_capacity(ids.len());
     // SQLite: an `IN` list per chunk; PostgreSQL: all of them in one array.
     let chunks: Vec<&[i64]> = match backend {
@@ -358,7 +356,6 @@ async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64], ahead: bool) -> Result
         Backend::Postgres => vec![ids],
     };
     for chunk in chunks.into_iter().filter(|c| !c.is_empty()) {
-        let select = format!("SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT)");
         let q = match backend {
             Backend::Sqlite => {
                 let sql = format!(

@@ -161,10 +161,7 @@ async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result
     }
     // SQLite: the rows get the ids after the largest one (single writer,
     // in the caller's transaction), so they are indexed in one statement.
-    let before = match index_now {
-        true => Some(sqlx::query_scalar::<_, i64>("SELECT COALESCE(MAX(id), 0) FROM telemetry").fetch_one(&mut *conn).await?),
-        false => None,
-    };
+    let before = if index_now { Some(sqlx::query_scalar::<_, i64>("SELECT COALESCE(MAX(id), 0) FROM telemetry").fetch_one(&mut *conn).await?) } else { None };
     for chunk in rows.chunks(INSERT_ROWS) {
         let sql = format!("INSERT INTO telemetry (trial_id, seq, t, sample) VALUES {}", placeholders(Backend::Sqlite, 1, chunk.len(), 4));
         let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
