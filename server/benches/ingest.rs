@@ -3,7 +3,9 @@
 //! holding one robot trial and sending its 25 Hz samples, either as fast as
 //! the acks let it (flood: batches of 100, at most 4 unacknowledged) or in
 //! real time (one sample every 40 ms and a live status every 250 ms, as
-//! `aros-agent` sends them).
+//! `aros-agent` sends them, each agent at its own phase of the period, as
+//! a fleet's robots are not in step; `--in-step`: all agents' samples at
+//! once).
 //!
 //! Each row prints samples stored per second, the ack latency (a batch's
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
@@ -201,6 +203,22 @@ fn end_report(trial: i64, total: u64) -> Message {
     )
 }
 
+/// How often every link of the set-up sends an idle status (well within
+/// the server's idle timeout, `aros_server::link::IDLE_TIMEOUT`).
+const KEEPALIVE: Duration = Duration::from_secs(5);
+
+/// An idle status on each of `links` when [`KEEPALIVE`] has passed since `last`.
+async fn keep_alive(last: &mut Instant, links: impl Iterator<Item = &mut Ws>) {
+    if last.elapsed() < KEEPALIVE {
+        return;
+    }
+    *last = Instant::now();
+    let idle = Message::Text(json!({"type": "status", "live": live(None, 0.0), "trial": null}).to_string().into());
+    for ws in links {
+        ws.send(idle.clone()).await.expect("send an idle status");
+    }
+}
+
 /// The next message of `kind` within `secs`.
 async fn until(ws: &mut Ws, kind: &str, secs: u64) -> Option<Value> {
     let deadline = Instant::now() + Duration::from_secs(secs);
@@ -224,13 +242,16 @@ struct AgentRun {
 }
 
 /// Sends until `stop`, keeping the ack latency of every batch.
-async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentRun) {
+async fn drive(mut ws: Ws, trial: i64, mode: Mode, in_step: bool, stop: Instant) -> (Ws, AgentRun) {
     let mut run = AgentRun::default();
     // (last seq of the batch, when it was sent)
     let mut outstanding: VecDeque<(u64, Instant)> = VecDeque::new();
-    let mut next_send = Instant::now();
-    // Statuses spread over the period, as a fleet's agents are not in step.
-    let mut next_status = Instant::now() + STATUS_PERIOD.mul_f64((trial % 97) as f64 / 97.0);
+    // Samples and statuses spread over their periods, as a fleet's agents
+    // are not in step (`--in-step`: every agent's samples at once, the
+    // benchmark's load before session 8).
+    let phase = (trial % 97) as f64 / 97.0;
+    let mut next_send = Instant::now() + if in_step { Duration::ZERO } else { PERIOD.mul_f64(phase) };
+    let mut next_status = Instant::now() + STATUS_PERIOD.mul_f64(phase);
     let on_ack = |text: &str, outstanding: &mut VecDeque<(u64, Instant)>, run: &mut AgentRun| {
         let Ok(Ack { kind, trial_id, upto }) = serde_json::from_str::<Ack>(text) else { return };
         if kind == "ack" && trial_id == trial {
@@ -264,6 +285,7 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, stop: Instant) -> (Ws, AgentR
         };
         match tokio::time::timeout(wait, ws.next()).await {
             Ok(Some(Ok(Message::Text(t)))) => on_ack(&t, &mut outstanding, &mut run),
+            Ok(Some(Ok(Message::Close(f)))) => panic!("the link of trial {trial} closed: {f:?}"),
             Ok(Some(Ok(_))) | Err(_) => {}
             Ok(None) | Ok(Some(Err(_))) => panic!("the link of trial {trial} closed"),
         }
@@ -324,7 +346,7 @@ struct RowResult {
     duplicated: u64,
 }
 
-async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowResult {
+async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step: bool) -> RowResult {
     let tag = format!("{}-{agents}", if mode == Mode::Flood { "flood" } else { "rt" });
     let server = start_server(&tag, backend).await;
     let port = server.port;
@@ -336,6 +358,11 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowRe
     assert_eq!(code, 201, "{p}");
     let path = p["id"].as_i64().unwrap();
     // Robots, links and trials.
+    // The set-up takes a while at 1000 agents (tens of seconds on a slow
+    // machine); a link the server hears nothing from for its idle timeout
+    // is closed, so every link sends an idle status each KEEPALIVE, as an
+    // agent sends its status whether or not it runs a trial.
+    let mut keepalive = Instant::now();
     let mut links = Vec::new();
     for i in 0..agents {
         let name = format!("bench-{i}");
@@ -343,20 +370,24 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend) -> RowRe
         assert_eq!(code, 201, "{r}");
         let ws = connect(port, r["token"].as_str().unwrap(), &name).await;
         links.push((r["id"].as_i64().unwrap(), ws));
+        keep_alive(&mut keepalive, links.iter_mut().map(|(_, ws)| ws)).await;
     }
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let mut ready = Vec::new();
-    for (robot, mut ws) in links {
+    let mut ready: Vec<(i64, Ws)> = Vec::new();
+    let mut links = links.into_iter();
+    while let Some((robot, mut ws)) = links.next() {
         let (code, t) = call(&c, port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
         assert_eq!(code, 201, "{t}");
         until(&mut ws, "start_trial", 30).await.expect("start_trial reaches the agent");
         ready.push((t["id"].as_i64().unwrap(), ws));
+        let waiting = links.as_mut_slice().iter_mut().map(|(_, ws)| ws);
+        keep_alive(&mut keepalive, ready.iter_mut().map(|(_, ws)| ws).chain(waiting)).await;
     }
     // The load, with health polled alongside.
     let started = Instant::now();
     let stop = started + Duration::from_secs_f64(seconds);
     let poller = poll_health(port, stop);
-    let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, stop).await) })).collect();
+    let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, in_step, stop).await) })).collect();
     let mut runs = Vec::new();
     for t in tasks {
         runs.push(t.await.expect("agent task"));
@@ -447,6 +478,7 @@ fn usage(problem: &str) -> ! {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let quick = args.iter().any(|a| a == "--quick");
+    let in_step = args.iter().any(|a| a == "--in-step");
     let seconds =
         args.iter().position(|a| a == "--seconds").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(if quick { 3.0 } else { 10.0 });
     let mut rows: Vec<(Mode, usize)> = args
@@ -485,7 +517,7 @@ fn main() {
     );
     for (mode, agents) in rows {
         for &backend in backends {
-            let r = rt.block_on(row(agents, mode, seconds, backend));
+            let r = rt.block_on(row(agents, mode, seconds, backend, in_step));
             println!(
                 "{:<10} {:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
                 if backend == Backend::Sqlite { "sqlite" } else { "postgres" },
