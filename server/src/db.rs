@@ -10,7 +10,7 @@
 //! fragments in [`Backend`].
 
 use sqlx::any::{AnyConnectOptions, AnyPoolOptions};
-use sqlx::{AnyPool, Executor};
+use sqlx::{AnyPool, Connection, Executor};
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -133,9 +133,17 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
     Ok(pool)
 }
 
-/// Key of the advisory lock that stands for SQLite's single writer on
-/// PostgreSQL ("AROS" in ASCII).
-const WRITE_LOCK: i64 = 0x4152_4f53;
+/// How a write transaction begins on each backend ([`begin_write`]). On
+/// PostgreSQL it takes the advisory lock that stands for SQLite's single
+/// writer, key 1095913299 ("AROS" in ASCII, 0x4152_4f53), in the same
+/// simple query as the `BEGIN`: one round trip instead of two (the link's
+/// writer begins about 30 rounds a second at 1000 agents).
+fn begin_write_sql(backend: Backend) -> &'static str {
+    match backend {
+        Backend::Sqlite => "BEGIN IMMEDIATE",
+        Backend::Postgres => "BEGIN; SELECT pg_advisory_xact_lock(1095913299)",
+    }
+}
 
 /// Begins a transaction that checks and then writes (a robot's trial
 /// start, the last operator token, a simulation's rows), serialised with
@@ -144,14 +152,15 @@ const WRITE_LOCK: i64 = 0x4152_4f53;
 /// PostgreSQL a transaction-scoped advisory lock, which serialises them
 /// across replicas too.
 pub async fn begin_write(pool: &Pool) -> Result<Tx, sqlx::Error> {
-    match Backend::of_pool(pool) {
-        Backend::Sqlite => pool.begin_with("BEGIN IMMEDIATE").await,
-        Backend::Postgres => {
-            let mut tx = pool.begin().await?;
-            sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock($1)) AS locked").bind(WRITE_LOCK).execute(&mut *tx).await?;
-            Ok(tx)
-        }
-    }
+    pool.begin_with(begin_write_sql(Backend::of_pool(pool))).await
+}
+
+/// [`begin_write`] on a connection the caller holds (the link's writer
+/// keeps one, so its rounds skip the pool's check of a connection before
+/// it hands one out, a round trip each).
+pub async fn begin_write_on(conn: &mut Conn) -> Result<sqlx::Transaction<'_, sqlx::Any>, sqlx::Error> {
+    let sql = begin_write_sql(Backend::of_conn(conn));
+    conn.begin_with(sql).await
 }
 
 /// The variable that points the tests and the ingest benchmark at a
@@ -242,6 +251,12 @@ pub fn pg_array<T: std::fmt::Display>(items: impl IntoIterator<Item = T>) -> Str
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn postgres_write_transactions_take_the_one_write_lock() {
+        let aros = i64::from(u32::from_be_bytes(*b"AROS"));
+        assert!(begin_write_sql(Backend::Postgres).ends_with(&format!("pg_advisory_xact_lock({aros})")));
+    }
 
     #[test]
     fn placeholders_number_rows_and_columns_in_order() {

@@ -65,6 +65,12 @@ pub enum IngestError {
     Transition(#[from] crate::lifecycle::TransitionError),
 }
 
+impl From<sqlx::Error> for IngestError {
+    fn from(e: sqlx::Error) -> Self {
+        IngestError::Storage(e.to_string())
+    }
+}
+
 enum Job {
     Telemetry { robot_id: i64, trial_id: i64, rows: Vec<Row>, done: oneshot::Sender<Result<Option<i64>, IngestError>> },
     Status { robot_id: i64, status: String, at: f64 },
@@ -179,6 +185,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     let mut reading: Option<tokio::task::JoinHandle<Result<Option<TailIndexing>, sqlx::Error>>> = None;
     let mut statuses = Statuses::default();
     let mut clear = Clear::default();
+    let mut held = Held::default();
     loop {
         // SQLite's tail of rows gets its index about once a period (see
         // `crate::telemetry::rows`): its keys are read beside the rounds,
@@ -213,7 +220,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
             reading = Some(tokio::spawn(async move { TailIndexing::start(&mut *pool.acquire().await?).await }));
         }
         if let Some(ix) = indexing.as_mut() {
-            match index_step(&pool, ix).await {
+            match held.run(&pool, async |conn| index_step(conn, ix).await).await {
                 Ok(false) => {}
                 Ok(true) => indexing = None,
                 Err(e) => {
@@ -248,7 +255,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
         if round.is_empty() && due.is_empty() {
             continue;
         }
-        let result = commit(&pool, &round, &due, &mut clear).await;
+        let result = held.run(&pool, async |conn| commit(conn, &round, &due, &mut clear).await).await;
         statuses.settle(due, result.is_ok(), now);
         let mut i = 0;
         for job in round {
@@ -263,9 +270,33 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
     }
 }
 
+/// The writer's connection to the database, held from round to round: the
+/// pool checks a connection before it hands it out (on PostgreSQL a round
+/// trip), which a round would pay each time. A round that fails closes it
+/// (the database may have restarted); the next one acquires another.
+#[derive(Default)]
+struct Held(Option<sqlx::pool::PoolConnection<sqlx::Any>>);
+
+impl Held {
+    /// Runs `work` on the held connection (acquired if there is none).
+    async fn run<T, E: From<sqlx::Error>>(&mut self, pool: &Pool, work: impl AsyncFnOnce(&mut crate::db::Conn) -> Result<T, E>) -> Result<T, E> {
+        let conn = match &mut self.0 {
+            Some(c) => c,
+            None => self.0.insert(pool.acquire().await?),
+        };
+        let result = work(conn).await;
+        if result.is_err() {
+            if let Some(mut c) = self.0.take() {
+                c.close_on_drop();
+            }
+        }
+        result
+    }
+}
+
 /// One part of an indexing in a write transaction of its own; true when done.
-async fn index_step(pool: &Pool, ix: &mut TailIndexing) -> Result<bool, sqlx::Error> {
-    let mut tx = crate::db::begin_write(pool).await?;
+async fn index_step(conn: &mut crate::db::Conn, ix: &mut TailIndexing) -> Result<bool, sqlx::Error> {
+    let mut tx = crate::db::begin_write_on(conn).await?;
     let (done, _) = ix.step(&mut tx).await?;
     tx.commit().await?;
     Ok(done)
@@ -334,43 +365,51 @@ struct TrialRow {
 /// `id, robot_id, status, high_water, sealed, first_ahead` of a trial.
 type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 
-/// The round's trials, with each one's first row stored ahead of its mark
-/// when `ahead` (else None): [`LIST`] trials per statement on SQLite, all
-/// in one on PostgreSQL (an array parameter, [`pg_array`]). Each statement
-/// returns them as one row, a JSON array: SQLite's connection runs on a
-/// thread of its own and hands every row of a result over to the caller
-/// one at a time, so a thousand trials as rows cost a thousand thread
-/// hand-overs (README, "Telemetry ingest at scale").
-async fn trials_of(tx: &mut crate::db::Conn, ids: &[i64], ahead: bool) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
+/// The round's trials, `known` ([`Clear`]) and `unknown`, with each
+/// unknown one's first row stored ahead of its mark (None for the known):
+/// [`LIST`] trials per statement on SQLite, all in one on PostgreSQL (two
+/// array parameters, [`pg_array`]: the ids, and whether to look ahead).
+/// Each statement returns them as one row, a JSON array: SQLite's
+/// connection runs on a thread of its own and hands every row of a result
+/// over to the caller one at a time, so a thousand trials as rows cost a
+/// thousand thread hand-overs (README, "Telemetry ingest at scale").
+async fn trials_of(tx: &mut crate::db::Conn, known: &[i64], unknown: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
     let backend = Backend::of_conn(tx);
     let (agg, array) = match backend {
         Backend::Sqlite => ("json_group_array", "json_array"),
         Backend::Postgres => ("json_agg", "json_build_array"),
     };
-    let first = if ahead { rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)") } else { "NULL".to_string() };
-    let select = format!("SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT)");
-    let mut trials = HashMap::with_capacity(ids.len());
-    // SQLite: an `IN` list per chunk; PostgreSQL: all of them in one array.
-    let chunks: Vec<&[i64]> = match backend {
-        Backend::Sqlite => ids.chunks(LIST).collect(),
-        Backend::Postgres => vec![ids],
-    };
-    for chunk in chunks.into_iter().filter(|c| !c.is_empty()) {
-        let q = match backend {
-            Backend::Sqlite => {
-                let sql = format!(
-                    "{select} FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
-                    placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
-                );
-                chunk.iter().fold(sqlx::query_scalar::<_, Option<String>>(sqlx::AssertSqlSafe(sql)), |q, id| q.bind(*id))
+    let first = rows::first_after_sql(backend, "t.id", "COALESCE(m.high_water, -1)");
+    let select = |first: &str| format!("SELECT CAST({agg}({array}(t.id, t.robot_id, t.status, m.high_water, t.sealed, {first})) AS TEXT)");
+    let mut statements = Vec::new();
+    match backend {
+        // An `IN` list per chunk, the known ones' without the look ahead.
+        Backend::Sqlite => {
+            for (ids, first) in [(known, "NULL"), (unknown, first.as_str())] {
+                for chunk in ids.chunks(LIST) {
+                    let sql = format!(
+                        "{} FROM trials t LEFT JOIN trial_marks m ON m.trial_id = t.id WHERE t.id IN ({})",
+                        select(first),
+                        placeholders(backend, 1, chunk.len(), 1).replace(['(', ')'], "")
+                    );
+                    statements.push(chunk.iter().fold(sqlx::query_scalar::<_, Option<String>>(sqlx::AssertSqlSafe(sql)), |q, id| q.bind(*id)));
+                }
             }
-            // Joined to the array's rows: `t.id = ANY($1::text::int8[])`
-            // would read the literal again for each trial it scans.
-            Backend::Postgres => sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
-                "{select} FROM unnest($1::text::int8[]) AS q(id) JOIN trials t ON t.id = q.id LEFT JOIN trial_marks m ON m.trial_id = t.id"
+        }
+        // Joined to the arrays' rows: `t.id = ANY($1::text::int8[])`
+        // would read the literal again for each trial it scans.
+        Backend::Postgres if !known.is_empty() || !unknown.is_empty() => statements.push(
+            sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
+                "{} FROM unnest($1::text::int8[], $2::text::int4[]) AS q(id, ahead) JOIN trials t ON t.id = q.id LEFT JOIN trial_marks m ON m.trial_id = t.id",
+                select(&format!("CASE WHEN q.ahead = 1 THEN {first} END"))
             )))
-            .bind(pg_array(chunk.iter())),
-        };
+            .bind(pg_array(known.iter().chain(unknown)))
+            .bind(pg_array(known.iter().map(|_| 0).chain(unknown.iter().map(|_| 1)))),
+        ),
+        Backend::Postgres => {}
+    }
+    let mut trials = HashMap::with_capacity(known.len() + unknown.len());
+    for q in statements {
         let Some(json) = q.fetch_one(&mut *tx).await? else { continue };
         let rows: Vec<TrialColumns> = serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
         for (id, robot_id, status, high_water, sealed, first_ahead) in rows {
@@ -394,22 +433,21 @@ const LIST: usize = 500;
 /// round writes a few pages for them, not every active trial's row) and
 /// one `UPDATE … FROM` for the statuses.
 async fn commit(
-    pool: &Pool,
+    conn: &mut crate::db::Conn,
     round: &[Job],
     statuses: &[(i64, (String, f64))],
     clear: &mut Clear,
 ) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
-    let storage = |e: sqlx::Error| IngestError::Storage(e.to_string());
-    let backend = Backend::of_pool(pool);
-    let mut tx = crate::db::begin_write(pool).await.map_err(storage)?;
+    let storage = IngestError::from;
+    let backend = Backend::of_conn(conn);
+    let mut tx = crate::db::begin_write_on(conn).await.map_err(storage)?;
     // The round's trials.
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
     ids.dedup();
     let (known, unknown): (Vec<i64>, Vec<i64>) = ids.iter().copied().partition(|id| clear.holds(*id));
     clear.forget(&ids);
-    let mut trials = trials_of(&mut tx, &known, false).await.map_err(storage)?;
-    trials.extend(trials_of(&mut tx, &unknown, true).await.map_err(storage)?);
+    let trials = trials_of(&mut tx, &known, &unknown).await.map_err(storage)?;
     // Each job's verdict. Ok(true): store it; Ok(false): a resend of a
     // sealed trial's stored samples.
     let verdicts: Vec<Result<bool, IngestError>> = round

@@ -2,7 +2,8 @@
 //! high-water mark only over stored samples, whatever the order the
 //! samples come in: on SQLite's log (before and after its tail is indexed,
 //! `server/src/telemetry/rows.rs`) and under PostgreSQL's key
-//! (`AROS_TEST_POSTGRES`, as `scripts/test.sh` runs it).
+//! (`AROS_TEST_POSTGRES`, as `scripts/test.sh` runs it); and on
+//! PostgreSQL, when the server drops the writer's connection.
 
 mod common;
 
@@ -119,4 +120,71 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     assert_eq!(again, Some(n as i64 - 1));
     assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, n);
     check(telemetry::load(&pool, tid).await.unwrap());
+}
+
+/// The writer keeps its connection from round to round; when PostgreSQL
+/// drops it (a restart, an administrator's `pg_terminate_backend`), the
+/// round on it fails with an error the agent sees, the writer takes a new
+/// connection, and the resend stores everything once (PostgreSQL only:
+/// SQLite's file has no server to drop a connection).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_writer_recovers_when_the_database_drops_its_connection() {
+    let dir = common::temp_dir("ingest-reconnect");
+    let db = aros_server::db::scratch_database(&dir.join("reconnect.db")).await.unwrap();
+    let pool = aros_server::db::connect(&db).await.unwrap();
+    if aros_server::db::Backend::of_pool(&pool) != aros_server::db::Backend::Postgres {
+        eprintln!("SQLite: no server connection to drop; runs with AROS_TEST_POSTGRES");
+        return;
+    }
+    let records = simulated();
+    let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(&pool).await.unwrap();
+    let pid: i64 = sqlx::query_scalar(
+        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
+    )
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    let tid: i64 = sqlx::query_scalar(
+        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
+         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
+    )
+    .bind(rid)
+    .bind(pid)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
+    let (batches, per) = (12usize, 10usize);
+    let mut errors = 0;
+    for b in 0..batches {
+        if b == 4 || b == 8 {
+            // Every other connection to the database, the writer's among them.
+            let killed: i64 = sqlx::query_scalar(
+                "SELECT COUNT(*) FROM (SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = current_database() AND pid <> pg_backend_pid()) AS k",
+            )
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+            assert!(killed >= 1, "no connection to drop");
+        }
+        let batch: Vec<_> = (b * per..(b + 1) * per).map(row).collect();
+        // An agent resends what was not acknowledged (bounded here).
+        let mut answer = None;
+        for _ in 0..5 {
+            match ingest.submit(rid, tid, batch.clone()).await.unwrap().answer().await {
+                Ok(a) => {
+                    answer = Some(a);
+                    break;
+                }
+                Err(e) => {
+                    assert!(matches!(e, aros_server::ingest::IngestError::Storage(_)), "{e}");
+                    errors += 1;
+                }
+            }
+        }
+        assert_eq!(answer, Some(Some(((b + 1) * per) as i64 - 1)), "batch {b} never acknowledged in 5 tries");
+    }
+    assert!(errors <= 4, "{errors} failed rounds for two dropped connections");
+    assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, batches * per);
 }
