@@ -279,7 +279,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
 async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<Sample>, out: &Outbox) -> Result<(), Reply> {
     let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, crate::telemetry::row::encode(&s.record)))).collect::<Result<Vec<_>, Reply>>()?;
     let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
-    let live = (st.live.receiver_count() > 0 || st.replicas.shared()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
+    let live = (st.live.receiver_count() > 0 || st.replicas.watched()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
     out.push(trial_id, pending, live).await?;
     Ok(())
 }

@@ -18,7 +18,14 @@
 //!   events and their origin, as many events per notification as fit and
 //!   the notifications of up to [`PUBLISH_BATCH`] events in one statement
 //!   (a fleet at 25 Hz makes tens of thousands of events a second); every
-//!   other replica passes them to its own dashboards.
+//!   other replica passes them to its own dashboards. A replica publishes
+//!   only while another one has dashboards watching: a replica with
+//!   watchers says so (`NOTIFY aros_watch`) when one connects and every
+//!   [`HEARTBEAT`] while any stays, and its peers publish until
+//!   [`WATCH_TTL`] after they last heard it (and for that long after they
+//!   start, or after their listener reconnects, since they may have
+//!   missed it). A fleet with no dashboard open elsewhere sends nothing
+//!   through PostgreSQL for them.
 //! * **Simulation stops**: a simulation runs on the replica that queued it;
 //!   a stop pressed elsewhere is `NOTIFY aros_cancel` with its trial id.
 //!
@@ -40,6 +47,9 @@ pub const PRESENCE_TTL: Duration = Duration::from_secs(10);
 pub const SWEEP: Duration = Duration::from_secs(2);
 /// A command not taken for this long (its robot's replica died) is dropped.
 const COMMAND_TTL: f64 = 60.0;
+/// How long after another replica last said it has watchers this one
+/// publishes its live events (three heartbeats: one lost is not a gap).
+pub const WATCH_TTL: Duration = Duration::from_secs(6);
 /// PostgreSQL's NOTIFY payload limit is 8000 bytes.
 const MAX_PAYLOAD: usize = 7900;
 /// Live events waiting to be published; past it they are dropped, as a
@@ -51,6 +61,7 @@ const PUBLISH_BATCH: usize = 1024;
 const LIVE_CHANNEL: &str = "aros_live";
 const COMMAND_CHANNEL: &str = "aros_command";
 const CANCEL_CHANNEL: &str = "aros_cancel";
+const WATCH_CHANNEL: &str = "aros_watch";
 
 /// What one replica asks of the replica that holds a robot's link.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -88,6 +99,38 @@ pub struct Replicas {
 struct Peers {
     pg: PgPool,
     publish: mpsc::Sender<LiveEvent>,
+    watched: Watched,
+}
+
+/// Until when another replica's dashboards are known to watch, as
+/// milliseconds since this process's clock's origin (one atomic: every
+/// live event reads it).
+#[derive(Clone)]
+struct Watched {
+    origin: std::time::Instant,
+    until_ms: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl Watched {
+    fn new() -> Self {
+        let w = Self { origin: std::time::Instant::now(), until_ms: Default::default() };
+        w.extend();
+        w
+    }
+
+    fn now_ms(&self) -> u64 {
+        self.origin.elapsed().as_millis() as u64
+    }
+
+    /// Another replica watches (or may): publish for [`WATCH_TTL`] more.
+    fn extend(&self) {
+        let until = self.now_ms() + WATCH_TTL.as_millis() as u64;
+        self.until_ms.fetch_max(until, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    fn now(&self) -> bool {
+        self.now_ms() < self.until_ms.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 /// Why a relay failed.
@@ -124,24 +167,36 @@ impl Replicas {
         let id = replica_id();
         let pg = PgPoolOptions::new().max_connections(4).connect(db).await?;
         let mut listener = PgListener::connect(db).await?;
-        listener.listen_all([LIVE_CHANNEL, COMMAND_CHANNEL, CANCEL_CHANNEL]).await?;
+        listener.listen_all([LIVE_CHANNEL, COMMAND_CHANNEL, CANCEL_CHANNEL, WATCH_CHANNEL]).await?;
         let (publish, publish_rx) = mpsc::channel(PUBLISH_QUEUE);
         let (incoming, incoming_rx) = mpsc::channel(1024);
+        let watched = Watched::new();
         tokio::spawn(publisher(pg.clone(), id.clone(), publish_rx));
-        tokio::spawn(listen(pg.clone(), id.clone(), listener, incoming));
-        Ok((Self { id, peers: Some(Peers { pg, publish }) }, Some(incoming_rx)))
+        tokio::spawn(listen(pg.clone(), id.clone(), listener, incoming, watched.clone()));
+        Ok((Self { id, peers: Some(Peers { pg, publish, watched }) }, Some(incoming_rx)))
     }
 
-    /// True when other replicas may share the database.
-    pub fn shared(&self) -> bool {
-        self.peers.is_some()
+    /// True while another replica's dashboards may watch live events.
+    pub fn watched(&self) -> bool {
+        self.peers.as_ref().is_some_and(|p| p.watched.now())
     }
 
-    /// Passes a live event to the other replicas' dashboards (never waits).
+    /// Passes a live event to the other replicas' dashboards, if any
+    /// watch ([`Replicas::watched`]); never waits.
     pub fn publish(&self, event: &LiveEvent) {
-        if let Some(p) = &self.peers {
+        if let Some(p) = self.peers.as_ref().filter(|p| p.watched.now()) {
             let _ = p.publish.try_send(event.clone());
         }
+    }
+
+    /// Tells the other replicas that dashboards watch here, so that they
+    /// publish their live events: when one connects (before it is served)
+    /// and every [`HEARTBEAT`] while any stays.
+    pub async fn watching(&self) -> Result<(), sqlx::Error> {
+        if let Some(p) = &self.peers {
+            sqlx::query("SELECT pg_notify($1, $2)").bind(WATCH_CHANNEL).bind(&self.id).execute(&p.pg).await?;
+        }
+        Ok(())
     }
 
     /// Records that this replica now holds `robot_id`'s link (connection
@@ -308,7 +363,7 @@ fn fit(event: LiveEvent, room: usize) -> Vec<String> {
 
 /// Receives notifications; takes this replica's commands (notified or
 /// swept) and other replicas' live events.
-async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sender<Incoming>) {
+async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sender<Incoming>, watched: Watched) {
     let mut sweep = tokio::time::interval(SWEEP);
     // This replica's own notes come back too: skipped unparsed.
     let own = note_head(&me);
@@ -333,6 +388,11 @@ async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sen
                     }
                 }
             }
+            Ok(Some(n)) if n.channel() == WATCH_CHANNEL => {
+                if n.payload() != me {
+                    watched.extend();
+                }
+            }
             Ok(Some(n)) if n.channel() == CANCEL_CHANNEL => {
                 if let Ok(id) = n.payload().parse::<i64>() {
                     if out.send(Incoming::Cancel(id)).await.is_err() {
@@ -348,8 +408,9 @@ async fn listen(pg: PgPool, me: String, mut listener: PgListener, out: mpsc::Sen
                 }
             }
             // The connection was lost and is back: what was notified in
-            // between is swept now.
+            // between is swept now, and peers may have said they watch.
             Ok(None) => {
+                watched.extend();
                 let _ = take_commands(&pg, &me, None, &out).await;
             }
             Err(_) => tokio::time::sleep(Duration::from_millis(500)).await,

@@ -110,13 +110,17 @@ impl AppState {
         }
     }
 
-    /// Renews the presence of this replica's sessions.
+    /// Renews the presence of this replica's sessions, and tells the
+    /// other replicas while dashboards watch here.
     async fn heartbeat(self) {
         let mut tick = tokio::time::interval(crate::replicas::HEARTBEAT);
         loop {
             tick.tick().await;
             let held: Vec<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
             let _ = self.replicas.renew(&held).await;
+            if self.live.receiver_count() > 0 {
+                let _ = self.replicas.watching().await;
+            }
         }
     }
 

@@ -172,3 +172,46 @@ async fn estop_latency_across_replicas_is_measured_at_the_agent() {
     assert_eq!((code, r["delivered"].as_bool()), (200, Some(true)), "{r}");
     assert!(next_where(&mut moved, Duration::from_secs(5), |v| v["type"] == "estop").await.is_some(), "the e-stop on A did not reach the agent now on B");
 }
+
+/// A replica sends its live events through PostgreSQL only while another
+/// one has dashboards watching: none once its start's grace is over and
+/// nobody watches elsewhere, and again as soon as a dashboard connects to
+/// another replica, whose socket then gets the events.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL: scripts/test.sh runs it with AROS_TEST_POSTGRES"]
+async fn live_events_cross_replicas_only_while_a_dashboard_watches_elsewhere() {
+    let _ = postgres();
+    let dir = temp_dir("replicas-watch");
+    let db = dir.join("aros.db");
+    let (a, b) = (free_port(), free_port());
+    let _ra = server(&db, a, 1, 25.0);
+    let _rb = server_with(&db, b, 1.0, &[]);
+    let started = Instant::now();
+    let robots = wait_for(b, "/api/v1/robots", Duration::from_secs(30), |v| v[0]["link"] == "online").await;
+    let robot = robots[0]["id"].as_i64().unwrap();
+    // What crosses: the test listens to the live channel itself.
+    let mut listener = sqlx::postgres::PgListener::connect(&database(&db)).await.unwrap();
+    listener.listen("aros_live").await.unwrap();
+    // Past the start's grace (publishing until it knows who watches).
+    tokio::time::sleep((aros_server::replicas::WATCH_TTL + Duration::from_secs(1)).saturating_sub(started.elapsed())).await;
+    let _ = notes(&mut listener, Duration::from_millis(200)).await;
+    let idle = notes(&mut listener, Duration::from_secs(2)).await;
+    assert_eq!(idle, 0, "{idle} live notifications in 2 s with no dashboard open on any replica");
+    // A dashboard on B: A's robot's statuses cross again, at once.
+    let mut live = socket(b, "/api/v1/live", TOKEN).await;
+    let t0 = Instant::now();
+    let status = next_where(&mut live, Duration::from_secs(5), |v| v["type"] == "status" && v["robot_id"] == robot).await;
+    assert!(status.is_some(), "B's live socket saw no status of the robot on A within 5 s");
+    eprintln!("first status across replicas {:.0} ms after the dashboard connected", t0.elapsed().as_secs_f64() * 1e3);
+    assert!(notes(&mut listener, Duration::from_secs(1)).await > 0, "no live notification while a dashboard watches on B");
+}
+
+/// The notifications `listener` receives within `within`.
+async fn notes(listener: &mut sqlx::postgres::PgListener, within: Duration) -> usize {
+    let mut n = 0;
+    let deadline = Instant::now() + within;
+    while let Ok(Ok(Some(_))) = tokio::time::timeout(deadline.saturating_duration_since(Instant::now()), listener.try_recv()).await {
+        n += 1;
+    }
+    n
+}

@@ -88,6 +88,8 @@ async fn stream(st: AppState, mut socket: WebSocket, actor: Option<Actor>) {
     };
     let credential: Credential = actor.credential;
     let mut rx = st.live.subscribe();
+    // Other replicas publish their events while dashboards watch here.
+    let _ = st.replicas.watching().await;
     let mut check = tokio::time::interval(TOKEN_CHECK);
     loop {
         tokio::select! {
