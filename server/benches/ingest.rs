@@ -66,9 +66,19 @@ enum Backend {
 }
 
 impl Drop for Server {
+    /// Stops the server and removes its directory; when the row failed,
+    /// prints the end of the server's stderr first (`server.log` there).
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        if std::thread::panicking() {
+            let log = std::fs::read_to_string(self.dir.join("server.log")).unwrap_or_default();
+            let tail: Vec<&str> = log.lines().rev().take(20).collect();
+            eprintln!("aros-server's stderr, last {} lines:", tail.len());
+            for line in tail.iter().rev() {
+                eprintln!("  {line}");
+            }
+        }
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
@@ -94,7 +104,7 @@ async fn start_server(tag: &str, backend: Backend) -> Server {
         .args(["--web-dir", dir.to_str().unwrap()])
         .env("AROS_ADMIN_TOKEN", TOKEN)
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("server.log")).expect("the server's log"))
         .spawn()
         .expect("aros-server starts");
     let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
