@@ -17,6 +17,27 @@ fn simulated() -> Vec<aros_agent::trial::TickRecord> {
     aros_agent::trial::run_trial_on(&aros_agent::trial::TrialConfig::default(), &p, &mut |_| {}).unwrap().records
 }
 
+/// A robot and its running trial: (robot id, trial id).
+async fn running_trial(pool: &aros_server::db::Pool) -> (i64, i64) {
+    let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(pool).await.unwrap();
+    let pid: i64 = sqlx::query_scalar(
+        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
+    )
+    .fetch_one(pool)
+    .await
+    .unwrap();
+    let tid: i64 = sqlx::query_scalar(
+        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
+         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
+    )
+    .bind(rid)
+    .bind(pid)
+    .fetch_one(pool)
+    .await
+    .unwrap();
+    (rid, tid)
+}
+
 /// Resends, duplicates in one batch, samples ahead of a gap and the gap
 /// filled late; the oracle is the set of seqs sent.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -26,22 +47,7 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     let pool = aros_server::db::connect(&db).await.unwrap();
     let records = simulated();
     let n = 400usize.min(records.len());
-    let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(&pool).await.unwrap();
-    let pid: i64 = sqlx::query_scalar(
-        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
-    )
-    .fetch_one(&pool)
-    .await
-    .unwrap();
-    let tid: i64 = sqlx::query_scalar(
-        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
-         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
-    )
-    .bind(rid)
-    .bind(pid)
-    .fetch_one(&pool)
-    .await
-    .unwrap();
+    let (rid, tid) = running_trial(&pool).await;
     let ingest = aros_server::ingest::Ingest::start(pool.clone());
     let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
     // A deterministic shuffle of batches (xorshift).
@@ -137,22 +143,7 @@ async fn the_writer_recovers_when_the_database_drops_its_connection() {
         return;
     }
     let records = simulated();
-    let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(&pool).await.unwrap();
-    let pid: i64 = sqlx::query_scalar(
-        "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
-    )
-    .fetch_one(&pool)
-    .await
-    .unwrap();
-    let tid: i64 = sqlx::query_scalar(
-        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
-         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
-    )
-    .bind(rid)
-    .bind(pid)
-    .fetch_one(&pool)
-    .await
-    .unwrap();
+    let (rid, tid) = running_trial(&pool).await;
     let ingest = aros_server::ingest::Ingest::start(pool.clone());
     let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
     let (batches, per) = (12usize, 10usize);
