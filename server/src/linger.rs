@@ -12,17 +12,22 @@
 //! gets a FIN after the answer), read and discard what is still coming, and
 //! only then close.
 //!
-//! Here a connection lingers only when data is waiting at the moment it is
-//! dropped, which is the case after an early answer and not after an
+//! Here a connection lingers only when its last request's body was not read
+//! to its end ([`Tracked`] says so) or data is waiting at the moment it is
+//! dropped. That is the case after an early answer, and not after an
 //! ordinary close, an idle timeout or an eviction of a silent connection.
+//! Data waiting alone is not enough: a client that is a moment behind the
+//! server has nothing in flight when the answer goes out, and its next
+//! write would meet a closed socket.
 //! Lingering is bounded three ways: [`LINGER_TIME`] in all, [`LINGER_BYTES`]
 //! read, and at most [`LINGERING`] connections at once (beyond that a
 //! connection closes at once, as it would without this).
 
 use std::io;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::task::{Context, Poll};
+use std::task::{ready, Context, Poll};
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio::net::TcpStream;
@@ -45,15 +50,60 @@ impl Default for Lingerers {
     }
 }
 
-/// A TCP stream that lingers when dropped with data still arriving.
+/// Whether a connection's last request body is still unread, shared by the
+/// connection's [`Lingering`] stream and its requests' [`Tracked`] bodies.
+#[derive(Clone, Default)]
+pub struct Unread(Arc<AtomicBool>);
+
+impl Unread {
+    /// Wraps a request's body so that reading it to its end clears the flag.
+    pub fn track<B: hyper::body::Body>(&self, body: B) -> Tracked<B> {
+        self.0.store(!body.is_end_stream(), Ordering::Relaxed);
+        Tracked { inner: body, unread: self.clone() }
+    }
+
+    fn get(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// A request body that tells its connection when it has been read to its end.
+pub struct Tracked<B> {
+    inner: B,
+    unread: Unread,
+}
+
+impl<B: hyper::body::Body + Unpin> hyper::body::Body for Tracked<B> {
+    type Data = B::Data;
+    type Error = B::Error;
+
+    fn poll_frame(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Result<hyper::body::Frame<B::Data>, B::Error>>> {
+        let this = self.get_mut();
+        let frame = ready!(Pin::new(&mut this.inner).poll_frame(cx));
+        if frame.is_none() || this.inner.is_end_stream() {
+            this.unread.0.store(false, Ordering::Relaxed);
+        }
+        Poll::Ready(frame)
+    }
+    fn is_end_stream(&self) -> bool {
+        self.inner.is_end_stream()
+    }
+    fn size_hint(&self) -> hyper::body::SizeHint {
+        self.inner.size_hint()
+    }
+}
+
+/// A TCP stream that lingers when dropped with a request body unread or
+/// data still arriving.
 pub struct Lingering {
     stream: Option<TcpStream>,
     lingerers: Lingerers,
+    unread: Unread,
 }
 
 impl Lingering {
-    pub fn new(stream: TcpStream, lingerers: Lingerers) -> Self {
-        Self { stream: Some(stream), lingerers }
+    pub fn new(stream: TcpStream, lingerers: Lingerers, unread: Unread) -> Self {
+        Self { stream: Some(stream), lingerers, unread }
     }
 
     fn stream(&mut self) -> &mut TcpStream {
@@ -88,7 +138,7 @@ impl AsyncWrite for Lingering {
 impl Drop for Lingering {
     fn drop(&mut self) {
         let Some(stream) = self.stream.take() else { return };
-        let waiting = matches!(stream.try_read(&mut [0u8; 1]), Ok(n) if n > 0);
+        let waiting = self.unread.get() || matches!(stream.try_read(&mut [0u8; 1]), Ok(n) if n > 0);
         if !waiting {
             return;
         }
@@ -130,7 +180,7 @@ mod tests {
         let server = tokio::spawn(async move {
             for _ in 0..5 {
                 let (s, _) = listener.accept().await.unwrap();
-                let mut s = Lingering::new(s, lingerers.clone());
+                let mut s = Lingering::new(s, lingerers.clone(), Unread::default());
                 let mut head = vec![0u8; 1 << 20];
                 s.read_exact(&mut head).await.unwrap();
                 s.write_all(b"413 too large").await.unwrap();
@@ -155,7 +205,7 @@ mod tests {
         let lingerers = Lingerers::default();
         let mut c = TcpStream::connect(addr).await.unwrap();
         let (s, _) = listener.accept().await.unwrap();
-        drop(Lingering::new(s, lingerers.clone()));
+        drop(Lingering::new(s, lingerers.clone(), Unread::default()));
         assert_eq!(lingerers.0.available_permits(), LINGERING, "nothing was waiting, so nothing lingers");
         let mut rest = Vec::new();
         tokio::time::timeout(Duration::from_secs(5), c.read_to_end(&mut rest)).await.unwrap().unwrap();

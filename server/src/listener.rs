@@ -142,11 +142,13 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
         let slot = Arc::new(Slot { requested: AtomicBool::new(false), evict: Notify::new() });
         pool.slots.lock().expect("pool lock").push_back(slot.clone());
         let marker = slot.clone();
+        let unread = crate::linger::Unread::default();
+        let tracker = unread.clone();
         let svc = TowerToHyperService::new(app.clone().map_request(move |req: axum::extract::Request<hyper::body::Incoming>| {
             marker.requested.store(true, Ordering::Relaxed);
-            req
+            req.map(|body| tracker.track(body))
         }));
-        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers.clone())), svc).into_owned();
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers.clone(), unread)), svc).into_owned();
         let conn = graceful.watch(conn);
         let pool = pool.clone();
         tokio::spawn(async move {
@@ -161,4 +163,42 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
     drop(listener);
     let _ = tokio::time::timeout(Duration::from_secs(5), graceful.shutdown()).await;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::extract::DefaultBodyLimit;
+    use axum::routing::post;
+    use tokio::io::AsyncReadExt;
+
+    /// A client a moment behind the server: it has sent just past the body
+    /// limit when the server answers `413`, and nothing of it is in flight.
+    /// It must still write the rest of its body and read the answer. The
+    /// oracle is the kernel: closing at once (the lingering decided only by
+    /// data waiting) resets this client; checked by ignoring `Unread`.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_slow_client_past_the_body_limit_reads_its_413() {
+        const LIMIT: usize = 64 << 10;
+        let app = Router::new().route("/up", post(|body: axum::body::Bytes| async move { body.len().to_string() })).layer(DefaultBodyLimit::max(LIMIT));
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        tokio::spawn(serve(listener, app, Limits::default(), std::future::pending()));
+        for _ in 0..3 {
+            let mut c = tokio::net::TcpStream::connect(addr).await.unwrap();
+            let total = 4 * LIMIT;
+            c.write_all(format!("POST /up HTTP/1.1\r\nhost: x\r\ncontent-length: {total}\r\n\r\n").as_bytes()).await.unwrap();
+            c.write_all(&vec![b'a'; LIMIT + 1]).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            for _ in 0..(total - LIMIT - 1) / 4096 {
+                c.write_all(&[b'b'; 4096]).await.expect("the rest of the body is taken, not reset");
+                tokio::time::sleep(Duration::from_micros(200)).await;
+            }
+            c.write_all(&vec![b'c'; (total - LIMIT - 1) % 4096]).await.expect("the rest of the body is taken, not reset");
+            let mut answer = Vec::new();
+            tokio::time::timeout(Duration::from_secs(5), c.read_to_end(&mut answer)).await.unwrap().expect("the answer, not a reset");
+            let answer = String::from_utf8_lossy(&answer);
+            assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
+        }
+    }
 }
