@@ -10,7 +10,10 @@
 //! still works.
 //!
 //! One session per robot: a newer connection with the same token closes the
-//! older one (`error`, then close code 4000 with the reason).
+//! older one (`error`, then close code 4000 with the reason). The robot is
+//! online, and takes trials and commands, once the server has read its
+//! `hello` (and ended the trials the hello does not hold), or its first
+//! other message from a peer that sends no `hello`.
 //!
 //! **Nothing is lost.** Every sample of a trial has a sequence number from 0.
 //! The agent keeps every sample the server has not acknowledged in its

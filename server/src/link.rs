@@ -78,17 +78,9 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
     let (tx, mut rx) = socket.split();
     let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
-    let kick_self = kick.clone();
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
-    st.attach(robot_id, AgentSession { conn, control, kick }).await;
-    st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
     let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
-    let mut peer = Peer::default();
-    // A token revoked after the upgrade checked it but before the session
-    // was attached found no session to kick: checked again once attached.
-    if matches!(still_valid(&st.pool, &credential).await, Ok(false)) {
-        let _ = kick_self.send(Some(TOKEN_REVOKED.into()));
-    }
+    let mut peer = Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }) };
     let end = loop {
         let next = tokio::select! {
             // A kick goes before any message that came with it.
@@ -130,10 +122,36 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
 }
 
 /// What the server knows of the peer from its hello.
-#[derive(Debug, Default)]
 struct Peer {
     /// It understands `ended` (see `aros_agent::link::FEATURE_ENDED`).
     ended: bool,
+    /// The session until it is attached: the robot is online, and takes
+    /// commands, only once its hello has been reconciled (or its first
+    /// other message arrived, from a peer that says no hello).
+    unattached: Option<Unattached>,
+}
+
+/// A session waiting for its hello.
+struct Unattached {
+    session: AgentSession,
+    credential: Credential,
+}
+
+impl Peer {
+    /// Makes this session the robot's one live link, once. A trial started
+    /// before this is not on this link, so the hello's reconciliation may
+    /// end it; one started after was sent here, after the reconciliation.
+    async fn attach(&mut self, st: &AppState, robot_id: i64) {
+        let Some(Unattached { session, credential }) = self.unattached.take() else { return };
+        let kick = session.kick.clone();
+        st.attach(robot_id, session).await;
+        st.publish(LiveEvent::Robot { robot_id, link: LinkState::Online, reason: None });
+        // A token revoked after the upgrade checked it but before the session
+        // was attached found no session to kick: checked again once attached.
+        if matches!(still_valid(&st.pool, &credential).await, Ok(false)) {
+            let _ = kick.send(Some(TOKEN_REVOKED.into()));
+        }
+    }
 }
 
 /// What a message's failure asks of the session.
@@ -234,6 +252,9 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
 }
 
 async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, peer: &mut Peer) -> Result<(), Reply> {
+    if !matches!(m, Incoming::Other(AgentMsg::Hello { .. })) {
+        peer.attach(st, robot_id).await;
+    }
     let m = match m {
         Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, out).await,
         Incoming::Other(m) => m,
@@ -246,10 +267,14 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
             peer.ended = capabilities.features.iter().any(|f| f == FEATURE_ENDED);
             sqlx::query("UPDATE robots SET last_seen = $1 WHERE id = $2").bind(now()).bind(robot_id).execute(&st.pool).await?;
             st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities });
-            if let Some(held) = trials {
-                reconcile(st, robot_id, &held).await?;
-            }
-            // A robot that reconnects while e-stopped gets the latch again.
+            let reconciled = match trials {
+                Some(held) => reconcile(st, robot_id, &held).await,
+                None => Ok(()),
+            };
+            peer.attach(st, robot_id).await;
+            reconciled?;
+            // A robot that reconnects while e-stopped gets the latch again
+            // (read after attaching: a later e-stop reaches this session).
             let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = $1").bind(robot_id).fetch_one(&st.pool).await?;
             if estop != 0 {
                 st.send_to(robot_id, ServerMsg::Estop);

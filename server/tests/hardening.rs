@@ -93,15 +93,24 @@ type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<t
 
 /// A fake agent speaking protocol v1.
 async fn agent(port: u16, token: &str, held: Option<Vec<i64>>) -> Ws {
+    let mut ws = connect(port, token).await;
+    send_hello(&mut ws, held).await;
+    ws
+}
+
+/// An agent link that has said nothing yet.
+async fn connect(port: u16, token: &str) -> Ws {
     let mut req = format!("ws://127.0.0.1:{port}/api/v1/agent").into_client_request().unwrap();
     req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
-    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+    tokio_tungstenite::connect_async(req).await.unwrap().0
+}
+
+async fn send_hello(ws: &mut Ws, held: Option<Vec<i64>>) {
     let mut hello = json!({"type": "hello", "protocol": 1, "robot": "fake", "capabilities": {"controllers": ["pd"], "motors": "sim", "time_scale": 1.0}});
     if let Some(h) = held {
         hello["trials"] = json!(h);
     }
     ws.send(Message::Text(hello.to_string().into())).await.unwrap();
-    ws
 }
 
 /// The next text message within `secs`, or None when the link ended or stayed silent.
@@ -245,6 +254,47 @@ async fn hello_reconciles_trials_the_agent_no_longer_holds() {
     assert!(t["error"].as_str().unwrap().contains("without this trial"), "{t}");
     let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
     assert_eq!(code, 201, "the robot is free again: {v}");
+}
+
+/// A robot is online, and takes trials, only once its hello has been
+/// reconciled: a trial started between the connection and the hello would
+/// otherwise be ended by that hello, which could not list it (the fleet
+/// e2e's flake: `interrupted` 5 ms after it was created).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trial_started_as_an_agent_connects_is_not_ended_by_its_hello() {
+    let s = start().await;
+    let (robot, token) = s.robot("connecting").await;
+    let path = s.short_path().await;
+    let mut ws = connect(s.port, &token).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, r) = s.call("GET", &format!("/api/v1/robots/{robot}"), None).await;
+    assert_eq!(r["link"], "offline", "no hello yet: {r}");
+    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    assert_eq!(code, 409, "{v}");
+    assert!(v["message"].as_str().unwrap().contains("offline"), "{v}");
+    send_hello(&mut ws, Some(vec![])).await;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while s.call("GET", &format!("/api/v1/robots/{robot}"), None).await.1["link"] != "online" {
+        assert!(Instant::now() < deadline, "online after its hello");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "{t}");
+    assert_eq!(until(&mut ws, "start_trial", 5).await.expect("start_trial reaches the agent")["trial_id"], t["id"]);
+    let trial = t["id"].as_i64().unwrap();
+    ws.send(telemetry(trial, 0..10)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 9);
+    assert_eq!(wait_status(&s, trial, 1, |_| true).await["status"], "running");
+    // A peer that says no hello is online from its first other message.
+    let (other, token) = s.robot("no-hello").await;
+    let mut quiet = connect(s.port, &token).await;
+    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 0.0, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
+    quiet.send(Message::Text(json!({"type": "status", "live": live}).to_string().into())).await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while s.call("GET", &format!("/api/v1/robots/{other}"), None).await.1["link"] != "online" {
+        assert!(Instant::now() < deadline, "online after its first message");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
