@@ -266,12 +266,12 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
             }
             peer.ended = capabilities.features.iter().any(|f| f == FEATURE_ENDED);
             sqlx::query("UPDATE robots SET last_seen = $1 WHERE id = $2").bind(now()).bind(robot_id).execute(&st.pool).await?;
-            st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities });
             let reconciled = match trials {
                 Some(held) => reconcile(st, robot_id, &held).await,
                 None => Ok(()),
             };
             peer.attach(st, robot_id).await;
+            st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities });
             reconciled?;
             // A robot that reconnects while e-stopped gets the latch again
             // (read after attaching: a later e-stop reaches this session).
