@@ -356,8 +356,51 @@ struct RowResult {
     duplicated: u64,
 }
 
+/// The share of the machine's cores busy over `window`, from `/proc/stat`
+/// (None where there is none).
+fn busy(window: Duration) -> Option<f64> {
+    let jiffies = || -> Option<(u64, u64)> {
+        let stat = std::fs::read_to_string("/proc/stat").ok()?;
+        let cpu: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|f| f.parse().ok()).collect();
+        // user nice system idle iowait irq softirq steal
+        let idle = cpu.get(3)? + cpu.get(4).unwrap_or(&0);
+        Some((cpu.iter().take(8).sum(), idle))
+    };
+    let (total0, idle0) = jiffies()?;
+    std::thread::sleep(window);
+    let (total1, idle1) = jiffies()?;
+    let total = total1.saturating_sub(total0).max(1);
+    Some(1.0 - idle1.saturating_sub(idle0) as f64 / total as f64)
+}
+
+/// Before a row: the dirty pages of the rows before it written out
+/// (`sync`), then up to [`SETTLE`] for the machine to go idle. After a few
+/// rows the kernel's writeback and memory reclaim took 1.3 of the 2 cores
+/// with nothing of ours running (README, session 9), and the next row
+/// measured that. A machine still busy is reported on stderr.
+fn settle(tag: &str) {
+    let _ = std::process::Command::new("sync").status();
+    let deadline = Instant::now() + SETTLE;
+    let mut last = None;
+    while Instant::now() < deadline {
+        last = busy(Duration::from_millis(500));
+        if last.is_none_or(|b| b < IDLE) {
+            return;
+        }
+    }
+    if let Some(b) = last {
+        eprintln!("{tag}: the machine was still {:.0} % busy after {} s of waiting for it to go idle", b * 100.0, SETTLE.as_secs());
+    }
+}
+
+/// How long [`settle`] waits at most.
+const SETTLE: Duration = Duration::from_secs(30);
+/// Busy below this share of the cores counts as idle.
+const IDLE: f64 = 0.1;
+
 async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step: bool) -> RowResult {
     let tag = format!("{}-{agents}", if mode == Mode::Flood { "flood" } else { "rt" });
+    tokio::task::block_in_place(|| settle(&tag));
     let server = start_server(&tag, backend).await;
     let port = server.port;
     let c = reqwest::Client::new();
