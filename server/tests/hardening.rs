@@ -74,6 +74,14 @@ impl Server {
         assert_eq!(r.map(|r| r.status().as_u16()).unwrap_or(0), 200, "health answers");
         t0.elapsed().as_millis()
     }
+    /// Waits (at most 5 s) until the robot's link is `online`.
+    async fn wait_online(&self, robot: i64, when: &str) {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while self.call("GET", &format!("/api/v1/robots/{robot}"), None).await.1["link"] != "online" {
+            assert!(Instant::now() < deadline, "robot {robot} online {when}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
     async fn robot(&self, name: &str) -> (i64, String) {
         let (code, r) = self.call("POST", "/api/v1/robots", Some(json!({"name": name}))).await;
         assert_eq!(code, 201, "{r}");
@@ -150,8 +158,13 @@ fn telemetry(trial: i64, seqs: impl IntoIterator<Item = u64>) -> Message {
     Message::Text(json!({"type": "telemetry", "trial_id": trial, "samples": samples}).to_string().into())
 }
 
+/// An idle robot's live status, at `progress`.
+fn live(progress: f64) -> Value {
+    json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": progress, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0})
+}
+
 fn end_report(trial: i64, state: &str, total: u64) -> Message {
-    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 1.0, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
+    let live = live(1.0);
     Message::Text(
         json!({"type": "status", "live": live, "trial": {"trial_id": trial, "state": state, "total_samples": total, "reason": null}}).to_string().into(),
     )
@@ -273,11 +286,7 @@ async fn a_trial_started_as_an_agent_connects_is_not_ended_by_its_hello() {
     assert_eq!(code, 409, "{v}");
     assert!(v["message"].as_str().unwrap().contains("offline"), "{v}");
     send_hello(&mut ws, Some(vec![])).await;
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while s.call("GET", &format!("/api/v1/robots/{robot}"), None).await.1["link"] != "online" {
-        assert!(Instant::now() < deadline, "online after its hello");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    s.wait_online(robot, "after its hello").await;
     let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     assert_eq!(until(&mut ws, "start_trial", 5).await.expect("start_trial reaches the agent")["trial_id"], t["id"]);
@@ -288,13 +297,8 @@ async fn a_trial_started_as_an_agent_connects_is_not_ended_by_its_hello() {
     // A peer that says no hello is online from its first other message.
     let (other, token) = s.robot("no-hello").await;
     let mut quiet = connect(s.port, &token).await;
-    let live = json!({"x": 0.0, "y": 0.0, "theta": 0.0, "fix": 4, "estop": false, "trial_id": null, "progress": 0.0, "error": [0.0, 0.0, 0.0], "command": [0.0, 0.0], "reference": [0.0, 0.0], "solve_us": 0.0});
-    quiet.send(Message::Text(json!({"type": "status", "live": live}).to_string().into())).await.unwrap();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while s.call("GET", &format!("/api/v1/robots/{other}"), None).await.1["link"] != "online" {
-        assert!(Instant::now() < deadline, "online after its first message");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    quiet.send(Message::Text(json!({"type": "status", "live": live(0.0)}).to_string().into())).await.unwrap();
+    s.wait_online(other, "after its first message").await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
