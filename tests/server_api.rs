@@ -37,11 +37,13 @@ async fn start() -> Server {
         max_connections: 512,
         web_dir: dir.join("no-dashboard"),
     };
-    let (app, created, _) = build_app(&config).await.unwrap();
+    let (app, created, state) = build_app(&config).await.unwrap();
     let token = created.admin_token;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move { aros_server::listener::serve(listener, app, Default::default(), std::future::pending()).await.unwrap() });
+    tokio::spawn(async move {
+        aros_server::listener::serve(listener, app, Default::default(), Some(state.sessions.clone()), std::future::pending()).await.unwrap()
+    });
     Server { base: format!("http://{addr}"), token: token.expect("first start creates an admin token"), _dir: TempDir(dir) }
 }
 

@@ -58,6 +58,9 @@ impl FromRequestParts<AppState> for Robot {
     }
 }
 
+/// The link's route.
+pub const PATH: &str = "/api/v1/agent";
+
 #[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
 pub async fn agent_ws(Robot(robot_id, credential): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
     // The session runs on the sessions' workers, not on the API's (see `crate::sessions`).

@@ -22,8 +22,14 @@
 //!   client is still sending (after a `413`, say) is drained for up to 2 s
 //!   first, so the client reads the answer instead of a reset.
 //!
+//! * **Agent links on their own workers.** A connection whose request line
+//!   is an agent link's (`GET /api/v1/agent`, seen without reading it) is
+//!   served on the sessions' runtime ([`crate::sessions`]), its socket
+//!   registered with that runtime's reactor; the rest stay here.
+//!
 //! Shutdown is graceful: connections finish their requests, bounded by 5 s.
 
+use crate::sessions::Sessions;
 use axum::Router;
 use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::conn::auto::Builder;
@@ -33,8 +39,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::io::AsyncWriteExt;
-use tokio::net::TcpListener;
-use tokio::sync::{Notify, Semaphore};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore};
 use tower::ServiceExt;
 
 /// Connection and request limits, with their defaults.
@@ -103,8 +109,88 @@ impl Pool {
     }
 }
 
-/// Serves `app` on `listener` until `shutdown` resolves.
-pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown: impl std::future::Future<Output = ()>) -> std::io::Result<()> {
+/// Whether a connection opens with an agent link's upgrade request, seen
+/// in its first bytes without reading them. A request line split over two
+/// segments reads as another request (it is served all the same, with the
+/// API's connections).
+async fn opens_agent_link(stream: &TcpStream) -> bool {
+    const GET: &[u8] = b"GET ";
+    const PATH: &[u8] = crate::link::PATH.as_bytes();
+    let mut head = [0u8; GET.len() + PATH.len() + 1];
+    match stream.peek(&mut head).await {
+        Ok(n) if n == head.len() => head.starts_with(GET) && head[GET.len()..].starts_with(PATH) && matches!(head[head.len() - 1], b' ' | b'?'),
+        _ => false,
+    }
+}
+
+/// An accepted connection with its place in the cap, to be served.
+struct Connection {
+    app: Router,
+    builder: Builder<TokioExecutor>,
+    lingerers: crate::linger::Lingerers,
+    watcher: hyper_util::server::graceful::Watcher,
+    slot: Arc<Slot>,
+    pool: Arc<Pool>,
+    permit: OwnedSemaphorePermit,
+}
+
+impl Connection {
+    /// Serves the connection on the current runtime until it ends or is evicted.
+    async fn serve(self, stream: TcpStream) {
+        let Self { app, builder, lingerers, watcher, slot, pool, permit } = self;
+        let marker = slot.clone();
+        let unread = crate::linger::Unread::default();
+        let tracker = unread.clone();
+        let svc = TowerToHyperService::new(app.map_request(move |req: axum::extract::Request<hyper::body::Incoming>| {
+            marker.requested.store(true, Ordering::Relaxed);
+            req.map(|body| tracker.track(body))
+        }));
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers, unread)), svc).into_owned();
+        tokio::select! {
+            _ = watcher.watch(conn) => {}
+            _ = slot.evict.notified() => {}
+        }
+        pool.remove(&slot);
+        drop(permit);
+    }
+
+    /// Serves an agent link's connection on the sessions' runtime, its
+    /// socket registered with that runtime's reactor, so the worker that
+    /// is woken by the socket runs its session; any other one here. A
+    /// connection that sends nothing within `opening` is closed, as hyper
+    /// would (its header read timeout), and so is one evicted meanwhile.
+    async fn place(self, stream: TcpStream, agents: &Sessions, opening: Duration) {
+        let opens = tokio::select! {
+            opens = tokio::time::timeout(opening, opens_agent_link(&stream)) => opens.ok(),
+            _ = self.slot.evict.notified() => None,
+        };
+        match opens {
+            Some(false) => self.serve(stream).await,
+            Some(true) => match stream.into_std() {
+                Ok(stream) => drop(agents.spawn(async move {
+                    if let Ok(stream) = TcpStream::from_std(stream) {
+                        self.serve(stream).await;
+                    } else {
+                        self.pool.remove(&self.slot);
+                    }
+                })),
+                Err(_) => self.pool.remove(&self.slot),
+            },
+            None => self.pool.remove(&self.slot),
+        }
+    }
+}
+
+/// Serves `app` on `listener` until `shutdown` resolves; agent links on
+/// `agents`' runtime when given (see [`Connection::place`]), everything
+/// else on the current one.
+pub async fn serve(
+    listener: TcpListener,
+    app: Router,
+    limits: Limits,
+    agents: Option<Sessions>,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> std::io::Result<()> {
     let app = layers(app, &limits);
     let permits = Arc::new(Semaphore::new(limits.max_connections.max(1)));
     let pool = Arc::new(Pool::default());
@@ -141,23 +227,22 @@ pub async fn serve(listener: TcpListener, app: Router, limits: Limits, shutdown:
         let _ = stream.set_nodelay(true);
         let slot = Arc::new(Slot { requested: AtomicBool::new(false), evict: Notify::new() });
         pool.slots.lock().expect("pool lock").push_back(slot.clone());
-        let marker = slot.clone();
-        let unread = crate::linger::Unread::default();
-        let tracker = unread.clone();
-        let svc = TowerToHyperService::new(app.clone().map_request(move |req: axum::extract::Request<hyper::body::Incoming>| {
-            marker.requested.store(true, Ordering::Relaxed);
-            req.map(|body| tracker.track(body))
-        }));
-        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers.clone(), unread)), svc).into_owned();
-        let conn = graceful.watch(conn);
-        let pool = pool.clone();
+        let connection = Connection {
+            app: app.clone(),
+            builder: builder.clone(),
+            lingerers: lingerers.clone(),
+            watcher: graceful.watcher(),
+            slot,
+            pool: pool.clone(),
+            permit,
+        };
+        let agents = agents.clone();
+        let opening = limits.header_read_timeout;
         tokio::spawn(async move {
-            tokio::select! {
-                _ = conn => {}
-                _ = slot.evict.notified() => {}
+            match agents {
+                None => connection.serve(stream).await,
+                Some(agents) => connection.place(stream, &agents, opening).await,
             }
-            pool.remove(&slot);
-            drop(permit);
         });
     }
     drop(listener);
@@ -172,6 +257,60 @@ mod tests {
     use axum::routing::post;
     use tokio::io::AsyncReadExt;
 
+    /// The thread that served a request: the oracle for where a connection runs.
+    fn where_served() -> Router {
+        let name = || async { std::thread::current().name().unwrap_or("").to_string() };
+        Router::new()
+            .route(crate::link::PATH, axum::routing::get(name))
+            .route("/api/v1/agents", axum::routing::get(name))
+            .route("/api/v1/health", axum::routing::get(name))
+    }
+
+    async fn get(addr: std::net::SocketAddr, parts: &[&str]) -> String {
+        let mut c = tokio::net::TcpStream::connect(addr).await.unwrap();
+        for (i, p) in parts.iter().enumerate() {
+            if i > 0 {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            c.write_all(p.as_bytes()).await.unwrap();
+        }
+        let mut answer = Vec::new();
+        tokio::time::timeout(Duration::from_secs(5), c.read_to_end(&mut answer)).await.expect("answered in 5 s").unwrap();
+        let answer = String::from_utf8_lossy(&answer).to_string();
+        assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+        answer.rsplit("\r\n").next().unwrap_or_default().to_string()
+    }
+
+    /// Agent links are served on the sessions' workers (named `aros-link`)
+    /// from their first byte; everything else, a look-alike path and a
+    /// request line that comes in two pieces included, on the API's; a
+    /// connection that says nothing is closed at the header timeout.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn agent_links_are_served_on_the_sessions_workers() {
+        let sessions = Sessions::start(1).unwrap();
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let limits = Limits { header_read_timeout: Duration::from_millis(300), ..Default::default() };
+        tokio::spawn(serve(listener, where_served(), limits, Some(sessions.clone()), std::future::pending()));
+        let close = "host: x\r\nconnection: close\r\n\r\n";
+        assert_eq!(get(addr, &[&format!("GET /api/v1/agent HTTP/1.1\r\n{close}")]).await, "aros-link");
+        assert_eq!(get(addr, &[&format!("GET /api/v1/agent?x=1 HTTP/1.1\r\n{close}")]).await, "aros-link");
+        let others: [Vec<String>; 3] = [
+            vec![format!("GET /api/v1/agents HTTP/1.1\r\n{close}")],
+            vec![format!("GET /api/v1/health HTTP/1.1\r\n{close}")],
+            vec!["GE".into(), format!("T /api/v1/agent HTTP/1.1\r\n{close}")],
+        ];
+        for parts in &others {
+            let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+            let served = get(addr, &parts).await;
+            assert!(!served.starts_with("aros-link"), "{parts:?} was served on {served}");
+        }
+        let mut silent = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let mut rest = Vec::new();
+        let closed = tokio::time::timeout(Duration::from_secs(3), silent.read_to_end(&mut rest)).await;
+        assert!(matches!(closed, Ok(Ok(0))), "a silent connection is closed at the header timeout: {closed:?}");
+    }
+
     /// A client a moment behind the server: it has sent just past the body
     /// limit when the server answers `413`, and nothing of it is in flight.
     /// It must still write the rest of its body and read the answer. The
@@ -183,7 +322,7 @@ mod tests {
         let app = Router::new().route("/up", post(|body: axum::body::Bytes| async move { body.len().to_string() })).layer(DefaultBodyLimit::max(LIMIT));
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
-        tokio::spawn(serve(listener, app, Limits::default(), std::future::pending()));
+        tokio::spawn(serve(listener, app, Limits::default(), None, std::future::pending()));
         for _ in 0..3 {
             let mut c = tokio::net::TcpStream::connect(addr).await.unwrap();
             let total = 4 * LIMIT;

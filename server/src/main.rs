@@ -31,8 +31,9 @@ async fn main() -> ExitCode {
         println!("admin API token for scripts (shown once; store it): {t}");
     }
     let limits = aros_server::listener::Limits { max_connections: config.max_connections, ..Default::default() };
+    let agents = Some(state.sessions.clone());
     let server = tokio::spawn(async move {
-        aros_server::listener::serve(listener, app, limits, async {
+        aros_server::listener::serve(listener, app, limits, agents, async {
             let _ = tokio::signal::ctrl_c().await;
         })
         .await

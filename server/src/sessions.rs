@@ -5,10 +5,17 @@
 //! get as many acks. On the API's workers every health check, dashboard
 //! request and operator's e-stop request would wait behind those sessions'
 //! wake-ups in one run queue. So each upgraded link is handed to workers of
-//! its own ([`Sessions::spawn`]); its socket stays registered with the
-//! listener's reactor, which only wakes the session, and the API's workers
-//! stay free for requests. What the operating system gives each side is
-//! its business: both are ordinary threads.
+//! its own ([`Sessions::spawn`]), and the API's workers stay free for
+//! requests. What the operating system gives each side is its business:
+//! both are ordinary threads.
+//!
+//! An agent link's connection is also served here from its first byte
+//! ([`crate::listener`] sees its request line): its socket is registered
+//! with this runtime's reactor, so the worker a socket wakes is the one
+//! that runs its session. Registered with the API's reactor, every
+//! message was a wake-up there handed on to a worker here; the API's
+//! workers spent 0.11 of a core on it at 1000 agents, and now spend none
+//! (README, "Telemetry ingest at scale").
 //!
 //! The runtime is owned by [`crate::AppState`] and shut down (without
 //! waiting) when the last clone of the state is dropped.

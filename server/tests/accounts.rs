@@ -33,11 +33,11 @@ async fn start() -> Server {
         max_connections: 64,
         web_dir: dir.path().join("none"),
     };
-    let (app, created, _) = build_app(&config).await.unwrap();
+    let (app, created, state) = build_app(&config).await.unwrap();
     assert!(created.admin_password.is_none() && created.admin_token.is_none(), "both were given");
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, Default::default(), std::future::pending()));
+    tokio::spawn(aros_server::listener::serve(listener, app, Default::default(), Some(state.sessions.clone()), std::future::pending()));
     Server { port, _dir: dir }
 }
 

@@ -37,10 +37,10 @@ async fn start_with(limits: Limits) -> Server {
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()
     ));
     std::fs::create_dir_all(&dir).unwrap();
-    let (app, _, _) = build_app(&config(&dir, ADMIN)).await.unwrap();
+    let (app, _, state) = build_app(&config(&dir, ADMIN)).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, limits, std::future::pending()));
+    tokio::spawn(aros_server::listener::serve(listener, app, limits, Some(state.sessions.clone()), std::future::pending()));
     Server { port, dir }
 }
 

@@ -44,10 +44,10 @@ fn fixture() -> &'static Fixture {
             web_dir: dir.join("none"),
         };
         let port = rt.block_on(async {
-            let (app, _, _) = build_app(&config).await.unwrap();
+            let (app, _, state) = build_app(&config).await.unwrap();
             let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
             let port = l.local_addr().unwrap().port();
-            tokio::spawn(aros_server::listener::serve(l, app, Default::default(), std::future::pending()));
+            tokio::spawn(aros_server::listener::serve(l, app, Default::default(), Some(state.sessions.clone()), std::future::pending()));
             port
         });
         Fixture { rt, port }

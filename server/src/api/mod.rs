@@ -117,7 +117,7 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/v1/tokens/{id}", delete(tokens::revoke))
         .route("/api/v1/controllers", get(controllers::list))
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
-        .route("/api/v1/agent", get(crate::link::agent_ws))
+        .route(crate::link::PATH, get(crate::link::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
         .route("/api/v1/trials", get(trials::list).post(trials::create).delete(retention::delete_before))
         .route("/api/v1/trials/{id}", get(trials::get_one).patch(trials::annotate).delete(retention::delete_one))
