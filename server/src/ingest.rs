@@ -84,6 +84,15 @@ impl Pending {
     pub async fn answer(self) -> Result<Option<i64>, IngestError> {
         self.await
     }
+
+    /// The answer if the round has committed, without waiting (None: not yet).
+    pub fn ready(&mut self) -> Option<Result<Option<i64>, IngestError>> {
+        match self.0.try_recv() {
+            Ok(r) => Some(r),
+            Err(oneshot::error::TryRecvError::Empty) => None,
+            Err(oneshot::error::TryRecvError::Closed) => Some(Err(IngestError::Stopped)),
+        }
+    }
 }
 
 /// Waiting by reference ([`crate::outbox`] waits for one batch at a time

@@ -11,7 +11,9 @@
 //! 25 Hz agent keeps up even when a round takes longer than 40 ms. The
 //! commit wakes this task, which writes the ack itself: one task wake-up
 //! per ack, where a separate acknowledger handing acks to a socket writer
-//! took two.
+//! took two. An ack is cumulative, so one answers every batch of its
+//! trial that is stored by the time it is written ([`answered`]): batches
+//! that shared a round got an ack each before, all with the same `upto`.
 //!
 //! At most [`QUEUE`] items per session wait; the next one waits for room,
 //! so an agent that outruns the writer, or does not read, is slowed through
@@ -52,6 +54,12 @@ enum Item {
     Flush(oneshot::Sender<()>),
     /// The last item: an error and a close frame with the reason, if any.
     Close(Option<String>),
+    /// A batch answered already, taken ahead of its turn ([`take_answered`]).
+    Answered {
+        trial_id: i64,
+        live: Option<Vec<LiveSample>>,
+        result: Result<Option<i64>, IngestError>,
+    },
 }
 
 /// A batch whose commit the outbox waits for.
@@ -120,31 +128,29 @@ enum Next {
 
 async fn run(st: AppState, robot_id: i64, mut socket: SplitSink<WebSocket, Message>, mut control: mpsc::Receiver<ServerMsg>, mut items: mpsc::Receiver<Item>) {
     let mut waiting: Option<Waiting> = None;
+    // The next item, when it was taken from the queue to see whether an
+    // ack answers it too ([`take_answered`]).
+    let mut ahead: Option<Item> = None;
     loop {
         let next = tokio::select! {
             biased;
             Some(m) = control.recv() => Next::Control(m),
             r = async { (&mut waiting.as_mut().expect("guarded by the precondition").pending).await }, if waiting.is_some() => Next::Answered(r),
-            i = items.recv(), if waiting.is_none() => Next::Item(i),
+            i = async { match ahead.take() { Some(i) => Some(i), None => items.recv().await } }, if waiting.is_none() => Next::Item(i),
         };
         let msg = match next {
             Next::Control(m) => m,
-            Next::Answered(r) => {
+            Next::Answered(result) => {
                 let Waiting { trial_id, live, .. } = waiting.take().expect("answered");
-                match r {
-                    Ok(upto) => {
-                        // Stored: the dashboards' live charts get every
-                        // sample (not only the few-hertz status); with
-                        // replicas, a dashboard may be on another one.
-                        if let Some(samples) = live {
-                            st.publish(LiveEvent::Samples { robot_id, trial_id, samples });
-                        }
-                        let Some(upto) = upto else { continue };
-                        ServerMsg::Ack { trial_id, upto: upto as u64 }
-                    }
-                    Err(e) => ServerMsg::Error { message: crate::error::clip(&e.to_string()) },
+                match answered(&st, robot_id, trial_id, live, result, &mut items, &mut ahead) {
+                    Some(m) => m,
+                    None => continue,
                 }
             }
+            Next::Item(Some(Item::Answered { trial_id, live, result })) => match answered(&st, robot_id, trial_id, live, result, &mut items, &mut ahead) {
+                Some(m) => m,
+                None => continue,
+            },
             Next::Item(None) => return,
             Next::Item(Some(Item::Reply(m))) => m,
             Next::Item(Some(Item::Batch { trial_id, pending, live })) => {
@@ -169,6 +175,64 @@ async fn run(st: AppState, robot_id: i64, mut socket: SplitSink<WebSocket, Messa
             return;
         }
     }
+}
+
+/// What a batch's answer sends: its `ack` (nothing before the trial's seq
+/// 0 is stored) or the error. Stored, its live samples are published: the
+/// dashboards' live charts get every sample (not only the few-hertz
+/// status), and with replicas a dashboard may be on another one.
+///
+/// An ack is cumulative (every seq up to `upto` is stored), so it also
+/// answers the next batches of the same trial that are stored already
+/// ([`take_answered`]): batches that shared a round, or whose rounds
+/// committed while this session was behind, get one ack, not one each.
+/// The more the writer lags, the more acks that saves, where one each
+/// added the lag's work to it.
+fn answered(
+    st: &AppState,
+    robot_id: i64,
+    trial_id: i64,
+    mut live: Option<Vec<LiveSample>>,
+    result: Result<Option<i64>, IngestError>,
+    items: &mut mpsc::Receiver<Item>,
+    ahead: &mut Option<Item>,
+) -> Option<ServerMsg> {
+    let mut upto = match result {
+        Ok(upto) => upto,
+        Err(e) => return Some(ServerMsg::Error { message: crate::error::clip(&e.to_string()) }),
+    };
+    loop {
+        if let Some(samples) = live.take() {
+            st.publish(LiveEvent::Samples { robot_id, trial_id, samples });
+        }
+        let mark = upto?;
+        match take_answered(items, ahead, trial_id) {
+            Some((more, next)) => {
+                live = more;
+                upto = Some(next.max(mark));
+            }
+            None => return Some(ServerMsg::Ack { trial_id, upto: mark as u64 }),
+        }
+    }
+}
+
+/// The next item if it is a batch of `trial_id` stored already: its live
+/// samples and mark. Anything else it leaves `ahead`, answered or not, to
+/// be handled in its turn.
+fn take_answered(items: &mut mpsc::Receiver<Item>, ahead: &mut Option<Item>, trial_id: i64) -> Option<(Option<Vec<LiveSample>>, i64)> {
+    let item = match ahead.take() {
+        Some(i) => i,
+        None => items.try_recv().ok()?,
+    };
+    match item {
+        Item::Batch { trial_id: t, mut pending, live } if t == trial_id => match pending.ready() {
+            Some(Ok(Some(upto))) => return Some((live, upto)),
+            Some(result) => *ahead = Some(Item::Answered { trial_id: t, live, result }),
+            None => *ahead = Some(Item::Batch { trial_id: t, pending, live }),
+        },
+        other => *ahead = Some(other),
+    }
+    None
 }
 
 /// Writes one message; false if the socket failed or timed out.

@@ -301,6 +301,37 @@ async fn a_trial_started_as_an_agent_connects_is_not_ended_by_its_hello() {
     s.wait_online(other, "after its first message").await;
 }
 
+/// An ack is cumulative, so batches stored together get one: 20 batches
+/// sent while another transaction holds the write lock are stored when it
+/// commits, and answered with at most 3 acks (one each before), each
+/// higher than the one before and the last for seq 19; all 20 are stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batches_stored_together_get_one_ack() {
+    let s = start().await;
+    let (robot, token) = s.robot("batcher").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    let pool = aros_server::db::connect(&common::database(&s.dir.join("aros.db"))).await.unwrap();
+    let lock = aros_server::db::begin_write(&pool).await.unwrap();
+    for seq in 0..20 {
+        ws.send(telemetry(trial, [seq])).await.unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    lock.rollback().await.unwrap();
+    // Every ack, until the link has been quiet for a second.
+    let mut acks = Vec::new();
+    while let Some(m) = next_text(&mut ws, if acks.last() == Some(&19) { 1 } else { 10 }).await {
+        if m["type"] == "ack" {
+            acks.push(m["upto"].as_u64().unwrap());
+        }
+    }
+    assert_eq!(acks.last(), Some(&19), "{acks:?}");
+    assert!(acks.windows(2).all(|w| w[0] < w[1]), "acks go up: {acks:?}");
+    assert!(acks.len() <= 3, "20 batches stored together got {} acks: {acks:?}", acks.len());
+    let t = wait_status(&s, trial, 5, |t| t["telemetry_samples"] == 20).await;
+    assert_eq!(t["telemetry_samples"], 20, "{t}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_link_refuses_bad_seqs_late_samples_early_ends_and_flips() {
     let s = start().await;
