@@ -13,8 +13,8 @@
 //! ([`crate::listener`] sees its request line): its socket is registered
 //! with this runtime's reactor, so the worker a socket wakes is the one
 //! that runs its session. Registered with the API's reactor, every
-//! message was a wake-up there handed on to a worker here; the API's
-//! workers spent 0.11 of a core on it at 1000 agents, and now spend none
+//! message was a wake-up there handed on to a worker here: at 1000 agents
+//! the API's workers spent 0.11 of a core on it, and under 0.01 since
 //! (README, "Telemetry ingest at scale").
 //!
 //! The runtime is owned by [`crate::AppState`] and shut down (without
