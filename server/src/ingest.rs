@@ -326,7 +326,8 @@ fn round_samples(j: &Job) -> usize {
 /// Only this writer stores SQLite's rows, so there the set is exact. On
 /// PostgreSQL another replica's writer may store a trial's rows meanwhile
 /// (its agent moved there): this writer's chain then runs over them, the
-/// insert skips them under the key, and the mark stops at the round's
+/// insert of new rows falls back to the one under the key
+/// ([`rows::insert_new`]), which skips them, and the mark stops at the round's
 /// last row where the rows stored past it could have taken it further,
 /// a mark lower than it could be, never one over a missing row; the
 /// agent resends past it and the mark moves on.

@@ -179,3 +179,27 @@ async fn the_writer_recovers_when_the_database_drops_its_connection() {
     assert!(errors <= 4, "{errors} failed rounds for two dropped connections");
     assert_eq!(telemetry::count(&pool, tid).await.unwrap() as usize, batches * per);
 }
+
+/// On PostgreSQL the writer inserts the rows that continue a trial's mark
+/// without the key's conflict check; rows it took for new that another
+/// replica's writer stored meanwhile still go in once (the insert falls
+/// back to the checked one). The oracle is the count of stored rows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rows_taken_for_new_that_are_stored_go_in_once() {
+    let dir = common::temp_dir("ingest-new");
+    let db = aros_server::db::scratch_database(&dir.join("new.db")).await.unwrap();
+    if aros_server::db::Backend::of(&db) != aros_server::db::Backend::Postgres {
+        return; // SQLite has one writer: its new rows are new.
+    }
+    let pool = aros_server::db::connect(&db).await.unwrap();
+    let (_, tid) = running_trial(&pool).await;
+    let records = simulated();
+    let bytes: Vec<Vec<u8>> = records.iter().take(8).map(telemetry::row::encode).collect();
+    let rows = |seqs: std::ops::Range<usize>| seqs.map(|s| (tid, s as i64, records[s].t, bytes[s].as_slice())).collect::<Vec<_>>();
+    for seqs in [0..5, 3..8] {
+        let mut tx = aros_server::db::begin_write(&pool).await.unwrap();
+        telemetry::rows::insert_new(&mut tx, &rows(seqs.clone()), 1).await.unwrap_or_else(|e| panic!("rows {seqs:?}: {e}"));
+        tx.commit().await.unwrap();
+    }
+    assert_eq!(telemetry::count(&pool, tid).await.unwrap(), 8, "seqs 0..8, each once");
+}

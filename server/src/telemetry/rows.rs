@@ -72,9 +72,43 @@ pub const INDEX_AT_ONCE: usize = 8;
 /// Stores rows known not to be stored (the chains that continue each
 /// trial's mark) of `trials` trials: on SQLite, appended to the log and
 /// left to [`TailIndexing`], or indexed at once when they are at least
-/// [`INDEX_AT_ONCE`] per trial; on PostgreSQL, inserted under the key.
+/// [`INDEX_AT_ONCE`] per trial; on PostgreSQL, inserted without the key's
+/// conflict check (`insert_postgres_new`).
 pub async fn insert_new(conn: &mut Conn, rows: &[NewRow<'_>], trials: usize) -> Result<Appended, sqlx::Error> {
+    if Backend::of_conn(conn) == Backend::Postgres && !rows.is_empty() {
+        return insert_postgres_new(conn, rows).await.map(|()| Appended::Nothing);
+    }
     insert(conn, rows, rows.len() >= INDEX_AT_ONCE * trials.max(1)).await
+}
+
+/// PostgreSQL's insert of rows known not to be stored: a plain `INSERT`,
+/// without the conflict check, in a savepoint; should one be stored after
+/// all (another replica's writer stored it while its agent was there), the
+/// savepoint is rolled back and they go in under the key. The check (`ON
+/// CONFLICT DO NOTHING`) cost about a third of the insert: 8.9–9.6 µs a
+/// row against 5.6–7.3 without, at 1000 agents (README, "Telemetry ingest
+/// at scale"). Every write transaction holds the write lock
+/// ([`crate::db::begin_write`]), so nothing else inserts meanwhile.
+async fn insert_postgres_new(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
+    sqlx::query("SAVEPOINT fresh_rows").execute(&mut *conn).await?;
+    let mut plain = Ok(());
+    for chunk in rows.chunks(POSTGRES_INSERT_ROWS) {
+        plain = insert_postgres(conn, chunk, false).await;
+        if plain.is_err() {
+            break;
+        }
+    }
+    match plain {
+        Ok(()) => Ok(()),
+        Err(e) if e.as_database_error().is_some_and(|d| d.is_unique_violation()) => {
+            sqlx::query("ROLLBACK TO SAVEPOINT fresh_rows").execute(&mut *conn).await?;
+            for chunk in rows.chunks(POSTGRES_INSERT_ROWS) {
+                insert_postgres(conn, chunk, true).await?;
+            }
+            Ok(())
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// Stores rows that may be stored already (ahead of a gap, or written
@@ -155,7 +189,7 @@ async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result
     }
     if Backend::of_conn(conn) == Backend::Postgres {
         for chunk in rows.chunks(POSTGRES_INSERT_ROWS) {
-            insert_postgres(conn, chunk).await?;
+            insert_postgres(conn, chunk, true).await?;
         }
         return Ok(Appended::Nothing);
     }
@@ -188,7 +222,7 @@ const POSTGRES_INSERT_ROWS: usize = 20_000;
 /// `bytea` with each one's offset and length. Against 500-row `VALUES`
 /// lists (2000 parameters, and a new statement to parse and plan for each
 /// round's last, shorter list): README, "Telemetry ingest at scale".
-async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
+async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>], checked: bool) -> Result<(), sqlx::Error> {
     use crate::db::pg_array;
     let mut bytes = Vec::with_capacity(rows.iter().map(|r| r.3.len()).sum());
     let mut offsets = Vec::with_capacity(rows.len());
@@ -196,20 +230,25 @@ async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sql
         offsets.push(bytes.len() + 1);
         bytes.extend_from_slice(r.3);
     }
-    sqlx::query(
-        "INSERT INTO telemetry (trial_id, seq, t, sample) \
-         SELECT u.trial_id, u.seq, u.t, substring($4::bytea FROM u.off FOR u.len) \
-         FROM unnest($1::text::int8[], $2::text::int8[], $3::text::float8[], $5::text::int4[], $6::text::int4[]) AS u(trial_id, seq, t, off, len) \
-         ON CONFLICT DO NOTHING",
-    )
-    .bind(pg_array(rows.iter().map(|r| r.0)))
-    .bind(pg_array(rows.iter().map(|r| r.1)))
-    .bind(pg_array(rows.iter().map(|r| r.2)))
-    .bind(bytes)
-    .bind(pg_array(offsets))
-    .bind(pg_array(rows.iter().map(|r| r.3.len())))
-    .execute(&mut *conn)
-    .await?;
+    macro_rules! insert {
+        ($($tail:literal)?) => {
+            concat!(
+                "INSERT INTO telemetry (trial_id, seq, t, sample) ",
+                "SELECT u.trial_id, u.seq, u.t, substring($4::bytea FROM u.off FOR u.len) ",
+                "FROM unnest($1::text::int8[], $2::text::int8[], $3::text::float8[], $5::text::int4[], $6::text::int4[]) AS u(trial_id, seq, t, off, len)"
+                $(, $tail)?
+            )
+        };
+    }
+    sqlx::query(if checked { insert!(" ON CONFLICT DO NOTHING") } else { insert!() })
+        .bind(pg_array(rows.iter().map(|r| r.0)))
+        .bind(pg_array(rows.iter().map(|r| r.1)))
+        .bind(pg_array(rows.iter().map(|r| r.2)))
+        .bind(bytes)
+        .bind(pg_array(offsets))
+        .bind(pg_array(rows.iter().map(|r| r.3.len())))
+        .execute(&mut *conn)
+        .await?;
     Ok(())
 }
 
