@@ -85,9 +85,9 @@ pub async fn insert_new(conn: &mut Conn, rows: &[NewRow<'_>], trials: usize) -> 
 /// without the conflict check, in a savepoint; should one be stored after
 /// all (another replica's writer stored it while its agent was there), the
 /// savepoint is rolled back and they go in under the key. The check (`ON
-/// CONFLICT DO NOTHING`) cost about a third of the insert: 8.9–9.6 µs a
-/// row against 5.6–7.3 without, at 1000 agents (README, "Telemetry ingest
-/// at scale"). Every write transaction holds the write lock
+/// CONFLICT DO NOTHING`) cost a quarter to a third of the insert: 7.5–9.6
+/// µs a row in six rows with it, 5.6–7.3 in three without, at 1000 agents
+/// (README, "Telemetry ingest at scale"). Every write transaction holds the write lock
 /// ([`crate::db::begin_write`]), so nothing else inserts meanwhile.
 async fn insert_postgres_new(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
     sqlx::query("SAVEPOINT fresh_rows").execute(&mut *conn).await?;
