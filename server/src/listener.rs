@@ -168,16 +168,20 @@ impl Connection {
             Some(false) => self.serve(stream).await,
             Some(true) => match stream.into_std() {
                 Ok(stream) => drop(agents.spawn(async move {
-                    if let Ok(stream) = TcpStream::from_std(stream) {
-                        self.serve(stream).await;
-                    } else {
-                        self.pool.remove(&self.slot);
+                    match TcpStream::from_std(stream) {
+                        Ok(stream) => self.serve(stream).await,
+                        Err(_) => self.close(),
                     }
                 })),
-                Err(_) => self.pool.remove(&self.slot),
+                Err(_) => self.close(),
             },
-            None => self.pool.remove(&self.slot),
+            None => self.close(),
         }
+    }
+
+    /// Closes the connection unserved, freeing its place in the cap.
+    fn close(self) {
+        self.pool.remove(&self.slot);
     }
 }
 
@@ -196,7 +200,8 @@ pub async fn serve(
     let pool = Arc::new(Pool::default());
     let lingerers = crate::linger::Lingerers::default();
     let mut builder = Builder::new(TokioExecutor::new());
-    builder.http1().timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout.min(Duration::from_secs(30))).keep_alive(true);
+    let header_read_timeout = limits.header_read_timeout.min(Duration::from_secs(30));
+    builder.http1().timer(TokioTimer::new()).header_read_timeout(header_read_timeout).keep_alive(true);
     builder.http2().timer(TokioTimer::new()).keep_alive_interval(Some(Duration::from_secs(20)));
     let graceful = hyper_util::server::graceful::GracefulShutdown::new();
     tokio::pin!(shutdown);
@@ -237,7 +242,7 @@ pub async fn serve(
             permit,
         };
         let agents = agents.clone();
-        let opening = limits.header_read_timeout;
+        let opening = header_read_timeout;
         tokio::spawn(async move {
             match agents {
                 None => connection.serve(stream).await,
