@@ -530,21 +530,20 @@ async fn commit(
     }
     let changed: Vec<(i64, i64)> = marks.iter().filter(|(t, m)| **m >= 0 && trials[*t].high_water != Some(**m)).map(|(&t, &m)| (t, m)).collect();
     set_marks(&mut tx, &changed).await.map_err(storage)?;
-    // Queued trials that got their first samples start.
+    // Queued trials that got their first samples start, in one statement
+    // (per chunk on SQLite): at a fleet's start every trial of the round is
+    // queued, and a statement each was a round trip each.
+    let mut starting: Vec<i64> = Vec::new();
     for job in stored() {
         let Job::Telemetry { trial_id, rows, .. } = job else { continue };
         let status = TrialStatus::parse(&trials[trial_id].status).expect("checked above");
         if status == TrialStatus::Queued && !rows.is_empty() {
-            let next = status.apply(Event::Started)?;
-            sqlx::query("UPDATE trials SET status = $1, started_at = COALESCE(started_at, $2) WHERE id = $3 AND status = 'queued'")
-                .bind(next.as_str())
-                .bind(now())
-                .bind(trial_id)
-                .execute(&mut *tx)
-                .await
-                .map_err(storage)?;
+            starting.push(*trial_id);
         }
     }
+    starting.sort_unstable();
+    starting.dedup();
+    start_trials(&mut tx, &starting).await?;
     // Statuses that are due, in one statement per chunk.
     for chunk in statuses.chunks(LIST) {
         let sql = format!(
@@ -575,6 +574,40 @@ async fn commit(
             })
         })
         .collect())
+}
+
+/// Starts queued trials (`queued` → `running`, [`TrialStatus::apply`]),
+/// stamping `started_at` unless it is set: one statement joined to an
+/// array on PostgreSQL, one per [`LIST`] trials on SQLite. A trial no
+/// longer queued (another replica started it) is left as it is.
+async fn start_trials(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<(), IngestError> {
+    if ids.is_empty() {
+        return Ok(());
+    }
+    let next = TrialStatus::Queued.apply(Event::Started)?;
+    let at = now();
+    let backend = Backend::of_conn(tx);
+    if backend == Backend::Postgres {
+        sqlx::query(
+            "UPDATE trials t SET status = $1, started_at = COALESCE(t.started_at, $2) FROM unnest($3::text::int8[]) AS q(id) \
+             WHERE t.id = q.id AND t.status = 'queued'",
+        )
+        .bind(next.as_str())
+        .bind(at)
+        .bind(pg_array(ids))
+        .execute(&mut *tx)
+        .await?;
+        return Ok(());
+    }
+    for chunk in ids.chunks(LIST) {
+        let sql = format!(
+            "UPDATE trials SET status = ?, started_at = COALESCE(started_at, ?) WHERE status = 'queued' AND id IN ({})",
+            placeholders(backend, 3, chunk.len(), 1).replace(['(', ')'], "")
+        );
+        let q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(next.as_str()).bind(at);
+        chunk.iter().fold(q, |q, id| q.bind(*id)).execute(&mut *tx).await?;
+    }
+    Ok(())
 }
 
 /// Sets trials' high-water marks, `(trial_id, mark)`: an upsert into the

@@ -19,6 +19,13 @@ fn simulated() -> Vec<aros_agent::trial::TickRecord> {
 
 /// A robot and its running trial: (robot id, trial id).
 async fn running_trial(pool: &aros_server::db::Pool) -> (i64, i64) {
+    let (rid, tids) = robot_with_trials(pool, &[("running", None)]).await;
+    (rid, tids[0])
+}
+
+/// A robot and its trials of a path, each with its status and
+/// `started_at`: (robot id, trial ids in order).
+async fn robot_with_trials(pool: &aros_server::db::Pool, trials: &[(&str, Option<f64>)]) -> (i64, Vec<i64>) {
     let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(pool).await.unwrap();
     let pid: i64 = sqlx::query_scalar(
         "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
@@ -26,16 +33,67 @@ async fn running_trial(pool: &aros_server::db::Pool) -> (i64, i64) {
     .fetch_one(pool)
     .await
     .unwrap();
-    let tid: i64 = sqlx::query_scalar(
-        "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, sealed, created_at) \
-         VALUES ('robot', $1, $2, 'pd', '{}', '{}', 'running', 0, 0) RETURNING id",
-    )
-    .bind(rid)
-    .bind(pid)
-    .fetch_one(pool)
-    .await
-    .unwrap();
-    (rid, tid)
+    let mut tids = Vec::new();
+    for (status, started_at) in trials {
+        let tid: i64 = sqlx::query_scalar(
+            "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, started_at, sealed, created_at) \
+             VALUES ('robot', $1, $2, 'pd', '{}', '{}', $3, $4, 0, 0) RETURNING id",
+        )
+        .bind(rid)
+        .bind(pid)
+        .bind(*status)
+        .bind(*started_at)
+        .fetch_one(pool)
+        .await
+        .unwrap();
+        tids.push(tid);
+    }
+    (rid, tids)
+}
+
+/// A fleet's trials start together: 600 queued trials (more than one
+/// statement's list on SQLite) get their first samples in the same
+/// rounds, and each is `running` from then on, stamped when it started;
+/// a running trial keeps its start, and a queued one sent an empty batch
+/// stays queued. The oracle is each trial's stored row.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queued_trials_start_with_their_first_samples_together() {
+    let dir = common::temp_dir("ingest-start");
+    let db = aros_server::db::scratch_database(&dir.join("start.db")).await.unwrap();
+    let pool = aros_server::db::connect(&db).await.unwrap();
+    let mut specs = vec![("queued", None); 600];
+    specs.push(("running", Some(5.0)));
+    specs.push(("queued", None));
+    let (rid, tids) = robot_with_trials(&pool, &specs).await;
+    let records = simulated();
+    let before = aros_server::db::now();
+    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    // The write lock held while they are queued: the writer takes the
+    // empty batch, blocks on the lock, and then takes all the others in
+    // one round.
+    let lock = aros_server::db::begin_write(&pool).await.unwrap();
+    let (&last, firsts) = tids.split_last().unwrap();
+    let mut pending = vec![ingest.submit(rid, last, vec![]).await.unwrap()];
+    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    for &tid in firsts {
+        pending.push(ingest.submit(rid, tid, vec![(0, records[0].t, telemetry::row::encode(&records[0]))]).await.unwrap());
+    }
+    lock.rollback().await.unwrap();
+    for p in pending {
+        p.answer().await.unwrap();
+    }
+    for (i, &tid) in tids.iter().enumerate() {
+        let (status, started_at): (String, Option<f64>) =
+            sqlx::query_as("SELECT status, started_at FROM trials WHERE id = $1").bind(tid).fetch_one(&pool).await.unwrap();
+        match i {
+            600 => assert_eq!((status.as_str(), started_at), ("running", Some(5.0)), "a running trial's start moved"),
+            601 => assert_eq!((status.as_str(), started_at), ("queued", None), "an empty batch started trial {tid}"),
+            _ => {
+                assert_eq!(status, "running", "queued trial {tid} (#{i}) did not start with its first samples");
+                assert!(started_at.is_some_and(|t| t >= before), "trial {tid} (#{i}) started at {started_at:?}, before the test ({before})");
+            }
+        }
+    }
 }
 
 /// Resends, duplicates in one batch, samples ahead of a gap and the gap
