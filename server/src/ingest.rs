@@ -440,8 +440,9 @@ const LIST: usize = 500;
 /// samples in multi-row inserts ([`rows`]: on SQLite, appended to the log
 /// or indexed at once), the new high-water marks computed from the round's
 /// seqs, then one upsert of the marks (into the narrow `trial_marks`, so a
-/// round writes a few pages for them, not every active trial's row) and
-/// one `UPDATE … FROM` for the statuses.
+/// round writes a few pages for them, not every active trial's row), one
+/// `UPDATE` for the queued trials that start ([`start_trials`]) and one
+/// `UPDATE … FROM` for the statuses.
 async fn commit(
     conn: &mut crate::db::Conn,
     round: &[Job],
