@@ -5,7 +5,10 @@
 //! real time (one sample every 40 ms and a live status every 250 ms, as
 //! `aros-agent` sends them, each agent at its own phase of the period, as
 //! a fleet's robots are not in step; `--in-step`: all agents' samples at
-//! once).
+//! once). The agents' sockets send each message at once, as `aros-agent`'s
+//! do (`NO_DELAY`); `--nagle`: with Nagle's algorithm on, as `aros-agent`'s
+//! were before 2026-12-22. `--timeline`: each 100 ms of the load's ack
+//! p50/p99 too, on stderr, to see when the slow acks were sent.
 //!
 //! Each row prints samples stored per second, the ack latency (a batch's
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
@@ -136,10 +139,10 @@ fn ws_config() -> tokio_tungstenite::tungstenite::protocol::WebSocketConfig {
     tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(4096)
 }
 
-async fn connect(port: u16, token: &str, name: &str) -> Ws {
+async fn connect(port: u16, token: &str, name: &str, no_delay: bool) -> Ws {
     let mut req = format!("ws://127.0.0.1:{port}/api/v1/agent").into_client_request().unwrap();
     req.headers_mut().insert("Authorization", format!("Bearer {token}").parse().unwrap());
-    let (mut ws, _) = tokio::time::timeout(Duration::from_secs(30), tokio_tungstenite::connect_async_with_config(req, Some(ws_config()), false))
+    let (mut ws, _) = tokio::time::timeout(Duration::from_secs(30), tokio_tungstenite::connect_async_with_config(req, Some(ws_config()), no_delay))
         .await
         .expect("connects in 30 s")
         .expect("connects");
@@ -248,7 +251,8 @@ async fn until(ws: &mut Ws, kind: &str, secs: u64) -> Option<Value> {
 struct AgentRun {
     sent: u64,
     acked: u64,
-    latencies_ms: Vec<f64>,
+    /// Each acknowledged batch: when it was sent, its ack latency [ms].
+    acks: Vec<(Instant, f64)>,
 }
 
 /// Sends until `stop`, keeping the ack latency of every batch.
@@ -268,7 +272,7 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, in_step: bool, stop: Instant)
             run.acked = run.acked.max(upto + 1);
             while outstanding.front().is_some_and(|&(last, _)| last <= upto) {
                 let (_, at) = outstanding.pop_front().unwrap();
-                run.latencies_ms.push(at.elapsed().as_secs_f64() * 1e3);
+                run.acks.push((at, at.elapsed().as_secs_f64() * 1e3));
             }
         }
     };
@@ -393,12 +397,43 @@ fn settle(tag: &str) {
     }
 }
 
+/// Each 100 ms of the load, from its start: the acks of the batches sent
+/// in it, their latency's p50, p99 and maximum, on stderr.
+fn print_timeline(acks: &[(Instant, f64)], start: Instant) {
+    let mut bins: std::collections::BTreeMap<u128, Vec<f64>> = Default::default();
+    for (sent, ms) in acks {
+        bins.entry(sent.saturating_duration_since(start).as_millis() / 100).or_default().push(*ms);
+    }
+    eprintln!("{:>7} {:>6} {:>10} {:>10} {:>10}", "sent s", "acks", "p50 ms", "p99 ms", "max ms");
+    for (bin, mut ms) in bins {
+        let n = ms.len();
+        eprintln!(
+            "{:>7.1} {n:>6} {:>10.1} {:>10.1} {:>10.1}",
+            bin as f64 / 10.0,
+            percentile(&mut ms, 0.5),
+            percentile(&mut ms, 0.99),
+            percentile(&mut ms, 1.0)
+        );
+    }
+}
+
 /// How long [`settle`] waits at most.
 const SETTLE: Duration = Duration::from_secs(30);
 /// Busy below this share of the cores counts as idle.
 const IDLE: f64 = 0.1;
 
-async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step: bool) -> RowResult {
+/// How the agents send, and what a row reports besides its figures.
+#[derive(Debug, Clone, Copy, Default)]
+struct Options {
+    /// Every agent's samples at once (`--in-step`).
+    in_step: bool,
+    /// The agents' sockets with Nagle's algorithm on (`--nagle`).
+    nagle: bool,
+    /// Each 100 ms of the load's ack latencies on stderr (`--timeline`).
+    timeline: bool,
+}
+
+async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Options) -> RowResult {
     let tag = format!("{}-{agents}", if mode == Mode::Flood { "flood" } else { "rt" });
     tokio::task::block_in_place(|| settle(&tag));
     let server = start_server(&tag, backend).await;
@@ -421,7 +456,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step:
         let name = format!("bench-{i}");
         let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": name}))).await;
         assert_eq!(code, 201, "{r}");
-        let ws = connect(port, r["token"].as_str().unwrap(), &name).await;
+        let ws = connect(port, r["token"].as_str().unwrap(), &name, !opts.nagle).await;
         links.push((r["id"].as_i64().unwrap(), ws));
         keep_alive(&mut keepalive, links.iter_mut().map(|(_, ws)| ws)).await;
     }
@@ -440,7 +475,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step:
     let started = Instant::now();
     let stop = started + Duration::from_secs_f64(seconds);
     let poller = poll_health(port, stop);
-    let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, in_step, stop).await) })).collect();
+    let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, opts.in_step, stop).await) })).collect();
     let mut runs = Vec::new();
     for t in tasks {
         runs.push(t.await.expect("agent task"));
@@ -448,7 +483,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step:
     let elapsed = started.elapsed().as_secs_f64();
     let mut h = tokio::task::spawn_blocking(move || poller.join().expect("the health poller")).await.expect("the health poller");
     // Nothing lost, nothing twice: every trial's stored count and ack.
-    let (mut lost, mut duplicated, mut total, mut lat) = (0, 0, 0, Vec::new());
+    let (mut lost, mut duplicated, mut total, mut acks) = (0, 0, 0, Vec::new());
     for (trial, (ws, run)) in runs.iter_mut() {
         let _ = until(ws, "ended", 10).await;
         // Stored is what counts: poll (bounded) until the trial holds what was sent.
@@ -464,8 +499,12 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, in_step:
         lost += run.sent.saturating_sub(stored);
         duplicated += stored.saturating_sub(run.sent);
         total += stored;
-        lat.append(&mut run.latencies_ms);
+        acks.append(&mut run.acks);
     }
+    if opts.timeline {
+        print_timeline(&acks, started);
+    }
+    let mut lat: Vec<f64> = acks.iter().map(|a| a.1).collect();
     // The sealed trials' rows become compact blocks in the background: wait
     // (bounded) for that before measuring the disk.
     let deadline = Instant::now() + Duration::from_secs(120);
@@ -531,7 +570,11 @@ fn usage(problem: &str) -> ! {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let quick = args.iter().any(|a| a == "--quick");
-    let in_step = args.iter().any(|a| a == "--in-step");
+    let opts = Options {
+        in_step: args.iter().any(|a| a == "--in-step"),
+        nagle: args.iter().any(|a| a == "--nagle"),
+        timeline: args.iter().any(|a| a == "--timeline"),
+    };
     let seconds =
         args.iter().position(|a| a == "--seconds").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(if quick { 3.0 } else { 10.0 });
     let mut rows: Vec<(Mode, usize)> = args
@@ -570,7 +613,7 @@ fn main() {
     );
     for (mode, agents) in rows {
         for &backend in backends {
-            let r = rt.block_on(row(agents, mode, seconds, backend, in_step));
+            let r = rt.block_on(row(agents, mode, seconds, backend, opts));
             println!(
                 "{:<10} {:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
                 if backend == Backend::Sqlite { "sqlite" } else { "postgres" },

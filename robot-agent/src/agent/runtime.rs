@@ -87,11 +87,19 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected:
     }
 }
 
+/// The link's socket sends each message at once (`disable_nagle`).
+pub const NO_DELAY: bool = true;
+
 async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, String> {
     let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
     req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
     let limits = WebSocketConfig::default().max_message_size(Some(MAX_SERVER_MESSAGE)).max_frame_size(Some(MAX_SERVER_MESSAGE));
-    let (ws, _) = tokio_tungstenite::connect_async_with_config(req, Some(limits), false).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    // Nagle off (TCP_NODELAY), as the server's side is: with it on, a
+    // sample that follows a live status within the server's delayed ACK
+    // (40 ms on Linux) waited for that ACK, and about 1 % of the ingest
+    // benchmark's acks took 40 ms more (README, "Telemetry ingest at scale").
+    let (ws, _) =
+        tokio_tungstenite::connect_async_with_config(req, Some(limits), NO_DELAY).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,
