@@ -266,15 +266,17 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
         }
         let result = held.run(&pool, async |conn| commit(conn, &round, &due, &mut clear).await).await;
         statuses.settle(due, result.is_ok(), now);
-        let mut i = 0;
-        for job in round {
-            if let Job::Telemetry { done, .. } = job {
-                let _ = done.send(match &result {
-                    Ok(answers) => answers[i].clone(),
-                    Err(e) => Err(e.clone()),
-                });
-                i += 1;
-            }
+        // Answered last to first: a session waits for its earliest batch
+        // of the round, and by the time that answer wakes it, its later
+        // ones are answered too, so that one ack covers them all
+        // ([`crate::outbox`]); in order, a session woken on the other core
+        // raced the rest of this loop and sent one ack each.
+        let dones: Vec<_> = round.into_iter().filter_map(|j| if let Job::Telemetry { done, .. } = j { Some(done) } else { None }).collect();
+        for (i, done) in dones.into_iter().enumerate().rev() {
+            let _ = done.send(match &result {
+                Ok(answers) => answers[i].clone(),
+                Err(e) => Err(e.clone()),
+            });
         }
     }
 }
