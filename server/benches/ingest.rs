@@ -423,7 +423,7 @@ const SETTLE: Duration = Duration::from_secs(30);
 const IDLE: f64 = 0.1;
 
 /// How the agents send, and what a row reports besides its figures.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct Options {
     /// Every agent's samples at once (`--in-step`).
     in_step: bool,
@@ -456,7 +456,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
         let name = format!("bench-{i}");
         let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": name}))).await;
         assert_eq!(code, 201, "{r}");
-        let ws = connect(port, r["token"].as_str().unwrap(), &name, !opts.nagle).await;
+        let ws = connect(port, r["token"].as_str().unwrap(), &name, aros_agent::agent::runtime::NO_DELAY && !opts.nagle).await;
         links.push((r["id"].as_i64().unwrap(), ws));
         keep_alive(&mut keepalive, links.iter_mut().map(|(_, ws)| ws)).await;
     }
