@@ -3,7 +3,8 @@
 //!
 //! Passwords are hashed with the `argon2` crate's defaults (Argon2id,
 //! 19 MiB, 2 passes, 1 lane: OWASP's recommended minimum) into PHC strings,
-//! on the blocking pool so that a sign-in never stalls the agent link. A
+//! on the blocking pool, a bounded number at once ([`hashing`]), so that a
+//! sign-in never stalls the agent link and a flood of them cannot grow memory. A
 //! session is a random 192-bit secret, stored as its SHA-256 like an API
 //! token, valid for [`SESSION_LIFETIME`].
 
@@ -32,6 +33,8 @@ pub enum AccountError {
     Password,
     #[error("password hashing failed: {0}")]
     Hash(String),
+    #[error("too many sign-ins at once; try again in a second")]
+    Busy,
     #[error(transparent)]
     Storage(#[from] sqlx::Error),
 }
@@ -76,20 +79,69 @@ pub fn decoy_hash() -> &'static str {
     DECOY.get_or_init(|| hash_password("not the password of anyone").unwrap_or_default())
 }
 
-/// Runs blocking hashing work off the async workers.
-pub async fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, AccountError> {
+/// Argon2 runs at most this many at once, one per core: each takes
+/// 19 MiB, so memory stays bounded however many attempts come.
+pub fn hashers() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)
+}
+
+/// Attempts that may wait for a hasher; past them an attempt is refused
+/// with [`AccountError::Busy`] (429 with `Retry-After`).
+pub const HASH_QUEUE: usize = 32;
+
+struct Hashing {
+    running: tokio::sync::Semaphore,
+    /// Attempts running or waiting.
+    admitted: std::sync::atomic::AtomicUsize,
+}
+
+fn hashing_pool() -> &'static Hashing {
+    static POOL: std::sync::OnceLock<Hashing> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| Hashing { running: tokio::sync::Semaphore::new(hashers()), admitted: Default::default() })
+}
+
+/// Leaves the admitted count when the attempt ends, however it ends.
+struct Admitted(&'static Hashing);
+
+impl Drop for Admitted {
+    fn drop(&mut self) {
+        self.0.admitted.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// Runs Argon2 work on the blocking pool, at most [`hashers`] at once and
+/// [`HASH_QUEUE`] more waiting, off the async workers.
+pub async fn hashing<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, AccountError> {
+    use std::sync::atomic::Ordering;
+    let pool = hashing_pool();
+    if pool.admitted.fetch_add(1, Ordering::SeqCst) >= hashers() + HASH_QUEUE {
+        pool.admitted.fetch_sub(1, Ordering::SeqCst);
+        return Err(AccountError::Busy);
+    }
+    let _admitted = Admitted(pool);
+    let _permit = pool.running.acquire().await.map_err(|e| AccountError::Hash(e.to_string()))?;
     tokio::task::spawn_blocking(f).await.map_err(|e| AccountError::Hash(e.to_string()))
 }
 
 /// Makes sure an admin account exists. `AROS_ADMIN_PASSWORD` sets (and at
 /// every start resets) the password of the account `admin`, creating it if
-/// needed. Without it, a first start with no accounts creates `admin` with
+/// needed; a password that differs from the stored one ends the account's
+/// sessions. Without it, a first start with no accounts creates `admin` with
 /// a random password, returned to be printed once.
 pub async fn ensure_admin_account(pool: &Pool, given: Option<&str>) -> Result<Option<String>, AccountError> {
     if let Some(p) = given {
         check_password(p)?;
+        let stored: Option<(String, String)> =
+            sqlx::query_as("SELECT password_hash, role FROM operators WHERE name = $1").bind(ADMIN_NAME).fetch_optional(pool).await?;
         let p = p.to_string();
-        let phc = blocking(move || hash_password(&p)).await??;
+        if let Some((phc, role)) = stored {
+            let q = p.clone();
+            if role == Role::Admin.as_str() && hashing(move || verify_password(&q, &phc)).await? {
+                return Ok(None);
+            }
+        }
+        let phc = hashing(move || hash_password(&p)).await??;
+        let mut tx = pool.begin().await?;
         sqlx::query(
             "INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, 'admin', $2, $3) \
              ON CONFLICT(name) DO UPDATE SET password_hash = excluded.password_hash, role = 'admin'",
@@ -97,8 +149,11 @@ pub async fn ensure_admin_account(pool: &Pool, given: Option<&str>) -> Result<Op
         .bind(ADMIN_NAME)
         .bind(phc)
         .bind(now())
-        .execute(pool)
+        .execute(&mut *tx)
         .await?;
+        // A new password ends the sessions signed in with the old one.
+        sqlx::query("DELETE FROM sessions WHERE operator_id IN (SELECT id FROM operators WHERE name = $1)").bind(ADMIN_NAME).execute(&mut *tx).await?;
+        tx.commit().await?;
         return Ok(None);
     }
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators").fetch_one(pool).await?;
@@ -107,7 +162,7 @@ pub async fn ensure_admin_account(pool: &Pool, given: Option<&str>) -> Result<Op
     }
     let password = generate("aros").replace('_', "-");
     let p = password.clone();
-    let phc = blocking(move || hash_password(&p)).await??;
+    let phc = hashing(move || hash_password(&p)).await??;
     sqlx::query("INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, 'admin', $2, $3)")
         .bind(ADMIN_NAME)
         .bind(phc)
@@ -136,7 +191,7 @@ pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<S
         sqlx::query_as("SELECT id, name, role, password_hash FROM operators WHERE name = $1").bind(name.trim()).fetch_optional(pool).await?;
     let phc = row.as_ref().map(|r| r.3.clone()).unwrap_or_else(|| decoy_hash().to_string());
     let p = password.to_string();
-    let ok = blocking(move || verify_password(&p, &phc)).await?;
+    let ok = hashing(move || verify_password(&p, &phc)).await?;
     let Some((operator_id, name, role, _)) = row.filter(|_| ok) else {
         return Ok(None);
     };

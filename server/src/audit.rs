@@ -2,11 +2,12 @@
 //! changed accounts, tokens and retention.
 //!
 //! An entry is written after the action took effect. A safety action (an
-//! e-stop, a stop) is never held back by its entry: if the entry cannot be
-//! written, the action stands and the failure is printed to stderr.
+//! e-stop, a stop) is never held back by its entry: an e-stop's entry is
+//! stored with its latch by [`crate::safety`], retried until it lands; for
+//! the rest, if the entry cannot be written, the action stands and the
+//! failure is printed to stderr.
 
 use crate::auth::Actor;
-use crate::db::now;
 use crate::db::Pool;
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +25,8 @@ pub enum Action {
     Release,
     ReleaseFleet,
     SignIn,
+    SignInFailed,
+    SignInLockout,
     SignOut,
     OperatorCreate,
     OperatorUpdate,
@@ -46,6 +49,8 @@ impl Action {
             Action::Release => "release",
             Action::ReleaseFleet => "release_fleet",
             Action::SignIn => "sign_in",
+            Action::SignInFailed => "sign_in_failed",
+            Action::SignInLockout => "sign_in_lockout",
             Action::SignOut => "sign_out",
             Action::OperatorCreate => "operator_create",
             Action::OperatorUpdate => "operator_update",
@@ -80,17 +85,23 @@ impl Target {
 
 /// Writes an entry; a failure is printed, never returned (see the module doc).
 pub async fn record(pool: &Pool, actor: &Actor, action: Action, target: Target) {
-    let r = sqlx::query("INSERT INTO audit (at, actor, role, action, robot_id, trial_id, detail) VALUES ($1, $2, $3, $4, $5, $6, $7)")
-        .bind(now())
+    if let Err(e) = write(pool, crate::db::now(), actor, action, target).await {
+        eprintln!("aros-server: audit entry {} by {} not written: {e}", action.as_str(), actor.name);
+    }
+}
+
+/// Writes an entry stamped `at` [UNIX s] through `e` (a pool, or a
+/// transaction that the entry must commit with).
+pub async fn write<'e, E: sqlx::Executor<'e, Database = sqlx::Any>>(e: E, at: f64, actor: &Actor, action: Action, target: Target) -> Result<(), sqlx::Error> {
+    sqlx::query("INSERT INTO audit (at, actor, role, action, robot_id, trial_id, detail) VALUES ($1, $2, $3, $4, $5, $6, $7)")
+        .bind(at)
         .bind(&actor.name)
         .bind(actor.role.as_str())
         .bind(action.as_str())
         .bind(target.robot_id)
         .bind(target.trial_id)
-        .bind(&target.detail)
-        .execute(pool)
-        .await;
-    if let Err(e) = r {
-        eprintln!("aros-server: audit entry {} by {} not written: {e}", action.as_str(), actor.name);
-    }
+        .bind(target.detail)
+        .execute(e)
+        .await?;
+    Ok(())
 }

@@ -114,7 +114,7 @@ impl Role {
 
 /// The credential a request came with, by its stored hash, so that a long
 /// session (the live stream) can end when it is revoked.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Credential {
     Token(String),
     Session(String),
@@ -173,26 +173,83 @@ pub async fn by_token(pool: &Pool, token: &str) -> Result<Option<Principal>, sql
     })
 }
 
-/// The person of a live browser session.
-pub async fn by_session(pool: &Pool, secret: &str) -> Result<Option<Actor>, sqlx::Error> {
+/// The person of a live browser session, and when the session ends [UNIX s].
+pub async fn by_session(pool: &Pool, secret: &str) -> Result<Option<(Actor, f64)>, sqlx::Error> {
     let h = hash(secret);
-    let row: Option<(String, String)> =
-        sqlx::query_as("SELECT o.name, o.role FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = $1 AND s.expires_at > $2")
-            .bind(&h)
-            .bind(now())
-            .fetch_optional(pool)
-            .await?;
-    Ok(row.and_then(|(name, role)| Some(Actor { name, role: Role::parse(&role)?, credential: Credential::Session(h) })))
+    let row: Option<(String, String, f64)> = sqlx::query_as(
+        "SELECT o.name, o.role, s.expires_at FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = $1 AND s.expires_at > $2",
+    )
+    .bind(&h)
+    .bind(now())
+    .fetch_optional(pool)
+    .await?;
+    Ok(row.and_then(|(name, role, until)| Some((Actor { name, role: Role::parse(&role)?, credential: Credential::Session(h) }, until))))
+}
+
+/// The credential's stored hash a request carries: its bearer token's if
+/// it sends one, else its session cookie's.
+fn credential_of(parts: &Parts) -> Option<Credential> {
+    match bearer_of(parts) {
+        Some(t) => Some(Credential::Token(hash(t))),
+        None => session_of(parts).map(|s| Credential::Session(hash(s))),
+    }
+}
+
+/// How long a token seen valid stays known to [`KnownCredentials`] [s].
+const KNOWN_TOKEN_S: f64 = 12.0 * 3600.0;
+/// The most credentials [`KnownCredentials`] keeps.
+const KNOWN_MAX: usize = 4096;
+
+/// The people whose credentials this replica has seen valid, so that the
+/// e-stop ([`Stopper`]) needs no database read, and works while the
+/// database is down. Only the e-stop trusts it: pressing it with a
+/// credential revoked a moment ago stops robots, which is always safe.
+#[derive(Clone, Default)]
+pub struct KnownCredentials(std::sync::Arc<std::sync::Mutex<std::collections::HashMap<Credential, (Actor, f64)>>>);
+
+impl KnownCredentials {
+    fn remember(&self, actor: &Actor, until: f64) {
+        let mut m = self.0.lock().expect("credentials lock");
+        if m.len() >= KNOWN_MAX {
+            let t = now();
+            m.retain(|_, (_, u)| *u > t);
+            if m.len() >= KNOWN_MAX {
+                m.clear();
+            }
+        }
+        m.insert(actor.credential.clone(), (actor.clone(), until));
+    }
+
+    fn get(&self, c: &Credential) -> Option<Actor> {
+        let m = self.0.lock().expect("credentials lock");
+        m.get(c).filter(|(_, until)| *until > now()).map(|(a, _)| a.clone())
+    }
+
+    /// Forgets one credential (signed out, revoked).
+    pub fn forget(&self, c: &Credential) {
+        self.0.lock().expect("credentials lock").remove(c);
+    }
+
+    /// Forgets every credential (accounts changed).
+    pub fn forget_all(&self) {
+        self.0.lock().expect("credentials lock").clear();
+    }
 }
 
 /// The caller of a request: its bearer token if it sends one, else its
 /// session cookie.
 pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
     if let Some(token) = bearer_of(parts) {
-        return by_token(&state.pool, token).await?.ok_or(ApiError::Unauthorized);
+        let p = by_token(&state.pool, token).await?.ok_or(ApiError::Unauthorized)?;
+        if let Principal::Person(a) = &p {
+            state.known.remember(a, now() + KNOWN_TOKEN_S);
+        }
+        return Ok(p);
     }
     let secret = session_of(parts).ok_or(ApiError::Unauthorized)?;
-    Ok(Principal::Person(by_session(&state.pool, secret).await?.ok_or(ApiError::Unauthorized)?))
+    let (actor, until) = by_session(&state.pool, secret).await?.ok_or(ApiError::Unauthorized)?;
+    state.known.remember(&actor, until);
+    Ok(Principal::Person(actor))
 }
 
 /// The person calling, who must hold at least `needed`.
@@ -233,6 +290,21 @@ role_extractor!(
     Admin,
     Role::Admin
 );
+
+/// Extractor for the e-stop: anyone signed in, like [`Viewer`], but taken
+/// from [`KnownCredentials`] when this replica has seen the credential
+/// valid, with no database read: the e-stop never waits on storage.
+pub struct Stopper(pub Actor);
+
+impl FromRequestParts<AppState> for Stopper {
+    type Rejection = ApiError;
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+        if let Some(a) = credential_of(parts).and_then(|c| state.known.get(&c)) {
+            return Ok(Stopper(a));
+        }
+        person(state, parts, Role::Viewer).await.map(Stopper)
+    }
+}
 
 /// Whether a credential is still valid (not revoked, not signed out, not expired).
 pub async fn still_valid(pool: &Pool, credential: &Credential) -> Result<bool, sqlx::Error> {

@@ -29,6 +29,9 @@ pub enum ApiError {
     /// Busy: try again after the given number of seconds (503 with `Retry-After`).
     #[error("{1}")]
     Busy(u64, String),
+    /// Too many requests: try again after the given number of seconds (429 with `Retry-After`).
+    #[error("{1}")]
+    TooMany(u64, String),
     /// Another status with its text, for rejections from outside the handlers.
     #[error("{1}")]
     Status(StatusCode, String),
@@ -47,6 +50,7 @@ impl ApiError {
             Self::TooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "too_large"),
             Self::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
             Self::Busy(..) => (StatusCode::SERVICE_UNAVAILABLE, "busy"),
+            Self::TooMany(..) => (StatusCode::TOO_MANY_REQUESTS, "too_many_requests"),
             Self::Status(s, _) => (*s, status_code_name(*s)),
         }
     }
@@ -73,7 +77,7 @@ impl IntoResponse for ApiError {
         let field = field_of(&message);
         let mut res = (status, Json(ErrorBody { error: code.to_string(), message, field })).into_response();
         match self {
-            Self::Busy(secs, _) => {
+            Self::Busy(secs, _) | Self::TooMany(secs, _) => {
                 res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());
             }
             Self::Unauthorized => {
@@ -127,6 +131,7 @@ impl From<crate::accounts::AccountError> for ApiError {
         match e {
             E::Name(_) | E::Password => Self::Invalid(e.to_string()),
             E::Hash(m) => Self::Unavailable(m),
+            E::Busy => Self::TooMany(1, e.to_string()),
             E::Storage(s) => s.into(),
         }
     }

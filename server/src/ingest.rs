@@ -108,6 +108,9 @@ impl std::future::Future for Pending {
 #[derive(Clone)]
 pub struct Ingest {
     jobs: mpsc::Sender<Job>,
+    /// The last round's error while rounds fail (a database that is down,
+    /// locked or out of space); none once one commits.
+    fault: std::sync::Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl Ingest {
@@ -117,14 +120,26 @@ impl Ingest {
     /// on a shared worker it would queue behind them at every await.
     pub fn start(pool: Pool) -> Self {
         let (jobs, rx) = mpsc::channel(QUEUE);
+        let fault = std::sync::Arc::<std::sync::Mutex<Option<String>>>::default();
+        let f = fault.clone();
         std::thread::Builder::new()
             .name("aros-ingest".into())
             .spawn(move || {
                 let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the writer's runtime");
-                rt.block_on(writer(pool, rx));
+                rt.block_on(writer(pool, rx, f));
             })
             .expect("the writer's thread");
-        Self { jobs }
+        Self { jobs, fault }
+    }
+
+    /// Jobs waiting for the writer now.
+    pub fn queued(&self) -> usize {
+        QUEUE - self.jobs.capacity()
+    }
+
+    /// The writer's last error while its rounds fail.
+    pub fn fault(&self) -> Option<String> {
+        self.fault.lock().expect("fault lock").clone()
     }
 
     /// Queues a batch of `robot_id`'s trial (waiting only for room in the
@@ -187,7 +202,7 @@ impl Statuses {
     }
 }
 
-async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
+async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>, fault: std::sync::Arc<std::sync::Mutex<Option<String>>>) {
     let mut since = std::time::Instant::now();
     let mut indexing: Option<TailIndexing> = None;
     // The indexing's read of the tail, on a task (and a connection) of its own.
@@ -266,6 +281,7 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>) {
         }
         let result = held.run(&pool, async |conn| commit(conn, &round, &due, &mut clear).await).await;
         statuses.settle(due, result.is_ok(), now);
+        *fault.lock().expect("fault lock") = result.as_ref().err().map(|e| e.to_string());
         // Answered last to first: a session waits for its earliest batch
         // of the round, and by the time that answer wakes it, its later
         // ones are answered too, so that one ack covers them all

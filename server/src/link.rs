@@ -83,7 +83,7 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
     let (kick, mut kicked) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
-    let mut peer = Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }) };
+    let mut peer = Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }), status: StatusGate::default() };
     let end = loop {
         let next = tokio::select! {
             // A kick goes before any message that came with it.
@@ -132,6 +132,46 @@ struct Peer {
     /// commands, only once its hello has been reconciled (or its first
     /// other message arrived, from a peer that says no hello).
     unattached: Option<Unattached>,
+    /// Which of its statuses are taken.
+    status: StatusGate,
+}
+
+/// Statuses a robot's agent sends faster than this are dropped (an agent
+/// sends 4 Hz), unless they change its e-stop, trial or fault, or carry a
+/// trial report: a status flood then cannot crowd the e-stop events out of
+/// the dashboards' streams, nor fill the link's writer.
+pub const STATUS_MIN_INTERVAL: Duration = Duration::from_millis(100);
+
+/// The most controllers and features of a hello's capabilities that are
+/// kept (each clipped like every echoed text).
+pub const MAX_CAPABILITY_ITEMS: usize = 32;
+
+/// The per-robot throttle of statuses ([`STATUS_MIN_INTERVAL`]).
+#[derive(Default)]
+struct StatusGate {
+    last: Option<(std::time::Instant, bool, Option<i64>, Option<String>)>,
+}
+
+impl StatusGate {
+    /// Whether a status is taken at `now`.
+    fn take(&mut self, live: &aros_agent::link::LiveStatus, report: bool, now: std::time::Instant) -> bool {
+        let key = (live.estop, live.trial_id, live.fault.clone());
+        let taken = match &self.last {
+            None => true,
+            Some((at, estop, trial, fault)) => report || now.duration_since(*at) >= STATUS_MIN_INTERVAL || (*estop, *trial, fault.clone()) != key,
+        };
+        if taken {
+            self.last = Some((now, key.0, key.1, key.2));
+        }
+        taken
+    }
+}
+
+/// A hello's capabilities with bounded size: at most
+/// [`MAX_CAPABILITY_ITEMS`] controllers and features, every text clipped.
+fn clip_capabilities(c: aros_agent::link::Capabilities) -> aros_agent::link::Capabilities {
+    let few = |v: Vec<String>| v.iter().take(MAX_CAPABILITY_ITEMS).map(|s| clip(s)).collect();
+    aros_agent::link::Capabilities { controllers: few(c.controllers), motors: clip(&c.motors), time_scale: c.time_scale, features: few(c.features) }
 }
 
 /// A session waiting for its hello.
@@ -274,10 +314,14 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
                 None => Ok(()),
             };
             peer.attach(st, robot_id).await;
-            st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities });
+            st.publish(LiveEvent::Hello { robot_id, robot: clip(&robot), capabilities: clip_capabilities(capabilities) });
             reconciled?;
             // A robot that reconnects while e-stopped gets the latch again
-            // (read after attaching: a later e-stop reaches this session).
+            // (read after attaching: a later e-stop reaches this session),
+            // from memory first while its store is pending.
+            if st.latches.pending_for(robot_id) {
+                st.send_to(robot_id, ServerMsg::Estop);
+            }
             let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = $1").bind(robot_id).fetch_one(&st.pool).await?;
             if estop != 0 {
                 st.send_to(robot_id, ServerMsg::Estop);
@@ -286,6 +330,9 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
         AgentMsg::Telemetry { trial_id, samples } => on_telemetry(st, robot_id, trial_id, samples, out).await?,
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
+            if !peer.status.take(&live, trial.is_some(), std::time::Instant::now()) {
+                return Ok(());
+            }
             let status = serde_json::to_string(&live).unwrap_or_default();
             st.ingest.status(robot_id, status).await.map_err(|e| Reply::Error(e.to_string()))?;
             st.publish(LiveEvent::Status { robot_id, live });

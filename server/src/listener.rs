@@ -141,8 +141,12 @@ impl Connection {
         let marker = slot.clone();
         let unread = crate::linger::Unread::default();
         let tracker = unread.clone();
-        let svc = TowerToHyperService::new(app.map_request(move |req: axum::extract::Request<hyper::body::Incoming>| {
+        let peer = stream.peer_addr().ok();
+        let svc = TowerToHyperService::new(app.map_request(move |mut req: axum::extract::Request<hyper::body::Incoming>| {
             marker.requested.store(true, Ordering::Relaxed);
+            if let Some(p) = peer {
+                req.extensions_mut().insert(axum::extract::ConnectInfo(p));
+            }
             req.map(|body| tracker.track(body))
         }));
         let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers, unread)), svc).into_owned();

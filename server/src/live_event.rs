@@ -40,8 +40,18 @@ pub enum LiveEvent {
     Trial { trial_id: i64, robot_id: Option<i64>, status: TrialStatus, reason: Option<String> },
     /// A robot's e-stop latch was set or released.
     Estop { robot_id: i64, estop: bool },
-    /// This dashboard fell behind and missed `skipped` events.
+    /// This dashboard fell behind and missed `skipped` events: it re-reads
+    /// the state it shows (robots, latches, trials).
     Lagged { skipped: u64 },
+    /// The database could not store what the service must keep (an e-stop
+    /// latch, telemetry): `fault` says why, none once it works again.
+    /// E-stops are delivered all the same, and stored when it recovers.
+    Storage {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fault: Option<String>,
+        /// E-stop latches sent to the robots and not stored yet.
+        pending_latches: usize,
+    },
 }
 
 /// A telemetry sample as the live charts draw it: SI units (m, rad, m/s,

@@ -10,7 +10,9 @@
 use crate::db::Pool;
 use crate::ingest::Ingest;
 use crate::live_event::LiveEvent;
+use crate::auth::KnownCredentials;
 use crate::replicas::{Incoming, Relay, Replicas};
+use crate::safety::LatchStore;
 use crate::sessions::Sessions;
 use crate::sim_queue::SimQueue;
 use aros_agent::link::ServerMsg;
@@ -53,7 +55,17 @@ pub struct AppState {
     pub replicas: Replicas,
     /// The workers the agent link's sessions run on, apart from the API's.
     pub sessions: Sessions,
+    /// E-stop latches sent to robots, being stored.
+    pub latches: LatchStore,
+    /// Credentials seen valid, for the e-stop.
+    pub known: KnownCredentials,
+    /// Failed sign-ins per account and address.
+    pub throttle: Arc<crate::throttle::Throttle>,
 }
+
+/// How long a safety command waits for another replica to take it before
+/// it counts as not delivered (the latch is stored all the same).
+pub const RELAY_WITHIN: std::time::Duration = std::time::Duration::from_secs(2);
 
 impl AppState {
     /// The state on `pool`; starts the link's writer and the compactor,
@@ -68,15 +80,20 @@ impl AppState {
             crate::wal::start(pool.clone());
         }
         let compactor = crate::telemetry::Compactor::start(pool.clone());
+        let live = broadcast::channel(1024).0;
+        let latches = LatchStore::start(pool.clone(), live.clone());
         let st = Self {
             pool,
             ingest,
             sims: Arc::new(SimQueue::new(cores)),
             agents: Arc::default(),
-            live: broadcast::channel(1024).0,
+            live,
             compactor,
             replicas,
             sessions,
+            latches,
+            known: KnownCredentials::default(),
+            throttle: Arc::default(),
         };
         if let Some(rx) = incoming {
             tokio::spawn(st.clone().relayed(rx));
@@ -204,6 +221,38 @@ impl AppState {
             }
             Err(mpsc::error::TrySendError::Closed(_)) => false,
         }
+    }
+
+    /// [`Self::command`] for a safety command: sent on this replica at
+    /// once, and given up as not delivered after [`RELAY_WITHIN`] when
+    /// another replica cannot be reached.
+    pub async fn command_now(&self, robot_id: i64, msg: ServerMsg) -> bool {
+        if self.online_here(robot_id) {
+            return self.send_to(robot_id, msg);
+        }
+        tokio::time::timeout(RELAY_WITHIN, self.command(robot_id, msg)).await.unwrap_or(false)
+    }
+
+    /// Sends `msg` to every agent connected to this replica at once;
+    /// returns the robots it reached.
+    pub fn send_to_all_here(&self, msg: &ServerMsg) -> Vec<i64> {
+        let ids: Vec<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
+        ids.into_iter().filter(|id| self.send_to(*id, msg.clone())).collect()
+    }
+
+    /// The robots held by other replicas, each sent `msg`, within
+    /// [`RELAY_WITHIN`] in all; returns those it reached.
+    pub async fn relay_to_all_elsewhere(&self, msg: &ServerMsg) -> Vec<i64> {
+        let work = async {
+            let mut reached = Vec::new();
+            for id in self.replicas.held_elsewhere().await.unwrap_or_default() {
+                if !self.online_here(id) && self.command(id, msg.clone()).await {
+                    reached.push(id);
+                }
+            }
+            reached
+        };
+        tokio::time::timeout(RELAY_WITHIN, work).await.unwrap_or_default()
     }
 
     /// True when the robot's agent is connected to this replica.

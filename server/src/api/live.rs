@@ -8,7 +8,9 @@
 //! and sends `{"type": "auth", "token": "…"}` as its first message within
 //! [`AUTH_WAIT`]; anything else closes it with code 4001. A slow client
 //! skips events rather than slowing the service. The stream ends within
-//! [`TOKEN_CHECK`] of its credential being revoked or signed out.
+//! [`TOKEN_CHECK`] of its credential being revoked or signed out. An
+//! upgrade that sends an `Origin` other than this service's is refused
+//! ([`crate::csrf`]).
 
 use crate::auth::{by_token, principal, still_valid, Actor, Credential, Principal};
 use crate::live_event::LiveEvent;
@@ -27,6 +29,9 @@ pub struct LiveAuth(Option<Actor>);
 impl FromRequestParts<AppState> for LiveAuth {
     type Rejection = crate::error::ApiError;
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
+        // A browser always sends `Origin` on a WebSocket upgrade: only the
+        // dashboard's own may open a stream with its cookie.
+        crate::csrf::origin_allowed(&parts.headers, false)?;
         match principal(state, parts).await {
             Ok(Principal::Person(a)) => Ok(LiveAuth(Some(a))),
             Ok(Principal::Robot(..)) => Err(crate::error::ApiError::Forbidden("robot tokens may only use the agent link".into())),

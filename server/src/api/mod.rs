@@ -35,9 +35,73 @@ pub struct Health {
     pub version: &'static str,
 }
 
+/// Liveness: the process serves requests (it reads no database).
 #[utoipa::path(get, path = "/api/v1/health", tag = "service", security(), responses((status = 200, description = "The service is up", body = Health)))]
 pub async fn health() -> ApiJson<Health> {
     ApiJson(Health { status: "ok", service: "aros-server", version: env!("CARGO_PKG_VERSION") })
+}
+
+/// Whether the service can do its work now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ReadyStatus {
+    Ready,
+    NotReady,
+}
+
+/// `GET /api/v1/health/ready`: the database and the writers.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct Readiness {
+    pub status: ReadyStatus,
+    /// Whether the database answered a query within [`READY_WITHIN`].
+    pub database_ok: bool,
+    /// The database's answer time [ms], when it answered.
+    pub database_ms: Option<f64>,
+    /// Why the database did not answer.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub database_error: Option<String>,
+    /// Telemetry batches and statuses waiting for the link's writer.
+    pub writer_queue: usize,
+    /// The link writer's last error while its commits fail (say, a full disk).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub writer_fault: Option<String>,
+    /// E-stop latches delivered and not stored yet.
+    pub pending_latches: usize,
+    /// Why they are not stored yet.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latch_fault: Option<String>,
+}
+
+/// How long readiness waits for the database.
+pub const READY_WITHIN: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Readiness, as load balancers expect beside liveness (`/health`): 200
+/// when the database answers and nothing waits to be stored, else 503
+/// with the same body saying what is wrong.
+#[utoipa::path(get, path = "/api/v1/health/ready", tag = "service", security(), responses((status = 200, description = "Ready", body = Readiness), (status = 503, description = "Not ready: the body says why", body = Readiness)))]
+pub async fn ready(axum::extract::State(st): axum::extract::State<AppState>) -> (axum::http::StatusCode, ApiJson<Readiness>) {
+    let t0 = std::time::Instant::now();
+    let db = tokio::time::timeout(READY_WITHIN, sqlx::query("SELECT 1").execute(&st.pool)).await;
+    let (database_ok, database_error) = match db {
+        Ok(Ok(_)) => (true, None),
+        Ok(Err(e)) => (false, Some(e.to_string())),
+        Err(_) => (false, Some(format!("no answer within {} ms", READY_WITHIN.as_millis()))),
+    };
+    let (pending_latches, latch_fault) = st.latches.backlog();
+    let writer_fault = st.ingest.fault();
+    let ok = database_ok && writer_fault.is_none() && pending_latches == 0;
+    let body = Readiness {
+        status: if ok { ReadyStatus::Ready } else { ReadyStatus::NotReady },
+        database_ok,
+        database_ms: database_ok.then(|| t0.elapsed().as_secs_f64() * 1e3),
+        database_error,
+        writer_queue: st.ingest.queued(),
+        writer_fault,
+        pending_latches,
+        latch_fault,
+    };
+    let code = if ok { axum::http::StatusCode::OK } else { axum::http::StatusCode::SERVICE_UNAVAILABLE };
+    (code, ApiJson(body))
 }
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
@@ -99,6 +163,7 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
     let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
     let api = Router::new()
         .route("/api/v1/health", get(health))
+        .route("/api/v1/health/ready", get(ready))
         .route("/api/openapi.json", get(openapi::document))
         .route("/api/v1/orchards", post(orchards::create).get(orchards::list))
         .route("/api/v1/orchards/{id}", get(orchards::get_one))
@@ -135,6 +200,7 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
     // Outside the routes, so that it sees axum's own rejections and `Allow` header.
     // Compression outermost: the bundle, JSON and CSV/MCAP exports shrink
     // 3–10×; a WebSocket upgrade has no body and is left alone.
+    let api = api.layer(axum::middleware::from_fn(crate::csrf::layer));
     security_headers(Router::new().fallback_service(api).layer(axum::middleware::from_fn(errors_as_json)))
         .layer(tower_http::compression::CompressionLayer::new().gzip(true).br(true))
 }

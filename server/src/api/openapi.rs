@@ -84,7 +84,7 @@ impl Modify for ErrorResponses {
 #[openapi(
     info(title = "AROS fleet service", description = "Orchards, paths, robots, trials, telemetry and controller comparisons. Errors are `{\"error\", \"message\"}` with a 4xx status; `field` names the request field when there is one."),
     paths(
-        crate::api::health,
+        crate::api::health, crate::api::ready,
         crate::api::orchards::create, crate::api::orchards::list, crate::api::orchards::get_one,
         crate::api::paths::create, crate::api::paths::list, crate::api::paths::get_one,
         crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all, crate::api::robots::release_all,

@@ -3,7 +3,7 @@
 //! account, ends its sessions. The last admin can be neither demoted nor
 //! removed (nobody could manage accounts).
 
-use crate::accounts::{blocking, check_name, check_password, hash_password};
+use crate::accounts::{hashing, check_name, check_password, hash_password};
 use crate::audit::{self, Action, Target};
 use crate::auth::{Admin, Role};
 use crate::db::now;
@@ -79,7 +79,7 @@ pub async fn create(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): A
         return Err(ApiError::Conflict(format!("`name`: an operator named {name} exists")));
     }
     let p = req.password;
-    let phc = blocking(move || hash_password(&p)).await??;
+    let phc = hashing(move || hash_password(&p)).await??;
     let id = sqlx::query_scalar::<_, i64>("INSERT INTO operators (name, role, password_hash, created_at) VALUES ($1, $2, $3, $4) RETURNING id")
         .bind(&name)
         .bind(role.as_str())
@@ -95,15 +95,25 @@ pub async fn create(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): A
     Ok((StatusCode::CREATED, ApiJson(one(&st, id).await?)))
 }
 
-/// Refuses a change that would leave no admin.
-async fn keep_an_admin(st: &AppState, id: i64) -> ApiResult<()> {
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators WHERE role = 'admin' AND id <> $1").bind(id).fetch_one(&st.pool).await?;
+/// Refuses a change that would leave no admin. Called inside the change's
+/// write transaction ([`crate::db::begin_write`], which serialises every
+/// such transaction), so that two changes at once cannot both pass it.
+async fn keep_an_admin(tx: &mut crate::db::Tx, id: i64) -> ApiResult<()> {
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators WHERE role = 'admin' AND id <> $1").bind(id).fetch_one(&mut **tx).await?;
     if n == 0 {
         return Err(ApiError::Conflict(format!("operator {id} is the last admin; make another admin first")));
     }
     Ok(())
 }
 
+/// One account, read inside a transaction.
+async fn one_in(tx: &mut crate::db::Tx, id: i64) -> ApiResult<OperatorInfo> {
+    let row: Option<Row> = sqlx::query_as("SELECT id, name, role, created_at FROM operators WHERE id = $1").bind(id).fetch_optional(&mut **tx).await?;
+    row.map(info).ok_or_else(|| ApiError::NotFound(format!("no operator {id}")))
+}
+
+/// Every field is checked before anything is applied; the change, the end
+/// of the account's sessions and the audit entry commit together.
 #[utoipa::path(patch, path = "/api/v1/operators/{id}", tag = "operators", params(("id" = i64, Path, description = "Operator id")), request_body = UpdateOperator, responses((status = 200, description = "Updated; the account's sessions ended", body = OperatorInfo), (status = 404, description = "No such operator", body = crate::error::ErrorBody), (status = 409, description = "The last admin", body = crate::error::ErrorBody)))]
 pub async fn update(
     Admin(a): Admin,
@@ -111,37 +121,51 @@ pub async fn update(
     Path(id): Path<i64>,
     ApiJson(req): ApiJson<UpdateOperator>,
 ) -> ApiResult<ApiJson<OperatorInfo>> {
-    let before = one(&st, id).await?;
     if req.role.is_none() && req.password.is_none() {
         return Err(ApiError::Invalid("`role` or `password`: give at least one".into()));
     }
     let role = req.role.as_deref().map(role_of).transpose()?;
+    if let Some(p) = &req.password {
+        check_password(p)?;
+    }
+    one(&st, id).await?;
+    let phc = match req.password {
+        Some(p) => Some(hashing(move || hash_password(&p)).await??),
+        None => None,
+    };
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let before = one_in(&mut tx, id).await?;
     let mut changes = Vec::new();
     if let Some(role) = role.filter(|r| *r != before.role) {
         if before.role == Role::Admin {
-            keep_an_admin(&st, id).await?;
+            keep_an_admin(&mut tx, id).await?;
         }
-        sqlx::query("UPDATE operators SET role = $1 WHERE id = $2").bind(role.as_str()).bind(id).execute(&st.pool).await?;
+        sqlx::query("UPDATE operators SET role = $1 WHERE id = $2").bind(role.as_str()).bind(id).execute(&mut *tx).await?;
         changes.push(format!("role {} → {}", before.role.as_str(), role.as_str()));
     }
-    if let Some(p) = req.password {
-        check_password(&p)?;
-        let phc = blocking(move || hash_password(&p)).await??;
-        sqlx::query("UPDATE operators SET password_hash = $1 WHERE id = $2").bind(phc).bind(id).execute(&st.pool).await?;
+    if let Some(phc) = phc {
+        sqlx::query("UPDATE operators SET password_hash = $1 WHERE id = $2").bind(phc).bind(id).execute(&mut *tx).await?;
         changes.push("password".into());
     }
-    sqlx::query("DELETE FROM sessions WHERE operator_id = $1").bind(id).execute(&st.pool).await?;
-    audit::record(&st.pool, &a, Action::OperatorUpdate, Target::default().detail(format!("{}: {}", before.name, changes.join(", ")))).await;
+    sqlx::query("DELETE FROM sessions WHERE operator_id = $1").bind(id).execute(&mut *tx).await?;
+    let detail = format!("{}: {}", before.name, if changes.is_empty() { "no change".to_string() } else { changes.join(", ") });
+    audit::write(&mut *tx, now(), &a, Action::OperatorUpdate, Target::default().detail(detail)).await?;
+    tx.commit().await?;
+    st.known.forget_all();
     Ok(ApiJson(one(&st, id).await?))
 }
 
 #[utoipa::path(delete, path = "/api/v1/operators/{id}", tag = "operators", params(("id" = i64, Path, description = "Operator id")), responses((status = 204, description = "Removed; its sessions ended"), (status = 404, description = "No such operator", body = crate::error::ErrorBody), (status = 409, description = "The last admin", body = crate::error::ErrorBody)))]
 pub async fn delete(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
-    let before = one(&st, id).await?;
+    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let before = one_in(&mut tx, id).await?;
     if before.role == Role::Admin {
-        keep_an_admin(&st, id).await?;
+        keep_an_admin(&mut tx, id).await?;
     }
-    sqlx::query("DELETE FROM operators WHERE id = $1").bind(id).execute(&st.pool).await?;
-    audit::record(&st.pool, &a, Action::OperatorDelete, Target::default().detail(before.name)).await;
+    sqlx::query("DELETE FROM sessions WHERE operator_id = $1").bind(id).execute(&mut *tx).await?;
+    sqlx::query("DELETE FROM operators WHERE id = $1").bind(id).execute(&mut *tx).await?;
+    audit::write(&mut *tx, now(), &a, Action::OperatorDelete, Target::default().detail(before.name)).await?;
+    tx.commit().await?;
+    st.known.forget_all();
     Ok(StatusCode::NO_CONTENT)
 }

@@ -3,7 +3,8 @@
 //! arrives with `/api/v1/agent`.
 
 use crate::audit::{self, Action, Target};
-use crate::auth::{generate, hash, Admin, Operator, Viewer};
+use crate::auth::{generate, hash, Admin, Operator, Stopper, Viewer};
+use crate::safety::{Latch, Stored};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
@@ -64,21 +65,46 @@ pub struct Robot {
     pub status: RobotStatus,
 }
 
-/// An e-stop's result: the robot, and whether its agent was online to get it.
+/// An e-stop's result. The command went to the robot before anything was
+/// stored; `stored` says whether the latch is in the database yet (when
+/// not, it is retried until it is, and sent again at the robot's next
+/// hello meanwhile).
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct EstopResult {
-    #[serde(flatten)]
-    pub robot: Robot,
+    pub robot_id: i64,
+    /// Whether the robot's agent was online to get it.
     pub delivered: bool,
+    /// Whether the latch is stored.
+    pub stored: bool,
 }
 
 /// The fleet-wide e-stop's result.
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct FleetEstop {
-    /// Every robot, now latched.
+    /// Every robot latched in the database; while `stored` is false, the
+    /// robots it reached (the rest are latched when the store recovers).
     pub latched: Vec<i64>,
     /// The robots whose agents were online to get it.
     pub delivered: Vec<i64>,
+    /// Whether the latch is stored for every robot.
+    pub stored: bool,
+}
+
+/// How long an e-stop's answer waits for its latch to be stored; the
+/// command itself never waits.
+pub const STORE_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// How long a release waits for the latches before it to be stored.
+pub const RELEASE_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// The first attempt's outcome of a latch's store, waited for at most
+/// [`STORE_WAIT`].
+async fn first_store(rx: tokio::sync::oneshot::Receiver<Stored>) -> Stored {
+    match tokio::time::timeout(STORE_WAIT, rx).await {
+        Ok(Ok(s)) => s,
+        Ok(Err(_)) => Stored::Retrying("the latch store stopped".into()),
+        Err(_) => Stored::Retrying("the database is slow".into()),
+    }
 }
 
 #[utoipa::path(post, path = "/api/v1/robots", tag = "robots", request_body = Register, responses((status = 201, description = "The robot and its token (shown once)", body = RegisteredRobot), (status = 409, description = "Name taken")))]
@@ -115,23 +141,25 @@ fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, s
     Robot { id, name, link: if online.contains(&id) { Link::Online } else { Link::Offline }, last_seen, estop: estop != 0, status }
 }
 
-/// Latching e-stop: stored, sent to the agent (which stops the motors within
-/// one motor period and ends its trial), and re-sent when it reconnects.
-/// Anyone signed in may press it, a viewer too: stopping is always safe.
-#[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Latched; `delivered` says whether the agent was online", body = EstopResult)))]
-pub async fn estop(Viewer(a): Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
-    let n = sqlx::query("UPDATE robots SET estop = 1 WHERE id = $1").bind(id).execute(&st.pool).await?.rows_affected();
-    if n == 0 {
+/// Latching e-stop: sent to the agent first (which stops the motors within
+/// one motor period and ends its trial), then stored, and re-sent when the
+/// agent reconnects. Anyone signed in may press it, a viewer too: stopping
+/// is always safe. It never waits on storage ([`crate::safety`]).
+#[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Sent and latched; `delivered` says whether the agent was online, `stored` whether the latch is stored yet", body = EstopResult), (status = 404, description = "No such robot", body = crate::error::ErrorBody)))]
+pub async fn estop(Stopper(a): Stopper, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
+    let delivered = st.command_now(id, aros_agent::link::ServerMsg::Estop).await;
+    let detail = if delivered { "delivered" } else { "robot offline: sent when it reconnects" };
+    let stored = first_store(st.latches.latch(Latch::Robot(id), a, detail.into())).await;
+    if stored == Stored::NoSuchRobot && !delivered {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
-    let delivered = st.command(id, aros_agent::link::ServerMsg::Estop).await;
     st.publish(crate::live_event::LiveEvent::Estop { robot_id: id, estop: true });
-    audit::record(&st.pool, &a, Action::Estop, Target::robot(id).detail(if delivered { "delivered" } else { "robot offline: sent when it reconnects" })).await;
-    Ok(ApiJson(EstopResult { robot: fetch(&st, id).await?, delivered }))
+    Ok(ApiJson(EstopResult { robot_id: id, delivered, stored: matches!(stored, Stored::Yes(_)) }))
 }
 
 #[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = Robot)))]
 pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
+    st.latches.flush(RELEASE_WAIT).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
     let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = $1").bind(id).execute(&st.pool).await?.rows_affected();
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
@@ -163,21 +191,25 @@ pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>)
 }
 
 /// Fleet-wide e-stop, the dashboard's always-visible button: latches every
-/// robot at once (the same as `/robots/{id}/estop` on each). Anyone signed
-/// in may press it.
-#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Every robot latched", body = FleetEstop)))]
-pub async fn estop_all(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
-    let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 1 RETURNING id").fetch_all(&st.pool).await?;
-    let mut delivered = Vec::new();
-    for (id,) in &ids {
-        if st.command(*id, aros_agent::link::ServerMsg::Estop).await {
-            delivered.push(*id);
-        }
+/// robot at once (the same as `/robots/{id}/estop` on each), sent to every
+/// connected agent before anything is stored. Anyone signed in may press it.
+#[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Sent to every connected robot; every robot latched (`stored` says whether in the database yet)", body = FleetEstop)))]
+pub async fn estop_all(Stopper(a): Stopper, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
+    let msg = aros_agent::link::ServerMsg::Estop;
+    let mut delivered = st.send_to_all_here(&msg);
+    delivered.extend(st.relay_to_all_elsewhere(&msg).await);
+    delivered.sort_unstable();
+    delivered.dedup();
+    let detail = format!("{} online", delivered.len());
+    let stored = first_store(st.latches.latch(Latch::Fleet, a, detail)).await;
+    let (latched, stored) = match stored {
+        Stored::Yes(ids) => (ids, true),
+        _ => (delivered.clone(), false),
+    };
+    for id in &latched {
         st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: true });
     }
-    let latched: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
-    audit::record(&st.pool, &a, Action::EstopFleet, Target::default().detail(format!("{} robots latched, {} online", latched.len(), delivered.len()))).await;
-    Ok(ApiJson(FleetEstop { latched, delivered }))
+    Ok(ApiJson(FleetEstop { latched, delivered, stored }))
 }
 
 /// The fleet-wide release's result.
@@ -191,6 +223,7 @@ pub struct FleetRelease {
 /// second press first). Needs the operator role.
 #[utoipa::path(post, path = "/api/v1/release", tag = "robots", responses((status = 200, description = "Every latched robot released", body = FleetRelease)))]
 pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetRelease>> {
+    st.latches.flush(RELEASE_WAIT).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 0 WHERE estop <> 0 RETURNING id").fetch_all(&st.pool).await?;
     for (id,) in &ids {
         st.command(*id, aros_agent::link::ServerMsg::Release).await;

@@ -48,12 +48,38 @@ fn cookie(value: &str, max_age: i64, secure: bool) -> HeaderValue {
     HeaderValue::from_str(&s).expect("cookie text is ASCII")
 }
 
-#[utoipa::path(post, path = "/api/v1/session", tag = "session", security(), request_body = SignIn, responses((status = 200, description = "Signed in; the session cookie is set", body = Session), (status = 401, description = "Wrong name or password", body = crate::error::ErrorBody)))]
-pub async fn sign_in(State(st): State<AppState>, headers: HeaderMap, ApiJson(req): ApiJson<SignIn>) -> ApiResult<Response> {
+/// The address a request came from: the peer of its connection (the
+/// listener puts it in the request's extensions).
+fn client_of(parts: &axum::http::Extensions) -> Option<std::net::IpAddr> {
+    parts.get::<axum::extract::ConnectInfo<std::net::SocketAddr>>().map(|c| c.0.ip())
+}
+
+/// Signing in. Throttled per account and per address ([`crate::throttle`]):
+/// 429 with `Retry-After` while an account or address waits out its delay
+/// or lockout; every failure and every lockout is audited.
+#[utoipa::path(post, path = "/api/v1/session", tag = "session", security(), request_body = SignIn, responses((status = 200, description = "Signed in; the session cookie is set", body = Session), (status = 401, description = "Wrong name or password", body = crate::error::ErrorBody), (status = 429, description = "Too many failed attempts, or too many at once: wait `Retry-After` seconds", body = crate::error::ErrorBody)))]
+pub async fn sign_in(State(st): State<AppState>, ext: axum::http::Extensions, headers: HeaderMap, ApiJson(req): ApiJson<SignIn>) -> ApiResult<Response> {
     if req.name.len() > 256 || req.password.len() > 1024 {
         return Err(ApiError::Invalid("`name` or `password`: too long".into()));
     }
-    let s = accounts::sign_in(&st.pool, &req.name, &req.password).await?.ok_or(ApiError::Status(StatusCode::UNAUTHORIZED, "wrong name or password".into()))?;
+    let client = client_of(&ext);
+    let name = req.name.trim();
+    if let Err(r) = st.throttle.check(name, client, std::time::Instant::now()) {
+        let why = if r.locked { "is locked after too many failed sign-ins" } else { "has failed to sign in several times" };
+        return Err(ApiError::TooMany(r.retry_after_s, format!("{} {why}: try again in {} s", r.key, r.retry_after_s)));
+    }
+    let Some(s) = accounts::sign_in(&st.pool, name, &req.password).await? else {
+        let locked = st.throttle.failed(name, client, std::time::Instant::now());
+        let who = Actor { name: crate::error::clip(name), role: Role::Viewer, credential: Credential::Token(String::new()) };
+        let from = client.map_or_else(|| "an unknown address".to_string(), |a| a.to_string());
+        audit::record(&st.pool, &who, Action::SignInFailed, Target::default().detail(format!("from {from}"))).await;
+        for key in locked {
+            let detail = format!("{key} locked for {} s after repeated failures", crate::throttle::LOCKOUT.as_secs());
+            audit::record(&st.pool, &who, Action::SignInLockout, Target::default().detail(detail)).await;
+        }
+        return Err(ApiError::Status(StatusCode::UNAUTHORIZED, "wrong name or password".into()));
+    };
+    st.throttle.succeeded(name, client);
     let actor = Actor { name: s.name.clone(), role: s.role, credential: Credential::Session(crate::auth::hash(&s.secret)) };
     audit::record(&st.pool, &actor, Action::SignIn, Target::default()).await;
     let body = Session { name: s.name, role: s.role, expires_at: Some(s.expires_at) };
@@ -78,6 +104,7 @@ pub async fn current(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult
 pub async fn sign_out(Viewer(a): Viewer, State(st): State<AppState>, headers: HeaderMap) -> ApiResult<Response> {
     if let Credential::Session(h) = &a.credential {
         accounts::sign_out(&st.pool, h).await?;
+        st.known.forget(&a.credential);
         audit::record(&st.pool, &a, Action::SignOut, Target::default()).await;
     }
     let mut res = StatusCode::NO_CONTENT.into_response();

@@ -99,6 +99,7 @@ pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<
     }
     sqlx::query("DELETE FROM tokens WHERE id = $1").bind(id).execute(&mut *tx).await?;
     tx.commit().await?;
+    st.known.forget_all();
     audit::record(&st.pool, &a, Action::TokenRevoke, Target { robot_id, trial_id: None, detail: format!("{role} token {id}") }).await;
     if let Some(robot) = robot_id {
         st.disconnect(robot, crate::link::TOKEN_REVOKED).await;
