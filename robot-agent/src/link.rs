@@ -165,6 +165,16 @@ pub enum ServerMsg {
     },
     Estop,
     Release,
+    /// The server could not store what it was sent about `trial_id` now
+    /// (its database is down, locked or full): nothing of it was stored
+    /// past the last `ack`. The agent sends again, after `after_ms`,
+    /// everything of the trial not acknowledged (its end report too),
+    /// without reconnecting. `message` says why.
+    Retry {
+        trial_id: i64,
+        after_ms: u64,
+        message: String,
+    },
     /// The server refuses the link (bad protocol, unknown robot).
     Error {
         message: String,

@@ -26,10 +26,14 @@ fn start(trial_id: i64) -> Command {
 fn wait_report(spool: &Mutex<Spool>, secs: u64) -> Option<aros_agent::link::TrialReport> {
     let deadline = Instant::now() + Duration::from_secs(secs);
     while Instant::now() < deadline {
-        let mut sp = spool.lock().unwrap();
-        while !sp.next_batches(10_000).is_empty() {}
-        if let Some(r) = sp.reports_to_send().pop() {
-            return Some(r);
+        // The lock is held only to drain, as the agent's link does, never
+        // over the sleep: the onboard loop needs it for every record.
+        {
+            let mut sp = spool.lock().unwrap();
+            while !sp.next_batches(10_000).is_empty() {}
+            if let Some(r) = sp.reports_to_send().pop() {
+                return Some(r);
+            }
         }
         std::thread::sleep(Duration::from_millis(20));
     }

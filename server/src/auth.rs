@@ -176,13 +176,12 @@ pub async fn by_token(pool: &Pool, token: &str) -> Result<Option<Principal>, sql
 /// The person of a live browser session, and when the session ends [UNIX s].
 pub async fn by_session(pool: &Pool, secret: &str) -> Result<Option<(Actor, f64)>, sqlx::Error> {
     let h = hash(secret);
-    let row: Option<(String, String, f64)> = sqlx::query_as(
-        "SELECT o.name, o.role, s.expires_at FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = $1 AND s.expires_at > $2",
-    )
-    .bind(&h)
-    .bind(now())
-    .fetch_optional(pool)
-    .await?;
+    let row: Option<(String, String, f64)> =
+        sqlx::query_as("SELECT o.name, o.role, s.expires_at FROM sessions s JOIN operators o ON o.id = s.operator_id WHERE s.hash = $1 AND s.expires_at > $2")
+            .bind(&h)
+            .bind(now())
+            .fetch_optional(pool)
+            .await?;
     Ok(row.and_then(|(name, role, until)| Some((Actor { name, role: Role::parse(&role)?, credential: Credential::Session(h) }, until))))
 }
 

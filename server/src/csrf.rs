@@ -96,7 +96,8 @@ pub fn check(method: &Method, headers: &HeaderMap, path: &str) -> Result<(), Csr
         return if path == "/api/v1/session" { origin_allowed(headers, false) } else { Ok(()) };
     }
     origin_allowed(headers, true)?;
-    let json = text(headers, header::CONTENT_TYPE.as_str()).and_then(|c| c.split(';').next()).is_some_and(|c| c.trim().eq_ignore_ascii_case("application/json"));
+    let json =
+        text(headers, header::CONTENT_TYPE.as_str()).and_then(|c| c.split(';').next()).is_some_and(|c| c.trim().eq_ignore_ascii_case("application/json"));
     if *method != Method::DELETE && !json {
         return Err(CsrfError::NotJson);
     }

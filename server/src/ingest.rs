@@ -65,6 +65,14 @@ pub enum IngestError {
     Transition(#[from] crate::lifecycle::TransitionError),
 }
 
+impl IngestError {
+    /// Whether the same batch may be stored if sent again later: the
+    /// database failed, not the batch.
+    pub fn retryable(&self) -> bool {
+        matches!(self, IngestError::Storage(_) | IngestError::Stopped)
+    }
+}
+
 impl From<sqlx::Error> for IngestError {
     fn from(e: sqlx::Error) -> Self {
         IngestError::Storage(e.to_string())

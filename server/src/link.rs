@@ -83,7 +83,8 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
     let (kick, mut kicked) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
-    let mut peer = Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }), status: StatusGate::default() };
+    let mut peer =
+        Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }), status: StatusGate::default() };
     let end = loop {
         let next = tokio::select! {
             // A kick goes before any message that came with it.
@@ -103,7 +104,7 @@ async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: Web
         };
         match outcome {
             Ok(()) => {}
-            Err(Reply::Error(e)) => {
+            Err(Reply::Error(e) | Reply::Storage(e)) => {
                 // Waits for room: an agent that does not read is slowed, not buffered.
                 if out.reply(ServerMsg::Error { message: clip(&e) }).await.is_err() {
                     break End::Quiet;
@@ -201,6 +202,9 @@ impl Peer {
 enum Reply {
     /// Tell the agent, keep the link.
     Error(String),
+    /// The database failed, not the message: told as an error, or as a
+    /// `retry` where the message was about a trial.
+    Storage(String),
     /// Tell the agent and close the link (wrong protocol).
     Close(String),
     /// The socket is gone ([`crate::outbox::Closed`]): end the session.
@@ -215,13 +219,13 @@ impl From<crate::outbox::Closed> for Reply {
 
 impl From<crate::telemetry::LoadError> for Reply {
     fn from(e: crate::telemetry::LoadError) -> Self {
-        Reply::Error(format!("storage unavailable: {e}"))
+        Reply::Storage(format!("storage unavailable: {e}"))
     }
 }
 
 impl From<sqlx::Error> for Reply {
     fn from(e: sqlx::Error) -> Self {
-        Reply::Error(format!("storage unavailable: {e}"))
+        Reply::Storage(format!("storage unavailable: {e}"))
     }
 }
 
@@ -340,7 +344,13 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
                 // The report is checked against what is stored: the
                 // telemetry sent before it first.
                 out.flush().await;
-                on_report(st, robot_id, r, out, peer).await?;
+                let trial_id = r.trial_id;
+                match on_report(st, robot_id, r, out, peer).await {
+                    Err(Reply::Storage(message)) => {
+                        out.reply(ServerMsg::Retry { trial_id, after_ms: crate::outbox::RETRY_AFTER_MS, message: clip(&message) }).await?;
+                    }
+                    other => other?,
+                }
             }
         }
     }

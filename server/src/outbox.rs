@@ -36,6 +36,10 @@ use tokio::sync::{mpsc, oneshot};
 pub const QUEUE: usize = 64;
 /// A frame to the agent must be written within this.
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long an agent waits before it resends a batch the writer could not
+/// store ([`ServerMsg::Retry`]) [ms].
+pub const RETRY_AFTER_MS: u64 = 1000;
+
 /// WebSocket close code for a session the server ends (replaced, revoked, refused).
 const CLOSE_POLICY: u16 = 4000;
 
@@ -199,6 +203,7 @@ fn answered(
 ) -> Option<ServerMsg> {
     let mut upto = match result {
         Ok(upto) => upto,
+        Err(e) if e.retryable() => return Some(ServerMsg::Retry { trial_id, after_ms: RETRY_AFTER_MS, message: crate::error::clip(&e.to_string()) }),
         Err(e) => return Some(ServerMsg::Error { message: crate::error::clip(&e.to_string()) }),
     };
     loop {

@@ -7,10 +7,10 @@
 //! and [`AppState::publish`], which reach an agent or a dashboard on this
 //! replica directly and on another one through [`crate::replicas`].
 
+use crate::auth::KnownCredentials;
 use crate::db::Pool;
 use crate::ingest::Ingest;
 use crate::live_event::LiveEvent;
-use crate::auth::KnownCredentials;
 use crate::replicas::{Incoming, Relay, Replicas};
 use crate::safety::LatchStore;
 use crate::sessions::Sessions;

@@ -25,7 +25,10 @@ export async function api(method, path, body) {
     res = await fetch(`/api/v1${path}`, {
       method,
       credentials: 'same-origin',
-      headers: body !== undefined ? { 'Content-Type': 'application/json' } : {},
+      // Every change is sent as JSON, with or without a body: the server
+      // refuses a cookie-signed change of any other type (CSRF, with the
+      // Origin the browser adds).
+      headers: method !== 'GET' ? { 'Content-Type': 'application/json' } : {},
       body: body !== undefined ? JSON.stringify(body) : undefined,
     });
   } catch (e) {

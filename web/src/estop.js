@@ -17,7 +17,7 @@ export function installEstop() {
   estopBtn = document.getElementById('estop');
   banner = document.getElementById('latched');
   subscribe((ev) => {
-    if (['estop', 'refresh', 'status', 'connection'].includes(ev.type)) renderLatched();
+    if (['estop', 'refresh', 'status', 'connection', 'storage'].includes(ev.type)) renderLatched();
   });
   estopBtn.addEventListener('click', async () => {
     estopBtn.disabled = true;
@@ -37,9 +37,13 @@ export function installEstop() {
 function renderLatched() {
   const latched = [...store.robots.values()].filter((r) => r.estop);
   estopBtn.classList.toggle('latched', latched.length > 0);
-  banner.hidden = latched.length === 0 && !failure;
+  const storage = store.storage
+    ? `The server cannot store data (${store.storage.fault}); e-stops still reach the robots${store.storage.pending_latches ? ` and ${store.storage.pending_latches} latch(es) wait to be stored` : ''}.`
+    : null;
+  banner.hidden = latched.length === 0 && !failure && !storage;
   const parts = [];
   if (failure) parts.push(h('strong', {}, failure), ' ');
+  if (storage) parts.push(h('strong', { dataset: { testid: 'storage-fault' } }, storage), ' ');
   if (latched.length) {
     parts.push(
       h('strong', {}, `E-STOP LATCHED: ${latched.map((r) => r.name).join(', ')}`),

@@ -6,7 +6,9 @@
 // the session cookie, reconnects with backoff, and the robot list is re-read
 // after every reconnect so nothing missed while offline stays stale. While
 // the link is down, `store.connected` is false and `staleSince` says since
-// when: pages mark what they show as stale instead of "online".
+// when: pages mark what they show as stale instead of "online". A `lagged`
+// event (this dashboard fell behind and skipped events) re-reads the robots
+// the same way.
 
 import { get, session } from './api.js';
 
@@ -18,6 +20,9 @@ export const store = {
   connected: false,
   /** Date.now() when the link to the server dropped; null while it is up. */
   staleSince: null,
+  /** The server's storage fault ({fault, pending_latches}) while it cannot
+   * store; null while it can. */
+  storage: null,
 };
 
 /** False for an agent that has not run its estimator yet: it reports
@@ -86,6 +91,12 @@ function apply(ev) {
     r.estop = ev.estop;
   } else if ((ev.type === 'robot' || ev.type === 'hello') && !r) {
     refreshRobots().catch(() => {});
+  } else if (ev.type === 'lagged') {
+    // Events were skipped (an e-stop among them, maybe): re-read the
+    // state, and pages re-read theirs on the 'refresh' this emits.
+    refreshRobots().catch(() => {});
+  } else if (ev.type === 'storage') {
+    store.storage = ev.fault ? { fault: ev.fault, pending_latches: ev.pending_latches } : null;
   }
   emit(ev);
 }

@@ -116,6 +116,8 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
     *connected = true;
     onboard.spool.lock().expect("spool lock").rewind();
     let mut status_tick = tokio::time::interval(Duration::from_millis(250));
+    // Trials the server asked to be sent again ([`ServerMsg::Retry`]), and when.
+    let mut retry: std::collections::BTreeMap<i64, tokio::time::Instant> = Default::default();
     loop {
         // Drain the spool: telemetry first, then end-of-trial reports.
         loop {
@@ -132,8 +134,18 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
             let live = onboard.live.lock().expect("live lock").clone();
             send(&mut tx, &AgentMsg::Status { live, trial: Some(r) }).await?;
         }
+        let next_retry = retry.values().min().copied();
         tokio::select! {
             _ = wake.notified() => {}
+            _ = tokio::time::sleep_until(next_retry.unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_secs(3600))), if next_retry.is_some() => {
+                let now = tokio::time::Instant::now();
+                let due: Vec<i64> = retry.iter().filter(|(_, at)| **at <= now).map(|(id, _)| *id).collect();
+                let mut spool = onboard.spool.lock().expect("spool lock");
+                for id in due {
+                    retry.remove(&id);
+                    spool.rewind_trial(id);
+                }
+            }
             _ = status_tick.tick() => {
                 let live = onboard.live.lock().expect("live lock").clone();
                 send(&mut tx, &AgentMsg::Status { live, trial: None }).await?;
@@ -164,6 +176,15 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
                     Ok(ServerMsg::Ended { trial_id }) => onboard.spool.lock().expect("spool lock").finish(trial_id),
                     Ok(ServerMsg::Estop) => { let _ = onboard.tx.send(Command::Estop); }
                     Ok(ServerMsg::Release) => { let _ = onboard.tx.send(Command::Release); }
+                    Ok(ServerMsg::Retry { trial_id, after_ms, message }) => {
+                        // The first of a run of refusals sets the time; the
+                        // rest (the batches in flight behind it) keep it.
+                        if !retry.contains_key(&trial_id) {
+                            eprintln!("aros-agent {}: trial {trial_id} not stored ({message}); sending it again in {after_ms} ms", cfg.name);
+                        }
+                        let after = Duration::from_millis(after_ms.clamp(50, 60_000));
+                        retry.entry(trial_id).or_insert_with(|| tokio::time::Instant::now() + after);
+                    }
                     Ok(ServerMsg::Error { message }) => eprintln!("aros-agent {}: the server says: {message}", cfg.name),
                     Err(e) => eprintln!("aros-agent {}: ignoring a message the agent does not understand: {e}", cfg.name),
                 }

@@ -259,12 +259,27 @@ impl Spool {
         }
     }
 
+    /// The server could not store what it was sent of `trial_id`
+    /// ([`crate::link::ServerMsg::Retry`]): its unacknowledged samples and
+    /// its end report are sent again.
+    pub fn rewind_trial(&mut self, trial_id: i64) {
+        if let Some(t) = self.trials.get_mut(&trial_id) {
+            t.sent_upto = t.acked;
+            t.report_sent = false;
+        }
+    }
+
     /// Up to `max` unsent committed samples per trial, marking them sent.
+    /// The samples are in seq order, so the first unsent one is found by
+    /// bisection: a call costs O(log n + max) however many samples wait
+    /// for their ack, and the onboard loop, which needs the same lock for
+    /// every record, is never held up behind a long scan.
     pub fn next_batches(&mut self, max: usize) -> Vec<(i64, Vec<Sample>)> {
         let mut out = Vec::new();
         for (&id, t) in self.trials.iter_mut() {
             let committed = t.committed;
-            let batch: Vec<Sample> = t.samples.iter().filter(|s| t.sent_upto.is_none_or(|u| s.seq > u) && s.seq < committed).take(max).cloned().collect();
+            let first = t.samples.partition_point(|s| t.sent_upto.is_some_and(|u| s.seq <= u));
+            let batch: Vec<Sample> = t.samples[first..].iter().take_while(|s| s.seq < committed).take(max).cloned().collect();
             if let Some(last) = batch.last() {
                 t.sent_upto = Some(last.seq);
                 out.push((id, batch));

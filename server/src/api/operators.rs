@@ -3,7 +3,7 @@
 //! account, ends its sessions. The last admin can be neither demoted nor
 //! removed (nobody could manage accounts).
 
-use crate::accounts::{hashing, check_name, check_password, hash_password};
+use crate::accounts::{check_name, check_password, hash_password, hashing};
 use crate::audit::{self, Action, Target};
 use crate::auth::{Admin, Role};
 use crate::db::now;

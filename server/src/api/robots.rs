@@ -4,9 +4,9 @@
 
 use crate::audit::{self, Action, Target};
 use crate::auth::{generate, hash, Admin, Operator, Stopper, Viewer};
-use crate::safety::{Latch, Stored};
 use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::safety::{Latch, Stored};
 use crate::state::AppState;
 use aros_agent::link::LiveStatus;
 use axum::extract::{Path, State};
