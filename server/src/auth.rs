@@ -207,7 +207,8 @@ const KNOWN_MAX: usize = 4096;
 pub struct KnownCredentials(std::sync::Arc<std::sync::Mutex<std::collections::HashMap<Credential, (Actor, f64)>>>);
 
 impl KnownCredentials {
-    fn remember(&self, actor: &Actor, until: f64) {
+    /// Remembers a credential seen valid until `until` [UNIX s].
+    pub fn remember(&self, actor: &Actor, until: f64) {
         let mut m = self.0.lock().expect("credentials lock");
         if m.len() >= KNOWN_MAX {
             let t = now();

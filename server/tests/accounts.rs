@@ -21,12 +21,16 @@ struct Server {
 }
 
 async fn start() -> Server {
-    let dir = tempfile::Builder::new().prefix("aros-accounts-").tempdir().unwrap();
+    start_in(tempfile::Builder::new().prefix("aros-accounts-").tempdir().unwrap(), ADMIN_PASSWORD).await
+}
+
+/// The service on the database in `dir`, `admin`'s password set to `password`.
+async fn start_in(dir: tempfile::TempDir, password: &str) -> Server {
     let config = Config {
         db: dir.path().join("aros.db").to_string_lossy().into(),
         listen: "127.0.0.1:0".into(),
         admin_token: Some("aros_op_accounts".into()),
-        admin_password: Some(ADMIN_PASSWORD.into()),
+        admin_password: Some(password.into()),
         demo: false,
         demo_robots: 0,
         time_scale: 1.0,
@@ -49,10 +53,22 @@ struct Res {
 }
 
 impl Server {
+    /// A call with the admin API token (no cookie, so no CSRF rule).
+    async fn token(&self, method: &str, path: &str, body: Option<Value>) -> Res {
+        self.req(method, path, None, body, &[("Authorization", "Bearer aros_op_accounts")]).await
+    }
+
     async fn req(&self, method: &str, path: &str, cookie: Option<&str>, body: Option<Value>, extra: &[(&str, &str)]) -> Res {
         let mut r = reqwest::Client::new().request(method.parse().unwrap(), format!("http://127.0.0.1:{}{path}", self.port)).timeout(Duration::from_secs(30));
         if let Some(c) = cookie {
             r = r.header("Cookie", c);
+            // As the dashboard's browser sends it (CSRF: the service's own origin).
+            if !extra.iter().any(|(k, _)| k.eq_ignore_ascii_case("origin")) {
+                r = r.header("Origin", format!("http://127.0.0.1:{}", self.port));
+            }
+            if body.is_none() && method != "GET" {
+                r = r.header("Content-Type", "application/json");
+            }
         }
         for (k, v) in extra {
             r = r.header(*k, *v);
@@ -184,4 +200,155 @@ async fn roles_cookies_audit_and_sign_out() {
     let vera_id = ops.as_array().unwrap().iter().find(|o| o["name"] == "vera").unwrap()["id"].as_i64().unwrap();
     assert_eq!(s.req("PATCH", &format!("/api/v1/operators/{vera_id}"), Some(&admin), Some(json!({"password": "a new password"})), &[]).await.code, 200);
     assert_eq!(s.req("GET", "/api/v1/robots", Some(&vera), None, &[]).await.code, 401);
+}
+
+/// The audit log's (actor, action, detail) entries, newest first.
+async fn audit(s: &Server) -> Vec<(String, String, String)> {
+    let log = s.token("GET", "/api/v1/audit", None).await.body;
+    log.as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["actor"].as_str().unwrap_or("").to_string(), e["action"].as_str().unwrap().to_string(), e["detail"].as_str().unwrap_or("").to_string()))
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_page_on_another_origin_cannot_act_with_the_cookie() {
+    let s = start().await;
+    let robot = s.token("POST", "/api/v1/robots", Some(json!({"name": "r1"}))).await.body["id"].as_i64().unwrap();
+    assert_eq!(s.token("POST", "/api/v1/estop", None).await.code, 200);
+    let (admin, _) = s.sign_in("admin", ADMIN_PASSWORD).await;
+    let latched = || async { s.token("GET", &format!("/api/v1/robots/{robot}"), None).await.body["estop"] == json!(true) };
+    // Another port of the same host (same site, so SameSite=Strict sends
+    // the cookie): refused, whatever the content type, and nothing released.
+    for (origin, ctype) in
+        [("http://127.0.0.1:19999", "application/json"), ("http://127.0.0.1:19999", "application/x-www-form-urlencoded"), ("null", "text/plain")]
+    {
+        let r = s.req("POST", "/api/v1/release", Some(&admin), None, &[("Origin", origin), ("Content-Type", ctype)]).await;
+        assert_eq!(r.code, 403, "{origin} {ctype}: {}", r.body);
+        assert!(r.body["message"].as_str().unwrap().contains("cross-origin"), "{}", r.body);
+        assert!(latched().await, "still latched after a forged release from {origin}");
+    }
+    // A browser that sends no Origin but says the request is cross-site.
+    let r = s.req("POST", "/api/v1/release", Some(&admin), None, &[("Origin", ""), ("Sec-Fetch-Site", "same-site")]).await;
+    assert_eq!(r.code, 403, "{}", r.body);
+    // Its own origin but a form's content type (what a form can send).
+    let own = format!("http://127.0.0.1:{}", s.port);
+    let r = s.req("POST", "/api/v1/release", Some(&admin), Some(json!({})), &[("Origin", &own), ("Content-Type", "application/x-www-form-urlencoded")]).await;
+    assert_eq!(r.code, 403, "{}", r.body);
+    assert!(latched().await);
+    // The dashboard's own request goes through.
+    assert_eq!(s.req("POST", "/api/v1/release", Some(&admin), None, &[]).await.code, 200);
+    assert!(!latched().await);
+    assert!(audit(&s).await.iter().any(|(a, b, _)| a == "admin" && b == "release_fleet"), "the one release that went through is audited");
+    // The live socket refuses another origin's page, and takes its own.
+    let mut req = format!("ws://127.0.0.1:{}/api/v1/live", s.port).into_client_request().unwrap();
+    req.headers_mut().insert("cookie", admin.parse().unwrap());
+    req.headers_mut().insert("origin", "http://127.0.0.1:19999".parse().unwrap());
+    assert!(tokio_tungstenite::connect_async(req).await.is_err(), "another origin's live socket is refused");
+    let mut req = format!("ws://127.0.0.1:{}/api/v1/live", s.port).into_client_request().unwrap();
+    req.headers_mut().insert("cookie", admin.parse().unwrap());
+    req.headers_mut().insert("origin", own.parse().unwrap());
+    assert!(tokio_tungstenite::connect_async(req).await.is_ok());
+    // Scripts with a token are not affected.
+    assert_eq!(s.req("POST", "/api/v1/estop", None, None, &[("Authorization", "Bearer aros_op_accounts"), ("Origin", "http://evil.test")]).await.code, 200);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn failed_sign_ins_are_audited_and_slowed() {
+    let s = start().await;
+    let wrong = json!({"name": "admin", "password": "not the password"});
+    for _ in 0..4 {
+        let r = s.req("POST", "/api/v1/session", None, Some(wrong.clone()), &[]).await;
+        assert_eq!(r.code, 401, "{}", r.body);
+    }
+    // The fourth failure set a delay: even the right password waits it out.
+    let r = s.req("POST", "/api/v1/session", None, Some(json!({"name": "admin", "password": ADMIN_PASSWORD})), &[]).await;
+    assert_eq!(r.code, 429, "{}", r.body);
+    let retry: u64 = r.headers.get("retry-after").expect("Retry-After").to_str().unwrap().parse().unwrap();
+    assert!((1..=2).contains(&retry), "retry after {retry}");
+    assert!(r.body["message"].as_str().unwrap().contains("account admin"), "{}", r.body);
+    tokio::time::sleep(Duration::from_millis(retry * 1000 + 100)).await;
+    s.sign_in("admin", ADMIN_PASSWORD).await;
+    let log = audit(&s).await;
+    let failed: Vec<_> = log.iter().filter(|(a, b, _)| a == "admin" && b == "sign_in_failed").collect();
+    assert_eq!(failed.len(), 4, "every failure is audited: {log:?}");
+    assert!(failed[0].2.contains("127.0.0.1"), "with its address: {failed:?}");
+    // A success cleared the record: the next wrong password is a plain 401.
+    assert_eq!(s.req("POST", "/api/v1/session", None, Some(wrong), &[]).await.code, 401);
+    // Sign-in from a page on another origin is refused (login CSRF).
+    let r = s.req("POST", "/api/v1/session", None, Some(json!({"name": "admin", "password": ADMIN_PASSWORD})), &[("Origin", "http://127.0.0.1:19999")]).await;
+    assert_eq!(r.code, 403, "{}", r.body);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_change_applies_nothing_and_no_race_removes_the_last_admin() {
+    let s = &start().await;
+    let make = |name: &'static str, role: &'static str| async move {
+        let r = s.token("POST", "/api/v1/operators", Some(json!({"name": name, "role": role, "password": "long enough pw"}))).await;
+        assert_eq!(r.code, 201, "{}", r.body);
+        r.body["id"].as_i64().unwrap()
+    };
+    let otto = make("otto", "operator").await;
+    let (cookie, _) = s.sign_in("otto", "long enough pw").await;
+    // A valid role with an invalid password: 422, and nothing changed.
+    let r = s.token("PATCH", &format!("/api/v1/operators/{otto}"), Some(json!({"role": "admin", "password": "x"}))).await;
+    assert_eq!(r.code, 422, "{}", r.body);
+    let ops = s.token("GET", "/api/v1/operators", None).await.body;
+    assert_eq!(ops.as_array().unwrap().iter().find(|o| o["id"] == otto).unwrap()["role"], "operator", "the role is not applied");
+    assert!(!audit(&s).await.iter().any(|(_, b, _)| b == "operator_update"), "no entry for a refused change");
+    assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 200, "its sessions are kept");
+    // A change that is applied has its entry.
+    assert_eq!(s.token("PATCH", &format!("/api/v1/operators/{otto}"), Some(json!({"role": "viewer"}))).await.code, 200);
+    assert!(audit(&s).await.iter().any(|(_, b, d)| b == "operator_update" && d.contains("operator → viewer")));
+    // Demoting or removing every admin at once leaves one, every round.
+    let ops = s.token("GET", "/api/v1/operators", None).await.body;
+    let mut admin = ops.as_array().unwrap().iter().find(|o| o["name"] == "admin").unwrap()["id"].as_i64().unwrap();
+    for round in 0..6 {
+        let a = make(["a0", "a1", "a2", "a3", "a4", "a5"][round], "admin").await;
+        let b = make(["b0", "b1", "b2", "b3", "b4", "b5"][round], "admin").await;
+        let ids = [admin, a, b];
+        let demote = |id: i64, i: usize| async move {
+            if (i + round) % 2 == 0 {
+                s.token("PATCH", &format!("/api/v1/operators/{id}"), Some(json!({"role": "viewer"}))).await.code
+            } else {
+                s.token("DELETE", &format!("/api/v1/operators/{id}"), None).await.code
+            }
+        };
+        let codes = futures_util::future::join_all(ids.iter().enumerate().map(|(i, id)| demote(*id, i))).await;
+        let ops = s.token("GET", "/api/v1/operators", None).await.body;
+        let admins: Vec<i64> = ops.as_array().unwrap().iter().filter(|o| o["role"] == "admin").map(|o| o["id"].as_i64().unwrap()).collect();
+        assert_eq!(admins.len(), 1, "round {round}: codes {codes:?}, admins {admins:?}");
+        assert_eq!(codes.iter().filter(|c| **c == 409).count(), 1, "round {round}: {codes:?}");
+        // The survivor is the next round's first admin; the others go.
+        admin = admins[0];
+        for id in ids.into_iter().filter(|id| *id != admin) {
+            let _ = s.token("DELETE", &format!("/api/v1/operators/{id}"), None).await;
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_admin_password_ends_the_old_sessions() {
+    let dir = tempfile::Builder::new().prefix("aros-accounts-").tempdir().unwrap();
+    let path = dir.path().to_path_buf();
+    let s = start_in(dir, ADMIN_PASSWORD).await;
+    let (cookie, _) = s.sign_in("admin", ADMIN_PASSWORD).await;
+    // The same password at the next start keeps the session.
+    let config = |password: &str| Config {
+        db: path.join("aros.db").to_string_lossy().into(),
+        listen: "127.0.0.1:0".into(),
+        admin_token: Some("aros_op_accounts".into()),
+        admin_password: Some(password.into()),
+        demo: false,
+        demo_robots: 0,
+        time_scale: 1.0,
+        max_connections: 64,
+        web_dir: path.join("none"),
+    };
+    let _ = build_app(&config(ADMIN_PASSWORD)).await.unwrap();
+    assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 200, "an unchanged password keeps the session");
+    let _ = build_app(&config("a rotated admin password")).await.unwrap();
+    assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 401, "a rotated password ends it");
+    s.sign_in("admin", "a rotated admin password").await;
 }

@@ -22,6 +22,8 @@ const ADMIN: &str = "aros_op_hardening";
 struct Server {
     port: u16,
     dir: std::path::PathBuf,
+    /// The database's URL (SQLite file or PostgreSQL).
+    db: String,
 }
 
 impl Drop for Server {
@@ -37,11 +39,12 @@ async fn start_with(limits: Limits) -> Server {
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()
     ));
     std::fs::create_dir_all(&dir).unwrap();
-    let (app, _, state) = build_app(&config(&dir, ADMIN)).await.unwrap();
+    let cfg = config(&dir, ADMIN);
+    let (app, _, state) = build_app(&cfg).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
     tokio::spawn(aros_server::listener::serve(listener, app, limits, Some(state.sessions.clone()), std::future::pending()));
-    Server { port, dir }
+    Server { port, dir, db: cfg.db }
 }
 
 async fn start() -> Server {
@@ -752,4 +755,97 @@ async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file()
             .unwrap();
         assert_eq!(orphans, 0, "{table} keeps {orphans} rows of deleted trials");
     }
+}
+
+/// Another connection that holds the database against the service's writes,
+/// as a stuck writer would: SQLite's write lock (`BEGIN IMMEDIATE`; the
+/// service's writes fail after their 5 s busy wait), or on PostgreSQL an
+/// exclusive lock on `robots` (its writes there wait). Dropped, it lets go.
+async fn hold_database(s: &Server) -> sqlx::AnyConnection {
+    use sqlx::{Connection, Executor};
+    sqlx::any::install_default_drivers();
+    let url = if s.db.starts_with("postgres") { s.db.clone() } else { format!("sqlite://{}", s.db) };
+    let mut c = sqlx::AnyConnection::connect(&url).await.unwrap();
+    if s.db.starts_with("postgres") {
+        c.execute("BEGIN; LOCK TABLE robots IN ACCESS EXCLUSIVE MODE").await.unwrap();
+    } else {
+        c.execute("BEGIN IMMEDIATE").await.unwrap();
+    }
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_reaches_the_robot_while_the_database_is_held_and_is_stored_after() {
+    let s = start().await;
+    let (robot, token) = s.robot("held").await;
+    let mut ws = agent(s.port, &token, Some(vec![])).await;
+    s.wait_online(robot, "after its hello").await;
+    let lock = hold_database(&s).await;
+    // The robot's own e-stop: at the agent at once, though nothing can be stored.
+    let t0 = Instant::now();
+    let press = tokio::spawn({
+        let url = s.url(&format!("/api/v1/robots/{robot}/estop"));
+        async move { reqwest::Client::new().post(url).bearer_auth(ADMIN).timeout(Duration::from_secs(30)).send().await.unwrap().json::<Value>().await.unwrap() }
+    });
+    until(&mut ws, "estop", 5).await.expect("the e-stop reaches the agent while the database is held");
+    let at_agent = t0.elapsed();
+    assert!(at_agent < Duration::from_millis(500), "the e-stop took {at_agent:?} to reach the agent");
+    let answer = press.await.unwrap();
+    assert_eq!((answer["delivered"].as_bool(), answer["stored"].as_bool()), (Some(true), Some(false)), "{answer}");
+    // The fleet's e-stop too.
+    let t0 = Instant::now();
+    let (code, fleet) = s.call("POST", "/api/v1/estop", None).await;
+    assert_eq!(code, 200, "{fleet}");
+    assert_eq!(fleet["delivered"], json!([robot]), "{fleet}");
+    until(&mut ws, "estop", 5).await.expect("the fleet e-stop reaches the agent");
+    assert!(t0.elapsed() < Duration::from_secs(3), "the fleet e-stop answered in {:?}", t0.elapsed());
+    // Not ready while the latches wait; a release waits for them and is refused.
+    let (code, ready) = s.call("GET", "/api/v1/health/ready", None).await;
+    assert_eq!(code, 503, "{ready}");
+    assert!(ready["pending_latches"].as_u64().unwrap() >= 1, "{ready}");
+    let (code, refused) = s.call("POST", &format!("/api/v1/robots/{robot}/release"), None).await;
+    assert_eq!(code, 503, "{refused}");
+    assert!(refused["message"].as_str().unwrap().contains("not stored yet"), "{refused}");
+    // Let go: the latches and their audit entries are stored, in order.
+    drop(lock);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while s.call("GET", "/api/v1/health/ready", None).await.0 != 200 {
+        assert!(Instant::now() < deadline, "the latches are stored once the database is free");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(s.call("GET", &format!("/api/v1/robots/{robot}"), None).await.1["estop"], json!(true));
+    let (_, log) = s.call("GET", "/api/v1/audit", None).await;
+    let actions: Vec<&str> = log.as_array().unwrap().iter().map(|e| e["action"].as_str().unwrap()).collect();
+    assert_eq!(actions.iter().filter(|a| **a == "estop" || **a == "estop_fleet").count(), 2, "{actions:?}");
+    // With the latches stored, the release goes through.
+    let (code, _) = s.call("POST", &format!("/api/v1/robots/{robot}/release"), None).await;
+    assert_eq!(code, 200);
+    until(&mut ws, "release", 5).await.expect("the release reaches the agent");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_the_database_refused_is_answered_retry_and_stored_when_sent_again() {
+    let s = start().await;
+    if s.db.starts_with("postgres") {
+        // Its writes wait on a lock instead of failing: nothing to retry.
+        return;
+    }
+    let (robot, token) = s.robot("retried").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    ws.send(telemetry(trial, 0..5)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 5).await.unwrap()["upto"], 4);
+    let lock = hold_database(&s).await;
+    ws.send(telemetry(trial, 5..10)).await.unwrap();
+    let retry = until(&mut ws, "retry", 15).await.expect("a refused batch is answered retry");
+    assert_eq!(retry["trial_id"], json!(trial), "{retry}");
+    assert!(retry["after_ms"].as_u64().unwrap() > 0 && retry["message"].as_str().unwrap().contains("storage"), "{retry}");
+    let (_, ready) = s.call("GET", "/api/v1/health/ready", None).await;
+    assert!(ready["writer_fault"].is_string(), "the writer's fault is reported: {ready}");
+    drop(lock);
+    // The same link: the agent sends the batch again and it is stored.
+    ws.send(telemetry(trial, 5..10)).await.unwrap();
+    assert_eq!(until(&mut ws, "ack", 10).await.unwrap()["upto"], 9);
+    let t = wait_status(&s, trial, 5, |t| t["telemetry_samples"] == 10).await;
+    assert_eq!(t["telemetry_samples"], 10, "{t}");
 }

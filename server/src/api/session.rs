@@ -81,6 +81,7 @@ pub async fn sign_in(State(st): State<AppState>, ext: axum::http::Extensions, he
     };
     st.throttle.succeeded(name, client);
     let actor = Actor { name: s.name.clone(), role: s.role, credential: Credential::Session(crate::auth::hash(&s.secret)) };
+    st.known.remember(&actor, s.expires_at);
     audit::record(&st.pool, &actor, Action::SignIn, Target::default()).await;
     let body = Session { name: s.name, role: s.role, expires_at: Some(s.expires_at) };
     let mut res = ApiJson(body).into_response();
