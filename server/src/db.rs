@@ -113,6 +113,10 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
                             "PRAGMA cache_size = -65536",
                             "PRAGMA mmap_size = 268435456",
                             "PRAGMA wal_autocheckpoint = 0",
+                            // A WAL that a checkpoint has copied whole is
+                            // cut back to this when it starts over, so a
+                            // burst's WAL does not keep its disk.
+                            "PRAGMA journal_size_limit = 16777216",
                         ] {
                             conn.execute(pragma).await?;
                         }
@@ -143,6 +147,40 @@ fn begin_write_sql(backend: Backend) -> &'static str {
         Backend::Sqlite => "BEGIN IMMEDIATE",
         Backend::Postgres => "BEGIN; SELECT pg_advisory_xact_lock(1095913299)",
     }
+}
+
+/// Free pages handed back by one `incremental_vacuum` statement at most:
+/// 8 MiB of 4 KiB pages, so that the write lock it takes is short.
+pub const VACUUM_STEP_PAGES: i64 = 2048;
+
+/// Gives the disk back after rows were deleted (compaction, retention).
+/// On SQLite, whose `auto_vacuum = INCREMENTAL` only marks pages free, it
+/// runs `incremental_vacuum` in steps of [`VACUUM_STEP_PAGES`] until no
+/// free page is left, then truncates the WAL if a checkpoint can copy it
+/// whole now (`wal_checkpoint(TRUNCATE)` waits for no one: it is tried
+/// only when nothing is left to copy). On PostgreSQL a plain `VACUUM` of
+/// the telemetry tables makes their pages reusable and cuts their empty
+/// tail.
+pub async fn give_back_space(pool: &Pool) -> Result<(), sqlx::Error> {
+    match Backend::of_pool(pool) {
+        Backend::Sqlite => {
+            for _ in 0..100_000 {
+                let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(pool).await?;
+                if free == 0 {
+                    break;
+                }
+                sqlx::query(sqlx::AssertSqlSafe(format!("PRAGMA incremental_vacuum({VACUUM_STEP_PAGES})"))).execute(pool).await?;
+            }
+            let (_, log, done): (i64, i64, i64) = sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)").fetch_one(pool).await?;
+            if log == done {
+                sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await?;
+            }
+        }
+        Backend::Postgres => {
+            sqlx::query("VACUUM telemetry, telemetry_blocks, trials").execute(pool).await?;
+        }
+    }
+    Ok(())
 }
 
 /// Begins a transaction that checks and then writes (a robot's trial

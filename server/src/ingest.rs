@@ -126,7 +126,8 @@ impl Ingest {
     /// (single-threaded) runtime: under load the async workers run a
     /// thousand sessions, and a round awaits its database a dozen times, so
     /// on a shared worker it would queue behind them at every await.
-    pub fn start(pool: Pool) -> Self {
+    /// Its faults and recoveries go to the dashboards on `live`.
+    pub fn start(pool: Pool, live: tokio::sync::broadcast::Sender<crate::live_event::LiveEvent>) -> Self {
         let (jobs, rx) = mpsc::channel(QUEUE);
         let fault = std::sync::Arc::<std::sync::Mutex<Option<String>>>::default();
         let f = fault.clone();
@@ -134,7 +135,7 @@ impl Ingest {
             .name("aros-ingest".into())
             .spawn(move || {
                 let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the writer's runtime");
-                rt.block_on(writer(pool, rx, f));
+                rt.block_on(writer(pool, rx, f, live));
             })
             .expect("the writer's thread");
         Self { jobs, fault }
@@ -210,7 +211,12 @@ impl Statuses {
     }
 }
 
-async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>, fault: std::sync::Arc<std::sync::Mutex<Option<String>>>) {
+async fn writer(
+    pool: Pool,
+    mut rx: mpsc::Receiver<Job>,
+    fault: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    live: tokio::sync::broadcast::Sender<crate::live_event::LiveEvent>,
+) {
     let mut since = std::time::Instant::now();
     let mut indexing: Option<TailIndexing> = None;
     // The indexing's read of the tail, on a task (and a connection) of its own.
@@ -289,7 +295,14 @@ async fn writer(pool: Pool, mut rx: mpsc::Receiver<Job>, fault: std::sync::Arc<s
         }
         let result = held.run(&pool, async |conn| commit(conn, &round, &due, &mut clear).await).await;
         statuses.settle(due, result.is_ok(), now);
-        *fault.lock().expect("fault lock") = result.as_ref().err().map(|e| e.to_string());
+        let now_fault = result.as_ref().err().map(|e| e.to_string());
+        let was = std::mem::replace(&mut *fault.lock().expect("fault lock"), now_fault.clone());
+        if was.is_some() != now_fault.is_some() {
+            // A full disk, a lost database: the dashboards are told, and
+            // told again when a round commits (the agents resend meanwhile).
+            let part = crate::live_event::StoragePart::Telemetry;
+            let _ = live.send(crate::live_event::LiveEvent::Storage { part, fault: now_fault, pending_latches: 0 });
+        }
         // Answered last to first: a session waits for its earliest batch
         // of the round, and by the time that answer wakes it, its later
         // ones are answered too, so that one ack covers them all

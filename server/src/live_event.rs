@@ -18,6 +18,14 @@ pub enum LinkState {
     Offline,
 }
 
+/// The writer a [`LiveEvent::Storage`] is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum StoragePart {
+    Latches,
+    Telemetry,
+}
+
 /// One live event: a WebSocket text message of `GET /api/v1/live`. In
 /// the OpenAPI document as the `LiveEvent` component.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -47,6 +55,8 @@ pub enum LiveEvent {
     /// latch, telemetry): `fault` says why, none once it works again.
     /// E-stops are delivered all the same, and stored when it recovers.
     Storage {
+        /// Which writer: the e-stop latches' or the agent link's telemetry.
+        part: StoragePart,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         fault: Option<String>,
         /// E-stop latches sent to the robots and not stored yet.

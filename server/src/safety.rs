@@ -20,7 +20,7 @@
 use crate::audit::{self, Action, Target};
 use crate::auth::Actor;
 use crate::db::Pool;
-use crate::live_event::LiveEvent;
+use crate::live_event::{LiveEvent, StoragePart};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -175,7 +175,7 @@ async fn run(pool: Pool, live: broadcast::Sender<LiveEvent>, shared: Arc<Shared>
                     }
                     let recovered = shared.fault.lock().expect("latch lock").take().is_some();
                     if recovered {
-                        let _ = live.send(LiveEvent::Storage { fault: None, pending_latches: 0 });
+                        let _ = live.send(LiveEvent::Storage { part: StoragePart::Latches, fault: None, pending_latches: 0 });
                     }
                     break;
                 }
@@ -188,7 +188,7 @@ async fn run(pool: Pool, live: broadcast::Sender<LiveEvent>, shared: Arc<Shared>
                     if first_fault {
                         eprintln!("aros-server: an e-stop latch is not stored yet, retrying: {msg}");
                         let pending = *shared.waiting.borrow();
-                        let _ = live.send(LiveEvent::Storage { fault: Some(msg), pending_latches: pending });
+                        let _ = live.send(LiveEvent::Storage { part: StoragePart::Latches, fault: Some(msg), pending_latches: pending });
                     }
                     tokio::time::sleep(delay).await;
                     delay = (delay * 2).min(RETRY_MAX);

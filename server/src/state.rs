@@ -75,12 +75,13 @@ impl AppState {
     pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> std::io::Result<Self> {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         let sessions = Sessions::start(cores)?;
-        let ingest = Ingest::start(pool.clone());
+
         if crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite {
             crate::wal::start(pool.clone());
         }
         let compactor = crate::telemetry::Compactor::start(pool.clone());
         let live = broadcast::channel(1024).0;
+        let ingest = Ingest::start(pool.clone(), live.clone());
         let latches = LatchStore::start(pool.clone(), live.clone());
         let st = Self {
             pool,

@@ -17,7 +17,9 @@
 //! one finds nothing new.
 //!
 //! Should the WAL still grow past [`RESTART_FRAMES`] (a reader that never
-//! lets go), a `RESTART` checkpoint waits for the readers and resets it.
+//! lets go), a `RESTART` checkpoint waits for the readers and resets it. A
+//! WAL copied whole and larger than [`TRUNCATE_FRAMES`] is truncated, so a
+//! burst (a compaction's vacuum, a flood) gives its disk back at once.
 
 use crate::db::Pool;
 use std::time::Duration;
@@ -26,6 +28,9 @@ use std::time::Duration;
 pub const PERIOD: Duration = Duration::from_secs(1);
 /// Passes of one checkpoint at most (see [`start`]).
 pub const PASSES: usize = 8;
+/// WAL frames beyond which a WAL that is copied whole is truncated at once:
+/// the `journal_size_limit` of [`crate::db::connect`], 16 MiB of 4 KiB pages.
+pub const TRUNCATE_FRAMES: i64 = 4096;
 /// WAL frames (pages) beyond which the checkpoint waits for readers: 256 MiB of 4 KiB pages.
 pub const RESTART_FRAMES: i64 = 65_536;
 
@@ -54,6 +59,16 @@ pub fn start(pool: Pool) {
                         break;
                     }
                     Ok((_, log, done)) => {
+                        if log == done && log > TRUNCATE_FRAMES {
+                            // Copied whole, and larger than the WAL may stay:
+                            // a write would start it over and cut it back
+                            // (`journal_size_limit`), but an idle database
+                            // writes nothing, so cut it now.
+                            if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&pool).await {
+                                eprintln!("aros-server: WAL checkpoint (truncate) failed: {e}");
+                            }
+                            break;
+                        }
                         if log == done && seen == Some(log) {
                             break;
                         }

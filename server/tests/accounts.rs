@@ -296,11 +296,11 @@ async fn a_refused_change_applies_nothing_and_no_race_removes_the_last_admin() {
     assert_eq!(r.code, 422, "{}", r.body);
     let ops = s.token("GET", "/api/v1/operators", None).await.body;
     assert_eq!(ops.as_array().unwrap().iter().find(|o| o["id"] == otto).unwrap()["role"], "operator", "the role is not applied");
-    assert!(!audit(&s).await.iter().any(|(_, b, _)| b == "operator_update"), "no entry for a refused change");
+    assert!(!audit(s).await.iter().any(|(_, b, _)| b == "operator_update"), "no entry for a refused change");
     assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 200, "its sessions are kept");
     // A change that is applied has its entry.
     assert_eq!(s.token("PATCH", &format!("/api/v1/operators/{otto}"), Some(json!({"role": "viewer"}))).await.code, 200);
-    assert!(audit(&s).await.iter().any(|(_, b, d)| b == "operator_update" && d.contains("operator → viewer")));
+    assert!(audit(s).await.iter().any(|(_, b, d)| b == "operator_update" && d.contains("operator → viewer")));
     // Demoting or removing every admin at once leaves one, every round.
     let ops = s.token("GET", "/api/v1/operators", None).await.body;
     let mut admin = ops.as_array().unwrap().iter().find(|o| o["name"] == "admin").unwrap()["id"].as_i64().unwrap();
@@ -309,7 +309,7 @@ async fn a_refused_change_applies_nothing_and_no_race_removes_the_last_admin() {
         let b = make(["b0", "b1", "b2", "b3", "b4", "b5"][round], "admin").await;
         let ids = [admin, a, b];
         let demote = |id: i64, i: usize| async move {
-            if (i + round) % 2 == 0 {
+            if (i + round).is_multiple_of(2) {
                 s.token("PATCH", &format!("/api/v1/operators/{id}"), Some(json!({"role": "viewer"}))).await.code
             } else {
                 s.token("DELETE", &format!("/api/v1/operators/{id}"), None).await.code

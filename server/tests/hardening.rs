@@ -849,3 +849,162 @@ async fn a_batch_the_database_refused_is_answered_retry_and_stored_when_sent_aga
     let t = wait_status(&s, trial, 5, |t| t["telemetry_samples"] == 10).await;
     assert_eq!(t["telemetry_samples"], 10, "{t}");
 }
+
+/// Sends `n` samples of `trial` from `from` in batches of 500, reading
+/// replies as it goes; returns the highest `upto` acked and the first
+/// `retry` seen.
+async fn send_samples(ws: &mut Ws, trial: i64, from: u64, n: u64) -> (Option<u64>, Option<Value>) {
+    let (mut acked, mut retry) = (None, None);
+    let mut seq = from;
+    while seq < from + n {
+        let end = (seq + 500).min(from + n);
+        ws.send(telemetry(trial, seq..end)).await.unwrap();
+        seq = end;
+        while let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_millis(1), ws.next()).await {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            match v["type"].as_str() {
+                Some("ack") => acked = acked.max(v["upto"].as_u64()),
+                Some("retry") if retry.is_none() => retry = Some(v),
+                _ => {}
+            }
+        }
+    }
+    // The answers still to come.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while acked.is_none_or(|a| a + 1 < from + n) && Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_secs(6), ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                match v["type"].as_str() {
+                    Some("ack") => acked = acked.max(v["upto"].as_u64()),
+                    Some("retry") => {
+                        retry.get_or_insert(v);
+                        break;
+                    }
+                    _ => {}
+                }
+            }
+            _ => break,
+        }
+    }
+    (acked, retry)
+}
+
+/// SQLite's file and WAL [bytes], and its pages in use [bytes].
+fn sqlite_sizes(db: &str) -> (u64, u64) {
+    let len = |p: &str| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let on_disk = len(db) + len(&format!("{db}-wal"));
+    let c = std::process::Command::new("python3")
+        .args(["-c", "import sqlite3,sys; c=sqlite3.connect(sys.argv[1]); print(c.execute('pragma page_count').fetchone()[0]-c.execute('pragma freelist_count').fetchone()[0], c.execute('pragma page_size').fetchone()[0])", db])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&c.stdout);
+    let v: Vec<u64> = out.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+    (on_disk, v.first().copied().unwrap_or(0) * v.get(1).copied().unwrap_or(0))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_compacted_ingest_gives_its_disk_back() {
+    let s = start().await;
+    if s.db.starts_with("postgres") {
+        return;
+    }
+    let (robot, token) = s.robot("bulk").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    let n = 150_000;
+    let (acked, retry) = send_samples(&mut ws, trial, 0, n).await;
+    assert_eq!((acked, retry), (Some(n - 1), None));
+    let (peak, _) = sqlite_sizes(&s.db);
+    ws.send(end_report(trial, "completed", n)).await.unwrap();
+    assert_eq!(wait_status(&s, trial, 10, |t| t["status"] == "completed").await["status"], "completed");
+    // Compacted within a few periods; then the file and WAL are given back.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (mut disk, mut used) = sqlite_sizes(&s.db);
+    while (used > peak / 4 || disk > 3 * used + (16 << 20)) && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        (disk, used) = sqlite_sizes(&s.db);
+    }
+    assert!(used <= peak / 4, "compacted: {used} bytes in use, {peak} at the peak");
+    assert!(peak > 3 * used + (16 << 20), "the ingest is large enough to tell: {peak} bytes at its peak, {used} in use after");
+    let detail = std::process::Command::new("python3")
+        .args(["-c", "import sqlite3,sys,os; c=sqlite3.connect(sys.argv[1]); print(os.path.getsize(sys.argv[1]), os.path.getsize(sys.argv[1]+'-wal') if os.path.exists(sys.argv[1]+'-wal') else 0, c.execute('pragma page_count').fetchone(), c.execute('pragma freelist_count').fetchone(), c.execute('pragma auto_vacuum').fetchone())", &s.db])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .unwrap_or_default();
+    assert!(disk <= 3 * used + (16 << 20), "file + WAL {disk} bytes for {used} in use (peak {peak}): file, WAL, pages, free, auto_vacuum {detail}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
+    let dir = tempfile::Builder::new().prefix("aros-full-").tempdir().unwrap();
+    if std::env::var(aros_server::db::TEST_POSTGRES).is_ok() {
+        return;
+    }
+    let mounted = std::process::Command::new("mount").args(["-t", "tmpfs", "-o", "size=24m", "tmpfs"]).arg(dir.path()).status().is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: mounting a tmpfs needs root");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg("-l").arg(&self.0).status();
+        }
+    }
+    let _unmount = Unmount(dir.path().to_path_buf());
+    let db = dir.path().join("aros.db");
+    let mut cfg = config(dir.path(), ADMIN);
+    cfg.db = db.to_string_lossy().into();
+    let (app, _, state) = build_app(&cfg).await.unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    tokio::spawn(aros_server::listener::serve(listener, app, Limits::default(), Some(state.sessions.clone()), std::future::pending()));
+    let s = Server { port, dir: std::env::temp_dir().join("aros-full-none"), db: cfg.db.clone() };
+    let (robot, token) = s.robot("full").await;
+    let path = s.short_path().await;
+    let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
+    let (acked, _) = send_samples(&mut ws, trial, 0, 1000).await;
+    assert_eq!(acked, Some(999));
+    // Fill the disk.
+    let filler = dir.path().join("filler");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&filler).unwrap();
+        let block = vec![0u8; 1 << 16];
+        while f.write_all(&block).is_ok() {}
+        let _ = f.sync_all();
+    }
+    let mut from = 1000;
+    let mut retry = None;
+    for _ in 0..40 {
+        let (_, r) = send_samples(&mut ws, trial, from, 5000).await;
+        from += 5000;
+        if r.is_some() {
+            retry = r;
+            break;
+        }
+    }
+    let retry = retry.expect("a batch that does not fit is answered retry");
+    assert_eq!(retry["trial_id"], json!(trial));
+    let (code, ready) = s.call("GET", "/api/v1/health/ready", None).await;
+    assert_eq!(code, 503, "{ready}");
+    assert!(ready["writer_fault"].as_str().unwrap_or("").contains("full"), "{ready}");
+    // The e-stop does not need the disk.
+    let t0 = Instant::now();
+    let (code, e) = s.call("POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
+    assert_eq!((code, e["delivered"].as_bool()), (200, Some(true)), "{e}");
+    until(&mut ws, "estop", 5).await.expect("the e-stop reaches the agent on a full disk");
+    assert!(t0.elapsed() < Duration::from_secs(3));
+    // Space comes back: the batches sent again are stored, with no restart.
+    std::fs::remove_file(&filler).unwrap();
+    let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
+    let stored = t["telemetry_samples"].as_u64().unwrap();
+    let (acked, retry) = send_samples(&mut ws, trial, stored, from - stored).await;
+    assert_eq!((acked, retry), (Some(from - 1), None));
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while s.call("GET", "/api/v1/health/ready", None).await.0 != 200 {
+        assert!(Instant::now() < deadline, "ready again once the disk has room");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}

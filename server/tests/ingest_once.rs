@@ -67,7 +67,7 @@ async fn queued_trials_start_with_their_first_samples_together() {
     let (rid, tids) = robot_with_trials(&pool, &specs).await;
     let records = simulated();
     let before = aros_server::db::now();
-    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
     // The write lock held while they are queued: the writer takes the
     // empty batch, blocks on the lock, and then takes all the others in
     // one round.
@@ -106,7 +106,7 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     let records = simulated();
     let n = 400usize.min(records.len());
     let (rid, tid) = running_trial(&pool).await;
-    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
     let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
     // A deterministic shuffle of batches (xorshift).
     let mut rng = 0x2545_f491_4f6c_dd1du64;
@@ -202,7 +202,7 @@ async fn the_writer_recovers_when_the_database_drops_its_connection() {
     }
     let records = simulated();
     let (rid, tid) = running_trial(&pool).await;
-    let ingest = aros_server::ingest::Ingest::start(pool.clone());
+    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
     let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
     let (batches, per) = (12usize, 10usize);
     let mut errors = 0;

@@ -37,8 +37,10 @@ export function installEstop() {
 function renderLatched() {
   const latched = [...store.robots.values()].filter((r) => r.estop);
   estopBtn.classList.toggle('latched', latched.length > 0);
-  const storage = store.storage
-    ? `The server cannot store data (${store.storage.fault}); e-stops still reach the robots${store.storage.pending_latches ? ` and ${store.storage.pending_latches} latch(es) wait to be stored` : ''}.`
+  const faults = Object.values(store.storage);
+  const pending = store.storage.latches?.pending_latches || 0;
+  const storage = faults.length
+    ? `The server cannot store data (${faults[0].fault}); e-stops still reach the robots${pending ? ` and ${pending} latch(es) wait to be stored` : ''}; the robots resend their telemetry until it is stored.`
     : null;
   banner.hidden = latched.length === 0 && !failure && !storage;
   const parts = [];

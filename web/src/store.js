@@ -20,9 +20,9 @@ export const store = {
   connected: false,
   /** Date.now() when the link to the server dropped; null while it is up. */
   staleSince: null,
-  /** The server's storage fault ({fault, pending_latches}) while it cannot
-   * store; null while it can. */
-  storage: null,
+  /** The server's storage faults by writer (`latches`, `telemetry`):
+   * {fault, pending_latches} while it cannot store; absent while it can. */
+  storage: {},
 };
 
 /** False for an agent that has not run its estimator yet: it reports
@@ -96,7 +96,8 @@ function apply(ev) {
     // state, and pages re-read theirs on the 'refresh' this emits.
     refreshRobots().catch(() => {});
   } else if (ev.type === 'storage') {
-    store.storage = ev.fault ? { fault: ev.fault, pending_latches: ev.pending_latches } : null;
+    if (ev.fault) store.storage[ev.part] = { fault: ev.fault, pending_latches: ev.pending_latches };
+    else delete store.storage[ev.part];
   }
   emit(ev);
 }

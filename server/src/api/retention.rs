@@ -110,17 +110,7 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
         out.trials += gone.rows_affected();
     }
     if out.trials > 0 {
-        match Backend::of_pool(&st.pool) {
-            Backend::Sqlite => {
-                sqlx::query("PRAGMA incremental_vacuum").execute(&st.pool).await?;
-                sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&st.pool).await?;
-            }
-            // Plain VACUUM (no lock on readers) truncates the tables' empty
-            // tail pages and makes the rest reusable.
-            Backend::Postgres => {
-                sqlx::query("VACUUM telemetry, telemetry_blocks, trials").execute(&st.pool).await?;
-            }
-        }
+        crate::db::give_back_space(&st.pool).await?;
     }
     out.freed_bytes = (size_before - file_bytes(st).await?).max(0);
     Ok(out)

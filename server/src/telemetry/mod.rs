@@ -151,10 +151,24 @@ impl Compactor {
         let wake = Arc::new(Notify::new());
         let w = wake.clone();
         tokio::spawn(async move {
+            // Whether rounds since the last give-back compacted anything.
+            let mut compacted = false;
             loop {
                 match Self::round(&pool).await {
-                    Ok(true) => continue,
-                    Ok(false) => {}
+                    Ok(Some(true)) => {
+                        compacted = true;
+                        continue;
+                    }
+                    Ok(more) => {
+                        // Caught up: the rows it replaced give their disk
+                        // back (SQLite; PostgreSQL's autovacuum does it).
+                        let sqlite = crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite;
+                        if (std::mem::take(&mut compacted) || more.is_some()) && sqlite {
+                            if let Err(e) = crate::db::give_back_space(&pool).await {
+                                eprintln!("aros-server: giving back the compacted telemetry's disk: {e}");
+                            }
+                        }
+                    }
                     Err(e) => eprintln!("aros-server: telemetry compaction: {e}"),
                 }
                 let _ = tokio::time::timeout(Self::PERIOD, w.notified()).await;
@@ -171,12 +185,17 @@ impl Compactor {
         self.wake.notify_one();
     }
 
-    /// Compacts some sealed trials; true when more may wait.
-    async fn round(pool: &Pool) -> Result<bool, sqlx::Error> {
+    /// Compacts some sealed trials: `Some(true)` when more may wait,
+    /// `Some(false)` when it compacted the last, `None` when there were none.
+    async fn round(pool: &Pool) -> Result<Option<bool>, sqlx::Error> {
         let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE sealed = 1 AND compacted = 0 ORDER BY id LIMIT 8").fetch_all(pool).await?;
         for &(id,) in &ids {
             compact(pool, id).await?;
         }
-        Ok(ids.len() == 8)
+        Ok(match ids.len() {
+            0 => None,
+            8 => Some(true),
+            _ => Some(false),
+        })
     }
 }
