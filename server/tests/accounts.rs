@@ -24,10 +24,10 @@ async fn start() -> Server {
     start_in(tempfile::Builder::new().prefix("aros-accounts-").tempdir().unwrap(), ADMIN_PASSWORD).await
 }
 
-/// The service on the database in `dir`, `admin`'s password set to `password`.
-async fn start_in(dir: tempfile::TempDir, password: &str) -> Server {
-    let config = Config {
-        db: dir.path().join("aros.db").to_string_lossy().into(),
+/// The service's configuration on the database in `dir`, `admin`'s password set to `password`.
+fn config_in(dir: &std::path::Path, password: &str) -> Config {
+    Config {
+        db: dir.join("aros.db").to_string_lossy().into(),
         listen: "127.0.0.1:0".into(),
         admin_token: Some("aros_op_accounts".into()),
         admin_password: Some(password.into()),
@@ -35,9 +35,13 @@ async fn start_in(dir: tempfile::TempDir, password: &str) -> Server {
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 64,
-        web_dir: dir.path().join("none"),
-    };
-    let (app, created, state) = build_app(&config).await.unwrap();
+        web_dir: dir.join("none"),
+    }
+}
+
+/// The service on the database in `dir`, `admin`'s password set to `password`.
+async fn start_in(dir: tempfile::TempDir, password: &str) -> Server {
+    let (app, created, state) = build_app(&config_in(dir.path(), password)).await.unwrap();
     assert!(created.admin_password.is_none() && created.admin_token.is_none(), "both were given");
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
@@ -335,20 +339,9 @@ async fn a_new_admin_password_ends_the_old_sessions() {
     let s = start_in(dir, ADMIN_PASSWORD).await;
     let (cookie, _) = s.sign_in("admin", ADMIN_PASSWORD).await;
     // The same password at the next start keeps the session.
-    let config = |password: &str| Config {
-        db: path.join("aros.db").to_string_lossy().into(),
-        listen: "127.0.0.1:0".into(),
-        admin_token: Some("aros_op_accounts".into()),
-        admin_password: Some(password.into()),
-        demo: false,
-        demo_robots: 0,
-        time_scale: 1.0,
-        max_connections: 64,
-        web_dir: path.join("none"),
-    };
-    let _ = build_app(&config(ADMIN_PASSWORD)).await.unwrap();
+    let _ = build_app(&config_in(&path, ADMIN_PASSWORD)).await.unwrap();
     assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 200, "an unchanged password keeps the session");
-    let _ = build_app(&config("a rotated admin password")).await.unwrap();
+    let _ = build_app(&config_in(&path, "a rotated admin password")).await.unwrap();
     assert_eq!(s.req("GET", "/api/v1/robots", Some(&cookie), None, &[]).await.code, 401, "a rotated password ends it");
     s.sign_in("admin", "a rotated admin password").await;
 }
