@@ -12,7 +12,10 @@
 //!
 //! Each row prints samples stored per second, the ack latency (a batch's
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
-//! every 20 ms during the load, bytes per stored sample on disk, and the
+//! every 20 ms during the load, the e-stop's latency (from the REST
+//! request, `POST /api/v1/robots/{id}/estop`, to the `estop` frame at a
+//! probe robot's agent, pressed and released every 100 ms during the load)
+//! p50/p99/max, bytes per stored sample on disk, and the
 //! samples lost and duplicated: after the load every agent waits (at most
 //! 60 s) for the acks of what it sent and reports its trial's end, and each
 //! trial's stored count (polled for at most 30 s more) must equal what it
@@ -22,9 +25,14 @@
 //! cargo bench -p aros-server --bench ingest                  # the README's rows
 //! cargo bench -p aros-server --bench ingest -- --quick       # short rows
 //! cargo bench -p aros-server --bench ingest -- flood:10 rt:200 --seconds 5
+//! cargo bench -p aros-server --bench ingest -- flood:200 --sign-in-flood --big-batches   # the e-stop under every flood
 //! AROS_INGEST_SERVER=old/aros-server cargo bench -p aros-server --bench ingest   # another build
 //! eval "$(bash scripts/postgres.sh start /tmp/pg)"; cargo bench -p aros-server --bench ingest   # SQLite and PostgreSQL
 //! ```
+//! `--sign-in-flood`: 32 clients sign in with wrong passwords as fast as
+//! they are answered, throughout the load; `--big-batches`: one more robot
+//! sends 4 MiB telemetry batches (8000 samples), two unacknowledged at
+//! most. Neither counts in the samples, acks or losses.
 //! With `AROS_TEST_POSTGRES` set, every row runs on SQLite and then on a
 //! new database of that PostgreSQL server (`--backend sqlite` or
 //! `--backend postgres`: on that one only); there, bytes per sample are the
@@ -342,6 +350,92 @@ fn poll_health(port: u16, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
     })
 }
 
+/// Presses the e-stop of `robot` (its agent on `ws`) every 100 ms until
+/// `stop`, releasing it after each, and returns each press's latency from
+/// the request to the `estop` frame at the agent [ms] (infinite for one that
+/// never came within 5 s). Its own thread and runtime, as [`poll_health`].
+fn probe_estops(port: u16, robot: i64, mut ws: Ws, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the probe's runtime");
+        rt.block_on(async move {
+            let c = reqwest::Client::new();
+            let url = |what: &str| format!("http://127.0.0.1:{port}/api/v1/robots/{robot}/{what}");
+            let mut out = Vec::new();
+            while Instant::now() < stop {
+                let t0 = Instant::now();
+                let press = c.post(url("estop")).bearer_auth(TOKEN).timeout(Duration::from_secs(30)).send();
+                let arrived = async {
+                    let got = until(&mut ws, "estop", 5).await;
+                    if got.is_some() {
+                        t0.elapsed().as_secs_f64() * 1e3
+                    } else {
+                        f64::INFINITY
+                    }
+                };
+                let (_, ms) = tokio::join!(press, arrived);
+                out.push(ms);
+                let release = c.post(url("release")).bearer_auth(TOKEN).timeout(Duration::from_secs(30)).send();
+                let (_, _) = tokio::join!(release, until(&mut ws, "release", 5));
+                let idle = Message::Text(json!({"type": "status", "live": live(None, 0.0), "trial": null}).to_string().into());
+                let _ = ws.send(idle).await;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            out
+        })
+    })
+}
+
+/// 32 clients signing in with wrong passwords until `stop`; returns how
+/// many attempts were answered.
+fn flood_sign_ins(port: u16, stop: Instant) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the sign-in flood's runtime");
+        rt.block_on(async move {
+            let c = reqwest::Client::new();
+            let tasks: Vec<_> = (0..32)
+                .map(|i| {
+                    let c = c.clone();
+                    tokio::spawn(async move {
+                        let mut n = 0u64;
+                        while Instant::now() < stop {
+                            let body = json!({"name": format!("nobody-{i}-{}", n % 50), "password": "not the password"});
+                            let r = c.post(format!("http://127.0.0.1:{port}/api/v1/session")).json(&body).timeout(Duration::from_secs(30)).send().await;
+                            n += u64::from(r.is_ok());
+                        }
+                        n
+                    })
+                })
+                .collect();
+            let mut total = 0;
+            for t in tasks {
+                total += t.await.unwrap_or(0);
+            }
+            total
+        })
+    })
+}
+
+/// Sends 4 MiB batches of `trial` (two unacknowledged at most) until `stop`.
+async fn big_batches(mut ws: Ws, trial: i64, stop: Instant) -> Ws {
+    const N: u64 = 8000;
+    let (mut sent, mut acked) = (0u64, 0u64);
+    while Instant::now() < stop {
+        if sent < acked + 2 * N {
+            ws.send(telemetry(trial, sent..sent + N)).await.expect("send a big batch");
+            sent += N;
+            continue;
+        }
+        if let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_secs(1), ws.next()).await {
+            if let Ok(Ack { kind, upto, .. }) = serde_json::from_str::<Ack>(&t) {
+                if kind == "ack" {
+                    acked = acked.max(upto + 1);
+                }
+            }
+        }
+    }
+    ws
+}
+
 fn percentile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -355,6 +449,8 @@ struct RowResult {
     ack_p50: f64,
     ack_p99: f64,
     health_p99: f64,
+    /// The e-stop's latency to the agent [ms]: p50, p99, max.
+    estop: [f64; 3],
     bytes_per_sample: f64,
     lost: u64,
     duplicated: u64,
@@ -431,6 +527,10 @@ struct Options {
     nagle: bool,
     /// Each 100 ms of the load's ack latencies on stderr (`--timeline`).
     timeline: bool,
+    /// Wrong sign-ins from 32 clients during the load (`--sign-in-flood`).
+    sign_in_flood: bool,
+    /// One more robot sending 4 MiB batches during the load (`--big-batches`).
+    big_batches: bool,
 }
 
 async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Options) -> RowResult {
@@ -471,10 +571,31 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
         let waiting = links.as_mut_slice().iter_mut().map(|(_, ws)| ws);
         keep_alive(&mut keepalive, ready.iter_mut().map(|(_, ws)| ws).chain(waiting)).await;
     }
-    // The load, with health polled alongside.
+    // The e-stop's probe robot, and the big batches' robot, beside the fleet.
+    let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": "probe"}))).await;
+    assert_eq!(code, 201, "{r}");
+    let probe = r["id"].as_i64().unwrap();
+    let probe_ws = connect(port, r["token"].as_str().unwrap(), "probe", aros_agent::agent::runtime::NO_DELAY && !opts.nagle).await;
+    let big = if opts.big_batches {
+        let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": "big"}))).await;
+        assert_eq!(code, 201, "{r}");
+        let mut ws = connect(port, r["token"].as_str().unwrap(), "big", true).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let (code, t) = call(&c, port, "POST", "/api/v1/trials", Some(json!({"robot_id": r["id"], "path_id": path, "controller": "pd"}))).await;
+        assert_eq!(code, 201, "{t}");
+        until(&mut ws, "start_trial", 30).await.expect("start_trial reaches the big batches' agent");
+        Some((t["id"].as_i64().unwrap(), ws))
+    } else {
+        None
+    };
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    // The load, with health polled and the e-stop pressed alongside.
     let started = Instant::now();
     let stop = started + Duration::from_secs_f64(seconds);
     let poller = poll_health(port, stop);
+    let prober = probe_estops(port, probe, probe_ws, stop);
+    let sign_ins = opts.sign_in_flood.then(|| flood_sign_ins(port, stop));
+    let big = big.map(|(trial, ws)| tokio::spawn(big_batches(ws, trial, stop)));
     let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, opts.in_step, stop).await) })).collect();
     let mut runs = Vec::new();
     for t in tasks {
@@ -482,6 +603,15 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
     }
     let elapsed = started.elapsed().as_secs_f64();
     let mut h = tokio::task::spawn_blocking(move || poller.join().expect("the health poller")).await.expect("the health poller");
+    let mut estops = tokio::task::spawn_blocking(move || prober.join().expect("the e-stop probe")).await.expect("the e-stop probe");
+    if let Some(f) = sign_ins {
+        let n = tokio::task::spawn_blocking(move || f.join().unwrap_or(0)).await.unwrap_or(0);
+        eprintln!("{tag}: {n} wrong sign-ins answered during the load");
+    }
+    let _big = match big {
+        Some(t) => Some(t.await.expect("the big batches' agent")),
+        None => None,
+    };
     // Nothing lost, nothing twice: every trial's stored count and ack.
     let (mut lost, mut duplicated, mut total, mut acks) = (0, 0, 0, Vec::new());
     for (trial, (ws, run)) in runs.iter_mut() {
@@ -533,6 +663,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
         ack_p50: percentile(&mut lat, 0.5),
         ack_p99: percentile(&mut lat, 0.99),
         health_p99: percentile(&mut h, 0.99),
+        estop: [percentile(&mut estops, 0.5), percentile(&mut estops, 0.99), percentile(&mut estops, 1.0)],
         bytes_per_sample: bytes as f64 / total.max(1) as f64,
         lost,
         duplicated,
@@ -574,6 +705,8 @@ fn main() {
         in_step: args.iter().any(|a| a == "--in-step"),
         nagle: args.iter().any(|a| a == "--nagle"),
         timeline: args.iter().any(|a| a == "--timeline"),
+        sign_in_flood: args.iter().any(|a| a == "--sign-in-flood"),
+        big_batches: args.iter().any(|a| a == "--big-batches"),
     };
     let seconds =
         args.iter().position(|a| a == "--seconds").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(if quick { 3.0 } else { 10.0 });
@@ -608,20 +741,21 @@ fn main() {
     println!("AROS ingest benchmark: {} on 127.0.0.1, {backends:?}, link protocol v1 over WebSocket,", server_binary().display());
     println!("{seconds} s of load per row. flood: batches of {FLOOD_BATCH}, at most {FLOOD_WINDOW} unacknowledged; rt: one sample every 40 ms and a status every 250 ms per agent.\n");
     println!(
-        "{:<10} {:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>13} {:>5} {:>5}",
-        "backend", "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "bytes/sample", "lost", "dup"
+        "{:<10} {:<8} {:>6} {:>11} {:>11} {:>11} {:>14} {:>24} {:>13} {:>5} {:>5}",
+        "backend", "mode", "agents", "samples/s", "ack p50 ms", "ack p99 ms", "health p99 ms", "e-stop p50/p99/max ms", "bytes/sample", "lost", "dup"
     );
     for (mode, agents) in rows {
         for &backend in backends {
             let r = rt.block_on(row(agents, mode, seconds, backend, opts));
             println!(
-                "{:<10} {:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>13.0} {:>5} {:>5}",
+                "{:<10} {:<8} {agents:>6} {:>11.0} {:>11.1} {:>11.1} {:>14.1} {:>24} {:>13.0} {:>5} {:>5}",
                 if backend == Backend::Sqlite { "sqlite" } else { "postgres" },
                 if mode == Mode::Flood { "flood" } else { "rt 25 Hz" },
                 r.samples_per_s,
                 r.ack_p50,
                 r.ack_p99,
                 r.health_p99,
+                format!("{:.1} / {:.1} / {:.1}", r.estop[0], r.estop[1], r.estop[2]),
                 r.bytes_per_sample,
                 r.lost,
                 r.duplicated

@@ -1008,3 +1008,93 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_status_flood_is_thinned_and_a_huge_hello_is_clipped_so_no_estop_event_is_lost() {
+    let s = start().await;
+    let (robot, token) = s.robot("chatty").await;
+    let mut req = format!("ws://127.0.0.1:{}/api/v1/live", s.port).into_client_request().unwrap();
+    req.headers_mut().insert("Authorization", format!("Bearer {ADMIN}").parse().unwrap());
+    let (mut live_ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+    let mut ws = connect(s.port, &token).await;
+    // 3 MB of capabilities.
+    let names: Vec<String> = (0..3000).map(|i| format!("{i:04}{}", "c".repeat(996))).collect();
+    let hello = json!({"type": "hello", "protocol": 1, "robot": "chatty", "trials": [], "capabilities": {"controllers": names, "motors": "m".repeat(100_000), "time_scale": 1.0}});
+    ws.send(Message::Text(hello.to_string().into())).await.unwrap();
+    let ev = loop {
+        match tokio::time::timeout(Duration::from_secs(5), live_ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) if t.contains("\"hello\"") => break t,
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("no hello event: {other:?}"),
+        }
+    };
+    assert!(ev.len() < 64 << 10, "the hello's live event is {} bytes", ev.len());
+    // 3000 statuses as fast as the link takes them, then an e-stop.
+    let t0 = Instant::now();
+    for i in 0..3000 {
+        let m = json!({"type": "status", "live": live(i as f64 / 3000.0), "trial": null});
+        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+    }
+    let flood = t0.elapsed();
+    let (code, _) = s.call("POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
+    assert_eq!(code, 200);
+    let (mut statuses, mut lagged) = (0, 0);
+    let got = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(m)) = live_ws.next().await {
+            if let Message::Text(t) = m {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                match v["type"].as_str() {
+                    Some("status") => statuses += 1,
+                    Some("lagged") => lagged += 1,
+                    Some("estop") if v["robot_id"] == json!(robot) => return true,
+                    _ => {}
+                }
+            }
+        }
+        false
+    })
+    .await
+    .unwrap_or(false);
+    assert!(got, "the e-stop's live event arrives after the flood ({statuses} statuses, {lagged} lagged)");
+    let most = (flood.as_millis() / 100) as usize + 3;
+    assert!(statuses <= most, "{statuses} of 3000 statuses sent in {flood:?} became live events (at most {most})");
+    assert_eq!(lagged, 0, "the dashboard did not fall behind");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_agent_resends_what_the_database_refused_without_reconnecting() {
+    let s = start().await;
+    if s.db.starts_with("postgres") {
+        // Its writes wait on the lock instead of failing: nothing to retry.
+        return;
+    }
+    let (robot, token) = s.robot("field").await;
+    let path = s.short_path().await;
+    let log = s.dir.join("agent.log");
+    let _agent = common::Proc(
+        std::process::Command::new(common::agent_binary())
+            .args(["run", "--server", &format!("http://127.0.0.1:{}", s.port), "--name", "field", "--time-scale", "1"])
+            .arg("--spool")
+            .arg(s.dir.join("spool"))
+            .env("AROS_ROBOT_TOKEN", &token)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    s.wait_online(robot, "once the agent runs").await;
+    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    assert_eq!(code, 201, "{t}");
+    let trial = t["id"].as_i64().unwrap();
+    // The database is held for 7 s in the middle of the 10 s trial.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let lock = hold_database(&s).await;
+    tokio::time::sleep(Duration::from_secs(7)).await;
+    drop(lock);
+    let t = wait_status(&s, trial, 40, |t| t["status"] == "completed").await;
+    let said = std::fs::read_to_string(&log).unwrap_or_default();
+    assert_eq!(t["status"], "completed", "{t}\nagent: {said}");
+    assert!(t["telemetry_samples"].as_u64().unwrap() >= 250, "{t}");
+    assert!(said.contains("sending it again"), "the agent was told to resend: {said}");
+    assert!(!said.contains("retrying in"), "the agent did not reconnect: {said}");
+}

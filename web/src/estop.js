@@ -34,14 +34,24 @@ export function installEstop() {
   });
 }
 
+/** What the banner shows, as text: it is rebuilt only when this changes, so
+ * live updates never replace a control under the user's pointer or focus,
+ * and the alert is announced once per change. */
+let shown = null;
+
 function renderLatched() {
   const latched = [...store.robots.values()].filter((r) => r.estop);
+  forgetReleased(latched);
   estopBtn.classList.toggle('latched', latched.length > 0);
   const faults = Object.values(store.storage);
   const pending = store.storage.latches?.pending_latches || 0;
   const storage = faults.length
     ? `The server cannot store data (${faults[0].fault}); e-stops still reach the robots${pending ? ` and ${pending} latch(es) wait to be stored` : ''}; the robots resend their telemetry until it is stored.`
     : null;
+  const operator = can('operator');
+  const key = JSON.stringify([failure, storage, operator, latched.map((r) => [r.id, r.name])]);
+  if (key === shown) return;
+  shown = key;
   banner.hidden = latched.length === 0 && !failure && !storage;
   const parts = [];
   if (failure) parts.push(h('strong', {}, failure), ' ');
@@ -50,7 +60,7 @@ function renderLatched() {
     parts.push(
       h('strong', {}, `E-STOP LATCHED: ${latched.map((r) => r.name).join(', ')}`),
       ' Motors are held at zero until released. ',
-      ...(can('operator')
+      ...(operator
         ? [
             ...latched.map((r) => releaseButton(r)),
             latched.length > 1 ? twoStep('release-all', 'Release all', 'Confirm release of all', () => post('/release')) : null,
@@ -58,37 +68,63 @@ function renderLatched() {
         : [h('span', {}, 'An operator must release them.')]),
     );
   }
+  const focused = banner.contains(document.activeElement) ? document.activeElement : null;
   banner.replaceChildren(...parts);
+  if (focused && banner.contains(focused)) focused.focus();
 }
 
-/** Buttons are kept per key, so that live redraws do not disarm a pressed one. */
+/** Buttons are kept per key, so that live redraws do not disarm a pressed
+ * one; each remembers the robots it releases. */
 const buttons = new Map();
 
-/** A two-press button: the first press arms it for 5 s, the second runs `act`. */
-function twoStep(key, label, confirmLabel, act) {
+/** Drops the buttons of robots that are no longer latched (and "Release
+ * all" whenever the latched set changes), disarmed: a robot latched again
+ * gets a new button that needs both presses again. */
+function forgetReleased(latched) {
+  const ids = latched.map((r) => r.id).join(',');
+  for (const [key, b] of buttons) {
+    const stale = b.releases === 'all' ? b.latchedSet !== ids : !latched.some((r) => r.id === b.releases);
+    if (stale) {
+      b.disarm();
+      buttons.delete(key);
+    }
+  }
+}
+
+/** A two-press button: the first press arms it for 5 s, the second runs
+ * `act`. `releases` is the robot id it releases, or 'all'. */
+function twoStep(key, label, confirmLabel, act, releases = 'all') {
   if (buttons.has(key)) return buttons.get(key);
-  const b = h('button', { class: 'release', dataset: { testid: key } }, label);
+  const b = h('button', { class: 'release', type: 'button', dataset: { testid: key } }, label);
+  b.releases = releases;
+  b.latchedSet = [...store.robots.values()]
+    .filter((r) => r.estop)
+    .map((r) => r.id)
+    .join(',');
   buttons.set(key, b);
   let armed = null;
+  b.disarm = () => {
+    clearTimeout(armed);
+    armed = null;
+    b.textContent = label;
+    b.classList.remove('armed');
+  };
   b.addEventListener('click', async () => {
     if (!armed) {
       b.textContent = confirmLabel;
       b.classList.add('armed');
-      armed = setTimeout(() => {
-        armed = null;
-        b.textContent = label;
-        b.classList.remove('armed');
-      }, 5000);
+      armed = setTimeout(b.disarm, 5000);
       return;
     }
-    clearTimeout(armed);
-    armed = null;
+    b.disarm();
     b.disabled = true;
     try {
       await act();
-      buttons.clear();
       failure = null;
       await refreshRobots();
+      // Focus stays in the banner (the next Release) or goes to E-STOP.
+      const next = banner.querySelector('button.release');
+      (next || estopBtn).focus();
     } catch (e) {
       b.disabled = false;
       failure = `Release failed: ${e.message}`;
@@ -101,5 +137,5 @@ function twoStep(key, label, confirmLabel, act) {
 /** The two-press release button of a latched robot. */
 export function releaseButton(r, place = 'banner') {
   const suffix = place === 'banner' ? '' : `-${place}`;
-  return twoStep(`release-${r.name}${suffix}`, `Release ${r.name}`, `Confirm release of ${r.name}`, () => post(`/robots/${r.id}/release`));
+  return twoStep(`release-${r.name}${suffix}`, `Release ${r.name}`, `Confirm release of ${r.name}`, () => post(`/robots/${r.id}/release`), r.id);
 }

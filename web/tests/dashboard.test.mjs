@@ -452,6 +452,57 @@ test('the audit log names who started, e-stopped and released; an admin adds a v
   await until(async () => /vera.*viewer.*estop fleet/.test(await log.textContent()), 10000, "the viewer's e-stop, by name");
 });
 
+test("a fleet row's E-stop takes a held press and a keyboard Enter every time while trials run; a robot latched again needs both release presses again", async () => {
+  const robots = (await srv.api('GET', '/robots')).body;
+  const byName = Object.fromEntries(robots.map((r) => [r.name, r]));
+  const paths = (await srv.api('GET', '/paths')).body;
+  // Trials on both robots, so that statuses stream while the buttons are used.
+  for (const name of ['demo-1', 'demo-2']) {
+    await until(
+      async () => (await srv.api('POST', '/trials', { robot_id: byName[name].id, path_id: paths[0].id, controller: 'pd' })).status === 201,
+      20000,
+      `a trial on ${name}`,
+    );
+  }
+  await page.goto(`${srv.base}/#/fleet`);
+  const latched = async (name) => (await srv.api('GET', `/robots/${byName[name].id}`)).body.estop;
+  const button = page.locator('[data-testid="robot-demo-2"] button.estop');
+  for (let i = 0; i < 10; i++) {
+    await button.waitFor();
+    const box = await button.boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.down();
+    await page.waitForTimeout(150);
+    await page.mouse.up();
+    await until(() => latched('demo-2'), 5000, `press ${i + 1} of 10 latches demo-2`);
+    assert.equal((await srv.api('POST', `/robots/${byName['demo-2'].id}/release`)).status, 200);
+    await page.locator('[data-testid="robot-demo-2"]').getByText('clear').waitFor();
+  }
+  // Keyboard: focus stays on the row's button through a second of live updates.
+  await button.focus();
+  await page.waitForTimeout(1000);
+  assert.equal(await page.evaluate(() => document.activeElement?.getAttribute('aria-label')), 'E-stop demo-2', 'focus stays on the button');
+  await page.keyboard.press('Enter');
+  await until(() => latched('demo-2'), 5000, 'Enter latches demo-2');
+  // Arm demo-2's release; someone else releases all and latches the fleet again.
+  const release = page.locator('[data-testid="latched"] [data-testid="release-demo-2"]');
+  await release.click();
+  await release.getByText('Confirm release of demo-2').waitFor();
+  assert.equal((await srv.api('POST', '/release')).status, 200);
+  await until(async () => !(await latched('demo-2')), 5000, 'released elsewhere');
+  await page.waitForTimeout(300);
+  assert.equal((await srv.api('POST', '/estop')).status, 200);
+  await page.locator('[data-testid="latched"]').getByText('E-STOP LATCHED').waitFor();
+  await release.waitFor();
+  assert.equal((await release.textContent()).trim(), 'Release demo-2', 'a new latch starts disarmed');
+  await release.click();
+  await page.waitForTimeout(500);
+  assert.ok(await latched('demo-2'), 'one press does not release a robot latched again');
+  await release.click();
+  await until(async () => !(await latched('demo-2')), 5000, 'the second press releases it');
+  assert.equal((await srv.api('POST', '/release')).status, 200);
+});
+
 test('the bundle is compressed and its hashed assets are cached as immutable', async () => {
   const html = await (await fetch(`${srv.base}/`)).text();
   const asset = /src="(\/assets\/[^"]+\.js)"/.exec(html)[1];

@@ -42,9 +42,90 @@ export function render(el) {
     h('p', { class: 'hint' }, 'Poses are the onboard EKF estimate in the map frame (REP-105), x east, y north, θ counter-clockwise from east.'),
   );
 
+  // One row per robot, built once and then updated cell by cell: a live
+  // update never replaces a control under the user's pointer or focus
+  // (a press that straddles a redraw would land on a removed button).
+  const rows = new Map();
+  const set = (el, text) => {
+    if (el.textContent !== text) el.textContent = text;
+  };
+  const rowOf = (r) => {
+    let row = rows.get(r.id);
+    if (row) return row;
+    const cell = (cls) => h('td', { class: cls });
+    row = {
+      name: h('strong', {}, r.name),
+      link: h('span', { class: 'pill', dataset: { testid: `link-${r.name}` } }),
+      estop: h('span', {}),
+      trial: cell(),
+      progress: cell('hide-narrow'),
+      pose: h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }),
+      fix: cell('hide-narrow'),
+      seen: cell('hide-narrow'),
+      action: cell(),
+      estopButton: h(
+        'button',
+        {
+          class: 'estop small',
+          type: 'button',
+          'aria-label': `E-stop ${r.name}`,
+          onclick: () =>
+            post(`/robots/${r.id}/estop`)
+              .then(refreshRobots)
+              .catch((e) => msg.replaceChildren(errorBox(e))),
+        },
+        'E-stop',
+      ),
+      trialId: undefined,
+    };
+    row.tr = h(
+      'tr',
+      { dataset: { testid: `robot-${r.name}` } },
+      h('td', {}, h('span', { class: 'swatch', style: `background:${robotColor(r.id)}` }), row.name),
+      h('td', {}, row.link),
+      h('td', {}, row.estop),
+      row.trial,
+      row.progress,
+      row.pose,
+      row.fix,
+      row.seen,
+      row.action,
+    );
+    rows.set(r.id, row);
+    return row;
+  };
+  const update = (r) => {
+    const row = rowOf(r);
+    const s = r.status || {};
+    const estimated = hasEstimate(r.status);
+    const link = linkState(r);
+    row.tr.className = link === 'stale' ? 'stale' : '';
+    set(row.link, link);
+    row.link.className = `pill ${link === 'online' ? 'ok' : ''}`;
+    set(row.estop, r.estop ? 'LATCHED' : 'clear');
+    row.estop.className = r.estop ? 'pill bad' : '';
+    if (row.trialId !== s.trial_id) {
+      row.trialId = s.trial_id;
+      row.trial.replaceChildren(s.trial_id != null ? h('a', { href: `#/live/${s.trial_id}` }, `#${s.trial_id}`) : '–');
+    }
+    if (s.trial_id != null) {
+      let bar = row.progress.querySelector('progress');
+      if (!bar) row.progress.replaceChildren((bar = h('progress', { max: 1, value: 0 })));
+      bar.value = s.progress || 0;
+    } else set(row.progress, '–');
+    set(row.pose, estimated ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '– (no estimate yet)');
+    set(row.fix, estimated ? fixName(s.fix) : '–');
+    set(row.seen, when(r.last_seen));
+    const action = r.estop ? (can('operator') ? releaseButton(r, 'fleet') : null) : row.estopButton;
+    if (action ? row.action.firstChild !== action || row.action.childNodes.length !== 1 : row.action.childNodes.length) {
+      row.action.replaceChildren(...(action ? [action] : []));
+    }
+    return row.tr;
+  };
   const draw = () => {
     const robots = [...store.robots.values()];
     if (!robots.length) {
+      rows.clear();
       body.replaceChildren(
         h(
           'tr',
@@ -54,49 +135,10 @@ export function render(el) {
       );
       return;
     }
-    body.replaceChildren(
-      ...robots.map((r) => {
-        const s = r.status || {};
-        const estimated = hasEstimate(r.status);
-        const trial = s.trial_id != null ? h('a', { href: `#/live/${s.trial_id}` }, `#${s.trial_id}`) : '–';
-        const link = linkState(r);
-        return h(
-          'tr',
-          { dataset: { testid: `robot-${r.name}` }, class: link === 'stale' ? 'stale' : '' },
-          h('td', {}, h('span', { class: 'swatch', style: `background:${robotColor(r.id)}` }), h('strong', {}, r.name)),
-          h('td', {}, h('span', { class: `pill ${link === 'online' ? 'ok' : ''}`, dataset: { testid: `link-${r.name}` } }, link)),
-          h('td', {}, r.estop ? h('span', { class: 'pill bad' }, 'LATCHED') : 'clear'),
-          h('td', {}, trial),
-          h('td', { class: 'hide-narrow' }, s.trial_id != null ? h('progress', { max: 1, value: s.progress || 0 }) : '–'),
-          h(
-            'td',
-            { class: 'num', dataset: { testid: `pose-${r.name}` } },
-            estimated ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '– (no estimate yet)',
-          ),
-          h('td', { class: 'hide-narrow' }, estimated ? fixName(s.fix) : '–'),
-          h('td', { class: 'hide-narrow' }, when(r.last_seen)),
-          h(
-            'td',
-            {},
-            r.estop
-              ? can('operator')
-                ? releaseButton(r, 'fleet')
-                : ''
-              : h(
-                  'button',
-                  {
-                    class: 'estop small',
-                    onclick: () =>
-                      post(`/robots/${r.id}/estop`)
-                        .then(refreshRobots)
-                        .catch((e) => msg.replaceChildren(errorBox(e))),
-                  },
-                  'E-stop',
-                ),
-          ),
-        );
-      }),
-    );
+    for (const id of rows.keys()) if (!store.robots.has(id)) rows.delete(id);
+    const trs = robots.map(update);
+    // Rows move only when the fleet changes, not at every update.
+    if (trs.length !== body.children.length || trs.some((tr, i) => body.children[i] !== tr)) body.replaceChildren(...trs);
   };
   draw();
   refreshRobots().catch((e) => msg.replaceChildren(errorBox(e)));
