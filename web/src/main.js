@@ -61,6 +61,7 @@ function signinPage(el, message) {
 
 const who = document.getElementById('who');
 function showSession() {
+  document.body.classList.remove('loading');
   document.body.classList.toggle('signed-out', !session);
   who.textContent = session ? `${session.name} (${session.role})` : '';
   document.querySelectorAll('#nav a[data-role]').forEach((a) => (a.hidden = !can(a.dataset.role)));

@@ -84,6 +84,12 @@ test('signed out there is no e-stop button, only the hint; sign-in takes a passw
   await page.locator('#name').waitFor();
   assert.ok(!(await page.locator('[data-testid="estop"]').isVisible()), 'no e-stop while signed out');
   assert.match(await page.locator('[data-testid="no-estop"]').textContent(), /hardware e-stop/);
+  // The hint is readable on the header (WCAG AA).
+  const [fg, bg] = await page.evaluate(() => [
+    getComputedStyle(document.querySelector('#no-estop')).color,
+    getComputedStyle(document.querySelector('header')).backgroundColor,
+  ]);
+  assert.ok(contrast(fg, bg) >= 4.5, `the signed-out hint's contrast is ${contrast(fg, bg).toFixed(2)}:1`);
   await page.fill('#name', 'admin');
   await page.fill('#password', 'not-the-password');
   await page.click('#signin');
