@@ -11,7 +11,7 @@
 use crate::auth::{generate, hash, Role};
 use crate::db::now;
 use crate::db::Pool;
-use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
+use argon2::password_hash::{PasswordHash, PasswordHasher, SaltString};
 use argon2::Argon2;
 use rand::Rng;
 
@@ -67,9 +67,43 @@ pub fn hash_password(password: &str) -> Result<String, AccountError> {
     Ok(Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| AccountError::Hash(e.to_string()))?.to_string())
 }
 
-/// Whether `password` matches a stored PHC string (blocking).
+/// Whether `password` matches a stored PHC string (blocking). Argon2's
+/// memory is this thread's own buffer, kept from call to call
+/// ([`with_blocks`]), so a hasher thread allocates it once, not 19 MiB per
+/// attempt. The comparison is constant-time (`Output`'s equality).
 pub fn verify_password(password: &str, phc: &str) -> bool {
-    PasswordHash::new(phc).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok())
+    let verify = || -> Option<bool> {
+        let h = PasswordHash::new(phc).ok()?;
+        let (salt, expected) = (h.salt?, h.hash?);
+        let params = argon2::Params::try_from(&h).ok()?;
+        let algorithm = argon2::Algorithm::try_from(h.algorithm).ok()?;
+        let version = match h.version {
+            Some(v) => argon2::Version::try_from(v).ok()?,
+            None => argon2::Version::default(),
+        };
+        let mut salt_buf = [0u8; 64];
+        let salt = salt.decode_b64(&mut salt_buf).ok()?;
+        let mut out = vec![0u8; expected.len()];
+        let blocks = params.block_count();
+        let argon = Argon2::new(algorithm, version, params);
+        with_blocks(blocks, |memory| argon.hash_password_into_with_memory(password.as_bytes(), salt, &mut out, memory)).ok()?;
+        Some(argon2::password_hash::Output::new(&out).ok()? == expected)
+    };
+    verify().unwrap_or(false)
+}
+
+/// Runs `f` on this thread's Argon2 memory, grown to `blocks` blocks and
+/// kept for the next call.
+fn with_blocks<T>(blocks: usize, f: impl FnOnce(&mut [argon2::Block]) -> T) -> T {
+    thread_local! {
+        static MEMORY: std::cell::RefCell<Vec<argon2::Block>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    MEMORY.with_borrow_mut(|m| {
+        if m.len() < blocks {
+            m.resize(blocks, argon2::Block::default());
+        }
+        f(&mut m[..blocks])
+    })
 }
 
 /// A hash to verify against when the name is unknown, so that a wrong name
@@ -89,15 +123,40 @@ pub fn hashers() -> usize {
 /// with [`AccountError::Busy`] (429 with `Retry-After`).
 pub const HASH_QUEUE: usize = 32;
 
+/// Argon2 work waiting for, or running on, a hasher thread.
+type Job = Box<dyn FnOnce() + Send>;
+
 struct Hashing {
-    running: tokio::sync::Semaphore,
+    jobs: std::sync::Mutex<std::sync::mpsc::Sender<Job>>,
     /// Attempts running or waiting.
     admitted: std::sync::atomic::AtomicUsize,
 }
 
+/// The hashers: [`hashers`] threads of their own, started at first use.
+/// Not the blocking pool: its threads come and go, and each thread that
+/// ran Argon2 once kept its 19 MiB in its own malloc arena (500 attempts
+/// at once held 360 MiB afterwards); a fixed set of threads keeps at most
+/// one such arena each.
 fn hashing_pool() -> &'static Hashing {
     static POOL: std::sync::OnceLock<Hashing> = std::sync::OnceLock::new();
-    POOL.get_or_init(|| Hashing { running: tokio::sync::Semaphore::new(hashers()), admitted: Default::default() })
+    POOL.get_or_init(|| {
+        let (tx, rx) = std::sync::mpsc::channel::<Job>();
+        let rx = std::sync::Arc::new(std::sync::Mutex::new(rx));
+        for i in 0..hashers() {
+            let rx = rx.clone();
+            let spawned = std::thread::Builder::new().name(format!("aros-argon2-{i}")).spawn(move || loop {
+                let job = rx.lock().map(|r| r.recv());
+                match job {
+                    Ok(Ok(job)) => job(),
+                    _ => return,
+                }
+            });
+            if let Err(e) = spawned {
+                eprintln!("aros-server: cannot start password hasher {i}: {e}");
+            }
+        }
+        Hashing { jobs: std::sync::Mutex::new(tx), admitted: Default::default() }
+    })
 }
 
 /// Leaves the admitted count when the attempt ends, however it ends.
@@ -109,7 +168,7 @@ impl Drop for Admitted {
     }
 }
 
-/// Runs Argon2 work on the blocking pool, at most [`hashers`] at once and
+/// Runs Argon2 work on the hasher threads, at most [`hashers`] at once and
 /// [`HASH_QUEUE`] more waiting, off the async workers.
 pub async fn hashing<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, AccountError> {
     use std::sync::atomic::Ordering;
@@ -119,8 +178,12 @@ pub async fn hashing<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) 
         return Err(AccountError::Busy);
     }
     let _admitted = Admitted(pool);
-    let _permit = pool.running.acquire().await.map_err(|e| AccountError::Hash(e.to_string()))?;
-    tokio::task::spawn_blocking(f).await.map_err(|e| AccountError::Hash(e.to_string()))
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let job: Job = Box::new(move || {
+        let _ = tx.send(f());
+    });
+    pool.jobs.lock().map_err(|e| AccountError::Hash(e.to_string()))?.send(job).map_err(|_| AccountError::Hash("the password hashers stopped".into()))?;
+    rx.await.map_err(|_| AccountError::Hash("a password hasher failed".into()))
 }
 
 /// Makes sure an admin account exists. `AROS_ADMIN_PASSWORD` sets (and at
@@ -189,9 +252,10 @@ pub struct SignedIn {
 pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<SignedIn>, AccountError> {
     let row: Option<(i64, String, String, String)> =
         sqlx::query_as("SELECT id, name, role, password_hash FROM operators WHERE name = $1").bind(name.trim()).fetch_optional(pool).await?;
-    let phc = row.as_ref().map(|r| r.3.clone()).unwrap_or_else(|| decoy_hash().to_string());
+    let phc = row.as_ref().map(|r| r.3.clone());
     let p = password.to_string();
-    let ok = hashing(move || verify_password(&p, &phc)).await?;
+    // The decoy is made on a hasher thread too, the first time it is needed.
+    let ok = hashing(move || verify_password(&p, phc.as_deref().unwrap_or_else(decoy_hash))).await?;
     let Some((operator_id, name, role, _)) = row.filter(|_| ok) else {
         return Ok(None);
     };
