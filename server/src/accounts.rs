@@ -255,7 +255,11 @@ pub async fn sign_in(pool: &Pool, name: &str, password: &str) -> Result<Option<S
     let phc = row.as_ref().map(|r| r.3.clone());
     let p = password.to_string();
     // The decoy is made on a hasher thread too, the first time it is needed.
-    let ok = hashing(move || verify_password(&p, phc.as_deref().unwrap_or_else(decoy_hash))).await?;
+    let ok = hashing(move || match &phc {
+        Some(h) => verify_password(&p, h),
+        None => verify_password(&p, decoy_hash()),
+    })
+    .await?;
     let Some((operator_id, name, role, _)) = row.filter(|_| ok) else {
         return Ok(None);
     };
