@@ -14,7 +14,7 @@
 //! send to the ack that covers it) p50/p99, `/api/v1/health` p99 polled
 //! every 20 ms during the load, the e-stop's latency (from the REST
 //! request, `POST /api/v1/robots/{id}/estop`, to the `estop` frame at a
-//! probe robot's agent, pressed and released every 100 ms during the load)
+//! probe robot's agent, pressed every 50 ms during the load)
 //! p50/p99/max, bytes per stored sample on disk, and the
 //! samples lost and duplicated: after the load every agent waits (at most
 //! 60 s) for the acks of what it sent and reports its trial's end, and each
@@ -350,8 +350,8 @@ fn poll_health(port: u16, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
     })
 }
 
-/// Presses the e-stop of `robot` (its agent on `ws`) every 100 ms until
-/// `stop`, releasing it after each, and returns each press's latency from
+/// Presses the e-stop of `robot` (its agent on `ws`) every 50 ms until
+/// `stop`, and returns each press's latency from
 /// the request to the `estop` frame at the agent [ms] (infinite for one that
 /// never came within 5 s). Its own thread and runtime, as [`poll_health`].
 fn probe_estops(port: u16, robot: i64, mut ws: Ws, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
@@ -363,22 +363,29 @@ fn probe_estops(port: u16, robot: i64, mut ws: Ws, stop: Instant) -> std::thread
             let mut out = Vec::new();
             while Instant::now() < stop {
                 let t0 = Instant::now();
+                // The answer (which waits up to 1 s for the latch's store)
+                // comes in the background: the frame at the agent is timed.
                 let press = c.post(url("estop")).bearer_auth(TOKEN).timeout(Duration::from_secs(30)).send();
-                let arrived = async {
-                    let got = until(&mut ws, "estop", 5).await;
-                    if got.is_some() {
-                        t0.elapsed().as_secs_f64() * 1e3
-                    } else {
-                        f64::INFINITY
-                    }
+                tokio::spawn(press);
+                let ms = match until(&mut ws, "estop", 5).await {
+                    Some(_) => t0.elapsed().as_secs_f64() * 1e3,
+                    None => f64::INFINITY,
                 };
-                let (_, ms) = tokio::join!(press, arrived);
+                if ms > 20.0 {
+                    eprintln!(
+                        "e-stop {} took {ms:.1} ms, {:.2} s before the load ended",
+                        out.len() + 1,
+                        stop.saturating_duration_since(Instant::now()).as_secs_f64()
+                    );
+                }
                 out.push(ms);
-                let release = c.post(url("release")).bearer_auth(TOKEN).timeout(Duration::from_secs(30)).send();
-                let (_, _) = tokio::join!(release, until(&mut ws, "release", 5));
-                let idle = Message::Text(json!({"type": "status", "live": live(None, 0.0), "trial": null}).to_string().into());
-                let _ = ws.send(idle).await;
-                tokio::time::sleep(Duration::from_millis(100)).await;
+                // The latch stays: each press is sent to the agent all the
+                // same, and a release would wait on storage between presses.
+                if out.len() % 20 == 0 {
+                    let idle = Message::Text(json!({"type": "status", "live": live(None, 0.0), "trial": null}).to_string().into());
+                    let _ = ws.send(idle).await;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
             }
             out
         })
@@ -604,6 +611,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
     let elapsed = started.elapsed().as_secs_f64();
     let mut h = tokio::task::spawn_blocking(move || poller.join().expect("the health poller")).await.expect("the health poller");
     let mut estops = tokio::task::spawn_blocking(move || prober.join().expect("the e-stop probe")).await.expect("the e-stop probe");
+    eprintln!("{tag}: {} e-stops pressed during the load", estops.len());
     if let Some(f) = sign_ins {
         let n = tokio::task::spawn_blocking(move || f.join().unwrap_or(0)).await.unwrap_or(0);
         eprintln!("{tag}: {n} wrong sign-ins answered during the load");

@@ -79,12 +79,13 @@ enum End {
 
 async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: WebSocket) {
     let (tx, mut rx) = socket.split();
+    let sink: crate::outbox::Sink = std::sync::Arc::new(tokio::sync::Mutex::new(tx));
     let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
-    let out = Outbox::start(st.clone(), robot_id, tx, control_rx);
-    let mut peer =
-        Peer { ended: false, unattached: Some(Unattached { session: AgentSession { conn, control, kick }, credential }), status: StatusGate::default() };
+    let out = Outbox::start(st.clone(), robot_id, sink.clone(), control_rx);
+    let session = AgentSession { conn, control, kick, sink };
+    let mut peer = Peer { ended: false, unattached: Some(Unattached { session, credential }), status: StatusGate::default() };
     let end = loop {
         let next = tokio::select! {
             // A kick goes before any message that came with it.

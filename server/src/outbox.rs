@@ -21,6 +21,11 @@
 //! trial's end report is checked against what is stored, so it is handled
 //! only after the telemetry sent before it. A frame that is not written
 //! within [`SEND_TIMEOUT`] ends the outbox, and the session with it.
+//!
+//! The socket's writing half is shared ([`Sink`]): an e-stop is written
+//! to it by the API task that took the request ([`write_now`]), between
+//! two of the outbox's frames, instead of waiting for this task to be
+//! scheduled among a flood of sessions on the same workers.
 
 use crate::ingest::{IngestError, Pending};
 use crate::live_event::{LiveEvent, LiveSample};
@@ -42,6 +47,20 @@ pub const RETRY_AFTER_MS: u64 = 1000;
 
 /// WebSocket close code for a session the server ends (replaced, revoked, refused).
 const CLOSE_POLICY: u16 = 4000;
+
+/// A session's socket, writing half: the outbox's, and the e-stop's.
+pub type Sink = std::sync::Arc<tokio::sync::Mutex<SplitSink<WebSocket, Message>>>;
+
+/// How long a safety frame written by [`write_now`] may take.
+pub const URGENT_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Writes `msg` on `sink` now, after the frame being written if any
+/// (within [`URGENT_TIMEOUT`]); false if it could not be written.
+pub async fn write_now(sink: &Sink, msg: &ServerMsg) -> bool {
+    let Ok(text) = serde_json::to_string(msg) else { return false };
+    let write = async { sink.lock().await.send(Message::Text(text.into())).await };
+    matches!(tokio::time::timeout(URGENT_TIMEOUT, write).await, Ok(Ok(())))
+}
 
 /// The outbox has stopped: its socket failed or timed out.
 #[derive(Debug, Clone, Copy, thiserror::Error)]
@@ -82,7 +101,7 @@ pub struct Outbox {
 impl Outbox {
     /// Starts `robot_id`'s session's outbox on its socket; `control` is
     /// the robot's control channel ([`crate::state::AgentSession`]).
-    pub fn start(st: AppState, robot_id: i64, socket: SplitSink<WebSocket, Message>, control: mpsc::Receiver<ServerMsg>) -> Self {
+    pub fn start(st: AppState, robot_id: i64, socket: Sink, control: mpsc::Receiver<ServerMsg>) -> Self {
         let (items, rx) = mpsc::channel::<Item>(QUEUE);
         let task = tokio::spawn(run(st, robot_id, socket, control, rx));
         Self { items, task }
@@ -130,7 +149,7 @@ enum Next {
     Item(Option<Item>),
 }
 
-async fn run(st: AppState, robot_id: i64, mut socket: SplitSink<WebSocket, Message>, mut control: mpsc::Receiver<ServerMsg>, mut items: mpsc::Receiver<Item>) {
+async fn run(st: AppState, robot_id: i64, socket: Sink, mut control: mpsc::Receiver<ServerMsg>, mut items: mpsc::Receiver<Item>) {
     let mut waiting: Option<Waiting> = None;
     // The next item, when it was taken from the queue to see whether an
     // ack answers it too ([`take_answered`]).
@@ -167,6 +186,7 @@ async fn run(st: AppState, robot_id: i64, mut socket: SplitSink<WebSocket, Messa
             }
             Next::Item(Some(Item::Close(reason))) => {
                 if let Some(reason) = reason {
+                    let mut socket = socket.lock().await;
                     if send(&mut socket, &ServerMsg::Error { message: reason.clone() }).await {
                         let frame = CloseFrame { code: CLOSE_POLICY, reason: clip_close(&reason).into() };
                         let _ = tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Close(Some(frame)))).await;
@@ -175,7 +195,7 @@ async fn run(st: AppState, robot_id: i64, mut socket: SplitSink<WebSocket, Messa
                 return;
             }
         };
-        if !send(&mut socket, &msg).await {
+        if !send(&mut *socket.lock().await, &msg).await {
             return;
         }
     }

@@ -33,6 +33,8 @@ pub struct AgentSession {
     pub control: mpsc::Sender<ServerMsg>,
     /// Set to a reason to close the session (replaced, revoked, not reading).
     pub kick: watch::Sender<Option<String>>,
+    /// The socket's writing half, for the e-stop ([`AppState::send_now`]).
+    pub sink: crate::outbox::Sink,
 }
 
 /// Connected agents by robot id: at most one session per robot.
@@ -107,6 +109,10 @@ impl AppState {
     async fn relayed(self, mut rx: mpsc::Receiver<Incoming>) {
         while let Some(m) = rx.recv().await {
             match m {
+                Incoming::Command { robot_id, relay: Relay::Send { msg: ServerMsg::Estop } } => {
+                    let st = self.clone();
+                    tokio::spawn(async move { st.send_now(robot_id, &ServerMsg::Estop).await });
+                }
                 Incoming::Command { robot_id, relay: Relay::Send { msg } } => {
                     self.send_to(robot_id, msg);
                 }
@@ -229,16 +235,34 @@ impl AppState {
     /// another replica cannot be reached.
     pub async fn command_now(&self, robot_id: i64, msg: ServerMsg) -> bool {
         if self.online_here(robot_id) {
-            return self.send_to(robot_id, msg);
+            return self.send_now(robot_id, &msg).await;
         }
         tokio::time::timeout(RELAY_WITHIN, self.command(robot_id, msg)).await.unwrap_or(false)
     }
 
-    /// Sends `msg` to every agent connected to this replica at once;
-    /// returns the robots it reached.
-    pub fn send_to_all_here(&self, msg: &ServerMsg) -> Vec<i64> {
+    /// Writes a safety command on the socket of `robot_id`'s session here
+    /// from this task, between two of its outbox's frames
+    /// ([`crate::outbox::write_now`]); false when the robot is not here. A
+    /// socket that cannot take it closes the session (the latch is sent
+    /// again at the next hello).
+    pub async fn send_now(&self, robot_id: i64, msg: &ServerMsg) -> bool {
+        let sink = self.agents.lock().expect("agents lock").get(&robot_id).map(|s| (s.conn, s.sink.clone()));
+        let Some((conn, sink)) = sink else { return false };
+        if crate::outbox::write_now(&sink, msg).await {
+            return true;
+        }
+        if let Some(s) = self.agents.lock().expect("agents lock").get(&robot_id).filter(|s| s.conn == conn) {
+            let _ = s.kick.send(Some("the link's socket did not take an e-stop in time".into()));
+        }
+        false
+    }
+
+    /// Writes `msg` to every agent connected to this replica at once
+    /// ([`Self::send_now`]); returns the robots it reached.
+    pub async fn send_to_all_here(&self, msg: &ServerMsg) -> Vec<i64> {
         let ids: Vec<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
-        ids.into_iter().filter(|id| self.send_to(*id, msg.clone())).collect()
+        let sent = futures_util::future::join_all(ids.iter().map(|id| self.send_now(*id, msg))).await;
+        ids.into_iter().zip(sent).filter_map(|(id, ok)| ok.then_some(id)).collect()
     }
 
     /// The robots held by other replicas, each sent `msg`, within

@@ -196,7 +196,7 @@ pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>)
 #[utoipa::path(post, path = "/api/v1/estop", tag = "robots", responses((status = 200, description = "Sent to every connected robot; every robot latched (`stored` says whether in the database yet)", body = FleetEstop)))]
 pub async fn estop_all(Stopper(a): Stopper, State(st): State<AppState>) -> ApiResult<ApiJson<FleetEstop>> {
     let msg = aros_agent::link::ServerMsg::Estop;
-    let mut delivered = st.send_to_all_here(&msg);
+    let mut delivered = st.send_to_all_here(&msg).await;
     delivered.extend(st.relay_to_all_elsewhere(&msg).await);
     delivered.sort_unstable();
     delivered.dedup();
