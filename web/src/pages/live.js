@@ -376,7 +376,9 @@ export function render(el, r) {
     // A latched robot's motors are held at zero whatever its last report said.
     const latched = store.robots.get(robotId)?.estop;
     const [v, w] = latched ? [0, 0] : s.command;
-    numbers.textContent = `x_e ${fmt(s.error[0])} m · y_e ${fmt(s.error[1])} m · θ_e ${fmt(s.error[2])} rad · v ${fmt(v)} (v_r ${fmt(s.reference[0])}) m/s · ω ${fmt(w)} (ω_r ${fmt(s.reference[1])}) rad/s · solve ${fmt(s.solve_us, 0)} µs${latched ? ' · E-STOP LATCHED: motors at zero' : ''}`;
+    // PD, CLF and SMC solve nothing: "n/a", as the comparison says.
+    const solve = ['pd', 'clf', 'smc'].includes(trial?.controller) ? 'n/a' : `${fmt(s.solve_us, 0)} µs`;
+    numbers.textContent = `x_e ${fmt(s.error[0])} m · y_e ${fmt(s.error[1])} m · θ_e ${fmt(s.error[2])} rad · v ${fmt(v)} (v_r ${fmt(s.reference[0])}) m/s · ω ${fmt(w)} (ω_r ${fmt(s.reference[1])}) rad/s · solve ${solve}${latched ? ' · E-STOP LATCHED: motors at zero' : ''}`;
   });
   // The latch shows at once, between status reports and after the trial.
   const showLatch = () => {
