@@ -351,10 +351,13 @@ export function render(el, r) {
       load().catch((e) => msg.replaceChildren(errorBox(e)));
       return;
     }
-    // After a reconnect, what the stream missed comes from storage.
+    // After a reconnect (or a lagged stream), what the stream missed comes
+    // from storage: the trial's state first (it may have ended, say
+    // interrupted by a server restart), then its samples.
     if (ev.type === 'refresh' && trial && ACTIVE.includes(trial.status)) {
       get(`/trials/${id}`)
         .then((t) => {
+          if (t.status !== trial.status) return load();
           trial = { ...trial, ...t };
           return backfill();
         })
