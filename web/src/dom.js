@@ -47,6 +47,16 @@ export function route() {
   return { page: page || 'fleet', arg: rest.join('/') || null, query: new URLSearchParams(qs || '') };
 }
 
+/** Brings the feedback to a user's own action into view and gives it
+ * focus (so that a screen reader reads it too): an error must not land
+ * off screen, hundreds of pixels above the button that was pressed. */
+export function reveal(el) {
+  if (!el || !el.isConnected) return;
+  if (!el.hasAttribute('tabindex')) el.setAttribute('tabindex', '-1');
+  el.scrollIntoView({ block: 'center', behavior: 'instant' });
+  el.focus({ preventScroll: true });
+}
+
 export function errorBox(e) {
   return h('p', { class: 'error', role: 'alert' }, e.message || String(e));
 }

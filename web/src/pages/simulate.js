@@ -6,7 +6,7 @@
 // ran. With several seeds the comparison shows mean ± σ over seeds.
 
 import { get, post } from '../api.js';
-import { errorBox, h } from '../dom.js';
+import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
 import { fieldControls } from './start.js';
 
@@ -148,12 +148,15 @@ export function render(el) {
     } catch (x) {
       run.disabled = false;
       const m = /^controllers\[(\d+)\]\.params\.?(.*)$/.exec(x.field || '');
+      let shown = null;
       if (m && chosen[Number(m[1])]) {
         chosen[Number(m[1])].details.open = true;
-        if (!chosen[Number(m[1])].editor.showError(m[2], x.message)) msg.replaceChildren(errorBox(x));
-      } else if (x.field && x.field.startsWith('seeds')) fc.fields.seed.err.textContent = x.message;
-      else if (fc.fields[x.field]) fc.fields[x.field].err.textContent = x.message;
-      else msg.replaceChildren(errorBox(x));
+        if (!chosen[Number(m[1])].editor.showError(m[2], x.message)) msg.replaceChildren((shown = errorBox(x)));
+        else shown = chosen[Number(m[1])].details.querySelector('[aria-invalid="true"]');
+      } else if (x.field && x.field.startsWith('seeds')) (shown = fc.fields.seed.err).textContent = x.message;
+      else if (fc.fields[x.field]) (shown = fc.fields[x.field].err).textContent = x.message;
+      else msg.replaceChildren((shown = errorBox(x)));
+      reveal(shown);
     }
   });
 

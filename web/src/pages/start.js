@@ -4,7 +4,7 @@
 // offline, busy or e-stopped, a bad parameter) shows next to its field.
 
 import { get, post } from '../api.js';
-import { errorBox, h } from '../dom.js';
+import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
 import { store } from '../store.js';
 
@@ -46,6 +46,8 @@ export function fieldControls(idPrefix) {
 export function render(el, r) {
   const msg = h('div');
   const robot = field('Robot', h('select', { id: 'robot', name: 'robot_id' }));
+  // A robot's refusal (busy, offline, e-stopped) is about that robot only.
+  robot.control.addEventListener('change', () => (robot.err.textContent = ''));
   const path = field('Path', h('select', { id: 'path', name: 'path_id' }));
   const controller = field('Controller', h('select', { id: 'controller', name: 'controller' }));
   const fc = fieldControls('trial');
@@ -93,17 +95,20 @@ export function render(el, r) {
       location.hash = `#/live/${t.id}`;
     } catch (x) {
       const name = x.field || '';
+      let shown = null;
       if (name.startsWith('params')) {
-        if (!editor.showError(name.replace(/^params\.?/, ''), x.message)) msg.replaceChildren(errorBox(x));
+        if (!editor.showError(name.replace(/^params\.?/, ''), x.message)) msg.replaceChildren((shown = errorBox(x)));
+        else shown = el.querySelector('[aria-invalid="true"]');
       } else if (fieldErrors[name]) {
-        fieldErrors[name].err.textContent = x.message;
+        (shown = fieldErrors[name].err).textContent = x.message;
       } else if (x.status === 409 || (x.status === 404 && /robot/.test(x.message))) {
-        robot.err.textContent = x.message; // offline, busy or e-stopped
+        (shown = robot.err).textContent = x.message; // offline, busy or e-stopped
       } else if (x.status === 404 && /path/.test(x.message)) {
-        path.err.textContent = x.message;
+        (shown = path.err).textContent = x.message;
       } else {
-        msg.replaceChildren(errorBox(x));
+        msg.replaceChildren((shown = errorBox(x)));
       }
+      reveal(shown);
     } finally {
       submit.disabled = false;
     }
