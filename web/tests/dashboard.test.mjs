@@ -451,6 +451,15 @@ test('the audit log names who started, e-stopped and released; an admin adds a v
   await vp.click('[data-testid="estop"]');
   await vp.locator('[data-testid="latched"]').getByText('An operator must release them').waitFor();
   assert.equal(await vp.locator('[data-testid="latched"] button').count(), 0, 'no release button for a viewer');
+  // Typing the address of a form she cannot use shows it read-only, with why.
+  for (const [route, button] of [
+    ['start', '#start-trial'],
+    ['simulate', '#run-simulation'],
+  ]) {
+    await vp.goto(`${srv.base}/#/${route}`);
+    await vp.locator('[data-testid="read-only"]').getByText('viewer').waitFor();
+    assert.ok(await vp.locator(button).isDisabled(), `${button} is disabled for a viewer`);
+  }
   await other.close();
   const r = await srv.api('POST', '/release');
   assert.equal(r.status, 200);

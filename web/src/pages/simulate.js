@@ -5,7 +5,7 @@
 // a cancel), and land on their comparison with PD as the baseline when it
 // ran. With several seeds the comparison shows mean ± σ over seeds.
 
-import { get, post } from '../api.js';
+import { can, get, post } from '../api.js';
 import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
 import { fieldControls } from './start.js';
@@ -45,15 +45,26 @@ export function render(el) {
   const run = h('button', { type: 'submit', class: 'primary', id: 'run-simulation' }, 'Run simulations');
   const cancel = h('button', { type: 'button', class: 'danger', id: 'cancel-simulation', hidden: true }, 'Cancel');
   const status = h('div', { dataset: { testid: 'sim-status' } });
+  // A viewer sees the form read-only, and why, before choosing anything.
+  const viewer = !can('operator');
   const form = h(
     'form',
     { class: 'card', novalidate: true },
-    h('div', { class: 'fields' }, h('div', { class: 'field' }, h('label', { for: 'sim-path' }, 'Path'), pathSel), ...Object.values(fc.fields).map((f) => f.el)),
-    h('fieldset', {}, h('legend', {}, 'Controllers'), boxes),
-    editorsHost,
-    run,
-    ' ',
-    cancel,
+    h(
+      'fieldset',
+      { class: 'plain', disabled: viewer },
+      h(
+        'div',
+        { class: 'fields' },
+        h('div', { class: 'field' }, h('label', { for: 'sim-path' }, 'Path'), pathSel),
+        ...Object.values(fc.fields).map((f) => f.el),
+      ),
+      h('fieldset', {}, h('legend', {}, 'Controllers'), boxes),
+      editorsHost,
+      run,
+      ' ',
+      cancel,
+    ),
   );
   el.append(
     h('h1', {}, 'Simulate'),
@@ -62,6 +73,13 @@ export function render(el) {
       { class: 'hint' },
       'Runs on the server against the mock motors (the skid-steer simulator with slip), through the same EKF and controllers as the robot. Results are stored as trials, grouped as one batch.',
     ),
+    viewer
+      ? h(
+          'p',
+          { class: 'notice', dataset: { testid: 'read-only' } },
+          'Read only: you are signed in as a viewer, and simulations are run by operators and admins.',
+        )
+      : null,
     msg,
     form,
     status,

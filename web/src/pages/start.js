@@ -3,7 +3,7 @@
 // field for mock motors (seed, terrain, plant). A server refusal (robot
 // offline, busy or e-stopped, a bad parameter) shows next to its field.
 
-import { get, post } from '../api.js';
+import { can, get, post } from '../api.js';
 import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
 import { store } from '../store.js';
@@ -53,14 +53,23 @@ export function render(el, r) {
   const fc = fieldControls('trial');
   const paramsHost = h('div');
   const submit = h('button', { type: 'submit', class: 'primary', id: 'start-trial' }, 'Start trial');
+  // A viewer sees the form read-only, and why, before typing anything.
+  const viewer = !can('operator');
   const form = h(
     'form',
     { class: 'card', novalidate: true },
-    h('div', { class: 'fields' }, robot.el, path.el, controller.el, ...Object.values(fc.fields).map((f) => f.el)),
-    paramsHost,
-    submit,
+    h(
+      'fieldset',
+      { class: 'plain', disabled: viewer },
+      h('div', { class: 'fields' }, robot.el, path.el, controller.el, ...Object.values(fc.fields).map((f) => f.el)),
+      paramsHost,
+      submit,
+    ),
   );
-  el.append(h('h1', {}, 'Start a trial'), msg, form);
+  const readOnly = viewer
+    ? h('p', { class: 'notice', dataset: { testid: 'read-only' } }, 'Read only: you are signed in as a viewer, and trials are started by operators and admins.')
+    : null;
+  el.append(h('h1', {}, 'Start a trial'), readOnly, msg, form);
 
   let editors = {};
   let editor = null;
