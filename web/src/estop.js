@@ -38,6 +38,10 @@ export function installEstop() {
  * live updates never replace a control under the user's pointer or focus,
  * and the alert is announced once per change. */
 let shown = null;
+/** Latched robots listed one by one, each with its Release, up to this many. */
+const FEW = 2;
+/** Whether the list of many latched robots is open. */
+let expanded = false;
 
 function renderLatched() {
   const latched = [...store.robots.values()].filter((r) => r.estop);
@@ -57,16 +61,23 @@ function renderLatched() {
   if (failure) parts.push(h('strong', {}, failure), ' ');
   if (storage) parts.push(h('strong', { dataset: { testid: 'storage-fault' } }, storage), ' ');
   if (latched.length) {
-    parts.push(
-      h('strong', {}, `E-STOP LATCHED: ${latched.map((r) => r.name).join(', ')}`),
-      ' Motors are held at zero until released. ',
-      ...(operator
-        ? [
-            ...latched.map((r) => releaseButton(r)),
-            latched.length > 1 ? twoStep('release-all', 'Release all', 'Confirm release of all', () => post('/release')) : null,
-          ]
-        : [h('span', {}, 'An operator must release them.')]),
-    );
+    const names = latched.map((r) => r.name).join(', ');
+    const all = operator && latched.length > 1 ? twoStep('release-all', 'Release all', 'Confirm release of all', () => post('/release')) : null;
+    const each = operator ? latched.map((r) => releaseButton(r)) : [h('span', {}, 'An operator must release them.')];
+    if (latched.length <= FEW) {
+      parts.push(h('strong', {}, `E-STOP LATCHED: ${names}`), ' Motors are held at zero until released. ', ...each, all);
+    } else {
+      // Many latched: one line, whatever the fleet's size; the robots and
+      // their own releases open on request.
+      const more = h(
+        'details',
+        { class: 'latched-robots', open: expanded, ontoggle: (e) => (expanded = e.target.open) },
+        h('summary', {}, `${latched.length} latched · show robots`),
+        h('span', {}, names, ' '),
+        ...each,
+      );
+      parts.push(h('strong', {}, `E-STOP LATCHED: ${latched.length} robots`), ' Motors at zero until released. ', all, ' ', more);
+    }
   }
   const focused = banner.contains(document.activeElement) ? document.activeElement : null;
   banner.replaceChildren(...parts);

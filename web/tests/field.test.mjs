@@ -28,7 +28,10 @@ async function shot(name) {
 }
 
 /** How far the page is wider than the screen [px]; 0 when it fits. */
-const overflow = () => page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+// Against the device's width: under mobile emulation `innerWidth` grows
+// with a page that is too wide, so it cannot be the yardstick.
+const PHONE_WIDTH = 390;
+const overflow = () => page.evaluate((w) => document.documentElement.scrollWidth - w, PHONE_WIDTH);
 
 before(async () => {
   srv = await startServer({ robots: 2, timeScale: 25 });
@@ -113,6 +116,16 @@ test('a finished trial and its comparison fit the phone', async () => {
   await page.goto(`${srv.base}/#/live/${ids[0]}`);
   await page.locator('[data-testid="replay"]').waitFor();
   assert.ok((await overflow()) <= 0, `the replay is ${await overflow()} px too wide`);
+  // Swiped to the end and to the side, the header's E-STOP is still on
+  // screen and is the element at its own centre.
+  await page.evaluate(() => window.scrollTo(10000, document.documentElement.scrollHeight));
+  await page.waitForTimeout(200);
+  const onScreen = await page.evaluate(() => {
+    const b = document.querySelector('[data-testid="estop"]').getBoundingClientRect();
+    const hit = document.elementFromPoint(b.left + b.width / 2, b.top + b.height / 2);
+    return b.left >= 0 && b.right <= window.visualViewport.width && b.top >= 0 && hit?.closest('[data-testid="estop"]') != null;
+  });
+  assert.ok(onScreen, 'the E-STOP is on screen and uncovered at the end of the replay page');
   await shot('replay');
   await page.goto(`${srv.base}/#/compare?ids=${ids.join(',')}`);
   await page.locator('[data-testid="table2"] tbody tr').first().waitFor();
