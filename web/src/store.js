@@ -13,6 +13,8 @@
 import { get, session } from './api.js';
 
 const TRAIL_MAX = 40000;
+/** How long the server's latch event wins over the robot's statuses [ms]. */
+const LATCH_EVENT_WINS_MS = 3000;
 
 export const store = {
   robots: new Map(), // id -> {id, name, link, estop, status}
@@ -50,6 +52,7 @@ function emit(ev) {
 
 export async function refreshRobots() {
   const list = await get('/robots');
+  for (const r of list) r.latchEventAt = store.robots.get(r.id)?.latchEventAt;
   store.robots = new Map(list.map((r) => [r.id, r]));
   for (const r of list) if (r.status) trail(r.id, r.status.trial_id, [{ x: r.status.x, y: r.status.y }]);
   emit({ type: 'refresh' });
@@ -74,7 +77,11 @@ function apply(ev) {
   const r = store.robots.get(ev.robot_id);
   if (ev.type === 'status' && r) {
     r.status = ev.live;
-    r.estop = ev.live.estop || r.estop;
+    // An agent that latched by itself says so in its status; but a status
+    // sent before the agent heard of a release must not latch the robot
+    // again on screen (and swap its row's button under the user's finger):
+    // the server's latch events win for a while after each.
+    if (ev.live.estop && !(Date.now() - (r.latchEventAt || 0) < LATCH_EVENT_WINS_MS)) r.estop = true;
     r.link = 'online';
     r.last_seen = Date.now() / 1000;
     // The trail comes from the 25 Hz samples; a status only starts it.
@@ -89,6 +96,7 @@ function apply(ev) {
     r.link = ev.link;
   } else if (ev.type === 'estop' && r) {
     r.estop = ev.estop;
+    r.latchEventAt = Date.now();
   } else if ((ev.type === 'robot' || ev.type === 'hello') && !r) {
     refreshRobots().catch(() => {});
   } else if (ev.type === 'lagged') {

@@ -72,6 +72,8 @@ pub struct Robot {
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct EstopResult {
     pub robot_id: i64,
+    /// The robot's latch: always true after an e-stop.
+    pub estop: bool,
     /// Whether the robot's agent was online to get it.
     pub delivered: bool,
     /// Whether the latch is stored.
@@ -154,7 +156,7 @@ pub async fn estop(Stopper(a): Stopper, State(st): State<AppState>, Path(id): Pa
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
     st.publish(crate::live_event::LiveEvent::Estop { robot_id: id, estop: true });
-    Ok(ApiJson(EstopResult { robot_id: id, delivered, stored: matches!(stored, Stored::Yes(_)) }))
+    Ok(ApiJson(EstopResult { robot_id: id, estop: true, delivered, stored: matches!(stored, Stored::Yes(_)) }))
 }
 
 #[utoipa::path(post, path = "/api/v1/robots/{id}/release", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Released", body = Robot)))]
