@@ -51,8 +51,15 @@ function emit(ev) {
 }
 
 export async function refreshRobots() {
+  const asked = Date.now();
   const list = await get('/robots');
-  for (const r of list) r.latchEventAt = store.robots.get(r.id)?.latchEventAt;
+  for (const r of list) {
+    // A latch event that came while the list was on its way is newer than
+    // the list: a release seen live must not be undone by an older read.
+    const old = store.robots.get(r.id);
+    r.latchEventAt = old?.latchEventAt;
+    if (old && old.latchEventAt >= asked) r.estop = old.estop;
+  }
   store.robots = new Map(list.map((r) => [r.id, r]));
   for (const r of list) if (r.status) trail(r.id, r.status.trial_id, [{ x: r.status.x, y: r.status.y }]);
   emit({ type: 'refresh' });

@@ -150,12 +150,20 @@ fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, s
 #[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Sent and latched; `delivered` says whether the agent was online, `stored` whether the latch is stored yet", body = EstopResult), (status = 404, description = "No such robot", body = crate::error::ErrorBody)))]
 pub async fn estop(Stopper(a): Stopper, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
     let delivered = st.command_now(id, aros_agent::link::ServerMsg::Estop).await;
+    // Dashboards hear of it at once, and before any release that follows
+    // it (published after the store, it could come after that release's).
+    let latched = crate::live_event::LiveEvent::Estop { robot_id: id, estop: true };
+    if delivered {
+        st.publish(latched.clone());
+    }
     let detail = if delivered { "delivered" } else { "robot offline: sent when it reconnects" };
     let stored = first_store(st.latches.latch(Latch::Robot(id), a, detail.into())).await;
     if stored == Stored::NoSuchRobot && !delivered {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
-    st.publish(crate::live_event::LiveEvent::Estop { robot_id: id, estop: true });
+    if !delivered {
+        st.publish(latched);
+    }
     Ok(ApiJson(EstopResult { robot_id: id, estop: true, delivered, stored: matches!(stored, Stored::Yes(_)) }))
 }
 
@@ -202,13 +210,17 @@ pub async fn estop_all(Stopper(a): Stopper, State(st): State<AppState>) -> ApiRe
     delivered.extend(st.relay_to_all_elsewhere(&msg).await);
     delivered.sort_unstable();
     delivered.dedup();
+    // The robots it reached are shown latched at once; the rest once stored.
+    for id in &delivered {
+        st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: true });
+    }
     let detail = format!("{} online", delivered.len());
     let stored = first_store(st.latches.latch(Latch::Fleet, a, detail)).await;
     let (latched, stored) = match stored {
         Stored::Yes(ids) => (ids, true),
         _ => (delivered.clone(), false),
     };
-    for id in &latched {
+    for id in latched.iter().filter(|id| !delivered.contains(id)) {
         st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: true });
     }
     Ok(ApiJson(FleetEstop { latched, delivered, stored }))
