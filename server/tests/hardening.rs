@@ -998,6 +998,9 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     assert!(t0.elapsed() < Duration::from_secs(3));
     // Space comes back: the batches sent again are stored, with no restart.
     std::fs::remove_file(&filler).unwrap();
+    // The answers to the batches sent while it was full come first (more
+    // retries among them): read them all before sending again.
+    while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {}
     let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
     let stored = t["telemetry_samples"].as_u64().unwrap();
     let (acked, retry) = send_samples(&mut ws, trial, stored, from - stored).await;
