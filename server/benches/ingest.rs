@@ -39,6 +39,8 @@
 //! telemetry tables' and indexes' size (`pg_total_relation_size`).
 //! Traffic goes only to loopback; every wait is bounded.
 
+mod common;
+
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::collections::VecDeque;
@@ -118,11 +120,7 @@ async fn start_server(tag: &str, backend: Backend) -> Server {
         .stderr(std::fs::File::create(dir.join("server.log")).expect("the server's log"))
         .spawn()
         .expect("aros-server starts");
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    std::io::BufRead::read_line(&mut out, &mut first).unwrap();
-    assert!(first.contains("listening on"), "{first}");
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    common::wait_listening(&mut child);
     Server { child, port, dir, db }
 }
 

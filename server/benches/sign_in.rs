@@ -14,6 +14,8 @@
 //! ```
 //! Traffic goes only to loopback; every wait is bounded.
 
+mod common;
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -51,11 +53,7 @@ fn main() {
         .stderr(Stdio::null())
         .spawn()
         .expect("aros-server starts");
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    std::io::BufRead::read_line(&mut out, &mut first).unwrap();
-    assert!(first.contains("listening on"), "{first}");
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    common::wait_listening(&mut child);
     let pid = child.id();
     std::thread::sleep(Duration::from_millis(500));
     let (before, _) = memory(pid);
