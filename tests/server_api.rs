@@ -314,6 +314,30 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
     let truth_sum = |r: &Value| r["rmse_truth"]["sum"].as_f64().unwrap();
     let imp = rows[1]["improvement_pct"]["rmse_truth"]["sum"].as_f64().unwrap();
     assert!((imp - (truth_sum(&rows[0]) / truth_sum(&rows[1]) - 1.0) * 100.0).abs() < 1e-9);
+    assert_eq!(cmp["baseline_runs"], json!([ids[0]]));
+    // With the baseline's controller over two seeds, improvements are over
+    // their mean: its own runs straddle zero, and CLF's is against the mean.
+    let (code, again) = s.op("POST", "/api/v1/simulations", Some(json!({"path_id": p["id"], "controllers": ["pd"], "seed": 5}))).await;
+    assert_eq!(code, 202, "{again}");
+    let pd5 = again["trial_ids"][0].as_i64().unwrap();
+    for _ in 0..600 {
+        let (_, v) = s.op("GET", &format!("/api/v1/trials/{pd5}"), None).await;
+        if v["status"] != "queued" && v["status"] != "running" {
+            assert_eq!(v["status"], "completed", "{v}");
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (code, cmp) = s.op("POST", "/api/v1/comparisons", Some(json!({"trial_ids": [ids[0], ids[1], pd5], "baseline": ids[0]}))).await;
+    assert_eq!(code, 200, "{cmp}");
+    assert_eq!(cmp["baseline_runs"], json!([ids[0], pd5]));
+    let rows = cmp["trials"].as_array().unwrap();
+    let sum = |i: usize| rows[i]["rmse"]["sum"].as_f64().unwrap();
+    let imp = |i: usize| rows[i]["improvement_pct"]["rmse_sum"].as_f64().unwrap();
+    let pd_mean = (sum(0) + sum(2)) / 2.0;
+    assert!((imp(1) - (pd_mean / sum(1) - 1.0) * 100.0).abs() < 1e-9);
+    assert!((imp(0) - (pd_mean / sum(0) - 1.0) * 100.0).abs() < 1e-9);
+    assert!(imp(0) * imp(2) <= 0.0, "the baseline's own runs lie on either side of their mean: {} {}", imp(0), imp(2));
     // Plot series: columns of equal length, decimated by an even stride, and
     // the tracking error is Eq. (5) of the estimate against the reference.
     let (code, ser) = s.op("GET", &format!("/api/v1/trials/{}/series?points=100", ids[0]), None).await;

@@ -191,6 +191,25 @@ pub fn improvement_pct(baseline: f64, value: f64) -> f64 {
     (baseline / value - 1.0) * 100.0
 }
 
+/// The mean of each field over `runs` (a controller's runs over several
+/// seeds, the baseline of a comparison); all zero for none.
+impl Rmse {
+    pub fn mean(runs: &[Rmse]) -> Rmse {
+        let n = runs.len().max(1) as f64;
+        let f = |g: fn(&Rmse) -> f64| runs.iter().map(g).sum::<f64>() / n;
+        Rmse { x: f(|r| r.x), y: f(|r| r.y), theta: f(|r| r.theta), v: f(|r| r.v), omega: f(|r| r.omega), sum: f(|r| r.sum) }
+    }
+}
+
+impl Iac {
+    /// The mean of each field over `runs`, as [`Rmse::mean`].
+    pub fn mean(runs: &[Iac]) -> Iac {
+        let n = runs.len().max(1) as f64;
+        let f = |g: fn(&Iac) -> f64| runs.iter().map(g).sum::<f64>() / n;
+        Iac { v: f(|r| r.v), omega: f(|r| r.omega), sum: f(|r| r.sum) }
+    }
+}
+
 struct Acc {
     sq: [f64; 5],
     n: usize,

@@ -32,7 +32,9 @@
 //! `--sign-in-flood`: 32 clients sign in with wrong passwords as fast as
 //! they are answered, throughout the load; `--big-batches`: one more robot
 //! sends 4 MiB telemetry batches (8000 samples), two unacknowledged at
-//! most. Neither counts in the samples, acks or losses.
+//! most. Neither counts in the samples, acks or losses. `--load-nice N`:
+//! the load (agents, sign-ins, big batches) runs N nice steps below the
+//! server, PostgreSQL and the probes, as machines elsewhere would.
 //! With `AROS_TEST_POSTGRES` set, every row runs on SQLite and then on a
 //! new database of that PostgreSQL server (`--backend sqlite` or
 //! `--backend postgres`: on that one only); there, bytes per sample are the
@@ -348,14 +350,29 @@ fn poll_health(port: u16, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
     })
 }
 
-/// Presses the e-stop of `robot` (its agent on `ws`) every 50 ms until
-/// `stop`, and returns each press's latency from
-/// the request to the `estop` frame at the agent [ms] (infinite for one that
-/// never came within 5 s). Its own thread and runtime, as [`poll_health`].
-fn probe_estops(port: u16, robot: i64, mut ws: Ws, stop: Instant) -> std::thread::JoinHandle<Vec<f64>> {
-    std::thread::spawn(move || {
+/// The e-stop's probe: its own thread and runtime (as [`poll_health`]),
+/// at the server's priority, with its agent's socket registered there too,
+/// so that neither its presses nor the frames it times wait on the load's
+/// workers. It connects as `robot`'s agent at once (`connected` says when),
+/// then, given the load's end on `go`, presses the e-stop every 50 ms until
+/// then and returns each press's latency from the request to the `estop`
+/// frame at the agent [ms] (infinite for one that never came within 5 s).
+struct Probe {
+    go: std::sync::mpsc::Sender<Instant>,
+    connected: std::sync::mpsc::Receiver<()>,
+    presses: std::thread::JoinHandle<Vec<f64>>,
+}
+
+fn probe_estops(port: u16, robot: i64, token: String, no_delay: bool) -> Probe {
+    let (go, start) = std::sync::mpsc::channel::<Instant>();
+    let (ready, connected) = std::sync::mpsc::channel();
+    let presses = std::thread::spawn(move || {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the probe's runtime");
         rt.block_on(async move {
+            let mut ws = connect(port, &token, "probe", no_delay).await;
+            let _ = ready.send(());
+            // Nothing else runs on this runtime: waiting here holds up no one.
+            let Ok(stop) = start.recv() else { return Vec::new() };
             let c = reqwest::Client::new();
             let url = |what: &str| format!("http://127.0.0.1:{port}/api/v1/robots/{robot}/{what}");
             let mut out = Vec::new();
@@ -387,13 +404,15 @@ fn probe_estops(port: u16, robot: i64, mut ws: Ws, stop: Instant) -> std::thread
             }
             out
         })
-    })
+    });
+    Probe { go, connected, presses }
 }
 
 /// 32 clients signing in with wrong passwords until `stop`; returns how
 /// many attempts were answered.
 fn flood_sign_ins(port: u16, stop: Instant) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
+        aros_server::priority::lower_this_thread(LOAD_NICE.load(std::sync::atomic::Ordering::Relaxed));
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the sign-in flood's runtime");
         rt.block_on(async move {
             let c = reqwest::Client::new();
@@ -580,7 +599,9 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
     let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": "probe"}))).await;
     assert_eq!(code, 201, "{r}");
     let probe = r["id"].as_i64().unwrap();
-    let probe_ws = connect(port, r["token"].as_str().unwrap(), "probe", aros_agent::agent::runtime::NO_DELAY && !opts.nagle).await;
+    let prober = probe_estops(port, probe, r["token"].as_str().unwrap().to_string(), aros_agent::agent::runtime::NO_DELAY && !opts.nagle);
+    let connected = prober.connected;
+    tokio::task::spawn_blocking(move || connected.recv_timeout(Duration::from_secs(60)).expect("the probe connects")).await.expect("the probe");
     let big = if opts.big_batches {
         let (code, r) = call(&c, port, "POST", "/api/v1/robots", Some(json!({"name": "big"}))).await;
         assert_eq!(code, 201, "{r}");
@@ -598,7 +619,7 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
     let started = Instant::now();
     let stop = started + Duration::from_secs_f64(seconds);
     let poller = poll_health(port, stop);
-    let prober = probe_estops(port, probe, probe_ws, stop);
+    prober.go.send(stop).expect("the probe waits for the load");
     let sign_ins = opts.sign_in_flood.then(|| flood_sign_ins(port, stop));
     let big = big.map(|(trial, ws)| tokio::spawn(big_batches(ws, trial, stop)));
     let tasks: Vec<_> = ready.into_iter().map(|(trial, ws)| tokio::spawn(async move { (trial, drive(ws, trial, mode, opts.in_step, stop).await) })).collect();
@@ -608,7 +629,8 @@ async fn row(agents: usize, mode: Mode, seconds: f64, backend: Backend, opts: Op
     }
     let elapsed = started.elapsed().as_secs_f64();
     let mut h = tokio::task::spawn_blocking(move || poller.join().expect("the health poller")).await.expect("the health poller");
-    let mut estops = tokio::task::spawn_blocking(move || prober.join().expect("the e-stop probe")).await.expect("the e-stop probe");
+    let presses = prober.presses;
+    let mut estops = tokio::task::spawn_blocking(move || presses.join().expect("the e-stop probe")).await.expect("the e-stop probe");
     eprintln!("{tag}: {} e-stops pressed during the load", estops.len());
     if let Some(f) = sign_ins {
         let n = tokio::task::spawn_blocking(move || f.join().unwrap_or(0)).await.unwrap_or(0);
@@ -698,6 +720,9 @@ async fn pg_bytes(url: &str) -> u64 {
     n as u64
 }
 
+/// How many nice steps the load runs below the server (`--load-nice`).
+static LOAD_NICE: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
 /// Stops the benchmark on a bad argument, naming it.
 fn usage(problem: &str) -> ! {
     eprintln!("ingest bench: {problem}");
@@ -734,7 +759,19 @@ fn main() {
             rows = vec![(Mode::Flood, 1), (Mode::Flood, 10), (Mode::RealTime, 100)];
         }
     }
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    // `--load-nice N`: the load (the agents, the sign-in flood, the big
+    // batches) runs N nice steps below the server, PostgreSQL and the
+    // probes, standing for machines elsewhere: on the field the robots and
+    // an attacker do not share the server's cores.
+    let load_nice: i32 = args.iter().position(|a| a == "--load-nice").map_or(0, |i| {
+        args.get(i + 1).and_then(|s| s.parse().ok()).filter(|n| (0..=19).contains(n)).unwrap_or_else(|| usage("--load-nice takes 0 to 19"))
+    });
+    LOAD_NICE.store(load_nice, std::sync::atomic::Ordering::Relaxed);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .on_thread_start(move || aros_server::priority::lower_this_thread(load_nice))
+        .enable_all()
+        .build()
+        .unwrap();
     let postgres = std::env::var(aros_server::db::TEST_POSTGRES).is_ok();
     let backends: &[Backend] = match args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map(String::as_str) {
         Some("sqlite") => &[Backend::Sqlite],

@@ -38,6 +38,7 @@ pub mod listener;
 pub mod live_event;
 pub mod mcap_export;
 pub mod outbox;
+pub mod priority;
 pub mod replicas;
 pub mod safety;
 pub mod sessions;

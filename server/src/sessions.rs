@@ -6,8 +6,9 @@
 //! request and operator's e-stop request would wait behind those sessions'
 //! wake-ups in one run queue. So each upgraded link is handed to workers of
 //! its own ([`Sessions::spawn`]), and the API's workers stay free for
-//! requests. What the operating system gives each side is its business:
-//! both are ordinary threads.
+//! requests. Its threads run below the API's in priority
+//! ([`crate::priority`]), so when the cores are busy the operating system
+//! runs an e-stop request before the next batch.
 //!
 //! An agent link's connection is also served here from its first byte
 //! ([`crate::listener`] sees its request line): its socket is registered
@@ -45,7 +46,9 @@ impl Drop for Owned {
 impl Sessions {
     /// A runtime with `workers` threads (at least one), named `aros-link`.
     pub fn start(workers: usize) -> std::io::Result<Self> {
-        let rt = Builder::new_multi_thread().worker_threads(workers.max(1)).thread_name("aros-link").enable_all().build()?;
+        let rt = Builder::new_multi_thread().worker_threads(workers.max(1)).thread_name("aros-link")
+            .on_thread_start(|| crate::priority::lower_this_thread(crate::priority::DATA_PLANE_NICE))
+            .enable_all().build()?;
         Ok(Self(Arc::new(Owned(Some(rt)))))
     }
 

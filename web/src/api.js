@@ -4,9 +4,20 @@
 // becomes an ApiError with the server's message and, when the server names
 // one, the request field it is about (`field`, e.g. "weights.q[0]").
 
+/** A server message as a person reads it: the server quotes names the
+ * way code does (`` `params`: parameter `k_px` must be … ``); the page says
+ * “k_px” must be …, the request's own nesting left out. */
+export function readable(message) {
+  return String(message)
+    .replace(/^`params`: parameter `([^`]*)`/, '“$1”')
+    .replace(/^`params`: /, '')
+    .replace(/`([^`]*)`/g, '“$1”');
+}
+
 export class ApiError extends Error {
   constructor(status, body) {
-    super(body?.message || `HTTP ${status}`);
+    super(readable(body?.message || `HTTP ${status}`));
+    this.raw = body?.message || null;
     this.status = status;
     this.code = body?.error || 'error';
     this.field = body?.field || null;

@@ -2,13 +2,15 @@
 // orchard map (metres on both axes, equal scale), and time-series charts
 // for tracking errors, commands and solver times.
 //
-// How every chart behaves, the same everywhere: drag pans; the wheel zooms
-// only with Ctrl (or ⌘) held, so that scrolling the page over a chart
-// scrolls the page; pinch zooms on a tablet; a double-click or the "Reset
-// zoom" button goes back to the full view. Charts of one figure share their
+// How every chart behaves, the same everywhere: a mouse drag pans; the
+// wheel zooms only with Ctrl (or ⌘) held, and one finger scrolls the page,
+// so that scrolling over a chart scrolls the page; two fingers pinch to
+// zoom (the map keeps equal scales); a double-click or the "Reset zoom"
+// button goes back to the full view. Charts of one figure share their
 // x-range when linked (`linkX`). Tooltips and axes carry units. A replay
 // or a hover sets a cursor (a vertical line at one time) on every chart of
-// a page. Figures export as PNG and as SVG.
+// a page. Every canvas is named and has a text summary. Figures export as
+// PNG at print resolution and as SVG, their legends below the plot.
 
 import { Chart, registerables } from 'chart.js';
 import zoomPlugin from 'chartjs-plugin-zoom';
@@ -26,6 +28,7 @@ const pointCount = {
   afterUpdate(chart) {
     const n = chart.data.datasets.reduce((a, d) => a + d.data.filter((p) => p && p.y != null).length, 0);
     chart.canvas.dataset.points = String(n);
+    summarize(chart);
     // The largest step in x of the first series of a time chart: a live
     // chart that misses samples shows it as a gap [s].
     if (chart.config.type === 'line') {
@@ -36,6 +39,68 @@ const pointCount = {
     }
   },
 };
+
+let described = 0;
+
+/** Gives a chart's canvas an accessible name (an image named `name`) and a
+ * text summary of what it draws, kept up to date from its data by
+ * [`summarize`]; the summary is a visually hidden paragraph after the
+ * canvas, which the canvas points to (`aria-describedby`). */
+export function describe(canvas, name) {
+  canvas.setAttribute('role', 'img');
+  canvas.setAttribute('aria-label', name);
+  const p = h('p', { id: `chart-summary-${++described}`, class: 'visually-hidden', dataset: { testid: 'chart-summary' } });
+  canvas.setAttribute('aria-describedby', p.id);
+  canvas.$summary = p;
+  canvas.$name = name;
+  if (canvas.isConnected) canvas.after(p);
+  else queueMicrotask(() => canvas.after(p));
+}
+
+const range = (vals, unit) => {
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const v of vals) {
+    if (v == null || !Number.isFinite(v)) continue;
+    lo = Math.min(lo, v);
+    hi = Math.max(hi, v);
+  }
+  const u = unit ? ` ${unit}` : '';
+  return Number.isFinite(lo) ? `${lo.toFixed(2)} to ${hi.toFixed(2)}${u}` : 'no data';
+};
+
+/** Writes the chart's text summary: per legend entry, the range of its
+ * values (a map: of x and y; a time chart: of y, over the time drawn).
+ * A live chart redraws 25 times a second; its summary is rewritten at most
+ * once a second. */
+function summarize(chart) {
+  const p = chart.canvas.$summary;
+  if (!p) return;
+  const now = performance.now();
+  if (chart.$summarized && now - chart.$summarized < 1000) return;
+  chart.$summarized = now;
+  const parts = legendEntries(chart).map((e) => {
+    const pts = e.indices.flatMap((i) => chart.data.datasets[i].data).filter((q) => q && q.y != null);
+    const unit = chart.data.datasets[e.indices[0]].unit;
+    if (!pts.length) return `${e.label}: no data`;
+    if (chart.config.type === 'scatter')
+      return `${e.label}: ${pts.length} points, x ${range(
+        pts.map((q) => q.x),
+        unit,
+      )}, y ${range(
+        pts.map((q) => q.y),
+        unit,
+      )}`;
+    return `${e.label}: ${range(
+      pts.map((q) => q.y),
+      unit,
+    )} from t = ${range(
+      pts.map((q) => q.x),
+      's',
+    )}`;
+  });
+  p.textContent = `${chart.canvas.$name}. ${parts.length ? parts.join('; ') : 'Nothing drawn yet'}.`;
+}
 
 /** A white page behind the chart, so that an exported PNG is not transparent. */
 const whiteBackground = {
@@ -86,6 +151,78 @@ export const CONTROLLER_COLORS = {
   tbnmpc: '#9467bd',
   mpsmc: '#8c564b',
 };
+
+/** The colour of a controller's `k`-th run (0-based) in one figure: the
+ * controller's own hue, darker and lighter by turns for its further runs,
+ * so that a colour always says which controller drew the line; `dash`
+ * tells its runs apart without colour. */
+export function runStyle(controller, k = 0) {
+  const base = CONTROLLER_COLORS[controller] ?? `hsl(${[...String(controller)].reduce((a, c) => a * 31 + c.charCodeAt(0), 7) % 360} 55% 40%)`;
+  const steps = [0, -0.35, 0.3, -0.55, 0.5];
+  const f = steps[k % steps.length];
+  const dashes = [[], [6, 3], [2, 2], [8, 3, 2, 3], [12, 4]];
+  return { color: f === 0 ? base : mix(base, f < 0 ? '#000000' : '#ffffff', Math.abs(f)), dash: dashes[k % dashes.length] };
+}
+
+/** `a` moved a fraction `f` of the way to `b` (both #rrggbb; `a` may be hsl(), kept as is). */
+function mix(a, b, f) {
+  if (!/^#[0-9a-f]{6}$/i.test(a)) return a;
+  const ch = (c, i) => parseInt(c.slice(1 + 2 * i, 3 + 2 * i), 16);
+  const out = [0, 1, 2].map((i) => Math.round(ch(a, i) + (ch(b, i) - ch(a, i)) * f));
+  return `#${out.map((v) => v.toString(16).padStart(2, '0')).join('')}`;
+}
+
+/** The legend of a chart, the same on screen and in an exported SVG: one
+ * entry per `legendGroup` (a controller's runs collapse into one entry,
+ * "PD (3 runs)"), the other datasets as themselves, none for a dataset
+ * marked `hideInLegend`. Each entry lists the datasets it stands for. */
+export function legendEntries(chart) {
+  const out = [];
+  const groups = new Map();
+  chart.data.datasets.forEach((d, i) => {
+    if (d.hideInLegend) return;
+    const color = d.borderColor || d.backgroundColor || '#000';
+    if (d.legendGroup) {
+      const g = groups.get(d.legendGroup);
+      if (g) {
+        g.indices.push(i);
+        return;
+      }
+      const e = { label: d.legendGroup, color: d.legendColor || color, dash: [], indices: [i] };
+      groups.set(d.legendGroup, e);
+      out.push(e);
+    } else out.push({ label: d.label, color, dash: d.borderDash || [], indices: [i] });
+  });
+  for (const e of groups.values()) if (e.indices.length > 1) e.label = `${e.label} (${e.indices.length} runs)`;
+  return out;
+}
+
+/** Chart.js legend options over [`legendEntries`]: a click shows or hides
+ * every dataset of the entry. */
+function legendOptions() {
+  return {
+    position: 'bottom',
+    labels: {
+      boxHeight: 10,
+      generateLabels: (chart) =>
+        legendEntries(chart).map((e) => ({
+          text: e.label,
+          fillStyle: e.color,
+          strokeStyle: e.color,
+          lineDash: e.dash,
+          hidden: e.indices.every((i) => !chart.isDatasetVisible(i)),
+          datasetIndex: e.indices[0],
+          indices: e.indices,
+        })),
+    },
+    onClick: (_, item, legend) => {
+      const chart = legend.chart;
+      const show = item.indices.every((i) => !chart.isDatasetVisible(i));
+      item.indices.forEach((i) => chart.setDatasetVisibility(i, show));
+      chart.update('none');
+    },
+  };
+}
 
 /** One colour per robot, by its id, the same on every page; none is a
  * segment colour. */
@@ -169,6 +306,7 @@ export function fitEqual(chart, bounds, pad = 2) {
   }
   Object.assign(chart.options.scales.x, { min: x0, max: x1 });
   Object.assign(chart.options.scales.y, { min: y0, max: y1 });
+  chart.$scale = (x1 - x0) / w;
   chart.update('none');
 }
 
@@ -184,12 +322,53 @@ export function boundsOf(points) {
   return Number.isFinite(b.x0) ? b : null;
 }
 
-/** Zoom and pan: the wheel needs Ctrl (⌘ on a Mac), drag pans, pinch zooms. */
+/** Zoom and pan: the wheel needs Ctrl (⌘ on a Mac), a mouse drag pans,
+ * two fingers pinch to zoom. One finger is the page's: it scrolls, never
+ * pans a chart (a page of charts could not be scrolled on a phone). */
 function zoomOptions(mode) {
   return {
-    pan: { enabled: true, mode, onPanComplete: ({ chart }) => chart.$onRange?.(chart) },
-    zoom: { wheel: { enabled: true, modifierKey: 'ctrl' }, pinch: { enabled: true }, mode, onZoomComplete: ({ chart }) => chart.$onRange?.(chart) },
+    pan: { enabled: true, mode, onPanStart: ({ event }) => event.pointerType !== 'touch', onPanComplete: ({ chart }) => chart.$onRange?.(chart) },
+    zoom: {
+      wheel: { enabled: true, modifierKey: 'ctrl' },
+      pinch: { enabled: true },
+      mode,
+      onZoom: ({ chart }) => chart.$keepEqual?.(chart),
+      onZoomComplete: ({ chart }) => chart.$onRange?.(chart),
+    },
   };
+}
+
+/** The browser keeps one-finger scrolling over a chart (the zoom plugin's
+ * Hammer.js claims every touch with `touch-action: none`); two-finger
+ * gestures still reach the plugin's pinch. */
+function touchScrolls(canvas) {
+  canvas.style.touchAction = 'pan-x pan-y';
+}
+
+/** Metres per pixel of a chart's x and y axes. */
+export function scaleOf(chart) {
+  const { left, right, top, bottom } = chart.chartArea;
+  return { x: (chart.scales.x.max - chart.scales.x.min) / (right - left), y: (chart.scales.y.max - chart.scales.y.min) / (bottom - top) };
+}
+
+/** Keeps a map at one metre per metre: a pinch whose fingers are not on a
+ * diagonal zooms one axis only (the plugin's `pinchAxes`); the other axis
+ * follows it about its centre. */
+function keepEqual(chart) {
+  const area = chart.chartArea;
+  if (!area) return;
+  const s = scaleOf(chart);
+  if (!(s.x > 0 && s.y > 0) || Math.abs(s.x - s.y) <= 1e-9 * Math.max(s.x, s.y)) return;
+  const last = chart.$scale ?? Math.sqrt(s.x * s.y);
+  const target = Math.abs(s.x - last) >= Math.abs(s.y - last) ? s.x : s.y;
+  const cx = (chart.scales.x.max + chart.scales.x.min) / 2;
+  const cy = (chart.scales.y.max + chart.scales.y.min) / 2;
+  const hw = (target * (area.right - area.left)) / 2;
+  const hh = (target * (area.bottom - area.top)) / 2;
+  Object.assign(chart.options.scales.x, { min: cx - hw, max: cx + hw });
+  Object.assign(chart.options.scales.y, { min: cy - hh, max: cy + hh });
+  chart.$scale = target;
+  chart.update('none');
 }
 
 /** A value with its unit, for tooltips. */
@@ -212,7 +391,8 @@ function onDoubleClick(chart) {
  * and draw only the index range it finds by bisection, which hid trees and
  * rows inside a zoomed view) and must not be told it is sorted
  * (`normalized: false`). */
-export function mapChart(canvas, datasets, { onResize } = {}) {
+export function mapChart(canvas, datasets, { onResize, name = 'Map' } = {}) {
+  describe(canvas, name);
   const chart = new Chart(canvas, {
     type: 'scatter',
     data: { datasets },
@@ -225,20 +405,24 @@ export function mapChart(canvas, datasets, { onResize } = {}) {
         y: { type: 'linear', title: { display: true, text: 'y [m] (map frame, north)' } },
       },
       plugins: {
-        legend: { position: 'bottom', labels: { filter: (item, data) => !data.datasets[item.datasetIndex].hideInLegend } },
+        legend: legendOptions(),
         zoom: zoomOptions('xy'),
         tooltip: { callbacks: { label: (c) => `${c.dataset.label}: x ${withUnit(c.parsed.x, 'm', 2)}, y ${withUnit(c.parsed.y, 'm', 2)}` } },
       },
     },
   });
+  chart.$keepEqual = keepEqual;
+  touchScrolls(canvas);
   onDoubleClick(chart);
   return chart;
 }
 
 /** A time-series chart: x is trial time [s]; `series` are {label, color,
- * data: [{x, y}], dash?, unit?}; `unit` is the y unit for the tooltip
- * (a series may name its own). Data must be sorted by t. */
-export function timeChart(canvas, { title, yLabel, unit, series }) {
+ * data: [{x, y}], dash?, unit?, group?, groupColor?}; `unit` is the y unit
+ * for the tooltip (a series may name its own); series of one `group` share
+ * a legend entry. Data must be sorted by t. */
+export function timeChart(canvas, { title, name, yLabel, unit, series }) {
+  describe(canvas, name || `${title || yLabel} over time`);
   const chart = new Chart(canvas, {
     type: 'line',
     data: {
@@ -252,6 +436,8 @@ export function timeChart(canvas, { title, yLabel, unit, series }) {
         pointRadius: 0,
         spanGaps: true,
         unit: s.unit ?? unit,
+        legendGroup: s.group,
+        legendColor: s.groupColor,
       })),
     },
     options: {
@@ -261,7 +447,7 @@ export function timeChart(canvas, { title, yLabel, unit, series }) {
       scales: { x: { type: 'linear', title: { display: true, text: 't [s]' } }, y: { title: { display: true, text: yLabel } } },
       plugins: {
         title: { display: !!title, text: title },
-        legend: { position: 'bottom' },
+        legend: legendOptions(),
         zoom: zoomOptions('x'),
         tooltip: {
           callbacks: {
@@ -272,6 +458,7 @@ export function timeChart(canvas, { title, yLabel, unit, series }) {
       },
     },
   });
+  touchScrolls(canvas);
   onDoubleClick(chart);
   return chart;
 }
@@ -310,15 +497,33 @@ export function setCursor(charts, t) {
 
 /** A chart as an SVG document, drawn from the chart's own scales: axes
  * with their ticks and titles, every visible dataset as a polyline (a
- * scatter dataset without a line as circles), the title and a legend. */
+ * scatter dataset without a line as circles), the title, and the legend
+ * below the plot ([`legendEntries`]), never over it. */
 export function chartSvg(chart) {
   const { width, height } = chart;
   const { left, right, top, bottom } = chart.chartArea;
   const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;' })[c]);
   const xs = chart.scales.x;
   const ys = chart.scales.y;
+  // The legend goes below the plot, where the chart draws its own, in
+  // rows that wrap at the chart's width; the document grows to hold it.
+  const entries = legendEntries(chart).filter((e) => e.indices.some((i) => chart.isDatasetVisible(i)));
+  const legendTop = chart.legend?.options?.display !== false && chart.legend?.top != null ? chart.legend.top + 4 : height + 4;
+  const placed = [];
+  let lx = 8;
+  let ly = legendTop + 10;
+  for (const e of entries) {
+    const w = 28 + 6.2 * String(e.label).length + 14;
+    if (lx + w > width - 8 && lx > 8) {
+      lx = 8;
+      ly += 16;
+    }
+    placed.push({ ...e, x: lx, y: ly });
+    lx += w;
+  }
+  const svgHeight = Math.max(height, entries.length ? ly + 10 : height);
   const out = [
-    `<svg xmlns="http://www.w3.org/2000/svg" width="${width}" height="${height}" viewBox="0 0 ${width} ${height}" font-family="sans-serif" font-size="11">`,
+    `<svg xmlns="http://www.w3.org/2000/svg" width="${width}" height="${svgHeight}" viewBox="0 0 ${width} ${svgHeight}" font-family="sans-serif" font-size="11">`,
     `<rect width="100%" height="100%" fill="#fff"/>`,
     `<defs><clipPath id="area"><rect x="${left}" y="${top}" width="${right - left}" height="${bottom - top}"/></clipPath></defs>`,
   ];
@@ -340,7 +545,6 @@ export function chartSvg(chart) {
   const title = chart.options.plugins?.title?.display ? chart.options.plugins.title.text : null;
   if (title) out.push(`<text x="${width / 2}" y="14" text-anchor="middle" font-weight="bold">${esc(title)}</text>`);
   out.push('<g clip-path="url(#area)">');
-  const legend = [];
   chart.data.datasets.forEach((d, i) => {
     if (!chart.isDatasetVisible(i)) return;
     const color = d.borderColor || d.backgroundColor || '#000';
@@ -367,13 +571,14 @@ export function chartSvg(chart) {
         );
       }
     }
-    if (!d.hideInLegend) legend.push([d.label, color]);
   });
   out.push('</g>');
-  legend.forEach(([label, color], i) => {
-    const y = top + 12 + i * 14;
-    out.push(`<rect x="${right - 150}" y="${y - 8}" width="10" height="10" fill="${color}"/><text x="${right - 136}" y="${y + 1}">${esc(label)}</text>`);
-  });
+  for (const e of placed) {
+    const dash = e.dash?.length ? ` stroke-dasharray="${e.dash.join(' ')}"` : '';
+    out.push(
+      `<line x1="${e.x}" y1="${e.y - 4}" x2="${e.x + 22}" y2="${e.y - 4}" stroke="${e.color}" stroke-width="3"${dash}/><text x="${e.x + 28}" y="${e.y}">${esc(e.label)}</text>`,
+    );
+  }
   out.push('</svg>');
   return out.join('\n');
 }
@@ -385,15 +590,42 @@ function save(name, href) {
   a.remove();
 }
 
-/** Reset, PNG and SVG buttons for a chart; `name` is the file's stem. */
-export function chartTools(chart, name) {
+/** Width of an exported PNG [px]: 2400 px is 20 cm at 300 dpi. */
+export const PRINT_WIDTH = 2400;
+
+/** The chart drawn again at a pixel ratio that makes it PRINT_WIDTH wide,
+ * as a PNG data URL; the chart on screen is restored after. */
+export function printImage(chart) {
+  const ratio = Math.max(2, PRINT_WIDTH / Math.max(1, chart.width));
+  const before = chart.options.devicePixelRatio;
+  chart.options.devicePixelRatio = ratio;
+  chart.resize();
+  const url = chart.toBase64Image('image/png', 1);
+  chart.options.devicePixelRatio = before;
+  chart.resize();
+  return url;
+}
+
+/** Reset, PNG and SVG buttons for a chart; `name` is the file's stem and
+ * `label` the chart's name, which each button says it acts on. */
+export function chartTools(chart, name, label = chart.canvas.$name || name) {
   return h(
     'div',
-    { class: 'chart-tools' },
-    h('button', { type: 'button', class: 'small', dataset: { testid: `reset-${name}` }, onclick: () => resetView(chart) }, 'Reset zoom'),
+    { class: 'chart-tools', role: 'group', 'aria-label': `${label}: zoom and export` },
     h(
       'button',
-      { type: 'button', class: 'small', dataset: { testid: `png-${name}` }, onclick: () => save(`${name}.png`, chart.toBase64Image('image/png', 1)) },
+      { type: 'button', class: 'small', dataset: { testid: `reset-${name}` }, 'aria-label': `Reset zoom of ${label}`, onclick: () => resetView(chart) },
+      'Reset zoom',
+    ),
+    h(
+      'button',
+      {
+        type: 'button',
+        class: 'small',
+        dataset: { testid: `png-${name}` },
+        'aria-label': `PNG of ${label}`,
+        onclick: () => save(`${name}.png`, printImage(chart)),
+      },
       'PNG',
     ),
     h(
@@ -402,6 +634,7 @@ export function chartTools(chart, name) {
         type: 'button',
         class: 'small',
         dataset: { testid: `svg-${name}` },
+        'aria-label': `SVG of ${label}`,
         onclick: () => {
           const url = URL.createObjectURL(new Blob([chartSvg(chart)], { type: 'image/svg+xml' }));
           save(`${name}.svg`, url);

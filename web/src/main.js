@@ -10,6 +10,7 @@ import { can, forgetSession, loadSession, session, signIn, signOut, whenUnauthor
 import { connect, disconnect, store, subscribe } from './store.js';
 import { h, route } from './dom.js';
 import { installEstop } from './estop.js';
+import { allowRoles, showActive } from './nav.js';
 import * as fleet from './pages/fleet.js';
 import * as orchard from './pages/orchard.js';
 import * as start from './pages/start.js';
@@ -64,15 +65,15 @@ function showSession() {
   document.body.classList.remove('loading');
   document.body.classList.toggle('signed-out', !session);
   who.textContent = session ? `${session.name} (${session.role})` : '';
-  document.querySelectorAll('#nav a[data-role]').forEach((a) => (a.hidden = !can(a.dataset.role)));
+  allowRoles(can);
 }
 
 function render() {
   if (cleanup) cleanup();
   cleanup = null;
   const r = route();
-  document.querySelectorAll('#nav a').forEach((a) => a.classList.toggle('active', a.getAttribute('href') === `#/${r.page}`));
   showSession();
+  showActive(r.page);
   if (!session || r.page === 'signin') {
     signinPage(view);
     return;

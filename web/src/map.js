@@ -24,7 +24,10 @@ export function createMap(container, { orchardId, pathId, only = null, height = 
   let closed = false; // after destroy(): late fetches and frames do nothing
   const robotSets = new Map(); // robot id -> {trail, pose, target}
   let replaySets = null;
-  const chart = mapChart(canvas, [], { onResize: () => requestAnimationFrame(refit) });
+  const chart = mapChart(canvas, [], {
+    onResize: () => requestAnimationFrame(refit),
+    name: 'Orchard map: tree rows, trees, the path and the robots (x east, y north, metres)',
+  });
   chart.$reset = () => {
     chart.resetZoom('none');
     refit();

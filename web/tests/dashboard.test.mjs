@@ -337,7 +337,8 @@ test('a two-seed simulation batch lands on a comparison with the paper beside ou
   await until(async () => (await t2.count()) === 9, 30000, 'six runs and three paper rows in Table 2');
   const rows = await t2.allTextContents();
   assert.match(rows[0], /^PD/, 'PD first, the baseline');
-  assert.match(rows[0], /\+0\.0 %/, 'the baseline improves on itself by 0 %');
+  // Improvements are over the mean of PD's two seeds, not over one of them.
+  assert.match(await page.locator('[data-testid="table2"] caption').textContent(), /improvement over PD, the mean of its 2 runs \(#\d+, #\d+\)/);
   assert.ok(
     rows.some((r) => /^paper: NMPC0\.11860\.10870\.01950\.03200\.02950\.3083\+149\.0 %/.test(r)),
     rows.join('\n'),
@@ -346,6 +347,16 @@ test('a two-seed simulation batch lands on a comparison with the paper beside ou
   assert.match(await page.locator('[data-testid="table2"] th').nth(6).getAttribute('title'), /sum of the five RMSE/);
   const seeds = await page.locator('[data-testid="seeds"] tbody tr').allTextContents();
   assert.equal(seeds.length, 3, seeds.join('\n'));
+  const seedHead = await page.locator('[data-testid="seeds"] thead th').allTextContents();
+  for (const col of ['RMSE v', 'RMSE ω', 'Improvement (RMSE sum)', 'Improvement (IAC sum)'])
+    assert.ok(
+      seedHead.some((h) => h.startsWith(col)),
+      `mean ± σ has ${col}: ${seedHead}`,
+    );
+  assert.match(seeds[0], /^PD.*\+0\.0 %/, "the baseline's mean improves on itself by 0 %");
+  // A column's meaning opens on a press, not only on hover.
+  await page.locator('[data-testid="table2"] thead button.info').first().click();
+  assert.match(await page.locator('[data-testid="table2-help"]').textContent(), /RMSE of the x position/);
   assert.ok(
     seeds.every((r) => /2 \(1, 2\).*±/.test(r)),
     seeds.join('\n'),
@@ -363,6 +374,35 @@ test('a two-seed simulation batch lands on a comparison with the paper beside ou
     await until(async () => (await points(c)) > 500, 20000, `${c} to plot every trial`);
   }
   assert.ok(await onChart('fig8', (c) => c.data.datasets.some((d) => d.label === 'trees' && d.data.length > 50)), "Fig. 8 has the orchard's trees");
+  // Colours come from the controller: one legend entry and one hue per
+  // controller, its runs told apart by shade and dash.
+  for (const c of ['fig8', 'fig7-x', 'fig9-v']) {
+    const legend = await onChart(c, (ch) => ch.legend.legendItems.map((i) => i.text));
+    for (const k of ['PD (2 runs)', 'CLF (2 runs)', 'NMPC (2 runs)']) assert.ok(legend.includes(k), `${c}'s legend: ${legend}`);
+    assert.ok(legend.filter((t) => / #\d+$/.test(t)).length === 0, `${c}'s legend collapses runs by controller: ${legend}`);
+  }
+  const styles = await onChart('fig7-x', (ch) => ch.data.datasets.map((d) => [d.legendGroup, d.legendColor, d.borderColor, JSON.stringify(d.borderDash)]));
+  const byController = new Map();
+  for (const [group, color] of styles) byController.set(group, [...(byController.get(group) || []), color]);
+  assert.equal(byController.size, 3);
+  for (const [group, colors] of byController) assert.equal(new Set(colors).size, 1, `${group}'s runs share its colour`);
+  assert.equal(new Set([...byController.values()].map((c) => c[0])).size, 3, 'each controller its own colour');
+  assert.equal(new Set(styles.map((s) => s[2] + s[3])).size, 6, 'every run is drawn differently');
+  // The legend does not squeeze the plot.
+  const plotHeight = await onChart('fig7-x', (ch) => ch.chartArea.bottom - ch.chartArea.top);
+  assert.ok(plotHeight >= 150, `Fig. 7's plot is ${plotHeight} px tall`);
+  // Every canvas is named and summarised in text.
+  for (const c of ['fig8', 'fig7-x', 'fig9-omega']) {
+    const a11y = await page.locator(`canvas[data-testid="${c}"]`).evaluate((el) => ({
+      role: el.getAttribute('role'),
+      name: el.getAttribute('aria-label'),
+      summary: document.getElementById(el.getAttribute('aria-describedby'))?.textContent || '',
+    }));
+    assert.equal(a11y.role, 'img');
+    assert.match(a11y.name, /^Fig\. \d/);
+    assert.match(a11y.summary, /PD \(2 runs\): -?\d/, `${c}'s summary: ${a11y.summary}`);
+  }
+  assert.match(await page.locator('[data-testid^="png-fig7-x"]').getAttribute('aria-label'), /PNG of Fig\. 7: x_e/);
   // Fig. 7 and 9 zoom together, and reset together.
   const xr = (c) => onChart(c, (ch) => [ch.scales.x.min, ch.scales.x.max]);
   const full = await xr('fig7-y');
@@ -381,16 +421,19 @@ test('a two-seed simulation batch lands on a comparison with the paper beside ou
   assert.match(readFileSync(await csv.path(), 'utf8'), /^seq,t,x,y/);
   const [png] = await Promise.all([page.waitForEvent('download'), page.locator('[data-testid^="png-fig8"]').click()]);
   assert.equal(png.suggestedFilename(), `fig8-${ids.join('-')}.png`);
-  assert.equal(
-    readFileSync(await png.path())
-      .subarray(1, 4)
-      .toString(),
-    'PNG',
-  );
+  const pngBytes = readFileSync(await png.path());
+  assert.equal(pngBytes.subarray(1, 4).toString(), 'PNG');
+  assert.ok(pngBytes.readUInt32BE(16) >= 2400, `the PNG is ${pngBytes.readUInt32BE(16)} px wide, print resolution`);
   const [svg] = await Promise.all([page.waitForEvent('download'), page.locator('[data-testid^="svg-fig9-v"]').click()]);
   const svgText = readFileSync(await svg.path(), 'utf8');
   assert.match(svgText, /^<svg xmlns="http:\/\/www\.w3\.org\/2000\/svg"/);
   assert.ok((svgText.match(/<polyline/g) || []).length >= 7, 'every series is a polyline');
+  // The legend lies below the plot's frame, not over it.
+  const frame = /<rect x="[\d.]+" y="([\d.]+)" width="[\d.]+" height="([\d.]+)" fill="none"/.exec(svgText);
+  const plotBottom = Number(frame[1]) + Number(frame[2]);
+  const legendYs = [...svgText.matchAll(/<line x1="[\d.]+" y1="([\d.]+)" x2="[\d.]+" y2="[\d.]+" stroke="[^"]+" stroke-width="3"/g)].map((m) => Number(m[1]));
+  assert.ok(legendYs.length >= 4, 'the SVG has its legend');
+  assert.ok(Math.min(...legendYs) > plotBottom, `legend at y ≥ ${Math.min(...legendYs)}, plot ends at ${plotBottom}`);
   const links = await page.locator('[data-testid="exports"] a').evaluateAll((as) => as.map((a) => a.getAttribute('href')));
   assert.ok(!links.some((h) => h.includes('token')), 'no token in a link');
   const unauthorized = await fetch(`${srv.base}${links.find((h) => h.includes('format=csv'))}`);
@@ -399,7 +442,15 @@ test('a two-seed simulation batch lands on a comparison with the paper beside ou
   // Changing the baseline recomputes the improvements.
   const clf = await page.locator('#baseline option', { hasText: 'CLF' }).first().getAttribute('value');
   await page.selectOption('#baseline', clf);
-  await until(async () => (await t2.allTextContents()).some((r) => /^CLF #\d+.*\+0\.0 %/.test(r)), 10000, 'CLF as the baseline');
+  await until(
+    async () => /improvement over CLF, the mean of its 2 runs/.test(await page.locator('[data-testid="table2"] caption').textContent()),
+    10000,
+    'CLF as the baseline',
+  );
+  assert.match(
+    (await page.locator('[data-testid="seeds"] tbody tr').allTextContents()).find((r) => r.startsWith('CLF')),
+    /\+0\.0 %/,
+  );
 });
 
 test('the trials list groups the batch, shows the field and tags, and marks partial metrics', async () => {

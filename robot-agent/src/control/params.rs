@@ -10,6 +10,7 @@
 
 pub use crate::control::check::ParamError;
 pub use crate::control::variant::Variant;
+use crate::control::Limits;
 use crate::control::{clf::ClfParams, mpsmc::MpsmcParams, nmpc::NmpcParams, pd::PdParams, smc::SmcParams, tbnmpc::TbnmpcParams};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -97,6 +98,18 @@ impl ControllerParams {
             Self::Mpsmc(x) => x.variant = variant,
         }
         p
+    }
+
+    /// The command limits these parameters enforce.
+    pub fn limits(&self) -> Limits {
+        match self {
+            Self::Pd(x) => x.limits,
+            Self::Clf(x) => x.limits,
+            Self::Smc(x) => x.limits,
+            Self::Nmpc(x) => x.limits,
+            Self::Tbnmpc(x) => x.limits,
+            Self::Mpsmc(x) => x.limits,
+        }
     }
 
     /// Which variant these parameters are.

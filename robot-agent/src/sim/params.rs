@@ -65,6 +65,12 @@ impl Default for PlatformParams {
 }
 
 impl PlatformParams {
+    /// The most the body can be commanded: every rim at its top speed,
+    /// straight (v) or spinning in place (ω = 2 v_rim / track).
+    pub fn body_limits(&self) -> crate::control::Limits {
+        crate::control::Limits { v_max: self.rim_speed_max, w_max: 2.0 * self.rim_speed_max / self.track }
+    }
+
     /// Encoder counts per wheel revolution.
     pub fn counts_per_wheel_rev(&self) -> f64 {
         self.encoder_cpr as f64 * self.gear_ratio

@@ -1,13 +1,19 @@
 //! Comparisons: the Table 2 and Table 3 metrics of any set of completed
-//! trials, improvements over a baseline trial ((baseline / trial − 1) × 100,
-//! the paper's), and the T-turn analysis.
+//! trials, improvements over a baseline ((baseline / trial − 1) × 100, the
+//! paper's), and the T-turn analysis.
+//!
+//! The baseline is the mean over the baseline trial's runs: every compared
+//! trial of the same controller, variant and path. With one run per
+//! controller that is the paper's comparison; with several seeds, the
+//! improvement of one of the baseline's own runs is its seed noise around
+//! zero, not against one arbitrary seed.
 
 use crate::api::trials;
 use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::lifecycle::TrialStatus;
 use crate::state::AppState;
-use aros_agent::metrics::{improvement_pct, CrossTrack, Iac, Localization, MaxErrors, PaperRow, Rmse, SolverStats, TTurn};
+use aros_agent::metrics::{improvement_pct, CrossTrack, Iac, Localization, MaxErrors, PaperRow, Rmse, SolverStats, TTurn, TrialMetrics};
 use axum::extract::State;
 use serde::{Deserialize, Serialize};
 
@@ -18,7 +24,8 @@ use serde::{Deserialize, Serialize};
 pub struct CreateComparison {
     /// 1 to 50 completed trials.
     pub trial_ids: Vec<i64>,
-    /// The trial the improvements are over (default: the first).
+    /// The trial whose controller the improvements are over (default: the
+    /// first); with several runs of it, over their mean.
     #[serde(default)]
     pub baseline: Option<i64>,
 }
@@ -27,6 +34,9 @@ pub struct CreateComparison {
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct Comparison {
     pub baseline: i64,
+    /// The runs whose mean the improvements are over: the baseline and every
+    /// compared trial of its controller, variant and path.
+    pub baseline_runs: Vec<i64>,
     pub trials: Vec<ComparisonRow>,
 }
 
@@ -92,7 +102,15 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
         };
         loaded.push((t, m));
     }
-    let bm = loaded.iter().find(|(t, _)| t.id == baseline).map(|(_, m)| *m).unwrap_or_default();
+    let (bc, bv, bp) = loaded.iter().find(|(t, _)| t.id == baseline).map(|(t, _)| (t.controller.clone(), t.variant.clone(), t.path_id)).expect("the baseline is loaded");
+    let runs: Vec<_> = loaded.iter().filter(|(t, _)| t.controller == bc && t.variant == bv && t.path_id == bp).collect();
+    let baseline_runs: Vec<i64> = runs.iter().map(|(t, _)| t.id).collect();
+    let bm = TrialMetrics {
+        rmse: Rmse::mean(&runs.iter().map(|(_, m)| m.rmse).collect::<Vec<_>>()),
+        rmse_truth: runs.iter().map(|(_, m)| m.rmse_truth).collect::<Option<Vec<_>>>().map(|r| Rmse::mean(&r)),
+        iac: Iac::mean(&runs.iter().map(|(_, m)| m.iac).collect::<Vec<_>>()),
+        ..Default::default()
+    };
     let rows = loaded
         .into_iter()
         .map(|(t, m)| ComparisonRow {
@@ -127,5 +145,5 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
             },
         })
         .collect();
-    Ok(ApiJson(Comparison { baseline, trials: rows }))
+    Ok(ApiJson(Comparison { baseline, baseline_runs, trials: rows }))
 }

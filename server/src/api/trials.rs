@@ -277,6 +277,8 @@ pub async fn create(
     use aros_agent::link::ServerMsg;
     let kind: ControllerKind = req.controller.parse().map_err(|e: ParamError| ApiError::Invalid(format!("`controller`: {e}")))?;
     let params = ControllerParams::resolve(kind, req.params.as_ref()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
+    // A real robot is not asked for more than its motors can give.
+    params.limits().within(&aros_agent::sim::PlatformParams::default().body_limits()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = $1").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
@@ -345,6 +347,12 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
     use crate::lifecycle::Event;
     let t = load(&st, id).await?;
     let to = t.status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {}", t.status)))?;
+    // A robot is stopped first, straight on its socket: the write below may
+    // wait on storage, and the robot's own report of its end settles the
+    // trial should the write fail (see docs/safety.md).
+    if let Some(robot) = t.robot_id {
+        st.command_now(robot, aros_agent::link::ServerMsg::Stop { trial_id: id }).await;
+    }
     sqlx::query(
         "UPDATE trials SET status = $1, error = COALESCE(error, 'stopped by the operator'), finished_at = $2 WHERE id = $3 AND status IN ('queued', 'running')",
     )
@@ -352,14 +360,18 @@ pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): P
     .bind(now())
     .bind(id)
     .execute(&st.pool)
-    .await?;
-    if let Some(robot) = t.robot_id {
-        st.command(robot, aros_agent::link::ServerMsg::Stop { trial_id: id }).await;
-    } else if st.sims.cancel(id) {
-        sqlx::query("UPDATE trials SET sealed = 1 WHERE id = $1").bind(id).execute(&st.pool).await?;
-    } else {
-        // Queued or running on another replica: it seals it there.
-        st.replicas.cancel_simulation(id).await?;
+    .await
+    .map_err(|e| match t.robot_id {
+        Some(robot) => ApiError::Unavailable(format!("the stop was sent to robot {robot}, but the trial's end could not be stored: {e}")),
+        None => e.into(),
+    })?;
+    if t.robot_id.is_none() {
+        if st.sims.cancel(id) {
+            sqlx::query("UPDATE trials SET sealed = 1 WHERE id = $1").bind(id).execute(&st.pool).await?;
+        } else {
+            // Queued or running on another replica: it seals it there.
+            st.replicas.cancel_simulation(id).await?;
+        }
     }
     st.publish(LiveEvent::Trial { trial_id: id, robot_id: t.robot_id, status: to, reason: Some("stopped by the operator".into()) });
     audit::record(&st.pool, &a, Action::TrialStop, Target { robot_id: t.robot_id, trial_id: Some(id), detail: String::new() }).await;

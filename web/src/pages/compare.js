@@ -10,7 +10,7 @@
 // (the paper's way) or against the simulator's ground truth.
 
 import { downloadLink, get, post } from '../api.js';
-import { CONTROLLER_COLORS, boundsOf, chartTools, fitEqual, linkX, mapChart, orchardDatasets, segmentDatasets, timeChart, xy } from '../charts.js';
+import { boundsOf, chartTools, fitEqual, linkX, mapChart, orchardDatasets, runStyle, segmentDatasets, timeChart, xy } from '../charts.js';
 import { errorBox, fmt, h, pct } from '../dom.js';
 
 /** Controllers with no optimiser: their solve time is not a solver's. */
@@ -50,9 +50,16 @@ function label(row, all) {
   return same ? `${name} #${row.trial_id}` : name;
 }
 
-function colorOf(row, i) {
-  return CONTROLLER_COLORS[row.controller] && i < 12 ? CONTROLLER_COLORS[row.controller] : `hsl(${(i * 67) % 360} 60% 45%)`;
+/** A row's line style: its controller's colour, and which of that
+ * controller's runs it is (shade and dash), from the controller, never
+ * from the row's place in the list. */
+function styleOf(row, all) {
+  const k = all.filter((r) => r.controller === row.controller).findIndex((r) => r.trial_id === row.trial_id);
+  return runStyle(row.controller, Math.max(0, k));
 }
+
+/** A controller's name as a legend groups its runs. */
+const groupOf = (row) => `${row.controller.toUpperCase()}${row.variant === 'paper' ? ' (paper)' : ''}`;
 
 /** A metrics table. `cols` are labels or [label, tooltip]; a row is
  * {cells, baseline?, paper?, values?}: `values[i]` is the number in cell i
@@ -68,6 +75,31 @@ function table(caption, cols, rows, testid) {
       if (vals.length > 1) best.set(`${block}:${i}`, Math.min(...vals));
     }
   }
+  // A column's meaning is shown under the table on a press of its ⓘ (by
+  // mouse, touch or keyboard alike), not only in a hover tooltip.
+  const help = h('p', { class: 'col-help', role: 'status', hidden: true, dataset: { testid: `${testid}-help` } });
+  const info = (label, meaning) =>
+    h(
+      'button',
+      {
+        type: 'button',
+        class: 'info',
+        'aria-label': `What “${label}” means`,
+        'aria-expanded': 'false',
+        onclick: (e) => {
+          const same = !help.hidden && help.dataset.col === label;
+          help.hidden = same;
+          help.dataset.col = label;
+          help.textContent = `${label}: ${meaning}.`;
+          help
+            .closest('.table-scroll')
+            .querySelectorAll('button.info')
+            .forEach((b) => b.setAttribute('aria-expanded', 'false'));
+          e.currentTarget.setAttribute('aria-expanded', String(!same));
+        },
+      },
+      'ⓘ',
+    );
   return h(
     'div',
     { class: 'table-scroll' },
@@ -81,7 +113,7 @@ function table(caption, cols, rows, testid) {
         h(
           'tr',
           {},
-          cols.map((c) => (Array.isArray(c) ? h('th', { title: c[1] }, c[0], h('sup', { class: 'hint' }, ' ⓘ')) : h('th', {}, c))),
+          cols.map((c) => (Array.isArray(c) ? h('th', { title: c[1] }, c[0], ' ', info(c[0], c[1])) : h('th', {}, c))),
         ),
       ),
       h(
@@ -104,6 +136,7 @@ function table(caption, cols, rows, testid) {
         ),
       ),
     ),
+    help,
   );
 }
 
@@ -161,7 +194,7 @@ function metricsCsv(data, truth) {
       r.improvement_pct.iac.sum,
     ].join(','),
   );
-  return `# errors against ${truth ? 'ground truth' : 'the EKF estimate'}; baseline trial ${data.baseline}\n${head.join(',')}\n${lines.join('\n')}\n`;
+  return `# errors against ${truth ? 'ground truth' : 'the EKF estimate'}; baseline: the mean of trials ${(data.baseline_runs || [data.baseline]).join(' ')}\n${head.join(',')}\n${lines.join('\n')}\n`;
 }
 
 export function render(el, r) {
@@ -213,7 +246,13 @@ export function render(el, r) {
     const tk = truth ? 'tturn_truth' : 'tturn';
     const rows = data.trials;
     const base = rows.find((x) => x.trial_id === data.baseline);
-    const bl = base ? label(base, rows) : '?';
+    const baseRuns = rows.filter((x) => (data.baseline_runs || [data.baseline]).includes(x.trial_id));
+    const bl = !base
+      ? '?'
+      : baseRuns.length > 1
+        ? `${groupOf(base)}, the mean of its ${baseRuns.length} runs (${baseRuns.map((x) => `#${x.trial_id}`).join(', ')})`
+        : label(base, rows);
+    const baseMean = (f) => mean(baseRuns.map(f).filter((n) => n != null && Number.isFinite(n)));
     const paperRows = [...new Map(rows.filter((x) => x.paper).map((x) => [x.controller, x])).values()];
     const groups = seedGroups(rows);
     const stateCols = STATES.map(([k, l]) => [l, MEANING[k]]);
@@ -270,8 +309,12 @@ export function render(el, r) {
               ['RMSE x [m]', MEANING.x],
               ['RMSE y [m]', MEANING.y],
               ['RMSE θ [rad]', MEANING.theta],
+              ['RMSE v [m/s]', MEANING.v],
+              ['RMSE ω [rad/s]', MEANING.omega],
               ['IAC sum', MEANING.iac_sum],
               ['large vs small T-turn', MEANING.tturn],
+              ['Improvement (RMSE sum)', `${MEANING.improvement}; of this controller's mean over the baseline's mean`],
+              ['Improvement (IAC sum)', `${MEANING.improvement}; of this controller's mean IAC over the baseline's mean`],
             ],
             groups.map((g) => {
               const v = (f) => g.rows.map(f).filter((n) => n != null && Number.isFinite(n));
@@ -296,6 +339,14 @@ export function render(el, r) {
                     4,
                   ),
                   pm(
+                    v((x) => x[rk].v),
+                    4,
+                  ),
+                  pm(
+                    v((x) => x[rk].omega),
+                    4,
+                  ),
+                  pm(
                     v((x) => x.iac.sum),
                     1,
                   ),
@@ -303,6 +354,8 @@ export function render(el, r) {
                     v((x) => x[tk].change_pct),
                     1,
                   )} %`,
+                  pct((baseMean((x) => x[rk].sum) / mean(v((x) => x[rk].sum)) - 1) * 100),
+                  pct((baseMean((x) => x.iac.sum) / mean(v((x) => x.iac.sum)) - 1) * 100),
                 ],
                 values: [
                   null,
@@ -311,7 +364,11 @@ export function render(el, r) {
                   mean(v((x) => x[rk].x)),
                   mean(v((x) => x[rk].y)),
                   mean(v((x) => x[rk].theta)),
+                  mean(v((x) => x[rk].v)),
+                  mean(v((x) => x[rk].omega)),
                   mean(v((x) => x.iac.sum)),
+                  null,
+                  null,
                   null,
                 ],
               };
@@ -413,19 +470,23 @@ export function render(el, r) {
     if (orchard) ds.push(...orchardDatasets(orchard).datasets);
     rows.forEach((x, i) => {
       const s = series[i];
+      const st = styleOf(x, rows);
       ds.push({
         label: label(x, rows),
         data: xy(truth ? s.x : s.x_est, truth ? s.y : s.y_est),
         showLine: true,
         pointRadius: 0,
         borderWidth: 1.2,
-        borderColor: colorOf(x, i),
-        backgroundColor: colorOf(x, i),
+        borderColor: st.color,
+        backgroundColor: st.color,
+        borderDash: st.dash,
+        legendGroup: groupOf(x),
+        legendColor: runStyle(x.controller, 0).color,
         unit: 'm',
       });
     });
     const refit = () => !closed && fitEqual(xyChart, boundsOf(pathPts));
-    const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(refit) });
+    const xyChart = mapChart(xyC, ds, { onResize: () => requestAnimationFrame(refit), name: 'Fig. 8: the paths in the XY plane among the trees' });
     xyChart.$reset = () => {
       xyChart.resetZoom('none');
       refit();
@@ -433,14 +494,35 @@ export function render(el, r) {
     xyBox.append(chartTools(xyChart, `fig8-${ids.join('-')}`));
     charts.push(xyChart);
     requestAnimationFrame(refit);
-    const per = (key) => rows.map((x, i) => ({ label: label(x, rows), color: colorOf(x, i), data: xy(series[i].t, series[i][key]) }));
+    const per = (key) =>
+      rows.map((x, i) => {
+        const st = styleOf(x, rows);
+        return {
+          label: label(x, rows),
+          color: st.color,
+          dash: st.dash,
+          group: groupOf(x),
+          groupColor: runStyle(x.controller, 0).color,
+          data: xy(series[i].t, series[i][key]),
+        };
+      });
     const ref = (key) => ({ label: 'reference', color: '#000', dash: [6, 4], width: 1, data: xy(first.t, first[key]) });
     const time = [
-      [exC, exBox, 'fig7-x', { title: 'x_e', yLabel: 'x_e [m]', unit: 'm', series: per('e_x') }],
-      [eyC, eyBox, 'fig7-y', { title: 'y_e', yLabel: 'y_e [m]', unit: 'm', series: per('e_y') }],
-      [etC, etBox, 'fig7-theta', { title: 'θ_e', yLabel: 'θ_e [rad]', unit: 'rad', series: per('e_theta') }],
-      [vC, vBox, 'fig9-v', { title: 'v', yLabel: 'v [m/s]', unit: 'm/s', series: [...per('v_cmd'), ref('v_ref')] }],
-      [wC, wBox, 'fig9-omega', { title: 'ω', yLabel: 'ω [rad/s]', unit: 'rad/s', series: [...per('omega_cmd'), ref('omega_ref')] }],
+      [exC, exBox, 'fig7-x', { title: 'x_e', name: 'Fig. 7: x_e over time', yLabel: 'x_e [m]', unit: 'm', series: per('e_x') }],
+      [eyC, eyBox, 'fig7-y', { title: 'y_e', name: 'Fig. 7: y_e over time', yLabel: 'y_e [m]', unit: 'm', series: per('e_y') }],
+      [etC, etBox, 'fig7-theta', { title: 'θ_e', name: 'Fig. 7: θ_e over time', yLabel: 'θ_e [rad]', unit: 'rad', series: per('e_theta') }],
+      [
+        vC,
+        vBox,
+        'fig9-v',
+        { title: 'v', name: 'Fig. 9: v command against the reference', yLabel: 'v [m/s]', unit: 'm/s', series: [...per('v_cmd'), ref('v_ref')] },
+      ],
+      [
+        wC,
+        wBox,
+        'fig9-omega',
+        { title: 'ω', name: 'Fig. 9: ω command against the reference', yLabel: 'ω [rad/s]', unit: 'rad/s', series: [...per('omega_cmd'), ref('omega_ref')] },
+      ],
     ].map(([c, box, name, opts]) => {
       const chart = timeChart(c, opts);
       box.append(chartTools(chart, `${name}-${ids.join('-')}`));
