@@ -150,7 +150,7 @@ fn main() {
         p.solver.qp = QpSettings { tol_gap: 1e-9, tol_feas: 1e-9, exact_tol: 1e-9, equilibrate: true, iterative_refinement: true, ..QpSettings::default() };
         build(&ControllerParams::Nmpc(p)).unwrap()
     }));
-    configs.push(("nmpc converged, no first-QP hot start, no box QP (old default)".into(), || {
+    configs.push(("nmpc converged, no first-QP hot start, no box QP".into(), || {
         let mut p = NmpcParams::default();
         p.solver.hot_start_first_qp = false;
         p.solver.box_qp_iterations = 0;

@@ -43,7 +43,7 @@ struct FieldArgs {
     #[arg(long)]
     json: bool,
     /// Controller variant: paper (the equations as printed, e.g. the PD
-    /// without feed-forward) or improved (today's choices).
+    /// without feed-forward) or improved (our choices).
     #[arg(long, default_value = "improved")]
     variant: aros_agent::control::params::Variant,
     /// The world's disturbances as a JSON object (`aros_agent::sim::disturbance`),

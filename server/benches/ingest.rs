@@ -6,8 +6,7 @@
 //! `aros-agent` sends them, each agent at its own phase of the period, as
 //! a fleet's robots are not in step; `--in-step`: all agents' samples at
 //! once). The agents' sockets send each message at once, as `aros-agent`'s
-//! do (`NO_DELAY`); `--nagle`: with Nagle's algorithm on, as `aros-agent`'s
-//! were before 2026-12-22. `--timeline`: each 100 ms of the load's ack
+//! do (`NO_DELAY`); `--nagle`: with Nagle's algorithm on. `--timeline`: each 100 ms of the load's ack
 //! p50/p99 too, on stderr, to see when the slow acks were sent.
 //!
 //! Each row prints samples stored per second, the ack latency (a batch's
@@ -22,7 +21,7 @@
 //! sent.
 //!
 //! ```sh
-//! cargo bench -p aros-server --bench ingest                  # the README's rows
+//! cargo bench -p aros-server --bench ingest                  # the rows of docs/ingest.md
 //! cargo bench -p aros-server --bench ingest -- --quick       # short rows
 //! cargo bench -p aros-server --bench ingest -- flood:10 rt:200 --seconds 5
 //! cargo bench -p aros-server --bench ingest -- flood:200 --sign-in-flood --big-batches   # the e-stop under every flood
@@ -269,8 +268,7 @@ async fn drive(mut ws: Ws, trial: i64, mode: Mode, in_step: bool, stop: Instant)
     // (last seq of the batch, when it was sent)
     let mut outstanding: VecDeque<(u64, Instant)> = VecDeque::new();
     // Samples and statuses spread over their periods, as a fleet's agents
-    // are not in step (`--in-step`: every agent's samples at once, the
-    // benchmark's load before session 8).
+    // are not in step (`--in-step`: every agent's samples at once).
     let phase = (trial % 97) as f64 / 97.0;
     let mut next_send = Instant::now() + if in_step { Duration::ZERO } else { PERIOD.mul_f64(phase) };
     let mut next_status = Instant::now() + STATUS_PERIOD.mul_f64(phase);
@@ -499,9 +497,9 @@ fn busy(window: Duration) -> Option<f64> {
 
 /// Before a row: the dirty pages of the rows before it written out
 /// (`sync`), then up to [`SETTLE`] for the machine to go idle. After a few
-/// rows the kernel's writeback and memory reclaim took 1.3 of the 2 cores
-/// with nothing of ours running (README, session 9), and the next row
-/// measured that. A machine still busy is reported on stderr.
+/// rows the kernel's writeback and memory reclaim can take 1.3 of the 2
+/// cores with nothing of ours running, and the next row would measure
+/// that. A machine still busy is reported on stderr.
 fn settle(tag: &str) {
     let _ = std::process::Command::new("sync").status();
     let deadline = Instant::now() + SETTLE;

@@ -95,7 +95,7 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
                 // A file's connection has no peer to lose; the ping sqlx
                 // sends before each acquire is a round trip to the
                 // connection's thread, one per write round of the link's
-                // writer (README, "Telemetry ingest at scale").
+                // writer (docs/ingest.md).
                 .test_before_acquire(false)
                 .after_connect(|conn, _| {
                     Box::pin(async move {
@@ -269,8 +269,7 @@ pub fn placeholders(backend: Backend, first: usize, rows: usize, cols: usize) ->
 /// driver binds no arrays, and one array parameter keeps a statement's
 /// text the same whatever the number of rows, so PostgreSQL parses and
 /// plans it once per connection, where a `VALUES` list of as many
-/// placeholders as rows is a new statement at each new length (README,
-/// "Telemetry ingest at scale"). Rust writes integers and floats (`NaN`,
+/// placeholders as rows is a new statement at each new length (docs/ingest.md). Rust writes integers and floats (`NaN`,
 /// `inf` included) as `float8in` and `int8in` read them, floats to the
 /// last bit.
 pub fn pg_array<T: std::fmt::Display>(items: impl IntoIterator<Item = T>) -> String {

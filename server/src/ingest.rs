@@ -40,9 +40,8 @@ pub const MAX_ROUND_SAMPLES: usize = 20_000;
 
 /// How often a robot's live status is written at most [s]. Each write
 /// rewrites the robot's row's page; at 1000 agents sending 4 Hz statuses,
-/// writing each robot's at most once a second took 5–41 ms off the ingest
-/// benchmark's rt 1000 ack p99 (two pairs, README, "Telemetry ingest at
-/// scale").
+/// writing each robot's at most once a second takes 5–41 ms off the ingest
+/// benchmark's rt 1000 ack p99 (docs/ingest.md).
 pub const STATUS_WRITE_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// One stored sample: seq, trial time, the record's row ([`crate::telemetry::row`]).
@@ -362,8 +361,8 @@ fn round_samples(j: &Job) -> usize {
 /// The trials this writer knows to have no row stored past their mark:
 /// its own last commit of each stored only rows that continued the mark.
 /// A round looks up the first row ahead of a gap ([`rows::first_after_sql`])
-/// only for the others: that lookup was about 40 % of the round's lookup
-/// of its trials at 1000 agents (README, "Telemetry ingest at scale").
+/// only for the others: that lookup is about 40 % of the round's lookup
+/// of its trials at 1000 agents (the ingest benchmark, docs/ingest.md).
 /// Only this writer stores SQLite's rows, so there the set is exact. On
 /// PostgreSQL another replica's writer may store a trial's rows meanwhile
 /// (its agent moved there): this writer's chain then runs over them, the
@@ -423,7 +422,7 @@ type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 /// Each statement returns them as one row, a JSON array: SQLite's
 /// connection runs on a thread of its own and hands every row of a result
 /// over to the caller one at a time, so a thousand trials as rows cost a
-/// thousand thread hand-overs (README, "Telemetry ingest at scale").
+/// thousand thread hand-overs (the ingest benchmark, docs/ingest.md).
 async fn trials_of(tx: &mut crate::db::Conn, known: &[i64], unknown: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
     let backend = Backend::of_conn(tx);
     let (agg, array) = match backend {

@@ -303,10 +303,10 @@ fn replica_id() -> String {
 
 /// Publishes live events: what waits (up to [`PUBLISH_BATCH`] events) as
 /// [`notes`], all of them in one statement. One notification per event
-/// took a transaction each, and at 1000 agents at 25 Hz the publisher
-/// kept up with about 4 000 of their 29 000 events a second (the rest
-/// were dropped at its queue) while PostgreSQL committed each (README,
-/// "Telemetry ingest at scale").
+/// takes a transaction each, and at 1000 agents at 25 Hz such a publisher
+/// keeps up with about 4 000 of their 29 000 events a second (the rest
+/// are dropped at its queue) while PostgreSQL commits each (the ingest
+/// benchmark, docs/ingest.md).
 async fn publisher(pg: PgPool, origin: String, mut rx: mpsc::Receiver<LiveEvent>) {
     let mut events = Vec::with_capacity(PUBLISH_BATCH);
     while rx.recv_many(&mut events, PUBLISH_BATCH).await > 0 {

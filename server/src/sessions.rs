@@ -14,9 +14,9 @@
 //! ([`crate::listener`] sees its request line): its socket is registered
 //! with this runtime's reactor, so the worker a socket wakes is the one
 //! that runs its session. Registered with the API's reactor, every
-//! message was a wake-up there handed on to a worker here: at 1000 agents
-//! the API's workers spent 0.11 of a core on it, and under 0.01 since
-//! (README, "Telemetry ingest at scale").
+//! message would be a wake-up there handed on to a worker here: at 1000
+//! agents the API's workers spend 0.11 of a core on it that way, and under
+//! 0.01 this way (the ingest benchmark, docs/ingest.md).
 //!
 //! The runtime is owned by [`crate::AppState`] and shut down (without
 //! waiting) when the last clone of the state is dropped.

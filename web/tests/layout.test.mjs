@@ -85,25 +85,42 @@ async function open(page, route, { gone = false } = {}) {
   const ready =
     route.startsWith('compare') && !gone ? '[data-testid="table2"] tbody tr' : route.startsWith('live/') && !gone ? '[data-testid="map"]' : '#view > *';
   await page.locator(ready).first().waitFor();
-  await page.waitForTimeout(600);
+  await page.waitForTimeout(400);
 }
 
-/** A swipe to the page's end and one to the side: a touch drag on a
- * touch screen, the wheel with a mouse. */
+/** One finger dragged by (dx, dy) from (x, y), as touch events. */
+async function drag(cdp, x, y, dx, dy) {
+  await cdp.send('Input.dispatchTouchEvent', { type: 'touchStart', touchPoints: [{ x, y }] });
+  for (let i = 1; i <= 10; i++)
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: [{ x: x + (dx * i) / 10, y: y + (dy * i) / 10 }] });
+  await cdp.send('Input.dispatchTouchEvent', { type: 'touchEnd', touchPoints: [] });
+}
+
+/** Swipes to the page's end and then to the side: finger drags on a touch
+ * screen (until the page moves no more), the wheel with a mouse. */
 async function swipe({ page, cdp }, size) {
-  const height = await page.evaluate(() => document.documentElement.scrollHeight);
-  const gesture = (x, y) =>
-    cdp.send('Input.synthesizeScrollGesture', {
-      x: Math.round(size.width / 2),
-      y: Math.round(size.height * 0.6),
-      xDistance: x,
-      yDistance: y,
-      speed: 6000,
-      gestureSourceType: size.hasTouch ? 'touch' : 'mouse',
-      preventFling: true,
-    });
-  await gesture(0, -Math.min(height + 400, 12000));
-  await gesture(-Math.round(size.width * 0.8), 0);
+  const at = () => page.evaluate(() => [window.scrollX, window.scrollY, window.visualViewport.offsetLeft, window.visualViewport.offsetTop].join());
+  if (size.hasTouch) {
+    // Most of the way at once, then the finger to the end and past it.
+    await page.evaluate(() => window.scrollTo(0, document.documentElement.scrollHeight - 2 * window.innerHeight));
+    const x = Math.round(size.width / 2);
+    for (let i = 0, last = null; i < 6; i++) {
+      await drag(cdp, x, Math.round(size.height * 0.8), 0, -Math.round(size.height * 0.6));
+      const now = await at();
+      if (now === last) break;
+      last = now;
+    }
+    for (let i = 0, last = null; i < 3; i++) {
+      await drag(cdp, Math.round(size.width * 0.9), Math.round(size.height * 0.5), -Math.round(size.width * 0.8), 0);
+      const now = await at();
+      if (now === last) break;
+      last = now;
+    }
+  } else {
+    await page.mouse.move(size.width / 2, size.height / 2);
+    await page.mouse.wheel(0, 50000);
+    await page.mouse.wheel(5000, 0);
+  }
   await page.waitForTimeout(150);
 }
 
@@ -224,10 +241,10 @@ test('on a phone one finger over the map scrolls the page, and two fingers zoom 
     x: c.arosChart.scales.x.max - c.arosChart.scales.x.min,
     y: c.arosChart.scales.y.max - c.arosChart.scales.y.min,
   }));
-  await cdp.send('Input.synthesizeScrollGesture', { x, y, yDistance: -200, speed: 800, gestureSourceType: 'touch', preventFling: true });
+  await drag(cdp, x, y, 0, -150);
   await page.waitForTimeout(200);
   const scrollAfter = await page.evaluate(() => window.scrollY);
-  assert.ok(scrollAfter - scrollBefore >= 100, `a swipe over the map scrolled the page by ${scrollAfter - scrollBefore} px`);
+  assert.ok(scrollAfter - scrollBefore >= 100, `a 150 px swipe over the map scrolled the page by ${scrollAfter - scrollBefore} px`);
   const rangeSwiped = await map.evaluate((c) => ({
     x: c.arosChart.scales.x.max - c.arosChart.scales.x.min,
     y: c.arosChart.scales.y.max - c.arosChart.scales.y.min,

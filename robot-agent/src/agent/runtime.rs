@@ -97,7 +97,7 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
     // Nagle off (TCP_NODELAY), as the server's side is: with it on, a
     // sample that follows a live status within the server's delayed ACK
     // (40 ms on Linux) waited for that ACK, and about 1 % of the ingest
-    // benchmark's acks took 40 ms more (README, "Telemetry ingest at scale").
+    // benchmark's acks took 40 ms more (docs/ingest.md).
     let (ws, _) =
         tokio_tungstenite::connect_async_with_config(req, Some(limits), NO_DELAY).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
     let (mut tx, mut rx) = ws.split();

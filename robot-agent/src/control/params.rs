@@ -6,7 +6,7 @@
 //! a controller could not run with and names the offending parameter.
 //! `"variant": "paper"` starts from the paper-faithful preset
 //! ([`ControllerParams::preset`], see [`crate::control::variant`]) instead
-//! of today's choices; other keys override it.
+//! of our choices; other keys override it.
 
 pub use crate::control::check::ParamError;
 pub use crate::control::variant::Variant;

@@ -2,12 +2,12 @@
 //! ours with the documented improvements. A leaf of `control`.
 //!
 //! * [`Variant::Paper`]: Eqs. (9)–(47) exactly as printed, with the
-//!   ambiguities resolved as the README's table documents (those
+//!   ambiguities resolved as `docs/controllers.md`'s table documents (those
 //!   resolutions are needed to run at all: a sign, a clamp on a denominator
 //!   that reaches zero, a boundary layer). For the PD this means no
 //!   feed-forward: Eqs. (9)–(14) print none.
-//! * [`Variant::Improved`] (the default): today's choices. They differ
-//!   from the paper only where the README says so; at present that is the
+//! * [`Variant::Improved`] (the default): our choices. They differ
+//!   from the paper only where `docs/controllers.md` says so: the
 //!   PD's feed-forward of v_r cos θ_e and ω_r. For the other five
 //!   controllers the two variants run the same law.
 //!

@@ -44,7 +44,7 @@ pub struct Trial {
     pub controller: String,
     /// Which reading of the controller ran (`aros_agent::control::variant`):
     /// `paper` or `improved`; trials stored before variants existed ran
-    /// today's choices.
+    /// our choices.
     pub variant: String,
     /// The run's seed, terrain and plant.
     pub config: TrialConfig,

@@ -6,9 +6,9 @@
 //! record, 590 for a simulated one with ground truth); on SQLite every byte
 //! is written to the WAL in whole pages, then checkpointed, so at 1000
 //! agents at 25 Hz the row size set how many pages each commit wrote and
-//! the ack latency with it (README, "Telemetry ingest at scale", session 4:
-//! a test build that padded each row raised the rt 1000 ack p99 by about
-//! half, and binary rows took the 100-agent flood 29 % higher). So rows are this fixed binary
+//! the ack latency with it (in the ingest benchmark, docs/ingest.md, a
+//! build that padded each row raised the rt 1000 ack p99 by about half,
+//! and binary rows took the 100-agent flood 29 % higher). So rows are this fixed binary
 //! layout instead, 112 bytes for a robot's record and 160 for a simulated
 //! one, lossless (every `f64` bit by bit):
 //!

@@ -12,8 +12,8 @@
 //! sample lands in the leaf of its own trial, so a round carrying one
 //! sample of each of a thousand trials writes a thousand 4 KiB index pages
 //! to the WAL: at 25 Hz that is one page per sample, 100 MB/s, and the
-//! link's writer was busy 100 % of the time at 1000 agents (README,
-//! "Ingest benchmark"). So on SQLite `telemetry` is a log in arrival order
+//! link's writer was busy 100 % of the time at 1000 agents (the ingest
+//! benchmark, docs/ingest.md). So on SQLite `telemetry` is a log in arrival order
 //! with no per-trial index (migration `0007_telemetry_log.sql`), and the
 //! per-trial index is kept by hand and built late:
 //!
@@ -87,7 +87,7 @@ pub async fn insert_new(conn: &mut Conn, rows: &[NewRow<'_>], trials: usize) -> 
 /// savepoint is rolled back and they go in under the key. The check (`ON
 /// CONFLICT DO NOTHING`) cost a quarter to a third of the insert: 7.5–9.6
 /// µs a row in six rows with it, 5.6–7.3 in three without, at 1000 agents
-/// (README, "Telemetry ingest at scale"). Every write transaction holds the write lock
+/// in the ingest benchmark (docs/ingest.md). Every write transaction holds the write lock
 /// ([`crate::db::begin_write`]), so nothing else inserts meanwhile.
 async fn insert_postgres_new(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
     sqlx::query("SAVEPOINT fresh_rows").execute(&mut *conn).await?;
@@ -221,7 +221,8 @@ const POSTGRES_INSERT_ROWS: usize = 20_000;
 /// keys and times as array literals, the records' bytes end to end in one
 /// `bytea` with each one's offset and length. Against 500-row `VALUES`
 /// lists (2000 parameters, and a new statement to parse and plan for each
-/// round's last, shorter list): README, "Telemetry ingest at scale".
+/// round's last, shorter list), measured with the ingest benchmark
+/// (docs/ingest.md).
 async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>], checked: bool) -> Result<(), sqlx::Error> {
     use crate::db::pg_array;
     let mut bytes = Vec::with_capacity(rows.iter().map(|r| r.3.len()).sum());
@@ -261,10 +262,10 @@ async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>], checked: bool) ->
 /// transaction, so each trial's leaf is still written about once per
 /// indexing and the writer runs one small part between two rounds. The
 /// last part moves the watermark. A row deleted meanwhile (its trial
-/// deleted or compacted) is not indexed. Each part used to scan the whole
-/// tail for its trials (`trial_id % 8`): eight scans of a second's rows
-/// each second, up to 68 ms a part at 1000 agents (README, "Telemetry
-/// ingest at scale"). Meanwhile readers find an indexed row once: the
+/// deleted or compacted) is not indexed. A part does not scan the whole
+/// tail for its trials (`trial_id % 8`): that is eight scans of a second's
+/// rows each second, up to 68 ms a part at 1000 agents in the ingest
+/// benchmark (docs/ingest.md). Meanwhile readers find an indexed row once: the
 /// tail leaves out what is indexed.
 #[derive(Debug, Clone)]
 pub struct TailIndexing {
