@@ -27,7 +27,7 @@ async fn start() -> Server {
     std::fs::create_dir_all(&dir).unwrap();
     let config = Config {
         // The SQLite file, or a PostgreSQL database when AROS_TEST_POSTGRES is set.
-        db: aros_server::db::scratch_database(&dir.join("aros.db")).await.unwrap(),
+        db: aros_server::store::db::scratch_database(&dir.join("aros.db")).await.unwrap(),
         listen: "127.0.0.1:0".into(),
         admin_token: None,
         admin_password: None,
@@ -42,7 +42,7 @@ async fn start() -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     tokio::spawn(async move {
-        aros_server::listener::serve(listener, app, Default::default(), Some(state.sessions.clone()), std::future::pending()).await.unwrap()
+        aros_server::http::listener::serve(listener, app, Default::default(), Some(state.link_runtime.clone()), std::future::pending()).await.unwrap()
     });
     Server { base: format!("http://{addr}"), token: token.expect("first start creates an admin token"), _dir: TempDir(dir) }
 }

@@ -26,6 +26,8 @@ use crate::orchard::Path;
 use crate::record::TickRecord;
 use serde::{Deserialize, Serialize};
 
+/// The link's route on the server.
+pub const PATH: &str = "/api/v1/agent";
 pub const PROTOCOL_VERSION: u32 = 1;
 
 /// Largest server → agent message (and frame) the agent accepts [bytes].

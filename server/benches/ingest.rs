@@ -110,7 +110,7 @@ async fn start_server(tag: &str, backend: Backend) -> Server {
     let file = dir.join(format!("aros-{}.db", std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()));
     let db = match backend {
         Backend::Sqlite => file.to_string_lossy().into_owned(),
-        Backend::Postgres => aros_server::db::scratch_database(&file).await.expect("a database on AROS_TEST_POSTGRES"),
+        Backend::Postgres => aros_server::store::db::scratch_database(&file).await.expect("a database on AROS_TEST_POSTGRES"),
     };
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut child = Command::new(server_binary())
@@ -761,20 +761,18 @@ fn main() {
     // batches) runs N nice steps below the server, PostgreSQL and the
     // probes, standing for machines elsewhere: on the field the robots and
     // an attacker do not share the server's cores.
-    let load_nice: i32 = args.iter().position(|a| a == "--load-nice").map_or(0, |i| {
-        args.get(i + 1).and_then(|s| s.parse().ok()).filter(|n| (0..=19).contains(n)).unwrap_or_else(|| usage("--load-nice takes 0 to 19"))
-    });
+    let load_nice: i32 = args
+        .iter()
+        .position(|a| a == "--load-nice")
+        .map_or(0, |i| args.get(i + 1).and_then(|s| s.parse().ok()).filter(|n| (0..=19).contains(n)).unwrap_or_else(|| usage("--load-nice takes 0 to 19")));
     LOAD_NICE.store(load_nice, std::sync::atomic::Ordering::Relaxed);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .on_thread_start(move || aros_server::priority::lower_this_thread(load_nice))
-        .enable_all()
-        .build()
-        .unwrap();
-    let postgres = std::env::var(aros_server::db::TEST_POSTGRES).is_ok();
+    let rt =
+        tokio::runtime::Builder::new_multi_thread().on_thread_start(move || aros_server::priority::lower_this_thread(load_nice)).enable_all().build().unwrap();
+    let postgres = std::env::var(aros_server::store::db::TEST_POSTGRES).is_ok();
     let backends: &[Backend] = match args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map(String::as_str) {
         Some("sqlite") => &[Backend::Sqlite],
         Some("postgres") if postgres => &[Backend::Postgres],
-        Some("postgres") => usage(&format!("--backend postgres needs {} (scripts/postgres.sh start DIR sets it)", aros_server::db::TEST_POSTGRES)),
+        Some("postgres") => usage(&format!("--backend postgres needs {} (scripts/postgres.sh start DIR sets it)", aros_server::store::db::TEST_POSTGRES)),
         Some(other) => usage(&format!("--backend `{other}`: sqlite or postgres")),
         None if postgres => &[Backend::Sqlite, Backend::Postgres],
         None => &[Backend::Sqlite],

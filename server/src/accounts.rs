@@ -9,8 +9,8 @@
 //! token, valid for [`SESSION_LIFETIME`].
 
 use crate::auth::{generate, hash, Role};
-use crate::db::now;
-use crate::db::Pool;
+use crate::store::db::now;
+use crate::store::db::Pool;
 use argon2::password_hash::{PasswordHash, PasswordHasher, SaltString};
 use argon2::Argon2;
 use rand::Rng;

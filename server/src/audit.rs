@@ -8,7 +8,7 @@
 //! failure is printed to stderr.
 
 use crate::auth::Actor;
-use crate::db::Pool;
+use crate::store::db::Pool;
 use serde::{Deserialize, Serialize};
 
 /// What was done.
@@ -85,7 +85,7 @@ impl Target {
 
 /// Writes an entry; a failure is printed, never returned (see the module doc).
 pub async fn record(pool: &Pool, actor: &Actor, action: Action, target: Target) {
-    if let Err(e) = write(pool, crate::db::now(), actor, action, target).await {
+    if let Err(e) = write(pool, crate::store::db::now(), actor, action, target).await {
         eprintln!("aros-server: audit entry {} by {} not written: {e}", action.as_str(), actor.name);
     }
 }

@@ -9,21 +9,18 @@
 //!
 //! No credential is ever taken from a URL: a token in a URL leaks into
 //! logs, history and referrers. The live WebSocket authenticates by cookie,
-//! by header, or by its first message ([`crate::api::live`]).
+//! by header, or by its first message (`api::live`).
 //!
 //! Roles are ordered: [`Role::Viewer`] reads and may always press the
 //! e-stop (stopping is always safe); [`Role::Operator`] also starts, stops
 //! and releases; [`Role::Admin`] also manages accounts, tokens and
-//! retention. The extractors [`Viewer`], [`Operator`] and [`Admin`] check it.
+//! retention. The API's extractors check it.
 //!
 //! The first start creates an admin operator token (printed once), unless
 //! `AROS_ADMIN_TOKEN` provides one.
 
-use crate::db::now;
-use crate::db::Pool;
-use crate::error::ApiError;
-use crate::state::AppState;
-use axum::extract::FromRequestParts;
+use crate::store::db::now;
+use crate::store::db::Pool;
 use axum::http::request::Parts;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -141,7 +138,7 @@ pub enum Principal {
 pub const SESSION_COOKIE: &str = "aros_session";
 
 /// The bearer token of a request. The scheme is case-insensitive (RFC 7235).
-fn bearer_of(parts: &Parts) -> Option<&str> {
+pub fn bearer_of(parts: &Parts) -> Option<&str> {
     let h = parts.headers.get(axum::http::header::AUTHORIZATION)?.to_str().ok()?.trim();
     let (scheme, rest) = h.split_once(' ')?;
     scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim()).filter(|t| !t.is_empty())
@@ -187,7 +184,7 @@ pub async fn by_session(pool: &Pool, secret: &str) -> Result<Option<(Actor, f64)
 
 /// The credential's stored hash a request carries: its bearer token's if
 /// it sends one, else its session cookie's.
-fn credential_of(parts: &Parts) -> Option<Credential> {
+pub fn credential_of(parts: &Parts) -> Option<Credential> {
     match bearer_of(parts) {
         Some(t) => Some(Credential::Token(hash(t))),
         None => session_of(parts).map(|s| Credential::Session(hash(s))),
@@ -195,7 +192,7 @@ fn credential_of(parts: &Parts) -> Option<Credential> {
 }
 
 /// How long a token seen valid stays known to [`KnownCredentials`] [s].
-const KNOWN_TOKEN_S: f64 = 12.0 * 3600.0;
+pub const KNOWN_TOKEN_S: f64 = 12.0 * 3600.0;
 /// The most credentials [`KnownCredentials`] keeps.
 const KNOWN_MAX: usize = 4096;
 
@@ -220,7 +217,7 @@ impl KnownCredentials {
         m.insert(actor.credential.clone(), (actor.clone(), until));
     }
 
-    fn get(&self, c: &Credential) -> Option<Actor> {
+    pub fn get(&self, c: &Credential) -> Option<Actor> {
         let m = self.0.lock().expect("credentials lock");
         m.get(c).filter(|(_, until)| *until > now()).map(|(a, _)| a.clone())
     }
@@ -233,76 +230,6 @@ impl KnownCredentials {
     /// Forgets every credential (accounts changed).
     pub fn forget_all(&self) {
         self.0.lock().expect("credentials lock").clear();
-    }
-}
-
-/// The caller of a request: its bearer token if it sends one, else its
-/// session cookie.
-pub(crate) async fn principal(state: &AppState, parts: &Parts) -> Result<Principal, ApiError> {
-    if let Some(token) = bearer_of(parts) {
-        let p = by_token(&state.pool, token).await?.ok_or(ApiError::Unauthorized)?;
-        if let Principal::Person(a) = &p {
-            state.known.remember(a, now() + KNOWN_TOKEN_S);
-        }
-        return Ok(p);
-    }
-    let secret = session_of(parts).ok_or(ApiError::Unauthorized)?;
-    let (actor, until) = by_session(&state.pool, secret).await?.ok_or(ApiError::Unauthorized)?;
-    state.known.remember(&actor, until);
-    Ok(Principal::Person(actor))
-}
-
-/// The person calling, who must hold at least `needed`.
-async fn person(state: &AppState, parts: &Parts, needed: Role) -> Result<Actor, ApiError> {
-    match principal(state, parts).await? {
-        Principal::Person(a) if a.role >= needed => Ok(a),
-        Principal::Person(a) => Err(ApiError::Forbidden(format!("{} is signed in as {}; this needs the {} role", a.name, a.role.as_str(), needed.as_str()))),
-        Principal::Robot(..) => Err(ApiError::Forbidden("robot tokens may only use the agent link".into())),
-    }
-}
-
-macro_rules! role_extractor {
-    ($(#[$doc:meta])* $name:ident, $role:expr) => {
-        $(#[$doc])*
-        pub struct $name(pub Actor);
-
-        impl FromRequestParts<AppState> for $name {
-            type Rejection = ApiError;
-            async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-                person(state, parts, $role).await.map($name)
-            }
-        }
-    };
-}
-
-role_extractor!(
-    /// Extractor: anyone signed in (viewer or above).
-    Viewer,
-    Role::Viewer
-);
-role_extractor!(
-    /// Extractor: the operator role or above.
-    Operator,
-    Role::Operator
-);
-role_extractor!(
-    /// Extractor: the admin role.
-    Admin,
-    Role::Admin
-);
-
-/// Extractor for the e-stop: anyone signed in, like [`Viewer`], but taken
-/// from [`KnownCredentials`] when this replica has seen the credential
-/// valid, with no database read: the e-stop never waits on storage.
-pub struct Stopper(pub Actor);
-
-impl FromRequestParts<AppState> for Stopper {
-    type Rejection = ApiError;
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        if let Some(a) = credential_of(parts).and_then(|c| state.known.get(&c)) {
-            return Ok(Stopper(a));
-        }
-        person(state, parts, Role::Viewer).await.map(Stopper)
     }
 }
 

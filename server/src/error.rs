@@ -125,27 +125,6 @@ pub fn field_of(message: &str) -> Option<String> {
     (!first.contains(' ')).then_some(first)
 }
 
-impl From<crate::accounts::AccountError> for ApiError {
-    fn from(e: crate::accounts::AccountError) -> Self {
-        use crate::accounts::AccountError as E;
-        match e {
-            E::Name(_) | E::Password => Self::Invalid(e.to_string()),
-            E::Hash(m) => Self::Unavailable(m),
-            E::Busy => Self::TooMany(1, e.to_string()),
-            E::Storage(s) => s.into(),
-        }
-    }
-}
-
-impl From<crate::telemetry::LoadError> for ApiError {
-    fn from(e: crate::telemetry::LoadError) -> Self {
-        match e {
-            crate::telemetry::LoadError::Db(e) => e.into(),
-            other => Self::Unavailable(other.to_string()),
-        }
-    }
-}
-
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
         match e {

@@ -3,7 +3,7 @@
 //! typed enum, tagged by `type`, so every sender and the dashboard agree on
 //! each event's fields.
 
-use crate::lifecycle::TrialStatus;
+use crate::trials::lifecycle::TrialStatus;
 use aros_agent::link::{Capabilities, LiveStatus};
 use aros_agent::orchard::Segment;
 use aros_agent::tracking::TrackingError;

@@ -1,6 +1,7 @@
 //! `aros-server`: the AROS fleet service.
 
-use aros_server::{build_app, demo, Config};
+use aros_server::simulation::demo;
+use aros_server::{build_app, Config};
 use clap::Parser;
 use std::process::ExitCode;
 
@@ -30,10 +31,10 @@ async fn main() -> ExitCode {
     if let Some(t) = &created.admin_token {
         println!("admin API token for scripts (shown once; store it): {t}");
     }
-    let limits = aros_server::listener::Limits { max_connections: config.max_connections, ..Default::default() };
-    let agents = Some(state.sessions.clone());
+    let limits = aros_server::http::listener::Limits { max_connections: config.max_connections, ..Default::default() };
+    let agents = Some(state.link_runtime.clone());
     let server = tokio::spawn(async move {
-        aros_server::listener::serve(listener, app, limits, agents, async {
+        aros_server::http::listener::serve(listener, app, limits, agents, async {
             let _ = tokio::signal::ctrl_c().await;
         })
         .await
@@ -65,9 +66,9 @@ async fn main() -> ExitCode {
 /// file, or, for a PostgreSQL URL (which is not a path), in the system's
 /// temp directory under a name made from the URL without its password.
 fn demo_spool(db: &str) -> std::path::PathBuf {
-    match aros_server::db::Backend::of(db) {
-        aros_server::db::Backend::Sqlite => std::path::PathBuf::from(format!("{db}-spool")),
-        aros_server::db::Backend::Postgres => {
+    match aros_server::store::db::Backend::of(db) {
+        aros_server::store::db::Backend::Sqlite => std::path::PathBuf::from(format!("{db}-spool")),
+        aros_server::store::db::Backend::Postgres => {
             let public = match url::Url::parse(db) {
                 Ok(mut u) => {
                     let _ = u.set_password(None);

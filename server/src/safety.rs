@@ -1,7 +1,7 @@
 //! Safety commands go to the robot first, to storage second.
 //!
 //! An e-stop is sent to every live session of the robots it names (on this
-//! replica at once, on others through [`crate::replicas`]) before anything
+//! replica at once, on others through [`crate::store::replicas`]) before anything
 //! is written. Then [`LatchStore`] stores the latch and its audit entry on a
 //! task of its own, retrying until the write succeeds: a database that is
 //! down, locked by the telemetry writer or out of space can delay the
@@ -19,8 +19,8 @@
 
 use crate::audit::{self, Action, Target};
 use crate::auth::Actor;
-use crate::db::Pool;
 use crate::live_event::{LiveEvent, StoragePart};
+use crate::store::db::Pool;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -131,7 +131,7 @@ impl LatchStore {
             p.add(latch);
             self.shared.waiting.send_replace(p.total());
         }
-        let job = Job { latch, actor, detail, at: crate::db::now(), first: Some(tx) };
+        let job = Job { latch, actor, detail, at: crate::store::db::now(), first: Some(tx) };
         // The task lives as long as the runtime; a send fails only at shutdown.
         let _ = self.jobs.send(job);
         rx

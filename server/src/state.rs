@@ -5,16 +5,16 @@
 //!
 //! A robot's commands and the live events go through [`AppState::command`]
 //! and [`AppState::publish`], which reach an agent or a dashboard on this
-//! replica directly and on another one through [`crate::replicas`].
+//! replica directly and on another one through [`crate::store::replicas`].
 
 use crate::auth::KnownCredentials;
-use crate::db::Pool;
-use crate::ingest::Ingest;
+use crate::http::runtime::LinkRuntime;
 use crate::live_event::LiveEvent;
-use crate::replicas::{Incoming, Relay, Replicas};
 use crate::safety::LatchStore;
-use crate::sessions::Sessions;
-use crate::sim_queue::SimQueue;
+use crate::store::db::Pool;
+use crate::store::ingest::Ingest;
+use crate::store::replicas::{Incoming, Relay, Replicas};
+use crate::trials::queue::SimQueue;
 use aros_agent::link::ServerMsg;
 use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
@@ -26,7 +26,7 @@ use tokio::sync::{broadcast, mpsc, watch};
 pub const CONTROL_QUEUE: usize = 64;
 
 /// The live link of one robot's agent.
-pub struct AgentSession {
+pub struct AgentLink {
     /// Connection number, to tell a session from the one that replaced it.
     pub conn: u64,
     /// Server → agent commands, in order.
@@ -34,11 +34,11 @@ pub struct AgentSession {
     /// Set to a reason to close the session (replaced, revoked, not reading).
     pub kick: watch::Sender<Option<String>>,
     /// The socket's writing half, for the e-stop ([`AppState::send_now`]).
-    pub sink: crate::outbox::Sink,
+    pub sink: crate::http::socket::Sink,
 }
 
 /// Connected agents by robot id: at most one session per robot.
-pub type AgentMap = Arc<Mutex<HashMap<i64, AgentSession>>>;
+pub type AgentMap = Arc<Mutex<HashMap<i64, AgentLink>>>;
 
 #[derive(Clone)]
 pub struct AppState {
@@ -52,11 +52,11 @@ pub struct AppState {
     /// Events for `/api/v1/live`.
     pub live: broadcast::Sender<LiveEvent>,
     /// Rewrites sealed trials' telemetry into compact blocks.
-    pub compactor: crate::telemetry::Compactor,
+    pub compactor: crate::store::telemetry::Compactor,
     /// The other replicas on the same PostgreSQL database, if any.
     pub replicas: Replicas,
     /// The workers the agent link's sessions run on, apart from the API's.
-    pub sessions: Sessions,
+    pub link_runtime: LinkRuntime,
     /// E-stop latches sent to robots, being stored.
     pub latches: LatchStore,
     /// Credentials seen valid, for the e-stop.
@@ -76,12 +76,12 @@ impl AppState {
     /// sessions' workers, one per core; fails only when those cannot start.
     pub fn new(pool: Pool, (replicas, incoming): (Replicas, Option<mpsc::Receiver<Incoming>>)) -> std::io::Result<Self> {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
-        let sessions = Sessions::start(cores)?;
+        let sessions = LinkRuntime::start(cores)?;
 
-        if crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite {
-            crate::wal::start(pool.clone());
+        if crate::store::db::Backend::of_pool(&pool) == crate::store::db::Backend::Sqlite {
+            crate::store::wal::start(pool.clone());
         }
-        let compactor = crate::telemetry::Compactor::start(pool.clone());
+        let compactor = crate::store::telemetry::Compactor::start(pool.clone());
         let live = broadcast::channel(1024).0;
         let ingest = Ingest::start(pool.clone(), live.clone());
         let latches = LatchStore::start(pool.clone(), live.clone());
@@ -93,7 +93,7 @@ impl AppState {
             live,
             compactor,
             replicas,
-            sessions,
+            link_runtime: sessions,
             latches,
             known: KnownCredentials::default(),
             throttle: Arc::default(),
@@ -137,7 +137,7 @@ impl AppState {
     /// Renews the presence of this replica's sessions, and tells the
     /// other replicas while dashboards watch here.
     async fn heartbeat(self) {
-        let mut tick = tokio::time::interval(crate::replicas::HEARTBEAT);
+        let mut tick = tokio::time::interval(crate::store::replicas::HEARTBEAT);
         loop {
             tick.tick().await;
             let held: Vec<i64> = self.agents.lock().expect("agents lock").keys().copied().collect();
@@ -158,7 +158,7 @@ impl AppState {
     /// here or on another replica (which is told why). Only one connection
     /// per robot is ever live, so an e-stop always reaches the connected
     /// agent.
-    pub async fn attach(&self, robot_id: i64, session: AgentSession) {
+    pub async fn attach(&self, robot_id: i64, session: AgentLink) {
         let conn = session.conn;
         let old = self.agents.lock().expect("agents lock").insert(robot_id, session);
         let replaced = "replaced by a newer connection of the same robot";
@@ -242,13 +242,13 @@ impl AppState {
 
     /// Writes a safety command on the socket of `robot_id`'s session here
     /// from this task, between two of its outbox's frames
-    /// ([`crate::outbox::write_now`]); false when the robot is not here. A
+    /// ([`crate::http::socket::write_now`]); false when the robot is not here. A
     /// socket that cannot take it closes the session (the latch is sent
     /// again at the next hello).
     pub async fn send_now(&self, robot_id: i64, msg: &ServerMsg) -> bool {
         let sink = self.agents.lock().expect("agents lock").get(&robot_id).map(|s| (s.conn, s.sink.clone()));
         let Some((conn, sink)) = sink else { return false };
-        if crate::outbox::write_now(&sink, msg).await {
+        if crate::http::socket::write_now(&sink, msg).await {
             return true;
         }
         if let Some(s) = self.agents.lock().expect("agents lock").get(&robot_id).filter(|s| s.conn == conn) {

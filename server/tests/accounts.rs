@@ -45,7 +45,7 @@ async fn start_in(dir: tempfile::TempDir, password: &str) -> Server {
     assert!(created.admin_password.is_none() && created.admin_token.is_none(), "both were given");
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, Default::default(), Some(state.sessions.clone()), std::future::pending()));
+    tokio::spawn(aros_server::http::listener::serve(listener, app, Default::default(), Some(state.link_runtime.clone()), std::future::pending()));
     Server { port, _dir: dir }
 }
 

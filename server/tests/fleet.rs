@@ -43,7 +43,8 @@ async fn trial_via_rest_runs_onboard_and_matches_the_agents_own_metrics() {
     let short = paths.as_array().unwrap().iter().find(|p| p["name"].as_str().unwrap().contains("short")).unwrap()["id"].as_i64().unwrap();
     // A limit above what the platform can do is refused for a real robot, by name.
     let (code, e) =
-        call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "pd", "params": {"limits": {"v_max": 5000.0}}}))).await;
+        call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "pd", "params": {"limits": {"v_max": 5000.0}}})))
+            .await;
     assert_eq!(code, 422, "{e}");
     assert!(e["message"].as_str().unwrap().contains("limits.v_max"), "{e}");
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3}))).await;

@@ -8,7 +8,7 @@
 mod common;
 
 use aros_server::build_app;
-use aros_server::listener::Limits;
+use aros_server::http::listener::Limits;
 use common::config;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
@@ -43,7 +43,7 @@ async fn start_with(limits: Limits) -> Server {
     let (app, _, state) = build_app(&cfg).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, limits, Some(state.sessions.clone()), std::future::pending()));
+    tokio::spawn(aros_server::http::listener::serve(listener, app, limits, Some(state.link_runtime.clone()), std::future::pending()));
     Server { port, dir, db: cfg.db }
 }
 
@@ -314,8 +314,8 @@ async fn batches_stored_together_get_one_ack() {
     let (robot, token) = s.robot("batcher").await;
     let path = s.short_path().await;
     let (trial, mut ws) = robot_trial(&s, &token, robot, path).await;
-    let pool = aros_server::db::connect(&common::database(&s.dir.join("aros.db"))).await.unwrap();
-    let lock = aros_server::db::begin_write(&pool).await.unwrap();
+    let pool = aros_server::store::db::connect(&common::database(&s.dir.join("aros.db"))).await.unwrap();
+    let lock = aros_server::store::db::begin_write(&pool).await.unwrap();
     for seq in 0..20 {
         ws.send(telemetry(trial, [seq])).await.unwrap();
     }
@@ -449,7 +449,7 @@ async fn simulations_are_cancellable_and_the_queue_is_bounded() {
     let heavy = json!({"controller": "nmpc", "params": {"horizon": 200}});
     // Batches of 12 fill the queue of MAX_WAITING; the one that does not fit is refused.
     let mut ids: Vec<i64> = Vec::new();
-    for _ in 0..aros_server::sim::MAX_WAITING / 12 {
+    for _ in 0..aros_server::trials::queue::MAX_WAITING / 12 {
         let (code, v) = s.call("POST", "/api/v1/simulations", Some(json!({"path_id": path, "controllers": vec![heavy.clone(); 12]}))).await;
         assert_eq!(code, 202, "{v}");
         ids.extend(v["trial_ids"].as_array().unwrap().iter().map(|i| i.as_i64().unwrap()));
@@ -518,14 +518,14 @@ async fn a_safety_stopped_simulation_is_failed_with_its_reason() {
     .fetch_one(&st.pool)
     .await
     .unwrap();
-    aros_server::sim::store(&st, id, &r).await.unwrap();
+    aros_server::simulation::store(&st, id, &r).await.unwrap();
     let (status, error): (String, Option<String>) =
         sqlx::query_as("SELECT status, error FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await.unwrap();
-    let n = aros_server::telemetry::count(&st.pool, id).await.unwrap();
+    let n = aros_server::store::telemetry::count(&st.pool, id).await.unwrap();
     assert_eq!(status, "failed");
     assert!(error.as_deref().unwrap_or("").contains("safety stop") && error.as_deref().unwrap_or("").contains("geofence"), "{error:?}");
     assert_eq!(n as usize, r.records.len(), "its telemetry is kept");
-    let back = aros_server::telemetry::records(&st.pool, id).await.unwrap();
+    let back = aros_server::store::telemetry::records(&st.pool, id).await.unwrap();
     assert!(back == r.records, "the stored telemetry is the simulated one, bit for bit");
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -736,7 +736,7 @@ async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file()
     assert_eq!(left.as_array().unwrap().iter().map(|t| t["id"].as_i64().unwrap()).collect::<Vec<_>>(), vec![busy]);
     // SQLite's file shrinks (incremental vacuum); PostgreSQL keeps its
     // files and reports what VACUUM gave back, checked above.
-    if std::env::var(aros_server::db::TEST_POSTGRES).is_err() {
+    if std::env::var(aros_server::store::db::TEST_POSTGRES).is_err() {
         let size_after = on_disk();
         eprintln!("on disk: {size_full} -> {size_after} bytes; {d}");
         assert!(size_after * 2 < size_full, "the file shrinks: {size_full} -> {size_after} bytes");
@@ -747,7 +747,7 @@ async fn deleting_finished_trials_removes_their_telemetry_and_shrinks_the_file()
     let (code, d) = s.call("DELETE", &format!("/api/v1/trials/{busy}"), None).await;
     assert_eq!(code, 200, "a stopped simulation is sealed and goes: {d}");
     // No row outlives its trial (PostgreSQL's rows have no foreign key).
-    let pool = aros_server::db::connect(&config(&s.dir, ADMIN).db).await.unwrap();
+    let pool = aros_server::store::db::connect(&config(&s.dir, ADMIN).db).await.unwrap();
     for table in ["telemetry", "telemetry_blocks"] {
         let (orphans,): (i64,) = sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM {table} WHERE trial_id NOT IN (SELECT id FROM trials)")))
             .fetch_one(&pool)
@@ -938,7 +938,7 @@ async fn a_compacted_ingest_gives_its_disk_back() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     let dir = tempfile::Builder::new().prefix("aros-full-").tempdir().unwrap();
-    if std::env::var(aros_server::db::TEST_POSTGRES).is_ok() {
+    if std::env::var(aros_server::store::db::TEST_POSTGRES).is_ok() {
         return;
     }
     let mounted = std::process::Command::new("mount").args(["-t", "tmpfs", "-o", "size=24m", "tmpfs"]).arg(dir.path()).status().is_ok_and(|s| s.success());
@@ -959,7 +959,7 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     let (app, _, state) = build_app(&cfg).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, Limits::default(), Some(state.sessions.clone()), std::future::pending()));
+    tokio::spawn(aros_server::http::listener::serve(listener, app, Limits::default(), Some(state.link_runtime.clone()), std::future::pending()));
     let s = Server { port, dir: std::env::temp_dir().join("aros-full-none"), db: cfg.db.clone() };
     let (robot, token) = s.robot("full").await;
     let path = s.short_path().await;

@@ -7,7 +7,7 @@
 
 mod common;
 
-use aros_server::telemetry;
+use aros_server::store::telemetry;
 
 fn simulated() -> Vec<aros_agent::trial::TickRecord> {
     let p = aros_agent::orchard::Path::orchard(
@@ -18,14 +18,14 @@ fn simulated() -> Vec<aros_agent::trial::TickRecord> {
 }
 
 /// A robot and its running trial: (robot id, trial id).
-async fn running_trial(pool: &aros_server::db::Pool) -> (i64, i64) {
+async fn running_trial(pool: &aros_server::store::db::Pool) -> (i64, i64) {
     let (rid, tids) = robot_with_trials(pool, &[("running", None)]).await;
     (rid, tids[0])
 }
 
 /// A robot and its trials of a path, each with its status and
 /// `started_at`: (robot id, trial ids in order).
-async fn robot_with_trials(pool: &aros_server::db::Pool, trials: &[(&str, Option<f64>)]) -> (i64, Vec<i64>) {
+async fn robot_with_trials(pool: &aros_server::store::db::Pool, trials: &[(&str, Option<f64>)]) -> (i64, Vec<i64>) {
     let rid: i64 = sqlx::query_scalar("INSERT INTO robots (name, created_at) VALUES ('r', 0) RETURNING id").fetch_one(pool).await.unwrap();
     let pid: i64 = sqlx::query_scalar(
         "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
@@ -59,19 +59,19 @@ async fn robot_with_trials(pool: &aros_server::db::Pool, trials: &[(&str, Option
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn queued_trials_start_with_their_first_samples_together() {
     let dir = common::temp_dir("ingest-start");
-    let db = aros_server::db::scratch_database(&dir.join("start.db")).await.unwrap();
-    let pool = aros_server::db::connect(&db).await.unwrap();
+    let db = aros_server::store::db::scratch_database(&dir.join("start.db")).await.unwrap();
+    let pool = aros_server::store::db::connect(&db).await.unwrap();
     let mut specs = vec![("queued", None); 600];
     specs.push(("running", Some(5.0)));
     specs.push(("queued", None));
     let (rid, tids) = robot_with_trials(&pool, &specs).await;
     let records = simulated();
-    let before = aros_server::db::now();
-    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
+    let before = aros_server::store::db::now();
+    let ingest = aros_server::store::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
     // The write lock held while they are queued: the writer takes the
     // empty batch, blocks on the lock, and then takes all the others in
     // one round.
-    let lock = aros_server::db::begin_write(&pool).await.unwrap();
+    let lock = aros_server::store::db::begin_write(&pool).await.unwrap();
     let (&last, firsts) = tids.split_last().unwrap();
     let mut pending = vec![ingest.submit(rid, last, vec![]).await.unwrap()];
     tokio::time::sleep(std::time::Duration::from_millis(100)).await;
@@ -101,13 +101,13 @@ async fn queued_trials_start_with_their_first_samples_together() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_writer_stores_every_sample_once_whatever_the_order() {
     let dir = common::temp_dir("ingest-once");
-    let db = aros_server::db::scratch_database(&dir.join("once.db")).await.unwrap();
-    let pool = aros_server::db::connect(&db).await.unwrap();
+    let db = aros_server::store::db::scratch_database(&dir.join("once.db")).await.unwrap();
+    let pool = aros_server::store::db::connect(&db).await.unwrap();
     let records = simulated();
     let n = 400usize.min(records.len());
     let (rid, tid) = running_trial(&pool).await;
-    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
-    let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
+    let ingest = aros_server::store::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
+    let row = |s: usize| (s as i64, records[s].t, aros_server::store::telemetry::row::encode(&records[s]));
     // A deterministic shuffle of batches (xorshift).
     let mut rng = 0x2545_f491_4f6c_dd1du64;
     let mut next = || {
@@ -147,7 +147,7 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
     assert_eq!(mark, Some(n as i64 - 1));
     // On SQLite the writer indexes the whole tail by itself, within a
     // period or two (a bounded wait).
-    if aros_server::db::Backend::of_pool(&pool) == aros_server::db::Backend::Sqlite {
+    if aros_server::store::db::Backend::of_pool(&pool) == aros_server::store::db::Backend::Sqlite {
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         loop {
             let (upto, last, indexed): (i64, i64, i64) = sqlx::query_as(
@@ -194,16 +194,16 @@ async fn the_writer_stores_every_sample_once_whatever_the_order() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_writer_recovers_when_the_database_drops_its_connection() {
     let dir = common::temp_dir("ingest-reconnect");
-    let db = aros_server::db::scratch_database(&dir.join("reconnect.db")).await.unwrap();
-    let pool = aros_server::db::connect(&db).await.unwrap();
-    if aros_server::db::Backend::of_pool(&pool) != aros_server::db::Backend::Postgres {
+    let db = aros_server::store::db::scratch_database(&dir.join("reconnect.db")).await.unwrap();
+    let pool = aros_server::store::db::connect(&db).await.unwrap();
+    if aros_server::store::db::Backend::of_pool(&pool) != aros_server::store::db::Backend::Postgres {
         eprintln!("SQLite: no server connection to drop; runs with AROS_TEST_POSTGRES");
         return;
     }
     let records = simulated();
     let (rid, tid) = running_trial(&pool).await;
-    let ingest = aros_server::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
-    let row = |s: usize| (s as i64, records[s].t, aros_server::telemetry::row::encode(&records[s]));
+    let ingest = aros_server::store::ingest::Ingest::start(pool.clone(), tokio::sync::broadcast::channel(16).0);
+    let row = |s: usize| (s as i64, records[s].t, aros_server::store::telemetry::row::encode(&records[s]));
     let (batches, per) = (12usize, 10usize);
     let mut errors = 0;
     for b in 0..batches {
@@ -227,7 +227,7 @@ async fn the_writer_recovers_when_the_database_drops_its_connection() {
                     break;
                 }
                 Err(e) => {
-                    assert!(matches!(e, aros_server::ingest::IngestError::Storage(_)), "{e}");
+                    assert!(matches!(e, aros_server::store::ingest::IngestError::Storage(_)), "{e}");
                     errors += 1;
                 }
             }
@@ -245,17 +245,17 @@ async fn the_writer_recovers_when_the_database_drops_its_connection() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rows_taken_for_new_that_are_stored_go_in_once() {
     let dir = common::temp_dir("ingest-new");
-    let db = aros_server::db::scratch_database(&dir.join("new.db")).await.unwrap();
-    if aros_server::db::Backend::of(&db) != aros_server::db::Backend::Postgres {
+    let db = aros_server::store::db::scratch_database(&dir.join("new.db")).await.unwrap();
+    if aros_server::store::db::Backend::of(&db) != aros_server::store::db::Backend::Postgres {
         return; // SQLite has one writer: its new rows are new.
     }
-    let pool = aros_server::db::connect(&db).await.unwrap();
+    let pool = aros_server::store::db::connect(&db).await.unwrap();
     let (_, tid) = running_trial(&pool).await;
     let records = simulated();
     let bytes: Vec<Vec<u8>> = records.iter().take(8).map(telemetry::row::encode).collect();
     let rows = |seqs: std::ops::Range<usize>| seqs.map(|s| (tid, s as i64, records[s].t, bytes[s].as_slice())).collect::<Vec<_>>();
     for seqs in [0..5, 3..8] {
-        let mut tx = aros_server::db::begin_write(&pool).await.unwrap();
+        let mut tx = aros_server::store::db::begin_write(&pool).await.unwrap();
         telemetry::rows::insert_new(&mut tx, &rows(seqs.clone()), 1).await.unwrap_or_else(|e| panic!("rows {seqs:?}: {e}"));
         tx.commit().await.unwrap();
     }

@@ -47,7 +47,7 @@ fn fixture() -> &'static Fixture {
             let (app, _, state) = build_app(&config).await.unwrap();
             let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
             let port = l.local_addr().unwrap().port();
-            tokio::spawn(aros_server::listener::serve(l, app, Default::default(), Some(state.sessions.clone()), std::future::pending()));
+            tokio::spawn(aros_server::http::listener::serve(l, app, Default::default(), Some(state.link_runtime.clone()), std::future::pending()));
             port
         });
         Fixture { rt, port }

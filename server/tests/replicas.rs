@@ -18,7 +18,7 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
 fn postgres() -> String {
-    std::env::var(aros_server::db::TEST_POSTGRES).expect("AROS_TEST_POSTGRES: run scripts/test.sh, or start one with scripts/postgres.sh")
+    std::env::var(aros_server::store::db::TEST_POSTGRES).expect("AROS_TEST_POSTGRES: run scripts/test.sh, or start one with scripts/postgres.sh")
 }
 
 /// A socket to `path` with a bearer token.
@@ -193,7 +193,7 @@ async fn live_events_cross_replicas_only_while_a_dashboard_watches_elsewhere() {
     let mut listener = sqlx::postgres::PgListener::connect(&database(&db)).await.unwrap();
     listener.listen("aros_live").await.unwrap();
     // Past the start's grace (publishing until it knows who watches).
-    tokio::time::sleep((aros_server::replicas::WATCH_TTL + Duration::from_secs(1)).saturating_sub(started.elapsed())).await;
+    tokio::time::sleep((aros_server::store::replicas::WATCH_TTL + Duration::from_secs(1)).saturating_sub(started.elapsed())).await;
     let _ = notes(&mut listener, Duration::from_millis(200)).await;
     let idle = notes(&mut listener, Duration::from_secs(2)).await;
     assert_eq!(idle, 0, "{idle} live notifications in 2 s with no dashboard open on any replica");

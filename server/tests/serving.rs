@@ -28,7 +28,7 @@ async fn the_bundle_is_compressed_and_hashed_assets_are_immutable() {
     let (app, _, state) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    tokio::spawn(aros_server::listener::serve(listener, app, Default::default(), Some(state.sessions.clone()), std::future::pending()));
+    tokio::spawn(aros_server::http::listener::serve(listener, app, Default::default(), Some(state.link_runtime.clone()), std::future::pending()));
     let get = |path: &str, encoding: &str| {
         let (url, encoding) = (format!("http://127.0.0.1:{port}{path}"), encoding.to_string());
         async move {

@@ -4,7 +4,7 @@
 
 mod common;
 
-use aros_server::telemetry;
+use aros_server::store::telemetry;
 
 fn config(dir: &std::path::Path) -> aros_server::config::Config {
     common::config(dir, "aros_op_storage_test")
@@ -12,7 +12,7 @@ fn config(dir: &std::path::Path) -> aros_server::config::Config {
 
 /// A real simulated trial's records and a trial row (sealed or not) that
 /// holds them as JSON rows, as every database before blocks stored them.
-async fn trial_with_rows(pool: &aros_server::db::Pool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
+async fn trial_with_rows(pool: &aros_server::store::db::Pool, records: &[aros_agent::trial::TickRecord], sealed: bool) -> i64 {
     let pid = sqlx::query_scalar::<_, i64>(
         "INSERT INTO paths (name, source, samples, duration_s, length_m, created_at) VALUES ('p', 'generated', '{}', 30, 1, 0) RETURNING id",
     )
@@ -52,7 +52,7 @@ fn simulated() -> Vec<aros_agent::trial::TickRecord> {
     aros_agent::trial::run_trial_on(&aros_agent::trial::TrialConfig::default(), &p, &mut |_| {}).unwrap().records
 }
 
-async fn compacted(pool: &aros_server::db::Pool, id: i64) -> bool {
+async fn compacted(pool: &aros_server::store::db::Pool, id: i64) -> bool {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
     loop {
         let (c,): (i64,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = $1").bind(id).fetch_one(pool).await.unwrap();
@@ -63,7 +63,7 @@ async fn compacted(pool: &aros_server::db::Pool, id: i64) -> bool {
     }
 }
 
-async fn used_bytes(pool: &aros_server::db::Pool) -> i64 {
+async fn used_bytes(pool: &aros_server::store::db::Pool) -> i64 {
     sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await.unwrap();
     let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count").fetch_one(pool).await.unwrap();
     let (free,): (i64,) = sqlx::query_as("PRAGMA freelist_count").fetch_one(pool).await.unwrap();
@@ -78,7 +78,7 @@ async fn an_existing_databases_rows_become_blocks_at_start_and_nothing_changes()
     let n = records.len();
     // The old database: migrations applied, JSON rows, no server running.
     let (sealed, open, before_bytes) = {
-        let pool = aros_server::db::connect(&config(&dir).db).await.unwrap();
+        let pool = aros_server::store::db::connect(&config(&dir).db).await.unwrap();
         let sealed = trial_with_rows(&pool, &records, true).await;
         let open = trial_with_rows(&pool, &records[..500], false).await;
         let b = used_bytes(&pool).await;
@@ -118,7 +118,7 @@ async fn an_existing_databases_rows_become_blocks_at_start_and_nothing_changes()
     eprintln!("{n} samples: {per:.1} bytes a sample in blocks; pages in use {before_bytes} -> {after_bytes} bytes");
     assert!(after_bytes < before_bytes * 2 / 3, "pages in use {before_bytes} -> {after_bytes}");
     // The CSV reads the blocks.
-    let csv_rows = aros_server::telemetry::load(&st.pool, sealed).await.unwrap().len();
+    let csv_rows = aros_server::store::telemetry::load(&st.pool, sealed).await.unwrap().len();
     assert_eq!(csv_rows, n);
 }
 
@@ -181,7 +181,7 @@ async fn a_database_from_before_0006_keeps_its_running_trials_rows_exactly_once(
         }
         pool.close().await;
     }
-    let pool = aros_server::db::connect(&db).await.unwrap();
+    let pool = aros_server::store::db::connect(&db).await.unwrap();
     let (ddl,): (String,) = sqlx::query_as("SELECT sql FROM sqlite_master WHERE name = 'telemetry'").fetch_one(&pool).await.unwrap();
     assert!(!ddl.contains("WITHOUT ROWID") && ddl.contains("AUTOINCREMENT") && !ddl.contains("UNIQUE"), "{ddl}");
     let (indexed,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM telemetry_index WHERE trial_id = 7").fetch_one(&pool).await.unwrap();

@@ -48,7 +48,7 @@ fn ws_url(base: &str) -> String {
         .map(|r| format!("ws://{r}"))
         .or_else(|| b.strip_prefix("https://").map(|r| format!("wss://{r}")))
         .unwrap_or_else(|| b.to_string());
-    format!("{b}/api/v1/agent")
+    format!("{b}{}", crate::link::PATH)
 }
 
 /// Runs the agent until `shutdown` is notified.

@@ -1,6 +1,6 @@
 //! `GET /api/v1/audit`: the audit log, newest first, paged by id.
 
-use crate::auth::Viewer;
+use crate::api::extract::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
 use axum::extract::{Query, State};

@@ -8,11 +8,11 @@
 //! improvement of one of the baseline's own runs is its seed noise around
 //! zero, not against one arbitrary seed.
 
+use crate::api::extract::Viewer;
 use crate::api::trials;
-use crate::auth::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
-use crate::lifecycle::TrialStatus;
 use crate::state::AppState;
+use crate::trials::lifecycle::TrialStatus;
 use aros_agent::metrics::{improvement_pct, CrossTrack, Iac, Localization, MaxErrors, PaperRow, Rmse, SolverStats, TTurn, TrialMetrics};
 use axum::extract::State;
 use serde::{Deserialize, Serialize};
@@ -51,7 +51,7 @@ pub struct ComparisonRow {
     pub robot_id: Option<i64>,
     pub path_id: i64,
     /// The run's seed, terrain and plant.
-    pub config: trials::TrialConfig,
+    pub config: crate::trials::settings::TrialSettings,
     pub rmse: Rmse,
     pub rmse_truth: Option<Rmse>,
     pub iac: Iac,
@@ -102,7 +102,8 @@ pub async fn create(_: Viewer, State(st): State<AppState>, ApiJson(req): ApiJson
         };
         loaded.push((t, m));
     }
-    let (bc, bv, bp) = loaded.iter().find(|(t, _)| t.id == baseline).map(|(t, _)| (t.controller.clone(), t.variant.clone(), t.path_id)).expect("the baseline is loaded");
+    let (bc, bv, bp) =
+        loaded.iter().find(|(t, _)| t.id == baseline).map(|(t, _)| (t.controller.clone(), t.variant.clone(), t.path_id)).expect("the baseline is loaded");
     let runs: Vec<_> = loaded.iter().filter(|(t, _)| t.controller == bc && t.variant == bv && t.path_id == bp).collect();
     let baseline_runs: Vec<i64> = runs.iter().map(|(t, _)| t.id).collect();
     let bm = TrialMetrics {

@@ -3,7 +3,7 @@
 //! trial form from the defaults and checks every edit here before it sends
 //! anything, so the rules live in one place: `aros_agent::control`.
 
-use crate::auth::Viewer;
+use crate::api::extract::Viewer;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use aros_agent::control::{ControllerKind, ControllerParams, ParamError, ParamOverrides};
 use axum::extract::Path;

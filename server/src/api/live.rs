@@ -10,9 +10,10 @@
 //! skips events rather than slowing the service. The stream ends within
 //! [`TOKEN_CHECK`] of its credential being revoked or signed out. An
 //! upgrade that sends an `Origin` other than this service's is refused
-//! ([`crate::csrf`]).
+//! ([`crate::http::csrf`]).
 
-use crate::auth::{by_token, principal, still_valid, Actor, Credential, Principal};
+use crate::api::extract::principal;
+use crate::auth::{by_token, still_valid, Actor, Credential, Principal};
 use crate::live_event::LiveEvent;
 use crate::state::AppState;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -31,7 +32,7 @@ impl FromRequestParts<AppState> for LiveAuth {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
         // A browser always sends `Origin` on a WebSocket upgrade: only the
         // dashboard's own may open a stream with its cookie.
-        crate::csrf::origin_allowed(&parts.headers, false)?;
+        crate::http::csrf::origin_allowed(&parts.headers, false)?;
         match principal(state, parts).await {
             Ok(Principal::Person(a)) => Ok(LiveAuth(Some(a))),
             Ok(Principal::Robot(..)) => Err(crate::error::ApiError::Forbidden("robot tokens may only use the agent link".into())),

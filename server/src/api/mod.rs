@@ -1,8 +1,11 @@
 //! The REST API under `/api/v1`, JSON in and out.
 
+pub mod agent;
 pub mod audit;
 pub mod comparisons;
 pub mod controllers;
+pub mod conversions;
+pub mod extract;
 pub mod geojson;
 pub mod live;
 pub mod openapi;
@@ -12,6 +15,7 @@ pub mod paths;
 pub mod retention;
 pub mod robots;
 pub mod session;
+pub mod simulations;
 pub mod tokens;
 pub mod trials;
 
@@ -182,25 +186,25 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .route("/api/v1/tokens/{id}", delete(tokens::revoke))
         .route("/api/v1/controllers", get(controllers::list))
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
-        .route(crate::link::PATH, get(crate::link::agent_ws))
+        .route(crate::link::PATH, get(crate::api::agent::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
         .route("/api/v1/trials", get(trials::list).post(trials::create).delete(retention::delete_before))
         .route("/api/v1/trials/{id}", get(trials::get_one).patch(trials::annotate).delete(retention::delete_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))
         .route("/api/v1/trials/{id}/telemetry", get(trials::telemetry))
         .route("/api/v1/trials/{id}/series", get(trials::series))
-        .route("/api/v1/simulations", post(crate::sim::create))
+        .route("/api/v1/simulations", post(crate::api::simulations::create))
         .route("/api/v1/comparisons", post(comparisons::create))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .merge(paths)
         .route("/api", any(not_found))
         .route("/api/{*rest}", any(not_found))
-        .fallback_service(crate::web::service(web_dir))
+        .fallback_service(crate::http::web::service(web_dir))
         .with_state(state);
     // Outside the routes, so that it sees axum's own rejections and `Allow` header.
     // Compression outermost: the bundle, JSON and CSV/MCAP exports shrink
     // 3–10×; a WebSocket upgrade has no body and is left alone.
-    let api = api.layer(axum::middleware::from_fn(crate::csrf::layer));
+    let api = api.layer(axum::middleware::from_fn(crate::http::csrf::layer));
     security_headers(Router::new().fallback_service(api).layer(axum::middleware::from_fn(errors_as_json)))
         .layer(tower_http::compression::CompressionLayer::new().gzip(true).br(true))
 }

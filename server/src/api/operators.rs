@@ -4,11 +4,12 @@
 //! removed (nobody could manage accounts).
 
 use crate::accounts::{check_name, check_password, hash_password, hashing};
+use crate::api::extract::Admin;
 use crate::audit::{self, Action, Target};
-use crate::auth::{Admin, Role};
-use crate::db::now;
+use crate::auth::Role;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use crate::store::db::now;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
@@ -96,9 +97,9 @@ pub async fn create(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): A
 }
 
 /// Refuses a change that would leave no admin. Called inside the change's
-/// write transaction ([`crate::db::begin_write`], which serialises every
+/// write transaction ([`crate::store::db::begin_write`], which serialises every
 /// such transaction), so that two changes at once cannot both pass it.
-async fn keep_an_admin(tx: &mut crate::db::Tx, id: i64) -> ApiResult<()> {
+async fn keep_an_admin(tx: &mut crate::store::db::Tx, id: i64) -> ApiResult<()> {
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM operators WHERE role = 'admin' AND id <> $1").bind(id).fetch_one(&mut **tx).await?;
     if n == 0 {
         return Err(ApiError::Conflict(format!("operator {id} is the last admin; make another admin first")));
@@ -107,7 +108,7 @@ async fn keep_an_admin(tx: &mut crate::db::Tx, id: i64) -> ApiResult<()> {
 }
 
 /// One account, read inside a transaction.
-async fn one_in(tx: &mut crate::db::Tx, id: i64) -> ApiResult<OperatorInfo> {
+async fn one_in(tx: &mut crate::store::db::Tx, id: i64) -> ApiResult<OperatorInfo> {
     let row: Option<Row> = sqlx::query_as("SELECT id, name, role, created_at FROM operators WHERE id = $1").bind(id).fetch_optional(&mut **tx).await?;
     row.map(info).ok_or_else(|| ApiError::NotFound(format!("no operator {id}")))
 }
@@ -133,7 +134,7 @@ pub async fn update(
         Some(p) => Some(hashing(move || hash_password(&p)).await??),
         None => None,
     };
-    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let before = one_in(&mut tx, id).await?;
     let mut changes = Vec::new();
     if let Some(role) = role.filter(|r| *r != before.role) {
@@ -157,7 +158,7 @@ pub async fn update(
 
 #[utoipa::path(delete, path = "/api/v1/operators/{id}", tag = "operators", params(("id" = i64, Path, description = "Operator id")), responses((status = 204, description = "Removed; its sessions ended"), (status = 404, description = "No such operator", body = crate::error::ErrorBody), (status = 409, description = "The last admin", body = crate::error::ErrorBody)))]
 pub async fn delete(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
-    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let before = one_in(&mut tx, id).await?;
     if before.role == Role::Admin {
         keep_an_admin(&mut tx, id).await?;

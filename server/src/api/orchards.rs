@@ -13,13 +13,13 @@
 //! before origins existed). Simulations of its paths drive in that frame,
 //! and their simulated GNSS fixes lie in the orchard.
 
+use crate::api::extract::{Operator, Viewer};
 use crate::api::geojson::{
     FeatureCollectionType, FeatureType, Geometry, OrchardCollection, OrchardFeature, OrchardFeatureProperties, OrchardProperties, RowCollection, RowExtent,
 };
-use crate::auth::{Operator, Viewer};
-use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use crate::store::db::now;
 use aros_agent::orchard::{GeoPoint, Orchard, TreeRow};
 use aros_agent::sensors::gnss::LocalFrame;
 use axum::extract::{Path, State};

@@ -8,11 +8,11 @@
 //! * `Content-Type: text/csv` with header `t,x,y,theta,v,omega[,segment]`
 //!   uploads; `?name=` and `?orchard_id=` in the query.
 
+use crate::api::extract::{Operator, Viewer};
 use crate::api::orchards;
-use crate::auth::{Operator, Viewer};
-use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use crate::store::db::now;
 use aros_agent::link::MAX_SERVER_MESSAGE;
 use aros_agent::orchard::{Path as TrialPath, PathSpec, Segment};
 use aros_agent::reference::ReferenceSample;
@@ -325,7 +325,7 @@ pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>,
         .iter()
         .zip(&p.segments)
         .step_by(stride)
-        .map(|(s, g)| PathPoint { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega, segment: crate::telemetry::block::name_of(g) })
+        .map(|(s, g)| PathPoint { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega, segment: crate::store::telemetry::block::name_of(g) })
         .collect();
     Ok(ApiJson(PathDetail { summary, points }))
 }

@@ -10,12 +10,12 @@
 //! trial's deletion never holds the write lock for more than a few
 //! milliseconds against the agents' inserts.
 
+use crate::api::extract::Admin;
 use crate::audit::{self, Action, Target};
-use crate::auth::Admin;
-use crate::db::Backend;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
-use crate::telemetry::rows;
+use crate::store::db::Backend;
+use crate::store::telemetry::rows;
 use axum::extract::{Path, Query, State};
 use serde::{Deserialize, Serialize};
 
@@ -94,7 +94,7 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
         out.samples += in_blocks as u64;
         let mut from = 0;
         while rows::count(&mut *st.pool.acquire().await?, id, from, i64::MAX).await? > 0 {
-            let mut tx = crate::db::begin_write(&st.pool).await?;
+            let mut tx = crate::store::db::begin_write(&st.pool).await?;
             out.samples += rows::delete(&mut tx, id, from, from + DELETE_CHUNK - 1).await?;
             tx.commit().await?;
             from += DELETE_CHUNK;
@@ -103,14 +103,14 @@ async fn delete_trials(st: &AppState, ids: &[i64]) -> ApiResult<Deleted> {
         // link's writer: on PostgreSQL no foreign key holds a row to its
         // trial (migrations/postgres/0005), so a row of a batch checked
         // before the trial was sealed, and committed since, goes here.
-        let mut tx = crate::db::begin_write(&st.pool).await?;
+        let mut tx = crate::store::db::begin_write(&st.pool).await?;
         out.samples += rows::delete(&mut tx, id, i64::MIN, i64::MAX).await?;
         let gone = sqlx::query("DELETE FROM trials WHERE id = $1 AND sealed = 1").bind(id).execute(&mut *tx).await?;
         tx.commit().await?;
         out.trials += gone.rows_affected();
     }
     if out.trials > 0 {
-        crate::db::give_back_space(&st.pool).await?;
+        crate::store::db::give_back_space(&st.pool).await?;
     }
     out.freed_bytes = (size_before - file_bytes(st).await?).max(0);
     Ok(out)

@@ -2,12 +2,13 @@
 //! (shown once, stored hashed). The agent link that reports live status
 //! arrives with `/api/v1/agent`.
 
+use crate::api::extract::{Admin, Operator, Stopper, Viewer};
 use crate::audit::{self, Action, Target};
-use crate::auth::{generate, hash, Admin, Operator, Stopper, Viewer};
-use crate::db::now;
+use crate::auth::{generate, hash};
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::safety::{Latch, Stored};
 use crate::state::AppState;
+use crate::store::db::now;
 use aros_agent::link::LiveStatus;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -115,7 +116,7 @@ pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): A
     if name.is_empty() || name.len() > 100 || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         return Err(ApiError::Invalid("`name`: 1–100 characters of letters, digits, - _ .".into()));
     }
-    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let exists: Option<(i64,)> = sqlx::query_as("SELECT id FROM robots WHERE name = $1").bind(name).fetch_optional(&mut *tx).await?;
     if exists.is_some() {
         return Err(ApiError::Conflict(format!("a robot named `{name}` is already registered")));

@@ -9,8 +9,9 @@
 //! (aros-server itself speaks plain HTTP on loopback or a trusted network).
 
 use crate::accounts::{self, SESSION_LIFETIME_S};
+use crate::api::extract::Viewer;
 use crate::audit::{self, Action, Target};
-use crate::auth::{Actor, Credential, Role, Viewer, SESSION_COOKIE};
+use crate::auth::{Actor, Credential, Role, SESSION_COOKIE};
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
 use axum::extract::State;

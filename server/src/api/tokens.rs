@@ -4,11 +4,12 @@
 //! The admin token given by `AROS_ADMIN_TOKEN` is rotated by changing the
 //! variable (see [`crate::auth::ensure_admin`]).
 
+use crate::api::extract::Admin;
 use crate::audit::{self, Action, Target};
-use crate::auth::{generate, hash, Admin};
-use crate::db::now;
+use crate::auth::{generate, hash};
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
+use crate::store::db::now;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
@@ -88,7 +89,7 @@ pub async fn issue(Admin(a): Admin, State(st): State<AppState>, ApiJson(req): Ap
 
 #[utoipa::path(delete, path = "/api/v1/tokens/{id}", tag = "tokens", params(("id" = i64, Path, description = "Token id")), responses((status = 204, description = "Revoked; a robot's link is closed"), (status = 404, description = "No such token", body = crate::error::ErrorBody), (status = 409, description = "The last operator token", body = crate::error::ErrorBody)))]
 pub async fn revoke(Admin(a): Admin, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
-    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let row: Option<(String, Option<i64>)> = sqlx::query_as("SELECT role, robot_id FROM tokens WHERE id = $1").bind(id).fetch_optional(&mut *tx).await?;
     let (role, robot_id) = row.ok_or_else(|| ApiError::NotFound(format!("no token {id}")))?;
     if role == "operator" {

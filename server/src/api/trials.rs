@@ -1,11 +1,12 @@
 //! Trials: list with filters, read, stop, and telemetry export.
 
+use crate::api::extract::{Operator, Viewer};
 use crate::audit::{self, Action, Target};
-use crate::auth::{Operator, Viewer};
-use crate::db::now;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::live_event::{round, LiveEvent};
 use crate::state::AppState;
+use crate::store::db::now;
+use crate::trials::settings::TrialSettings;
 use axum::extract::{Path, Query, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
@@ -47,8 +48,8 @@ pub struct Trial {
     /// our choices.
     pub variant: String,
     /// The run's seed, terrain and plant.
-    pub config: TrialConfig,
-    pub status: crate::lifecycle::TrialStatus,
+    pub config: TrialSettings,
+    pub status: crate::trials::lifecycle::TrialStatus,
     /// Why it failed, stopped or was interrupted.
     pub error: Option<String>,
     /// Tables 2 and 3 and more, from the stored telemetry.
@@ -75,37 +76,10 @@ pub struct Trial {
     pub telemetry_compacted: Option<bool>,
 }
 
-/// What a trial ran on besides its controller and path, stored with it
-/// (`trials.config`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct TrialConfig {
-    /// The run's seed (sensor noise, terrain patches). Null only on trials
-    /// stored before configs were.
-    #[serde(default)]
-    pub seed: Option<u64>,
-    /// The ground the simulated plant drives on.
-    #[serde(default)]
-    pub terrain: Option<aros_agent::sim::terrain::TerrainKind>,
-    /// The simulated plant's model.
-    #[serde(default)]
-    pub plant: Option<aros_agent::sim::plant::PlantKind>,
-}
-
-impl TrialConfig {
-    pub fn new(seed: u64, terrain: aros_agent::sim::terrain::TerrainKind, plant: aros_agent::sim::plant::PlantKind) -> Self {
-        Self { seed: Some(seed), terrain: Some(terrain), plant: Some(plant) }
-    }
-
-    /// The stored form.
-    pub fn to_text(&self) -> String {
-        serde_json::to_string(self).unwrap_or_else(|_| "{}".into())
-    }
-}
-
 impl Trial {
     fn from_row(r: TrialRow, with_params: bool) -> Self {
         let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
-        let status = crate::lifecycle::TrialStatus::parse(&status).unwrap_or(crate::lifecycle::TrialStatus::Failed);
+        let status = crate::trials::lifecycle::TrialStatus::parse(&status).unwrap_or(crate::trials::lifecycle::TrialStatus::Failed);
         // Stored by this server as `ControllerParams`; the parameter structs
         // default missing fields, so rows from older versions parse too.
         let params: Option<aros_agent::control::ControllerParams> = serde_json::from_str(&params).ok();
@@ -122,7 +96,7 @@ impl Trial {
             config: serde_json::from_str(&config).unwrap_or_default(),
             status,
             error,
-            metrics_partial: metrics.is_some() && status != crate::lifecycle::TrialStatus::Completed,
+            metrics_partial: metrics.is_some() && status != crate::trials::lifecycle::TrialStatus::Completed,
             metrics,
             created_at: created,
             started_at: started,
@@ -156,7 +130,7 @@ pub async fn list(_: Viewer, State(st): State<AppState>, Query(q): Query<ListQue
         "SELECT {} FROM trials WHERE ($1 IS NULL OR robot_id = $1) AND ($2 IS NULL OR controller = $2) AND ($3 IS NULL OR status = $3) \
          AND ($5 IS NULL OR {}) AND ($6 IS NULL OR batch = $6) ORDER BY id DESC LIMIT $4",
         columns!(),
-        crate::db::Backend::of_pool(&st.pool).json_array_holds("trials.tags", 5)
+        crate::store::db::Backend::of_pool(&st.pool).json_array_holds("trials.tags", 5)
     );
     let rows: Vec<TrialRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
         .bind(q.robot_id)
@@ -178,7 +152,7 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<Trial> {
 #[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1)), responses((status = 200, description = "Trial with status, metrics and telemetry count", body = Trial), (status = 404, description = "No such trial", body = crate::error::ErrorBody)))]
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Trial>> {
     let mut v = load(&st, id).await?;
-    v.telemetry_samples = Some(crate::telemetry::count(&st.pool, id).await?);
+    v.telemetry_samples = Some(crate::store::telemetry::count(&st.pool, id).await?);
     let (compacted,): (i64,) = sqlx::query_as("SELECT compacted FROM trials WHERE id = $1").bind(id).fetch_one(&st.pool).await?;
     v.telemetry_compacted = Some(compacted != 0);
     Ok(ApiJson(v))
@@ -279,7 +253,7 @@ pub async fn create(
     let params = ControllerParams::resolve(kind, req.params.as_ref()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     // A real robot is not asked for more than its motors can give.
     params.limits().within(&aros_agent::sim::PlatformParams::default().body_limits()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
-    let (seed, terrain, plant) = crate::sim::resolve_field(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
+    let (seed, terrain, plant) = TrialSettings::resolve(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
     let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = $1").bind(req.robot_id).fetch_optional(&st.pool).await?;
     let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
     let (_, orchard_id, _, path) = crate::api::paths::load(&st, req.path_id).await?;
@@ -300,7 +274,7 @@ pub async fn create(
     if !st.online(req.robot_id).await {
         return Err(ApiError::Conflict(format!("robot {name} is offline")));
     }
-    let mut tx = crate::db::begin_write(&st.pool).await?;
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1")
         .bind(req.robot_id)
         .fetch_optional(&mut *tx)
@@ -308,7 +282,7 @@ pub async fn create(
     if let Some((other,)) = busy {
         return Err(ApiError::Conflict(format!("robot {name} is busy with trial {other}")));
     }
-    let config = TrialConfig::new(seed, terrain, plant);
+    let config = TrialSettings::new(seed, terrain, plant);
     let id = sqlx::query_scalar::<_, i64>(
         "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', $1, $2, $3, $4, $5, 'queued', $6) RETURNING id",
     )
@@ -344,7 +318,7 @@ pub async fn create(
 /// arrive and seal it); a simulation is cancelled.
 #[utoipa::path(post, path = "/api/v1/trials/{id}/stop", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1)), responses((status = 200, description = "Stopped", body = Trial), (status = 404, description = "No such trial", body = crate::error::ErrorBody), (status = 409, description = "Already finished", body = crate::error::ErrorBody)))]
 pub async fn stop(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Trial>> {
-    use crate::lifecycle::Event;
+    use crate::trials::lifecycle::Event;
     let t = load(&st, id).await?;
     let to = t.status.apply(Event::Stop).map_err(|_| ApiError::Conflict(format!("trial {id} is already {}", t.status)))?;
     // A robot is stopped first, straight on its socket: the write below may
@@ -392,12 +366,12 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
     if fmt != "csv" && fmt != "mcap" {
         return Err(ApiError::Invalid(format!("`format`: `{}` is not supported; use csv or mcap", crate::error::clip(fmt))));
     }
-    let rows = crate::telemetry::load(&st.pool, id).await?;
+    let rows = crate::store::telemetry::load(&st.pool, id).await?;
     if fmt == "mcap" {
         let start = t.started_at.unwrap_or(t.created_at);
         let bytes = blocking(move || {
             let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
-            crate::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
+            crate::store::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
         })
         .await?;
         return Ok(([(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))], bytes).into_response());
@@ -421,7 +395,7 @@ pub(crate) async fn blocking<T: Send + 'static>(f: impl FnOnce() -> ApiResult<T>
 }
 
 fn csv(rows: Vec<(i64, aros_agent::trial::TickRecord)>) -> String {
-    use crate::telemetry::block::name_of;
+    use crate::store::telemetry::block::name_of;
     let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
     out.push_str(CSV_HEADER);
     for (seq, r) in rows {
@@ -471,7 +445,7 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
         return Err(ApiError::Invalid(format!("`points`: must be between 2 and {MAX_SERIES_POINTS}, got {points}")));
     }
     let t = load(&st, id).await?;
-    let rows = crate::telemetry::load(&st.pool, id).await?;
+    let rows = crate::store::telemetry::load(&st.pool, id).await?;
     let n = rows.len() as i64;
     let stride = (n as usize).div_ceil(points).max(1) as i64;
     blocking(move || {
@@ -502,7 +476,7 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
             v_ref: col(&|r| r.reference.v),
             omega_ref: col(&|r| r.reference.omega),
             solve_us: col(&|r| r.solve_us),
-            segment: records.iter().map(|r| crate::telemetry::block::name_of(&r.segment)).collect(),
+            segment: records.iter().map(|r| crate::store::telemetry::block::name_of(&r.segment)).collect(),
         }))
     })
     .await
@@ -515,7 +489,7 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
 pub struct Series {
     pub trial_id: i64,
     pub controller: String,
-    pub status: crate::lifecycle::TrialStatus,
+    pub status: crate::trials::lifecycle::TrialStatus,
     /// Samples stored.
     pub samples: i64,
     /// Every `stride`-th sample is here.

@@ -72,7 +72,7 @@ pub fn database(db: &std::path::Path) -> String {
     let db = db.to_path_buf();
     std::thread::spawn(move || {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-        rt.block_on(aros_server::db::scratch_database(&db)).expect("a scratch database on AROS_TEST_POSTGRES")
+        rt.block_on(aros_server::store::db::scratch_database(&db)).expect("a scratch database on AROS_TEST_POSTGRES")
     })
     .join()
     .unwrap()

@@ -5,13 +5,13 @@
 //! get as many acks. On the API's workers every health check, dashboard
 //! request and operator's e-stop request would wait behind those sessions'
 //! wake-ups in one run queue. So each upgraded link is handed to workers of
-//! its own ([`Sessions::spawn`]), and the API's workers stay free for
+//! its own ([`LinkRuntime::spawn`]), and the API's workers stay free for
 //! requests. Its threads run below the API's in priority
 //! ([`crate::priority`]), so when the cores are busy the operating system
 //! runs an e-stop request before the next batch.
 //!
 //! An agent link's connection is also served here from its first byte
-//! ([`crate::listener`] sees its request line): its socket is registered
+//! ([`crate::http::listener`] sees its request line): its socket is registered
 //! with this runtime's reactor, so the worker a socket wakes is the one
 //! that runs its session. Registered with the API's reactor, every
 //! message would be a wake-up there handed on to a worker here: at 1000
@@ -28,7 +28,7 @@ use tokio::task::JoinHandle;
 
 /// The sessions' runtime; cheap to clone.
 #[derive(Clone)]
-pub struct Sessions(Arc<Owned>);
+pub struct LinkRuntime(Arc<Owned>);
 
 struct Owned(Option<Runtime>);
 
@@ -43,12 +43,15 @@ impl Drop for Owned {
     }
 }
 
-impl Sessions {
+impl LinkRuntime {
     /// A runtime with `workers` threads (at least one), named `aros-link`.
     pub fn start(workers: usize) -> std::io::Result<Self> {
-        let rt = Builder::new_multi_thread().worker_threads(workers.max(1)).thread_name("aros-link")
+        let rt = Builder::new_multi_thread()
+            .worker_threads(workers.max(1))
+            .thread_name("aros-link")
             .on_thread_start(|| crate::priority::lower_this_thread(crate::priority::DATA_PLANE_NICE))
-            .enable_all().build()?;
+            .enable_all()
+            .build()?;
         Ok(Self(Arc::new(Owned(Some(rt)))))
     }
 

@@ -4,7 +4,7 @@
 //! `wal_autocheckpoint` pages: that commit copies every frame back into the
 //! database file before it returns. That commit is the link writer's, so
 //! every agent's ack waits for the copy. Our connections turn the automatic checkpoint off
-//! (`PRAGMA wal_autocheckpoint = 0`, [`crate::db::connect`]) and this task
+//! (`PRAGMA wal_autocheckpoint = 0`, [`crate::store::db::connect`]) and this task
 //! runs a `PASSIVE` checkpoint every [`PERIOD`] on a connection of its own
 //! from the pool: it copies what no reader still needs, never waits for a
 //! lock and never blocks a writer. A checkpoint that copied everything lets
@@ -21,7 +21,7 @@
 //! WAL copied whole and larger than [`TRUNCATE_FRAMES`] is truncated, so a
 //! burst (a compaction's vacuum, a flood) gives its disk back at once.
 
-use crate::db::Pool;
+use crate::store::db::Pool;
 use std::time::Duration;
 
 /// How often the WAL is checkpointed.
@@ -29,7 +29,7 @@ pub const PERIOD: Duration = Duration::from_secs(1);
 /// Passes of one checkpoint at most (see [`start`]).
 pub const PASSES: usize = 8;
 /// WAL frames beyond which a WAL that is copied whole is truncated at once:
-/// the `journal_size_limit` of [`crate::db::connect`], 16 MiB of 4 KiB pages.
+/// the `journal_size_limit` of [`crate::store::db::connect`], 16 MiB of 4 KiB pages.
 pub const TRUNCATE_FRAMES: i64 = 4096;
 /// WAL frames (pages) beyond which the checkpoint waits for readers: 256 MiB of 4 KiB pages.
 pub const RESTART_FRAMES: i64 = 65_536;

@@ -103,7 +103,7 @@ pub async fn connect(db: &str) -> Result<Pool, OpenError> {
                         // Telemetry of many concurrent trials touches many
                         // pages per commit: a 64 MiB page cache per
                         // connection and reads through mmap. No commit
-                        // checkpoints: `crate::wal` does, in the background,
+                        // checkpoints: `crate::store::wal` does, in the background,
                         // so the link writer's commits never copy the WAL.
                         for pragma in [
                             "PRAGMA journal_mode = WAL",

@@ -1,8 +1,7 @@
 //! The simulation queue: one slot per core, at most [`MAX_WAITING`] runs
-//! waiting for one, and a cancel flag per unfinished run. [`crate::sim`]
+//! waiting for one, and a cancel flag per unfinished run. The simulation runner
 //! runs simulations through it; the trial stop endpoint cancels through it.
 
-use crate::error::ApiError;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -11,6 +10,16 @@ use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore};
 /// Simulations waiting for a slot, at most: room for one batch of all six
 /// controllers over ten seeds, with a few to spare.
 pub const MAX_WAITING: usize = 64;
+
+/// How long a client refused by a full queue should wait [s] (`Retry-After`).
+pub const RETRY_AFTER_S: u64 = 10;
+
+/// The queue has no room for the runs asked for.
+#[derive(Debug, Clone, Copy, thiserror::Error)]
+#[error("the simulation queue is full ({waiting} waiting, at most {MAX_WAITING}); retry later or stop a queued simulation")]
+pub struct QueueFull {
+    pub waiting: usize,
+}
 
 /// A cancel flag that a waiting task can also await.
 #[derive(Default)]
@@ -43,14 +52,11 @@ impl SimQueue {
     }
 
     /// Reserves `n` places in the queue, or says how full it is.
-    pub fn reserve(&self, n: usize) -> Result<(), ApiError> {
+    pub fn reserve(&self, n: usize) -> Result<(), QueueFull> {
         let mut cur = self.waiting.load(Ordering::Relaxed);
         loop {
             if cur + n > MAX_WAITING {
-                return Err(ApiError::Busy(
-                    10,
-                    format!("the simulation queue is full ({cur} waiting, at most {MAX_WAITING}); retry later or stop a queued simulation"),
-                ));
+                return Err(QueueFull { waiting: cur });
             }
             match self.waiting.compare_exchange(cur, cur + n, Ordering::AcqRel, Ordering::Relaxed) {
                 Ok(_) => return Ok(()),

@@ -39,7 +39,7 @@
 //! `AUTOINCREMENT`, so a row appended after a delete can never fall at or
 //! below the watermark unindexed.
 
-use crate::db::{placeholders, Backend, Conn};
+use crate::store::db::{placeholders, Backend, Conn};
 use std::time::Duration;
 
 /// How often the writer indexes SQLite's tail ([`TailIndexing`]).
@@ -88,7 +88,7 @@ pub async fn insert_new(conn: &mut Conn, rows: &[NewRow<'_>], trials: usize) -> 
 /// CONFLICT DO NOTHING`) cost a quarter to a third of the insert: 7.5–9.6
 /// µs a row in six rows with it, 5.6–7.3 in three without, at 1000 agents
 /// in the ingest benchmark (docs/ingest.md). Every write transaction holds the write lock
-/// ([`crate::db::begin_write`]), so nothing else inserts meanwhile.
+/// ([`crate::store::db::begin_write`]), so nothing else inserts meanwhile.
 async fn insert_postgres_new(conn: &mut Conn, rows: &[NewRow<'_>]) -> Result<(), sqlx::Error> {
     sqlx::query("SAVEPOINT fresh_rows").execute(&mut *conn).await?;
     let mut plain = Ok(());
@@ -217,14 +217,14 @@ async fn insert(conn: &mut Conn, rows: &[NewRow<'_>], index_now: bool) -> Result
 const POSTGRES_INSERT_ROWS: usize = 20_000;
 
 /// PostgreSQL's insert of any number of rows in one statement of six
-/// parameters, the same text every time ([`crate::db::pg_array`]): the
+/// parameters, the same text every time ([`crate::store::db::pg_array`]): the
 /// keys and times as array literals, the records' bytes end to end in one
 /// `bytea` with each one's offset and length. Against 500-row `VALUES`
 /// lists (2000 parameters, and a new statement to parse and plan for each
 /// round's last, shorter list), measured with the ingest benchmark
 /// (docs/ingest.md).
 async fn insert_postgres(conn: &mut Conn, rows: &[NewRow<'_>], checked: bool) -> Result<(), sqlx::Error> {
-    use crate::db::pg_array;
+    use crate::store::db::pg_array;
     let mut bytes = Vec::with_capacity(rows.iter().map(|r| r.3.len()).sum());
     let mut offsets = Vec::with_capacity(rows.len());
     for r in rows {

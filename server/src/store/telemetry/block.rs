@@ -373,7 +373,7 @@ pub(super) mod tests {
 
     /// Any sample at all: NaNs, infinities, each option present or not, the
     /// reference's clock the sample's or its own.
-    pub(in crate::telemetry) fn arb_record() -> impl Strategy<Value = TickRecord> {
+    pub(in crate::store::telemetry) fn arb_record() -> impl Strategy<Value = TickRecord> {
         (proptest::collection::vec(arb_f64(), COLUMNS), any::<u8>(), any::<u32>(), 0..3u8, any::<bool>()).prop_map(|(v, flags, its, seg, own_clock)| {
             let mut r = TickRecord {
                 t: v[0],
@@ -400,7 +400,7 @@ pub(super) mod tests {
     }
 
     /// Both records, field by field, bit for bit.
-    pub(in crate::telemetry) fn same_bits(a: &TickRecord, b: &TickRecord) -> bool {
+    pub(in crate::store::telemetry) fn same_bits(a: &TickRecord, b: &TickRecord) -> bool {
         columns(a).map(f64::to_bits) == columns(b).map(f64::to_bits)
             && (a.truth.is_some(), a.truth_twist.is_some(), a.slip.is_some()) == (b.truth.is_some(), b.truth_twist.is_some(), b.slip.is_some())
             && (a.segment, a.status, a.fix, a.control_step, a.iterations, a.reinitialised)

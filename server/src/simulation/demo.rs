@@ -7,8 +7,8 @@
 //! was running ends `interrupted` (demo agents do not resume).
 
 use crate::auth::{generate, hash};
-use crate::db::now;
 use crate::state::AppState;
+use crate::store::db::now;
 use aros_agent::agent::{run_agent, AgentConfig};
 use aros_agent::orchard::{Orchard, Path, PathSpec};
 use std::sync::Arc;

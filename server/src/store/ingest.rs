@@ -17,17 +17,17 @@
 //!
 //! The writer runs on its own thread ([`Ingest::start`]), and a session
 //! does not wait for its batch's commit before it reads the next one
-//! ([`crate::outbox`]), so one agent's batches can share a round.
+//! (the link's outbox), so one agent's batches can share a round.
 //!
 //! The queue is bounded ([`QUEUE`]): a session waits for room, so a flood
 //! slows its agents through TCP instead of growing memory. A round that
 //! fails answers each of its jobs with the error, and the agents resend
 //! what was not acknowledged.
 
-use crate::db::Pool;
-use crate::db::{now, pg_array, placeholders, Backend};
-use crate::lifecycle::{Event, TrialStatus};
-use crate::telemetry::rows::{self, NewRow, TailIndexing};
+use crate::store::db::Pool;
+use crate::store::db::{now, pg_array, placeholders, Backend};
+use crate::store::telemetry::rows::{self, NewRow, TailIndexing};
+use crate::trials::lifecycle::{Event, TrialStatus};
 use std::collections::{HashMap, HashSet};
 use tokio::sync::{mpsc, oneshot};
 
@@ -44,7 +44,7 @@ pub const MAX_ROUND_SAMPLES: usize = 20_000;
 /// benchmark's rt 1000 ack p99 (docs/ingest.md).
 pub const STATUS_WRITE_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
 
-/// One stored sample: seq, trial time, the record's row ([`crate::telemetry::row`]).
+/// One stored sample: seq, trial time, the record's row ([`crate::store::telemetry::row`]).
 pub type Row = (i64, f64, Vec<u8>);
 
 /// Why a batch was not stored.
@@ -61,7 +61,7 @@ pub enum IngestError {
     #[error("the telemetry writer has stopped")]
     Stopped,
     #[error("{0}")]
-    Transition(#[from] crate::lifecycle::TransitionError),
+    Transition(#[from] crate::trials::lifecycle::TransitionError),
 }
 
 impl IngestError {
@@ -102,7 +102,7 @@ impl Pending {
     }
 }
 
-/// Waiting by reference ([`crate::outbox`] waits for one batch at a time
+/// Waiting by reference (the link's outbox waits for one batch at a time
 /// while it serves other messages).
 impl std::future::Future for Pending {
     type Output = Result<Option<i64>, IngestError>;
@@ -227,7 +227,7 @@ async fn writer(
     let mut held = Held::default();
     loop {
         // SQLite's tail of rows gets its index about once a period (see
-        // `crate::telemetry::rows`): its keys are read beside the rounds,
+        // `crate::store::telemetry::rows`): its keys are read beside the rounds,
         // then indexed a part between two rounds, idle or not; statuses
         // that wait are written once due, idle or not.
         let wait = match (&indexing, &reading) {
@@ -307,7 +307,7 @@ async fn writer(
         // Answered last to first: a session waits for its earliest batch
         // of the round, and by the time that answer wakes it, its later
         // ones are answered too, so that one ack covers them all
-        // ([`crate::outbox`]); in order, a session woken on the other core
+        // (the link's outbox); in order, a session woken on the other core
         // raced the rest of this loop and sent one ack each.
         let dones: Vec<_> = round.into_iter().filter_map(|j| if let Job::Telemetry { done, .. } = j { Some(done) } else { None }).collect();
         for (i, done) in dones.into_iter().enumerate().rev() {
@@ -328,7 +328,7 @@ struct Held(Option<sqlx::pool::PoolConnection<sqlx::Any>>);
 
 impl Held {
     /// Runs `work` on the held connection (acquired if there is none).
-    async fn run<T, E: From<sqlx::Error>>(&mut self, pool: &Pool, work: impl AsyncFnOnce(&mut crate::db::Conn) -> Result<T, E>) -> Result<T, E> {
+    async fn run<T, E: From<sqlx::Error>>(&mut self, pool: &Pool, work: impl AsyncFnOnce(&mut crate::store::db::Conn) -> Result<T, E>) -> Result<T, E> {
         let conn = match &mut self.0 {
             Some(c) => c,
             None => self.0.insert(pool.acquire().await?),
@@ -344,8 +344,8 @@ impl Held {
 }
 
 /// One part of an indexing in a write transaction of its own; true when done.
-async fn index_step(conn: &mut crate::db::Conn, ix: &mut TailIndexing) -> Result<bool, sqlx::Error> {
-    let mut tx = crate::db::begin_write_on(conn).await?;
+async fn index_step(conn: &mut crate::store::db::Conn, ix: &mut TailIndexing) -> Result<bool, sqlx::Error> {
+    let mut tx = crate::store::db::begin_write_on(conn).await?;
     let (done, _) = ix.step(&mut tx).await?;
     tx.commit().await?;
     Ok(done)
@@ -423,7 +423,7 @@ type TrialColumns = (i64, Option<i64>, String, Option<i64>, i64, Option<i64>);
 /// connection runs on a thread of its own and hands every row of a result
 /// over to the caller one at a time, so a thousand trials as rows cost a
 /// thousand thread hand-overs (the ingest benchmark, docs/ingest.md).
-async fn trials_of(tx: &mut crate::db::Conn, known: &[i64], unknown: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
+async fn trials_of(tx: &mut crate::store::db::Conn, known: &[i64], unknown: &[i64]) -> Result<HashMap<i64, TrialRow>, sqlx::Error> {
     let backend = Backend::of_conn(tx);
     let (agg, array) = match backend {
         Backend::Sqlite => ("json_group_array", "json_array"),
@@ -484,14 +484,14 @@ const LIST: usize = 500;
 /// `UPDATE` for the queued trials that start ([`start_trials`]) and one
 /// `UPDATE … FROM` for the statuses.
 async fn commit(
-    conn: &mut crate::db::Conn,
+    conn: &mut crate::store::db::Conn,
     round: &[Job],
     statuses: &[(i64, (String, f64))],
     clear: &mut Clear,
 ) -> Result<Vec<Result<Option<i64>, IngestError>>, IngestError> {
     let storage = IngestError::from;
     let backend = Backend::of_conn(conn);
-    let mut tx = crate::db::begin_write_on(conn).await.map_err(storage)?;
+    let mut tx = crate::store::db::begin_write_on(conn).await.map_err(storage)?;
     // The round's trials.
     let mut ids: Vec<i64> = round.iter().filter_map(|j| if let Job::Telemetry { trial_id, .. } = j { Some(*trial_id) } else { None }).collect();
     ids.sort_unstable();
@@ -621,7 +621,7 @@ async fn commit(
 /// stamping `started_at` unless it is set: one statement joined to an
 /// array on PostgreSQL, one per [`LIST`] trials on SQLite. A trial no
 /// longer queued (another replica started it) is left as it is.
-async fn start_trials(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<(), IngestError> {
+async fn start_trials(tx: &mut crate::store::db::Conn, ids: &[i64]) -> Result<(), IngestError> {
     if ids.is_empty() {
         return Ok(());
     }
@@ -654,7 +654,7 @@ async fn start_trials(tx: &mut crate::db::Conn, ids: &[i64]) -> Result<(), Inges
 /// Sets trials' high-water marks, `(trial_id, mark)`: an upsert into the
 /// narrow `trial_marks` (migrations/sqlite/0008), a statement per
 /// [`LIST`] trials on SQLite, one of two arrays on PostgreSQL.
-pub(crate) async fn set_marks(tx: &mut crate::db::Conn, marks: &[(i64, i64)]) -> Result<(), sqlx::Error> {
+pub(crate) async fn set_marks(tx: &mut crate::store::db::Conn, marks: &[(i64, i64)]) -> Result<(), sqlx::Error> {
     let backend = Backend::of_conn(tx);
     if backend == Backend::Postgres {
         if !marks.is_empty() {
@@ -685,7 +685,7 @@ pub(crate) async fn set_marks(tx: &mut crate::db::Conn, marks: &[(i64, i64)]) ->
 
 /// Advances a trial's high-water mark from `mark` over the contiguous
 /// seqs stored after it: O(new samples), not a scan of the trial.
-async fn advance_mark(tx: &mut crate::db::Conn, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
+async fn advance_mark(tx: &mut crate::store::db::Conn, trial_id: i64, mut mark: i64) -> Result<i64, sqlx::Error> {
     loop {
         let next = rows::seqs_after(tx, trial_id, mark, 1000).await?;
         for s in &next {

@@ -20,7 +20,7 @@ pub mod block;
 pub mod row;
 pub mod rows;
 
-use crate::db::Pool;
+use crate::store::db::Pool;
 use aros_agent::record::TickRecord;
 use std::sync::Arc;
 use std::time::Duration;
@@ -50,8 +50,8 @@ pub async fn count(pool: &Pool, trial_id: i64) -> Result<i64, sqlx::Error> {
 /// is one; on PostgreSQL, READ COMMITTED (the default) takes a snapshot per
 /// statement, so a block the compactor committed between two reads would
 /// be in neither.
-async fn repeatable(pool: &Pool, tx: &mut crate::db::Tx) -> Result<(), sqlx::Error> {
-    if crate::db::Backend::of_pool(pool) == crate::db::Backend::Postgres {
+async fn repeatable(pool: &Pool, tx: &mut crate::store::db::Tx) -> Result<(), sqlx::Error> {
+    if crate::store::db::Backend::of_pool(pool) == crate::store::db::Backend::Postgres {
         sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ").execute(&mut **tx).await?;
     }
     Ok(())
@@ -162,9 +162,9 @@ impl Compactor {
                     Ok(more) => {
                         // Caught up: the rows it replaced give their disk
                         // back (SQLite; PostgreSQL's autovacuum does it).
-                        let sqlite = crate::db::Backend::of_pool(&pool) == crate::db::Backend::Sqlite;
+                        let sqlite = crate::store::db::Backend::of_pool(&pool) == crate::store::db::Backend::Sqlite;
                         if (std::mem::take(&mut compacted) || more.is_some()) && sqlite {
-                            if let Err(e) = crate::db::give_back_space(&pool).await {
+                            if let Err(e) = crate::store::db::give_back_space(&pool).await {
                                 eprintln!("aros-server: giving back the compacted telemetry's disk: {e}");
                             }
                         }

@@ -1,31 +1,30 @@
 //! The server end of the agent link (`/api/v1/agent`, protocol v1, see
 //! `aros_agent::link`): robot-token authentication, one session per robot,
-//! telemetry stored exactly once per (trial, seq) by [`crate::ingest`]'s
+//! telemetry stored exactly once per (trial, seq) by [`crate::store::ingest`]'s
 //! group-commit writer and acknowledged once stored, trial
-//! lifecycle from the agent's reports through [`crate::lifecycle`], live
+//! lifecycle from the agent's reports through [`crate::trials::lifecycle`], live
 //! status for dashboards. Metrics of a finished robot trial are computed
 //! here from the stored telemetry with the CLI's code, off the async workers.
 //!
 //! Every queue is bounded. Replies (acks, errors) wait for room in the
-//! session's [`crate::outbox`], so an agent that sends without reading is
+//! session's [`crate::link::outbox`], so an agent that sends without reading is
 //! slowed by TCP, not buffered; a send that does not finish within
-//! [`crate::outbox::SEND_TIMEOUT`], or a link silent for
+//! [`crate::link::outbox::SEND_TIMEOUT`], or a link silent for
 //! [`IDLE_TIMEOUT`], closes the session. Error replies quote at most
 //! [`crate::error::MAX_ECHO`] bytes of the input.
 
-use crate::auth::{principal, still_valid, Credential, Principal};
-use crate::db::now;
-use crate::error::{clip, ApiError};
-use crate::lifecycle::{Event, TrialStatus};
+pub mod outbox;
+
+use crate::auth::{still_valid, Credential};
+use crate::error::clip;
+use crate::link::outbox::{Outbox, SEND_TIMEOUT};
 use crate::live_event::{LinkState, LiveEvent, LiveSample};
-use crate::outbox::{Outbox, SEND_TIMEOUT};
-use crate::state::{AgentSession, AppState, CONTROL_QUEUE};
+use crate::state::{AgentLink, AppState, CONTROL_QUEUE};
+use crate::store::db::now;
+use crate::trials::lifecycle::{Event, TrialStatus};
 use aros_agent::link::{AgentMsg, Sample, ServerMsg, TrialReport, TrialState, FEATURE_ENDED, MAX_AGENT_MESSAGE, PROTOCOL_VERSION};
 use aros_agent::trial::MOTOR_DT;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{FromRequestParts, State};
-use axum::http::request::Parts;
-use axum::response::Response;
+use axum::extract::ws::{Message, WebSocket};
 use futures_util::StreamExt;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -46,29 +45,8 @@ pub const TOKEN_REVOKED: &str = "the robot's token was revoked";
 
 static CONNECTION: AtomicU64 = AtomicU64::new(1);
 
-pub struct Robot(pub i64, pub Credential);
-
-impl FromRequestParts<AppState> for Robot {
-    type Rejection = ApiError;
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        match principal(state, parts).await? {
-            Principal::Robot(id, credential) => Ok(Robot(id, credential)),
-            Principal::Person(_) => Err(ApiError::Forbidden("the agent link takes a robot token".into())),
-        }
-    }
-}
-
 /// The link's route.
-pub const PATH: &str = "/api/v1/agent";
-
-#[utoipa::path(get, path = "/api/v1/agent", tag = "agent link", description = "WebSocket, robot token. Protocol v1, see `aros_agent::link`.", responses((status = 101, description = "Switching to WebSocket"), (status = 403, description = "Not a robot token", body = crate::error::ErrorBody)))]
-pub async fn agent_ws(Robot(robot_id, credential): Robot, State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    // The session runs on the sessions' workers, not on the API's (see `crate::sessions`).
-    ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).read_buffer_size(READ_BUFFER).on_upgrade(move |socket| async move {
-        let sessions = st.sessions.clone();
-        let _ = sessions.spawn(handle(st, robot_id, credential, socket)).await;
-    })
-}
+pub const PATH: &str = aros_agent::link::PATH;
 
 /// Why a session ended, for the close frame.
 enum End {
@@ -77,14 +55,16 @@ enum End {
     Refused(String),
 }
 
-async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: WebSocket) {
+/// Serves one agent's link on `socket` until it ends (the upgrade is
+/// `crate::api::agent`'s).
+pub async fn handle(st: AppState, robot_id: i64, credential: Credential, socket: WebSocket) {
     let (tx, mut rx) = socket.split();
-    let sink: crate::outbox::Sink = std::sync::Arc::new(tokio::sync::Mutex::new(tx));
+    let sink: crate::http::socket::Sink = std::sync::Arc::new(tokio::sync::Mutex::new(tx));
     let (control, control_rx) = mpsc::channel::<ServerMsg>(CONTROL_QUEUE);
     let (kick, mut kicked) = watch::channel(None::<String>);
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     let out = Outbox::start(st.clone(), robot_id, sink.clone(), control_rx);
-    let session = AgentSession { conn, control, kick, sink };
+    let session = AgentLink { conn, control, kick, sink };
     let mut peer = Peer { ended: false, unattached: Some(Unattached { session, credential }), status: StatusGate::default() };
     let end = loop {
         let next = tokio::select! {
@@ -178,7 +158,7 @@ fn clip_capabilities(c: aros_agent::link::Capabilities) -> aros_agent::link::Cap
 
 /// A session waiting for its hello.
 struct Unattached {
-    session: AgentSession,
+    session: AgentLink,
     credential: Credential,
 }
 
@@ -208,18 +188,18 @@ enum Reply {
     Storage(String),
     /// Tell the agent and close the link (wrong protocol).
     Close(String),
-    /// The socket is gone ([`crate::outbox::Closed`]): end the session.
+    /// The socket is gone ([`crate::link::outbox::Closed`]): end the session.
     Closed,
 }
 
-impl From<crate::outbox::Closed> for Reply {
-    fn from(_: crate::outbox::Closed) -> Self {
+impl From<crate::link::outbox::Closed> for Reply {
+    fn from(_: crate::link::outbox::Closed) -> Self {
         Reply::Closed
     }
 }
 
-impl From<crate::telemetry::LoadError> for Reply {
-    fn from(e: crate::telemetry::LoadError) -> Self {
+impl From<crate::store::telemetry::LoadError> for Reply {
+    fn from(e: crate::store::telemetry::LoadError) -> Self {
         Reply::Storage(format!("storage unavailable: {e}"))
     }
 }
@@ -348,7 +328,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
                 let trial_id = r.trial_id;
                 match on_report(st, robot_id, r, out, peer).await {
                     Err(Reply::Storage(message)) => {
-                        out.reply(ServerMsg::Retry { trial_id, after_ms: crate::outbox::RETRY_AFTER_MS, message: clip(&message) }).await?;
+                        out.reply(ServerMsg::Retry { trial_id, after_ms: crate::link::outbox::RETRY_AFTER_MS, message: clip(&message) }).await?;
                     }
                     other => other?,
                 }
@@ -358,12 +338,12 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
     Ok(())
 }
 
-/// A telemetry batch, each sample as its row ([`crate::telemetry::row`]):
+/// A telemetry batch, each sample as its row ([`crate::store::telemetry::row`]):
 /// handed to the writer, which checks the trial (this robot's; sealed:
 /// resends only) in its transaction; the ack (and the live samples) follow
 /// the commit, in order, while the session reads on.
 async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<Sample>, out: &Outbox) -> Result<(), Reply> {
-    let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, crate::telemetry::row::encode(&s.record)))).collect::<Result<Vec<_>, Reply>>()?;
+    let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, crate::store::telemetry::row::encode(&s.record)))).collect::<Result<Vec<_>, Reply>>()?;
     let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
     let live = (st.live.receiver_count() > 0 || st.replicas.watched()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
     out.push(trial_id, pending, live).await?;
@@ -409,7 +389,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &Outbox, p
     let total = i64::try_from(total).map_err(|_| Reply::Error(format!("`total_samples` {total} is over {}", i64::MAX)))?;
     let hw = trial.high_water.unwrap_or(-1);
     // Complete means exactly 0..total stored: nothing missing, nothing beyond.
-    let beyond = crate::telemetry::rows::count(&mut *st.pool.acquire().await?, r.trial_id, total, i64::MAX).await?;
+    let beyond = crate::store::telemetry::rows::count(&mut *st.pool.acquire().await?, r.trial_id, total, i64::MAX).await?;
     if hw + 1 != total || beyond > 0 {
         return Err(Reply::Error(format!(
             "trial {} ended with {total} samples but the server holds 0..={hw}{}; resend",
@@ -455,8 +435,8 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &Outbox, p
 
 /// The paper's metrics of a trial's stored telemetry, decoded and computed
 /// on the blocking pool; None without telemetry.
-pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String>, crate::telemetry::LoadError> {
-    let records = crate::telemetry::records(&st.pool, trial_id).await?;
+pub async fn trial_metrics(st: &AppState, trial_id: i64) -> Result<Option<String>, crate::store::telemetry::LoadError> {
+    let records = crate::store::telemetry::records(&st.pool, trial_id).await?;
     let out = tokio::task::spawn_blocking(move || {
         (!records.is_empty()).then(|| serde_json::to_string(&aros_agent::metrics::compute(&records, MOTOR_DT)).unwrap_or_default())
     })

@@ -18,18 +18,18 @@
 //!   [`Limits::request_timeout`]; WebSocket sessions, once upgraded, have
 //!   their own idle timeouts.
 //!
-//! * **Lingering close** ([`crate::linger`]): a connection closed while its
+//! * **Lingering close** ([`crate::http::linger`]): a connection closed while its
 //!   client is still sending (after a `413`, say) is drained for up to 2 s
 //!   first, so the client reads the answer instead of a reset.
 //!
 //! * **Agent links on their own workers.** A connection whose request line
 //!   is an agent link's (`GET /api/v1/agent`, seen without reading it) is
-//!   served on the sessions' runtime ([`crate::sessions`]), its socket
+//!   served on the sessions' runtime ([`crate::http::runtime`]), its socket
 //!   registered with that runtime's reactor; the rest stay here.
 //!
 //! Shutdown is graceful: connections finish their requests, bounded by 5 s.
 
-use crate::sessions::Sessions;
+use crate::http::runtime::LinkRuntime;
 use axum::Router;
 use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::conn::auto::Builder;
@@ -115,7 +115,7 @@ impl Pool {
 /// API's connections).
 async fn opens_agent_link(stream: &TcpStream) -> bool {
     const GET: &[u8] = b"GET ";
-    const PATH: &[u8] = crate::link::PATH.as_bytes();
+    const PATH: &[u8] = aros_agent::link::PATH.as_bytes();
     let mut head = [0u8; GET.len() + PATH.len() + 1];
     match stream.peek(&mut head).await {
         Ok(n) if n == head.len() => head.starts_with(GET) && head[GET.len()..].starts_with(PATH) && matches!(head[head.len() - 1], b' ' | b'?'),
@@ -127,7 +127,7 @@ async fn opens_agent_link(stream: &TcpStream) -> bool {
 struct Connection {
     app: Router,
     builder: Builder<TokioExecutor>,
-    lingerers: crate::linger::Lingerers,
+    lingerers: crate::http::linger::Lingerers,
     watcher: hyper_util::server::graceful::Watcher,
     slot: Arc<Slot>,
     pool: Arc<Pool>,
@@ -139,7 +139,7 @@ impl Connection {
     async fn serve(self, stream: TcpStream) {
         let Self { app, builder, lingerers, watcher, slot, pool, permit } = self;
         let marker = slot.clone();
-        let unread = crate::linger::Unread::default();
+        let unread = crate::http::linger::Unread::default();
         let tracker = unread.clone();
         let peer = stream.peer_addr().ok();
         let svc = TowerToHyperService::new(app.map_request(move |mut req: axum::extract::Request<hyper::body::Incoming>| {
@@ -149,7 +149,7 @@ impl Connection {
             }
             req.map(|body| tracker.track(body))
         }));
-        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::linger::Lingering::new(stream, lingerers, unread)), svc).into_owned();
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::http::linger::Lingering::new(stream, lingerers, unread)), svc).into_owned();
         tokio::select! {
             _ = watcher.watch(conn) => {}
             _ = slot.evict.notified() => {}
@@ -163,7 +163,7 @@ impl Connection {
     /// is woken by the socket runs its session; any other one here. A
     /// connection that sends nothing within `opening` is closed, as hyper
     /// would (its header read timeout), and so is one evicted meanwhile.
-    async fn place(self, stream: TcpStream, agents: &Sessions, opening: Duration) {
+    async fn place(self, stream: TcpStream, agents: &LinkRuntime, opening: Duration) {
         let opens = tokio::select! {
             opens = tokio::time::timeout(opening, opens_agent_link(&stream)) => opens.ok(),
             _ = self.slot.evict.notified() => None,
@@ -196,13 +196,13 @@ pub async fn serve(
     listener: TcpListener,
     app: Router,
     limits: Limits,
-    agents: Option<Sessions>,
+    agents: Option<LinkRuntime>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> std::io::Result<()> {
     let app = layers(app, &limits);
     let permits = Arc::new(Semaphore::new(limits.max_connections.max(1)));
     let pool = Arc::new(Pool::default());
-    let lingerers = crate::linger::Lingerers::default();
+    let lingerers = crate::http::linger::Lingerers::default();
     let mut builder = Builder::new(TokioExecutor::new());
     let header_read_timeout = limits.header_read_timeout.min(Duration::from_secs(30));
     builder.http1().timer(TokioTimer::new()).header_read_timeout(header_read_timeout).keep_alive(true);
@@ -270,7 +270,7 @@ mod tests {
     fn where_served() -> Router {
         let name = || async { std::thread::current().name().unwrap_or("").to_string() };
         Router::new()
-            .route(crate::link::PATH, axum::routing::get(name))
+            .route(aros_agent::link::PATH, axum::routing::get(name))
             .route("/api/v1/agents", axum::routing::get(name))
             .route("/api/v1/health", axum::routing::get(name))
     }
@@ -296,7 +296,7 @@ mod tests {
     /// connection that says nothing is closed at the header timeout.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn agent_links_are_served_on_the_sessions_workers() {
-        let sessions = Sessions::start(1).unwrap();
+        let sessions = LinkRuntime::start(1).unwrap();
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let limits = Limits { header_read_timeout: Duration::from_millis(300), ..Default::default() };

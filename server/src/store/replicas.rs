@@ -31,8 +31,8 @@
 //!
 //! On SQLite (one process) there are no peers and this is all local.
 
-use crate::db::{now, Backend, Pool};
 use crate::live_event::LiveEvent;
+use crate::store::db::{now, Backend, Pool};
 use aros_agent::link::ServerMsg;
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgListener, PgPool, PgPoolOptions};

@@ -3,7 +3,7 @@
 //! of the telemetry batches the writer has not yet committed, and at the
 //! end the close frame; control messages (e-stop, commands) go first.
 //!
-//! A session hands each telemetry batch to [`crate::ingest`] and goes on
+//! A session hands each telemetry batch to [`crate::store::ingest`] and goes on
 //! reading its agent's next message; the outbox waits for the commits in
 //! the order the batches came and sends each `ack` (or `error`) then. So
 //! one agent's batches can share a round with each other, not only with
@@ -23,13 +23,15 @@
 //! within [`SEND_TIMEOUT`] ends the outbox, and the session with it.
 //!
 //! The socket's writing half is shared ([`Sink`]): an e-stop is written
-//! to it by the API task that took the request ([`write_now`]), between
+//! to it by the API task that took the request
+//! ([`crate::http::socket::write_now`]), between
 //! two of the outbox's frames, instead of waiting for this task to be
 //! scheduled among a flood of sessions on the same workers.
 
-use crate::ingest::{IngestError, Pending};
+use crate::http::socket::Sink;
 use crate::live_event::{LiveEvent, LiveSample};
 use crate::state::AppState;
+use crate::store::ingest::{IngestError, Pending};
 use aros_agent::link::ServerMsg;
 use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::stream::SplitSink;
@@ -47,20 +49,6 @@ pub const RETRY_AFTER_MS: u64 = 1000;
 
 /// WebSocket close code for a session the server ends (replaced, revoked, refused).
 const CLOSE_POLICY: u16 = 4000;
-
-/// A session's socket, writing half: the outbox's, and the e-stop's.
-pub type Sink = std::sync::Arc<tokio::sync::Mutex<SplitSink<WebSocket, Message>>>;
-
-/// How long a safety frame written by [`write_now`] may take.
-pub const URGENT_TIMEOUT: Duration = Duration::from_secs(2);
-
-/// Writes `msg` on `sink` now, after the frame being written if any
-/// (within [`URGENT_TIMEOUT`]); false if it could not be written.
-pub async fn write_now(sink: &Sink, msg: &ServerMsg) -> bool {
-    let Ok(text) = serde_json::to_string(msg) else { return false };
-    let write = async { sink.lock().await.send(Message::Text(text.into())).await };
-    matches!(tokio::time::timeout(URGENT_TIMEOUT, write).await, Ok(Ok(())))
-}
 
 /// The outbox has stopped: its socket failed or timed out.
 #[derive(Debug, Clone, Copy, thiserror::Error)]
@@ -100,7 +88,7 @@ pub struct Outbox {
 
 impl Outbox {
     /// Starts `robot_id`'s session's outbox on its socket; `control` is
-    /// the robot's control channel ([`crate::state::AgentSession`]).
+    /// the robot's control channel ([`crate::state::AgentLink`]).
     pub fn start(st: AppState, robot_id: i64, socket: Sink, control: mpsc::Receiver<ServerMsg>) -> Self {
         let (items, rx) = mpsc::channel::<Item>(QUEUE);
         let task = tokio::spawn(run(st, robot_id, socket, control, rx));
