@@ -276,7 +276,7 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         .unwrap();
     let seqs: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(seqs, (0..local.records.len()).collect::<Vec<_>>());
-    // MCAP for Foxglove: six JSON-schema channels, one message each per sample.
+    // MCAP for Foxglove: seven JSON-schema channels, one message each per sample.
     let bytes = reqwest::Client::new()
         .get(format!("{}/api/v1/trials/{}/telemetry?format=mcap", s.base, ids[0]))
         .bearer_auth(&s.token)
@@ -294,7 +294,7 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         serde_json::from_slice::<Value>(&m.data).unwrap();
         *topics.entry(m.channel.topic.clone()).or_default() += 1;
     }
-    assert_eq!(topics.len(), 6, "{topics:?}");
+    assert_eq!(topics.len(), 7, "{topics:?}");
     assert!(topics.values().all(|&n| n == local.records.len()));
     let (code, _) = s.op("GET", &format!("/api/v1/trials/{}/telemetry?format=xlsx", ids[0]), None).await;
     assert_eq!(code, 422);

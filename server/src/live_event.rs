@@ -112,3 +112,48 @@ impl LiveSample {
 pub(crate) fn round(v: f64) -> Option<f64> {
     v.is_finite().then(|| (v * 1e5).round() / 1e5)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aros_agent::record::{Cell, COLUMNS};
+
+    #[test]
+    fn a_live_sample_names_the_record_columns_as_the_exports_do() {
+        // Every member of a live sample that is a column of the record has
+        // the column's name and value (rounded); the rest (e_x, e_y,
+        // e_theta) are derived and named for Eq. (5).
+        let r = TickRecord {
+            t: 3.5,
+            truth: None,
+            truth_twist: None,
+            estimate: aros_agent::geometry::Pose { x: 1.234567, y: -2.5, theta: 0.25 },
+            reference: aros_agent::reference::ReferenceSample { t: 3.5, x: 1.3, y: -2.4, theta: 0.2, v: 0.5, omega: 0.1 },
+            command: aros_agent::geometry::Twist { v: 0.45, omega: 0.12 },
+            segment: Segment::LargeTTurn,
+            fix: 4,
+            control_step: true,
+            status: aros_agent::control::ControlStatus::Converged,
+            solve_us: 12.25,
+            iterations: 2,
+            slip: None,
+            reinitialised: false,
+        };
+        let live = serde_json::to_value(LiveSample::of(&r)).unwrap();
+        let members = live.as_object().unwrap();
+        let mut shared = 0;
+        for (name, v) in members {
+            let Some(c) = COLUMNS.iter().find(|c| c.name == name) else {
+                assert!(["e_x", "e_y", "e_theta"].contains(&name.as_str()), "live member `{name}` is neither a column nor Eq. (5)");
+                continue;
+            };
+            shared += 1;
+            let want = match (c.get)(&r) {
+                Cell::Num(x) => serde_json::json!(round(x)),
+                other => other.json(),
+            };
+            assert_eq!(v, &want, "`{name}`");
+        }
+        assert_eq!(shared, members.len() - 3);
+    }
+}

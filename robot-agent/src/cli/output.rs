@@ -6,43 +6,19 @@
 use crate::orchard::Orchard;
 use crate::trial::TrialResult;
 use plotters::prelude::*;
-use std::fmt::Write as _;
 use std::path::Path as FsPath;
 
 /// Writes `<controller>_seed<k>.csv` for every result.
 pub fn write_csv(dir: &FsPath, results: &[TrialResult]) -> std::io::Result<()> {
+    use crate::record::{csv_header, csv_line};
     std::fs::create_dir_all(dir)?;
     for r in results {
-        let mut s = String::from("t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,v_true,omega_true,segment,fix,control_status,solve_us,slip\n");
+        // Every column of the record, as the server's CSV (without `seq`).
+        let mut s = csv_header(&[]);
+        s.push('\n');
         for k in &r.records {
-            // Simulated runs always carry the truth; NaN would mark a record without.
-            let tp = k.truth.unwrap_or(crate::geometry::Pose { x: f64::NAN, y: f64::NAN, theta: f64::NAN });
-            let tt = k.truth_twist.unwrap_or(crate::geometry::Twist { v: f64::NAN, omega: f64::NAN });
-            let _ = writeln!(
-                s,
-                "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1},{:.4}",
-                k.t,
-                tp.x,
-                tp.y,
-                tp.theta,
-                k.estimate.x,
-                k.estimate.y,
-                k.estimate.theta,
-                k.reference.x,
-                k.reference.y,
-                k.reference.theta,
-                k.reference.v,
-                k.reference.omega,
-                k.command.v,
-                k.command.omega,
-                tt.v,
-                tt.omega,
-                serde_json::to_value(k.segment).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
-                k.fix,
-                serde_json::to_value(k.status).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
-                k.solve_us,
-                k.slip.unwrap_or(f64::NAN)
-            );
+            s.push_str(&csv_line(&[], k));
+            s.push('\n');
         }
         std::fs::write(dir.join(format!("{}_seed{}.csv", r.controller, r.seed)), s)?;
     }

@@ -325,7 +325,7 @@ pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>,
         .iter()
         .zip(&p.segments)
         .step_by(stride)
-        .map(|(s, g)| PathPoint { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega, segment: crate::store::telemetry::block::name_of(g) })
+        .map(|(s, g)| PathPoint { t: s.t, x: s.x, y: s.y, theta: s.theta, v: s.v, omega: s.omega, segment: aros_agent::record::name_of(g) })
         .collect();
     Ok(ApiJson(PathDetail { summary, points }))
 }

@@ -12,7 +12,6 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use std::fmt::Write as _;
 
 type TrialRow =
     (i64, String, Option<i64>, i64, String, String, String, String, Option<String>, Option<String>, f64, Option<f64>, Option<f64>, String, String, Option<i64>);
@@ -357,8 +356,6 @@ pub struct TelemetryQuery {
     pub format: Option<String>,
 }
 
-pub const CSV_HEADER: &str = "seq,t,x,y,theta,x_est,y_est,theta_est,x_ref,y_ref,theta_ref,v_ref,omega_ref,v_cmd,omega_cmd,segment,fix,status,solve_us\n";
-
 #[utoipa::path(get, path = "/api/v1/trials/{id}/telemetry", tag = "trials", params(("id" = i64, Path, description = "Trial id", example = 1), ("format" = Option<String>, Query, description = "csv (default) or mcap")), responses((status = 200, description = "25 Hz telemetry as CSV or MCAP"), (status = 422, description = "Unknown format", body = crate::error::ErrorBody)))]
 pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<TelemetryQuery>) -> ApiResult<Response> {
     let t = load(&st, id).await?;
@@ -394,36 +391,18 @@ pub(crate) async fn blocking<T: Send + 'static>(f: impl FnOnce() -> ApiResult<T>
     tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Unavailable(format!("worker task failed: {e}")))?
 }
 
+/// The trial's telemetry as CSV: `seq`, then every column of the record
+/// ([`aros_agent::record::COLUMNS`]); ground truth, in simulated worlds
+/// only, is empty otherwise.
 fn csv(rows: Vec<(i64, aros_agent::trial::TickRecord)>) -> String {
-    use crate::store::telemetry::block::name_of;
-    let mut out = String::with_capacity(rows.len() * 160 + CSV_HEADER.len());
-    out.push_str(CSV_HEADER);
+    use aros_agent::record::{csv_header, csv_line};
+    let header = csv_header(&["seq"]);
+    let mut out = String::with_capacity(rows.len() * 200 + header.len() + 1);
+    out.push_str(&header);
+    out.push('\n');
     for (seq, r) in rows {
-        // Ground truth exists in simulated worlds only: empty otherwise.
-        let truth = |f: fn(&aros_agent::geometry::Pose) -> f64| r.truth.map(|p| format!("{:.5}", f(&p))).unwrap_or_default();
-        let (e, f) = (&r.estimate, &r.reference);
-        let _ = writeln!(
-            out,
-            "{seq},{:.3},{},{},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{},{},{},{:.1}",
-            r.t,
-            truth(|p| p.x),
-            truth(|p| p.y),
-            truth(|p| p.theta),
-            e.x,
-            e.y,
-            e.theta,
-            f.x,
-            f.y,
-            f.theta,
-            f.v,
-            f.omega,
-            r.command.v,
-            r.command.omega,
-            name_of(&r.segment),
-            r.fix,
-            name_of(&r.status),
-            r.solve_us
-        );
+        out.push_str(&csv_line(&[seq.to_string()], &r));
+        out.push('\n');
     }
     out
 }
@@ -476,7 +455,7 @@ pub async fn series(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, 
             v_ref: col(&|r| r.reference.v),
             omega_ref: col(&|r| r.reference.omega),
             solve_us: col(&|r| r.solve_us),
-            segment: records.iter().map(|r| crate::store::telemetry::block::name_of(&r.segment)).collect(),
+            segment: records.iter().map(|r| aros_agent::record::name_of(&r.segment)).collect(),
         }))
     })
     .await

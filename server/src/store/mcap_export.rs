@@ -10,6 +10,7 @@
 //! | `/aros/cmd_vel` | command (Twist) with the reference velocities |
 //! | `/aros/tracking_error` | x_e, y_e, θ_e of Eq. (5), segment, solver time |
 //! | `/aros/gnss_fix` | GGA fix quality |
+//! | `/aros/record` | every column of the record, flat (`aros_agent::record::COLUMNS`), each with its unit in the schema |
 
 use aros_agent::geometry::Pose;
 use aros_agent::record::TickRecord;
@@ -34,6 +35,42 @@ fn stamp(ns: u64) -> Value {
 fn pose_msg(ns: u64, p: &Pose) -> Value {
     let (s, c) = (0.5 * p.theta).sin_cos();
     json!({"timestamp": stamp(ns), "frame_id": "map", "pose": {"position": {"x": p.x, "y": p.y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c}}})
+}
+
+/// The flat record's schema: one property per column, typed by a sample
+/// cell, its unit in the description; absent values are null.
+fn record_schema() -> Value {
+    use aros_agent::record::{Cell, COLUMNS};
+    let sample = aros_agent::record::TickRecord {
+        t: 0.0,
+        truth: None,
+        truth_twist: None,
+        estimate: Pose::default(),
+        reference: Default::default(),
+        command: Default::default(),
+        segment: aros_agent::orchard::Segment::Straight,
+        fix: 0,
+        control_step: false,
+        status: aros_agent::control::ControlStatus::Ok,
+        solve_us: 0.0,
+        iterations: 0,
+        slip: None,
+        reinitialised: false,
+    };
+    let props: serde_json::Map<String, Value> = COLUMNS
+        .iter()
+        .map(|c| {
+            let ty = match (c.get)(&sample) {
+                Cell::Num(_) | Cell::Absent => json!(["number", "null"]),
+                Cell::Int(_) => json!("integer"),
+                Cell::Flag(_) => json!("boolean"),
+                Cell::Name(_) => json!("string"),
+            };
+            let unit = if c.unit.is_empty() { String::new() } else { format!(" [{}]", c.unit) };
+            (c.name.to_string(), json!({"type": ty, "description": format!("{}{unit}", c.path)}))
+        })
+        .collect();
+    json!({"title": "aros.TickRecord", "type": "object", "properties": props})
 }
 
 /// Writes the telemetry as an MCAP file. `start_unix` anchors log times.
@@ -63,6 +100,7 @@ pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String
         json!({"type": "object", "properties": {"x_e": num, "y_e": num, "theta_e": num, "segment": {"type": "string"}, "solve_us": num, "status": {"type": "string"}}}),
     )?;
     let fix = channel(&mut w, "/aros/gnss_fix", "aros.GnssFix", json!({"type": "object", "properties": {"quality": {"type": "integer"}}}))?;
+    let record = channel(&mut w, "/aros/record", "aros.TickRecord", record_schema())?;
     for (i, r) in records.iter().enumerate() {
         let ns = ((start_unix + r.t) * 1e9).max(0.0) as u64;
         // Against the estimate, as the paper's Fig. 7 and the series endpoint.
@@ -80,6 +118,7 @@ pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String
             ),
             (err, Some(json!({"x_e": te.x, "y_e": te.y, "theta_e": te.theta, "segment": r.segment, "solve_us": r.solve_us, "status": r.status}))),
             (fix, Some(json!({"quality": r.fix}))),
+            (record, Some(aros_agent::record::flat_json(r))),
         ];
         for (ch, m) in msgs.into_iter().filter_map(|(ch, m)| m.map(|m| (ch, m))) {
             let header = mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: ns, publish_time: ns };

@@ -106,10 +106,7 @@ fn predictor(column: usize) -> Predict {
     }
 }
 
-/// The serde name of a unit enum variant.
-pub fn name_of<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
-}
+pub use aros_agent::record::name_of;
 
 pub(super) fn from_name<T: serde::de::DeserializeOwned>(field: &'static str, name: &str) -> Result<T, BlockError> {
     serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| BlockError::Unknown { field, value: name.to_string() })
