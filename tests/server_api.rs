@@ -36,6 +36,7 @@ async fn start() -> Server {
         time_scale: 1.0,
         max_connections: 512,
         web_dir: dir.join("no-dashboard"),
+        log_format: Default::default(),
     };
     let (app, created, state) = build_app(&config).await.unwrap();
     let token = created.admin_token;

@@ -152,7 +152,7 @@ fn hashing_pool() -> &'static Hashing {
                 }
             });
             if let Err(e) = spawned {
-                eprintln!("aros-server: cannot start password hasher {i}: {e}");
+                tracing::error!(hasher = i, error = %e, "cannot start a password hasher");
             }
         }
         Hashing { jobs: std::sync::Mutex::new(tx), admitted: Default::default() }

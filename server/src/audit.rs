@@ -86,7 +86,7 @@ impl Target {
 /// Writes an entry; a failure is printed, never returned (see the module doc).
 pub async fn record(pool: &Pool, actor: &Actor, action: Action, target: Target) {
     if let Err(e) = write(pool, crate::store::db::now(), actor, action, target).await {
-        eprintln!("aros-server: audit entry {} by {} not written: {e}", action.as_str(), actor.name);
+        tracing::error!(action = action.as_str(), actor = %actor.name, error = %e, "audit entry not written");
     }
 }
 

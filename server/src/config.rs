@@ -34,4 +34,8 @@ pub struct Config {
     /// The built dashboard (`npm --prefix web run build` writes it), served at `/`.
     #[arg(long, env = "AROS_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dist"))]
     pub web_dir: std::path::PathBuf,
+    /// How log events are written to standard error: text or json (one
+    /// object per line); levels from `RUST_LOG` (default info).
+    #[arg(long, env = "AROS_LOG_FORMAT", value_enum, default_value = "text")]
+    pub log_format: aros_agent::cli::logging::LogFormat,
 }

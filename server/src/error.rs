@@ -75,6 +75,11 @@ impl IntoResponse for ApiError {
         let (status, code) = self.parts();
         let message = self.to_string();
         let field = field_of(&message);
+        // A refusal of the request (4xx) is the client's business; the
+        // service's own trouble (5xx: storage, a queue full) is logged.
+        if status.is_server_error() {
+            tracing::warn!(status = status.as_u16(), code, message = %message, "request not served");
+        }
         let mut res = (status, Json(ErrorBody { error: code.to_string(), message, field })).into_response();
         match self {
             Self::Busy(secs, _) | Self::TooMany(secs, _) => {

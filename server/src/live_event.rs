@@ -64,6 +64,28 @@ pub enum LiveEvent {
     },
 }
 
+impl LiveEvent {
+    /// Logs the events an operator would look for afterwards, with their
+    /// ids as fields: a robot's link up or down, a trial's change of state,
+    /// an e-stop latched or released, a storage fault. Samples, statuses
+    /// and hellos are too many to log.
+    pub fn log(&self) {
+        match self {
+            LiveEvent::Robot { robot_id, link, reason } => {
+                tracing::info!(robot_id, link = ?link, reason = reason.as_deref().unwrap_or(""), "robot link")
+            }
+            LiveEvent::Trial { trial_id, robot_id, status, reason } => {
+                tracing::info!(trial_id, robot_id = ?robot_id, status = status.as_str(), reason = reason.as_deref().unwrap_or(""), "trial")
+            }
+            LiveEvent::Estop { robot_id, estop: true } => tracing::warn!(robot_id, "e-stop latched"),
+            LiveEvent::Estop { robot_id, estop: false } => tracing::info!(robot_id, "e-stop released"),
+            LiveEvent::Storage { part, fault: Some(f), pending_latches } => tracing::error!(part = ?part, fault = %f, pending_latches, "storage fault"),
+            LiveEvent::Storage { part, fault: None, pending_latches } => tracing::info!(part = ?part, pending_latches, "storage recovered"),
+            LiveEvent::Hello { .. } | LiveEvent::Samples { .. } | LiveEvent::Status { .. } | LiveEvent::Lagged { .. } => {}
+        }
+    }
+}
+
 /// A telemetry sample as the live charts draw it: SI units (m, rad, m/s,
 /// rad/s, µs), five decimals; null where the value was not finite.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -8,21 +8,23 @@ use std::process::ExitCode;
 #[tokio::main]
 async fn main() -> ExitCode {
     let config = Config::parse();
+    aros_agent::cli::logging::init(config.log_format);
     let (app, created, state) = match build_app(&config).await {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("aros-server: {e}");
+            tracing::error!(error = %e, "cannot start");
             return ExitCode::FAILURE;
         }
     };
     let listener = match tokio::net::TcpListener::bind(&config.listen).await {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("aros-server: cannot listen on {}: {e}", config.listen);
+            tracing::error!(listen = %config.listen, error = %e, "cannot listen");
             return ExitCode::FAILURE;
         }
     };
     let addr = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| config.listen.clone());
+    tracing::info!(%addr, backend = ?aros_server::store::db::Backend::of(&config.db), "listening");
     println!("aros-server listening on http://{addr} (database {})", config.db);
     println!("dashboard: http://{addr}/");
     if let Some(p) = &created.admin_password {
@@ -44,7 +46,7 @@ async fn main() -> ExitCode {
         match demo::start(&state, &format!("http://{addr}"), config.demo_robots, config.time_scale, spool).await {
             Ok(_) => println!("demo fleet: {} simulated robots with mock motors at {}× real time", config.demo_robots, config.time_scale),
             Err(e) => {
-                eprintln!("aros-server: cannot start the demo fleet: {e}");
+                tracing::error!(error = %e, "cannot start the demo fleet");
                 return ExitCode::FAILURE;
             }
         }
@@ -52,11 +54,11 @@ async fn main() -> ExitCode {
     match server.await {
         Ok(Ok(())) => ExitCode::SUCCESS,
         Ok(Err(e)) => {
-            eprintln!("aros-server: {e}");
+            tracing::error!(error = %e, "the listener failed");
             ExitCode::FAILURE
         }
         Err(e) => {
-            eprintln!("aros-server: {e}");
+            tracing::error!(error = %e, "the listener's task failed");
             ExitCode::FAILURE
         }
     }

@@ -186,7 +186,7 @@ async fn run(pool: Pool, live: broadcast::Sender<LiveEvent>, shared: Arc<Shared>
                     }
                     let first_fault = shared.fault.lock().expect("latch lock").replace(msg.clone()).is_none();
                     if first_fault {
-                        eprintln!("aros-server: an e-stop latch is not stored yet, retrying: {msg}");
+                        tracing::warn!(error = %msg, "an e-stop latch is not stored yet; retrying");
                         let pending = *shared.waiting.borrow();
                         let _ = live.send(LiveEvent::Storage { part: StoragePart::Latches, fault: Some(msg), pending_latches: pending });
                     }

@@ -150,6 +150,7 @@ impl AppState {
 
     /// Sends a live event to every dashboard, on every replica.
     pub fn publish(&self, event: LiveEvent) {
+        event.log();
         self.replicas.publish(&event);
         let _ = self.live.send(event);
     }

@@ -36,6 +36,7 @@ fn config_in(dir: &std::path::Path, password: &str) -> Config {
         time_scale: 1.0,
         max_connections: 64,
         web_dir: dir.join("none"),
+        log_format: Default::default(),
     }
 }
 

@@ -42,6 +42,7 @@ fn fixture() -> &'static Fixture {
             time_scale: 1.0,
             max_connections: 512,
             web_dir: dir.join("none"),
+            log_format: Default::default(),
         };
         let port = rt.block_on(async {
             let (app, _, state) = build_app(&config).await.unwrap();

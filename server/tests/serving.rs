@@ -24,6 +24,7 @@ async fn the_bundle_is_compressed_and_hashed_assets_are_immutable() {
         time_scale: 1.0,
         max_connections: 64,
         web_dir: web,
+        log_format: Default::default(),
     };
     let (app, _, state) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

@@ -369,6 +369,11 @@ impl Loop {
 
     fn end(&mut self, mut cur: Current, state: TrialState, reason: Option<String>) {
         let id = cur.id;
+        match (state, &reason) {
+            (TrialState::Completed, _) => tracing::info!(trial_id = id, ?state, "trial ended"),
+            (_, Some(r)) if r.starts_with("safety stop") => tracing::warn!(trial_id = id, ?state, reason = %r, "safety stop"),
+            _ => tracing::info!(trial_id = id, ?state, reason = reason.as_deref().unwrap_or(""), "trial ended"),
+        }
         let mut sp = self.spool.lock().expect("spool lock");
         for r in &cur.runner.records()[cur.sent..] {
             let _ = sp.push(id, *r);

@@ -67,7 +67,7 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
                 if connected && began.elapsed() >= HEALTHY_SESSION {
                     backoff = Duration::from_secs(1);
                 }
-                eprintln!("aros-agent {}: link: {e}; retrying in {:?}", cfg.name, backoff);
+                tracing::warn!(robot = %cfg.name, error = %e, retry_in_s = backoff.as_secs_f64(), "link down; retrying");
             }
         }
         tokio::select! {
@@ -166,27 +166,37 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
                         let _ = onboard.spool.lock().expect("spool lock").ack(trial_id, upto);
                     }
                     Ok(ServerMsg::StartTrial { trial_id, path, controller, seed, terrain, plant, orchard }) => {
+                        tracing::info!(robot = %cfg.name, trial_id, controller = controller.kind().name(), "trial started by the server");
                         let mut cfg = TrialConfig { controller: *controller, seed, terrain, plant, ..Default::default() };
                         if let Some(o) = orchard {
                             cfg.orchard = *o;
                         }
                         let _ = onboard.tx.send(Command::Start { trial_id, cfg: Box::new(cfg), path: Arc::new(*path) });
                     }
-                    Ok(ServerMsg::Stop { trial_id }) => { let _ = onboard.tx.send(Command::Stop(trial_id)); }
+                    Ok(ServerMsg::Stop { trial_id }) => {
+                        tracing::info!(robot = %cfg.name, trial_id, "stop asked by the server");
+                        let _ = onboard.tx.send(Command::Stop(trial_id));
+                    }
                     Ok(ServerMsg::Ended { trial_id }) => onboard.spool.lock().expect("spool lock").finish(trial_id),
-                    Ok(ServerMsg::Estop) => { let _ = onboard.tx.send(Command::Estop); }
-                    Ok(ServerMsg::Release) => { let _ = onboard.tx.send(Command::Release); }
+                    Ok(ServerMsg::Estop) => {
+                        tracing::warn!(robot = %cfg.name, "e-stop latched by the server");
+                        let _ = onboard.tx.send(Command::Estop);
+                    }
+                    Ok(ServerMsg::Release) => {
+                        tracing::info!(robot = %cfg.name, "e-stop released by the server");
+                        let _ = onboard.tx.send(Command::Release);
+                    }
                     Ok(ServerMsg::Retry { trial_id, after_ms, message }) => {
                         // The first of a run of refusals sets the time; the
                         // rest (the batches in flight behind it) keep it.
                         if !retry.contains_key(&trial_id) {
-                            eprintln!("aros-agent {}: trial {trial_id} not stored ({message}); sending it again in {after_ms} ms", cfg.name);
+                            tracing::warn!(robot = %cfg.name, trial_id, after_ms, reason = %message, "trial not stored; sending it again");
                         }
                         let after = Duration::from_millis(after_ms.clamp(50, 60_000));
                         retry.entry(trial_id).or_insert_with(|| tokio::time::Instant::now() + after);
                     }
-                    Ok(ServerMsg::Error { message }) => eprintln!("aros-agent {}: the server says: {message}", cfg.name),
-                    Err(e) => eprintln!("aros-agent {}: ignoring a message the agent does not understand: {e}", cfg.name),
+                    Ok(ServerMsg::Error { message }) => tracing::warn!(robot = %cfg.name, message = %message, "the server refused a message"),
+                    Err(e) => tracing::warn!(robot = %cfg.name, error = %e, "ignoring a message the agent does not understand"),
                 }
             }
         }

@@ -77,7 +77,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
         let sd = shutdown.clone();
         tokio::spawn(async move {
             if let Err(e) = run_agent(cfg, sd).await {
-                eprintln!("demo agent {name}: {e}");
+                tracing::error!(robot = %name, error = %e, "demo agent ended");
             }
         });
     }

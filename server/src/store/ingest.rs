@@ -246,7 +246,7 @@ async fn writer(
             read = async { reading.as_mut().expect("guarded by the precondition").await }, if reading.is_some() => {
                 reading = None;
                 indexing = read.map_err(|e| sqlx::Error::Io(e.into())).and_then(|r| r).unwrap_or_else(|e| {
-                    eprintln!("aros-server: indexing telemetry: {e}");
+                    tracing::warn!(error = %e, "indexing telemetry failed");
                     None
                 });
                 None
@@ -263,7 +263,7 @@ async fn writer(
                 Ok(false) => {}
                 Ok(true) => indexing = None,
                 Err(e) => {
-                    eprintln!("aros-server: indexing telemetry: {e}");
+                    tracing::warn!(error = %e, "indexing telemetry failed");
                     indexing = None;
                 }
             }

@@ -54,7 +54,7 @@ pub fn start(pool: Pool) {
                 match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)").fetch_one(&pool).await {
                     Ok((_, log, _)) if log > RESTART_FRAMES => {
                         if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(RESTART)").execute(&pool).await {
-                            eprintln!("aros-server: WAL checkpoint (restart) failed: {e}");
+                            tracing::warn!(error = %e, "WAL checkpoint (restart) failed");
                         }
                         break;
                     }
@@ -65,7 +65,7 @@ pub fn start(pool: Pool) {
                             // (`journal_size_limit`), but an idle database
                             // writes nothing, so cut it now.
                             if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&pool).await {
-                                eprintln!("aros-server: WAL checkpoint (truncate) failed: {e}");
+                                tracing::warn!(error = %e, "WAL checkpoint (truncate) failed");
                             }
                             break;
                         }
@@ -75,7 +75,7 @@ pub fn start(pool: Pool) {
                         seen = Some(log);
                     }
                     Err(e) => {
-                        eprintln!("aros-server: WAL checkpoint failed: {e}");
+                        tracing::warn!(error = %e, "WAL checkpoint failed");
                         break;
                     }
                 }

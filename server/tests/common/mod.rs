@@ -150,5 +150,6 @@ pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config
         time_scale: 1.0,
         max_connections: 512,
         web_dir: dir.join("no-dashboard"),
+        log_format: Default::default(),
     }
 }

@@ -165,11 +165,11 @@ impl Compactor {
                         let sqlite = crate::store::db::Backend::of_pool(&pool) == crate::store::db::Backend::Sqlite;
                         if (std::mem::take(&mut compacted) || more.is_some()) && sqlite {
                             if let Err(e) = crate::store::db::give_back_space(&pool).await {
-                                eprintln!("aros-server: giving back the compacted telemetry's disk: {e}");
+                                tracing::warn!(error = %e, "cannot give back the compacted telemetry's disk");
                             }
                         }
                     }
-                    Err(e) => eprintln!("aros-server: telemetry compaction: {e}"),
+                    Err(e) => tracing::warn!(error = %e, "telemetry compaction failed"),
                 }
                 let _ = tokio::time::timeout(Self::PERIOD, w.notified()).await;
                 if pool.is_closed() {
