@@ -18,6 +18,7 @@ pub mod link;
 pub mod metrics;
 pub mod model;
 pub mod motors;
+pub mod names;
 pub mod ocp;
 pub mod orchard;
 pub mod record;

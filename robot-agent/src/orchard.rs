@@ -159,10 +159,20 @@ pub struct PathSpec {
     pub max_yaw_rate: f64,
 }
 
+/// A path setting outside the range the generator handles.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{field}` must be between {lo} and {hi}, got {value}")]
+pub struct SpecError {
+    pub field: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    pub value: f64,
+}
+
 impl PathSpec {
     /// Every setting within the range the generator handles; the error
     /// names the field (`turn_speed must be between 0.05 and 1, got 3`).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         for (n, v, lo, hi) in [
             ("straight_speed", self.straight_speed, 0.05, 1.0),
             ("turn_speed", self.turn_speed, 0.05, 1.0),
@@ -178,7 +188,7 @@ impl PathSpec {
             ("dt", self.dt, 0.04, 0.04),
         ] {
             if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(format!("`{n}` must be between {lo} and {hi}, got {v}"));
+                return Err(SpecError { field: n, lo, hi, value: v });
             }
         }
         Ok(())

@@ -54,15 +54,29 @@ pub struct Created {
     pub admin_password: Option<String>,
 }
 
+/// Why the service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("{0}")]
+    Open(store::db::OpenError),
+    #[error("{0}")]
+    Database(sqlx::Error),
+    #[error("AROS_ADMIN_PASSWORD: {0}")]
+    AdminPassword(accounts::AccountError),
+    #[error("cannot listen for the other replicas on `{db}`: {source}")]
+    Replicas { db: String, source: sqlx::Error },
+    #[error("cannot start the agent sessions' workers: {0}")]
+    Workers(std::io::Error),
+}
+
 /// Builds the app on `config`, applying migrations; returns the router and
 /// what was created now (the first admin token and password).
-pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppState), String> {
-    let pool = store::db::connect(&config.db).await.map_err(|e| e.to_string())?;
-    let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(|e| e.to_string())?;
-    let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(|e| format!("AROS_ADMIN_PASSWORD: {e}"))?;
-    let replicas =
-        store::replicas::Replicas::join(&config.db, &pool).await.map_err(|e| format!("cannot listen for the other replicas on `{}`: {e}", config.db))?;
-    let state = AppState::new(pool, replicas).map_err(|e| format!("cannot start the agent sessions' workers: {e}"))?;
-    simulation::recover_interrupted(&state).await.map_err(|e| e.to_string())?;
+pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppState), StartError> {
+    let pool = store::db::connect(&config.db).await.map_err(StartError::Open)?;
+    let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(StartError::Database)?;
+    let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(StartError::AdminPassword)?;
+    let replicas = store::replicas::Replicas::join(&config.db, &pool).await.map_err(|source| StartError::Replicas { db: config.db.clone(), source })?;
+    let state = AppState::new(pool, replicas).map_err(StartError::Workers)?;
+    simulation::recover_interrupted(&state).await.map_err(StartError::Database)?;
     Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
 }

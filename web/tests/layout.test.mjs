@@ -17,6 +17,8 @@
 
 import { after, before, test } from 'node:test';
 import assert from 'node:assert/strict';
+import { mkdirSync } from 'node:fs';
+import { join } from 'node:path';
 import { launchBrowser, signIn, startServer, until } from './harness.mjs';
 
 const SIZES = [
@@ -25,6 +27,9 @@ const SIZES = [
   { name: 'desktop', width: 1440, height: 900, isMobile: false, hasTouch: false },
 ];
 const VIEWER = { name: 'vic', password: 'vic-viewer-password' };
+// AROS_SCREENSHOTS=DIR: every route on the tablet, idle, as `<page>-1024.png`
+// (the desktop's and the phone's come from dashboard.test.mjs and field.test.mjs).
+const shots = process.env.AROS_SCREENSHOTS;
 
 let srv;
 let browser;
@@ -213,6 +218,11 @@ async function everyRoute(who, state, opts = {}) {
     const view = views[size.name][who];
     for (const route of routes) {
       await open(view.page, route, opts);
+      if (shots && state === 'idle' && size.name === 'tablet') {
+        mkdirSync(shots, { recursive: true });
+        const name = route.startsWith('live/') ? (route === routes[7] ? 'live-trial' : 'replay') : route.split('?')[0];
+        await view.page.screenshot({ path: join(shots, `${name}-1024.png`), fullPage: true });
+      }
       await check(view, size, `${size.name} ${who} ${state} #/${route}`, opts);
     }
   }

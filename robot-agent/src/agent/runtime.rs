@@ -52,8 +52,8 @@ fn ws_url(base: &str) -> String {
 }
 
 /// Runs the agent until `shutdown` is notified.
-pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), String> {
-    let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(|e| format!("cannot open spool: {e}"))?));
+pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), AgentError> {
+    let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(AgentError::Spool)?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
     let onboard = onboard::spawn(spool.clone(), cfg.robot.clone(), cfg.time_scale, cfg.resume, Arc::new(move || w.notify_one()));
@@ -78,9 +78,34 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), St
     }
 }
 
+/// Why the agent could not run at all.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("cannot open spool: {0}")]
+    Spool(std::io::Error),
+}
+
+/// Why a connection to the server ended; the agent retries after it.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("bad server URL {server}: {reason}")]
+    Url { server: String, reason: String },
+    #[error("token is not a valid header value")]
+    Token,
+    #[error("cannot connect to {server}: {reason}")]
+    Connect { server: String, reason: String },
+    /// The server closed the link (with its reason, `: …`, when it gave one).
+    #[error("server closed the link{0}")]
+    Closed(String),
+    #[error("link error: {0}")]
+    Socket(String),
+    #[error("send failed: {0}")]
+    Send(String),
+}
+
 /// One connection, until it fails; returns why. Sets `connected` once the
 /// server took the hello.
-async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> String {
+async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> LinkError {
     match session_inner(cfg, onboard, wake, connected).await {
         Ok(never) => match never {},
         Err(e) => e,
@@ -90,16 +115,17 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected:
 /// The link's socket sends each message at once (`disable_nagle`).
 pub const NO_DELAY: bool = true;
 
-async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, String> {
-    let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| format!("bad server URL {}: {e}", cfg.server))?;
-    req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| "token is not a valid header value".to_string())?);
+async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, LinkError> {
+    let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| LinkError::Url { server: cfg.server.clone(), reason: e.to_string() })?;
+    req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| LinkError::Token)?);
     let limits = WebSocketConfig::default().max_message_size(Some(MAX_SERVER_MESSAGE)).max_frame_size(Some(MAX_SERVER_MESSAGE));
     // Nagle off (TCP_NODELAY), as the server's side is: with it on, a
     // sample that follows a live status within the server's delayed ACK
     // (40 ms on Linux) waited for that ACK, and about 1 % of the ingest
     // benchmark's acks took 40 ms more (docs/ingest.md).
-    let (ws, _) =
-        tokio_tungstenite::connect_async_with_config(req, Some(limits), NO_DELAY).await.map_err(|e| format!("cannot connect to {}: {e}", cfg.server))?;
+    let (ws, _) = tokio_tungstenite::connect_async_with_config(req, Some(limits), NO_DELAY)
+        .await
+        .map_err(|e| LinkError::Connect { server: cfg.server.clone(), reason: e.to_string() })?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,
@@ -152,13 +178,13 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
             }
             msg = rx.next() => {
                 let msg = match msg {
-                    None => return Err("server closed the link".into()),
-                    Some(Err(e)) => return Err(format!("link error: {e}")),
+                    None => return Err(LinkError::Closed(String::new())),
+                    Some(Err(e)) => return Err(LinkError::Socket(e.to_string())),
                     Some(Ok(m)) => m,
                 };
                 let text = match msg {
                     Message::Text(t) => t.to_string(),
-                    Message::Close(f) => return Err(format!("server closed the link{}", f.map(|f| format!(": {}", f.reason)).unwrap_or_default())),
+                    Message::Close(f) => return Err(LinkError::Closed(f.map(|f| format!(": {}", f.reason)).unwrap_or_default())),
                     _ => continue,
                 };
                 match serde_json::from_str::<ServerMsg>(&text) {
@@ -203,11 +229,11 @@ async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, conn
     }
 }
 
-async fn send<S>(tx: &mut S, msg: &AgentMsg) -> Result<(), String>
+async fn send<S>(tx: &mut S, msg: &AgentMsg) -> Result<(), LinkError>
 where
     S: futures_util::Sink<Message> + Unpin,
     S::Error: std::fmt::Display,
 {
-    let text = serde_json::to_string(msg).map_err(|e| e.to_string())?;
-    tx.send(Message::Text(text.into())).await.map_err(|e| format!("send failed: {e}"))
+    let text = serde_json::to_string(msg).map_err(|e| LinkError::Send(e.to_string()))?;
+    tx.send(Message::Text(text.into())).await.map_err(|e| LinkError::Send(e.to_string()))
 }

@@ -18,13 +18,13 @@ use std::collections::VecDeque;
 use std::sync::Mutex;
 
 /// Runs `configs` on `path` on all cores; results in input order.
-pub fn run_parallel(configs: Vec<TrialConfig>, path: &Path, show_progress: bool) -> Result<Vec<TrialResult>, String> {
+pub fn run_parallel(configs: Vec<TrialConfig>, path: &Path, show_progress: bool) -> Result<Vec<TrialResult>, crate::control::ParamError> {
     let n = configs.len();
     let bar = if show_progress { ProgressBar::new(n as u64 * 1000) } else { ProgressBar::hidden() };
     bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
     bar.set_message(format!("{n} trials"));
     let queue = Mutex::new(configs.into_iter().enumerate().collect::<VecDeque<_>>());
-    let results: Mutex<Vec<Option<Result<TrialResult, String>>>> = Mutex::new((0..n).map(|_| None).collect());
+    let results: Mutex<Vec<Option<Result<TrialResult, crate::control::ParamError>>>> = Mutex::new((0..n).map(|_| None).collect());
     let workers = std::thread::available_parallelism().map(|p| p.get()).unwrap_or(2).min(n.max(1));
     std::thread::scope(|s| {
         for _ in 0..workers {
@@ -39,8 +39,7 @@ pub fn run_parallel(configs: Vec<TrialConfig>, path: &Path, show_progress: bool)
                         bar.inc(now - done);
                         done = now;
                     }
-                })
-                .map_err(|e| e.to_string());
+                });
                 results.lock().expect("results lock")[i] = Some(r);
             });
         }

@@ -12,12 +12,12 @@ use crate::trajectories::{Circle, FigureEight, Line};
 use serde::Serialize;
 
 /// The named test trajectories.
-pub fn trajectory_by_name(name: &str) -> Result<Box<dyn Trajectory>, String> {
+pub fn trajectory_by_name(name: &str) -> Result<Box<dyn Trajectory>, crate::names::UnknownName> {
     match name {
         "line" => Ok(Box::new(Line { speed: 0.5, heading: 0.0 })),
         "circle" => Ok(Box::new(Circle { radius: 2.0, speed: 0.5 })),
         "figure8" | "figure-eight" => Ok(Box::new(FigureEight { size: 3.0, rate: 0.1 })),
-        other => Err(format!("unknown trajectory `{other}`; expected line, circle or figure8")),
+        other => Err(crate::names::UnknownName::new("trajectory", other, "line, circle or figure8")),
     }
 }
 
@@ -50,12 +50,21 @@ pub fn summarize(name: &str, trace: &[LoopSample]) -> DemoSummary {
 }
 
 /// Runs the demo for the given controllers.
-pub fn run_demo(controllers: &[ControllerKind], trajectory: &str, duration: f64, offset: Pose) -> Result<Vec<DemoSummary>, String> {
+/// Why a demo could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error(transparent)]
+    Trajectory(#[from] crate::names::UnknownName),
+    #[error(transparent)]
+    Param(#[from] ParamError),
+}
+
+pub fn run_demo(controllers: &[ControllerKind], trajectory: &str, duration: f64, offset: Pose) -> Result<Vec<DemoSummary>, DemoError> {
     let traj = trajectory_by_name(trajectory)?;
     controllers
         .iter()
         .map(|k| {
-            let mut c = build_default(k.name()).map_err(|e: ParamError| e.to_string())?;
+            let mut c = build_default(k.name())?;
             let trace = run_closed_loop(c.as_mut(), traj.as_ref(), offset, 0.2, 10, duration, 10);
             Ok(summarize(k.name(), &trace))
         })

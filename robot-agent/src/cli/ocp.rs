@@ -97,9 +97,18 @@ struct LenientRequest {
     reference: OcpReference,
 }
 
+/// Why a request line was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum RequestError {
+    #[error("invalid OCP request: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Param(#[from] ParamError),
+}
+
 /// Parses and validates one request line.
-pub fn parse_request(line: &str) -> Result<OcpRequest, String> {
-    let r: LenientRequest = serde_json::from_str(line).map_err(|e| format!("invalid OCP request: {e}"))?;
+pub fn parse_request(line: &str) -> Result<OcpRequest, RequestError> {
+    let r: LenientRequest = serde_json::from_str(line)?;
     let req = OcpRequest {
         horizon: r.horizon,
         dt: r.dt,
@@ -108,7 +117,7 @@ pub fn parse_request(line: &str) -> Result<OcpRequest, String> {
         state: r.state,
         reference: r.reference,
     };
-    validate(&req).map_err(|e| e.to_string())?;
+    validate(&req)?;
     Ok(req)
 }
 
@@ -302,6 +311,6 @@ fn close(sqp: &SqpSolver, xs: &[Vector3<f64>], us: &[Vector2<f64>]) -> bool {
 pub fn handle_line(line: &str) -> OcpLine {
     match parse_request(line) {
         Ok(req) => OcpLine::Solved(solve_request(&req)),
-        Err(error) => OcpLine::Error { error },
+        Err(e) => OcpLine::Error { error: e.to_string() },
     }
 }

@@ -60,8 +60,8 @@ fn panel(
     ylabel: &str,
     data: &Series,
     reference: Option<(&[f64], &[f64])>,
-) -> Result<(), String> {
-    let e = |e: &dyn std::fmt::Display| e.to_string();
+) -> Result<(), FigureError> {
+    let e = |e: &dyn std::fmt::Display| FigureError::Draw(e.to_string());
     let tmax = data.iter().flat_map(|d| d.1.last().copied()).fold(1.0, f64::max);
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     for d in data {
@@ -113,15 +113,25 @@ fn panel(
 }
 
 /// Writes `tracking_error.svg` (Fig. 7), `xy_paths.svg` (Fig. 8) and `control_inputs.svg` (Fig. 9).
-pub fn write_figures(dir: &FsPath, results: &[TrialResult], orchard: &Orchard) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+/// Why a figure could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// plotters' error, drawn into its message (its type is generic over the backend).
+    #[error("{0}")]
+    Draw(String),
+}
+
+pub fn write_figures(dir: &FsPath, results: &[TrialResult], orchard: &Orchard) -> Result<(), FigureError> {
+    std::fs::create_dir_all(dir)?;
     let mut names: Vec<String> = Vec::new();
     for r in results {
         if !names.contains(&r.controller) {
             names.push(r.controller.clone());
         }
     }
-    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let e = |e: &dyn std::fmt::Display| FigureError::Draw(e.to_string());
     // Fig. 7: tracking errors.
     let path = dir.join("tracking_error.svg");
     let root = SVGBackend::new(&path, (1200, 900)).into_drawing_area();

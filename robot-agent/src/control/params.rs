@@ -135,7 +135,9 @@ impl ControllerParams {
         };
         let variant = match obj.get("variant") {
             None => Variant::Improved,
-            Some(serde_json::Value::String(v)) => v.parse().map_err(|message| ParamError::Invalid { name: "variant".into(), message })?,
+            Some(serde_json::Value::String(v)) => {
+                v.parse().map_err(|e: crate::names::UnknownName| ParamError::Invalid { name: "variant".into(), message: e.to_string() })?
+            }
             Some(other) => return Err(ParamError::Invalid { name: "variant".into(), message: format!("expected \"paper\" or \"improved\", got {other}") }),
         };
         let mut base = serde_json::to_value(Self::preset(kind, variant)).map_err(|e| ParamError::Invalid { name: "params".into(), message: e.to_string() })?;

@@ -45,12 +45,12 @@ impl fmt::Display for Variant {
 }
 
 impl FromStr for Variant {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::names::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(Variant::Paper),
             "improved" => Ok(Variant::Improved),
-            o => Err(format!("unknown variant `{o}`; expected paper or improved")),
+            o => Err(crate::names::UnknownName::new("variant", o, "paper or improved")),
         }
     }
 }

@@ -35,12 +35,12 @@ pub enum PlantKind {
 }
 
 impl std::str::FromStr for PlantKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::names::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "dynamic" => Ok(Self::Dynamic),
             "icr" => Ok(Self::Icr),
-            o => Err(format!("unknown plant `{o}`; expected dynamic or icr")),
+            o => Err(crate::names::UnknownName::new("plant", o, "dynamic or icr")),
         }
     }
 }

@@ -20,13 +20,13 @@ pub enum TerrainKind {
 }
 
 impl FromStr for TerrainKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = crate::names::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "firm" => Ok(Self::Firm),
             "soft" => Ok(Self::Soft),
             "snowmelt" | "snow-melt" => Ok(Self::Snowmelt),
-            o => Err(format!("unknown terrain `{o}`; expected firm, soft or snowmelt")),
+            o => Err(crate::names::UnknownName::new("terrain", o, "firm, soft or snowmelt")),
         }
     }
 }

@@ -254,7 +254,7 @@ pub async fn create(
                 (None, Some(oid)) => {
                     let orchard = orchards::load(&st, oid).await?;
                     let spec = req.spec.unwrap_or_default();
-                    spec.validate().map_err(|e| ApiError::Invalid(e.replacen('`', "`spec.", 1)))?;
+                    spec.validate().map_err(|e| ApiError::Invalid(e.to_string().replacen('`', "`spec.", 1)))?;
                     let p = blocking(Box::new(move || Ok(TrialPath::orchard(&orchard, &spec)))).await?;
                     (req.name.unwrap_or_else(|| "generated trial path".into()), Some(oid), "generated", p)
                 }

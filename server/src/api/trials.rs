@@ -368,7 +368,7 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
         let start = t.started_at.unwrap_or(t.created_at);
         let bytes = blocking(move || {
             let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
-            crate::store::mcap_export::export(&records, start).map_err(ApiError::Unavailable)
+            crate::store::mcap_export::export(&records, start).map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
         })
         .await?;
         return Ok(([(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))], bytes).into_response());

@@ -14,8 +14,17 @@ use aros_agent::orchard::{Orchard, Path, PathSpec};
 use std::sync::Arc;
 use tokio::sync::Notify;
 
-pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64, spool_root: std::path::PathBuf) -> Result<Arc<Notify>, String> {
-    let e = |e: sqlx::Error| e.to_string();
+/// Why the demo fleet could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error(transparent)]
+    Storage(#[from] sqlx::Error),
+    #[error("the demo path could not be made: {0}")]
+    Path(#[from] tokio::task::JoinError),
+}
+
+pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64, spool_root: std::path::PathBuf) -> Result<Arc<Notify>, DemoError> {
+    let e = DemoError::Storage;
     let (orchards,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM orchards").fetch_one(&st.pool).await.map_err(e)?;
     if orchards == 0 {
         let o = Orchard::simcoe();
@@ -29,7 +38,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
         for (name, dur) in [("Simcoe trial (1538 s, the paper's)", 1538.0), ("Simcoe short (5 min)", 300.0)] {
             let spec = PathSpec { target_duration: dur, ..Default::default() };
             let oc = o.clone();
-            let p = tokio::task::spawn_blocking(move || Path::orchard(&oc, &spec)).await.map_err(|e| e.to_string())?;
+            let p = tokio::task::spawn_blocking(move || Path::orchard(&oc, &spec)).await?;
             sqlx::query("INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES ($1, $2, 'generated', $3, $4, $5, $6)")
                 .bind(oid)
                 .bind(name)

@@ -26,6 +26,17 @@ use aros_agent::sim::{PlantKind, TerrainKind};
 use aros_agent::trial::{run_trial_cancellable, TrialConfig, TrialResult};
 use std::sync::Arc;
 
+/// Why a run failed; stored as its trial's `error`.
+#[derive(Debug, thiserror::Error)]
+enum RunError {
+    #[error("{0}")]
+    Store(sqlx::Error),
+    #[error("{0}")]
+    Params(aros_agent::control::ParamError),
+    #[error("simulation task failed: {0}")]
+    Task(tokio::task::JoinError),
+}
+
 /// Why a batch did not start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -114,17 +125,17 @@ async fn run_one(st: &AppState, id: i64, cfg: TrialConfig, path: Arc<TrialPath>,
     }
     let flag = cancel.clone();
     let result = tokio::task::spawn_blocking(move || run_trial_cancellable(&cfg, &path, &mut |_| {}, &flag.flag)).await;
-    let outcome = match result {
-        Ok(Ok(Some(r))) => store(st, id, &r).await.map_err(|e| e.to_string()),
+    let outcome: Result<(), RunError> = match result {
+        Ok(Ok(Some(r))) => store(st, id, &r).await.map_err(RunError::Store),
         Ok(Ok(None)) => Ok(()), // cancelled: the stop already set its status
-        Ok(Err(e)) => Err(e.to_string()),
-        Err(e) => Err(format!("simulation task failed: {e}")),
+        Ok(Err(e)) => Err(RunError::Params(e)),
+        Err(e) => Err(RunError::Task(e)),
     };
     if let Err(e) = outcome {
         let to = TrialStatus::Running.apply(Event::Fail).expect("running → failed");
         let _ = sqlx::query("UPDATE trials SET status = $1, error = $2, sealed = 1, finished_at = $3 WHERE id = $4 AND status = 'running'")
             .bind(to.as_str())
-            .bind(e)
+            .bind(e.to_string())
             .bind(now())
             .bind(id)
             .execute(&st.pool)

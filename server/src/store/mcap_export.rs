@@ -74,13 +74,12 @@ fn record_schema() -> Value {
 }
 
 /// Writes the telemetry as an MCAP file. `start_unix` anchors log times.
-pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String> {
-    let e = |e: mcap::McapError| e.to_string();
-    let mut w = mcap::Writer::new(Cursor::new(Vec::new())).map_err(e)?;
+pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, mcap::McapError> {
+    let mut w = mcap::Writer::new(Cursor::new(Vec::new()))?;
     let meta = BTreeMap::new();
-    let channel = |w: &mut mcap::Writer<Cursor<Vec<u8>>>, topic: &str, name: &str, schema: Value| -> Result<u16, String> {
-        let sid = w.add_schema(name, "jsonschema", schema.to_string().as_bytes()).map_err(e)?;
-        w.add_channel(sid, topic, "json", &meta).map_err(e)
+    let channel = |w: &mut mcap::Writer<Cursor<Vec<u8>>>, topic: &str, name: &str, schema: Value| -> Result<u16, mcap::McapError> {
+        let sid = w.add_schema(name, "jsonschema", schema.to_string().as_bytes())?;
+        w.add_channel(sid, topic, "json", &meta)
     };
     let pose = channel(&mut w, "/aros/pose", "foxglove.PoseInFrame", pose_schema())?;
     let truth = channel(&mut w, "/aros/ground_truth", "foxglove.PoseInFrame", pose_schema())?;
@@ -122,9 +121,9 @@ pub fn export(records: &[TickRecord], start_unix: f64) -> Result<Vec<u8>, String
         ];
         for (ch, m) in msgs.into_iter().filter_map(|(ch, m)| m.map(|m| (ch, m))) {
             let header = mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: ns, publish_time: ns };
-            w.write_to_known_channel(&header, m.to_string().as_bytes()).map_err(e)?;
+            w.write_to_known_channel(&header, m.to_string().as_bytes())?;
         }
     }
-    w.finish().map_err(e)?;
+    w.finish()?;
     Ok(w.into_inner().into_inner())
 }

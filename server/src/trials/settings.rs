@@ -10,9 +10,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum SettingsError {
     #[error("`terrain`: {0}")]
-    Terrain(String),
+    Terrain(aros_agent::names::UnknownName),
     #[error("`plant`: {0}")]
-    Plant(String),
+    Plant(aros_agent::names::UnknownName),
 }
 
 /// What a trial ran on besides its controller and path, stored with it
