@@ -5,6 +5,7 @@
 //! errors. Every loop is bounded in count and time; traffic goes only to
 //! 127.0.0.1.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use aros_server::build_app;

@@ -5,6 +5,7 @@
 //! (`AROS_TEST_POSTGRES`, as `scripts/test.sh` runs it); and on
 //! PostgreSQL, when the server drops the writer's connection.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use aros_server::store::telemetry;

@@ -2,6 +2,7 @@
 //! per line with `--log-format json`, carrying the ids an operator looks
 //! for (a robot's link, a trial's state, an e-stop).
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::*;

@@ -8,6 +8,7 @@
 //! `LISTEN/NOTIFY`. The e-stop's latency across replicas is measured at
 //! the agent's end of the link.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::*;

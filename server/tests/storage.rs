@@ -2,6 +2,7 @@
 //! blocks at start, nothing is lost or changed, readers never see a
 //! half-compacted trial, and the file shrinks.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use aros_server::store::telemetry;

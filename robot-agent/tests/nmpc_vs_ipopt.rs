@@ -11,7 +11,7 @@ use aros_agent::ocp::QpForm;
 use serde_json::Value;
 
 fn fixture() -> Vec<Value> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/ocp_ipopt.jsonl");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/ocp_ipopt.jsonl");
     let text = std::fs::read_to_string(path).expect("fixtures/ocp_ipopt.jsonl is committed");
     text.lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l).unwrap()).collect()
 }

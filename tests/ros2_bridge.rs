@@ -62,7 +62,7 @@ impl Base {
     fn start(domain: u16, start: (f64, f64, f64), path: &std::path::Path, extra: &[&str]) -> Base {
         let python = std::env::var("AROS_DDS_PYTHON")
             .expect("AROS_DDS_PYTHON: a python with `cyclonedds` and `utm` (scripts/test.sh installs them into target/dds-venv)");
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/ros2_peer.py");
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/ros2_peer.py");
         let (x, y, th) = (start.0.to_string(), start.1.to_string(), start.2.to_string());
         let mut args = vec![script, "base", "--start", &x, &y, &th, "--path", path.to_str().unwrap()];
         let d = domain.to_string();

@@ -1,5 +1,7 @@
-//! What the end-to-end tests share: real `aros-server` and `aros-agent`
-//! processes on loopback, a REST client, bounded waits.
+//! What the tests with real processes share, in the root package's
+//! `tests/` and in `server/tests/` (which include this file by path): one
+//! way to start a test `aros-server` and `aros-agent` on loopback, a REST
+//! client, bounded waits.
 #![allow(dead_code)]
 
 use serde_json::Value;
@@ -80,7 +82,7 @@ pub fn database(db: &std::path::Path) -> String {
 
 /// [`server`] with extra flags (`--demo --demo-robots 0`: the demo's orchard and paths, no robots).
 pub fn server_with(db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) -> Proc {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_aros-server"));
+    let mut cmd = Command::new(binary("aros-server"));
     cmd.args(["--db", &database(db), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
         .args(extra)
         .env("AROS_ADMIN_TOKEN", TOKEN)
@@ -98,10 +100,28 @@ pub fn server_with(db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) 
     Proc(child)
 }
 
-pub fn agent_binary() -> std::path::PathBuf {
-    let p = std::path::Path::new(env!("CARGO_BIN_EXE_aros-server")).with_file_name("aros-agent");
-    assert!(p.exists(), "{} is missing: run `cargo test --workspace` (it builds the agent too)", p.display());
+/// A workspace binary (`aros-server`, `aros-agent`) beside this test's
+/// own executable (`target/<profile>/deps/…`). `cargo test --workspace`
+/// builds both; a test run on its own (`cargo test --test fleet`) builds
+/// them here first, once.
+pub fn binary(name: &str) -> std::path::PathBuf {
+    static BUILT: std::sync::Once = std::sync::Once::new();
+    let exe = std::env::current_exe().expect("the test's own path");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target/<profile>");
+    let p = dir.join(name);
+    if !dir.join("aros-server").exists() || !dir.join("aros-agent").exists() {
+        BUILT.call_once(|| {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let ok = Command::new(cargo).args(["build", "-p", "aros-server", "-p", "aros-agent", "--bins"]).status().is_ok_and(|s| s.success());
+            assert!(ok, "cannot build aros-server and aros-agent for the test");
+        });
+    }
+    assert!(p.exists(), "{} is missing: run `cargo test --workspace` (it builds the binaries too)", p.display());
     p
+}
+
+pub fn agent_binary() -> std::path::PathBuf {
+    binary("aros-agent")
 }
 
 pub async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
