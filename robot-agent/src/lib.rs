@@ -5,16 +5,28 @@
 //! Eq. (3) ([`model`]), reference windows ([`reference`]), the tracking error
 //! of Eqs. (5)–(6) ([`tracking`]), the sliding surfaces of Eq. (20)
 //! ([`sliding`]), the six controllers ([`control`]) and the NMPC's optimal
-//! control problem and SQP solver on Clarabel ([`ocp`]). Everything here is
-//! pure and deterministic; clocks, sockets and files live in the binary.
+//! control problem and SQP solver on Clarabel ([`ocp`]), the EKF
+//! ([`estimation`]), the mock motors ([`sim`]), paths ([`orchard`]), the
+//! onboard loop ([`trial`]) and the paper's metrics ([`metrics`]): pure,
+//! deterministic code over plain data, which runs on the robot, in the
+//! simulator and in the server alike.
+//!
+//! The I/O lives in modules of its own at the edge: the agent's link
+//! runtime, spool and onboard thread ([`agent`]), the ROS 2 bridge
+//! (`ros2`, feature `ros2`), the real receiver's NMEA input
+//! (`sensors::gnss_input`, feature `ros2`), the command line's parts (`cli`,
+//! feature `cli`) and [`logging`]. The server builds this crate without
+//! `ros2` and `cli`, so it compiles no DDS stack.
 
 pub mod agent;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod closed_loop;
 pub mod control;
 pub mod estimation;
 pub mod geometry;
 pub mod link;
+pub mod logging;
 pub mod metrics;
 pub mod model;
 pub mod motors;
@@ -23,6 +35,7 @@ pub mod ocp;
 pub mod orchard;
 pub mod record;
 pub mod reference;
+#[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod sensors;
 pub mod sim;

@@ -23,7 +23,7 @@ struct Cli {
     /// How log events are written to standard error: text or json (one
     /// object per line); levels from `RUST_LOG` (default info).
     #[arg(long, global = true, env = "AROS_LOG_FORMAT", value_enum, default_value = "text")]
-    log_format: aros_agent::cli::logging::LogFormat,
+    log_format: aros_agent::logging::LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -265,7 +265,7 @@ fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<Control
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    aros_agent::cli::logging::init(cli.log_format);
+    aros_agent::logging::init(cli.log_format);
     match cli.command {
         Command::Ocp => run_ocp(),
         Command::Run { server, token, name, robot, time_scale, spool, no_resume, ros_domain_id, node_name, remaps, topics, cmd_vel_stamped, gnss } => {

@@ -37,5 +37,5 @@ pub struct Config {
     /// How log events are written to standard error: text or json (one
     /// object per line); levels from `RUST_LOG` (default info).
     #[arg(long, env = "AROS_LOG_FORMAT", value_enum, default_value = "text")]
-    pub log_format: aros_agent::cli::logging::LogFormat,
+    pub log_format: aros_agent::logging::LogFormat,
 }

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 #[tokio::main]
 async fn main() -> ExitCode {
     let config = Config::parse();
-    aros_agent::cli::logging::init(config.log_format);
+    aros_agent::logging::init(config.log_format);
     let (app, created, state) = match build_app(&config).await {
         Ok(x) => x,
         Err(e) => {

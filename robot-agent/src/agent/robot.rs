@@ -3,9 +3,13 @@
 //! the agent stops a real base through it (e-stop while idle, shutdown).
 
 use crate::orchard::Path;
+#[cfg(feature = "ros2")]
 use crate::ros2::{Ros2Bridge, Ros2World};
 use crate::trial::{sim_world, Estimate, SafetyStop, TrialConfig};
-use crate::world::{SensorFault, World};
+#[cfg(feature = "ros2")]
+use crate::world::SensorFault;
+use crate::world::World;
+#[cfg(feature = "ros2")]
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -17,6 +21,7 @@ pub enum Robot {
     /// The mock robot: a deterministic simulated world per trial.
     Sim,
     /// A ROS 2 base.
+    #[cfg(feature = "ros2")]
     Ros2(Arc<Ros2Bridge>),
 }
 
@@ -31,6 +36,7 @@ impl Robot {
     pub fn kind(&self) -> &'static str {
         match self {
             Self::Sim => "sim",
+            #[cfg(feature = "ros2")]
             Self::Ros2(_) => "ros2",
         }
     }
@@ -45,6 +51,7 @@ impl Robot {
     pub fn world(&self, cfg: &TrialConfig, path: &Path) -> Box<dyn World> {
         match self {
             Self::Sim => Box::new(sim_world(cfg, path)),
+            #[cfg(feature = "ros2")]
             Self::Ros2(b) => Box::new(Ros2World::new(b.clone())),
         }
     }
@@ -52,6 +59,7 @@ impl Robot {
     /// Stops the robot now, trial or not (the simulated one has no motors
     /// outside a trial).
     pub fn halt(&self) {
+        #[cfg(feature = "ros2")]
         if let Self::Ros2(b) = self {
             b.halt();
         }
@@ -59,6 +67,7 @@ impl Robot {
 
     /// Zero twists for [`SHUTDOWN_HALT`], before the agent exits.
     pub fn shutdown(&self) {
+        #[cfg(feature = "ros2")]
         if let Self::Ros2(b) = self {
             b.halt_for(SHUTDOWN_HALT);
         }
@@ -68,6 +77,7 @@ impl Robot {
     /// sensor by its topic).
     pub fn describe(&self, stop: SafetyStop) -> String {
         match (self, stop) {
+            #[cfg(feature = "ros2")]
             (Self::Ros2(b), SafetyStop::Sensor(f)) => {
                 let topic = match f {
                     SensorFault::OdometrySilent => &b.topics().odom,
@@ -81,8 +91,11 @@ impl Robot {
 
     /// Publishes a trial's EKF estimate (for rviz and Foxglove).
     pub fn publish_estimate(&self, e: &Estimate) {
+        #[cfg(feature = "ros2")]
         if let Self::Ros2(b) = self {
             b.publish_estimate(&e.pose, &e.twist, e.var_xy, e.var_yaw);
         }
+        #[cfg(not(feature = "ros2"))]
+        let _ = e;
     }
 }

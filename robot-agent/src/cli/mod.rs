@@ -3,7 +3,6 @@
 
 pub mod compare;
 pub mod demo;
-pub mod logging;
 pub mod ocp;
 pub mod output;
 pub mod run;

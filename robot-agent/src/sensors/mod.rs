@@ -13,6 +13,7 @@
 
 pub mod encoder;
 pub mod gnss;
+#[cfg(feature = "ros2")]
 pub mod gnss_input;
 pub mod imu;
 pub mod nmea_stream;
