@@ -6,6 +6,7 @@
 #
 #   eval "$(bash scripts/postgres.sh start DIR)"   # exports AROS_TEST_POSTGRES
 #   bash scripts/postgres.sh stop DIR
+#   bash scripts/postgres.sh resume DIR   # start a stopped cluster again, same port
 #
 # AROS_TEST_POSTGRES is the server's maintenance URL
 # (postgres://aros@127.0.0.1:PORT/postgres); each test creates its own
@@ -33,10 +34,17 @@ start)
   as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
     -o "-p $port -k $dir -c listen_addresses=127.0.0.1 -c max_connections=600 -c shared_buffers=128MB" start > /dev/null \
     || { cat "$dir/server.log" >&2; exit 1; }
+  echo "$port" > "$dir/port"
   echo "export AROS_TEST_POSTGRES=postgres://aros@127.0.0.1:$port/postgres"
+  ;;
+resume)
+  port=$(cat "$dir/port")
+  as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
+    -o "-p $port -k $dir -c listen_addresses=127.0.0.1 -c max_connections=600 -c shared_buffers=128MB" start > /dev/null \
+    || { cat "$dir/server.log" >&2; exit 1; }
   ;;
 stop)
   as_pg "$bin/pg_ctl" -D "$dir/data" -m fast -w stop > /dev/null 2>&1 || true
   ;;
-*) echo "usage: $0 start|stop DIR" >&2; exit 2 ;;
+*) echo "usage: $0 start|stop|resume DIR" >&2; exit 2 ;;
 esac

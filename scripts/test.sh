@@ -37,7 +37,7 @@ echo "== PostgreSQL: the API, fleet and replica tests on a real server (scripts/
 if started=$(bash scripts/postgres.sh start "$pg"); then
   eval "$started"
   # The same binaries as above, now on PostgreSQL; replicas.rs needs it (ignored without it).
-  cargo test --workspace --locked --no-fail-fast --test server_api --test fleet --test hardening --test accounts --test link_fuzz --test replicas --test ingest_once -- --include-ignored 2>&1 | tee -a "$log"
+  cargo test --workspace --locked --no-fail-fast --test server_api --test fleet --test hardening --test accounts --test link_fuzz --test replicas --test ingest_once --test postgres_outage -- --include-ignored 2>&1 | tee -a "$log"
   postgres=${PIPESTATUS[0]}
   unset AROS_TEST_POSTGRES
 else

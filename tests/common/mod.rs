@@ -82,8 +82,14 @@ pub fn database(db: &std::path::Path) -> String {
 
 /// [`server`] with extra flags (`--demo --demo-robots 0`: the demo's orchard and paths, no robots).
 pub fn server_with(db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) -> Proc {
+    server_on(&database(db), db, port, scale, extra)
+}
+
+/// Starts aros-server on the database `url` (a file or a PostgreSQL URL),
+/// its log and scratch files beside `db`, and waits for its listening line.
+pub fn server_on(url: &str, db: &std::path::Path, port: u16, scale: f64, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(binary("aros-server"));
-    cmd.args(["--db", &database(db), "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
+    cmd.args(["--db", url, "--listen", &format!("127.0.0.1:{port}"), "--time-scale", &scale.to_string()])
         .args(extra)
         .env("AROS_ADMIN_TOKEN", TOKEN)
         // On PostgreSQL the demo fleet spools under the temp directory
