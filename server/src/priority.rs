@@ -11,6 +11,12 @@
 /// each step is about 1.25× less CPU share under contention).
 pub const DATA_PLANE_NICE: i32 = 5;
 
+/// The data plane's nice steps: [`DATA_PLANE_NICE`], or
+/// `AROS_DATA_PLANE_NICE` (0 to 19; 0 keeps every thread equal).
+pub fn data_plane_nice() -> i32 {
+    std::env::var("AROS_DATA_PLANE_NICE").ok().and_then(|v| v.trim().parse().ok()).filter(|n| (0..=19).contains(n)).unwrap_or(DATA_PLANE_NICE)
+}
+
 /// Lowers the calling thread's priority by `steps` nice steps. Best
 /// effort: a refusal leaves the thread as it was.
 pub fn lower_this_thread(steps: i32) {

@@ -49,7 +49,7 @@ impl LinkRuntime {
         let rt = Builder::new_multi_thread()
             .worker_threads(workers.max(1))
             .thread_name("aros-link")
-            .on_thread_start(|| crate::priority::lower_this_thread(crate::priority::DATA_PLANE_NICE))
+            .on_thread_start(|| crate::priority::lower_this_thread(crate::priority::data_plane_nice()))
             .enable_all()
             .build()?;
         Ok(Self(Arc::new(Owned(Some(rt)))))

@@ -134,7 +134,7 @@ impl Ingest {
             .name("aros-ingest".into())
             .spawn(move || {
                 // The data plane: below the API's threads (see `crate::priority`).
-                crate::priority::lower_this_thread(crate::priority::DATA_PLANE_NICE);
+                crate::priority::lower_this_thread(crate::priority::data_plane_nice());
                 let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("the writer's runtime");
                 rt.block_on(writer(pool, rx, f, live));
             })
