@@ -17,7 +17,7 @@ function weights(prefix, what) {
   return out;
 }
 
-const VARIANT = ['', "variant: paper (the equations as printed) or improved (our choices)", '–'];
+const VARIANT = ['', 'variant: paper (the equations as printed) or improved (our choices)', '–'];
 
 const LIMITS = {
   variant: VARIANT,

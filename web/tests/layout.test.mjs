@@ -232,6 +232,33 @@ test('idle, with a robot trial running: every route at every size keeps the E-ST
   await everyRoute('operator', 'idle');
 });
 
+test('keyboard focus on a page link or More shows a ring the header does not clip', async () => {
+  for (const size of SIZES) {
+    const { page } = views[size.name].operator;
+    await open(page, 'fleet');
+    await page.evaluate(() => window.scrollTo(0, 0));
+    // Tab from the brand into the nav: the first link takes focus.
+    await page.focus('header .brand');
+    await page.keyboard.press('Tab');
+    const ring = await page.evaluate(() => {
+      const el = document.activeElement;
+      const cs = getComputedStyle(el);
+      const r = el.getBoundingClientRect();
+      const clip = el.closest('nav')?.getBoundingClientRect() || document.querySelector('.bar-line').getBoundingClientRect();
+      const offset = parseFloat(cs.outlineOffset) || 0;
+      const width = parseFloat(cs.outlineWidth) || 0;
+      const out = Math.max(0, offset + width); // how far the ring reaches outside the element
+      return {
+        name: el.textContent.trim(),
+        drawn: cs.outlineStyle !== 'none' && width > 0,
+        inside: r.left - out >= clip.left - 0.5 && r.right + out <= clip.right + 0.5 && r.top - out >= clip.top - 0.5 && r.bottom + out <= clip.bottom + 0.5,
+      };
+    });
+    assert.ok(ring.drawn, `${size.name}: “${ring.name}” shows a focus ring`);
+    assert.ok(ring.inside, `${size.name}: the focus ring of “${ring.name}” lies inside what clips it`);
+  }
+});
+
 test('a viewer: every route at every size', async () => {
   await everyRoute('viewer', 'viewer');
 });
