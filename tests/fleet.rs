@@ -11,7 +11,6 @@ use aros_agent::orchard::{Orchard, Path, PathSpec};
 use aros_agent::trial::{run_trial_on, TrialConfig};
 use common::*;
 use serde_json::{json, Value};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 async fn csv_seqs(port: u16, trial: i64) -> Vec<(u64, f64)> {
@@ -107,25 +106,7 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     let (_, o) = call(port, "POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": Orchard::simcoe().rows}))).await;
     let (code, p) = call(port, "POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 300.0}}))).await;
     assert_eq!(code, 201, "{p}");
-    let _agent = Proc(
-        Command::new(agent_binary())
-            .args([
-                "run",
-                "--server",
-                &format!("http://127.0.0.1:{port}"),
-                "--name",
-                "field-1",
-                "--time-scale",
-                "40",
-                "--spool",
-                dir.join("spool").to_str().unwrap(),
-            ])
-            .env("AROS_ROBOT_TOKEN", r["token"].as_str().unwrap())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let _agent = external_agent(port, r["token"].as_str().unwrap(), &dir.join("spool"), "40");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
     assert_eq!(code, 201, "{t}");
@@ -203,18 +184,6 @@ async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
         }
     }
     assert!(saw_progress, "the live stream pushed no trial progress");
-}
-
-fn external_agent(port: u16, token: &str, spool: &std::path::Path, scale: &str) -> Proc {
-    Proc(
-        Command::new(agent_binary())
-            .args(["run", "--server", &format!("http://127.0.0.1:{port}"), "--name", "field-1", "--time-scale", scale, "--spool", spool.to_str().unwrap()])
-            .env("AROS_ROBOT_TOKEN", token)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    )
 }
 
 /// Ten SIGKILLs of the server and ten of the agent, alternating, in one

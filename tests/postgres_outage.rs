@@ -52,25 +52,7 @@ async fn postgresql_stopped_mid_trial_loses_no_sample_and_never_blocks_the_e_sto
     let (code, r) = call(port, "POST", "/api/v1/robots", Some(json!({"name": "field-1"}))).await;
     assert_eq!(code, 201, "{r}");
     let robot = r["id"].as_i64().unwrap();
-    let _agent = Proc(
-        Command::new(agent_binary())
-            .args([
-                "run",
-                "--server",
-                &format!("http://127.0.0.1:{port}"),
-                "--name",
-                "field-1",
-                "--time-scale",
-                "10",
-                "--spool",
-                dir.join("spool").to_str().unwrap(),
-            ])
-            .env("AROS_ROBOT_TOKEN", r["token"].as_str().unwrap())
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join("agent.log")).map(Stdio::from).unwrap_or(Stdio::null()))
-            .spawn()
-            .unwrap(),
-    );
+    let _agent = external_agent(port, r["token"].as_str().unwrap(), &dir.join("spool"), "10");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(30), |v| v["link"] == "online").await;
     // The demo's orchard and paths are made just after the server listens.
     let paths = wait_for(port, "/api/v1/paths", Duration::from_secs(30), |v| v.as_array().is_some_and(|a| a.len() >= 2)).await;

@@ -130,6 +130,21 @@ pub fn agent_binary() -> std::path::PathBuf {
     binary("aros-agent")
 }
 
+/// `aros-agent run` as robot `field-1` with `token` on the server at
+/// `port`, its spool in `spool` and its log beside it (`spool.log`), at
+/// `scale` × real time.
+pub fn external_agent(port: u16, token: &str, spool: &std::path::Path, scale: &str) -> Proc {
+    Proc(
+        Command::new(agent_binary())
+            .args(["run", "--server", &format!("http://127.0.0.1:{port}"), "--name", "field-1", "--time-scale", scale, "--spool", spool.to_str().unwrap()])
+            .env("AROS_ROBOT_TOKEN", token)
+            .stdout(Stdio::null())
+            .stderr(std::fs::OpenOptions::new().create(true).append(true).open(spool.with_extension("log")).map(Stdio::from).unwrap_or(Stdio::null()))
+            .spawn()
+            .unwrap(),
+    )
+}
+
 pub async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
     let c = reqwest::Client::new();
     let mut r = c.request(method.parse().unwrap(), format!("http://127.0.0.1:{port}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(20));
