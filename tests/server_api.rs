@@ -37,6 +37,8 @@ async fn start() -> Server {
         max_connections: 512,
         web_dir: dir.join("no-dashboard"),
         log_format: Default::default(),
+        tls_cert: None,
+        tls_key: None,
     };
     let (app, created, state) = build_app(&config).await.unwrap();
     let token = created.admin_token;

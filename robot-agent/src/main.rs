@@ -6,7 +6,7 @@
 //! * `aros-agent trial` runs one field trial against the mock motors.
 //! * `aros-agent compare` runs all six and prints the paper's tables.
 
-use aros_agent::cli::{compare, demo, ocp, output, run};
+use aros_agent::cli::{compare, config_file, credentials, demo, ocp, output, run};
 use aros_agent::control::ControllerKind;
 use aros_agent::control::ControllerParams;
 use aros_agent::geometry::Pose;
@@ -76,12 +76,34 @@ enum Command {
     },
     /// Connect to an aros-server and run the trials it starts, onboard.
     Run {
-        /// Server base URL, e.g. http://127.0.0.1:8080.
+        /// Every flag below as a TOML key (`server = "https://…"`); flags
+        /// and their environment variables override the file.
+        #[arg(long, value_name = "FILE")]
+        config: Option<std::path::PathBuf>,
+        /// Server base URL: https://HOST (WSS), or http:// to this machine.
         #[arg(long)]
         server: String,
-        /// The robot's token (from POST /api/v1/robots).
-        #[arg(long, env = "AROS_ROBOT_TOKEN", hide_env_values = true)]
-        token: String,
+        /// The robot's token (from POST /api/v1/robots). Other local users
+        /// can read it in `ps`: prefer --token-file, AROS_ROBOT_TOKEN or the
+        /// systemd credential `aros-robot-token`.
+        #[arg(long)]
+        token: Option<String>,
+        /// A file holding the robot's token.
+        #[arg(long, env = "AROS_ROBOT_TOKEN_FILE", value_name = "FILE")]
+        token_file: Option<std::path::PathBuf>,
+        /// Trust this CA (PEM) for the server's certificate instead of the system's roots.
+        #[arg(long, env = "AROS_CA", value_name = "FILE")]
+        ca: Option<std::path::PathBuf>,
+        /// Client certificate (PEM) for mutual TLS, with --client-key.
+        #[arg(long, value_name = "FILE", requires = "client_key")]
+        client_cert: Option<std::path::PathBuf>,
+        /// The private key (PEM) of --client-cert.
+        #[arg(long, value_name = "FILE", requires = "client_cert")]
+        client_key: Option<std::path::PathBuf>,
+        /// Send the token over http:// to a host that is not this machine
+        /// (warned at every connect).
+        #[arg(long)]
+        allow_insecure: bool,
         /// Robot name reported in hello.
         #[arg(long, default_value = "aros")]
         name: String,
@@ -264,11 +286,48 @@ fn run_field(kinds: Vec<ControllerKind>, seeds: Vec<u64>, params: Option<Control
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let args = match config_file::expand(std::env::args_os().collect(), &<Cli as clap::CommandFactory>::command(), |k| std::env::var_os(k).is_some()) {
+        Ok(a) => a,
+        Err(e) => return fail(e),
+    };
+    let cli = Cli::parse_from(args);
     aros_agent::logging::init(cli.log_format);
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run { server, token, name, robot, time_scale, spool, no_resume, ros_domain_id, node_name, remaps, topics, cmd_vel_stamped, gnss } => {
+        Command::Run {
+            config: _,
+            server,
+            token,
+            token_file,
+            ca,
+            client_cert,
+            client_key,
+            allow_insecure,
+            name,
+            robot,
+            time_scale,
+            spool,
+            no_resume,
+            ros_domain_id,
+            node_name,
+            remaps,
+            topics,
+            cmd_vel_stamped,
+            gnss,
+        } => {
+            let (token, source) = match credentials::robot_token(token, token_file, |k| std::env::var(k).ok()) {
+                Ok(t) => t,
+                Err(e) => return fail(e),
+            };
+            if source == credentials::TokenSource::Argument {
+                tracing::warn!(
+                    "--token on the command line can be read by every local user (ps); use --token-file, AROS_ROBOT_TOKEN or the systemd credential"
+                );
+            }
+            let security = aros_agent::agent::tls::LinkSecurity { ca, client_cert, client_key, allow_insecure };
+            if let Err(e) = aros_agent::agent::tls::cleartext(&server, allow_insecure) {
+                return fail(e);
+            }
             let args = run::RobotArgs { robot, time_scale, domain: ros_domain_id, node_name, topics_file: topics, remaps, cmd_vel_stamped, gnss };
             if let Err(e) = args.check() {
                 return fail(e);
@@ -294,7 +353,7 @@ fn main() -> ExitCode {
                     args.gnss.as_deref().unwrap_or(&t.fix)
                 );
             }
-            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool), resume: !no_resume, robot };
+            let cfg = aros_agent::agent::AgentConfig { server, token, name, time_scale, spool_dir: Some(spool), resume: !no_resume, robot, security };
             let shutdown = std::sync::Arc::new(tokio::sync::Notify::new());
             let s2 = shutdown.clone();
             rt.block_on(async move {

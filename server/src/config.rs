@@ -19,8 +19,9 @@ pub struct Config {
     /// unset, a first start with no accounts generates one and prints it.
     #[arg(long, env = "AROS_ADMIN_PASSWORD", hide_env_values = true)]
     pub admin_password: Option<String>,
-    /// Start a simulated fleet of agents with mock motors, connected over loopback.
-    #[arg(long)]
+    /// Start a simulated fleet of agents with mock motors, connected over
+    /// loopback (plain HTTP: not with --tls-cert).
+    #[arg(long, conflicts_with = "tls_cert")]
     pub demo: bool,
     /// Number of simulated robots with --demo.
     #[arg(long, default_value_t = 3)]
@@ -34,8 +35,25 @@ pub struct Config {
     /// The built dashboard (`npm --prefix web run build` writes it), served at `/`.
     #[arg(long, env = "AROS_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dist"))]
     pub web_dir: std::path::PathBuf,
+    /// Serve HTTPS and WSS with this PEM certificate chain (with --tls-key).
+    /// Re-read on SIGHUP and when the file changes.
+    #[arg(long, env = "AROS_TLS_CERT", value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<std::path::PathBuf>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, env = "AROS_TLS_KEY", value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<std::path::PathBuf>,
     /// How log events are written to standard error: text or json (one
     /// object per line); levels from `RUST_LOG` (default info).
     #[arg(long, env = "AROS_LOG_FORMAT", value_enum, default_value = "text")]
     pub log_format: aros_agent::logging::LogFormat,
+}
+
+impl Config {
+    /// The TLS files, when both are given (clap requires the pair).
+    pub fn tls_files(&self) -> Option<crate::http::tls::TlsFiles> {
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => Some(crate::http::tls::TlsFiles { cert: cert.clone(), key: key.clone() }),
+            _ => None,
+        }
+    }
 }

@@ -23,10 +23,18 @@ async fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let tls = match config.tls_files().map(aros_server::http::tls::Certificates::open).transpose() {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot start");
+            return ExitCode::FAILURE;
+        }
+    };
+    let scheme = if tls.is_some() { "https" } else { "http" };
     let addr = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| config.listen.clone());
-    tracing::info!(%addr, backend = ?aros_server::store::db::Backend::of(&config.db), "listening");
-    println!("aros-server listening on http://{addr} (database {})", config.db);
-    println!("dashboard: http://{addr}/");
+    tracing::info!(%addr, backend = ?aros_server::store::db::Backend::of(&config.db), tls = tls.is_some(), "listening");
+    println!("aros-server listening on {scheme}://{addr} (database {})", config.db);
+    println!("dashboard: {scheme}://{addr}/");
     if let Some(p) = &created.admin_password {
         println!("dashboard account `admin`, password (shown once; change it under Operators): {p}");
     }
@@ -35,12 +43,16 @@ async fn main() -> ExitCode {
     }
     let limits = aros_server::http::listener::Limits { max_connections: config.max_connections, ..Default::default() };
     let agents = Some(state.link_runtime.clone());
-    let server = tokio::spawn(async move {
-        aros_server::http::listener::serve(listener, app, limits, agents, async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
-        .await
-    });
+    let shutdown = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let server = match tls {
+        None => tokio::spawn(aros_server::http::listener::serve(listener, app, limits, agents, shutdown)),
+        Some(certs) => {
+            tokio::spawn(aros_server::http::tls::watch(certs.clone()));
+            tokio::spawn(aros_server::http::listener::serve_tls(listener, app, limits, agents, certs.server_config(), shutdown))
+        }
+    };
     if config.demo {
         let spool = demo_spool(&config.db);
         match demo::start(&state, &format!("http://{addr}"), config.demo_robots, config.time_scale, spool).await {

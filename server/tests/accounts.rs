@@ -37,6 +37,8 @@ fn config_in(dir: &std::path::Path, password: &str) -> Config {
         max_connections: 64,
         web_dir: dir.join("none"),
         log_format: Default::default(),
+        tls_cert: None,
+        tls_key: None,
     }
 }
 

@@ -43,6 +43,8 @@ fn fixture() -> &'static Fixture {
             max_connections: 512,
             web_dir: dir.join("none"),
             log_format: Default::default(),
+            tls_cert: None,
+            tls_key: None,
         };
         let port = rt.block_on(async {
             let (app, _, state) = build_app(&config).await.unwrap();

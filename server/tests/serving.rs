@@ -25,6 +25,8 @@ async fn the_bundle_is_compressed_and_hashed_assets_are_immutable() {
         max_connections: 64,
         web_dir: web,
         log_format: Default::default(),
+        tls_cert: None,
+        tls_key: None,
     };
     let (app, _, state) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

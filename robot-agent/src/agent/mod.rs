@@ -5,10 +5,12 @@
 //! * [`onboard`]: the control loop thread: trials, e-stop, safety.
 //! * [`runtime`]: the WebSocket link with reconnects.
 //! * [`robot`]: the robot the agent drives: simulated, or a ROS 2 base.
+//! * [`tls`]: how the link is secured (WSS, CAs, no cleartext token).
 
 pub mod onboard;
 pub mod robot;
 pub mod runtime;
 pub mod spool;
+pub mod tls;
 
 pub use runtime::{run_agent, AgentConfig};

@@ -8,6 +8,7 @@
 use crate::agent::onboard::{self, Command, Onboard};
 use crate::agent::robot::Robot;
 use crate::agent::spool::Spool;
+use crate::agent::tls::{LinkSecurity, Transport};
 use crate::control::ControllerKind;
 use crate::link::{AgentMsg, Capabilities, ServerMsg, FEATURE_ENDED, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
 use crate::trial::TrialConfig;
@@ -36,6 +37,8 @@ pub struct AgentConfig {
     pub resume: bool,
     /// The robot it drives.
     pub robot: Robot,
+    /// TLS and cleartext choices for the link ([`crate::agent::tls`]).
+    pub security: LinkSecurity,
 }
 
 /// A session that stayed up this long resets the reconnect backoff.
@@ -53,6 +56,12 @@ fn ws_url(base: &str) -> String {
 
 /// Runs the agent until `shutdown` is notified.
 pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), AgentError> {
+    let transport = crate::agent::tls::cleartext(&cfg.server, cfg.security.allow_insecure)?;
+    let tls = match transport {
+        Transport::Tls => Some(cfg.security.client_config()?),
+        Transport::Loopback | Transport::Insecure => None,
+    };
+    let link = Link { cfg: &cfg, transport, tls };
     let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(AgentError::Spool)?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
@@ -63,7 +72,7 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), Ag
         let mut connected = false;
         tokio::select! {
             _ = shutdown.notified() => return Ok(()),
-            e = session(&cfg, &onboard, &wake, &mut connected) => {
+            e = session(&link, &onboard, &wake, &mut connected) => {
                 if connected && began.elapsed() >= HEALTHY_SESSION {
                     backoff = Duration::from_secs(1);
                 }
@@ -83,6 +92,18 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), Ag
 pub enum AgentError {
     #[error("cannot open spool: {0}")]
     Spool(std::io::Error),
+    #[error("{0}")]
+    Cleartext(#[from] crate::agent::tls::CleartextError),
+    #[error("TLS: {0}")]
+    Tls(#[from] crate::agent::tls::TlsSetupError),
+}
+
+/// What every connection of a run shares: the configuration, how the URL
+/// carries the token, and the TLS configuration for `https://`.
+struct Link<'a> {
+    cfg: &'a AgentConfig,
+    transport: Transport,
+    tls: Option<Arc<rustls::ClientConfig>>,
 }
 
 /// Why a connection to the server ended; the agent retries after it.
@@ -94,6 +115,9 @@ pub enum LinkError {
     Token,
     #[error("cannot connect to {server}: {reason}")]
     Connect { server: String, reason: String },
+    /// The server's certificate did not verify (or the handshake failed).
+    #[error("TLS with {host} failed: {reason}")]
+    Certificate { host: String, reason: String },
     /// The server closed the link (with its reason, `: …`, when it gave one).
     #[error("server closed the link{0}")]
     Closed(String),
@@ -105,8 +129,8 @@ pub enum LinkError {
 
 /// One connection, until it fails; returns why. Sets `connected` once the
 /// server took the hello.
-async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> LinkError {
-    match session_inner(cfg, onboard, wake, connected).await {
+async fn session(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> LinkError {
+    match session_inner(link, onboard, wake, connected).await {
         Ok(never) => match never {},
         Err(e) => e,
     }
@@ -115,17 +139,27 @@ async fn session(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected:
 /// The link's socket sends each message at once (`disable_nagle`).
 pub const NO_DELAY: bool = true;
 
-async fn session_inner(cfg: &AgentConfig, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, LinkError> {
+async fn session_inner(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, LinkError> {
+    let cfg = link.cfg;
     let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| LinkError::Url { server: cfg.server.clone(), reason: e.to_string() })?;
     req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| LinkError::Token)?);
+    let host = req.uri().host().unwrap_or_default().to_string();
+    if link.transport == Transport::Insecure {
+        tracing::warn!(robot = %cfg.name, server = %cfg.server, "sending the robot token in cleartext (--allow-insecure)");
+    }
     let limits = WebSocketConfig::default().max_message_size(Some(MAX_SERVER_MESSAGE)).max_frame_size(Some(MAX_SERVER_MESSAGE));
+    let connector = link.tls.clone().map(tokio_tungstenite::Connector::Rustls);
     // Nagle off (TCP_NODELAY), as the server's side is: with it on, a
     // sample that follows a live status within the server's delayed ACK
     // (40 ms on Linux) waited for that ACK, and about 1 % of the ingest
     // benchmark's acks took 40 ms more (docs/ingest.md).
-    let (ws, _) = tokio_tungstenite::connect_async_with_config(req, Some(limits), NO_DELAY)
-        .await
-        .map_err(|e| LinkError::Connect { server: cfg.server.clone(), reason: e.to_string() })?;
+    let (ws, _) = tokio_tungstenite::connect_async_tls_with_config(req, Some(limits), NO_DELAY, connector).await.map_err(|e| match e {
+        tokio_tungstenite::tungstenite::Error::Tls(t) => LinkError::Certificate { host, reason: t.to_string() },
+        tokio_tungstenite::tungstenite::Error::Io(io) if io.get_ref().is_some_and(|inner| inner.is::<rustls::Error>()) => {
+            LinkError::Certificate { host, reason: io.to_string() }
+        }
+        e => LinkError::Connect { server: cfg.server.clone(), reason: e.to_string() },
+    })?;
     let (mut tx, mut rx) = ws.split();
     let hello = AgentMsg::Hello {
         protocol: PROTOCOL_VERSION,

@@ -2,6 +2,8 @@
 //! response formatting. `main.rs` only wires them to stdin/stdout.
 
 pub mod compare;
+pub mod config_file;
+pub mod credentials;
 pub mod demo;
 pub mod ocp;
 pub mod output;

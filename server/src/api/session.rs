@@ -4,9 +4,9 @@
 //! Signing in sets the `aros_session` cookie: `HttpOnly` (no script reads
 //! it), `SameSite=Strict` (no other site's page sends it, which is the
 //! CSRF defence), `Path=/`, a `Max-Age` of the session's lifetime, and
-//! `Secure` when the request came over TLS, that is through a reverse proxy
-//! that says so with `X-Forwarded-Proto: https` or `Forwarded: proto=https`
-//! (aros-server itself speaks plain HTTP on loopback or a trusted network).
+//! `Secure` when the request came over TLS: to aros-server's own TLS
+//! listener (`--tls-cert`), or through a reverse proxy that says so with
+//! `X-Forwarded-Proto: https` or `Forwarded: proto=https`.
 
 use crate::accounts::{self, SESSION_LIFETIME_S};
 use crate::api::extract::Viewer;
@@ -37,8 +37,11 @@ pub struct Session {
     pub expires_at: Option<f64>,
 }
 
-/// Whether the request reached us over TLS (through a proxy that says so).
-fn over_tls(headers: &HeaderMap) -> bool {
+/// Whether the request reached us over TLS (ours, or a proxy's that says so).
+fn over_tls(ext: &axum::http::Extensions, headers: &HeaderMap) -> bool {
+    if ext.get::<crate::http::tls::OverTls>().is_some() {
+        return true;
+    }
     let said = |name: &str| headers.get(name).and_then(|v| v.to_str().ok()).map(|v| v.to_ascii_lowercase());
     said("x-forwarded-proto").is_some_and(|v| v.split(',').next().is_some_and(|p| p.trim() == "https"))
         || said("forwarded").is_some_and(|v| v.split([';', ',']).any(|kv| kv.trim() == "proto=https"))
@@ -86,7 +89,7 @@ pub async fn sign_in(State(st): State<AppState>, ext: axum::http::Extensions, he
     audit::record(&st.pool, &actor, Action::SignIn, Target::default()).await;
     let body = Session { name: s.name, role: s.role, expires_at: Some(s.expires_at) };
     let mut res = ApiJson(body).into_response();
-    res.headers_mut().insert(header::SET_COOKIE, cookie(&s.secret, SESSION_LIFETIME_S as i64, over_tls(&headers)));
+    res.headers_mut().insert(header::SET_COOKIE, cookie(&s.secret, SESSION_LIFETIME_S as i64, over_tls(&ext, &headers)));
     res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
     Ok(res)
 }
@@ -103,13 +106,13 @@ pub async fn current(Viewer(a): Viewer, State(st): State<AppState>) -> ApiResult
 }
 
 #[utoipa::path(delete, path = "/api/v1/session", tag = "session", responses((status = 204, description = "Signed out; the cookie is cleared")))]
-pub async fn sign_out(Viewer(a): Viewer, State(st): State<AppState>, headers: HeaderMap) -> ApiResult<Response> {
+pub async fn sign_out(Viewer(a): Viewer, State(st): State<AppState>, ext: axum::http::Extensions, headers: HeaderMap) -> ApiResult<Response> {
     if let Credential::Session(h) = &a.credential {
         accounts::sign_out(&st.pool, h).await?;
         st.known.forget(&a.credential);
         audit::record(&st.pool, &a, Action::SignOut, Target::default()).await;
     }
     let mut res = StatusCode::NO_CONTENT.into_response();
-    res.headers_mut().insert(header::SET_COOKIE, cookie("", 0, over_tls(&headers)));
+    res.headers_mut().insert(header::SET_COOKIE, cookie("", 0, over_tls(&ext, &headers)));
     Ok(res)
 }

@@ -135,21 +135,53 @@ struct Connection {
 }
 
 impl Connection {
-    /// Serves the connection on the current runtime until it ends or is evicted.
-    async fn serve(self, stream: TcpStream) {
-        let Self { app, builder, lingerers, watcher, slot, pool, permit } = self;
-        let marker = slot.clone();
-        let unread = crate::http::linger::Unread::default();
-        let tracker = unread.clone();
+    /// Serves the connection on the current runtime until it ends or is
+    /// evicted; over TLS when `tls` is given, its handshake bounded by
+    /// `handshake` (a connection still in its handshake has sent no request,
+    /// so the cap may evict it).
+    async fn serve(self, stream: TcpStream, tls: Option<tokio_rustls::TlsAcceptor>, handshake: Duration) {
         let peer = stream.peer_addr().ok();
+        let unread = crate::http::linger::Unread::default();
+        let lingering = crate::http::linger::Lingering::new(stream, self.lingerers.clone(), unread.clone());
+        let Some(acceptor) = tls else {
+            return self.serve_io(lingering, unread, peer, false).await;
+        };
+        let accepted = tokio::select! {
+            r = tokio::time::timeout(handshake, acceptor.accept(lingering)) => match r {
+                Ok(Ok(s)) => Some(s),
+                Ok(Err(e)) => {
+                    tracing::debug!(?peer, error = %e, "TLS handshake failed");
+                    None
+                }
+                Err(_) => None,
+            },
+            _ = self.slot.evict.notified() => None,
+        };
+        match accepted {
+            Some(s) => self.serve_io(s, unread, peer, true).await,
+            None => self.close(),
+        }
+    }
+
+    /// Serves HTTP on `io` (the TCP stream, or TLS over it: `tls`).
+    async fn serve_io<S>(self, io: S, unread: crate::http::linger::Unread, peer: Option<std::net::SocketAddr>, tls: bool)
+    where
+        S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let Self { app, builder, lingerers: _, watcher, slot, pool, permit } = self;
+        let marker = slot.clone();
+        let tracker = unread;
         let svc = TowerToHyperService::new(app.map_request(move |mut req: axum::extract::Request<hyper::body::Incoming>| {
             marker.requested.store(true, Ordering::Relaxed);
             if let Some(p) = peer {
                 req.extensions_mut().insert(axum::extract::ConnectInfo(p));
             }
+            if tls {
+                req.extensions_mut().insert(crate::http::tls::OverTls);
+            }
             req.map(|body| tracker.track(body))
         }));
-        let conn = builder.serve_connection_with_upgrades(TokioIo::new(crate::http::linger::Lingering::new(stream, lingerers, unread)), svc).into_owned();
+        let conn = builder.serve_connection_with_upgrades(TokioIo::new(io), svc).into_owned();
         tokio::select! {
             _ = watcher.watch(conn) => {}
             _ = slot.evict.notified() => {}
@@ -169,11 +201,11 @@ impl Connection {
             _ = self.slot.evict.notified() => None,
         };
         match opens {
-            Some(false) => self.serve(stream).await,
+            Some(false) => self.serve(stream, None, opening).await,
             Some(true) => match stream.into_std() {
                 Ok(stream) => drop(agents.spawn(async move {
                     match TcpStream::from_std(stream) {
-                        Ok(stream) => self.serve(stream).await,
+                        Ok(stream) => self.serve(stream, None, opening).await,
                         Err(_) => self.close(),
                     }
                 })),
@@ -197,6 +229,32 @@ pub async fn serve(
     app: Router,
     limits: Limits,
     agents: Option<LinkRuntime>,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> std::io::Result<()> {
+    serve_with(listener, app, limits, agents, None, shutdown).await
+}
+
+/// [`serve`] over TLS with `tls` (see [`crate::http::tls`]). The request
+/// line is encrypted, so connections are not placed by it: every one is
+/// served here, and an agent link's session still runs on the link
+/// runtime's workers (the endpoint spawns it there).
+pub async fn serve_tls(
+    listener: TcpListener,
+    app: Router,
+    limits: Limits,
+    agents: Option<LinkRuntime>,
+    tls: Arc<rustls::ServerConfig>,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> std::io::Result<()> {
+    serve_with(listener, app, limits, agents, Some(tokio_rustls::TlsAcceptor::from(tls)), shutdown).await
+}
+
+async fn serve_with(
+    listener: TcpListener,
+    app: Router,
+    limits: Limits,
+    agents: Option<LinkRuntime>,
+    tls: Option<tokio_rustls::TlsAcceptor>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> std::io::Result<()> {
     let app = layers(app, &limits);
@@ -247,10 +305,11 @@ pub async fn serve(
         };
         let agents = agents.clone();
         let opening = header_read_timeout;
+        let tls = tls.clone();
         tokio::spawn(async move {
-            match agents {
-                None => connection.serve(stream).await,
-                Some(agents) => connection.place(stream, &agents, opening).await,
+            match (agents, tls) {
+                (Some(agents), None) => connection.place(stream, &agents, opening).await,
+                (_, tls) => connection.serve(stream, tls, opening).await,
             }
         });
     }

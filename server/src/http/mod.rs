@@ -7,4 +7,5 @@ pub mod linger;
 pub mod listener;
 pub mod runtime;
 pub mod socket;
+pub mod tls;
 pub mod web;

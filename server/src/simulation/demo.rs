@@ -82,6 +82,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
             spool_dir: Some(spool_root.join(&name)),
             resume: false,
             robot: aros_agent::agent::robot::Robot::Sim,
+            security: Default::default(),
         };
         let sd = shutdown.clone();
         tokio::spawn(async move {
