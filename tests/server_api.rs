@@ -35,10 +35,11 @@ async fn start() -> Server {
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 512,
-        web_dir: dir.join("no-dashboard"),
+        web_dir: Some(dir.join("no-dashboard")),
         log_format: Default::default(),
         tls_cert: None,
         tls_key: None,
+        metrics_listen: None,
     };
     let (app, created, state) = build_app(&config).await.unwrap();
     let token = created.admin_token;

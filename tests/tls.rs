@@ -9,7 +9,7 @@
 mod common;
 
 use common::*;
-use serde_json::json;
+use serde_json::{json, Value};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -46,45 +46,68 @@ impl Ca {
     }
 }
 
-/// An HTTPS client that trusts `ca`.
-fn client(ca: &Ca) -> reqwest::Client {
+/// A client configuration that trusts `ca` only.
+fn trusting(ca: &Ca) -> Arc<rustls::ClientConfig> {
     let mut roots = rustls::RootCertStore::empty();
-    roots.add(self_der(ca)).unwrap();
+    roots.add(ca.cert.der().clone()).unwrap();
     #[allow(deprecated)]
     let provider = Arc::new(rustls::crypto::ring::default_provider());
-    // reqwest checks that a process-wide provider exists even when handed a configuration.
-    let _ = rustls::crypto::CryptoProvider::install_default(provider.as_ref().clone());
-    let tls = rustls::ClientConfig::builder_with_provider(provider)
-        .with_safe_default_protocol_versions()
-        .unwrap()
-        .with_root_certificates(roots)
-        .with_no_client_auth();
-    reqwest::Client::builder().tls_backend_preconfigured(tls).build().unwrap()
+    Arc::new(
+        rustls::ClientConfig::builder_with_provider(provider)
+            .with_safe_default_protocol_versions()
+            .unwrap()
+            .with_root_certificates(roots)
+            .with_no_client_auth(),
+    )
 }
 
-fn self_der(ca: &Ca) -> rustls::pki_types::CertificateDer<'static> {
-    ca.cert.der().clone()
+/// A REST client over HTTPS to `localhost:port`, one connection a request.
+struct Https {
+    tls: Arc<rustls::ClientConfig>,
+    port: u16,
+}
+
+impl Https {
+    async fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
+        use http_body_util::BodyExt;
+        let tcp = tokio::net::TcpStream::connect(("127.0.0.1", self.port)).await.unwrap();
+        let tls =
+            tokio_rustls::TlsConnector::from(self.tls.clone()).connect("localhost".try_into().unwrap(), tcp).await.expect("the server's certificate verifies");
+        let (mut send, conn) = hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(tls)).await.unwrap();
+        tokio::spawn(conn);
+        let body = body.map(|b| b.to_string()).unwrap_or_default();
+        let req = hyper::Request::builder()
+            .method(method)
+            .uri(path)
+            .header("host", format!("localhost:{}", self.port))
+            .header("authorization", format!("Bearer {TOKEN}"))
+            .header("content-type", "application/json")
+            .body(http_body_util::Full::new(hyper::body::Bytes::from(body)))
+            .unwrap();
+        let res = tokio::time::timeout(Duration::from_secs(20), send.send_request(req)).await.unwrap().unwrap();
+        let code = res.status().as_u16();
+        let bytes = res.into_body().collect().await.unwrap().to_bytes();
+        (code, serde_json::from_slice(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into())))
+    }
+
+    async fn wait(&self, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let (code, v) = self.call("GET", path, None).await;
+            if code == 200 && pred(&v) {
+                return v;
+            }
+            assert!(Instant::now() < deadline, "timed out waiting on {path}: last {code} {v}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
 }
 
 /// The leaf certificate the server presents to a new connection now.
 async fn presented(ca: &Ca, port: u16) -> Vec<u8> {
-    let mut roots = rustls::RootCertStore::empty();
-    roots.add(self_der(ca)).unwrap();
-    #[allow(deprecated)]
-    let provider = Arc::new(rustls::crypto::ring::default_provider());
-    let config = rustls::ClientConfig::builder_with_provider(provider)
-        .with_safe_default_protocol_versions()
-        .unwrap()
-        .with_root_certificates(roots)
-        .with_no_client_auth();
-    let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
-    tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut conn = rustls::ClientConnection::new(Arc::new(config), "localhost".try_into().unwrap()).unwrap();
-    let mut tcp = tcp;
-    while conn.is_handshaking() {
-        conn.complete_io(&mut tcp).unwrap();
-    }
-    conn.peer_certificates().unwrap()[0].to_vec()
+    let tcp = tokio::net::TcpStream::connect(("127.0.0.1", port)).await.unwrap();
+    let tls = tokio_rustls::TlsConnector::from(trusting(ca)).connect("localhost".try_into().unwrap(), tcp).await.unwrap();
+    tls.get_ref().1.peer_certificates().unwrap()[0].to_vec()
 }
 
 fn agent(port: u16, ca: &std::path::Path, token_file: &std::path::Path, name: &str, dir: &std::path::Path) -> Proc {
@@ -113,27 +136,26 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
     std::fs::write(&key_file, &key).unwrap();
     let port = free_port();
     let _srv = server_with(&dir.join("aros.db"), port, 1.0, &["--tls-cert", cert_file.to_str().unwrap(), "--tls-key", key_file.to_str().unwrap()]);
-    let https = client(&ca);
-    let base = format!("https://localhost:{port}");
+    let https = Https { tls: trusting(&ca), port };
     // Plain HTTP on the TLS port gets no API.
     let (code, _) = call(port, "GET", "/api/v1/robots", None).await;
     assert_ne!(code, 200, "cleartext is not served on the TLS listener");
 
-    let (code, r) = call_at(&https, &base, "POST", "/api/v1/robots", Some(json!({"name": "tls-1"}))).await;
+    let (code, r) = https.call("POST", "/api/v1/robots", Some(json!({"name": "tls-1"}))).await;
     assert_eq!(code, 201, "{r}");
     let robot = r["id"].as_i64().unwrap();
     let token_file = dir.join("robot-token");
     std::fs::write(&token_file, format!("{}\n", r["token"].as_str().unwrap())).unwrap();
-    let (_, o) = call_at(&https, &base, "POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": aros_agent::orchard::Orchard::simcoe().rows}))).await;
-    let (code, p) = call_at(&https, &base, "POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 120.0}}))).await;
+    let (_, o) = https.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": aros_agent::orchard::Orchard::simcoe().rows}))).await;
+    let (code, p) = https.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 120.0}}))).await;
     assert_eq!(code, 201, "{p}");
 
     let _agent = agent(port, &ca_file, &token_file, "tls-1", &dir);
-    wait_at(&https, &base, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
-    let (code, t) = call_at(&https, &base, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "pd", "seed": 2}))).await;
+    https.wait(&format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    let (code, t) = https.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "pd", "seed": 2}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
-    wait_at(&https, &base, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 100).await;
+    https.wait(&format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 100).await;
 
     // Renew the certificate under the running trial: new key, same CA.
     let before = presented(&ca, port).await;
@@ -145,9 +167,9 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
         assert!(Instant::now() < deadline, "the renewed certificate was not picked up");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    let done = wait_at(&https, &base, &format!("/api/v1/trials/{id}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
+    let done = https.wait(&format!("/api/v1/trials/{id}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
-    let after = wait_at(&https, &base, &format!("/api/v1/robots/{robot}"), Duration::from_secs(5), |_| true).await;
+    let after = https.wait(&format!("/api/v1/robots/{robot}"), Duration::from_secs(5), |_| true).await;
     assert_eq!(after["link"], "online");
     let log = std::fs::read_to_string(dir.join("spool-tls-1.log")).unwrap();
     assert!(!log.contains("link down"), "the agent's link never dropped:\n{log}");
@@ -156,7 +178,7 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
     let other = Ca::new("Another CA");
     let other_file = dir.join("other-ca.pem");
     std::fs::write(&other_file, other.pem()).unwrap();
-    let (_, r2) = call_at(&https, &base, "POST", "/api/v1/robots", Some(json!({"name": "tls-2"}))).await;
+    let (_, r2) = https.call("POST", "/api/v1/robots", Some(json!({"name": "tls-2"}))).await;
     let token2 = dir.join("robot-token-2");
     std::fs::write(&token2, r2["token"].as_str().unwrap()).unwrap();
     let _wrong = agent(port, &other_file, &token2, "tls-2", &dir);
@@ -170,7 +192,7 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
         tokio::time::sleep(Duration::from_millis(200)).await;
     };
     assert!(log.contains("UnknownIssuer") || log.contains("unknown issuer"), "{log}");
-    let (_, refused) = call_at(&https, &base, "GET", &format!("/api/v1/robots/{}", r2["id"]), None).await;
+    let (_, refused) = https.call("GET", &format!("/api/v1/robots/{}", r2["id"]), None).await;
     assert_ne!(refused["link"], "online", "{refused}");
 }
 

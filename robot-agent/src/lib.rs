@@ -25,6 +25,7 @@ pub mod closed_loop;
 pub mod control;
 pub mod estimation;
 pub mod geometry;
+pub mod health;
 pub mod link;
 pub mod logging;
 pub mod metrics;

@@ -71,6 +71,9 @@ pub struct LiveStatus {
     /// A fault the operator must see, e.g. the spool cannot be written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fault: Option<String>,
+    /// The robot's health ([`crate::health`]); optional on the wire.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub health: Option<Box<crate::health::Health>>,
 }
 
 /// Lifecycle state of a trial as the agent reports it.
@@ -133,6 +136,9 @@ pub struct TrialReport {
     /// Total samples of the trial (set when it ended).
     pub total_samples: Option<u64>,
     pub reason: Option<String>,
+    /// The safety stop that ended it, when one did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<crate::trial::SafetyStop>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

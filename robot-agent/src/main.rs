@@ -60,6 +60,77 @@ struct FieldArgs {
     path_spec: Option<String>,
 }
 
+/// `aros-agent run`'s flags (every one also a key of `--config`).
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Every flag below as a TOML key (`server = "https://…"`); flags
+    /// and their environment variables override the file.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    /// Server base URL: https://HOST (WSS), or http:// to this machine.
+    #[arg(long)]
+    server: String,
+    /// The robot's token (from POST /api/v1/robots). Other local users
+    /// can read it in `ps`: prefer --token-file, AROS_ROBOT_TOKEN or the
+    /// systemd credential `aros-robot-token`.
+    #[arg(long)]
+    token: Option<String>,
+    /// A file holding the robot's token.
+    #[arg(long, env = "AROS_ROBOT_TOKEN_FILE", value_name = "FILE")]
+    token_file: Option<std::path::PathBuf>,
+    /// Trust this CA (PEM) for the server's certificate instead of the system's roots.
+    #[arg(long, env = "AROS_CA", value_name = "FILE")]
+    ca: Option<std::path::PathBuf>,
+    /// Client certificate (PEM) for mutual TLS, with --client-key.
+    #[arg(long, value_name = "FILE", requires = "client_key")]
+    client_cert: Option<std::path::PathBuf>,
+    /// The private key (PEM) of --client-cert.
+    #[arg(long, value_name = "FILE", requires = "client_cert")]
+    client_key: Option<std::path::PathBuf>,
+    /// Send the token over http:// to a host that is not this machine
+    /// (warned at every connect).
+    #[arg(long)]
+    allow_insecure: bool,
+    /// Robot name reported in hello.
+    #[arg(long, default_value = "aros")]
+    name: String,
+    /// The robot: sim (the mock robot) or ros2 (a ROS 2 base over DDS:
+    /// /cmd_vel out; /odom, /imu/data, /fix in). `--motors` is the older name.
+    #[arg(long, alias = "motors", default_value = "sim")]
+    robot: String,
+    /// Simulated seconds per wall second (the mock robot only; a real robot runs at 1).
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    /// ROS 2 domain (ros2): 0 to 232.
+    #[arg(long, env = "ROS_DOMAIN_ID")]
+    ros_domain_id: Option<u16>,
+    /// ROS 2 node name (ros2).
+    #[arg(long, default_value = "aros_agent")]
+    node_name: String,
+    /// Remap a topic, ROS style: FROM:=TO, FROM a topic or a role
+    /// (cmd_vel, odom, imu, fix, estimate), e.g. /odom:=/wheel/odometry. Repeatable.
+    #[arg(long = "remap", short = 'r', value_name = "FROM:=TO")]
+    remaps: Vec<String>,
+    /// A JSON file of topic names by role, applied before --remap
+    /// (`{"odom": "/wheel/odometry", "cmd_vel_stamped": true}`).
+    #[arg(long, value_name = "FILE")]
+    topics: Option<std::path::PathBuf>,
+    /// Publish geometry_msgs/TwistStamped (frame base_link) on /cmd_vel instead of Twist.
+    #[arg(long)]
+    cmd_vel_stamped: bool,
+    /// GGA straight from the RTK receiver instead of /fix:
+    /// nmea+tcp://HOST:PORT or nmea+serial:///dev/ttyACM0?baud=115200.
+    #[arg(long, value_name = "URL")]
+    gnss: Option<String>,
+    /// Directory of the telemetry spool (survives agent restarts).
+    #[arg(long, default_value = "./aros-spool")]
+    spool: std::path::PathBuf,
+    /// After a restart, end the trial that was running as `interrupted`
+    /// instead of resuming it (the simulated world replays to where it was).
+    #[arg(long)]
+    no_resume: bool,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// One field trial against the mock motors.
@@ -75,74 +146,7 @@ enum Command {
         field: FieldArgs,
     },
     /// Connect to an aros-server and run the trials it starts, onboard.
-    Run {
-        /// Every flag below as a TOML key (`server = "https://…"`); flags
-        /// and their environment variables override the file.
-        #[arg(long, value_name = "FILE")]
-        config: Option<std::path::PathBuf>,
-        /// Server base URL: https://HOST (WSS), or http:// to this machine.
-        #[arg(long)]
-        server: String,
-        /// The robot's token (from POST /api/v1/robots). Other local users
-        /// can read it in `ps`: prefer --token-file, AROS_ROBOT_TOKEN or the
-        /// systemd credential `aros-robot-token`.
-        #[arg(long)]
-        token: Option<String>,
-        /// A file holding the robot's token.
-        #[arg(long, env = "AROS_ROBOT_TOKEN_FILE", value_name = "FILE")]
-        token_file: Option<std::path::PathBuf>,
-        /// Trust this CA (PEM) for the server's certificate instead of the system's roots.
-        #[arg(long, env = "AROS_CA", value_name = "FILE")]
-        ca: Option<std::path::PathBuf>,
-        /// Client certificate (PEM) for mutual TLS, with --client-key.
-        #[arg(long, value_name = "FILE", requires = "client_key")]
-        client_cert: Option<std::path::PathBuf>,
-        /// The private key (PEM) of --client-cert.
-        #[arg(long, value_name = "FILE", requires = "client_cert")]
-        client_key: Option<std::path::PathBuf>,
-        /// Send the token over http:// to a host that is not this machine
-        /// (warned at every connect).
-        #[arg(long)]
-        allow_insecure: bool,
-        /// Robot name reported in hello.
-        #[arg(long, default_value = "aros")]
-        name: String,
-        /// The robot: sim (the mock robot) or ros2 (a ROS 2 base over DDS:
-        /// /cmd_vel out; /odom, /imu/data, /fix in). `--motors` is the older name.
-        #[arg(long, alias = "motors", default_value = "sim")]
-        robot: String,
-        /// Simulated seconds per wall second (the mock robot only; a real robot runs at 1).
-        #[arg(long, default_value_t = 1.0)]
-        time_scale: f64,
-        /// ROS 2 domain (ros2): 0 to 232.
-        #[arg(long, env = "ROS_DOMAIN_ID")]
-        ros_domain_id: Option<u16>,
-        /// ROS 2 node name (ros2).
-        #[arg(long, default_value = "aros_agent")]
-        node_name: String,
-        /// Remap a topic, ROS style: FROM:=TO, FROM a topic or a role
-        /// (cmd_vel, odom, imu, fix, estimate), e.g. /odom:=/wheel/odometry. Repeatable.
-        #[arg(long = "remap", short = 'r', value_name = "FROM:=TO")]
-        remaps: Vec<String>,
-        /// A JSON file of topic names by role, applied before --remap
-        /// (`{"odom": "/wheel/odometry", "cmd_vel_stamped": true}`).
-        #[arg(long, value_name = "FILE")]
-        topics: Option<std::path::PathBuf>,
-        /// Publish geometry_msgs/TwistStamped (frame base_link) on /cmd_vel instead of Twist.
-        #[arg(long)]
-        cmd_vel_stamped: bool,
-        /// GGA straight from the RTK receiver instead of /fix:
-        /// nmea+tcp://HOST:PORT or nmea+serial:///dev/ttyACM0?baud=115200.
-        #[arg(long, value_name = "URL")]
-        gnss: Option<String>,
-        /// Directory of the telemetry spool (survives agent restarts).
-        #[arg(long, default_value = "./aros-spool")]
-        spool: std::path::PathBuf,
-        /// After a restart, end the trial that was running as `interrupted`
-        /// instead of resuming it (the simulated world replays to where it was).
-        #[arg(long)]
-        no_resume: bool,
-    },
+    Run(Box<RunArgs>),
     /// All six controllers on the same path, in parallel, with the paper's tables.
     Compare {
         /// Seeds per controller; figures then show mean ± σ.
@@ -294,27 +298,28 @@ fn main() -> ExitCode {
     aros_agent::logging::init(cli.log_format);
     match cli.command {
         Command::Ocp => run_ocp(),
-        Command::Run {
-            config: _,
-            server,
-            token,
-            token_file,
-            ca,
-            client_cert,
-            client_key,
-            allow_insecure,
-            name,
-            robot,
-            time_scale,
-            spool,
-            no_resume,
-            ros_domain_id,
-            node_name,
-            remaps,
-            topics,
-            cmd_vel_stamped,
-            gnss,
-        } => {
+        Command::Run(args) => {
+            let RunArgs {
+                config: _,
+                server,
+                token,
+                token_file,
+                ca,
+                client_cert,
+                client_key,
+                allow_insecure,
+                name,
+                robot,
+                time_scale,
+                spool,
+                no_resume,
+                ros_domain_id,
+                node_name,
+                remaps,
+                topics,
+                cmd_vel_stamped,
+                gnss,
+            } = *args;
             let (token, source) = match credentials::robot_token(token, token_file, |k| std::env::var(k).ok()) {
                 Ok(t) => t,
                 Err(e) => return fail(e),

@@ -114,6 +114,20 @@ pub enum SafetyStop {
     Sensor(SensorFault),
 }
 
+impl SafetyStop {
+    /// Its kind, one word (a metric's label): `estop`, `watchdog`,
+    /// `geofence`, `gnss_loss`, `sensor`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Estop => "estop",
+            Self::Watchdog => "watchdog",
+            Self::Geofence => "geofence",
+            Self::GnssLoss => "gnss_loss",
+            Self::Sensor(_) => "sensor",
+        }
+    }
+}
+
 impl std::fmt::Display for SafetyStop {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {

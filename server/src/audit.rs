@@ -34,6 +34,10 @@ pub enum Action {
     TokenIssue,
     TokenRevoke,
     RobotRegister,
+    /// A robot's health crossed a threshold (`aros_agent::health`).
+    HealthWarning,
+    /// It is back within every threshold it had crossed.
+    HealthClear,
 }
 
 impl Action {
@@ -58,6 +62,8 @@ impl Action {
             Action::TokenIssue => "token_issue",
             Action::TokenRevoke => "token_revoke",
             Action::RobotRegister => "robot_register",
+            Action::HealthWarning => "health_warning",
+            Action::HealthClear => "health_clear",
         }
     }
 }

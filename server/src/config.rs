@@ -32,9 +32,11 @@ pub struct Config {
     /// Connections served at once; one more is answered 503 and closed.
     #[arg(long, env = "AROS_MAX_CONNECTIONS", default_value_t = 512)]
     pub max_connections: usize,
-    /// The built dashboard (`npm --prefix web run build` writes it), served at `/`.
-    #[arg(long, env = "AROS_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dist"))]
-    pub web_dir: std::path::PathBuf,
+    /// Serve the dashboard from this directory (`npm --prefix web run
+    /// build` writes `web/dist`) instead of the one built into a release
+    /// binary; a development build without it serves the tree's `web/dist`.
+    #[arg(long, env = "AROS_WEB_DIR", value_name = "DIR")]
+    pub web_dir: Option<std::path::PathBuf>,
     /// Serve HTTPS and WSS with this PEM certificate chain (with --tls-key).
     /// Re-read on SIGHUP and when the file changes.
     #[arg(long, env = "AROS_TLS_CERT", value_name = "FILE", requires = "tls_key")]
@@ -42,6 +44,10 @@ pub struct Config {
     /// The PEM private key of --tls-cert.
     #[arg(long, env = "AROS_TLS_KEY", value_name = "FILE", requires = "tls_cert")]
     pub tls_key: Option<std::path::PathBuf>,
+    /// Also serve `/metrics` (Prometheus, no authentication) on this
+    /// address, e.g. 127.0.0.1:9464; on the main listener it needs an admin token.
+    #[arg(long, env = "AROS_METRICS_LISTEN", value_name = "ADDR")]
+    pub metrics_listen: Option<String>,
     /// How log events are written to standard error: text or json (one
     /// object per line); levels from `RUST_LOG` (default info).
     #[arg(long, env = "AROS_LOG_FORMAT", value_enum, default_value = "text")]

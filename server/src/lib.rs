@@ -34,6 +34,7 @@ pub mod error;
 pub mod http;
 pub mod link;
 pub mod live_event;
+pub mod monitoring;
 pub mod priority;
 pub mod safety;
 pub mod simulation;
@@ -72,11 +73,12 @@ pub enum StartError {
 /// Builds the app on `config`, applying migrations; returns the router and
 /// what was created now (the first admin token and password).
 pub async fn build_app(config: &Config) -> Result<(axum::Router, Created, AppState), StartError> {
+    monitoring::handle();
     let pool = store::db::connect(&config.db).await.map_err(StartError::Open)?;
     let admin_token = auth::ensure_admin(&pool, config.admin_token.as_deref()).await.map_err(StartError::Database)?;
     let admin_password = accounts::ensure_admin_account(&pool, config.admin_password.as_deref()).await.map_err(StartError::AdminPassword)?;
     let replicas = store::replicas::Replicas::join(&config.db, &pool).await.map_err(|source| StartError::Replicas { db: config.db.clone(), source })?;
     let state = AppState::new(pool, replicas).map_err(StartError::Workers)?;
     simulation::recover_interrupted(&state).await.map_err(StartError::Database)?;
-    Ok((api::router(state.clone(), &config.web_dir), Created { admin_token, admin_password }, state))
+    Ok((api::router(state.clone(), &http::web::Dashboard::choose(config.web_dir.as_deref())), Created { admin_token, admin_password }, state))
 }

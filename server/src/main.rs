@@ -41,6 +41,19 @@ async fn main() -> ExitCode {
     if let Some(t) = &created.admin_token {
         println!("admin API token for scripts (shown once; store it): {t}");
     }
+    if let Some(addr) = &config.metrics_listen {
+        match tokio::net::TcpListener::bind(addr).await {
+            Ok(l) => {
+                println!("metrics: http://{}/metrics", l.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| addr.clone()));
+                let router = aros_server::monitoring::router(state.clone());
+                tokio::spawn(aros_server::http::listener::serve(l, router, Default::default(), None, std::future::pending()));
+            }
+            Err(e) => {
+                tracing::error!(listen = %addr, error = %e, "cannot listen for metrics");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
     let limits = aros_server::http::listener::Limits { max_connections: config.max_connections, ..Default::default() };
     let agents = Some(state.link_runtime.clone());
     let shutdown = async {

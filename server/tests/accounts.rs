@@ -35,10 +35,11 @@ fn config_in(dir: &std::path::Path, password: &str) -> Config {
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 64,
-        web_dir: dir.join("none"),
+        web_dir: Some(dir.join("none")),
         log_format: Default::default(),
         tls_cert: None,
         tls_key: None,
+        metrics_listen: None,
     }
 }
 

@@ -41,10 +41,11 @@ fn fixture() -> &'static Fixture {
             demo_robots: 0,
             time_scale: 1.0,
             max_connections: 512,
-            web_dir: dir.join("none"),
+            web_dir: Some(dir.join("none")),
             log_format: Default::default(),
             tls_cert: None,
             tls_key: None,
+            metrics_listen: None,
         };
         let port = rt.block_on(async {
             let (app, _, state) = build_app(&config).await.unwrap();

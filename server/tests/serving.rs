@@ -23,10 +23,11 @@ async fn the_bundle_is_compressed_and_hashed_assets_are_immutable() {
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 64,
-        web_dir: web,
+        web_dir: Some(web),
         log_format: Default::default(),
         tls_cert: None,
         tls_key: None,
+        metrics_listen: None,
     };
     let (app, _, state) = build_app(&config).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

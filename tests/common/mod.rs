@@ -146,12 +146,8 @@ pub fn external_agent(port: u16, token: &str, spool: &std::path::Path, scale: &s
 }
 
 pub async fn call(port: u16, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-    call_at(&reqwest::Client::new(), &format!("http://127.0.0.1:{port}"), method, path, body).await
-}
-
-/// [`call`] with `client` on the server at `base` (`https://…`, say).
-pub async fn call_at(client: &reqwest::Client, base: &str, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-    let mut r = client.request(method.parse().unwrap(), format!("{base}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(20));
+    let c = reqwest::Client::new();
+    let mut r = c.request(method.parse().unwrap(), format!("http://127.0.0.1:{port}{path}")).bearer_auth(TOKEN).timeout(Duration::from_secs(20));
     if let Some(b) = body {
         r = r.json(&b);
     }
@@ -166,14 +162,9 @@ pub async fn call_at(client: &reqwest::Client, base: &str, method: &str, path: &
 }
 
 pub async fn wait_for(port: u16, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
-    wait_at(&reqwest::Client::new(), &format!("http://127.0.0.1:{port}"), path, timeout, pred).await
-}
-
-/// [`wait_for`] with `client` on the server at `base`.
-pub async fn wait_at(client: &reqwest::Client, base: &str, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
     let deadline = Instant::now() + timeout;
     loop {
-        let (code, v) = call_at(client, base, "GET", path, None).await;
+        let (code, v) = call(port, "GET", path, None).await;
         if code == 200 && pred(&v) {
             return v;
         }
@@ -199,9 +190,10 @@ pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config
         demo_robots: 0,
         time_scale: 1.0,
         max_connections: 512,
-        web_dir: dir.join("no-dashboard"),
+        web_dir: Some(dir.join("no-dashboard")),
         log_format: Default::default(),
         tls_cert: None,
         tls_key: None,
+        metrics_listen: None,
     }
 }

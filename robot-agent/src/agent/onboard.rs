@@ -96,6 +96,7 @@ fn idle_live() -> LiveStatus {
         t: 0.0,
         target: [0.0; 3],
         fault: None,
+        health: None,
     }
 }
 
@@ -146,6 +147,7 @@ fn recover(spool: &Mutex<Spool>, robot: &Robot, resume: bool) -> Option<Current>
                     state: TrialState::Interrupted,
                     total_samples: Some(o.samples),
                     reason: Some(reason),
+                    safety: None,
                 });
             }
         }
@@ -204,7 +206,7 @@ impl Loop {
                 Some(Command::Shutdown) => {
                     if !self.robot.resumable() {
                         if let Some(c) = self.cur.take() {
-                            self.end(c, TrialState::Interrupted, Some("the agent was shut down (SIGINT or SIGTERM); the robot was stopped".into()));
+                            self.end(c, TrialState::Interrupted, Some("the agent was shut down (SIGINT or SIGTERM); the robot was stopped".into()), None);
                         }
                     }
                     let _ = self.spool.lock().expect("spool lock").commit();
@@ -237,8 +239,13 @@ impl Loop {
 
     fn start(&mut self, trial_id: i64, cfg: TrialConfig, path: Arc<Path>) {
         let refuse = |spool: &Mutex<Spool>, why: &str| {
-            let _ =
-                spool.lock().expect("spool lock").end(TrialReport { trial_id, state: TrialState::Failed, total_samples: Some(0), reason: Some(why.into()) });
+            let _ = spool.lock().expect("spool lock").end(TrialReport {
+                trial_id,
+                state: TrialState::Failed,
+                total_samples: Some(0),
+                reason: Some(why.into()),
+                safety: None,
+            });
         };
         if self.estop {
             refuse(&self.spool, "the robot is e-stopped");
@@ -349,6 +356,7 @@ impl Loop {
                 t: r.t,
                 target: [r.reference.x, r.reference.y, r.reference.theta],
                 fault,
+                health: None,
             };
         }
         (self.on_data)();
@@ -360,14 +368,16 @@ impl Loop {
                 (None, Some(s)) => (TrialState::Failed, Some(format!("safety stop: {}", self.robot.describe(s)))),
                 (None, None) => (TrialState::Completed, None),
             };
-            self.end(c, state, reason);
+            // The report names the safety stop of any early end (an e-stop's too).
+            let stop = c.runner.safety_stop().filter(|_| state != TrialState::Completed);
+            self.end(c, state, reason, stop);
             self.live.lock().expect("live lock").trial_id = None;
             *self.current.lock().expect("current lock") = None;
             (self.on_data)();
         }
     }
 
-    fn end(&mut self, mut cur: Current, state: TrialState, reason: Option<String>) {
+    fn end(&mut self, mut cur: Current, state: TrialState, reason: Option<String>, safety: Option<SafetyStop>) {
         let id = cur.id;
         match (state, &reason) {
             (TrialState::Completed, _) => tracing::info!(trial_id = id, ?state, "trial ended"),
@@ -380,7 +390,7 @@ impl Loop {
             cur.sent += 1;
         }
         let total = sp.total(id);
-        if let Err(e) = sp.end(TrialReport { trial_id: id, state, total_samples: Some(total), reason }) {
+        if let Err(e) = sp.end(TrialReport { trial_id: id, state, total_samples: Some(total), reason, safety }) {
             drop(sp);
             self.fault(Some(format!("spool write failed: {e}")));
         }

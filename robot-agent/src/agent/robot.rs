@@ -47,6 +47,20 @@ impl Robot {
         matches!(self, Self::Sim)
     }
 
+    /// Where its battery reading comes from: the simulated pack, or the
+    /// base's `/battery_state`.
+    pub fn battery_source(&self, time_scale: f64) -> crate::agent::health::BatterySource {
+        use crate::agent::health::BatterySource;
+        match self {
+            Self::Sim => BatterySource::Sim { pack: Default::default(), time_scale },
+            #[cfg(feature = "ros2")]
+            Self::Ros2(b) => {
+                let b = b.clone();
+                BatterySource::Base(Arc::new(move || b.battery()))
+            }
+        }
+    }
+
     /// A world for one trial, its clock at 0.
     pub fn world(&self, cfg: &TrialConfig, path: &Path) -> Box<dyn World> {
         match self {

@@ -5,6 +5,7 @@
 //! the server closes the link itself when it means to. The onboard loop
 //! never waits for the link.
 
+use crate::agent::health::HealthProbe;
 use crate::agent::onboard::{self, Command, Onboard};
 use crate::agent::robot::Robot;
 use crate::agent::spool::Spool;
@@ -62,6 +63,7 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), Ag
         Transport::Loopback | Transport::Insecure => None,
     };
     let link = Link { cfg: &cfg, transport, tls };
+    let mut probe = HealthProbe::new(cfg.spool_dir.clone(), cfg.robot.battery_source(cfg.time_scale));
     let spool = Arc::new(Mutex::new(Spool::open(cfg.spool_dir.clone(), 2_000_000).map_err(AgentError::Spool)?));
     let wake = Arc::new(Notify::new());
     let w = wake.clone();
@@ -72,7 +74,7 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), Ag
         let mut connected = false;
         tokio::select! {
             _ = shutdown.notified() => return Ok(()),
-            e = session(&link, &onboard, &wake, &mut connected) => {
+            e = session(&link, &onboard, &wake, &mut probe, &mut connected) => {
                 if connected && began.elapsed() >= HEALTHY_SESSION {
                     backoff = Duration::from_secs(1);
                 }
@@ -129,17 +131,26 @@ pub enum LinkError {
 
 /// One connection, until it fails; returns why. Sets `connected` once the
 /// server took the hello.
-async fn session(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> LinkError {
-    match session_inner(link, onboard, wake, connected).await {
+async fn session(link: &Link<'_>, onboard: &Onboard, wake: &Notify, probe: &mut HealthProbe, connected: &mut bool) -> LinkError {
+    match session_inner(link, onboard, wake, probe, connected).await {
         Ok(never) => match never {},
         Err(e) => e,
     }
 }
 
+/// How often the link's round trip is measured.
+pub const PING_PERIOD: Duration = Duration::from_secs(1);
+
 /// The link's socket sends each message at once (`disable_nagle`).
 pub const NO_DELAY: bool = true;
 
-async fn session_inner(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connected: &mut bool) -> Result<std::convert::Infallible, LinkError> {
+async fn session_inner(
+    link: &Link<'_>,
+    onboard: &Onboard,
+    wake: &Notify,
+    probe: &mut HealthProbe,
+    connected: &mut bool,
+) -> Result<std::convert::Infallible, LinkError> {
     let cfg = link.cfg;
     let mut req = ws_url(&cfg.server).into_client_request().map_err(|e| LinkError::Url { server: cfg.server.clone(), reason: e.to_string() })?;
     req.headers_mut().insert("Authorization", format!("Bearer {}", cfg.token).parse().map_err(|_| LinkError::Token)?);
@@ -176,6 +187,10 @@ async fn session_inner(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connec
     *connected = true;
     onboard.spool.lock().expect("spool lock").rewind();
     let mut status_tick = tokio::time::interval(Duration::from_millis(250));
+    // The link's round trip: a ping every PING_PERIOD carrying when it left.
+    let mut ping_tick = tokio::time::interval(PING_PERIOD);
+    let epoch = std::time::Instant::now();
+    let mut rtt: Option<Duration> = None;
     // Trials the server asked to be sent again ([`ServerMsg::Retry`]), and when.
     let mut retry: std::collections::BTreeMap<i64, tokio::time::Instant> = Default::default();
     loop {
@@ -207,8 +222,15 @@ async fn session_inner(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connec
                 }
             }
             _ = status_tick.tick() => {
-                let live = onboard.live.lock().expect("live lock").clone();
+                let mut live = onboard.live.lock().expect("live lock").clone();
+                let waiting = onboard.spool.lock().expect("spool lock").pending();
+                let command = if live.trial_id.is_some() { live.command } else { [0.0; 2] };
+                live.health = Some(Box::new(probe.sample(waiting, command, rtt)));
                 send(&mut tx, &AgentMsg::Status { live, trial: None }).await?;
+            }
+            _ = ping_tick.tick() => {
+                let sent = (epoch.elapsed().as_nanos() as u64).to_be_bytes();
+                tx.send(Message::Ping(sent.to_vec().into())).await.map_err(|e| LinkError::Send(e.to_string()))?;
             }
             msg = rx.next() => {
                 let msg = match msg {
@@ -219,6 +241,12 @@ async fn session_inner(link: &Link<'_>, onboard: &Onboard, wake: &Notify, connec
                 let text = match msg {
                     Message::Text(t) => t.to_string(),
                     Message::Close(f) => return Err(LinkError::Closed(f.map(|f| format!(": {}", f.reason)).unwrap_or_default())),
+                    Message::Pong(p) => {
+                        if let Ok(sent) = <[u8; 8]>::try_from(p.as_ref()) {
+                            rtt = epoch.elapsed().checked_sub(Duration::from_nanos(u64::from_be_bytes(sent)));
+                        }
+                        continue;
+                    }
                     _ => continue,
                 };
                 match serde_json::from_str::<ServerMsg>(&text) {

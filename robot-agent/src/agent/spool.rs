@@ -371,7 +371,7 @@ mod tests {
         assert_eq!(s.pending(), 3, "a forged ack past the spool drops nothing");
         s.ack(1, 1).unwrap();
         assert_eq!(s.pending(), 1);
-        s.end(TrialReport { trial_id: 1, state: TrialState::Completed, total_samples: Some(3), reason: None }).unwrap();
+        s.end(TrialReport { trial_id: 1, state: TrialState::Completed, total_samples: Some(3), reason: None, safety: None }).unwrap();
         s.ack(1, 2).unwrap();
         assert_eq!(s.held(), vec![1], "acks alone never drop a trial: its end must reach the server");
         s.finish(1);

@@ -45,6 +45,7 @@ pub struct BridgeStats {
     pub odom: u64,
     pub imu: u64,
     pub fix: u64,
+    pub battery: u64,
     /// GGA sentences from a direct GNSS input.
     pub gga: u64,
     /// Messages that could not be decoded or were refused ([`Rejected`]).
@@ -60,6 +61,7 @@ pub struct BaseState {
     pub odom: Option<Stamped<Twist>>,
     pub imu: Option<Stamped<ImuSample>>,
     pub gnss: Option<Stamped<GnssObservation>>,
+    pub battery: Option<Stamped<crate::health::Battery>>,
     pub stats: BridgeStats,
     /// The last refusal, for the operator.
     pub last_rejection: Option<String>,
@@ -134,6 +136,9 @@ fn command_qos() -> QosProfile {
     QosProfile::publisher_default().reliability_reliable(WhenFull::Fail).history(History::KeepLast { depth: 10 })
 }
 
+/// A battery reading older than this is not reported.
+pub const BATTERY_STALE: Duration = Duration::from_secs(30);
+
 impl Ros2Bridge {
     /// Joins the domain, creates the topics and starts reading.
     pub fn start(cfg: BridgeConfig) -> Result<Arc<Self>, Ros2Error> {
@@ -148,6 +153,7 @@ impl Ros2Bridge {
         let estimate = OdometryPublisher::new(&mut node, &t.estimate)?;
         let odom = node.subscription::<msgs::Odometry>(&t.odom, "nav_msgs", "Odometry", &sensor_qos())?;
         let imu = node.subscription::<msgs::Imu>(&t.imu, "sensor_msgs", "Imu", &sensor_qos())?;
+        let battery = node.subscription::<msgs::BatteryState>(&t.battery, "sensor_msgs", "BatteryState", &sensor_qos())?;
         let fix = match cfg.gnss {
             GnssFeed::Topic => Some(node.subscription::<msgs::NavSatFix>(&t.fix, "sensor_msgs", "NavSatFix", &sensor_qos())?),
             GnssFeed::Nmea(_) => None,
@@ -171,7 +177,7 @@ impl Ros2Bridge {
             .name("aros-ros2-read".into())
             .spawn(move || {
                 let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
-                rt.block_on(read(odom, imu, fix, st, sp, topics));
+                rt.block_on(read(Inputs { odom, imu, fix, battery }, st, sp, topics));
             })
             .map_err(|e| Ros2Error::Domain { domain: cfg.domain, message: e.to_string() })?;
         Ok(Arc::new(Self {
@@ -189,6 +195,11 @@ impl Ros2Bridge {
 
     pub fn topics(&self) -> &Topics {
         &self.topics
+    }
+
+    /// The base's battery, if it published one within [`BATTERY_STALE`].
+    pub fn battery(&self) -> Option<crate::health::Battery> {
+        self.state().battery.as_ref().filter(|b| b.at.elapsed() < BATTERY_STALE).map(|b| b.value)
     }
 
     /// The newest measurements (locked briefly).
@@ -247,14 +258,17 @@ pub fn unix_now() -> f64 {
 }
 
 /// The reader: the newest message of each kind into `state`, until `stop`.
-async fn read(
+/// The subscriptions the reader takes from.
+struct Inputs {
     odom: ros2_client::Subscription<msgs::Odometry>,
     imu: ros2_client::Subscription<msgs::Imu>,
     fix: Option<ros2_client::Subscription<msgs::NavSatFix>>,
-    state: Arc<Mutex<BaseState>>,
-    stop: Arc<AtomicBool>,
-    topics: Topics,
-) {
+    battery: ros2_client::Subscription<msgs::BatteryState>,
+}
+
+async fn read(inputs: Inputs, state: Arc<Mutex<BaseState>>, stop: Arc<AtomicBool>, topics: Topics) {
+    let Inputs { odom, imu, fix, battery } = inputs;
+    let mut battery_s = std::pin::pin!(battery.async_stream());
     let mut odom_s = std::pin::pin!(odom.async_stream());
     let mut imu_s = std::pin::pin!(imu.async_stream());
     let mut fix_s = fix.as_ref().map(|f| Box::pin(f.async_stream()));
@@ -281,6 +295,13 @@ async fn read(
                 match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::navsat_observation(&m).map_err(|e| e.to_string())) {
                     Ok(g) => { s.stats.fix += 1; stamp(&mut s.gnss, g); }
                     Err(e) => s.reject(&topics.fix, e),
+                }
+            }
+            Some(r) = battery_s.next() => {
+                let mut s = lock();
+                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::battery(&m).map_err(|e| e.to_string())) {
+                    Ok(b) => { s.stats.battery += 1; stamp(&mut s.battery, b); }
+                    Err(e) => s.reject(&topics.battery, e),
                 }
             }
             _ = tick.tick() => {}

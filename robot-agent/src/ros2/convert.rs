@@ -28,6 +28,8 @@ pub enum Rejected {
     NotFinite(&'static str),
     #[error("the IMU does not report angular velocity (its covariance[0] is -1)")]
     NoYawRate,
+    #[error("the battery percentage is outside 0 to 1")]
+    Percentage,
 }
 
 fn finite(what: &'static str, v: f64) -> Result<f64, Rejected> {
@@ -67,6 +69,22 @@ pub fn fix_quality(status: i8) -> u8 {
 }
 
 /// A `sensor_msgs/NavSatFix` as a GNSS observation.
+/// The battery's reading: NaN (unknown) quantities become none; a
+/// percentage outside 0..1 is refused.
+pub fn battery(m: &msgs::BatteryState) -> Result<crate::health::Battery, Rejected> {
+    let known = |x: f32| (x.is_finite()).then_some(x as f64);
+    let percentage = known(m.percentage).or_else(|| (m.capacity > 0.0).then(|| m.charge / m.capacity).and_then(known));
+    if percentage.is_some_and(|p| !(0.0..=1.0).contains(&p)) {
+        return Err(Rejected::Percentage);
+    }
+    Ok(crate::health::Battery {
+        percentage,
+        voltage: known(m.voltage),
+        current: known(m.current),
+        charging: m.power_supply_status == msgs::POWER_SUPPLY_STATUS_CHARGING,
+    })
+}
+
 pub fn navsat_observation(m: &msgs::NavSatFix) -> Result<GnssObservation, Rejected> {
     let quality = fix_quality(m.status.status);
     if quality == 0 {

@@ -172,6 +172,32 @@ pub struct NavSatStatus {
     pub service: u16,
 }
 
+/// `sensor_msgs/msg/BatteryState`. Unknown quantities are NaN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BatteryState {
+    pub header: Header,
+    pub voltage: f32,
+    pub temperature: f32,
+    pub current: f32,
+    pub charge: f32,
+    pub capacity: f32,
+    pub design_capacity: f32,
+    /// 0 to 1.
+    pub percentage: f32,
+    /// 0 unknown, 1 charging, 2 discharging, 3 not charging, 4 full.
+    pub power_supply_status: u8,
+    pub power_supply_health: u8,
+    pub power_supply_technology: u8,
+    pub present: bool,
+    pub cell_voltage: Vec<f32>,
+    pub cell_temperature: Vec<f32>,
+    pub location: String,
+    pub serial_number: String,
+}
+
+/// `BatteryState.power_supply_status` CHARGING.
+pub const POWER_SUPPLY_STATUS_CHARGING: u8 = 1;
+
 /// `sensor_msgs/msg/NavSatFix`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NavSatFix {

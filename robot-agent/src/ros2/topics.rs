@@ -8,6 +8,7 @@
 //! | subscribe | `/odom` | `nav_msgs/msg/Odometry` |
 //! | subscribe | `/imu/data` | `sensor_msgs/msg/Imu` |
 //! | subscribe | `/fix` | `sensor_msgs/msg/NavSatFix` |
+//! | subscribe | `/battery_state` | `sensor_msgs/msg/BatteryState` (optional: health only) |
 //! | publish | `/aros/odometry` | `nav_msgs/msg/Odometry`, `map` → `base_link` |
 //!
 //! Remaps use ROS's own syntax, `FROM:=TO` (`/odom:=/wheel/odometry`), from
@@ -31,6 +32,9 @@ pub struct Topics {
     pub imu: String,
     /// RTK-GNSS (subscribed, sensor-data QoS). Default `/fix`.
     pub fix: String,
+    /// The base's battery (subscribed, sensor-data QoS; health only, a base
+    /// that does not publish it is fine). Default `/battery_state`.
+    pub battery: String,
     /// The agent's EKF estimate (published, reliable). Default `/aros/odometry`.
     pub estimate: String,
     /// The robot's body frame. Default `base_link`.
@@ -47,6 +51,7 @@ impl Default for Topics {
             odom: "/odom".into(),
             imu: "/imu/data".into(),
             fix: "/fix".into(),
+            battery: "/battery_state".into(),
             estimate: "/aros/odometry".into(),
             base_frame: "base_link".into(),
             map_frame: "map".into(),
@@ -109,8 +114,15 @@ fn check_frame(what: &str, name: &str) -> Result<(), TopicError> {
 
 impl Topics {
     /// The roles and their current names, for messages.
-    fn roles_mut(&mut self) -> [(&'static str, &mut String); 5] {
-        [("cmd_vel", &mut self.cmd_vel), ("odom", &mut self.odom), ("imu", &mut self.imu), ("fix", &mut self.fix), ("estimate", &mut self.estimate)]
+    fn roles_mut(&mut self) -> [(&'static str, &mut String); 6] {
+        [
+            ("cmd_vel", &mut self.cmd_vel),
+            ("odom", &mut self.odom),
+            ("imu", &mut self.imu),
+            ("fix", &mut self.fix),
+            ("battery", &mut self.battery),
+            ("estimate", &mut self.estimate),
+        ]
     }
 
     /// Reads a JSON topic file over the defaults.

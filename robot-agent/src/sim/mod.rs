@@ -6,9 +6,11 @@
 //! * [`plant`]: the force-based skid-steer model (Tier B truth plant).
 //! * [`icr`]: the fast ICR-kinematic plant after Mandow et al. 2007 (Tier A).
 //! * [`params`]: the AROS platform parameters and where each comes from.
+//! * [`battery`]: the pack's charge, for health reports.
 //!
 //! All of it is deterministic for a given seed.
 
+pub mod battery;
 pub mod disturbance;
 pub mod icr;
 pub mod params;

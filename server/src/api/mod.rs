@@ -162,12 +162,13 @@ fn security_headers<S: Clone + Send + Sync + 'static>(router: Router<S>) -> Rout
         .layer(SetResponseHeaderLayer::if_not_present(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer")))
 }
 
-/// The API, and the dashboard's files from `web_dir` at every other path.
-pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
+/// The API, and the dashboard's files at every other path.
+pub fn router(state: AppState, dashboard: &crate::http::web::Dashboard) -> Router {
     let paths = Router::new().route("/api/v1/paths", post(paths::create).get(paths::list)).layer(DefaultBodyLimit::max(PATH_BODY_LIMIT));
     let api = Router::new()
         .route("/api/v1/health", get(health))
         .route("/api/v1/health/ready", get(ready))
+        .route("/metrics", get(crate::monitoring::endpoint))
         .route("/api/openapi.json", get(openapi::document))
         .route("/api/v1/orchards", post(orchards::create).get(orchards::list))
         .route("/api/v1/orchards/{id}", get(orchards::get_one))
@@ -199,7 +200,8 @@ pub fn router(state: AppState, web_dir: &std::path::Path) -> Router {
         .merge(paths)
         .route("/api", any(not_found))
         .route("/api/{*rest}", any(not_found))
-        .fallback_service(crate::http::web::service(web_dir))
+        .route_layer(axum::middleware::from_fn(crate::monitoring::http_layer))
+        .fallback_service(crate::http::web::service(dashboard))
         .with_state(state);
     // Outside the routes, so that it sees axum's own rejections and `Allow` header.
     // Compression outermost: the bundle, JSON and CSV/MCAP exports shrink

@@ -151,6 +151,7 @@ fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, s
 #[utoipa::path(post, path = "/api/v1/robots/{id}/estop", tag = "robots", params(("id" = i64, Path, description = "Robot id")), responses((status = 200, description = "Sent and latched; `delivered` says whether the agent was online, `stored` whether the latch is stored yet", body = EstopResult), (status = 404, description = "No such robot", body = crate::error::ErrorBody)))]
 pub async fn estop(Stopper(a): Stopper, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<EstopResult>> {
     let delivered = st.command_now(id, aros_agent::link::ServerMsg::Estop).await;
+    metrics::counter!(crate::monitoring::ESTOPS, "scope" => "robot").increment(1);
     // Dashboards hear of it at once, and before any release that follows
     // it (published after the store, it could come after that release's).
     let latched = crate::live_event::LiveEvent::Estop { robot_id: id, estop: true };
@@ -172,6 +173,7 @@ pub async fn estop(Stopper(a): Stopper, State(st): State<AppState>, Path(id): Pa
 pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<Robot>> {
     st.latches.flush(RELEASE_WAIT).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
     let n = sqlx::query("UPDATE robots SET estop = 0 WHERE id = $1").bind(id).execute(&st.pool).await?.rows_affected();
+    metrics::counter!(crate::monitoring::RELEASES, "scope" => "robot").increment(n);
     if n == 0 {
         return Err(ApiError::NotFound(format!("no robot {id}")));
     }
@@ -209,6 +211,7 @@ pub async fn estop_all(Stopper(a): Stopper, State(st): State<AppState>) -> ApiRe
     let msg = aros_agent::link::ServerMsg::Estop;
     let mut delivered = st.send_to_all_here(&msg).await;
     delivered.extend(st.relay_to_all_elsewhere(&msg).await);
+    metrics::counter!(crate::monitoring::ESTOPS, "scope" => "fleet").increment(1);
     delivered.sort_unstable();
     delivered.dedup();
     // The robots it reached are shown latched at once; the rest once stored.
@@ -240,6 +243,7 @@ pub struct FleetRelease {
 pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> ApiResult<ApiJson<FleetRelease>> {
     st.latches.flush(RELEASE_WAIT).await.map_err(|e| ApiError::Unavailable(e.to_string()))?;
     let ids: Vec<(i64,)> = sqlx::query_as("UPDATE robots SET estop = 0 WHERE estop <> 0 RETURNING id").fetch_all(&st.pool).await?;
+    metrics::counter!(crate::monitoring::RELEASES, "scope" => "fleet").increment(1);
     for (id,) in &ids {
         st.command(*id, aros_agent::link::ServerMsg::Release).await;
         st.publish(crate::live_event::LiveEvent::Estop { robot_id: *id, estop: false });

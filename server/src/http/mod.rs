@@ -3,6 +3,7 @@
 //! are served on, and a WebSocket's writing half shared between tasks.
 
 pub mod csrf;
+pub mod embedded;
 pub mod linger;
 pub mod listener;
 pub mod runtime;

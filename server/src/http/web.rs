@@ -7,14 +7,51 @@
 //! Last-Modified). The router compresses responses (gzip or brotli, as the
 //! browser accepts). When the dashboard has not been built, `/` says how to
 //! build it instead of a bare 404.
+//!
+//! A release binary carries the dashboard itself ([`crate::http::embedded`]);
+//! [`Dashboard::choose`] picks the files: `--web-dir` when given, else the
+//! embedded ones, else (a development build) the source tree's `web/dist`.
 
 use axum::http::{header, HeaderValue, StatusCode, Uri};
 use axum::response::{Html, IntoResponse, Response};
 use std::path::{Path, PathBuf};
 use tower_http::services::ServeDir;
 
+/// Where the dashboard's files come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Dashboard {
+    /// A directory (`--web-dir`, or the source tree's `web/dist`).
+    Dir(PathBuf),
+    /// The files built into this binary.
+    Embedded,
+}
+
+/// The source tree's built dashboard, for a development build.
+pub const SOURCE_DIST: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/dist");
+
+impl Dashboard {
+    /// `web_dir` when given; else the embedded files when this binary has
+    /// them; else [`SOURCE_DIST`].
+    pub fn choose(web_dir: Option<&Path>) -> Self {
+        match web_dir {
+            Some(d) => Self::Dir(d.to_path_buf()),
+            None if crate::http::embedded::present() => Self::Embedded,
+            None => Self::Dir(PathBuf::from(SOURCE_DIST)),
+        }
+    }
+}
+
 /// A service for every path the API does not route.
-pub fn service(dir: &Path) -> axum::routing::MethodRouter {
+pub fn service(dashboard: &Dashboard) -> axum::routing::MethodRouter {
+    match dashboard {
+        Dashboard::Dir(dir) => dir_service(dir),
+        Dashboard::Embedded => axum::routing::get(|method: axum::http::Method, uri: Uri, headers: axum::http::HeaderMap| async move {
+            crate::http::embedded::respond(&method, &uri, &headers).unwrap_or_else(|| missing(&uri))
+        }),
+    }
+}
+
+fn dir_service(dir: &Path) -> axum::routing::MethodRouter {
     let missing_dir: PathBuf = dir.to_path_buf();
     let files = ServeDir::new(dir).append_index_html_on_directories(true).fallback(axum::routing::any(move |uri: Uri| {
         let dir = missing_dir.clone();
@@ -61,9 +98,13 @@ fn not_found(dir: &Path, uri: &Uri) -> Response {
         );
         return (StatusCode::SERVICE_UNAVAILABLE, Html(body)).into_response();
     }
-    (
-        StatusCode::NOT_FOUND,
-        Html(format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", escape(uri.path()))),
-    )
-        .into_response()
+    missing(uri)
+}
+
+/// The dashboard's 404 page.
+fn missing(uri: &Uri) -> Response {
+    let page = format!("<!doctype html><title>Not found</title><p>Nothing at <code>{}</code>. <a href=\"/\">Dashboard</a></p>", escape(uri.path()));
+    let mut res = (StatusCode::NOT_FOUND, Html(page)).into_response();
+    res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    res
 }

@@ -65,7 +65,7 @@ pub async fn handle(st: AppState, robot_id: i64, credential: Credential, socket:
     let conn = CONNECTION.fetch_add(1, Ordering::Relaxed);
     let out = Outbox::start(st.clone(), robot_id, sink.clone(), control_rx);
     let session = AgentLink { conn, control, kick, sink };
-    let mut peer = Peer { ended: false, unattached: Some(Unattached { session, credential }), status: StatusGate::default() };
+    let mut peer = Peer { ended: false, unattached: Some(Unattached { session, credential }), status: StatusGate::default(), warned: Vec::new() };
     let end = loop {
         let next = tokio::select! {
             // A kick goes before any message that came with it.
@@ -116,6 +116,8 @@ struct Peer {
     unattached: Option<Unattached>,
     /// Which of its statuses are taken.
     status: StatusGate,
+    /// The health thresholds its last status crossed.
+    warned: Vec<aros_agent::health::HealthWarning>,
 }
 
 /// Statuses a robot's agent sends faster than this are dropped (an agent
@@ -237,7 +239,7 @@ async fn trial_of(st: &AppState, robot_id: i64, trial_id: i64) -> Result<TrialRo
 /// other message.
 enum Incoming {
     Telemetry { trial_id: i64, samples: Vec<Sample> },
-    Other(AgentMsg),
+    Other(Box<AgentMsg>),
 }
 
 /// A telemetry batch read straight into its fields (see [`Incoming::parse`]).
@@ -270,7 +272,7 @@ impl Incoming {
                 return Ok(Incoming::Telemetry { trial_id: frame.trial_id, samples: frame.samples });
             }
         }
-        serde_json::from_str::<AgentMsg>(text).map(Incoming::Other)
+        serde_json::from_str::<AgentMsg>(text).map(|m| Incoming::Other(Box::new(m)))
     }
 }
 
@@ -280,12 +282,12 @@ fn checked_seq(s: &Sample) -> Result<i64, Reply> {
 }
 
 async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, peer: &mut Peer) -> Result<(), Reply> {
-    if !matches!(m, Incoming::Other(AgentMsg::Hello { .. })) {
+    if !matches!(&m, Incoming::Other(o) if matches!(**o, AgentMsg::Hello { .. })) {
         peer.attach(st, robot_id).await;
     }
     let m = match m {
         Incoming::Telemetry { trial_id, samples } => return on_telemetry(st, robot_id, trial_id, samples, out).await,
-        Incoming::Other(m) => m,
+        Incoming::Other(m) => *m,
     };
     match m {
         AgentMsg::Hello { protocol, robot, capabilities, trials } => {
@@ -315,6 +317,14 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
         AgentMsg::Telemetry { trial_id, samples } => on_telemetry(st, robot_id, trial_id, samples, out).await?,
         AgentMsg::Status { mut live, trial } => {
             live.fault = live.fault.as_deref().map(clip);
+            if let Some(h) = live.health.as_mut() {
+                h.warnings = aros_agent::health::warnings(h, &aros_agent::health::Thresholds::default());
+            }
+            let warnings = live.health.as_ref().map(|h| h.warnings.clone()).unwrap_or_default();
+            if warnings != peer.warned {
+                audit_health(st, robot_id, &peer.warned, &warnings).await;
+                peer.warned = warnings;
+            }
             if !peer.status.take(&live, trial.is_some(), std::time::Instant::now()) {
                 return Ok(());
             }
@@ -348,6 +358,23 @@ async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<
     let live = (st.live.receiver_count() > 0 || st.replicas.watched()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
     out.push(trial_id, pending, live).await?;
     Ok(())
+}
+
+/// Audits the thresholds a robot's health newly crosses, and its return
+/// within all of them.
+async fn audit_health(st: &AppState, robot_id: i64, before: &[aros_agent::health::HealthWarning], now: &[aros_agent::health::HealthWarning]) {
+    use crate::audit::{self, Action, Target};
+    let who =
+        crate::auth::Actor { name: format!("robot {robot_id}"), role: crate::auth::Role::Viewer, credential: crate::auth::Credential::Token(String::new()) };
+    let new: Vec<&str> = now.iter().filter(|w| !before.contains(w)).map(|w| w.describe()).collect();
+    if !new.is_empty() {
+        tracing::warn!(robot_id, warnings = %new.join(", "), "robot health warning");
+        audit::record(&st.pool, &who, Action::HealthWarning, Target::robot(robot_id).detail(new.join(", "))).await;
+    }
+    if now.is_empty() && !before.is_empty() {
+        let was: Vec<&str> = before.iter().map(|w| w.describe()).collect();
+        audit::record(&st.pool, &who, Action::HealthClear, Target::robot(robot_id).detail(format!("cleared: {}", was.join(", ")))).await;
+    }
 }
 
 /// The agent says which trials it holds; the robot's other active trials
@@ -410,7 +437,7 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &Outbox, p
     let to = trial.status.apply(Event::Ended(r.state)).map_err(|e| Reply::Error(format!("trial {}: {e}", r.trial_id)))?;
     let metrics = trial_metrics(st, r.trial_id).await?;
     let reason = r.reason.as_deref().map(clip);
-    sqlx::query(
+    let ended = sqlx::query(
         "UPDATE trials SET status = $1, metrics = $2, error = COALESCE(error, $3), sealed = 1, finished_at = COALESCE(finished_at, $4) WHERE id = $5 AND sealed = 0",
     )
     .bind(to.as_str())
@@ -420,6 +447,12 @@ async fn on_report(st: &AppState, robot_id: i64, r: TrialReport, out: &Outbox, p
     .bind(r.trial_id)
     .execute(&st.pool)
     .await?;
+    if ended.rows_affected() == 1 {
+        metrics::counter!(crate::monitoring::TRIALS_ENDED, "status" => to.as_str()).increment(1);
+        if let Some(kind) = r.safety {
+            metrics::counter!(crate::monitoring::SAFETY_STOPS, "kind" => kind.kind()).increment(1);
+        }
+    }
     st.compactor.wake();
     st.publish(LiveEvent::Trial { trial_id: r.trial_id, robot_id: Some(robot_id), status: to, reason });
     // Acknowledge the last sample again; an empty trial has none to claim
@@ -463,9 +496,8 @@ mod tests {
         let tag_first = format!(r#"{{"type":"telemetry","trial_id":7,"samples":{}}}"#, samples());
         let tag_last = format!(r#"{{"trial_id":7,"samples":{},"type":"telemetry"}}"#, samples());
         let Ok(Incoming::Telemetry { trial_id, samples: fast }) = Incoming::parse(&tag_first) else { panic!("the tag-first batch takes the fast path") };
-        let Ok(Incoming::Other(AgentMsg::Telemetry { trial_id: general_id, samples: general })) = Incoming::parse(&tag_last) else {
-            panic!("the tag-last batch takes the general path")
-        };
+        let Ok(Incoming::Other(general)) = Incoming::parse(&tag_last) else { panic!("the tag-last batch takes the general path") };
+        let AgentMsg::Telemetry { trial_id: general_id, samples: general } = *general else { panic!("the tag-last batch takes the general path") };
         assert_eq!(trial_id, general_id);
         assert_eq!(fast, general);
         for (s, t) in fast.iter().zip([0.0, 0.04]) {

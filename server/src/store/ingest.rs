@@ -79,7 +79,7 @@ impl From<sqlx::Error> for IngestError {
 }
 
 enum Job {
-    Telemetry { robot_id: i64, trial_id: i64, rows: Vec<Row>, done: oneshot::Sender<Result<Option<i64>, IngestError>> },
+    Telemetry { robot_id: i64, trial_id: i64, rows: Vec<Row>, done: oneshot::Sender<Result<Option<i64>, IngestError>>, submitted: std::time::Instant },
     Status { robot_id: i64, status: String, at: f64 },
 }
 
@@ -163,7 +163,7 @@ impl Ingest {
     /// anything newer is refused.
     pub async fn submit(&self, robot_id: i64, trial_id: i64, rows: Vec<Row>) -> Result<Pending, IngestError> {
         let (done, answer) = oneshot::channel();
-        self.jobs.send(Job::Telemetry { robot_id, trial_id, rows, done }).await.map_err(|_| IngestError::Stopped)?;
+        self.jobs.send(Job::Telemetry { robot_id, trial_id, rows, done, submitted: std::time::Instant::now() }).await.map_err(|_| IngestError::Stopped)?;
         Ok(Pending(answer))
     }
 
@@ -294,7 +294,9 @@ async fn writer(
         if round.is_empty() && due.is_empty() {
             continue;
         }
+        let began = std::time::Instant::now();
         let result = held.run(&pool, async |conn| commit(conn, &round, &due, &mut clear).await).await;
+        metrics::histogram!(crate::monitoring::INGEST_COMMIT).record(began.elapsed().as_secs_f64());
         statuses.settle(due, result.is_ok(), now);
         let now_fault = result.as_ref().err().map(|e| e.to_string());
         let was = std::mem::replace(&mut *fault.lock().expect("fault lock"), now_fault.clone());
@@ -309,8 +311,17 @@ async fn writer(
         // ones are answered too, so that one ack covers them all
         // (the link's outbox); in order, a session woken on the other core
         // raced the rest of this loop and sent one ack each.
-        let dones: Vec<_> = round.into_iter().filter_map(|j| if let Job::Telemetry { done, .. } = j { Some(done) } else { None }).collect();
-        for (i, done) in dones.into_iter().enumerate().rev() {
+        let dones: Vec<_> = round
+            .into_iter()
+            .filter_map(|j| if let Job::Telemetry { done, submitted, rows, .. } = j { Some((done, submitted, rows.len())) } else { None })
+            .collect();
+        if result.is_ok() {
+            metrics::counter!(crate::monitoring::INGEST_BATCHES).increment(dones.len() as u64);
+            metrics::counter!(crate::monitoring::INGEST_SAMPLES).increment(dones.iter().map(|d| d.2 as u64).sum());
+        }
+        let ack = metrics::histogram!(crate::monitoring::INGEST_ACK);
+        for (i, (done, submitted, _)) in dones.into_iter().enumerate().rev() {
+            ack.record(submitted.elapsed().as_secs_f64());
             let _ = done.send(match &result {
                 Ok(answers) => answers[i].clone(),
                 Err(e) => Err(e.clone()),

@@ -185,7 +185,9 @@ impl Replicas {
     /// watch ([`Replicas::watched`]); never waits.
     pub fn publish(&self, event: &LiveEvent) {
         if let Some(p) = self.peers.as_ref().filter(|p| p.watched.now()) {
-            let _ = p.publish.try_send(event.clone());
+            if p.publish.try_send(event.clone()).is_ok() {
+                metrics::counter!(crate::monitoring::REPLICA_NOTIFICATIONS, "kind" => "live").increment(1);
+            }
         }
     }
 
@@ -195,6 +197,7 @@ impl Replicas {
     pub async fn watching(&self) -> Result<(), sqlx::Error> {
         if let Some(p) = &self.peers {
             sqlx::query("SELECT pg_notify($1, $2)").bind(WATCH_CHANNEL).bind(&self.id).execute(&p.pg).await?;
+            metrics::counter!(crate::monitoring::REPLICA_NOTIFICATIONS, "kind" => "watching").increment(1);
         }
         Ok(())
     }
@@ -270,6 +273,7 @@ impl Replicas {
     pub async fn cancel_simulation(&self, trial_id: i64) -> Result<(), sqlx::Error> {
         let Some(p) = &self.peers else { return Ok(()) };
         sqlx::query("SELECT pg_notify($1, $2)").bind(CANCEL_CHANNEL).bind(trial_id.to_string()).execute(&p.pg).await?;
+        metrics::counter!(crate::monitoring::REPLICA_NOTIFICATIONS, "kind" => "cancel").increment(1);
         Ok(())
     }
 
@@ -287,6 +291,7 @@ impl Replicas {
             .await?;
         sqlx::query("SELECT pg_notify($1, $2)").bind(COMMAND_CHANNEL).bind(format!("{replica} {id}")).execute(&mut *tx).await?;
         tx.commit().await?;
+        metrics::counter!(crate::monitoring::REPLICA_NOTIFICATIONS, "kind" => "command").increment(1);
         Ok(())
     }
 }

@@ -24,6 +24,8 @@ const ACTIONS = [
   'token_issue',
   'token_revoke',
   'robot_register',
+  'health_warning',
+  'health_clear',
 ];
 
 export function render(el) {

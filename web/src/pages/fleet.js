@@ -1,5 +1,6 @@
-// Fleet: every robot with its link, e-stop, current trial, last pose and
-// GNSS fix quality, updated live. While the dashboard's link to the server
+// Fleet: every robot with its link, e-stop, current trial, last pose, GNSS
+// fix quality and health (battery, computer, spool, link), updated live;
+// a health threshold crossed shows as a warning on its row. While the dashboard's link to the server
 // is down every row reads "stale" and is dimmed: what it shows may be old.
 
 import { can, post } from '../api.js';
@@ -7,6 +8,34 @@ import { robotColor } from '../charts.js';
 import { hasEstimate, linkState, refreshRobots, store, subscribe } from '../store.js';
 import { deg, errorBox, fixName, fmt, h, when } from '../dom.js';
 import { releaseButton } from '../estop.js';
+
+const WARNINGS = {
+  battery_low: 'battery low',
+  disk_low: 'disk low',
+  spool_backlog: 'spool backlog',
+  link_slow: 'slow link',
+};
+
+const GIB = 1024 ** 3;
+
+/// The health cell: the battery, the warnings, and (on wide screens) the
+/// computer, spool and link figures.
+export function healthCell(hl) {
+  if (!hl) return ['–'];
+  const b = hl.battery;
+  const parts = [];
+  if (b && b.percentage != null) parts.push(h('span', { class: 'battery' }, `${Math.round(b.percentage * 100)} %${b.charging ? ' ⚡' : ''}`));
+  for (const w of hl.warnings || []) parts.push(h('span', { class: 'pill bad', dataset: { testid: 'health-warning' } }, WARNINGS[w] || w));
+  const detail = [];
+  if (hl.cpu_load != null) detail.push(`CPU ${Math.round(hl.cpu_load * 100)} %`);
+  if (hl.memory_total_bytes) detail.push(`mem ${fmt(hl.memory_used_bytes / GIB, 1)}/${fmt(hl.memory_total_bytes / GIB, 1)} GiB`);
+  if (hl.disk_free_bytes != null) detail.push(`disk ${fmt(hl.disk_free_bytes / GIB, 1)} GiB free`);
+  detail.push(`spool ${hl.spool_samples || 0} (${fmt((hl.spool_bytes || 0) / 1024 ** 2, 1)} MiB)`);
+  if (hl.link_rtt_s != null) detail.push(`RTT ${Math.round(hl.link_rtt_s * 1000)} ms`);
+  parts.push(h('div', { class: 'hint hide-narrow' }, detail.join(' · ')));
+  if (parts.length === 1) parts.unshift('–');
+  return parts;
+}
 
 export function render(el) {
   const body = h('tbody');
@@ -27,6 +56,7 @@ export function render(el) {
           ['Progress', 'hide-narrow'],
           ['Pose x, y [m], θ [°]'],
           ['GNSS fix', 'hide-narrow'],
+          ['Health'],
           ['Last seen', 'hide-narrow'],
           [''],
         ].map(([c, cls]) => h('th', { class: cls }, c)),
@@ -61,6 +91,8 @@ export function render(el) {
       progress: cell('hide-narrow'),
       pose: h('td', { class: 'num', dataset: { testid: `pose-${r.name}` } }),
       fix: cell('hide-narrow'),
+      health: h('td', { dataset: { testid: `health-${r.name}` } }),
+      healthKey: undefined,
       seen: cell('hide-narrow'),
       action: cell(),
       estopButton: h(
@@ -88,6 +120,7 @@ export function render(el) {
       row.progress,
       row.pose,
       row.fix,
+      row.health,
       row.seen,
       row.action,
     );
@@ -115,6 +148,11 @@ export function render(el) {
     } else set(row.progress, '–');
     set(row.pose, estimated ? `${fmt(s.x, 2)}, ${fmt(s.y, 2)}, ${deg(s.theta)}` : '– (no estimate yet)');
     set(row.fix, estimated ? fixName(s.fix) : '–');
+    const key = JSON.stringify(s.health || null);
+    if (row.healthKey !== key) {
+      row.healthKey = key;
+      row.health.replaceChildren(...healthCell(s.health));
+    }
     set(row.seen, when(r.last_seen));
     const action = r.estop ? (can('operator') ? releaseButton(r, 'fleet') : null) : row.estopButton;
     if (action ? row.action.firstChild !== action || row.action.childNodes.length !== 1 : row.action.childNodes.length) {
@@ -130,7 +168,7 @@ export function render(el) {
         h(
           'tr',
           {},
-          h('td', { colspan: 9 }, 'No robots registered. Start aros-server with --demo for a simulated fleet, or register one with POST /api/v1/robots.'),
+          h('td', { colspan: 10 }, 'No robots registered. Start aros-server with --demo for a simulated fleet, or register one with POST /api/v1/robots.'),
         ),
       );
       return;
