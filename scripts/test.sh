@@ -5,7 +5,9 @@
 # whole REST API (installed from PyPI into target/venv), and the ROS 2
 # interop and bridge tests against a Cyclone DDS peer and robot base (PyPI, into target/dds-venv), and the API, fleet and
 # replica tests again on a real PostgreSQL (Debian's postgresql, installed with apt-get when missing, a throwaway
-# cluster in a temp dir: scripts/postgres.sh). This is the README's test command, and .ci/run calls exactly this script.
+# cluster in a temp dir: scripts/postgres.sh), and the deployment: TLS through Debian's nginx, /metrics read by
+# prometheus_client (PyPI), the .deb packages (cargo-deb) with their units checked by systemd-analyze and their
+# binaries started (scripts/packages.sh). This is the README's test command, and .ci/run calls exactly this script.
 set -euo pipefail
 # A clean clone gains nothing from incremental artifacts, and they double the
 # target directory.
@@ -58,6 +60,20 @@ fi
 # The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
 AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked --no-fail-fast -- --ignored --test-threads 5 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
+echo "== deployment: TLS through nginx, /metrics through Prometheus' parser, the .deb packages and their systemd units"
+# nginx and systemd-analyze from Debian, prometheus_client from PyPI (target/tools-venv), cargo-deb from crates.io (target/tools).
+if ! command -v nginx >/dev/null || ! command -v systemd-analyze >/dev/null || ! command -v curl >/dev/null; then
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nginx systemd curl >/dev/null
+fi
+if [ ! -x target/tools-venv/bin/python ] || ! target/tools-venv/bin/python -c 'import prometheus_client' 2>/dev/null; then
+  python3 -m venv target/tools-venv && target/tools-venv/bin/pip install -q --disable-pip-version-check 'prometheus_client>=0.20'
+fi
+[ -x target/tools/bin/cargo-deb ] || cargo install --locked --quiet --root target/tools cargo-deb
+AROS_NGINX="$(command -v nginx)" AROS_PROM_PYTHON="$PWD/target/tools-venv/bin/python" \
+  cargo test --workspace --locked --no-fail-fast --test tls --test monitoring -- --ignored 2>&1 | tee -a "$log"
+deploy=${PIPESTATUS[0]}
+PATH="$PWD/target/tools/bin:$PATH" bash scripts/packages.sh 2>&1 | tee -a "$log"
+packages=${PIPESTATUS[0]}
 echo "== API fuzz (schemathesis against /api/openapi.json: no 5xx, every response as documented)"
 bash scripts/api_fuzz.sh target/debug/aros-server 2>&1 | tail -15
 fuzz=${PIPESTATUS[0]}
@@ -67,4 +83,4 @@ set -e
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      /^# pass [0-9]+$/ { p += $3 } /^# fail [0-9]+$/ { f += $3 }
      END { printf "total: %d passed, %d failed\n", p, f }' "$log"
-[ "$rust" -eq 0 ] && [ "$postgres" -eq 0 ] && [ "$web" -eq 0 ] && [ "$dds" -eq 0 ] && [ "$fuzz" -eq 0 ]
+[ "$rust" -eq 0 ] && [ "$postgres" -eq 0 ] && [ "$web" -eq 0 ] && [ "$dds" -eq 0 ] && [ "$deploy" -eq 0 ] && [ "$packages" -eq 0 ] && [ "$fuzz" -eq 0 ]

@@ -90,6 +90,26 @@ impl Https {
         (code, serde_json::from_slice(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into())))
     }
 
+    /// Signs in; the status and the `Set-Cookie` header.
+    async fn sign_in(&self, name: &str, password: &str) -> (u16, String) {
+        let tcp = tokio::net::TcpStream::connect(("127.0.0.1", self.port)).await.unwrap();
+        let tls = tokio_rustls::TlsConnector::from(self.tls.clone()).connect("localhost".try_into().unwrap(), tcp).await.unwrap();
+        let (mut send, conn) = hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(tls)).await.unwrap();
+        tokio::spawn(conn);
+        let body = json!({"name": name, "password": password}).to_string();
+        let req = hyper::Request::builder()
+            .method("POST")
+            .uri("/api/v1/session")
+            .header("host", format!("localhost:{}", self.port))
+            .header("origin", format!("https://localhost:{}", self.port))
+            .header("content-type", "application/json")
+            .body(http_body_util::Full::new(hyper::body::Bytes::from(body)))
+            .unwrap();
+        let res = send.send_request(req).await.unwrap();
+        let cookie = res.headers().get("set-cookie").and_then(|v| v.to_str().ok()).unwrap_or_default().to_string();
+        (res.status().as_u16(), cookie)
+    }
+
     async fn wait(&self, path: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
         let deadline = Instant::now() + timeout;
         loop {
@@ -135,7 +155,12 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
     std::fs::write(&cert_file, &cert).unwrap();
     std::fs::write(&key_file, &key).unwrap();
     let port = free_port();
-    let _srv = server_with(&dir.join("aros.db"), port, 1.0, &["--tls-cert", cert_file.to_str().unwrap(), "--tls-key", key_file.to_str().unwrap()]);
+    let _srv = server_with(
+        &dir.join("aros.db"),
+        port,
+        1.0,
+        &["--tls-cert", cert_file.to_str().unwrap(), "--tls-key", key_file.to_str().unwrap(), "--admin-password", "correct horse battery"],
+    );
     let https = Https { tls: trusting(&ca), port };
     // Plain HTTP on the TLS port gets no API.
     let (code, _) = call(port, "GET", "/api/v1/robots", None).await;
@@ -194,6 +219,11 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
     assert!(log.contains("UnknownIssuer") || log.contains("unknown issuer"), "{log}");
     let (_, refused) = https.call("GET", &format!("/api/v1/robots/{}", r2["id"]), None).await;
     assert_ne!(refused["link"], "online", "{refused}");
+
+    // The session cookie is Secure over the server's own TLS.
+    let (code, cookie) = https.sign_in("admin", "correct horse battery").await;
+    assert_eq!(code, 200);
+    assert!(cookie.contains("; Secure"), "{cookie}");
 }
 
 #[test]
@@ -203,4 +233,97 @@ fn the_agent_refuses_to_send_its_token_in_cleartext_off_the_machine() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("cleartext") && err.contains("192.0.2.1") && err.contains("--allow-insecure"), "{err}");
     assert!(err.contains("--token on the command line"), "a token in argv is warned about: {err}");
+}
+
+/// nginx from Debian (`AROS_NGINX`, set by the test script) with the
+/// repository's own site file, `server/debian/nginx-aros.conf`, only its
+/// listen address, upstream port and certificate paths replaced: an agent's
+/// trial runs through it over WSS, a dashboard's live socket sees the
+/// robot, and the session cookie comes back `Secure`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs nginx (AROS_NGINX); scripts/test.sh runs it"]
+async fn a_trial_runs_through_the_documented_nginx_proxy() {
+    let nginx = std::env::var("AROS_NGINX").expect("AROS_NGINX: the nginx binary (scripts/test.sh sets it)");
+    let dir = temp_dir("nginx");
+    let ca = Ca::new("AROS test CA");
+    let ca_file = dir.join("ca.pem");
+    std::fs::write(&ca_file, ca.pem()).unwrap();
+    let (cert, key) = ca.server();
+    std::fs::write(dir.join("server.crt"), &cert).unwrap();
+    std::fs::write(dir.join("server.key"), &key).unwrap();
+    let (port, tls_port) = (free_port(), free_port());
+    let _srv = server_with(&dir.join("aros.db"), port, 1.0, &["--admin-password", "correct horse battery"]);
+
+    let site = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/server/debian/nginx-aros.conf")).unwrap();
+    let replaced = [
+        ("listen 443 ssl http2;", format!("listen 127.0.0.1:{tls_port} ssl http2;")),
+        ("server 127.0.0.1:8080 ", format!("server 127.0.0.1:{port} ")),
+        ("/etc/aros/tls/fullchain.pem", dir.join("server.crt").display().to_string()),
+        ("/etc/aros/tls/privkey.pem", dir.join("server.key").display().to_string()),
+    ];
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/deploy.md")).unwrap();
+    assert!(doc.contains(&site), "docs/deploy.md shows server/debian/nginx-aros.conf as it is");
+    let mut site_here = site.clone();
+    for (from, to) in &replaced {
+        assert!(site_here.contains(from), "the site file has `{from}`");
+        site_here = site_here.replace(from, to);
+    }
+    std::fs::write(dir.join("site.conf"), site_here).unwrap();
+    let d = dir.display();
+    let main = format!(
+        "daemon off; master_process off; pid {d}/nginx.pid; error_log {d}/nginx-error.log info; events {{}}\n\
+         http {{ access_log {d}/nginx-access.log; client_body_temp_path {d}/body; proxy_temp_path {d}/proxy;\n\
+         fastcgi_temp_path {d}/fastcgi; uwsgi_temp_path {d}/uwsgi; scgi_temp_path {d}/scgi; include {d}/site.conf; }}\n"
+    );
+    std::fs::write(dir.join("nginx.conf"), main).unwrap();
+    let _nginx = Proc(Command::new(&nginx).args(["-p", &d.to_string(), "-c", &format!("{d}/nginx.conf")]).stderr(Stdio::null()).spawn().unwrap());
+    let https = Https { tls: trusting(&ca), port: tls_port };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let (code, r) = loop {
+        if std::net::TcpStream::connect(("127.0.0.1", tls_port)).is_ok() {
+            break https.call("POST", "/api/v1/robots", Some(json!({"name": "proxied"}))).await;
+        }
+        assert!(Instant::now() < deadline, "nginx did not start: {}", std::fs::read_to_string(dir.join("nginx-error.log")).unwrap_or_default());
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(code, 201, "{r}");
+    let robot = r["id"].as_i64().unwrap();
+    let token_file = dir.join("robot-token");
+    std::fs::write(&token_file, r["token"].as_str().unwrap()).unwrap();
+    let (_, o) = https.call("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": aros_agent::orchard::Orchard::simcoe().rows}))).await;
+    let (_, p) = https.call("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 120.0}}))).await;
+    let _agent = agent(tls_port, &ca_file, &token_file, "proxied", &dir);
+    https.wait(&format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+
+    // A dashboard's live socket through the proxy hears the robot.
+    let mut req = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(format!("wss://localhost:{tls_port}/api/v1/live")).unwrap();
+    req.headers_mut().insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let connector = tokio_tungstenite::Connector::Rustls(trusting(&ca));
+    let (mut live, _) = tokio_tungstenite::connect_async_tls_with_config(req, None, false, Some(connector)).await.expect("the live socket through nginx");
+
+    let (code, t) = https.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 4}))).await;
+    assert_eq!(code, 201, "{t}");
+    let mut statuses = 0;
+    let heard = tokio::time::timeout(Duration::from_secs(20), async {
+        use futures_util::StreamExt;
+        while let Some(Ok(m)) = live.next().await {
+            if let Ok(v) = serde_json::from_str::<Value>(m.to_text().unwrap_or("")) {
+                if v["type"] == "status" && v["robot_id"] == robot {
+                    statuses += 1;
+                    if statuses >= 3 {
+                        return;
+                    }
+                }
+            }
+        }
+    })
+    .await;
+    assert!(heard.is_ok(), "robot statuses on the live socket through nginx ({statuses} seen)");
+    let done = https.wait(&format!("/api/v1/trials/{}", t["id"]), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_eq!(done["status"], "completed", "{done}");
+
+    // Signing in through the proxy sets a Secure cookie (X-Forwarded-Proto).
+    let (code, cookie) = https.sign_in("admin", "correct horse battery").await;
+    assert_eq!(code, 200);
+    assert!(cookie.contains("; Secure"), "{cookie}");
 }

@@ -66,6 +66,10 @@ async fn main() -> ExitCode {
             tokio::spawn(aros_server::http::listener::serve_tls(listener, app, limits, agents, certs.server_config(), shutdown))
         }
     };
+    // Under systemd (Type=notify): up once listening.
+    if let Some(n) = aros_agent::agent::watchdog::Notifier::from_env() {
+        n.ready();
+    }
     if config.demo {
         let spool = demo_spool(&config.db);
         match demo::start(&state, &format!("http://{addr}"), config.demo_robots, config.time_scale, spool).await {

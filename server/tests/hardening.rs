@@ -1102,3 +1102,55 @@ async fn the_agent_resends_what_the_database_refused_without_reconnecting() {
     assert!(said.contains("sending it again"), "the agent was told to resend: {said}");
     assert!(!said.contains("retrying in"), "the agent did not reconnect: {said}");
 }
+
+/// A status whose health crosses thresholds carries the warnings the
+/// server found (not what the agent claims), audited once when they start
+/// and once when they all clear.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_thresholds_warn_in_the_robot_view_and_the_audit_log() {
+    let s = start().await;
+    let (robot, token) = s.robot("tired").await;
+    let mut ws = agent(s.port, &token, Some(vec![])).await;
+    s.wait_online(robot, "after hello").await;
+    let status = |health: Value| {
+        let mut live = live(0.0);
+        live["health"] = health;
+        Message::Text(json!({"type": "status", "live": live, "trial": null}).to_string().into())
+    };
+    let low = json!({"battery": {"percentage": 0.12, "voltage": 43.5, "current": -4.0, "charging": false}, "disk_free_bytes": 50_000_000u64, "spool_samples": 3, "spool_bytes": 900, "warnings": ["link_slow"]});
+    ws.send(status(low)).await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let warned = loop {
+        let (_, r) = s.call("GET", &format!("/api/v1/robots/{robot}"), None).await;
+        if r["status"]["health"]["warnings"].as_array().is_some_and(|w| !w.is_empty()) {
+            break r;
+        }
+        assert!(Instant::now() < deadline, "no warnings: {r}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(warned["status"]["health"]["warnings"], json!(["battery_low", "disk_low"]), "the server's thresholds, not the agent's claim");
+    // The same reading again is not audited again; a good one clears.
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    ws.send(status(json!({"battery": {"percentage": 0.12, "voltage": 43.5, "current": -4.0, "charging": false}, "disk_free_bytes": 50_000_000u64})))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    ws.send(status(json!({"battery": {"percentage": 0.9, "voltage": 52.0, "current": -4.0, "charging": false}, "disk_free_bytes": 50_000_000_000u64})))
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let (_, log) = s.call("GET", "/api/v1/audit", None).await;
+        let entries: Vec<&Value> = log.as_array().map(|a| a.iter().filter(|e| e["robot_id"] == robot).collect()).unwrap_or_default();
+        let warnings = entries.iter().filter(|e| e["action"] == "health_warning").count();
+        let clears = entries.iter().filter(|e| e["action"] == "health_clear").count();
+        if clears == 1 {
+            assert_eq!(warnings, 1, "{entries:?}");
+            let w = entries.iter().find(|e| e["action"] == "health_warning").unwrap();
+            assert!(w["detail"].as_str().unwrap().contains("battery low"), "{w}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "no clear in the audit log: {entries:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}

@@ -108,6 +108,13 @@ test('signed out there is no e-stop button, only the hint; sign-in takes a passw
   const stored = await page.evaluate(() => JSON.stringify({ ...localStorage }) + JSON.stringify({ ...sessionStorage }) + document.cookie);
   assert.ok(!stored.includes('aros_'), `no credential readable by scripts: ${stored}`);
   assert.ok(!page.url().includes('token'), page.url());
+  // Each row shows the robot's health: the simulated pack's charge and, on
+  // a wide screen, the computer, spool and link figures.
+  const health = page.locator('[data-testid="health-demo-1"]');
+  await health.getByText(/\d+ %/).first().waitFor();
+  await health.getByText(/RTT \d+ ms/).waitFor();
+  const text = await health.textContent();
+  for (const part of ['CPU', 'mem', 'GiB free', 'spool']) assert.ok(text.includes(part), `${part} in the health cell: ${text}`);
   await shot('fleet');
 });
 

@@ -7,6 +7,7 @@
 //! * [`runtime`]: the WebSocket link with reconnects.
 //! * [`robot`]: the robot the agent drives: simulated, or a ROS 2 base.
 //! * [`tls`]: how the link is secured (WSS, CAs, no cleartext token).
+//! * [`watchdog`]: systemd's `READY=1` and `WATCHDOG=1` notifications.
 
 pub mod health;
 pub mod onboard;
@@ -14,5 +15,6 @@ pub mod robot;
 pub mod runtime;
 pub mod spool;
 pub mod tls;
+pub mod watchdog;
 
 pub use runtime::{run_agent, AgentConfig};

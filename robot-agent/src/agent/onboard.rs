@@ -112,7 +112,12 @@ pub fn spawn(spool: Arc<Mutex<Spool>>, robot: Robot, time_scale: f64, resume: bo
         .spawn(move || {
             let cur = recover(&s, &robot, resume && robot.resumable());
             *c.lock().expect("current lock") = cur.as_ref().map(|c| c.id);
-            Loop { rx, live: l, spool: s, current: c, robot, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now() }.run()
+            let watchdog = crate::agent::watchdog::Notifier::from_env();
+            if let Some(w) = &watchdog {
+                w.ready();
+            }
+            Loop { rx, live: l, spool: s, current: c, robot, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now(), watchdog }
+                .run()
         })
         .ok();
     Onboard { tx, live, spool, current, thread }
@@ -181,6 +186,8 @@ struct Loop {
     estop: bool,
     cur: Option<Current>,
     last_commit: Instant,
+    /// systemd's notifications, under a unit with `Type=notify`.
+    watchdog: Option<crate::agent::watchdog::Notifier>,
 }
 
 impl Loop {
@@ -197,6 +204,10 @@ impl Loop {
 
     fn run(mut self) {
         loop {
+            // systemd's watchdog hears from the loop itself: a hung loop is restarted.
+            if let Some(w) = self.watchdog.as_mut() {
+                w.ping();
+            }
             let cmd = match self.rx.recv_timeout(self.wait()) {
                 Ok(c) => Some(c),
                 Err(RecvTimeoutError::Timeout) => None,
