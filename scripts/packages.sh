@@ -25,16 +25,22 @@ echo "-- contents (dpkg-deb)"
 for deb in "$server_deb" "$agent_deb"; do
   dpkg-deb --info "$deb" >/dev/null || fail "$deb: not a package"
 done
-want_server=(./usr/bin/aros-server ./etc/aros/server.env ./usr/share/doc/aros-server/examples/nginx-aros.conf ./usr/share/doc/aros-server/copyright)
-want_agent=(./usr/bin/aros-agent ./etc/aros/agent.toml ./usr/share/doc/aros-agent/copyright)
-for f in "${want_server[@]}"; do dpkg-deb -c "$server_deb" | awk '{print $NF}' | grep -qx "$f" || fail "$server_deb lacks $f"; done
-for f in "${want_agent[@]}"; do dpkg-deb -c "$agent_deb" | awk '{print $NF}' | grep -qx "$f" || fail "$agent_deb lacks $f"; done
-dpkg-deb -c "$server_deb" | grep -q 'systemd/system/aros-server.service$' || fail "$server_deb has no aros-server.service"
-dpkg-deb -c "$agent_deb" | grep -q 'systemd/system/aros-agent.service$' || fail "$agent_deb has no aros-agent.service"
-dpkg-deb -f "$server_deb" Depends | grep -q adduser || fail "aros-server does not depend on adduser"
-dpkg-deb -I "$server_deb" postinst | grep -q 'adduser --system' || fail "aros-server's postinst creates no user"
-dpkg-deb -I "$agent_deb" postinst | grep -q 'adduser --system' || fail "aros-agent's postinst creates no user"
-dpkg-deb -f "$server_deb" Conffiles 2>/dev/null | grep -q server.env || dpkg-deb -I "$server_deb" conffiles | grep -q /etc/aros/server.env || fail "server.env is not a conffile"
+# Listings captured first: `grep -q` on dpkg-deb's pipe would cut it short (SIGPIPE under pipefail).
+server_files=$(dpkg-deb -c "$server_deb" | awk '{print $NF}')
+agent_files=$(dpkg-deb -c "$agent_deb" | awk '{print $NF}')
+for f in ./usr/bin/aros-server ./etc/aros/server.env ./usr/share/doc/aros-server/examples/nginx-aros.conf ./usr/share/doc/aros-server/copyright; do
+  grep -qx "$f" <<<"$server_files" || fail "$server_deb lacks $f"
+done
+for f in ./usr/bin/aros-agent ./etc/aros/agent.toml ./usr/share/doc/aros-agent/copyright; do
+  grep -qx "$f" <<<"$agent_files" || fail "$agent_deb lacks $f"
+done
+grep -q 'systemd/system/aros-server.service$' <<<"$server_files" || fail "$server_deb has no aros-server.service"
+grep -q 'systemd/system/aros-agent.service$' <<<"$agent_files" || fail "$agent_deb has no aros-agent.service"
+grep -q adduser <<<"$(dpkg-deb -f "$server_deb" Depends)" || fail "aros-server does not depend on adduser"
+grep -q 'adduser --system' <<<"$(dpkg-deb -I "$server_deb" postinst)" || fail "aros-server's postinst creates no user"
+grep -q 'adduser --system' <<<"$(dpkg-deb -I "$agent_deb" postinst)" || fail "aros-agent's postinst creates no user"
+grep -qx /etc/aros/server.env <<<"$(dpkg-deb -I "$server_deb" conffiles)" || fail "server.env is not a conffile"
+grep -qx /etc/aros/agent.toml <<<"$(dpkg-deb -I "$agent_deb" conffiles)" || fail "agent.toml is not a conffile"
 
 echo "-- units (systemd-analyze verify, on the extracted packages)"
 root="$work/root"
@@ -46,9 +52,15 @@ for u in $units; do
   grep -q '^NoNewPrivileges=yes' "$u" && grep -q '^ProtectSystem=strict' "$u" && grep -q '^ProtectHome=yes' "$u" && grep -q '^PrivateTmp=yes' "$u" \
     && grep -q '^Restart=on-failure' "$u" && grep -q '^StateDirectory=' "$u" && grep -q '^User=aros' "$u" || fail "$u lacks its hardening, user, state directory or restart"
 done
-grep -q '^WatchdogSec=' "$root"/*/systemd/system/aros-agent.service "$root"/usr/lib/systemd/system/aros-agent.service 2>/dev/null || grep -rq '^WatchdogSec=' $(find "$root" -name aros-agent.service) || fail "aros-agent.service has no watchdog"
-grep -rq '^LoadCredential=aros-robot-token:' $(find "$root" -name aros-agent.service) || fail "aros-agent.service loads no token credential"
-# --root: ExecStart's binaries are looked up in the extracted tree, not on this machine.
+grep -q '^WatchdogSec=' $(find "$root" -name aros-agent.service) || fail "aros-agent.service has no watchdog"
+grep -q '^LoadCredential=aros-robot-token:' $(find "$root" -name aros-agent.service) || fail "aros-agent.service loads no token credential"
+# --root: ExecStart's binaries are looked up in the extracted tree, not on
+# this machine. The tree stands for a Debian system with the packages
+# installed: systemd's own targets and util-linux's kill (ExecReload) are
+# copied in from this machine.
+mkdir -p "$root/usr/lib/systemd/system" "$root/bin"
+cp -n /usr/lib/systemd/system/*.target "$root/usr/lib/systemd/system/" 2>/dev/null || cp -n /lib/systemd/system/*.target "$root/usr/lib/systemd/system/"
+cp /bin/kill "$root/bin/kill"
 out=$(systemd-analyze verify --root="$root" $(for u in $units; do echo "${u#"$root"}"; done) 2>&1) || { echo "$out"; fail "systemd-analyze verify failed"; }
 # verify prints warnings without failing on some of them: none allowed.
 if echo "$out" | grep -v -e '^$' | grep -q .; then echo "$out"; fail "systemd-analyze verify warned"; fi
@@ -64,18 +76,18 @@ admin=aros_op_packages_test
 for _ in $(seq 100); do curl -sf "http://127.0.0.1:$port/api/v1/health" >/dev/null && break; sleep 0.1; done
 curl -sf "http://127.0.0.1:$port/api/v1/health" >/dev/null || { cat "$work/server.log"; fail "the packaged server did not answer"; }
 page=$(curl -sf --compressed "http://127.0.0.1:$port/")
-echo "$page" | grep -q '<div id="app"\|<script type="module"' || fail "/ is not the dashboard: ${page:0:200}"
+grep -q '<script type="module"' <<<"$page" || fail "/ is not the dashboard: ${page:0:200}"
 headers=$(curl -sf -o /dev/null -D - -H 'Accept-Encoding: br, gzip' "http://127.0.0.1:$port/")
-echo "$headers" | grep -qi '^content-encoding: br' || fail "/ not served brotli: $headers"
-echo "$headers" | grep -qi '^cache-control: no-cache' || fail "/ is not no-cache: $headers"
+grep -qi '^content-encoding: br' <<<"$headers" || fail "/ not served brotli: $headers"
+grep -qi '^cache-control: no-cache' <<<"$headers" || fail "/ is not no-cache: $headers"
 etag=$(echo "$headers" | awk 'tolower($1)=="etag:" {print $2}' | tr -d '\r')
 [ "$(curl -s -o /dev/null -w '%{http_code}' -H "If-None-Match: $etag" "http://127.0.0.1:$port/")" = 304 ] || fail "a matching ETag is not answered 304"
-asset=$(echo "$page" | grep -o '/assets/[^"]*\.js' | head -1)
+asset=$(grep -o -m1 '/assets/[^"]*\.js' <<<"$page" || true)
 [ -n "$asset" ] || fail "no hashed asset named in index.html"
 aheaders=$(curl -sf -o /dev/null -D - -H 'Accept-Encoding: gzip' "http://127.0.0.1:$port$asset")
-echo "$aheaders" | grep -qi '^cache-control: public, max-age=31536000, immutable' || fail "$asset is not immutable: $aheaders"
-echo "$aheaders" | grep -qi '^content-encoding: gzip' || fail "$asset not served gzip: $aheaders"
-echo "$aheaders" | grep -qi '^content-type: text/javascript' || fail "$asset has the wrong type: $aheaders"
+grep -qi '^cache-control: public, max-age=31536000, immutable' <<<"$aheaders" || fail "$asset is not immutable: $aheaders"
+grep -qi '^content-encoding: gzip' <<<"$aheaders" || fail "$asset not served gzip: $aheaders"
+grep -qi '^content-type: text/javascript' <<<"$aheaders" || fail "$asset has the wrong type: $aheaders"
 [ "$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$port/no-such-page")" = 404 ] || fail "a missing page is not 404"
 echo "the packaged server, copied to $elsewhere, serves its embedded dashboard"
 
@@ -91,9 +103,9 @@ time-scale = 10
 TOML
 CREDENTIALS_DIRECTORY="$work" "$elsewhere/aros-agent" run --config "$work/agent.toml" --spool "$work/spool" 2>"$work/agent.log" &
 for _ in $(seq 100); do
-  curl -sf -H "Authorization: Bearer $admin" "http://127.0.0.1:$port/api/v1/robots" | grep -q '"link":"online"' && break
+  grep -q '"link":"online"' <<<"$(curl -sf -H "Authorization: Bearer $admin" "http://127.0.0.1:$port/api/v1/robots")" && break
   sleep 0.2
 done
-curl -sf -H "Authorization: Bearer $admin" "http://127.0.0.1:$port/api/v1/robots" | grep -q '"link":"online"' || { cat "$work/agent.log"; fail "the packaged agent did not come online"; }
+grep -q '"link":"online"' <<<"$(curl -sf -H "Authorization: Bearer $admin" "http://127.0.0.1:$port/api/v1/robots")" || { cat "$work/agent.log"; fail "the packaged agent did not come online"; }
 echo "the packaged agent, with its config file and its token as a systemd credential, is online"
 echo "packages: ok"
