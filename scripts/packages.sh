@@ -12,8 +12,8 @@ fail() { echo "packages: $*" >&2; exit 1; }
 
 echo "-- cargo deb (release builds, the dashboard embedded)"
 [ -f web/dist/index.html ] || bash scripts/web.sh
-cargo deb -p aros-server --locked --quiet
-cargo deb -p aros-agent --locked --quiet
+cargo deb -p aros-server --locked --quiet --dbgsym --compress-debug-symbols=zlib
+cargo deb -p aros-agent --locked --quiet --dbgsym --compress-debug-symbols=zlib
 server_deb=$(ls -t target/debian/aros-server_*.deb | head -1)
 agent_deb=$(ls -t target/debian/aros-agent_*.deb | head -1)
 echo "built $server_deb ($(du -h "$server_deb" | cut -f1)) and $agent_deb ($(du -h "$agent_deb" | cut -f1))"
