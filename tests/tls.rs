@@ -50,10 +50,8 @@ impl Ca {
 fn trusting(ca: &Ca) -> Arc<rustls::ClientConfig> {
     let mut roots = rustls::RootCertStore::empty();
     roots.add(ca.cert.der().clone()).unwrap();
-    #[allow(deprecated)]
-    let provider = Arc::new(rustls::crypto::ring::default_provider());
     Arc::new(
-        rustls::ClientConfig::builder_with_provider(provider)
+        rustls::ClientConfig::builder_with_provider(aros_agent::agent::tls::provider())
             .with_safe_default_protocol_versions()
             .unwrap()
             .with_root_certificates(roots)
@@ -68,23 +66,33 @@ struct Https {
 }
 
 impl Https {
-    async fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-        use http_body_util::BodyExt;
+    /// Sends `req` on a new TLS connection that checks the server's certificate.
+    async fn send(&self, req: hyper::Request<http_body_util::Full<hyper::body::Bytes>>) -> hyper::Response<hyper::body::Incoming> {
         let tcp = tokio::net::TcpStream::connect(("127.0.0.1", self.port)).await.unwrap();
         let tls =
             tokio_rustls::TlsConnector::from(self.tls.clone()).connect("localhost".try_into().unwrap(), tcp).await.expect("the server's certificate verifies");
         let (mut send, conn) = hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(tls)).await.unwrap();
         tokio::spawn(conn);
-        let body = body.map(|b| b.to_string()).unwrap_or_default();
-        let req = hyper::Request::builder()
+        tokio::time::timeout(Duration::from_secs(20), send.send_request(req)).await.unwrap().unwrap()
+    }
+
+    /// A JSON request to `localhost:port`; `auth` as the bearer token.
+    fn request(&self, method: &str, path: &str, body: Option<Value>, auth: bool) -> hyper::Request<http_body_util::Full<hyper::body::Bytes>> {
+        let mut req = hyper::Request::builder()
             .method(method)
             .uri(path)
             .header("host", format!("localhost:{}", self.port))
-            .header("authorization", format!("Bearer {TOKEN}"))
-            .header("content-type", "application/json")
-            .body(http_body_util::Full::new(hyper::body::Bytes::from(body)))
-            .unwrap();
-        let res = tokio::time::timeout(Duration::from_secs(20), send.send_request(req)).await.unwrap().unwrap();
+            .header("origin", format!("https://localhost:{}", self.port))
+            .header("content-type", "application/json");
+        if auth {
+            req = req.header("authorization", format!("Bearer {TOKEN}"));
+        }
+        req.body(http_body_util::Full::new(hyper::body::Bytes::from(body.map(|b| b.to_string()).unwrap_or_default()))).unwrap()
+    }
+
+    async fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
+        use http_body_util::BodyExt;
+        let res = self.send(self.request(method, path, body, true)).await;
         let code = res.status().as_u16();
         let bytes = res.into_body().collect().await.unwrap().to_bytes();
         (code, serde_json::from_slice(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into())))
@@ -92,20 +100,7 @@ impl Https {
 
     /// Signs in; the status and the `Set-Cookie` header.
     async fn sign_in(&self, name: &str, password: &str) -> (u16, String) {
-        let tcp = tokio::net::TcpStream::connect(("127.0.0.1", self.port)).await.unwrap();
-        let tls = tokio_rustls::TlsConnector::from(self.tls.clone()).connect("localhost".try_into().unwrap(), tcp).await.unwrap();
-        let (mut send, conn) = hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(tls)).await.unwrap();
-        tokio::spawn(conn);
-        let body = json!({"name": name, "password": password}).to_string();
-        let req = hyper::Request::builder()
-            .method("POST")
-            .uri("/api/v1/session")
-            .header("host", format!("localhost:{}", self.port))
-            .header("origin", format!("https://localhost:{}", self.port))
-            .header("content-type", "application/json")
-            .body(http_body_util::Full::new(hyper::body::Bytes::from(body)))
-            .unwrap();
-        let res = send.send_request(req).await.unwrap();
+        let res = self.send(self.request("POST", "/api/v1/session", Some(json!({"name": name, "password": password})), false)).await;
         let cookie = res.headers().get("set-cookie").and_then(|v| v.to_str().ok()).unwrap_or_default().to_string();
         (res.status().as_u16(), cookie)
     }

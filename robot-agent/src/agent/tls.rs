@@ -53,9 +53,11 @@ pub enum TlsSetupError {
     NoRoots(String),
 }
 
-/// The crypto provider: ring, as the server's.
-#[allow(deprecated)] // ring's provider lacks post-quantum key exchange; aws-lc-rs would need cmake on every robot.
-fn provider() -> Arc<rustls::crypto::CryptoProvider> {
+/// The crypto provider of both ends of the link: ring. (rustls marks
+/// ring's provider deprecated for its lack of post-quantum key exchange;
+/// aws-lc-rs would need cmake and more build time on every robot.)
+#[allow(deprecated)]
+pub fn provider() -> Arc<rustls::crypto::CryptoProvider> {
     Arc::new(rustls::crypto::ring::default_provider())
 }
 

@@ -98,6 +98,7 @@ mod tests {
         std::thread::sleep(Duration::from_millis(60));
         n.ping();
         systemd.set_nonblocking(false).unwrap();
-        assert_eq!(&buf[..systemd.recv(&mut buf).unwrap()], b"WATCHDOG=1");
+        let len = systemd.recv(&mut buf).unwrap();
+        assert_eq!(&buf[..len], b"WATCHDOG=1");
     }
 }

@@ -50,13 +50,8 @@ pub enum TlsError {
     Mismatch { cert: PathBuf, key: PathBuf },
 }
 
-/// The crypto provider: ring (no C toolchain beyond cc, no OpenSSL).
-/// (rustls marks ring's provider deprecated for its lack of post-quantum key
-/// exchange; aws-lc-rs would need cmake and more build time on every robot.)
-#[allow(deprecated)]
-pub fn provider() -> Arc<rustls::crypto::CryptoProvider> {
-    Arc::new(rustls::crypto::ring::default_provider())
-}
+/// The crypto provider: the agent's (ring), one choice for both ends.
+pub use aros_agent::agent::tls::provider;
 
 /// Reads and checks the pair.
 pub fn load(files: &TlsFiles) -> Result<Arc<CertifiedKey>, TlsError> {
