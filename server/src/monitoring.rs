@@ -110,8 +110,9 @@ pub async fn http_layer(req: axum::extract::Request, next: axum::middleware::Nex
     res
 }
 
-/// `GET /metrics`: admin only (a scraper uses an admin API token).
-#[utoipa::path(get, path = "/metrics", tag = "health", responses((status = 200, description = "Prometheus text format 0.0.4", content_type = "text/plain"), (status = 403, description = "Not an admin", body = crate::error::ErrorBody)))]
+/// `GET /metrics`: admin only (a scraper uses an admin API token). It is
+/// Prometheus' format, not the REST API's JSON, so the OpenAPI document
+/// leaves it out.
 pub async fn endpoint(_admin: crate::api::extract::Admin, axum::extract::State(st): axum::extract::State<AppState>) -> axum::response::Response {
     exposition(&st)
 }
