@@ -61,6 +61,11 @@ pub fn provider() -> Arc<rustls::crypto::CryptoProvider> {
     Arc::new(rustls::crypto::ring::default_provider())
 }
 
+/// The certificates of a PEM file's text, in order (other blocks skipped).
+pub fn pem_certificates(pem: &[u8]) -> Vec<CertificateDer<'static>> {
+    CertificateDer::pem_slice_iter(pem).filter_map(Result::ok).collect()
+}
+
 fn read(flag: &'static str, file: &PathBuf) -> Result<Vec<u8>, TlsSetupError> {
     std::fs::read(file).map_err(|e| TlsSetupError::Read { flag, file: file.clone(), reason: e.to_string() })
 }
@@ -72,7 +77,7 @@ impl LinkSecurity {
         match &self.ca {
             Some(file) => {
                 let pem = read("--ca", file)?;
-                let certs: Vec<CertificateDer<'static>> = CertificateDer::pem_slice_iter(&pem).filter_map(Result::ok).collect();
+                let certs = pem_certificates(&pem);
                 if certs.is_empty() {
                     return Err(TlsSetupError::NoCa(file.clone()));
                 }
@@ -97,7 +102,7 @@ impl LinkSecurity {
             (None, None) => builder.with_no_client_auth(),
             (Some(cert), Some(key)) => {
                 let pem = read("--client-cert", cert)?;
-                let chain: Vec<CertificateDer<'static>> = CertificateDer::pem_slice_iter(&pem).filter_map(Result::ok).collect();
+                let chain = pem_certificates(&pem);
                 if chain.is_empty() {
                     return Err(TlsSetupError::NoClientCert(cert.clone()));
                 }

@@ -3,7 +3,7 @@
 //! commanded speeds. It is a bookkeeping model for health reporting, not
 //! the plant's power train: P = P_idle + k_v·|v| + k_ω·|ω|, with
 //! P_idle = 40 W, k_v = 300 W per m/s and k_ω = 100 W per rad/s (a 1538 s
-//! trial at 0.5 m/s takes about 9 % of the pack). Voltage falls linearly
+//! trial at 0.5 m/s straight takes 8.5 % of the pack). Voltage falls linearly
 //! from 54.6 V full to 42 V empty; current is P / V, negative (discharging).
 
 use crate::health::Battery;

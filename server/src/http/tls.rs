@@ -56,7 +56,7 @@ pub use aros_agent::agent::tls::provider;
 /// Reads and checks the pair.
 pub fn load(files: &TlsFiles) -> Result<Arc<CertifiedKey>, TlsError> {
     let pem = std::fs::read(&files.cert).map_err(|e| TlsError::ReadCert(files.cert.clone(), e.to_string()))?;
-    let certs: Vec<CertificateDer<'static>> = CertificateDer::pem_slice_iter(&pem).filter_map(Result::ok).collect();
+    let certs = aros_agent::agent::tls::pem_certificates(&pem);
     if certs.is_empty() {
         return Err(TlsError::NoCert(files.cert.clone()));
     }
