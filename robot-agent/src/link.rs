@@ -74,6 +74,10 @@ pub struct LiveStatus {
     /// The robot's health ([`crate::health`]); optional on the wire.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub health: Option<Box<crate::health::Health>>,
+    /// The fix's RTK hold, each sensor's age and the estimate's σ
+    /// ([`crate::localizer::Sensing`]); optional on the wire.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensing: Option<crate::localizer::Sensing>,
 }
 
 /// Lifecycle state of a trial as the agent reports it.

@@ -122,6 +122,11 @@ struct RunArgs {
     /// nmea+tcp://HOST:PORT or nmea+serial:///dev/ttyACM0?baud=115200.
     #[arg(long, value_name = "URL")]
     gnss: Option<String>,
+    /// Where the simulated robot is parked when the agent starts:
+    /// X,Y,THETA in the map frame (m, m, rad; default 0,0,0, the default
+    /// orchard path's start). A real robot is wherever it is.
+    #[arg(long, value_name = "X,Y,THETA", allow_hyphen_values = true)]
+    initial_pose: Option<String>,
     /// Directory of the telemetry spool (survives agent restarts).
     #[arg(long, default_value = "./aros-spool")]
     spool: std::path::PathBuf,
@@ -319,6 +324,7 @@ fn main() -> ExitCode {
                 topics,
                 cmd_vel_stamped,
                 gnss,
+                initial_pose,
             } = *args;
             let (token, source) = match credentials::robot_token(token, token_file, |k| std::env::var(k).ok()) {
                 Ok(t) => t,
@@ -333,7 +339,7 @@ fn main() -> ExitCode {
             if let Err(e) = aros_agent::agent::tls::cleartext(&server, allow_insecure) {
                 return fail(e);
             }
-            let args = run::RobotArgs { robot, time_scale, domain: ros_domain_id, node_name, topics_file: topics, remaps, cmd_vel_stamped, gnss };
+            let args = run::RobotArgs { robot, time_scale, domain: ros_domain_id, node_name, topics_file: topics, remaps, cmd_vel_stamped, gnss, initial_pose };
             if let Err(e) = args.check() {
                 return fail(e);
             }

@@ -14,12 +14,13 @@
 //! never feed back.
 
 use crate::control::{build, ControlStatus, Controller, ControllerParams, ParamError, Timing};
-use crate::estimation::{Ekf, EkfParams};
+use crate::estimation::EkfParams;
 use crate::geometry::{Pose, Twist};
+use crate::localizer::Localizer;
 use crate::metrics::{self, TrialMetrics};
 use crate::orchard::{Orchard, Path, PathSpec, Segment};
 use crate::reference::Trajectory;
-use crate::sensors::gnss::{GnssReading, LocalFrame};
+
 use crate::sim::{PlantKind, PlatformParams, Terrain, TerrainKind};
 use crate::world::{Clock, SensorFault, SimWorld, World};
 use serde::{Deserialize, Serialize};
@@ -172,23 +173,14 @@ pub struct TrialRunner<W: World = SimWorld> {
     timing: Timing,
     period_ms: u64,
     world: W,
-    /// Body speed from the last wheel odometry [m/s], to tell a stopped robot.
-    odom_v: f64,
-    frame: LocalFrame,
-    ekf: Ekf,
+    /// The EKF and its measurements.
+    loc: Localizer,
     fence: (f64, f64, f64, f64),
     k: u64,
     steps: u64,
     command: Twist,
     last_command_t: f64,
     last_out: Option<crate::control::ControlOutput>,
-    /// The last GNSS observation, until the next EKF tick.
-    pending_gnss: Option<GnssReading>,
-    fix: u8,
-    last_fix_t: f64,
-    next_ekf: f64,
-    last_ekf: f64,
-    ekf_ticks: u64,
     control_ran: bool,
     estop: bool,
     stall_controller: bool,
@@ -199,9 +191,13 @@ pub struct TrialRunner<W: World = SimWorld> {
 /// The mock robot of `cfg` at the start of `path`: plant, terrain over the
 /// orchard, sensors and a simulated clock, in the orchard's frame.
 pub fn sim_world(cfg: &TrialConfig, path: &Path) -> SimWorld {
+    sim_world_at(cfg, path.samples[0].pose())
+}
+
+/// The mock robot of `cfg`, standing at `start`.
+pub fn sim_world_at(cfg: &TrialConfig, start: Pose) -> SimWorld {
     let (x0, x1, y0, y1) = cfg.orchard.extent();
     let terrain = Terrain::orchard_with(cfg.terrain, cfg.seed, (x0 - 5.0, x1 + 5.0, y0 - 5.0, y1 + 5.0), &cfg.disturbance);
-    let start = path.samples[0].pose();
     let track = cfg.odometry_chi * cfg.platform.track;
     let platform = PlatformParams { motor_tau: cfg.platform.motor_tau * cfg.disturbance.actuator_lag, ..cfg.platform.clone() };
     let mut w = SimWorld::new(cfg.seed, cfg.plant, platform, start, terrain, cfg.orchard.frame(), track);
@@ -228,13 +224,17 @@ impl TrialRunner<SimWorld> {
 impl<W: World> TrialRunner<W> {
     /// The onboard loop of `cfg` on `path` in `world`, which is at time 0.
     pub fn with_world(cfg: TrialConfig, path: std::sync::Arc<Path>, world: W) -> Result<Self, ParamError> {
+        let loc = Localizer::new(cfg.ekf.clone(), cfg.orchard.frame(), path.samples[0].pose());
+        Self::with_localizer(cfg, path, world, loc)
+    }
+
+    /// The onboard loop of `cfg` on `path` in `world` (at time 0), its EKF
+    /// starting from `loc` (the robot's estimate when the trial begins).
+    pub fn with_localizer(cfg: TrialConfig, path: std::sync::Arc<Path>, world: W, loc: Localizer) -> Result<Self, ParamError> {
         let controller: Box<dyn Controller> = build(&cfg.controller)?;
         let timing = cfg.controller.timing();
         let period_ms = ((timing.period_s * 1000.0).round() as u64).max(1);
         let (x0, x1, y0, y1) = cfg.orchard.extent();
-        let start = path.samples[0].pose();
-        let frame = cfg.orchard.frame();
-        let ekf = Ekf::new(cfg.ekf.clone(), start);
         let m = cfg.safety.geofence_margin_m;
         // The fence covers the trees and the path, plus the margin.
         let (mut fx0, mut fx1, mut fy0, mut fy1) = (x0, x1, y0, y1);
@@ -249,21 +249,13 @@ impl<W: World> TrialRunner<W> {
             timing,
             period_ms,
             world,
-            odom_v: 0.0,
-            frame,
-            ekf,
+            loc,
             fence: (fx0 - m, fx1 + m, fy0 - m, fy1 + m),
             k: 0,
             steps,
             command: Twist::ZERO,
             last_command_t: 0.0,
             last_out: None,
-            pending_gnss: None,
-            fix: 4,
-            last_fix_t: 0.0,
-            next_ekf: 0.0,
-            last_ekf: 0.0,
-            ekf_ticks: 0,
             control_ran: false,
             estop: false,
             stall_controller: false,
@@ -303,15 +295,7 @@ impl<W: World> TrialRunner<W> {
         let k = self.k;
         let motor = (k / 40 + 1) * 40;
         let control = (k / self.period_ms + 1) * self.period_ms;
-        let due = |k: u64| k as f64 * 1e-3 + 1e-9 >= self.next_ekf;
-        let mut ekf = ((self.next_ekf - 1e-9) * 1000.0).ceil().max(0.0) as u64;
-        while ekf > 0 && due(ekf - 1) {
-            ekf -= 1;
-        }
-        while !due(ekf) {
-            ekf += 1;
-        }
-        motor.min(control).min(ekf.max(k + 1))
+        motor.min(control).min(self.loc.next_tick_k(k))
     }
 
     /// Fraction of the trial done.
@@ -321,7 +305,7 @@ impl<W: World> TrialRunner<W> {
 
     pub fn is_done(&self) -> bool {
         // After a stop, done once the wheels stand still (by odometry, not truth).
-        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.odom_v.abs() < 1e-3
+        self.k >= self.steps || self.stopped.is_some_and(|s| s != SafetyStop::Watchdog) && self.loc.odom_v().abs() < 1e-3
     }
 
     /// Latches the e-stop and commands zero at once; every motor tick from
@@ -348,19 +332,33 @@ impl<W: World> TrialRunner<W> {
 
     /// The EKF's pose predicted from its last 14 Hz tick to the current time.
     fn estimate_now(&self) -> Pose {
-        self.ekf.pose_ahead(self.k as f64 * 1e-3 - self.last_ekf)
+        self.loc.pose_at(self.k as f64 * 1e-3)
     }
 
     /// The EKF's state at its last 14 Hz tick, and how many ticks it has run
     /// (to publish each once).
     pub fn estimate(&self) -> Estimate {
-        let c = self.ekf.pose_covariance();
-        Estimate { ticks: self.ekf_ticks, pose: self.ekf.pose(), twist: self.ekf.twist(), var_xy: 0.5 * (c[(0, 0)] + c[(1, 1)]), var_yaw: c[(2, 2)] }
+        self.loc.estimate()
     }
 
     /// The latest estimate and fix quality (for live status).
     pub fn live(&self) -> (Pose, u8) {
-        (self.estimate_now(), self.fix)
+        (self.estimate_now(), self.loc.fix())
+    }
+
+    /// What the robot senses now.
+    pub fn sensing(&self) -> crate::localizer::Sensing {
+        self.loc.sensing(self.time())
+    }
+
+    /// The localizer, to carry the robot's estimate past the trial.
+    pub fn localizer(&self) -> &Localizer {
+        &self.loc
+    }
+
+    /// The simulator's truth now (None for a real robot).
+    pub fn ground_truth(&self) -> Option<crate::world::GroundTruth> {
+        self.world.ground_truth()
     }
 
     pub fn records(&self) -> &[TickRecord] {
@@ -384,49 +382,7 @@ impl<W: World> TrialRunner<W> {
     fn step_ms(&mut self) {
         let k = self.k;
         let t = k as f64 * 1e-3;
-        if let Some(g) = self.world.gnss() {
-            self.pending_gnss = Some(g);
-        }
-        let ekf_dt = 1.0 / EKF_RATE_HZ;
-        if t + 1e-9 >= self.next_ekf {
-            // Measurements in the order of their time of validity, as
-            // robot_localization does: a fix from between two ticks is applied
-            // at its own time (predict to it, correct, predict on), not as if it
-            // were current, which would lag it by up to 1/14 s (6 cm at 0.85 m/s).
-            let mut now = self.last_ekf;
-            if let Some(g) = self.pending_gnss.take() {
-                // A reading stamped in the future (a peer's clock ahead) is applied now.
-                let t_fix = g.t.min(t);
-                if t_fix > now {
-                    self.ekf.predict(t_fix - now);
-                    now = t_fix;
-                }
-                match g.observation.to_map(&self.frame) {
-                    Ok(f) => {
-                        self.fix = f.quality;
-                        self.last_fix_t = t_fix.max(self.last_fix_t);
-                        self.ekf.update_gnss_with(f.x, f.y, f.quality, f.sigma);
-                    }
-                    Err(_) => self.fix = 0,
-                }
-            }
-            if t > now {
-                self.ekf.predict(t - now);
-            }
-            self.last_ekf = t;
-            self.next_ekf += ekf_dt;
-            self.ekf_ticks += 1;
-            if let Some(o) = self.world.odometry(t) {
-                self.odom_v = o.v;
-                self.ekf.update_wheels(o);
-            }
-            if let Some(sample) = self.world.imu(ekf_dt) {
-                self.ekf.update_gyro(sample.yaw_rate);
-                if let Some(yaw) = sample.yaw {
-                    self.ekf.update_yaw(yaw);
-                }
-            }
-        }
+        self.loc.step(&mut self.world, t);
         if k.is_multiple_of(self.period_ms) && !self.stall_controller && self.stopped.is_none_or(|s| s == SafetyStop::Watchdog) {
             let window = self.path.window(t, self.timing.window, self.timing.period_s);
             let out = self.controller.step(t, &self.estimate_now(), &window);
@@ -450,7 +406,7 @@ impl<W: World> TrialRunner<W> {
                 self.stopped.get_or_insert(SafetyStop::Geofence);
             } else if let Some(f) = self.world.sensor_fault(self.cfg.safety.sensor_timeout_s) {
                 self.stopped.get_or_insert(SafetyStop::Sensor(f));
-            } else if t - self.last_fix_t > self.cfg.safety.gnss_loss_s {
+            } else if t - self.loc.last_fix_t() > self.cfg.safety.gnss_loss_s {
                 self.stopped.get_or_insert(SafetyStop::GnssLoss);
             } else if t - self.last_command_t > self.cfg.safety.watchdog_s {
                 self.stopped.get_or_insert(SafetyStop::Watchdog);
@@ -471,7 +427,7 @@ impl<W: World> TrialRunner<W> {
                 reference: self.path.sample(t),
                 command: cmd,
                 segment: if t <= self.path.duration() { self.path.segment_at(t) } else { Segment::Straight },
-                fix: self.fix,
+                fix: self.loc.fix(),
                 control_step: control_ran,
                 status: d.map(|d| d.status).unwrap_or(ControlStatus::Ok),
                 solve_us: d.map(|d| d.solve_time_us).unwrap_or(0.0),

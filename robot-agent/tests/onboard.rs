@@ -47,7 +47,7 @@ fn a_spool_that_cannot_be_written_stops_the_trial_safely() {
     let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
     // Every write to this trial's samples fails with ENOSPC.
     std::os::unix::fs::symlink("/dev/full", d.path().join("trial-5.jsonl")).unwrap();
-    let ob = onboard::spawn(spool.clone(), Robot::Sim, 20.0, false, Arc::new(|| {}));
+    let ob = onboard::spawn(spool.clone(), Robot::sim(), 20.0, false, Arc::new(|| {}));
     ob.tx.send(start(5)).unwrap();
     let r = wait_report(&spool, 10).expect("the trial ends");
     assert_eq!(r.state, TrialState::Failed, "{r:?}");
@@ -61,7 +61,7 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
     for resume in [true, false] {
         let d = dir(if resume { "resume" } else { "interrupt" });
         let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
-        let ob = onboard::spawn(spool.clone(), Robot::Sim, 5.0, false, Arc::new(|| {}));
+        let ob = onboard::spawn(spool.clone(), Robot::sim(), 5.0, false, Arc::new(|| {}));
         ob.tx.send(start(9)).unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
         while spool.lock().unwrap().total(9) < 60 && Instant::now() < deadline {
@@ -72,7 +72,7 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
         let spooled = Spool::open(Some(d.path().into()), 1_000_000).unwrap().total(9);
         assert!(spooled >= 60);
         let spool = Arc::new(Mutex::new(Spool::open(Some(d.path().into()), 1_000_000).unwrap()));
-        let ob = onboard::spawn(spool.clone(), Robot::Sim, 200.0, resume, Arc::new(|| {}));
+        let ob = onboard::spawn(spool.clone(), Robot::sim(), 200.0, resume, Arc::new(|| {}));
         let r = wait_report(&spool, 60).expect("the trial ends");
         if resume {
             assert_eq!(r.state, TrialState::Completed, "{r:?}");
@@ -84,4 +84,34 @@ fn an_agent_restart_resumes_the_trial_or_ends_it_interrupted() {
         }
         drop(ob);
     }
+}
+
+#[test]
+fn the_robot_is_localized_before_between_and_after_trials() {
+    let spool = Arc::new(Mutex::new(Spool::open(None, 1_000_000).unwrap()));
+    let parked = aros_agent::geometry::Pose::new(-3.0, 2.7, 1.2);
+    let ob = onboard::spawn(spool.clone(), Robot::Sim { at: parked }, 50.0, false, Arc::new(|| {}));
+    let live = || ob.live.lock().unwrap().clone();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while live().sensing.is_none_or(|s| s.rtk_fixed_s < 5.0) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Idle, switched on knowing nothing: the fix and the IMU's yaw find it.
+    let l = live();
+    let s = l.sensing.expect("sensing while idle");
+    assert_eq!((l.fix, l.trial_id), (4, None), "{l:?}");
+    assert!(s.rtk_fixed_s >= 5.0 && s.imu_age_s.unwrap() < 0.2 && s.odometry_age_s.unwrap() < 0.2, "{s:?}");
+    let est = aros_agent::geometry::Pose::new(l.x, l.y, l.theta);
+    assert!(est.distance_to(&parked) < 0.1, "idle estimate {est:?}, parked at {parked:?}");
+    // A trial from there: its first record's truth is where the robot was parked.
+    ob.tx.send(start(3)).unwrap();
+    let r = wait_report(&spool, 60).expect("the trial ends");
+    assert!(matches!(r.state, TrialState::Completed | TrialState::Failed), "{r:?}");
+    // After it, the robot stands where the trial left it, still localized.
+    std::thread::sleep(Duration::from_millis(300));
+    let after = live();
+    assert_eq!(after.trial_id, None);
+    assert!(after.sensing.is_some() && after.fix == 4, "{after:?}");
+    assert!(aros_agent::geometry::Pose::new(after.x, after.y, 0.0).distance_to(&parked) > 1.0, "the robot moved in its trial: {after:?}");
+    drop(ob);
 }

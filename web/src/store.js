@@ -29,7 +29,10 @@ export const store = {
 
 /** False for an agent that has not run its estimator yet: it reports
  * zeros at t = 0 and no trial. */
-export const hasEstimate = (live) => !!live && (live.trial_id != null || live.t > 0);
+/** Whether a live status carries a pose worth showing: a trial's, or an
+ * idle robot's once its estimate is within a metre (an agent just switched
+ * on knows nothing until its first fix). */
+export const hasEstimate = (live) => !!live && (live.trial_id != null || live.t > 0 || (live.sensing != null && live.sensing.sigma_xy_m <= 1));
 
 const listeners = new Set();
 

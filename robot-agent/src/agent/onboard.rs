@@ -9,6 +9,12 @@
 //! every motor period), ends the running trial, and refuses new ones until
 //! released; with no trial running it still stops a real base.
 //!
+//! **Between trials** the robot is on standby ([`crate::standby`]): its
+//! EKF runs on its sensors, so its pose, fix and sensors are in every live
+//! status and a real robot's estimate is published, trial or not. A trial
+//! starts from the standby's estimate, and the standby after it from the
+//! trial's; a simulated robot stays where its last trial left it.
+//!
 //! **Restarts.** A trial the spool holds without an end was running when
 //! the agent stopped. With `resume` on a simulated robot (its world is
 //! deterministic for its seed), the trial is replayed to its last spooled
@@ -23,8 +29,11 @@
 
 use crate::agent::robot::Robot;
 use crate::agent::spool::{Spool, COMMIT_INTERVAL};
+use crate::geometry::Pose;
 use crate::link::{LiveStatus, TrialReport, TrialState};
-use crate::orchard::Path;
+use crate::localizer::Localizer;
+use crate::orchard::{Orchard, Path};
+use crate::standby::Standby;
 use crate::tracking::TrackingError;
 use crate::trial::{SafetyStop, TrialConfig, TrialRunner};
 use crate::world::{Clock, World};
@@ -46,6 +55,23 @@ pub enum Command {
 struct Start {
     cfg: TrialConfig,
     path: Path,
+    /// Where the simulated robot stood and the EKF's estimate when the
+    /// trial began (absent: the path's first pose, both).
+    #[serde(default)]
+    at: Option<Pose>,
+    #[serde(default)]
+    estimate: Option<Pose>,
+}
+
+impl Start {
+    /// The trial's world and its runner, the robot and its estimate where
+    /// the start says.
+    fn runner(self, robot: &Robot) -> Result<TrialRunner<Box<dyn World>>, crate::control::ParamError> {
+        let first = self.path.samples[0].pose();
+        let world = robot.world_at(&self.cfg, self.at.unwrap_or(first));
+        let loc = Localizer::new(self.cfg.ekf.clone(), self.cfg.orchard.frame(), self.estimate.unwrap_or(first));
+        TrialRunner::with_localizer(self.cfg, Arc::new(self.path), world, loc)
+    }
 }
 
 /// Handle to the onboard thread.
@@ -82,6 +108,7 @@ impl Drop for Onboard {
 
 fn idle_live() -> LiveStatus {
     LiveStatus {
+        sensing: None,
         x: 0.0,
         y: 0.0,
         theta: 0.0,
@@ -116,8 +143,26 @@ pub fn spawn(spool: Arc<Mutex<Spool>>, robot: Robot, time_scale: f64, resume: bo
             if let Some(w) = &watchdog {
                 w.ready();
             }
-            Loop { rx, live: l, spool: s, current: c, robot, scale: time_scale.max(0.01), on_data, estop: false, cur, last_commit: Instant::now(), watchdog }
-                .run()
+            let orchard = Orchard::simcoe();
+            let standby = cur.is_none().then(|| robot.standby(&orchard, None));
+            Loop {
+                rx,
+                live: l,
+                spool: s,
+                current: c,
+                robot,
+                scale: time_scale.max(0.01),
+                on_data,
+                estop: false,
+                cur,
+                standby,
+                orchard,
+                last_wall: Instant::now(),
+                published: 0,
+                last_commit: Instant::now(),
+                watchdog,
+            }
+            .run()
         })
         .ok();
     Onboard { tx, live, spool, current, thread }
@@ -165,8 +210,7 @@ fn recover(spool: &Mutex<Spool>, robot: &Robot, resume: bool) -> Option<Current>
 /// spooled ones; those past the spool are the trial's continuation and are
 /// pushed from seq `samples` on.
 fn replay(id: i64, robot: &Robot, st: Start, samples: u64) -> Option<Current> {
-    let world = robot.world(&st.cfg, &st.path);
-    let mut runner = TrialRunner::with_world(st.cfg, Arc::new(st.path), world).ok()?;
+    let mut runner = st.runner(robot).ok()?;
     let n = usize::try_from(samples).ok()?;
     while runner.records().len() < n && !runner.is_done() {
         let t = runner.time() + 0.2;
@@ -185,6 +229,13 @@ struct Loop {
     on_data: Arc<dyn Fn() + Send + Sync>,
     estop: bool,
     cur: Option<Current>,
+    /// The robot between trials (None while one runs).
+    standby: Option<Standby<Box<dyn World>>>,
+    /// The orchard of the last trial: the standby's map frame.
+    orchard: Orchard,
+    /// When the standby last advanced, and the EKF ticks it published.
+    last_wall: Instant,
+    published: u64,
     last_commit: Instant,
     /// systemd's notifications, under a unit with `Type=notify`.
     watchdog: Option<crate::agent::watchdog::Notifier>,
@@ -194,10 +245,10 @@ impl Loop {
     /// How long the thread may wait for a command before the loop is due.
     fn wait(&self) -> Duration {
         let poll = Duration::from_millis(20);
-        match &self.cur {
-            Some(c) if c.runner.clock() == Clock::Wall => {
-                Duration::from_secs_f64((c.runner.next_event_time() - c.runner.world_time()).clamp(0.0, poll.as_secs_f64()))
-            }
+        let until = |next: f64, now: f64| Duration::from_secs_f64((next - now).clamp(0.0, poll.as_secs_f64()));
+        match (&self.cur, &self.standby) {
+            (Some(c), _) if c.runner.clock() == Clock::Wall => until(c.runner.next_event_time(), c.runner.world_time()),
+            (None, Some(s)) if s.clock() == Clock::Wall => until(s.next_event_time(), s.world_time()),
             _ => poll,
         }
     }
@@ -267,21 +318,26 @@ impl Loop {
         } else if !self.spool.lock().expect("spool lock").has_room() {
             refuse(&self.spool, "the telemetry spool is full; reconnect to the server to drain it");
         } else {
-            let world = self.robot.world(&cfg, &path);
-            match TrialRunner::with_world(cfg.clone(), path.clone(), world) {
-                Ok(runner) => {
-                    let start = serde_json::to_string(&Start { cfg, path: (*path).clone() }).unwrap_or_default();
-                    match self.spool.lock().expect("spool lock").begin(trial_id, start) {
-                        Ok(()) => {
-                            self.cur = Some(Current { id: trial_id, runner, sent: 0, published: 0, last_wall: Instant::now(), stop_reason: None });
-                            *self.current.lock().expect("current lock") = Some(trial_id);
-                        }
-                        Err(e) => {
-                            self.fault(Some(format!("spool write failed: {e}")));
-                            refuse(&self.spool, &format!("the telemetry spool cannot be written: {e}"));
-                        }
+            // The trial begins where the robot stands, from its estimate.
+            let (at, estimate) = match &self.standby {
+                Some(s) => (s.ground_truth().map(|g| g.pose), Some(s.live().0)),
+                None => (None, None),
+            };
+            let start = Start { cfg: cfg.clone(), path: (*path).clone(), at, estimate };
+            let record = serde_json::to_string(&start).unwrap_or_default();
+            match start.runner(&self.robot) {
+                Ok(runner) => match self.spool.lock().expect("spool lock").begin(trial_id, record) {
+                    Ok(()) => {
+                        self.orchard = cfg.orchard.clone();
+                        self.standby = None;
+                        self.cur = Some(Current { id: trial_id, runner, sent: 0, published: 0, last_wall: Instant::now(), stop_reason: None });
+                        *self.current.lock().expect("current lock") = Some(trial_id);
                     }
-                }
+                    Err(e) => {
+                        self.fault(Some(format!("spool write failed: {e}")));
+                        refuse(&self.spool, &format!("the telemetry spool cannot be written: {e}"));
+                    }
+                },
                 Err(e) => refuse(&self.spool, &e.to_string()),
             }
         }
@@ -323,13 +379,42 @@ impl Loop {
         }
     }
 
+    /// Between trials: the standby's localizer advances, and the live
+    /// status shows where the robot is.
+    fn stand_by(&mut self) {
+        let s = self.standby.get_or_insert_with(|| self.robot.standby(&self.orchard, None));
+        let now = Instant::now();
+        let dt = now.duration_since(self.last_wall).as_secs_f64().min(0.25);
+        self.last_wall = now;
+        let t = match s.clock() {
+            Clock::Wall => s.world_time(),
+            Clock::Simulated => s.time() + dt * self.scale,
+        };
+        s.advance_to(t);
+        let e = s.estimate();
+        if e.ticks > self.published {
+            self.published = e.ticks;
+            self.robot.publish_estimate(&e);
+        }
+        let (pose, fix) = s.live();
+        let sensing = s.sensing();
+        let mut live = self.live.lock().expect("live lock");
+        live.x = pose.x;
+        live.y = pose.y;
+        live.theta = pose.theta;
+        live.fix = fix;
+        live.sensing = Some(sensing);
+        live.estop = self.estop;
+        live.command = [0.0; 2];
+        if self.last_commit.elapsed() >= COMMIT_INTERVAL {
+            let _ = self.spool.lock().expect("spool lock").commit();
+            self.last_commit = Instant::now();
+        }
+    }
+
     fn tick(&mut self) {
         let Some(c) = self.cur.as_mut() else {
-            self.live.lock().expect("live lock").estop = self.estop;
-            if self.last_commit.elapsed() >= COMMIT_INTERVAL {
-                let _ = self.spool.lock().expect("spool lock").commit();
-                self.last_commit = Instant::now();
-            }
+            self.stand_by();
             return;
         };
         let now = Instant::now();
@@ -368,6 +453,7 @@ impl Loop {
                 target: [r.reference.x, r.reference.y, r.reference.theta],
                 fault,
                 health: None,
+                sensing: Some(c.runner.sensing()),
             };
         }
         (self.on_data)();
@@ -381,7 +467,13 @@ impl Loop {
             };
             // The report names the safety stop of any early end (an e-stop's too).
             let stop = c.runner.safety_stop().filter(|_| state != TrialState::Completed);
+            // The robot stands by where the trial left it, its estimate carried on.
+            let at = c.runner.ground_truth().map(|g| g.pose);
+            let loc = c.runner.localizer().carried(c.runner.time());
             self.end(c, state, reason, stop);
+            self.standby = Some(self.robot.standby(&self.orchard, Some((at, loc))));
+            self.last_wall = Instant::now();
+            self.published = 0;
             self.live.lock().expect("live lock").trial_id = None;
             *self.current.lock().expect("current lock") = None;
             (self.on_data)();

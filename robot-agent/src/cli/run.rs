@@ -22,6 +22,8 @@ pub struct RobotArgs {
     pub cmd_vel_stamped: bool,
     /// `nmea+tcp://…` or `nmea+serial://…`.
     pub gnss: Option<String>,
+    /// The simulated robot's parking pose, `X,Y,THETA` (map frame, m and rad).
+    pub initial_pose: Option<String>,
 }
 
 /// What is wrong with the options; each names its flag.
@@ -35,6 +37,10 @@ pub enum RunArgError {
     RealTime(f64),
     #[error("--{0} applies to --robot ros2 only")]
     Ros2Only(&'static str),
+    #[error("--initial-pose applies to --robot sim only: a real robot is where it is")]
+    SimOnly,
+    #[error("--initial-pose `{0}`: expected X,Y,THETA in the map frame (metres, metres, radians), three finite numbers")]
+    InitialPose(String),
     #[error("--ros-domain-id {0}: ROS 2 domains are 0 to 232")]
     Domain(u16),
     #[error("--gnss: {0}")]
@@ -60,6 +66,16 @@ impl RobotArgs {
         Ok(t)
     }
 
+    /// The simulated robot's parking pose (the map's origin when not given).
+    pub fn initial_pose(&self) -> Result<crate::geometry::Pose, RunArgError> {
+        let Some(text) = &self.initial_pose else { return Ok(crate::geometry::Pose::default()) };
+        let v: Vec<f64> = text.split(',').map(|p| p.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| RunArgError::InitialPose(text.clone()))?;
+        match v[..] {
+            [x, y, theta] if v.iter().all(|c| c.is_finite()) => Ok(crate::geometry::Pose::new(x, y, crate::geometry::wrap_angle(theta))),
+            _ => Err(RunArgError::InitialPose(text.clone())),
+        }
+    }
+
     /// Checks every option without touching the network.
     pub fn check(&self) -> Result<(), RunArgError> {
         if !(self.time_scale.is_finite() && (0.01..=1000.0).contains(&self.time_scale)) {
@@ -67,6 +83,7 @@ impl RobotArgs {
         }
         match self.robot.as_str() {
             "sim" => {
+                self.initial_pose()?;
                 let ros = [
                     ("gnss", self.gnss.is_some()),
                     ("remap", !self.remaps.is_empty()),
@@ -79,6 +96,9 @@ impl RobotArgs {
                 }
             }
             "ros2" => {
+                if self.initial_pose.is_some() {
+                    return Err(RunArgError::SimOnly);
+                }
                 if self.time_scale != 1.0 {
                     return Err(RunArgError::RealTime(self.time_scale));
                 }
@@ -98,7 +118,7 @@ impl RobotArgs {
     pub fn robot(&self) -> Result<Robot, RunArgError> {
         self.check()?;
         if self.robot == "sim" {
-            return Ok(Robot::Sim);
+            return Ok(Robot::Sim { at: self.initial_pose()? });
         }
         let gnss = match &self.gnss {
             Some(g) => GnssFeed::Nmea(g.parse()?),
@@ -137,6 +157,14 @@ mod tests {
         assert!(bad_gnss.check().unwrap_err().to_string().starts_with("--gnss"));
         let bad_remap = RobotArgs { remaps: vec!["/odom=/x".into()], ..args("ros2") };
         assert!(bad_remap.check().unwrap_err().to_string().contains("/odom=/x"));
+        let parked = RobotArgs { initial_pose: Some("-3.5, 2.7, 1.25".into()), ..args("sim") };
+        assert!(matches!(parked.robot().unwrap(), Robot::Sim { at } if at.x == -3.5 && at.y == 2.7 && (at.theta - 1.25).abs() < 1e-12));
+        for bad in ["1,2", "1,2,x", "1,2,3,4", "nan,0,0", ""] {
+            let a = RobotArgs { initial_pose: Some(bad.into()), ..args("sim") };
+            assert!(a.check().unwrap_err().to_string().starts_with(&format!("--initial-pose `{bad}`")), "{bad}");
+        }
+        let real = RobotArgs { initial_pose: Some("0,0,0".into()), ..args("ros2") };
+        assert!(real.check().unwrap_err().to_string().contains("--robot sim only"));
         let domain = RobotArgs { domain: Some(300), ..args("ros2") };
         assert!(domain.check().unwrap_err().to_string().contains("--ros-domain-id 300"));
         let stamped = RobotArgs { cmd_vel_stamped: true, remaps: vec!["/cmd_vel:=/diff_drive_controller/cmd_vel".into()], ..args("ros2") };

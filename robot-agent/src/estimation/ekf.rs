@@ -109,6 +109,17 @@ impl Ekf {
         Self { p, x, cov, rejections: 0, last_nis: None }
     }
 
+    /// Starts at `pose` at rest, the position known to `sigma_xy` [m] and the
+    /// heading to `sigma_yaw` [rad] (a robot switched on where nobody
+    /// said: the first fix and IMU yaw then pull it in, not past the gate).
+    pub fn uncertain(p: EkfParams, pose: Pose, sigma_xy: f64, sigma_yaw: f64) -> Self {
+        let mut f = Self::new(p, pose);
+        f.cov[(0, 0)] = sigma_xy * sigma_xy;
+        f.cov[(1, 1)] = sigma_xy * sigma_xy;
+        f.cov[(2, 2)] = sigma_yaw * sigma_yaw;
+        f
+    }
+
     pub fn pose(&self) -> Pose {
         Pose::new(self.x[0], self.x[1], self.x[2])
     }

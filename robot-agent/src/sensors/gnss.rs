@@ -18,6 +18,9 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 /// Simcoe research site (paper Section 2.2).
+/// GGA fix quality 4: RTK fixed.
+pub const FIX_RTK: u8 = FixQuality::RtkFixed as u8;
+
 pub const SIMCOE_LAT: f64 = 42.0 + 51.0 / 60.0 + 30.4562 / 3600.0;
 pub const SIMCOE_LON: f64 = -(80.0 + 15.0 / 60.0 + 56.1024 / 3600.0);
 

@@ -29,6 +29,9 @@ pub struct SimWorld {
     /// not yet acted on, with the step they act at.
     command_delay_ms: u64,
     in_transit: std::collections::VecDeque<(u64, Twist)>,
+    /// The wheels are held (a parked robot): physics is not integrated
+    /// until the next command.
+    held: bool,
 }
 
 impl SimWorld {
@@ -48,6 +51,7 @@ impl SimWorld {
             last_gga: None,
             command_delay_ms: 0,
             in_transit: std::collections::VecDeque::new(),
+            held: false,
         };
         w.epoch();
         w
@@ -76,6 +80,13 @@ impl SimWorld {
         self.command_delay_ms = (delay_s * 1000.0).round().max(0.0) as u64;
     }
 
+    /// Parks the robot: its wheels are held and it stands exactly where it
+    /// is (the plant has no static friction, and would creep on a slope)
+    /// until the next command, while the clock and the sensors run on.
+    pub fn hold(&mut self) {
+        self.held = true;
+    }
+
     /// The receiver's sentence at this instant, if one is due.
     fn epoch(&mut self) {
         if self.k % GNSS_PERIOD_MS == GNSS_PHASE_MS {
@@ -96,6 +107,7 @@ impl SimWorld {
 impl Motors for SimWorld {
     fn command(&mut self, cmd: Twist) {
         // Acted on before the next physics step, after the delay.
+        self.held = false;
         self.in_transit.push_back((self.k + self.command_delay_ms, cmd));
     }
     fn odometry(&mut self, t: f64) -> Option<crate::geometry::Twist> {
@@ -127,7 +139,9 @@ impl World for SimWorld {
                 self.motors.command(cmd);
                 self.in_transit.pop_front();
             }
-            self.motors.advance(1e-3);
+            if !self.held {
+                self.motors.advance(1e-3);
+            }
             self.k += 1;
             self.epoch();
         }

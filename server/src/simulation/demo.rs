@@ -81,7 +81,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
             time_scale,
             spool_dir: Some(spool_root.join(&name)),
             resume: false,
-            robot: aros_agent::agent::robot::Robot::Sim,
+            robot: aros_agent::agent::robot::Robot::sim(),
             security: Default::default(),
         };
         let sd = shutdown.clone();
