@@ -77,7 +77,7 @@ pub struct LiveStatus {
     /// The fix's RTK hold, each sensor's age and the estimate's σ
     /// ([`crate::localizer::Sensing`]); optional on the wire.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sensing: Option<crate::localizer::Sensing>,
+    pub sensing: Option<Box<crate::localizer::Sensing>>,
 }
 
 /// Lifecycle state of a trial as the agent reports it.

@@ -98,7 +98,7 @@ fn the_robot_is_localized_before_between_and_after_trials() {
     }
     // Idle, switched on knowing nothing: the fix and the IMU's yaw find it.
     let l = live();
-    let s = l.sensing.expect("sensing while idle");
+    let s = l.sensing.clone().expect("sensing while idle");
     assert_eq!((l.fix, l.trial_id), (4, None), "{l:?}");
     assert!(s.rtk_fixed_s >= 5.0 && s.imu_age_s.unwrap() < 0.2 && s.odometry_age_s.unwrap() < 0.2, "{s:?}");
     let est = aros_agent::geometry::Pose::new(l.x, l.y, l.theta);

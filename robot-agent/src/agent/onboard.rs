@@ -403,7 +403,7 @@ impl Loop {
         live.y = pose.y;
         live.theta = pose.theta;
         live.fix = fix;
-        live.sensing = Some(sensing);
+        live.sensing = Some(Box::new(sensing));
         live.estop = self.estop;
         live.command = [0.0; 2];
         if self.last_commit.elapsed() >= COMMIT_INTERVAL {
@@ -453,7 +453,7 @@ impl Loop {
                 target: [r.reference.x, r.reference.y, r.reference.theta],
                 fault,
                 health: None,
-                sensing: Some(c.runner.sensing()),
+                sensing: Some(Box::new(c.runner.sensing())),
             };
         }
         (self.on_data)();
