@@ -46,6 +46,7 @@ async fn trial_via_rest_runs_onboard_and_matches_the_agents_own_metrics() {
             .await;
     assert_eq!(code, 422, "{e}");
     assert!(e["message"].as_str().unwrap().contains("limits.v_max"), "{e}");
+    wait_ready(port, robot, short).await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -60,8 +61,10 @@ async fn trial_via_rest_runs_onboard_and_matches_the_agents_own_metrics() {
         &mut |_| {},
     )
     .unwrap();
-    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
-    assert_eq!(stored, local.metrics, "server-side metrics from stored telemetry equal the agent's");
+    // The server's metrics, from stored telemetry, are the run's: the same
+    // as a local run from the path's start, up to the robot's own estimate
+    // of where it stood.
+    assert_metrics_close(&done["metrics"], &serde_json::to_value(local.metrics).unwrap(), 0.02);
     let seqs = csv_seqs(port, id).await;
     assert_eq!(seqs.iter().map(|s| s.0).collect::<Vec<_>>(), (0..local.records.len() as u64).collect::<Vec<_>>());
 }
@@ -73,6 +76,7 @@ async fn estop_stops_the_run_and_latches_until_released() {
     let _s = server(&dir.join("aros.db"), port, 1, 50.0);
     let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
+    wait_ready(port, robot, 1).await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 1, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -90,8 +94,19 @@ async fn estop_stops_the_run_and_latches_until_released() {
     assert_eq!(code, 409, "an e-stopped robot refuses trials");
     let (code, _) = call(port, "POST", &format!("/api/v1/robots/{robot}/release"), None).await;
     assert_eq!(code, 200);
-    let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
+    // Released, but stopped metres down path 1: not at path 2's start.
+    let (code, e) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
+    assert_eq!((code, e["error"].as_str()), (409, Some("not_ready")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("from the path's start (limit 0.5 m)"), "{e}");
+    let pos = e["readiness"]["checks"].as_array().unwrap().iter().find(|c| c["check"] == "start_position").unwrap().clone();
+    assert!(pos["pass"] == false && pos["value"].as_f64().unwrap() > 1.0, "{pos}");
+    // Forced, it starts, and the audit log says so.
+    let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd", "force": true}))).await;
     assert_eq!(code, 201, "{t2}");
+    let (_, log) = call(port, "GET", "/api/v1/audit", None).await;
+    let forced = log.as_array().unwrap().iter().find(|a| a["action"] == "trial_force").expect("a trial_force entry").clone();
+    assert_eq!(forced["trial_id"], t2["id"]);
+    assert!(forced["detail"].as_str().unwrap().contains("from the path's start"), "{forced}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -108,6 +123,7 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     assert_eq!(code, 201, "{p}");
     let _agent = external_agent(port, r["token"].as_str().unwrap(), &dir.join("spool"), "40");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    wait_ready(port, robot, p["id"].as_i64().unwrap()).await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -138,8 +154,7 @@ async fn assert_completed_as_uninterrupted(port: u16, id: i64, kind: ControllerK
     assert_eq!(seqs.len(), local.records.len(), "no sample lost, none duplicated");
     assert!(seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "no gap");
     assert!(seqs.windows(2).all(|w| w[1].1 > w[0].1), "time increases");
-    let stored: aros_agent::metrics::TrialMetrics = serde_json::from_value(done["metrics"].clone()).unwrap();
-    assert_eq!(stored, local.metrics, "the stored trial is the uninterrupted one");
+    assert_metrics_close(&done["metrics"], &serde_json::to_value(local.metrics).unwrap(), 0.02);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -170,6 +185,7 @@ async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
     assert_eq!(closed, Some(4001));
     let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
     ws.send(Message::Text(json!({"type": "auth", "token": TOKEN}).to_string().into())).await.unwrap();
+    wait_ready(port, 1, 2).await;
     let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": 1, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201);
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -208,6 +224,7 @@ async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing(
     assert_eq!(code, 201, "{p}");
     let mut agent = external_agent(port, &token, &spool, "8");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    wait_ready(port, robot, p["id"].as_i64().unwrap()).await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -251,6 +268,7 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     let mut srv = server(&db, port, 1, 20.0);
     let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
+    wait_ready(port, robot, 2).await;
     let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -273,6 +291,8 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     let seqs = csv_seqs(port, id).await;
     assert!(seqs.len() > 200 && seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "every spooled sample, once, in order");
     wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
+    // The restarted demo agent is parked at its pose again, at path 2's start.
+    wait_ready(port, robot, 2).await;
     let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201, "the robot is not left busy: {t2}");
 }

@@ -171,9 +171,20 @@ impl Rig {
         self.agent = spawn_agent(self.port, &self.token, self.domain, &self.dir, &self.agent_extra);
     }
 
+    /// A trial once the robot passes its readiness checks (the base stands
+    /// at the path's start; its RTK fix has to hold 5 s first).
     async fn start_trial(&self, controller: &str) -> i64 {
-        let (code, t) =
-            call(self.port, "POST", "/api/v1/trials", Some(json!({"robot_id": self.robot, "path_id": self.path_id, "controller": controller}))).await;
+        wait_ready(self.port, self.robot, self.path_id).await;
+        self.post_trial(json!({"robot_id": self.robot, "path_id": self.path_id, "controller": controller})).await
+    }
+
+    /// A trial wherever the base is now (`"force": true`).
+    async fn start_trial_forced(&self, controller: &str) -> i64 {
+        self.post_trial(json!({"robot_id": self.robot, "path_id": self.path_id, "controller": controller, "force": true})).await
+    }
+
+    async fn post_trial(&self, body: Value) -> i64 {
+        let (code, t) = call(self.port, "POST", "/api/v1/trials", Some(body)).await;
         assert_eq!(code, 201, "{t}");
         t["id"].as_i64().unwrap()
     }
@@ -246,8 +257,9 @@ async fn an_estop_through_rest_reaches_the_base_as_a_zero_twist() {
     let remap = format!("/cmd_vel:={topic}");
     let mut rig = Rig::start("estop", domain(1), 300.0, &["--stamped", "--cmd-topic", topic], &["--cmd-vel-stamped", "-r", &remap]).await;
     let mut latencies = Vec::new();
-    for _ in 0..presses {
-        let id = rig.start_trial("pd").await;
+    for press in 0..presses {
+        // After the first e-stop the base stands where it stopped, off the start.
+        let id = if press == 0 { rig.start_trial("pd").await } else { rig.start_trial_forced("pd").await };
         // Wait until the base is being driven.
         rig.base.wait_until(Duration::from_secs(20), "a moving command", |l| l.last_cmd().is_some_and(|c| c.1.abs() > 0.05));
         let pressed = unix_now();

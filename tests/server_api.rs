@@ -112,6 +112,7 @@ async fn auth_is_required_and_roles_are_enforced() {
         "/api/v1/paths/{id}",
         "/api/v1/robots",
         "/api/v1/robots/{id}",
+        "/api/v1/robots/{id}/readiness",
         "/api/v1/robots/{id}/estop",
         "/api/v1/robots/{id}/release",
         "/api/v1/trials",
@@ -480,4 +481,52 @@ async fn a_geojson_orchard_elsewhere_gets_its_own_frame_path_and_simulation() {
     };
     assert_eq!(t["status"], "completed", "{t}");
     assert!(t["metrics"]["rmse"]["sum"].as_f64().unwrap() < 1.0, "it tracks its path: {}", t["metrics"]["rmse"]);
+}
+
+/// A robot's settings are its readiness limits: changed by name, checked
+/// like every parameter, audited; the readiness answer of a robot that
+/// never connected names every check it fails.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robot_settings_are_validated_and_set_the_readiness_limits() {
+    let s = start().await;
+    let (code, r) = s.op("POST", "/api/v1/robots", Some(json!({"name": "row-3"}))).await;
+    assert_eq!(code, 201, "{r}");
+    let id = r["id"].as_i64().unwrap();
+    let (_, robot) = s.op("GET", &format!("/api/v1/robots/{id}"), None).await;
+    assert_eq!(robot["settings"]["start_tolerance_m"], 0.5);
+    assert_eq!(robot["settings"]["rtk_hold_s"], 5.0);
+    // Out of range is 422, an unknown name a 400 (the body does not parse); each names the field.
+    for (body, field, status) in [
+        (json!({"settings": {"start_tolerance_m": -1.0}}), "start_tolerance_m", 422),
+        (json!({"settings": {"min_battery": 2.0}}), "min_battery", 422),
+        (json!({"settings": {"start_tolerance": 1.0}}), "start_tolerance", 400),
+    ] {
+        let (code, e) = s.op("PATCH", &format!("/api/v1/robots/{id}"), Some(body.clone())).await;
+        assert_eq!(code, status, "{body}: {e}");
+        assert!(e["message"].as_str().unwrap().contains(field), "{body}: {e}");
+    }
+    let (code, robot) = s.op("PATCH", &format!("/api/v1/robots/{id}"), Some(json!({"settings": {"start_tolerance_m": 1.5, "rtk_hold_s": 2.0}}))).await;
+    assert_eq!(code, 200, "{robot}");
+    assert_eq!((robot["settings"]["start_tolerance_m"].as_f64(), robot["settings"]["rtk_hold_s"].as_f64()), (Some(1.5), Some(2.0)));
+    assert_eq!(robot["settings"]["start_tolerance_deg"], 15.0, "the others keep theirs");
+    let (code, _) = s.op("PATCH", "/api/v1/robots/999", Some(json!({"settings": {}}))).await;
+    assert_eq!(code, 404);
+    let (_, paths) = s.op("GET", "/api/v1/paths", None).await;
+    let (_, o) = s.op("POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": aros_agent::orchard::Orchard::simcoe().rows}))).await;
+    let path = match paths.as_array().and_then(|a| a.first()) {
+        Some(p) => p["id"].as_i64().unwrap(),
+        None => s.op("POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 60.0}}))).await.1["id"].as_i64().unwrap(),
+    };
+    let (code, ready) = s.op("GET", &format!("/api/v1/robots/{id}/readiness?path_id={path}"), None).await;
+    assert_eq!(code, 200, "{ready}");
+    assert_eq!(ready["ready"], false);
+    let failing: Vec<&str> = ready["checks"].as_array().unwrap().iter().filter(|c| c["pass"] == false).map(|c| c["check"].as_str().unwrap()).collect();
+    assert!(failing.contains(&"link") && failing.contains(&"rtk_fix") && failing.contains(&"start_position"), "{ready}");
+    let pos = ready["checks"].as_array().unwrap().iter().find(|c| c["check"] == "start_position").unwrap();
+    assert!(pos["message"].as_str().unwrap().contains("no status from the robot yet"), "{pos}");
+    let (code, e) = s.op("GET", &format!("/api/v1/robots/{id}/readiness?path_id=999"), None).await;
+    assert_eq!(code, 404, "{e}");
+    let (_, log) = s.op("GET", "/api/v1/audit", None).await;
+    let set = log.as_array().unwrap().iter().find(|a| a["action"] == "robot_settings").expect("audited").clone();
+    assert!(set["detail"].as_str().unwrap().contains("start_tolerance_m = 1.5"), "{set}");
 }

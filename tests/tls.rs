@@ -172,6 +172,7 @@ async fn a_trial_runs_over_tls_and_survives_a_certificate_renewal() {
 
     let _agent = agent(port, &ca_file, &token_file, "tls-1", &dir);
     https.wait(&format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
+    https.wait(&format!("/api/v1/robots/{robot}/readiness?path_id={}", p["id"]), Duration::from_secs(30), |v| v["ready"] == true).await;
     let (code, t) = https.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "pd", "seed": 2}))).await;
     assert_eq!(code, 201, "{t}");
     let id = t["id"].as_i64().unwrap();
@@ -296,6 +297,7 @@ async fn a_trial_runs_through_the_documented_nginx_proxy() {
     let connector = tokio_tungstenite::Connector::Rustls(trusting(&ca));
     let (mut live, _) = tokio_tungstenite::connect_async_tls_with_config(req, None, false, Some(connector)).await.expect("the live socket through nginx");
 
+    https.wait(&format!("/api/v1/robots/{robot}/readiness?path_id={}", p["id"]), Duration::from_secs(30), |v| v["ready"] == true).await;
     let (code, t) = https.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 4}))).await;
     assert_eq!(code, 201, "{t}");
     let mut statuses = 0;

@@ -35,8 +35,10 @@ pub mod motors;
 pub mod names;
 pub mod ocp;
 pub mod orchard;
+pub mod readiness;
 pub mod record;
 pub mod reference;
+pub mod robot_settings;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod sensors;

@@ -34,6 +34,10 @@ pub enum Action {
     TokenIssue,
     TokenRevoke,
     RobotRegister,
+    /// A robot's settings changed.
+    RobotSettings,
+    /// A trial started on a robot that was not ready (`"force": true`).
+    TrialForce,
     /// A robot's health crossed a threshold (`aros_agent::health`).
     HealthWarning,
     /// It is back within every threshold it had crossed.
@@ -62,6 +66,8 @@ impl Action {
             Action::TokenIssue => "token_issue",
             Action::TokenRevoke => "token_revoke",
             Action::RobotRegister => "robot_register",
+            Action::RobotSettings => "robot_settings",
+            Action::TrialForce => "trial_force",
             Action::HealthWarning => "health_warning",
             Action::HealthClear => "health_clear",
         }

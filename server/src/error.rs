@@ -35,6 +35,9 @@ pub enum ApiError {
     /// Another status with its text, for rejections from outside the handlers.
     #[error("{1}")]
     Status(StatusCode, String),
+    /// The robot is not ready for the trial (409), every failing check named.
+    #[error("robot {0} is not ready: {failures}; start it with \"force\": true to override", failures = .1.failures())]
+    NotReady(String, Box<aros_agent::readiness::Readiness>),
 }
 
 impl ApiError {
@@ -52,6 +55,7 @@ impl ApiError {
             Self::Busy(..) => (StatusCode::SERVICE_UNAVAILABLE, "busy"),
             Self::TooMany(..) => (StatusCode::TOO_MANY_REQUESTS, "too_many_requests"),
             Self::Status(s, _) => (*s, status_code_name(*s)),
+            Self::NotReady(..) => (StatusCode::CONFLICT, "not_ready"),
         }
     }
 }
@@ -60,27 +64,34 @@ impl ApiError {
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct ErrorBody {
     /// A stable code: `bad_request`, `invalid`, `unauthorized`, `forbidden`,
-    /// `not_found`, `method_not_allowed`, `conflict`, `too_large`,
-    /// `unavailable`, `busy`, …
+    /// `not_found`, `method_not_allowed`, `conflict`, `not_ready`,
+    /// `too_large`, `unavailable`, `busy`, …
     pub error: String,
     /// What is wrong, naming the field when there is one.
     pub message: String,
     /// The request field the message is about.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
+    /// With `not_ready`: every readiness check, failing or not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub readiness: Option<aros_agent::readiness::Readiness>,
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.parts();
         let message = self.to_string();
-        let field = field_of(&message);
+        let field = if matches!(self, Self::NotReady(..)) { None } else { field_of(&message) };
         // A refusal of the request (4xx) is the client's business; the
         // service's own trouble (5xx: storage, a queue full) is logged.
         if status.is_server_error() {
             tracing::warn!(status = status.as_u16(), code, message = %message, "request not served");
         }
-        let mut res = (status, Json(ErrorBody { error: code.to_string(), message, field })).into_response();
+        let readiness = match &self {
+            Self::NotReady(_, r) => Some((**r).clone()),
+            _ => None,
+        };
+        let mut res = (status, Json(ErrorBody { error: code.to_string(), message, field, readiness })).into_response();
         match self {
             Self::Busy(secs, _) | Self::TooMany(secs, _) => {
                 res.headers_mut().insert(axum::http::header::RETRY_AFTER, secs.into());

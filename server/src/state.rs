@@ -63,6 +63,9 @@ pub struct AppState {
     pub known: KnownCredentials,
     /// Failed sign-ins per account and address.
     pub throttle: Arc<crate::throttle::Throttle>,
+    /// The latest live status of each robot linked here (the database
+    /// holds it too, written at most once per status period).
+    pub statuses: Arc<Mutex<HashMap<i64, aros_agent::link::LiveStatus>>>,
 }
 
 /// How long a safety command waits for another replica to take it before
@@ -97,6 +100,7 @@ impl AppState {
             latches,
             known: KnownCredentials::default(),
             throttle: Arc::default(),
+            statuses: Arc::default(),
         };
         if let Some(rx) = incoming {
             tokio::spawn(st.clone().relayed(rx));

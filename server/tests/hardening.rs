@@ -86,6 +86,18 @@ impl Server {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
+    /// Waits (at most 20 s) until the robot passes its readiness checks for `path`.
+    async fn wait_ready(&self, robot: i64, path: i64) {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            let (_, r) = self.call("GET", &format!("/api/v1/robots/{robot}/readiness?path_id={path}"), None).await;
+            if r["ready"] == true {
+                return;
+            }
+            assert!(Instant::now() < deadline, "robot {robot} ready: {r}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
     async fn robot(&self, name: &str) -> (i64, String) {
         let (code, r) = self.call("POST", "/api/v1/robots", Some(json!({"name": name}))).await;
         assert_eq!(code, 201, "{r}");
@@ -189,7 +201,7 @@ async fn wait_status(s: &Server, trial: i64, secs: u64, pred: impl Fn(&Value) ->
 async fn robot_trial(s: &Server, token: &str, robot: i64, path: i64) -> (i64, Ws) {
     let mut ws = agent(s.port, token, Some(vec![])).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
-    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd", "force": true}))).await;
     assert_eq!(code, 201, "{t}");
     let start = until(&mut ws, "start_trial", 5).await.expect("start_trial reaches the agent");
     assert_eq!(start["trial_id"], t["id"]);
@@ -269,7 +281,7 @@ async fn hello_reconciles_trials_the_agent_no_longer_holds() {
     let t = wait_status(&s, trial, 5, |t| t["status"] == "interrupted").await;
     assert_eq!(t["status"], "interrupted", "{t}");
     assert!(t["error"].as_str().unwrap().contains("without this trial"), "{t}");
-    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd", "force": true}))).await;
     assert_eq!(code, 201, "the robot is free again: {v}");
 }
 
@@ -286,12 +298,12 @@ async fn a_trial_started_as_an_agent_connects_is_not_ended_by_its_hello() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, r) = s.call("GET", &format!("/api/v1/robots/{robot}"), None).await;
     assert_eq!(r["link"], "offline", "no hello yet: {r}");
-    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    let (code, v) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd", "force": true}))).await;
     assert_eq!(code, 409, "{v}");
     assert!(v["message"].as_str().unwrap().contains("offline"), "{v}");
     send_hello(&mut ws, Some(vec![])).await;
     s.wait_online(robot, "after its hello").await;
-    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+    let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd", "force": true}))).await;
     assert_eq!(code, 201, "{t}");
     assert_eq!(until(&mut ws, "start_trial", 5).await.expect("start_trial reaches the agent")["trial_id"], t["id"]);
     let trial = t["id"].as_i64().unwrap();
@@ -670,7 +682,7 @@ async fn ended_is_sent_only_to_agents_that_ask_for_it() {
         let hello = json!({"type": "hello", "protocol": 1, "robot": "x", "capabilities": {"controllers": [], "motors": "sim", "time_scale": 1.0, "features": features}});
         ws.send(Message::Text(hello.to_string().into())).await.unwrap();
         tokio::time::sleep(Duration::from_millis(100)).await;
-        let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
+        let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd", "force": true}))).await;
         assert_eq!(code, 201, "{t}");
         let trial = t["id"].as_i64().unwrap();
         ws.send(telemetry(trial, 0..3)).await.unwrap();
@@ -1087,6 +1099,8 @@ async fn the_agent_resends_what_the_database_refused_without_reconnecting() {
             .unwrap(),
     );
     s.wait_online(robot, "once the agent runs").await;
+    // Parked at the path's start; its RTK fix has to hold 5 s first.
+    s.wait_ready(robot, path).await;
     let (code, t) = s.call("POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     let trial = t["id"].as_i64().unwrap();

@@ -145,7 +145,7 @@ proptest! {
             let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
             ws.send(Message::Text(json!({"type": "hello", "protocol": 1, "robot": "fuzz", "capabilities": {"controllers": [], "motors": "sim", "time_scale": 1.0}}).to_string().into())).await.unwrap();
             tokio::time::sleep(Duration::from_millis(50)).await;
-            let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "pd"}))).await;
+            let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "pd", "force": true}))).await;
             assert_eq!(code, 201, "{t}");
             let trial = t["id"].as_i64().unwrap();
             let mut sent = BTreeSet::new();

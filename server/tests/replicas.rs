@@ -66,6 +66,8 @@ async fn an_operator_on_one_replica_runs_watches_and_estops_a_robot_held_by_anot
 
     // B's live socket, then a trial started on B.
     let mut live = socket(b, "/api/v1/live", TOKEN).await;
+    // The demo robot is parked at the path's start: ready once its RTK fix has held.
+    wait_for(b, &format!("/api/v1/robots/{robot}/readiness?path_id=2"), Duration::from_secs(30), |v| v["ready"] == true).await;
     let (code, t) = call(b, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201, "{t}");
     let trial = t["id"].as_i64().unwrap();

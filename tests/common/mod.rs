@@ -197,3 +197,40 @@ pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config
         metrics_listen: None,
     }
 }
+
+/// Waits (at most 30 s) until `robot` passes its readiness checks for
+/// `path` (a parked robot's RTK fix must hold `rtk_hold_s` first).
+#[allow(dead_code)]
+pub async fn wait_ready(port: u16, robot: i64, path: i64) -> Value {
+    wait_for(port, &format!("/api/v1/robots/{robot}/readiness?path_id={path}"), Duration::from_secs(30), |v| v["ready"] == true).await
+}
+
+/// Two trials' metrics, number by number, within `rel` of each other (and
+/// 1 mm / 1 mrad absolute): a robot's trial begins from its own EKF
+/// estimate, a few millimetres from the path's start where a fresh local
+/// run begins, so the two agree closely but not to the last bit.
+#[allow(dead_code)]
+pub fn assert_metrics_close(stored: &Value, local: &Value, rel: f64) {
+    fn walk(a: &Value, b: &Value, at: &str, rel: f64) {
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                assert_eq!(x.len(), y.len(), "{at}: {a} vs {b}");
+                for (k, v) in x {
+                    walk(v, &y[k], &format!("{at}.{k}"), rel);
+                }
+            }
+            (Value::Array(x), Value::Array(y)) => {
+                assert_eq!(x.len(), y.len(), "{at}");
+                for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                    walk(p, q, &format!("{at}[{i}]"), rel);
+                }
+            }
+            (Value::Number(p), Value::Number(q)) => {
+                let (p, q) = (p.as_f64().unwrap(), q.as_f64().unwrap());
+                assert!((p - q).abs() <= 1e-3 + rel * q.abs().max(p.abs()), "{at}: stored {p}, local {q}");
+            }
+            _ => assert_eq!(a, b, "{at}"),
+        }
+    }
+    walk(stored, local, "metrics", rel);
+}

@@ -258,6 +258,12 @@ test('e-stop latches every robot in a banner announced as an alert, zeroes the c
   await shot('fleet-estop');
   await page.goto(`${srv.base}/#/start`);
   await page.selectOption('#robot', await optionValue('#robot', 'demo-1'));
+  // The checklist names the latch, and the button says why it is disabled.
+  await page.locator('[data-testid="readiness"] li[data-check="estop"][data-pass="false"]').waitFor();
+  await page.locator('[data-testid="why-disabled"]').getByText('e-stop latched').waitFor();
+  assert.ok(await page.locator('#start-trial').isDisabled(), 'no start while e-stopped');
+  // Overriding readiness does not override the latch: the server refuses.
+  await page.check('#force');
   await page.click('#start-trial');
   await page.locator('[data-error-for="robot_id"]').getByText('robot demo-1 is e-stopped').waitFor();
   // Release all, two presses; the armed button meets WCAG AA contrast.
@@ -317,6 +323,17 @@ test('a running trial stops from its live view', async () => {
   await page.goto(`${srv.base}/#/start?controller=clf`);
   await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
   await page.locator('fieldset[data-controller="clf"]').waitFor();
+  // demo-2 is parked in the headland: the checklist fails its pose and
+  // heading with their values, and the button says so.
+  const pos = page.locator('[data-testid="readiness"] li[data-check="start_position"]');
+  await pos.and(page.locator('[data-pass="false"]')).waitFor();
+  assert.match(await pos.textContent(), /pose \d+\.\d\d m from the path's start \(limit 0\.5 m\)/);
+  await page.locator('[data-testid="readiness"] li[data-check="rtk_fix"][data-pass="true"]').waitFor();
+  await page.locator('[data-testid="why-disabled"]').getByText("from the path's start").waitFor();
+  assert.ok(await page.locator('#start-trial').isDisabled(), 'no start off the start');
+  await shot('start-readiness');
+  // An operator may override it; the forced start is in the audit log.
+  await page.check('#force');
   await page.click('#start-trial');
   await page.waitForURL(/#\/live\/\d+/);
   const id = Number(/live\/(\d+)/.exec(page.url())[1]);
@@ -327,6 +344,11 @@ test('a running trial stops from its live view', async () => {
   const t = (await srv.api('GET', `/trials/${id}`)).body;
   assert.equal(t.status, 'stopped');
   assert.equal(t.controller, 'clf');
+  const audit = (await srv.api('GET', '/audit')).body;
+  assert.ok(
+    audit.some((a) => a.action === 'trial_force' && a.trial_id === id),
+    'the forced start is audited',
+  );
 });
 
 test('a two-seed simulation batch lands on a comparison with the paper beside ours, mean ± σ, linked zoom and figure export', async () => {

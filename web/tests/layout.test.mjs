@@ -56,7 +56,8 @@ before(async () => {
   await until(async () => (await srv.api('GET', '/robots')).body.every((r) => r.link === 'online'), 30000, 'the demo fleet online');
   const running = await until(
     async () => {
-      const r = await srv.api('POST', '/trials', { robot_id: robots[robots.length - 1].id, path_id: longest.id, controller: 'pd' });
+      // Parked in the headland, away from the path's start: forced.
+      const r = await srv.api('POST', '/trials', { robot_id: robots[robots.length - 1].id, path_id: longest.id, controller: 'pd', force: true });
       return r.status === 201 && r.body.id;
     },
     30000,

@@ -314,6 +314,41 @@ pub(crate) async fn load(st: &AppState, id: i64) -> ApiResult<(String, Option<i6
     Ok((name, oid, source, p))
 }
 
+/// A stored path's first pose, read without building the rest of it (the
+/// readiness checks ask for it at every status).
+pub(crate) async fn first_pose(st: &AppState, id: i64) -> ApiResult<aros_agent::geometry::Pose> {
+    let row: Option<(String,)> = sqlx::query_as("SELECT samples FROM paths WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
+    let (text,) = row.ok_or_else(|| ApiError::NotFound(format!("`path_id`: no path {id}")))?;
+    let head: Head = serde_json::from_str(&text).map_err(|e| ApiError::Unavailable(format!("path {id} is corrupt: {e}")))?;
+    head.samples.0.map(|s| s.pose()).ok_or_else(|| ApiError::Unavailable(format!("path {id} has no samples")))
+}
+
+/// A path's JSON with only its first sample built.
+#[derive(serde::Deserialize)]
+struct Head {
+    samples: First,
+}
+
+struct First(Option<aros_agent::reference::ReferenceSample>);
+
+impl<'de> serde::Deserialize<'de> for First {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = First;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list of samples")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<First, A::Error> {
+                let first = seq.next_element()?;
+                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {}
+                Ok(First(first))
+            }
+        }
+        d.deserialize_seq(Visit)
+    }
+}
+
 #[utoipa::path(get, path = "/api/v1/paths/{id}", tag = "paths", params(("id" = i64, Path, description = "Path id"), ("full" = Option<bool>, Query, description = "All 25 Hz points instead of 5 Hz")), responses((status = 200, description = "Path with points and segment labels", body = PathDetail), (status = 404, description = "No such path", body = crate::error::ErrorBody)))]
 pub async fn get_one(_: Viewer, State(st): State<AppState>, Path(id): Path<i64>, Query(q): Query<HashMap<String, String>>) -> ApiResult<ApiJson<PathDetail>> {
     let (name, oid, source, p) = load(&st, id).await?;

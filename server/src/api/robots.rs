@@ -10,6 +10,8 @@ use crate::safety::{Latch, Stored};
 use crate::state::AppState;
 use crate::store::db::now;
 use aros_agent::link::LiveStatus;
+use aros_agent::readiness::Readiness;
+use aros_agent::robot_settings::RobotSettings;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
@@ -64,6 +66,8 @@ pub struct Robot {
     /// The e-stop latch.
     pub estop: bool,
     pub status: RobotStatus,
+    /// Its settings: the readiness checks' limits.
+    pub settings: RobotSettings,
 }
 
 /// An e-stop's result. The command went to the robot before anything was
@@ -136,12 +140,28 @@ pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): A
     Ok((StatusCode::CREATED, ApiJson(RegisteredRobot { id, name: name.to_string(), token })))
 }
 
-/// `id, name, last_seen, estop, status` of a robot.
-type RobotColumns = (i64, String, Option<f64>, i64, String);
+/// `id, name, last_seen, estop, status, settings` of a robot.
+type RobotColumns = (i64, String, Option<f64>, i64, String, String);
 
-fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, status): RobotColumns) -> Robot {
+/// The columns [`RobotColumns`] reads.
+const ROBOT_COLUMNS: &str = "id, name, last_seen, estop, status, settings";
+
+/// Stored settings: the fields changed from their defaults, over the defaults.
+fn settings_of(text: &str) -> RobotSettings {
+    serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(text).ok().and_then(|m| RobotSettings::default().patched(&m).ok()).unwrap_or_default()
+}
+
+fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, status, settings): RobotColumns) -> Robot {
     let status = serde_json::from_str::<LiveStatus>(&status).map(RobotStatus::Reported).unwrap_or(RobotStatus::None(NoStatus {}));
-    Robot { id, name, link: if online.contains(&id) { Link::Online } else { Link::Offline }, last_seen, estop: estop != 0, status }
+    Robot {
+        id,
+        name,
+        link: if online.contains(&id) { Link::Online } else { Link::Offline },
+        last_seen,
+        estop: estop != 0,
+        status,
+        settings: settings_of(&settings),
+    }
 }
 
 /// Latching e-stop: sent to the agent first (which stops the motors within
@@ -185,7 +205,7 @@ pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id)
 
 #[utoipa::path(get, path = "/api/v1/robots", tag = "robots", responses((status = 200, description = "Robots with live status: link, pose, fix, trial, e-stop", body = [Robot])))]
 pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Vec<Robot>>> {
-    let rows: Vec<RobotColumns> = sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots ORDER BY id").fetch_all(&st.pool).await?;
+    let rows: Vec<RobotColumns> = sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT {ROBOT_COLUMNS} FROM robots ORDER BY id"))).fetch_all(&st.pool).await?;
     let online = st.online_robots().await;
     Ok(ApiJson(rows.into_iter().map(|r| robot(&online, r)).collect()))
 }
@@ -193,7 +213,7 @@ pub async fn list(_: Viewer, State(st): State<AppState>) -> ApiResult<ApiJson<Ve
 /// One robot as the API shows it.
 async fn fetch(st: &AppState, id: i64) -> ApiResult<Robot> {
     let row: Option<RobotColumns> =
-        sqlx::query_as("SELECT id, name, last_seen, estop, status FROM robots WHERE id = $1").bind(id).fetch_optional(&st.pool).await?;
+        sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT {ROBOT_COLUMNS} FROM robots WHERE id = $1"))).bind(id).fetch_optional(&st.pool).await?;
     let row = row.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
     Ok(robot(&st.online_robots().await, row))
 }
@@ -251,4 +271,64 @@ pub async fn release_all(Operator(a): Operator, State(st): State<AppState>) -> A
     let released: Vec<i64> = ids.iter().map(|(i,)| *i).collect();
     audit::record(&st.pool, &a, Action::ReleaseFleet, Target::default().detail(format!("{} robots released", released.len()))).await;
     Ok(ApiJson(FleetRelease { released }))
+}
+
+/// `PATCH /api/v1/robots/{id}`: some of the robot's settings.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct UpdateRobot {
+    /// Settings to change, by name (`{"start_tolerance_m": 1.0}`); the rest
+    /// keep their values.
+    pub settings: aros_agent::robot_settings::SettingsPatch,
+}
+
+#[utoipa::path(patch, path = "/api/v1/robots/{id}", tag = "robots", params(("id" = i64, Path, description = "Robot id")), request_body = UpdateRobot, responses((status = 200, description = "The robot with its settings", body = Robot), (status = 404, description = "No such robot", body = crate::error::ErrorBody), (status = 422, description = "An unknown setting or one out of its range, named", body = crate::error::ErrorBody)))]
+pub async fn update(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>, ApiJson(req): ApiJson<UpdateRobot>) -> ApiResult<ApiJson<Robot>> {
+    let mut tx = crate::store::db::begin_write(&st.pool).await?;
+    let stored: Option<(String,)> = sqlx::query_as("SELECT settings FROM robots WHERE id = $1").bind(id).fetch_optional(&mut *tx).await?;
+    let (stored,) = stored.ok_or_else(|| ApiError::NotFound(format!("no robot {id}")))?;
+    let settings = settings_of(&stored).apply(&req.settings).map_err(|e| ApiError::Invalid(format!("`settings`: {e}")))?;
+    // Only what differs from the defaults is stored, so a robot follows a
+    // default that a later version changes unless it was set.
+    let (now, defaults) = (serde_json::to_value(settings).unwrap_or_default(), serde_json::to_value(RobotSettings::default()).unwrap_or_default());
+    let changed: serde_json::Map<String, serde_json::Value> = now
+        .as_object()
+        .map(|m| m.iter().filter(|(k, v)| defaults.get(k.as_str()) != Some(*v)).map(|(k, v)| (k.clone(), v.clone())).collect())
+        .unwrap_or_default();
+    sqlx::query("UPDATE robots SET settings = $1 WHERE id = $2").bind(serde_json::Value::Object(changed).to_string()).bind(id).execute(&mut *tx).await?;
+    tx.commit().await?;
+    let what: Vec<String> = req.settings.fields().iter().map(|(k, v)| format!("{k} = {v}")).collect();
+    audit::record(&st.pool, &a, Action::RobotSettings, Target::robot(id).detail(what.join(", "))).await;
+    Ok(ApiJson(fetch(&st, id).await?))
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+pub struct ReadinessQuery {
+    /// The path the trial would run.
+    pub path_id: i64,
+}
+
+/// A robot's readiness for a trial on a path, each check with its value,
+/// its limit and pass or fail, from the robot's latest status.
+pub async fn readiness_of(st: &AppState, robot_id: i64, start: aros_agent::geometry::Pose) -> ApiResult<Readiness> {
+    let row: Option<(i64, String, String)> =
+        sqlx::query_as("SELECT estop, status, settings FROM robots WHERE id = $1").bind(robot_id).fetch_optional(&st.pool).await?;
+    let (estop, stored, settings) = row.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {robot_id}")))?;
+    let online = st.online(robot_id).await;
+    // This replica's copy is the newest; another replica's robot is read from the database.
+    let here = st.statuses.lock().expect("statuses lock").get(&robot_id).cloned();
+    let live = here.or_else(|| serde_json::from_str::<LiveStatus>(&stored).ok());
+    let link = aros_agent::readiness::LinkState { online, estop_latched: estop != 0 || st.latches.pending_for(robot_id) };
+    Ok(aros_agent::readiness::evaluate(live.as_ref().filter(|_| online), link, &settings_of(&settings), start))
+}
+
+#[utoipa::path(get, path = "/api/v1/robots/{id}/readiness", tag = "robots", params(("id" = i64, Path, description = "Robot id"), ReadinessQuery), responses((status = 200, description = "Every check with its value, limit and pass/fail", body = Readiness), (status = 404, description = "No such robot or path", body = crate::error::ErrorBody)))]
+pub async fn readiness(
+    _: Viewer,
+    State(st): State<AppState>,
+    Path(id): Path<i64>,
+    axum::extract::Query(q): axum::extract::Query<ReadinessQuery>,
+) -> ApiResult<ApiJson<Readiness>> {
+    let start = crate::api::paths::first_pose(&st, q.path_id).await?;
+    Ok(ApiJson(readiness_of(&st, id, start).await?))
 }

@@ -236,11 +236,17 @@ pub struct CreateTrial {
     /// `dynamic` or `icr`.
     #[serde(default)]
     pub plant: Option<String>,
+    /// Start even when the robot's readiness checks fail (recorded in the
+    /// audit log with the failing checks).
+    #[serde(default)]
+    pub force: bool,
 }
 
 /// Starts a trial on a robot: validated first, 409 when the robot is
-/// offline, busy or e-stopped; the agent runs it onboard.
-#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body = CreateTrial, responses((status = 201, description = "Queued; the agent runs it onboard", body = Trial), (status = 404, description = "No such robot or path", body = crate::error::ErrorBody), (status = 409, description = "Robot offline, busy or e-stopped", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody)))]
+/// offline, busy or e-stopped, or not ready for the path
+/// (`GET /api/v1/robots/{id}/readiness`) unless `force`; the agent runs
+/// it onboard.
+#[utoipa::path(post, path = "/api/v1/trials", tag = "trials", request_body = CreateTrial, responses((status = 201, description = "Queued; the agent runs it onboard", body = Trial), (status = 404, description = "No such robot or path", body = crate::error::ErrorBody), (status = 409, description = "Robot offline, busy or e-stopped (`conflict`), or not ready (`not_ready`, with every check)", body = crate::error::ErrorBody), (status = 422, description = "Unknown controller or invalid parameter", body = crate::error::ErrorBody)))]
 pub async fn create(
     Operator(a): Operator,
     State(st): State<AppState>,
@@ -272,6 +278,10 @@ pub async fn create(
     }
     if !st.online(req.robot_id).await {
         return Err(ApiError::Conflict(format!("robot {name} is offline")));
+    }
+    let ready = crate::api::robots::readiness_of(&st, req.robot_id, path.samples[0].pose()).await?;
+    if !ready.ready && !req.force {
+        return Err(ApiError::NotReady(name, Box::new(ready)));
     }
     let mut tx = crate::store::db::begin_write(&st.pool).await?;
     let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1")
@@ -309,6 +319,10 @@ pub async fn create(
     }
     audit::record(&st.pool, &a, Action::TrialStart, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail: format!("{} on {name}", kind.name()) })
         .await;
+    if !ready.ready {
+        let detail = format!("forced start on {name}, not ready: {}", ready.failures());
+        audit::record(&st.pool, &a, Action::TrialForce, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail }).await;
+    }
     Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
 }
 

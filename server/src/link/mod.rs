@@ -325,6 +325,7 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
                 audit_health(st, robot_id, &peer.warned, &warnings).await;
                 peer.warned = warnings;
             }
+            st.statuses.lock().expect("statuses lock").insert(robot_id, live.clone());
             if !peer.status.take(&live, trial.is_some(), std::time::Instant::now()) {
                 return Ok(());
             }

@@ -5,6 +5,12 @@
 //! WebSockets, exactly as `aros-agent run` would. Demo agents die with the
 //! server: at the next start each reconciles like any agent, and a trial it
 //! was running ends `interrupted` (demo agents do not resume).
+//!
+//! The robots are parked at different poses of the orchard ([`parking`]):
+//! `demo-1` at the default path's start, ready for it; `demo-2` in the
+//! west headland facing north; `demo-3` halfway down the north lane facing
+//! west; any more in columns of five in the west headland. Each has to be driven to a
+//! path's start before its trial (or started with `force`).
 
 use crate::auth::{generate, hash};
 use crate::state::AppState;
@@ -21,6 +27,22 @@ pub enum DemoError {
     Storage(#[from] sqlx::Error),
     #[error("the demo path could not be made: {0}")]
     Path(#[from] tokio::task::JoinError),
+}
+
+/// Where the demo robot `i` (from 1) is parked when the server starts.
+pub fn parking(i: usize) -> aros_agent::geometry::Pose {
+    use aros_agent::geometry::Pose;
+    use std::f64::consts::{FRAC_PI_2, PI};
+    match i {
+        1 => Pose::new(0.0, 0.0, 0.0),
+        2 => Pose::new(-2.5, -2.7, FRAC_PI_2),
+        3 => Pose::new(20.0, 2.7, PI),
+        // Five to a column in the west headland, the columns 1.5 m apart.
+        n => {
+            let (col, row) = ((n - 4) / 5, (n - 4) % 5);
+            Pose::new(-4.0 - 1.5 * col as f64, -5.4 + 2.7 * row as f64, 0.0)
+        }
+    }
 }
 
 pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64, spool_root: std::path::PathBuf) -> Result<Arc<Notify>, DemoError> {
@@ -81,7 +103,7 @@ pub async fn start(st: &AppState, base_url: &str, robots: usize, time_scale: f64
             time_scale,
             spool_dir: Some(spool_root.join(&name)),
             resume: false,
-            robot: aros_agent::agent::robot::Robot::sim(),
+            robot: aros_agent::agent::robot::Robot::Sim { at: parking(i) },
             security: Default::default(),
         };
         let sd = shutdown.clone();

@@ -8,6 +8,7 @@ import { store } from '../store.js';
 
 const ACTIONS = [
   'trial_start',
+  'trial_force',
   'trial_stop',
   'simulation_start',
   'estop',
@@ -24,6 +25,7 @@ const ACTIONS = [
   'token_issue',
   'token_revoke',
   'robot_register',
+  'robot_settings',
   'health_warning',
   'health_clear',
 ];

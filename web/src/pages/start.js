@@ -1,12 +1,55 @@
 // Start a trial: robot, path and controller, the controller's parameters
 // (Table 1 defaults, editable, validated as you type), and the simulated
-// field for mock motors (seed, terrain, plant). A server refusal (robot
+// field for mock motors (seed, terrain, plant). The robot's readiness for
+// the path (RTK hold, pose at the start, sensors, e-stop, spool, battery)
+// is a live checklist; the button says why it is disabled, and an operator
+// may override it (recorded in the audit log). A server refusal (robot
 // offline, busy or e-stopped, a bad parameter) shows next to its field.
 
 import { can, get, post } from '../api.js';
 import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
-import { store } from '../store.js';
+import { store, subscribe } from '../store.js';
+
+/** How often the checklist asks the server again [ms]. */
+const READINESS_PERIOD_MS = 1000;
+
+const CHECK_NAMES = {
+  link: 'Link',
+  idle: 'Idle',
+  estop: 'E-stop',
+  rtk_fix: 'RTK fix',
+  start_position: 'Position at start',
+  start_heading: 'Heading at start',
+  odometry: 'Wheel odometry',
+  imu: 'IMU',
+  gnss: 'GNSS',
+  spool: 'Spool',
+  disk: 'Disk',
+  battery: 'Battery',
+};
+
+/** The readiness checklist: one row per check, pass or fail, its message. */
+function checklist() {
+  const list = h('ul', { class: 'checklist', dataset: { testid: 'readiness' } });
+  const el = h('section', { class: 'card readiness', 'aria-live': 'polite' }, h('h2', {}, 'Readiness'), list);
+  const show = (r) => {
+    list.replaceChildren(
+      ...r.checks.map((c) =>
+        h(
+          'li',
+          { class: c.pass ? 'pass' : 'fail', dataset: { check: c.check, pass: String(c.pass) } },
+          h('span', { class: 'mark', 'aria-hidden': 'true' }, c.pass ? '✓' : '✗'),
+          h('strong', {}, CHECK_NAMES[c.check] || c.check),
+          ' ',
+          h('span', {}, c.message),
+        ),
+      ),
+    );
+  };
+  const unknown = (why) => list.replaceChildren(h('li', { class: 'fail' }, why));
+  return { el, show, unknown };
+}
 
 /** A labelled control with its own error slot. */
 export function field(label, control, note) {
@@ -53,6 +96,19 @@ export function render(el, r) {
   const fc = fieldControls('trial');
   const paramsHost = h('div');
   const submit = h('button', { type: 'submit', class: 'primary', id: 'start-trial' }, 'Start trial');
+  const why = h('small', { class: 'why-disabled', dataset: { testid: 'why-disabled' }, 'aria-live': 'polite' });
+  const force = h('input', { type: 'checkbox', id: 'force', name: 'force' });
+  const forceField = h('label', { class: 'force', for: 'force' }, force, ' Start even though the robot is not ready (recorded in the audit log)');
+  const checks = checklist();
+  // The parameters' validity and the robot's readiness, each of which can hold the button.
+  const state = { valid: true, ready: null, failing: '' };
+  const updateButton = () => {
+    const notReady = state.ready === false && !force.checked;
+    submit.disabled = !state.valid || notReady;
+    why.textContent = !state.valid ? 'Fix the parameters marked above.' : notReady ? `Not ready: ${state.failing}` : '';
+    forceField.hidden = state.ready !== false;
+  };
+  force.addEventListener('change', updateButton);
   // A viewer sees the form read-only, and why, before typing anything.
   const viewer = !can('operator');
   const form = h(
@@ -64,19 +120,60 @@ export function render(el, r) {
       h('div', { class: 'fields' }, robot.el, path.el, controller.el, ...Object.values(fc.fields).map((f) => f.el)),
       paramsHost,
       submit,
+      why,
+      forceField,
     ),
   );
   const readOnly = viewer
     ? h('p', { class: 'notice', dataset: { testid: 'read-only' } }, 'Read only: you are signed in as a viewer, and trials are started by operators and admins.')
     : null;
-  el.append(h('h1', {}, 'Start a trial'), readOnly, msg, form);
+  el.append(h('h1', {}, 'Start a trial'), readOnly, msg, checks.el, form);
+
+  // The checklist follows the chosen robot and path, asked again every
+  // second and at each status of that robot; a late answer for an earlier
+  // choice is dropped.
+  let closed = false;
+  let asked = 0;
+  const refresh = async () => {
+    const rid = robot.control.value;
+    const pid = path.control.value;
+    if (!rid || !pid) return;
+    const n = ++asked;
+    try {
+      const r = await get(`/robots/${rid}/readiness?path_id=${pid}`);
+      if (closed || n !== asked) return;
+      checks.show(r);
+      state.ready = r.ready;
+      state.failing = r.checks
+        .filter((c) => !c.pass)
+        .map((c) => c.message)
+        .join('; ');
+    } catch (x) {
+      if (closed || n !== asked) return;
+      checks.unknown(`readiness unknown: ${x.message}`);
+      state.ready = null;
+    }
+    updateButton();
+  };
+  const timer = setInterval(refresh, READINESS_PERIOD_MS);
+  let lastEvent = 0;
+  const unsubscribe = subscribe((ev) => {
+    if (ev.type !== 'status' || String(ev.robot_id) !== robot.control.value) return;
+    const now = Date.now();
+    if (now - lastEvent < READINESS_PERIOD_MS / 2) return;
+    lastEvent = now;
+    refresh();
+  });
+  robot.control.addEventListener('change', refresh);
+  path.control.addEventListener('change', refresh);
 
   let editors = {};
   let editor = null;
   const showEditor = () => {
     editor = editors[controller.control.value];
     paramsHost.replaceChildren(editor.el);
-    submit.disabled = false;
+    state.valid = true;
+    updateButton();
   };
   controller.control.addEventListener('change', showEditor);
   const fieldErrors = { robot_id: robot, path_id: path, controller, seed: fc.fields.seed, terrain: fc.fields.terrain, plant: fc.fields.plant };
@@ -100,6 +197,7 @@ export function render(el, r) {
         controller: controller.control.value,
         params: editor.values(),
         ...fieldVals,
+        ...(force.checked ? { force: true } : {}),
       });
       location.hash = `#/live/${t.id}`;
     } catch (x) {
@@ -119,7 +217,7 @@ export function render(el, r) {
       }
       reveal(shown);
     } finally {
-      submit.disabled = false;
+      updateButton();
     }
   });
 
@@ -134,7 +232,7 @@ export function render(el, r) {
               ? 'offline'
               : live.status?.trial_id != null
                 ? `busy (trial #${live.status.trial_id})`
-                : 'ready';
+                : 'idle';
           return h('option', { value: x.id }, `${x.name} (${state})`);
         }),
       );
@@ -144,9 +242,19 @@ export function render(el, r) {
       if (paths.length) path.control.value = r.query.get('path') || paths[paths.length - 1].id;
       controller.control.replaceChildren(...ctrls.map((c) => h('option', { value: c.name }, c.title)));
       editors = Object.fromEntries(ctrls.map((c) => [c.name, paramEditor(c, { idPrefix: 'trial' })]));
-      for (const ed of Object.values(editors)) ed.el.addEventListener('validity', (e) => (submit.disabled = !e.detail));
+      for (const ed of Object.values(editors))
+        ed.el.addEventListener('validity', (e) => {
+          state.valid = !!e.detail;
+          updateButton();
+        });
       controller.control.value = r.query.get('controller') || 'nmpc';
       showEditor();
+      refresh();
     })
     .catch((e) => msg.replaceChildren(errorBox(e)));
+  return () => {
+    closed = true;
+    clearInterval(timer);
+    unsubscribe();
+  };
 }
