@@ -551,10 +551,11 @@ test("a fleet row's E-stop takes a held press and a keyboard Enter every time wh
   const robots = (await srv.api('GET', '/robots')).body;
   const byName = Object.fromEntries(robots.map((r) => [r.name, r]));
   const paths = (await srv.api('GET', '/paths')).body;
-  // Trials on both robots, so that statuses stream while the buttons are used.
+  // Trials on both robots, so that statuses stream while the buttons are
+  // used; wherever earlier tests left them (forced).
   for (const name of ['demo-1', 'demo-2']) {
     await until(
-      async () => (await srv.api('POST', '/trials', { robot_id: byName[name].id, path_id: paths[0].id, controller: 'pd' })).status === 201,
+      async () => (await srv.api('POST', '/trials', { robot_id: byName[name].id, path_id: paths[0].id, controller: 'pd', force: true })).status === 201,
       20000,
       `a trial on ${name}`,
     );
