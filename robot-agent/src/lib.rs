@@ -19,6 +19,7 @@
 //! `ros2` and `cli`, so it compiles no DDS stack.
 
 pub mod agent;
+pub mod approach;
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod closed_loop;
@@ -37,6 +38,7 @@ pub mod ocp;
 pub mod orchard;
 pub mod readiness;
 pub mod record;
+pub mod reeds_shepp;
 pub mod reference;
 pub mod robot_settings;
 #[cfg(feature = "ros2")]
