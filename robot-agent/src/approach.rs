@@ -11,7 +11,8 @@
 //! no direct curve is clear, routes through a few poses in the headlands
 //! (each lane's end, facing along the rows or across them) are tried;
 //! when none is clear either, the refusal says why, so the operator can
-//! teleoperate.
+//! teleoperate. Every approach ends with a straight run-in of
+//! [`RUN_IN_M`] along the start's heading where the trees allow it.
 //!
 //! The plan becomes a time-parameterised [`Path`] at the approach speed
 //! (trapezoidal speed profile per stretch, a stop at every cusp), which
@@ -27,6 +28,14 @@ use crate::reference::ReferenceSample;
 pub const ROW_STEP_M: f64 = 0.1;
 /// Spacing of the poses checked along a curve [m].
 pub const CHECK_STEP_M: f64 = 0.05;
+/// The NMPC's weight on the lateral error during an approach.
+pub const APPROACH_Q_Y: f64 = 30.0;
+
+/// The straight run-in every approach ends with, along the start's heading
+/// [m]: a unicycle cannot correct a sideways error standing still, and the
+/// tight turns before leave one (0.3 m on soft ground); 1.5 m of straight
+/// driving takes it out.
+pub const RUN_IN_M: f64 = 1.5;
 
 /// How an approach is planned and driven.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,9 +44,10 @@ pub struct ApproachSettings {
     pub v_max: f64,
     /// Top yaw rate [rad/s]. Default 0.8.
     pub w_max: f64,
-    /// Turning radius of the curves [m]. Default 0.25: a skid-steer turns
-    /// that tight at ω_max·r = 0.2 m/s, and in a 2.7 m lane the footprint
-    /// plus the margin then still clears both rows while it turns.
+    /// The tightest turning radius of the curves [m]. Default 0.25: a
+    /// skid-steer turns that tight at ω_max·r = 0.2 m/s, and in a 2.7 m lane
+    /// the footprint plus the margin then still clears both rows while it
+    /// turns. Curves on 4 r and 2 r are tried first (tracked more closely).
     pub radius_m: f64,
     /// Acceleration of the speed profile [m/s²]. Default 0.3.
     pub accel: f64,
@@ -62,9 +72,19 @@ impl ApproachSettings {
         self.radius_m
     }
 
-    /// The speed on a stretch with arcs, so that |ω| stays within w_max [m/s].
-    pub fn arc_speed(&self) -> f64 {
-        self.v_max.min(self.w_max * self.radius_m)
+    /// The NMPC that tracks the approach: Table 1's, at the approach's
+    /// limits, with the weight on the lateral error `q_y` raised from 1 to
+    /// [`APPROACH_Q_Y`] (at 0.2–0.5 m/s Table 1's weights leave up to
+    /// 0.6 m of it at the start, which the robot cannot then remove).
+    pub fn controller(&self) -> crate::control::ControllerParams {
+        let o = serde_json::json!({"limits": {"v_max": self.v_max, "w_max": self.w_max}, "weights": {"q": [1.0, APPROACH_Q_Y, 1.3]}});
+        let o = crate::control::ParamOverrides(o.as_object().cloned().unwrap_or_default());
+        crate::control::ControllerParams::resolve(crate::control::ControllerKind::Nmpc, Some(&o)).expect("the approach's NMPC parameters are valid")
+    }
+
+    /// The speed on a stretch with arcs of `radius`, so that |ω| stays within w_max [m/s].
+    pub fn arc_speed(&self, radius: f64) -> f64 {
+        self.v_max.min(self.w_max * radius)
     }
 }
 
@@ -161,7 +181,7 @@ impl Approach {
             for stretch in stretches(leg) {
                 let (a, b, forward, arcs) = stretch;
                 let len = b - a;
-                let (vmax, acc) = (if arcs { s.arc_speed() } else { s.v_max }, s.accel);
+                let (vmax, acc) = (if arcs { s.arc_speed(leg.radius) } else { s.v_max }, s.accel);
                 // Trapezoid (or triangle when short): accelerate, cruise, brake.
                 let ta = (vmax / acc).min((len / acc).sqrt());
                 let vpk = acc * ta;
@@ -254,9 +274,37 @@ fn headland_poses(orchard: &Orchard) -> Vec<Pose> {
     out
 }
 
-/// The shortest collision-free curve from `a` to `b`, or the first hit of the shortest.
-fn clear_curve(a: Pose, b: Pose, obs: &Obstacles, s: &ApproachSettings) -> (Option<RsPath>, usize, Option<(Pose, f64)>) {
-    let all = reeds_shepp::candidates(a, b, s.radius());
+/// The curves from `a` to `b`, cheapest first; with `run_in`, also each to
+/// a pose [`RUN_IN_M`] short of `b` and then straight on to it.
+fn curves(a: Pose, b: Pose, s: &ApproachSettings, run_in: bool) -> Vec<RsPath> {
+    let mut out: Vec<(f64, RsPath)> = Vec::new();
+    // Wide turns are tracked more closely than tight ones, and forward more
+    // closely than in reverse: each curve's cost is its length with reverse
+    // counted twice, a metre per cusp, and 1 m (2 r) or 3 m (r) for its radius.
+    for (radius, penalty) in [(4.0 * s.radius(), 0.0), (2.0 * s.radius(), 1.0), (s.radius(), 3.0)] {
+        let mut add = |c: RsPath, extra: f64| {
+            let driven: f64 = c.segments.iter().map(|g| if g.length >= 0.0 { g.length } else { -2.0 * g.length }).sum();
+            out.push((driven + c.cusps() as f64 + penalty + extra, c));
+        };
+        if run_in {
+            let (sn, cs) = b.theta.sin_cos();
+            let pre = Pose::new(b.x - RUN_IN_M * cs, b.y - RUN_IN_M * sn, b.theta);
+            for mut c in reeds_shepp::candidates(a, pre, radius) {
+                c.segments.push(reeds_shepp::Segment { steer: Steer::Straight, length: RUN_IN_M });
+                add(c, 0.0);
+            }
+        }
+        // Without the run-in only when no curve with it is clear.
+        let extra = if run_in { 1e6 } else { 0.0 };
+        reeds_shepp::candidates(a, b, radius).into_iter().for_each(|c| add(c, extra));
+    }
+    out.sort_by(|x, y| x.0.total_cmp(&y.0));
+    out.into_iter().map(|(_, c)| c).collect()
+}
+
+/// The first collision-free curve from `a` to `b` (see [`curves`]), or the first hit of the first.
+fn clear_curve(a: Pose, b: Pose, obs: &Obstacles, s: &ApproachSettings, run_in: bool) -> (Option<RsPath>, usize, Option<(Pose, f64)>) {
+    let all = curves(a, b, s, run_in);
     let n = all.len();
     let mut first_hit = None;
     for c in all {
@@ -279,7 +327,7 @@ pub fn plan(from: Pose, to: Pose, orchard: &Orchard, s: &ApproachSettings) -> Re
     if let Some(row_y) = obs.hit(&to, s) {
         return Err(ApproachError::GoalBlocked { row_y, margin: s.margin_m });
     }
-    let (direct, tried, hit) = clear_curve(from, to, &obs, s);
+    let (direct, tried, hit) = clear_curve(from, to, &obs, s, true);
     if let Some(c) = direct {
         return Ok(Approach { legs: vec![c] });
     }
@@ -289,8 +337,8 @@ pub fn plan(from: Pose, to: Pose, orchard: &Orchard, s: &ApproachSettings) -> Re
         if obs.hit(v, s).is_some() {
             continue;
         }
-        let (Some(a), _, _) = clear_curve(from, *v, &obs, s) else { continue };
-        let (Some(b), _, _) = clear_curve(*v, to, &obs, s) else { continue };
+        let (Some(a), _, _) = clear_curve(from, *v, &obs, s, false) else { continue };
+        let (Some(b), _, _) = clear_curve(*v, to, &obs, s, true) else { continue };
         let cand = Approach { legs: vec![a, b] };
         if best.as_ref().is_none_or(|x| cand.length() < x.length()) {
             best = Some(cand);

@@ -38,6 +38,8 @@ pub enum Action {
     RobotSettings,
     /// A trial started on a robot that was not ready (`"force": true`).
     TrialForce,
+    /// A robot sent to a path's start (`go-to-start`).
+    GoToStart,
     /// A robot's health crossed a threshold (`aros_agent::health`).
     HealthWarning,
     /// It is back within every threshold it had crossed.
@@ -68,6 +70,7 @@ impl Action {
             Action::RobotRegister => "robot_register",
             Action::RobotSettings => "robot_settings",
             Action::TrialForce => "trial_force",
+            Action::GoToStart => "go_to_start",
             Action::HealthWarning => "health_warning",
             Action::HealthClear => "health_clear",
         }

@@ -1,6 +1,7 @@
 //! The REST API under `/api/v1`, JSON in and out.
 
 pub mod agent;
+pub mod approach;
 pub mod audit;
 pub mod comparisons;
 pub mod controllers;
@@ -176,6 +177,7 @@ pub fn router(state: AppState, dashboard: &crate::http::web::Dashboard) -> Route
         .route("/api/v1/robots", get(robots::list).post(robots::register))
         .route("/api/v1/robots/{id}", get(robots::get_one).patch(robots::update))
         .route("/api/v1/robots/{id}/readiness", get(robots::readiness))
+        .route("/api/v1/robots/{id}/go-to-start", post(approach::go_to_start))
         .route("/api/v1/robots/{id}/estop", post(robots::estop))
         .route("/api/v1/robots/{id}/release", post(robots::release))
         .route("/api/v1/estop", post(robots::estop_all))

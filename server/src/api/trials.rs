@@ -30,6 +30,8 @@ pub enum TrialKind {
     Robot,
     /// The server's simulator.
     Simulation,
+    /// A robot's drive to a path's start (`POST /api/v1/robots/{id}/go-to-start`).
+    Approach,
 }
 
 /// A trial as the API returns it.
@@ -79,6 +81,7 @@ impl Trial {
     fn from_row(r: TrialRow, with_params: bool) -> Self {
         let (id, kind, robot_id, path_id, controller, params, config, status, error, metrics, created, started, finished, notes, tags, batch) = r;
         let status = crate::trials::lifecycle::TrialStatus::parse(&status).unwrap_or(crate::trials::lifecycle::TrialStatus::Failed);
+        let config: TrialSettings = serde_json::from_str(&config).unwrap_or_default();
         // Stored by this server as `ControllerParams`; the parameter structs
         // default missing fields, so rows from older versions parse too.
         let params: Option<aros_agent::control::ControllerParams> = serde_json::from_str(&params).ok();
@@ -87,12 +90,16 @@ impl Trial {
         let metrics: Option<aros_agent::metrics::TrialMetrics> = metrics.as_deref().and_then(|m| serde_json::from_str(m).ok());
         Self {
             id,
-            kind: if kind == "robot" { TrialKind::Robot } else { TrialKind::Simulation },
+            kind: match (kind.as_str(), config.approach_to) {
+                ("robot", Some(_)) => TrialKind::Approach,
+                ("robot", None) => TrialKind::Robot,
+                _ => TrialKind::Simulation,
+            },
             robot_id,
             path_id,
             controller,
             variant: params.as_ref().map_or(aros_agent::control::variant::Variant::Improved, |p| p.variant()).to_string(),
-            config: serde_json::from_str(&config).unwrap_or_default(),
+            config,
             status,
             error,
             metrics_partial: metrics.is_some() && status != crate::trials::lifecycle::TrialStatus::Completed,
@@ -259,8 +266,7 @@ pub async fn create(
     // A real robot is not asked for more than its motors can give.
     params.limits().within(&aros_agent::sim::PlatformParams::default().body_limits()).map_err(|e| ApiError::Invalid(format!("`params`: {e}")))?;
     let (seed, terrain, plant) = TrialSettings::resolve(req.seed, req.terrain.as_deref(), req.plant.as_deref())?;
-    let robot: Option<(String, i64)> = sqlx::query_as("SELECT name, estop FROM robots WHERE id = $1").bind(req.robot_id).fetch_optional(&st.pool).await?;
-    let (name, estop) = robot.ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {}", req.robot_id)))?;
+    let name = robot_name(&st, req.robot_id).await?;
     let (_, orchard_id, _, path) = crate::api::paths::load(&st, req.path_id).await?;
     let orchard = match orchard_id {
         Some(id) => Some(Box::new(crate::api::orchards::load(&st, id).await?)),
@@ -273,41 +279,75 @@ pub async fn create(
     .await
     .map_err(|e| ApiError::Unavailable(e.to_string()))?;
     crate::api::paths::fits_the_link(bytes, "path_id", path.duration())?;
-    if estop != 0 {
-        return Err(ApiError::Conflict(format!("robot {name} is e-stopped; release it first")));
-    }
-    if !st.online(req.robot_id).await {
-        return Err(ApiError::Conflict(format!("robot {name} is offline")));
-    }
+    can_drive(&st, req.robot_id, &name).await?;
     let ready = crate::api::robots::readiness_of(&st, req.robot_id, path.samples[0].pose()).await?;
     if !ready.ready && !req.force {
         return Err(ApiError::NotReady(name, Box::new(ready)));
     }
+    let config = TrialSettings::new(seed, terrain, plant);
+    let start = ServerMsg::StartTrial { trial_id: 0, path: Box::new(path), controller: Box::new(params.clone()), seed, terrain, plant, orchard };
+    let id = queue_on_robot(&st, req.robot_id, &name, req.path_id, &params, &config, start).await?;
+    audit::record(&st.pool, &a, Action::TrialStart, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail: format!("{} on {name}", kind.name()) })
+        .await;
+    if !ready.ready {
+        let detail = format!("forced start on {name}, not ready: {}", ready.failures());
+        audit::record(&st.pool, &a, Action::TrialForce, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail }).await;
+    }
+    Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
+}
+
+/// A registered robot's name; 404 naming `robot_id` otherwise.
+pub(crate) async fn robot_name(st: &AppState, robot_id: i64) -> ApiResult<String> {
+    let robot: Option<(String,)> = sqlx::query_as("SELECT name FROM robots WHERE id = $1").bind(robot_id).fetch_optional(&st.pool).await?;
+    robot.map(|(n,)| n).ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {robot_id}")))
+}
+
+/// 409 unless the robot may be driven: released and online.
+pub(crate) async fn can_drive(st: &AppState, robot_id: i64, name: &str) -> ApiResult<()> {
+    let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = $1").bind(robot_id).fetch_one(&st.pool).await?;
+    if estop != 0 || st.latches.pending_for(robot_id) {
+        return Err(ApiError::Conflict(format!("robot {name} is e-stopped; release it first")));
+    }
+    if !st.online(robot_id).await {
+        return Err(ApiError::Conflict(format!("robot {name} is offline")));
+    }
+    Ok(())
+}
+
+/// Stores a queued robot trial (409 while the robot is busy with another)
+/// and sends `start` (a `start_trial`, its id filled in) to the agent; a
+/// trial that cannot be sent is failed at once. Returns the trial's id.
+pub(crate) async fn queue_on_robot(
+    st: &AppState,
+    robot_id: i64,
+    name: &str,
+    path_id: i64,
+    params: &aros_agent::control::ControllerParams,
+    config: &TrialSettings,
+    mut start: aros_agent::link::ServerMsg,
+) -> ApiResult<i64> {
     let mut tx = crate::store::db::begin_write(&st.pool).await?;
-    let busy: Option<(i64,)> = sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1")
-        .bind(req.robot_id)
-        .fetch_optional(&mut *tx)
-        .await?;
+    let busy: Option<(i64,)> =
+        sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1").bind(robot_id).fetch_optional(&mut *tx).await?;
     if let Some((other,)) = busy {
         return Err(ApiError::Conflict(format!("robot {name} is busy with trial {other}")));
     }
-    let config = TrialSettings::new(seed, terrain, plant);
     let id = sqlx::query_scalar::<_, i64>(
         "INSERT INTO trials (kind, robot_id, path_id, controller, params, config, status, created_at) VALUES ('robot', $1, $2, $3, $4, $5, 'queued', $6) RETURNING id",
     )
-    .bind(req.robot_id)
-    .bind(req.path_id)
-    .bind(kind.name())
-    .bind(serde_json::to_string(&params).unwrap_or_default())
+    .bind(robot_id)
+    .bind(path_id)
+    .bind(params.kind().name())
+    .bind(serde_json::to_string(params).unwrap_or_default())
     .bind(config.to_text())
     .bind(now())
     .fetch_one(&mut *tx)
     .await?;
     tx.commit().await?;
-    let sent = st
-        .command(req.robot_id, ServerMsg::StartTrial { trial_id: id, path: Box::new(path), controller: Box::new(params), seed, terrain, plant, orchard })
-        .await;
-    if !sent {
+    if let aros_agent::link::ServerMsg::StartTrial { trial_id, .. } = &mut start {
+        *trial_id = id;
+    }
+    if !st.command(robot_id, start).await {
         sqlx::query(
             "UPDATE trials SET status = 'failed', error = 'the robot went offline before the trial could start', sealed = 1, finished_at = $1 WHERE id = $2",
         )
@@ -317,13 +357,7 @@ pub async fn create(
         .await?;
         return Err(ApiError::Conflict(format!("robot {name} went offline")));
     }
-    audit::record(&st.pool, &a, Action::TrialStart, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail: format!("{} on {name}", kind.name()) })
-        .await;
-    if !ready.ready {
-        let detail = format!("forced start on {name}, not ready: {}", ready.failures());
-        audit::record(&st.pool, &a, Action::TrialForce, Target { robot_id: Some(req.robot_id), trial_id: Some(id), detail }).await;
-    }
-    Ok((axum::http::StatusCode::CREATED, ApiJson(load(&st, id).await?)))
+    Ok(id)
 }
 
 /// Stops a queued or running trial; a finished one is a conflict. A robot

@@ -29,11 +29,15 @@ pub struct TrialSettings {
     /// The simulated plant's model.
     #[serde(default)]
     pub plant: Option<aros_agent::sim::plant::PlantKind>,
+    /// An approach's target (`POST /api/v1/robots/{id}/go-to-start`): the
+    /// path whose start it drives to; absent for a trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approach_to: Option<i64>,
 }
 
 impl TrialSettings {
     pub fn new(seed: u64, terrain: aros_agent::sim::terrain::TerrainKind, plant: aros_agent::sim::plant::PlantKind) -> Self {
-        Self { seed: Some(seed), terrain: Some(terrain), plant: Some(plant) }
+        Self { seed: Some(seed), terrain: Some(terrain), plant: Some(plant), approach_to: None }
     }
 
     /// The stored form.

@@ -9,6 +9,7 @@ import { store } from '../store.js';
 const ACTIONS = [
   'trial_start',
   'trial_force',
+  'go_to_start',
   'trial_stop',
   'simulation_start',
   'estop',
