@@ -296,3 +296,84 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
     assert_eq!(code, 201, "the robot is not left busy: {t2}");
 }
+
+/// The true pose (x, y, θ) of a trial's last stored sample, from its CSV.
+async fn last_truth(port: u16, trial: i64) -> (f64, f64, f64) {
+    let text = telemetry_csv(port, trial).await;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let last: Vec<&str> = lines.last().unwrap().split(',').collect();
+    let col = |name: &str| last[header.iter().position(|h| *h == name).unwrap()].parse::<f64>().unwrap();
+    (col("x"), col("y"), col("theta"))
+}
+
+/// The field day's start on the mock robot: parked 6 m down the lane and
+/// turned 90° from the path's start, the trial is refused naming its pose;
+/// go-to-start drives it there (the robot's true pose ends within the
+/// tolerances), and the trial then starts and completes. A start walled in
+/// by trees is refused with the reason.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_parked_in_a_lane_is_refused_driven_to_the_start_and_then_runs_its_trial() {
+    let dir = temp_dir("approach");
+    let port = free_port();
+    let _srv = server(&dir.join("aros.db"), port, 0, 1.0);
+    let (code, r) = call(port, "POST", "/api/v1/robots", Some(json!({"name": "field-1"}))).await;
+    assert_eq!(code, 201);
+    let robot = r["id"].as_i64().unwrap();
+    let (_, o) = call(port, "POST", "/api/v1/orchards", Some(json!({"name": "Simcoe", "rows": Orchard::simcoe().rows}))).await;
+    let (code, p) = call(port, "POST", "/api/v1/paths", Some(json!({"orchard_id": o["id"], "spec": {"target_duration": 60.0}}))).await;
+    assert_eq!(code, 201, "{p}");
+    let path = p["id"].as_i64().unwrap();
+    let _agent = external_agent_with(port, r["token"].as_str().unwrap(), &dir.join("spool"), "10", &["--initial-pose", "6,0,1.5708"]);
+    // Localized while idle: its RTK fix holds, its pose is on the Fleet page.
+    let ready = wait_for(port, &format!("/api/v1/robots/{robot}/readiness?path_id={path}"), Duration::from_secs(30), |v| {
+        v["checks"].as_array().is_some_and(|c| c.iter().any(|c| c["check"] == "rtk_fix" && c["pass"] == true))
+    })
+    .await;
+    assert_eq!(ready["ready"], false, "{ready}");
+    let (code, e) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "nmpc"}))).await;
+    assert_eq!((code, e["error"].as_str()), (409, Some("not_ready")), "{e}");
+    let msg = e["message"].as_str().unwrap();
+    assert!(msg.contains("m from the path's start (limit 0.5 m)") && msg.contains("° from the path's start (limit 15°)"), "{msg}");
+    let value = |check: &str| e["readiness"]["checks"].as_array().unwrap().iter().find(|c| c["check"] == check).unwrap()["value"].as_f64().unwrap();
+    assert!((value("start_position") - 6.0).abs() < 0.2 && (value("start_heading") - 90.0).abs() < 5.0, "{e}");
+    // Drive to the start.
+    let (code, a) = call(port, "POST", &format!("/api/v1/robots/{robot}/go-to-start"), Some(json!({"path_id": path}))).await;
+    assert_eq!(code, 201, "{a}");
+    assert_eq!(a["kind"], "approach", "{a}");
+    assert_eq!(a["config"]["approach_to"], path);
+    let approach = a["id"].as_i64().unwrap();
+    let done = wait_for(port, &format!("/api/v1/trials/{approach}"), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_eq!(done["status"], "completed", "{done}");
+    let (x, y, th) = last_truth(port, approach).await;
+    let d = x.hypot(y);
+    assert!(d <= 0.5 && aros_agent::geometry::wrap_angle(th).abs().to_degrees() <= 15.0, "the base's truth ended at ({x:.3}, {y:.3}, {th:.3})");
+    eprintln!(
+        "approach from (6, 0, 90°): {} s, true final error {d:.3} m, {:.1}°",
+        done["metrics"]["duration_s"],
+        aros_agent::geometry::wrap_angle(th).to_degrees()
+    );
+    // Ready now; the trial runs from there.
+    wait_ready(port, robot, path).await;
+    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "nmpc"}))).await;
+    assert_eq!(code, 201, "{t}");
+    let done = wait_for(port, &format!("/api/v1/trials/{}", t["id"]), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_eq!(done["status"], "completed", "{done}");
+
+    // A start in a pen of trunks: no curve reaches it, and the refusal says so.
+    // A wall across is trees of one each (a row of one tree: 1 cm long).
+    let tree = |x: f64, y: f64| json!({"y": y, "x_start": x, "x_end": x + 0.01, "spacing": 1.0});
+    let mut rows = vec![json!({"y": -1.5, "x_start": 47.0, "x_end": 53.0, "spacing": 1.0}), json!({"y": 1.5, "x_start": 47.0, "x_end": 53.0, "spacing": 1.0})];
+    for i in 0..=30 {
+        rows.extend([tree(47.0, -1.5 + 0.1 * i as f64), tree(53.0, -1.5 + 0.1 * i as f64)]);
+    }
+    let (code, pen) = call(port, "POST", "/api/v1/orchards", Some(json!({"name": "pen", "rows": rows}))).await;
+    assert_eq!(code, 201, "{pen}");
+    let samples: Vec<Value> =
+        (0..=50).map(|i| json!({"t": i as f64 * 0.04, "x": 49.0 + i as f64 * 0.02, "y": 0.0, "theta": 0.0, "v": 0.5, "omega": 0.0})).collect();
+    let (code, penned) = call(port, "POST", "/api/v1/paths", Some(json!({"name": "penned", "orchard_id": pen["id"], "samples": samples}))).await;
+    assert_eq!(code, 201, "{penned}");
+    let (code, e) = call(port, "POST", &format!("/api/v1/robots/{robot}/go-to-start"), Some(json!({"path_id": penned["id"]}))).await;
+    assert_eq!(code, 409, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("crosses the trees") && e["message"].as_str().unwrap().contains("teleoperate"), "{e}");
+}

@@ -101,10 +101,13 @@ pub enum ApproachError {
     Blocked { direct: usize, via: usize, margin: f64, x: f64, y: f64, row_y: f64 },
 }
 
+/// A trunk: its (x, y) and its row's y.
+type Trunk = (f64, f64, f64);
+
 /// The trunks the footprint must clear, bucketed on a 1 m grid.
 pub struct Obstacles {
-    /// Cell → the trunks in it: (x, y, the row's y).
-    cells: std::collections::HashMap<(i64, i64), Vec<(f64, f64, f64)>>,
+    /// Cell → the trunks in it.
+    cells: std::collections::HashMap<(i64, i64), Vec<Trunk>>,
 }
 
 const CELL_M: f64 = 1.0;
@@ -115,7 +118,7 @@ fn cell(x: f64, y: f64) -> (i64, i64) {
 
 impl Obstacles {
     pub fn of(orchard: &Orchard) -> Self {
-        let mut cells: std::collections::HashMap<(i64, i64), Vec<(f64, f64, f64)>> = Default::default();
+        let mut cells: std::collections::HashMap<(i64, i64), Vec<Trunk>> = Default::default();
         for r in &orchard.rows {
             let (a, b) = (r.x_start.min(r.x_end), r.x_start.max(r.x_end));
             let n = ((b - a) / ROW_STEP_M).ceil() as usize;

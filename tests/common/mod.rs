@@ -134,9 +134,15 @@ pub fn agent_binary() -> std::path::PathBuf {
 /// `port`, its spool in `spool` and its log beside it (`spool.log`), at
 /// `scale` × real time.
 pub fn external_agent(port: u16, token: &str, spool: &std::path::Path, scale: &str) -> Proc {
+    external_agent_with(port, token, spool, scale, &[])
+}
+
+/// [`external_agent`] with more flags (`--initial-pose X,Y,THETA`).
+pub fn external_agent_with(port: u16, token: &str, spool: &std::path::Path, scale: &str, extra: &[&str]) -> Proc {
     Proc(
         Command::new(agent_binary())
             .args(["run", "--server", &format!("http://127.0.0.1:{port}"), "--name", "field-1", "--time-scale", scale, "--spool", spool.to_str().unwrap()])
+            .args(extra)
             .env("AROS_ROBOT_TOKEN", token)
             .stdout(Stdio::null())
             .stderr(std::fs::OpenOptions::new().create(true).append(true).open(spool.with_extension("log")).map(Stdio::from).unwrap_or(Stdio::null()))
