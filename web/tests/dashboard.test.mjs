@@ -547,6 +547,26 @@ test('the audit log names who started, e-stopped and released; an admin adds a v
   await until(async () => /vera.*viewer.*estop fleet/.test(await log.textContent()), 10000, "the viewer's e-stop, by name");
 });
 
+test('drive to start: the approach plays on the map, and the checklist passes at the start', async () => {
+  await page.goto(`${srv.base}/#/start`);
+  await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
+  const drive = page.locator('[data-testid="go-to-start"]');
+  await drive.waitFor();
+  await drive.click();
+  await page.waitForURL(/#\/live\/\d+/);
+  const id = Number(/live\/(\d+)/.exec(page.url())[1]);
+  assert.equal((await srv.api('GET', `/trials/${id}`)).body.kind, 'approach');
+  await page.getByText('approach of demo-2').waitFor();
+  await until(async () => Number.parseFloat(await page.locator('[data-testid="progress-text"]').textContent()) > 20, 30000, 'the approach under way');
+  await shot('approach');
+  await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'completed', 60000, 'the approach completed');
+  await page.goto(`${srv.base}/#/start`);
+  await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
+  await page.locator('[data-testid="readiness"] li[data-check="start_position"][data-pass="true"]').waitFor({ timeout: 30000 });
+  await page.locator('[data-testid="readiness"] li[data-check="start_heading"][data-pass="true"]').waitFor();
+  await shot('start-ready');
+});
+
 test("a fleet row's E-stop takes a held press and a keyboard Enter every time while trials run; a robot latched again needs both release presses again", async () => {
   const robots = (await srv.api('GET', '/robots')).body;
   const byName = Object.fromEntries(robots.map((r) => [r.name, r]));

@@ -171,7 +171,7 @@ export function render(el, r) {
         `Controller `,
         h('strong', {}, trial.controller),
         trial.variant === 'paper' ? h('span', { title: "the paper's equations as printed", dataset: { testid: 'variant' } }, ' (paper variant)') : null,
-        ` · ${trial.kind === 'simulation' ? 'simulation' : `robot ${robotName()}`} · status `,
+        ` · ${trial.kind === 'simulation' ? 'simulation' : trial.kind === 'approach' ? `approach of ${robotName()} to the start of path ${cfg.approach_to}` : `robot ${robotName()}`} · status `,
         h('strong', { dataset: { testid: 'trial-status' } }, trial.status),
         trial.error ? h('span', { class: 'error' }, ` · ${trial.error}`) : null,
         cfg.seed != null ? ` · seed ${cfg.seed}, ${cfg.terrain} terrain, ${cfg.plant} plant` : '',

@@ -100,6 +100,23 @@ export function render(el, r) {
   const force = h('input', { type: 'checkbox', id: 'force', name: 'force' });
   const forceField = h('label', { class: 'force', for: 'force' }, force, ' Start even though the robot is not ready (recorded in the audit log)');
   const checks = checklist();
+  // Drive to the start: the robot plans and drives its own approach.
+  const drive = h('button', { type: 'button', id: 'go-to-start', dataset: { testid: 'go-to-start' }, hidden: true }, 'Drive to start');
+  const driveErr = h('span', { class: 'field-error', role: 'alert', dataset: { testid: 'go-to-start-error' } });
+  checks.el.append(h('div', { class: 'drive' }, drive, ' ', driveErr));
+  drive.addEventListener('click', async () => {
+    driveErr.textContent = '';
+    drive.disabled = true;
+    try {
+      const t = await post(`/robots/${robot.control.value}/go-to-start`, { path_id: Number(path.control.value) });
+      location.hash = `#/live/${t.id}`;
+    } catch (x) {
+      driveErr.textContent = x.message;
+      reveal(driveErr);
+    } finally {
+      drive.disabled = false;
+    }
+  });
   // The parameters' validity and the robot's readiness, each of which can hold the button.
   const state = { valid: true, ready: null, failing: '' };
   const updateButton = () => {
@@ -144,6 +161,9 @@ export function render(el, r) {
       if (closed || n !== asked) return;
       checks.show(r);
       state.ready = r.ready;
+      // Offered when the robot could drive: only its pose keeps it from the start.
+      const offStart = r.checks.filter((c) => !c.pass).map((c) => c.check);
+      drive.hidden = !can('operator') || offStart.length === 0 || !offStart.every((c) => c === 'start_position' || c === 'start_heading');
       state.failing = r.checks
         .filter((c) => !c.pass)
         .map((c) => c.message)
