@@ -377,6 +377,7 @@ mod tests {
                 equal += 1;
             }
         }
+        eprintln!("the shortest path's length equals the oracle's in {equal} of {n} pairs, and is never longer");
         assert!(n > 1900, "the oracle answered {n} of 2000");
         assert!(equal as f64 >= 0.99 * n as f64, "equal length in {equal} of {n}");
     }

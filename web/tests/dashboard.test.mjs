@@ -548,22 +548,34 @@ test('the audit log names who started, e-stopped and released; an admin adds a v
 });
 
 test('drive to start: the approach plays on the map, and the checklist passes at the start', async () => {
+  // An approach that ends outside the tolerances (the simulated receiver
+  // can drop to float on the way) is offered again from where it ended.
+  const atStart = async () =>
+    (await page.locator('[data-testid="readiness"] li[data-check="start_position"][data-pass="true"]').count()) > 0 &&
+    (await page.locator('[data-testid="readiness"] li[data-check="start_heading"][data-pass="true"]').count()) > 0;
+  let approaches = 0;
+  for (let attempt = 0; attempt < 3; attempt++) {
+    await page.goto(`${srv.base}/#/start`);
+    await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
+    const drive = page.locator('[data-testid="go-to-start"]');
+    await until(async () => (await atStart()) || (await drive.isVisible()), 30000, 'the checklist, and Drive to start when off the start');
+    if (await atStart()) break;
+    await drive.click();
+    await page.waitForURL(/#\/live\/\d+/);
+    const id = Number(/live\/(\d+)/.exec(page.url())[1]);
+    approaches++;
+    assert.equal((await srv.api('GET', `/trials/${id}`)).body.kind, 'approach');
+    await page.getByText('approach of demo-2').waitFor();
+    if (approaches === 1) {
+      await until(async () => Number.parseFloat(await page.locator('[data-testid="progress-text"]').textContent()) > 20, 30000, 'the approach under way');
+      await shot('approach');
+    }
+    await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'completed', 60000, 'the approach completed');
+  }
+  assert.ok(approaches >= 1, 'demo-2 was driven');
   await page.goto(`${srv.base}/#/start`);
   await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
-  const drive = page.locator('[data-testid="go-to-start"]');
-  await drive.waitFor();
-  await drive.click();
-  await page.waitForURL(/#\/live\/\d+/);
-  const id = Number(/live\/(\d+)/.exec(page.url())[1]);
-  assert.equal((await srv.api('GET', `/trials/${id}`)).body.kind, 'approach');
-  await page.getByText('approach of demo-2').waitFor();
-  await until(async () => Number.parseFloat(await page.locator('[data-testid="progress-text"]').textContent()) > 20, 30000, 'the approach under way');
-  await shot('approach');
-  await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'completed', 60000, 'the approach completed');
-  await page.goto(`${srv.base}/#/start`);
-  await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
-  await page.locator('[data-testid="readiness"] li[data-check="start_position"][data-pass="true"]').waitFor({ timeout: 30000 });
-  await page.locator('[data-testid="readiness"] li[data-check="start_heading"][data-pass="true"]').waitFor();
+  await until(atStart, 30000, 'the position and heading checks pass at the start');
   await shot('start-ready');
 });
 
