@@ -23,7 +23,8 @@ fn ten_random_placements_end_within_the_start_tolerances() {
     let mut results: Vec<(f64, f64, f64, u8)> = Vec::new();
     while results.len() < 10 {
         // A lane (mid-row or in a headland), a heading anywhere.
-        let from = Pose::new(rng.random_range(-4.0..40.0), lanes[rng.random_range(0..lanes.len())], rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+        let from =
+            Pose::new(rng.random_range(-4.0..40.0), lanes[rng.random_range(0..lanes.len())], rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
         let Ok(a) = plan(from, goal, &orchard, &s) else { continue };
         let path = a.to_path(&s, 0.04);
         let cfg = TrialConfig { controller: s.controller(), orchard: orchard.clone(), settle_s: 5.0, seed: results.len() as u64 + 1, ..Default::default() };

@@ -170,3 +170,8 @@ export function linkState(r) {
   if (!store.connected && store.staleSince != null) return 'stale';
   return r.link;
 }
+
+/** Whether a stored path is a robot's planned approach to another path's
+ * start (`POST /robots/{id}/go-to-start` names it so): not a path to run
+ * trials or simulations on. */
+export const isApproach = (path) => path.name.startsWith('approach of ');

@@ -550,14 +550,17 @@ test('the audit log names who started, e-stopped and released; an admin adds a v
 test('drive to start: the approach plays on the map, and the checklist passes at the start', async () => {
   // An approach that ends outside the tolerances (the simulated receiver
   // can drop to float on the way) is offered again from where it ended.
+  const demo2 = (await srv.api('GET', '/robots')).body.find((r) => r.name === 'demo-2').id;
+  const list = () => page.locator(`[data-testid="readiness"][data-robot="${demo2}"]`);
   const atStart = async () =>
-    (await page.locator('[data-testid="readiness"] li[data-check="start_position"][data-pass="true"]').count()) > 0 &&
-    (await page.locator('[data-testid="readiness"] li[data-check="start_heading"][data-pass="true"]').count()) > 0;
+    (await list().locator('li[data-check="start_position"][data-pass="true"]').count()) > 0 &&
+    (await list().locator('li[data-check="start_heading"][data-pass="true"]').count()) > 0;
   let approaches = 0;
   for (let attempt = 0; attempt < 3; attempt++) {
     await page.goto(`${srv.base}/#/start`);
     await page.selectOption('#robot', await optionValue('#robot', 'demo-2'));
     const drive = page.locator('[data-testid="go-to-start"]');
+    await list().waitFor();
     await until(async () => (await atStart()) || (await drive.isVisible()), 30000, 'the checklist, and Drive to start when off the start');
     if (await atStart()) break;
     await drive.click();

@@ -6,6 +6,7 @@
 // ran. With several seeds the comparison shows mean ± σ over seeds.
 
 import { can, get, post } from '../api.js';
+import { isApproach } from '../store.js';
 import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
 import { fieldControls } from './start.js';
@@ -181,7 +182,9 @@ export function render(el) {
   Promise.all([get('/paths'), get('/controllers')])
     .then(([paths, ctrls]) => {
       pathSel.replaceChildren(
-        ...paths.map((p) => h('option', { value: p.id, dataset: { duration: p.duration_s } }, `${p.name} · ${p.duration_s.toFixed(0)} s`)),
+        ...paths
+          .filter((p) => !isApproach(p))
+          .map((p) => h('option', { value: p.id, dataset: { duration: p.duration_s } }, `${p.name} · ${p.duration_s.toFixed(0)} s`)),
       );
       if (paths.length) pathSel.value = paths[paths.length - 1].id;
       editors = ctrls.map((c) => {

@@ -9,7 +9,7 @@
 import { can, get, post } from '../api.js';
 import { errorBox, h, reveal } from '../dom.js';
 import { paramEditor } from '../params.js';
-import { store, subscribe } from '../store.js';
+import { isApproach, store, subscribe } from '../store.js';
 
 /** How often the checklist asks the server again [ms]. */
 const READINESS_PERIOD_MS = 1000;
@@ -33,7 +33,10 @@ const CHECK_NAMES = {
 function checklist() {
   const list = h('ul', { class: 'checklist', dataset: { testid: 'readiness' } });
   const el = h('section', { class: 'card readiness', 'aria-live': 'polite' }, h('h2', {}, 'Readiness'), list);
-  const show = (r) => {
+  const show = (r, robotId, pathId) => {
+    // Which robot and path the list is about (a test waits on them).
+    list.dataset.robot = robotId;
+    list.dataset.path = pathId;
     list.replaceChildren(
       ...r.checks.map((c) =>
         h(
@@ -159,7 +162,7 @@ export function render(el, r) {
     try {
       const r = await get(`/robots/${rid}/readiness?path_id=${pid}`);
       if (closed || n !== asked) return;
-      checks.show(r);
+      checks.show(r, rid, pid);
       state.ready = r.ready;
       // Offered when the robot could drive: only its pose keeps it from the start.
       const offStart = r.checks.filter((c) => !c.pass).map((c) => c.check);
@@ -242,7 +245,8 @@ export function render(el, r) {
   });
 
   Promise.all([get('/robots'), get('/paths'), get('/controllers')])
-    .then(([robots, paths, ctrls]) => {
+    .then(([robots, all, ctrls]) => {
+      const paths = all.filter((p) => !isApproach(p));
       robot.control.replaceChildren(
         ...robots.map((x) => {
           const live = store.robots.get(x.id) || x;
