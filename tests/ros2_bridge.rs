@@ -19,13 +19,13 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// A domain per test: the process id spreads parallel runs, the offset
-/// separates this binary's tests. Domains stay in 1–95: RTPS maps domain d
+/// separates this binary's six tests. Domains stay in 1–90: RTPS maps domain d
 /// to UDP ports 7400 + 250·d + …, and above d = 101 those fall in Linux's
 /// ephemeral range (32768–60999), where any socket on the machine may hold
 /// the port a participant needs (ROS 2's "The ROS_DOMAIN_ID" concept page
 /// says the same). 96–101 are `ros2_interop`'s.
 fn domain(offset: u16) -> u16 {
-    1 + (std::process::id() % 19) as u16 * 5 + offset
+    1 + (std::process::id() % 15) as u16 * 6 + offset
 }
 
 /// The base's output, as it comes.
@@ -46,6 +46,13 @@ impl BaseLog {
     }
     fn last_cmd(&self) -> Option<(f64, f64, f64)> {
         self.commands_after(0.0).last().copied()
+    }
+    /// The base's newest true pose (x, y, θ).
+    fn last_truth(&self) -> Option<(f64, f64, f64)> {
+        self.lines().iter().rev().find_map(|l| {
+            let t = l["truth"].as_array().filter(|t| t.len() == 4)?;
+            Some((t[1].as_f64()?, t[2].as_f64()?, t[3].as_f64()?))
+        })
     }
     fn summary(&self) -> Option<Value> {
         self.lines().into_iter().find_map(|l| l.get("summary").cloned())
@@ -137,6 +144,11 @@ struct Rig {
 impl Rig {
     /// `path_s`: 300 for the seeded 5-minute path, anything else generates one.
     async fn start(tag: &str, domain: u16, path_s: f64, base_extra: &[&str], agent_extra: &[&str]) -> Rig {
+        Self::start_at(tag, domain, path_s, None, base_extra, agent_extra).await
+    }
+
+    /// [`Rig::start`] with the base parked at `at` (map frame) instead of the path's start.
+    async fn start_at(tag: &str, domain: u16, path_s: f64, at: Option<(f64, f64, f64)>, base_extra: &[&str], agent_extra: &[&str]) -> Rig {
         let dir = temp_dir(tag);
         let port = free_port();
         let server = server_with(&dir.join("aros.db"), port, 1.0, &["--demo", "--demo-robots", "0"]);
@@ -159,7 +171,7 @@ impl Rig {
         let start = (first["x"].as_f64().unwrap(), first["y"].as_f64().unwrap(), first["theta"].as_f64().unwrap());
         let polyline = dir.join("path.json");
         std::fs::write(&polyline, serde_json::to_string(&points).unwrap()).unwrap();
-        let base = Base::start(domain, start, &polyline, base_extra);
+        let base = Base::start(domain, at.unwrap_or(start), &polyline, base_extra);
         let agent_extra: Vec<String> = agent_extra.iter().map(|s| s.to_string()).collect();
         let agent = spawn_agent(port, &token, domain, &dir, &agent_extra);
         wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(30), |v| v["link"] == "online").await;
@@ -363,4 +375,37 @@ async fn sigterm_sends_zero_twists_for_half_a_second_and_interrupts_the_trial() 
     assert_eq!(done["status"], "interrupted", "{done}");
     assert!(done["error"].as_str().unwrap_or_default().contains("shut down"), "{done}");
     eprintln!("SIGTERM → {} zero twists over {:.0} ms", zeros.len(), span * 1e3);
+}
+
+/// The field day's start on the DDS base: parked 3 m down the lane and
+/// turned 90°, the agent localizes it while idle, the trial is refused
+/// naming its pose, go-to-start drives the base (by its own truth) within
+/// the tolerances, and the trial then passes readiness and starts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the Cyclone DDS base: run by scripts/test.sh"]
+async fn a_base_parked_off_the_start_is_driven_there_and_then_starts_its_trial() {
+    let rig = Rig::start_at("approach", domain(5), 300.0, Some((3.0, 0.0, std::f64::consts::FRAC_PI_2)), &[], &[]).await;
+    let ready = format!("/api/v1/robots/{}/readiness?path_id={}", rig.robot, rig.path_id);
+    let r = wait_for(rig.port, &ready, Duration::from_secs(30), |v| {
+        v["checks"].as_array().is_some_and(|c| c.iter().any(|c| c["check"] == "rtk_fix" && c["pass"] == true))
+    })
+    .await;
+    assert_eq!(r["ready"], false, "{r}");
+    let (code, e) = call(rig.port, "POST", "/api/v1/trials", Some(json!({"robot_id": rig.robot, "path_id": rig.path_id, "controller": "nmpc"}))).await;
+    assert_eq!((code, e["error"].as_str()), (409, Some("not_ready")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("from the path's start (limit 0.5 m)"), "{e}");
+    let (code, a) = call(rig.port, "POST", &format!("/api/v1/robots/{}/go-to-start", rig.robot), Some(json!({"path_id": rig.path_id}))).await;
+    assert_eq!((code, a["kind"].as_str()), (201, Some("approach")), "{a}");
+    let done = rig.wait_ended(a["id"].as_i64().unwrap(), Duration::from_secs(150)).await;
+    assert_eq!(done["status"], "completed", "{done}");
+    let (x, y, th) = rig.base.log.last_truth().expect("the base's truth");
+    let (_, p) = call(rig.port, "GET", &format!("/api/v1/paths/{}", rig.path_id), None).await;
+    let (sx, sy, sth) = (p["points"][0]["x"].as_f64().unwrap(), p["points"][0]["y"].as_f64().unwrap(), p["points"][0]["theta"].as_f64().unwrap());
+    let (d, dh) = ((x - sx).hypot(y - sy), aros_agent::geometry::wrap_angle(th - sth).abs().to_degrees());
+    eprintln!("DDS base approach from (3, 0, 90°): {} s, the base's truth {d:.3} m and {dh:.1}° from the start", done["metrics"]["duration_s"]);
+    assert!(d <= 0.5 && dh <= 15.0, "the base ended at ({x:.3}, {y:.3}, {th:.3})");
+    wait_ready(rig.port, rig.robot, rig.path_id).await;
+    let id = rig.start_trial("nmpc").await;
+    let (code, _) = call(rig.port, "POST", &format!("/api/v1/trials/{id}/stop"), None).await;
+    assert_eq!(code, 200);
 }

@@ -526,6 +526,12 @@ async fn robot_settings_are_validated_and_set_the_readiness_limits() {
     assert!(pos["message"].as_str().unwrap().contains("no status from the robot yet"), "{pos}");
     let (code, e) = s.op("GET", &format!("/api/v1/robots/{id}/readiness?path_id=999"), None).await;
     assert_eq!(code, 404, "{e}");
+    // The robot's readiness and the service's own (/api/v1/health/ready) are two schemas, not one name.
+    let (_, doc) = s.call("GET", "/api/openapi.json", None, None).await;
+    let schemas = &doc["components"]["schemas"];
+    assert!(schemas["RobotReadiness"]["properties"]["checks"].is_object() && schemas["Readiness"].is_object(), "{}", schemas["Readiness"]);
+    let answer = &doc["paths"]["/api/v1/robots/{id}/readiness"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]["$ref"];
+    assert_eq!(answer, "#/components/schemas/RobotReadiness");
     let (_, log) = s.op("GET", "/api/v1/audit", None).await;
     let set = log.as_array().unwrap().iter().find(|a| a["action"] == "robot_settings").expect("audited").clone();
     assert!(set["detail"].as_str().unwrap().contains("start_tolerance_m = 1.5"), "{set}");

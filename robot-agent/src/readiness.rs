@@ -45,9 +45,9 @@ pub enum CheckKind {
     Battery,
 }
 
-/// One check's answer.
+/// One check's answer (`ReadinessCheck` in the OpenAPI document).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema), schema(as = ReadinessCheck))]
 pub struct Check {
     pub check: CheckKind,
     pub pass: bool,
@@ -61,9 +61,10 @@ pub struct Check {
     pub message: String,
 }
 
-/// Every check's answer.
+/// Every check's answer. (`RobotReadiness` in the OpenAPI document: the
+/// service's own readiness, `/api/v1/health/ready`, is `Readiness`.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema), schema(as = RobotReadiness))]
 pub struct Readiness {
     /// Every check passes.
     pub ready: bool,

@@ -147,7 +147,7 @@ export function render(el, r) {
   const readOnly = viewer
     ? h('p', { class: 'notice', dataset: { testid: 'read-only' } }, 'Read only: you are signed in as a viewer, and trials are started by operators and admins.')
     : null;
-  el.append(h('h1', {}, 'Start a trial'), readOnly, msg, checks.el, form);
+  el.append(...[h('h1', {}, 'Start a trial'), readOnly, msg, checks.el, form].filter(Boolean));
 
   // The checklist follows the chosen robot and path, asked again every
   // second and at each status of that robot; a late answer for an earlier
