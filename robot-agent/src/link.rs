@@ -80,6 +80,30 @@ pub struct LiveStatus {
     pub sensing: Option<Box<crate::localizer::Sensing>>,
 }
 
+impl LiveStatus {
+    /// A robot at the map's origin, idle, with nothing measured yet.
+    pub fn idle() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            fix: 0,
+            estop: false,
+            trial_id: None,
+            progress: 0.0,
+            error: [0.0; 3],
+            command: [0.0; 2],
+            reference: [0.0; 2],
+            solve_us: 0.0,
+            t: 0.0,
+            target: [0.0; 3],
+            fault: None,
+            health: None,
+            sensing: None,
+        }
+    }
+}
+
 /// Lifecycle state of a trial as the agent reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

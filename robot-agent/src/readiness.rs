@@ -194,17 +194,6 @@ mod tests {
             y,
             theta,
             fix: 4,
-            estop: false,
-            trial_id: None,
-            progress: 0.0,
-            error: [0.0; 3],
-            command: [0.0; 2],
-            reference: [0.0; 2],
-            solve_us: 0.0,
-            t: 0.0,
-            target: [0.0; 3],
-            fault: None,
-            health: None,
             sensing: Some(Box::new(Sensing {
                 rtk_fixed_s: 30.0,
                 odometry_age_s: Some(0.05),
@@ -213,6 +202,7 @@ mod tests {
                 sigma_xy_m: 0.01,
                 sigma_yaw_rad: 0.01,
             })),
+            ..LiveStatus::idle()
         }
     }
 

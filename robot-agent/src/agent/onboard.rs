@@ -106,32 +106,11 @@ impl Drop for Onboard {
     }
 }
 
-fn idle_live() -> LiveStatus {
-    LiveStatus {
-        sensing: None,
-        x: 0.0,
-        y: 0.0,
-        theta: 0.0,
-        fix: 0,
-        estop: false,
-        trial_id: None,
-        progress: 0.0,
-        error: [0.0; 3],
-        command: [0.0; 2],
-        reference: [0.0; 2],
-        solve_us: 0.0,
-        t: 0.0,
-        target: [0.0; 3],
-        fault: None,
-        health: None,
-    }
-}
-
 /// Starts the onboard thread. Orphaned trials in the spool are resumed
 /// (with `resume`) or ended `interrupted` before it takes commands.
 pub fn spawn(spool: Arc<Mutex<Spool>>, robot: Robot, time_scale: f64, resume: bool, on_data: Arc<dyn Fn() + Send + Sync>) -> Onboard {
     let (tx, rx) = std::sync::mpsc::channel();
-    let live = Arc::new(Mutex::new(idle_live()));
+    let live = Arc::new(Mutex::new(LiveStatus::idle()));
     let current = Arc::new(Mutex::new(None));
     let (l, s, c) = (live.clone(), spool.clone(), current.clone());
     let thread = std::thread::Builder::new()

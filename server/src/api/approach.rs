@@ -16,7 +16,6 @@ use crate::api::trials::{can_drive, load, queue_on_robot, robot_name, Trial};
 use crate::audit::{self, Action, Target};
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::state::AppState;
-use crate::store::db::now;
 use crate::trials::settings::TrialSettings;
 use aros_agent::approach::{plan, ApproachSettings};
 use aros_agent::geometry::Pose;
@@ -70,17 +69,7 @@ pub async fn go_to_start(
     let text = serde_json::to_string(&path).map_err(|e| ApiError::Unavailable(e.to_string()))?;
     crate::api::paths::fits_the_link(text.len(), "path_id", path.duration())?;
     let label = format!("approach of {name} to the start of «{target_name}» from ({:.1}, {:.1})", from.x, from.y);
-    let path_id = sqlx::query_scalar::<_, i64>(
-        "INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES ($1, $2, 'generated', $3, $4, $5, $6) RETURNING id",
-    )
-    .bind(orchard_id)
-    .bind(&label)
-    .bind(text)
-    .bind(path.duration())
-    .bind(path.length())
-    .bind(now())
-    .fetch_one(&st.pool)
-    .await?;
+    let path_id = crate::api::paths::store(&st, orchard_id, &label, "generated", text, &path).await?;
     let params = settings.controller();
     let (seed, terrain, plant) = TrialSettings::resolve(None, None, None)?;
     let config = TrialSettings { approach_to: Some(req.path_id), ..TrialSettings::new(seed, terrain, plant) };

@@ -271,19 +271,24 @@ pub async fn create(
     .map_err(|e| ApiError::Unavailable(format!("path task failed: {e}")))?;
     let text = text.map_err(|e| ApiError::Invalid(e.to_string()))?;
     fits_the_link(text.len(), if source == "generated" { "spec.target_duration" } else { "samples" }, path.duration())?;
-    let id = sqlx::query_scalar::<_, i64>(
+    let id = store(&st, orchard_id, &name, source, text, &path).await?;
+    Ok((StatusCode::CREATED, ApiJson(summary(id, &name, orchard_id, source, &path))))
+}
+
+/// Stores a path (`text`, its JSON) and returns its id.
+pub(crate) async fn store(st: &AppState, orchard_id: Option<i64>, name: &str, source: &str, text: String, path: &TrialPath) -> ApiResult<i64> {
+    Ok(sqlx::query_scalar::<_, i64>(
         "INSERT INTO paths (orchard_id, name, source, samples, duration_s, length_m, created_at) VALUES ($1, $2, $3, $4, $5, $6, $7) RETURNING id",
     )
     .bind(orchard_id)
-    .bind(&name)
+    .bind(name)
     .bind(source)
     .bind(text)
     .bind(path.duration())
     .bind(path.length())
     .bind(now())
     .fetch_one(&st.pool)
-    .await?;
-    Ok((StatusCode::CREATED, ApiJson(summary(id, &name, orchard_id, source, &path))))
+    .await?)
 }
 
 /// A trial sends its path to the agent in one `start_trial` message, which
