@@ -46,9 +46,7 @@ async fn trial_via_rest_runs_onboard_and_matches_the_agents_own_metrics() {
             .await;
     assert_eq!(code, 422, "{e}");
     assert!(e["message"].as_str().unwrap().contains("limits.v_max"), "{e}");
-    wait_ready(port, robot, short).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": short, "controller": "clf", "seed": 3})).await;
     let id = t["id"].as_i64().unwrap();
     // A second trial on the same robot is refused while it runs.
     let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "pd"}))).await;
@@ -76,9 +74,7 @@ async fn estop_stops_the_run_and_latches_until_released() {
     let _s = server(&dir.join("aros.db"), port, 1, 50.0);
     let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
-    wait_ready(port, robot, 1).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 1, "controller": "pd"}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": 1, "controller": "pd"})).await;
     let id = t["id"].as_i64().unwrap();
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["status"]["progress"].as_f64().unwrap_or(0.0) > 0.02).await;
     let (code, r) = call(port, "POST", &format!("/api/v1/robots/{robot}/estop"), None).await;
@@ -123,9 +119,7 @@ async fn sigkill_and_link_outage_lose_no_telemetry_and_duplicate_none() {
     assert_eq!(code, 201, "{p}");
     let _agent = external_agent(port, r["token"].as_str().unwrap(), &dir.join("spool"), "40");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
-    wait_ready(port, robot, p["id"].as_i64().unwrap()).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9})).await;
     let id = t["id"].as_i64().unwrap();
     wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 200).await;
     // SIGKILL the server mid-trial; the agent keeps driving and spools.
@@ -185,9 +179,7 @@ async fn live_stream_pushes_robot_status_and_refuses_without_a_token() {
     assert_eq!(closed, Some(4001));
     let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
     ws.send(Message::Text(json!({"type": "auth", "token": TOKEN}).to_string().into())).await.unwrap();
-    wait_ready(port, 1, 2).await;
-    let (code, _) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": 1, "path_id": 2, "controller": "pd"}))).await;
-    assert_eq!(code, 201);
+    start_when_ready(port, json!({"robot_id": 1, "path_id": 2, "controller": "pd"})).await;
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut saw_progress = false;
     while Instant::now() < deadline && !saw_progress {
@@ -224,9 +216,7 @@ async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing(
     assert_eq!(code, 201, "{p}");
     let mut agent = external_agent(port, &token, &spool, "8");
     wait_for(port, &format!("/api/v1/robots/{robot}"), Duration::from_secs(20), |v| v["link"] == "online").await;
-    wait_ready(port, robot, p["id"].as_i64().unwrap()).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": p["id"], "controller": "smc", "seed": 9})).await;
     let id = t["id"].as_i64().unwrap();
     wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 100).await;
     for round in 0..10 {
@@ -268,9 +258,7 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     let mut srv = server(&db, port, 1, 20.0);
     let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
-    wait_ready(port, robot, 2).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": 2, "controller": "pd"})).await;
     let id = t["id"].as_i64().unwrap();
     wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(20), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 200).await;
     srv.0.kill().unwrap();
@@ -291,10 +279,9 @@ async fn a_server_crash_interrupts_demo_trials_and_frees_the_robots() {
     let seqs = csv_seqs(port, id).await;
     assert!(seqs.len() > 200 && seqs.iter().enumerate().all(|(i, s)| s.0 == i as u64), "every spooled sample, once, in order");
     wait_for(port, "/api/v1/robots", Duration::from_secs(20), |v| v[0]["link"] == "online").await;
-    // The restarted demo agent is parked at its pose again, at path 2's start.
-    wait_ready(port, robot, 2).await;
-    let (code, t2) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
-    assert_eq!(code, 201, "the robot is not left busy: {t2}");
+    // The restarted demo agent is parked at its pose again, at path 2's
+    // start, and free: a new trial is accepted (start_when_ready asserts 201).
+    start_when_ready(port, json!({"robot_id": robot, "path_id": 2, "controller": "pd"})).await;
 }
 
 /// The true pose (x, y, θ) of a trial's last stored sample, from its CSV.
@@ -354,9 +341,7 @@ async fn a_robot_parked_in_a_lane_is_refused_driven_to_the_start_and_then_runs_i
         aros_agent::geometry::wrap_angle(th).to_degrees()
     );
     // Ready now; the trial runs from there.
-    wait_ready(port, robot, path).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": path, "controller": "nmpc"}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": path, "controller": "nmpc"})).await;
     let done = wait_for(port, &format!("/api/v1/trials/{}", t["id"]), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
 

@@ -94,9 +94,7 @@ async fn metrics_parse_and_move_when_a_trial_runs_and_health_is_reported() {
     // A trial, an e-stop press and a release move their counters.
     let (_, paths) = call(port, "GET", "/api/v1/paths", None).await;
     let short = paths.as_array().unwrap().iter().find(|p| p["name"].as_str().unwrap().contains("short")).unwrap()["id"].clone();
-    wait_ready(port, robot["id"].as_i64().unwrap(), short.as_i64().unwrap()).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot["id"], "path_id": short, "controller": "pd"}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot["id"], "path_id": short, "controller": "pd"})).await;
     let done = wait_for(port, &format!("/api/v1/trials/{}", t["id"]), Duration::from_secs(120), |v| v["status"] != "queued" && v["status"] != "running").await;
     assert_eq!(done["status"], "completed", "{done}");
     let stored = done["telemetry_samples"].as_f64().unwrap();

@@ -57,9 +57,7 @@ async fn postgresql_stopped_mid_trial_loses_no_sample_and_never_blocks_the_e_sto
     // The demo's orchard and paths are made just after the server listens.
     let paths = wait_for(port, "/api/v1/paths", Duration::from_secs(30), |v| v.as_array().is_some_and(|a| a.len() >= 2)).await;
     let short = paths.as_array().unwrap().iter().find(|p| p["duration_s"].as_f64().unwrap() < 400.0).unwrap()["id"].as_i64().unwrap();
-    wait_ready(port, robot, short).await;
-    let (code, t) = call(port, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": short, "controller": "pd"}))).await;
-    assert_eq!(code, 201, "{t}");
+    let t = start_when_ready(port, json!({"robot_id": robot, "path_id": short, "controller": "pd"})).await;
     let id = t["id"].as_i64().unwrap();
     wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(30), |v| v["telemetry_samples"].as_u64().unwrap_or(0) > 100).await;
 

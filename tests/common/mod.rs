@@ -204,11 +204,34 @@ pub fn config(dir: &std::path::Path, admin: &str) -> aros_server::config::Config
     }
 }
 
-/// Waits (at most 30 s) until `robot` passes its readiness checks for
-/// `path` (a parked robot's RTK fix must hold `rtk_hold_s` first).
+/// How long a test waits for a robot to become ready: the simulated
+/// receiver drops to RTK float for 60 s on average (sensors/gnss.rs), and
+/// the fix must then hold `rtk_hold_s` again.
+const READY_WITHIN: Duration = Duration::from_secs(300);
+
+/// Waits until `robot` passes its readiness checks for `path` (a parked
+/// robot's RTK fix must hold `rtk_hold_s` first).
 #[allow(dead_code)]
 pub async fn wait_ready(port: u16, robot: i64, path: i64) -> Value {
-    wait_for(port, &format!("/api/v1/robots/{robot}/readiness?path_id={path}"), Duration::from_secs(30), |v| v["ready"] == true).await
+    wait_for(port, &format!("/api/v1/robots/{robot}/readiness?path_id={path}"), READY_WITHIN, |v| v["ready"] == true).await
+}
+
+/// `POST /api/v1/trials` with `body` as an operator does it: once the robot
+/// is ready, and again if it stopped being ready in between (a fix dropped
+/// to float between the check and the start: 409 `not_ready`). Returns the
+/// created trial.
+#[allow(dead_code)]
+pub async fn start_when_ready(port: u16, body: Value) -> Value {
+    let (robot, path) = (body["robot_id"].as_i64().unwrap(), body["path_id"].as_i64().unwrap());
+    let deadline = Instant::now() + READY_WITHIN;
+    loop {
+        wait_ready(port, robot, path).await;
+        let (code, t) = call(port, "POST", "/api/v1/trials", Some(body.clone())).await;
+        if code == 201 {
+            return t;
+        }
+        assert!(code == 409 && t["error"] == "not_ready" && Instant::now() < deadline, "{code} {t}");
+    }
 }
 
 /// Two trials' metrics, number by number, within `rel` of each other (and
