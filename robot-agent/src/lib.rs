@@ -47,6 +47,7 @@ pub mod sensors;
 pub mod sim;
 pub mod sliding;
 pub mod standby;
+pub mod teleop;
 pub mod tracking;
 pub mod trajectories;
 pub mod trial;

@@ -78,6 +78,10 @@ pub struct LiveStatus {
     /// ([`crate::localizer::Sensing`]); optional on the wire.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensing: Option<Box<crate::localizer::Sensing>>,
+    /// Present while a driver teleoperates the robot; `command` is then the
+    /// twist sent to the motors.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<crate::standby::DriveStatus>,
 }
 
 impl LiveStatus {
@@ -100,6 +104,7 @@ impl LiveStatus {
             fault: None,
             health: None,
             sensing: None,
+            drive: None,
         }
     }
 }
@@ -201,6 +206,20 @@ pub enum ServerMsg {
     },
     Estop,
     Release,
+    /// A driver's twist (teleoperation): `v` [m/s], `omega` [rad/s], capped
+    /// by the agent at its own limits and at `max_v`, `max_omega` (the
+    /// robot's settings `teleop_max_v`, `teleop_max_omega`). Ignored during
+    /// a trial and while the e-stop is latched; zero within the deadman
+    /// time of the last one ([`crate::teleop`]).
+    Teleop {
+        v: f64,
+        omega: f64,
+        max_v: f64,
+        max_omega: f64,
+    },
+    /// The drive ended (the lease was released or broken, its driver's
+    /// dashboard closed): zero now.
+    TeleopEnd,
     /// The server could not store what it was sent about `trial_id` now
     /// (its database is down, locked or full): nothing of it was stored
     /// past the last `ack`. The agent sends again, after `after_ms`,

@@ -27,6 +27,11 @@ pub struct RobotSettings {
     /// Least free disk under the spool [MB]. Default 100 (≈ 4 h of a
     /// trial's spooled samples).
     pub min_disk_free_mb: f64,
+    /// Top |v| of a teleoperated robot [m/s]. Default 0.6 (the agent's own
+    /// cap, [`crate::teleop::TeleopLimits`], is never exceeded).
+    pub teleop_max_v: f64,
+    /// Top |ω| of a teleoperated robot [rad/s]. Default 0.8.
+    pub teleop_max_omega: f64,
 }
 
 /// Some of the settings, to change (`PATCH /api/v1/robots/{id}`); the rest
@@ -49,6 +54,10 @@ pub struct SettingsPatch {
     pub min_battery: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_disk_free_mb: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teleop_max_v: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teleop_max_omega: Option<f64>,
 }
 
 impl SettingsPatch {
@@ -71,6 +80,8 @@ impl Default for RobotSettings {
             gnss_timeout_s: 1.0,
             min_battery: 0.2,
             min_disk_free_mb: 100.0,
+            teleop_max_v: 0.6,
+            teleop_max_omega: 0.8,
         }
     }
 }
@@ -99,6 +110,10 @@ impl RobotSettings {
         at_most("min_battery", self.min_battery, 1.0, "(a fraction of full charge)")?;
         non_negative("min_disk_free_mb", self.min_disk_free_mb)?;
         at_most("min_disk_free_mb", self.min_disk_free_mb, 1.0e7, "MB")?;
+        positive("teleop_max_v", self.teleop_max_v)?;
+        at_most("teleop_max_v", self.teleop_max_v, 2.0, "m/s")?;
+        positive("teleop_max_omega", self.teleop_max_omega)?;
+        at_most("teleop_max_omega", self.teleop_max_omega, 3.0, "rad/s")?;
         Ok(())
     }
 
@@ -126,8 +141,17 @@ impl RobotSettings {
     }
 
     /// The fields' names, as the API spells them.
-    pub const NAMES: [&'static str; 7] =
-        ["rtk_hold_s", "start_tolerance_m", "start_tolerance_deg", "sensor_timeout_s", "gnss_timeout_s", "min_battery", "min_disk_free_mb"];
+    pub const NAMES: [&'static str; 9] = [
+        "rtk_hold_s",
+        "start_tolerance_m",
+        "start_tolerance_deg",
+        "sensor_timeout_s",
+        "gnss_timeout_s",
+        "min_battery",
+        "min_disk_free_mb",
+        "teleop_max_v",
+        "teleop_max_omega",
+    ];
 }
 
 #[cfg(test)]
@@ -153,6 +177,8 @@ mod tests {
             (json!({"start_tolerance_deg": 200.0}), "start_tolerance_deg"),
             (json!({"rtk_hold_s": -1.0}), "rtk_hold_s"),
             (json!({"min_battery": 1.5}), "min_battery"),
+            (json!({"teleop_max_v": 0.0}), "teleop_max_v"),
+            (json!({"teleop_max_omega": 9.0}), "teleop_max_omega"),
             (json!({"gnss_timeout_s": "1"}), "gnss_timeout_s"),
             (json!({"start_tolerance": 1.0}), "start_tolerance"),
         ] {

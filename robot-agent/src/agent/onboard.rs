@@ -15,6 +15,12 @@
 //! starts from the standby's estimate, and the standby after it from the
 //! trial's; a simulated robot stays where its last trial left it.
 //!
+//! **Teleoperation** drives the standby ([`crate::teleop`]): a driver's
+//! twists are taken only with no trial running and no e-stop latched (the
+//! e-stop zeroes the motors at once), and a trial's start ends the drive.
+//! While driven, a simulated robot's world runs at wall time whatever the
+//! time scale, so the deadman and the caps hold in real seconds.
+//!
 //! **Restarts.** A trial the spool holds without an end was running when
 //! the agent stopped. With `resume` on a simulated robot (its world is
 //! deterministic for its seed), the trial is replayed to its last spooled
@@ -29,7 +35,7 @@
 
 use crate::agent::robot::Robot;
 use crate::agent::spool::{Spool, COMMIT_INTERVAL};
-use crate::geometry::Pose;
+use crate::geometry::{Pose, Twist};
 use crate::link::{LiveStatus, TrialReport, TrialState};
 use crate::localizer::Localizer;
 use crate::orchard::{Orchard, Path};
@@ -43,10 +49,20 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 pub enum Command {
-    Start { trial_id: i64, cfg: Box<TrialConfig>, path: Arc<Path> },
+    Start {
+        trial_id: i64,
+        cfg: Box<TrialConfig>,
+        path: Arc<Path>,
+    },
     Stop(i64),
     Estop,
     Release,
+    /// A driver's twist, and the settings' caps on it (|v|, |ω|).
+    Teleop {
+        cmd: Twist,
+        max: Twist,
+    },
+    TeleopEnd,
     Shutdown,
 }
 
@@ -261,7 +277,26 @@ impl Loop {
                             c.runner.estop();
                             c.stop_reason.get_or_insert((TrialState::Stopped, "e-stop".into()));
                         }
-                        None => self.robot.halt(),
+                        None => {
+                            if let Some(s) = self.standby.as_mut() {
+                                s.estop();
+                            }
+                            self.robot.halt();
+                        }
+                    }
+                }
+                Some(Command::Teleop { cmd, max }) => {
+                    if let Some(s) = self.standby.as_mut().filter(|_| !self.estop && self.cur.is_none()) {
+                        if !s.driving() {
+                            // The drive starts at the wall clock's now.
+                            self.last_wall = Instant::now();
+                        }
+                        s.drive(cmd, max);
+                    }
+                }
+                Some(Command::TeleopEnd) => {
+                    if let Some(s) = self.standby.as_mut() {
+                        s.end_drive();
                     }
                 }
                 Some(Command::Release) => self.estop = false,
@@ -365,9 +400,10 @@ impl Loop {
         let now = Instant::now();
         let dt = now.duration_since(self.last_wall).as_secs_f64().min(0.25);
         self.last_wall = now;
+        let scale = if s.driving() { 1.0 } else { self.scale };
         let t = match s.clock() {
             Clock::Wall => s.world_time(),
-            Clock::Simulated => s.time() + dt * self.scale,
+            Clock::Simulated => s.time() + dt * scale,
         };
         s.advance_to(t);
         let e = s.estimate();
@@ -384,7 +420,9 @@ impl Loop {
         live.fix = fix;
         live.sensing = Some(Box::new(sensing));
         live.estop = self.estop;
-        live.command = [0.0; 2];
+        let drive = s.drive_status();
+        live.command = drive.map(|(c, _)| c.to_array()).unwrap_or([0.0; 2]);
+        live.drive = drive.map(|(_, d)| d);
         if self.last_commit.elapsed() >= COMMIT_INTERVAL {
             let _ = self.spool.lock().expect("spool lock").commit();
             self.last_commit = Instant::now();
@@ -433,6 +471,7 @@ impl Loop {
                 fault,
                 health: None,
                 sensing: Some(Box::new(c.runner.sensing())),
+                drive: None,
             };
         }
         (self.on_data)();

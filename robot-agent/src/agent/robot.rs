@@ -105,7 +105,7 @@ impl Robot {
             #[cfg(feature = "ros2")]
             Self::Ros2(b) => Box::new(Ros2World::new(b.clone())),
         };
-        Standby::new(world, loc)
+        Standby::new(world, loc, crate::teleop::Fence::around(orchard.extent(), cfg.safety.geofence_margin_m))
     }
 
     /// Stops the robot now, trial or not (the simulated one has no motors

@@ -11,6 +11,7 @@ use crate::agent::robot::Robot;
 use crate::agent::spool::Spool;
 use crate::agent::tls::{LinkSecurity, Transport};
 use crate::control::ControllerKind;
+use crate::geometry::Twist;
 use crate::link::{AgentMsg, Capabilities, ServerMsg, FEATURE_ENDED, MAX_SERVER_MESSAGE, PROTOCOL_VERSION};
 use crate::trial::TrialConfig;
 use futures_util::{SinkExt, StreamExt};
@@ -78,6 +79,8 @@ pub async fn run_agent(cfg: AgentConfig, shutdown: Arc<Notify>) -> Result<(), Ag
                 if connected && began.elapsed() >= HEALTHY_SESSION {
                     backoff = Duration::from_secs(1);
                 }
+                // No driver can reach the robot without the link: its drive ends now.
+                let _ = onboard.tx.send(Command::TeleopEnd);
                 tracing::warn!(robot = %cfg.name, error = %e, retry_in_s = backoff.as_secs_f64(), "link down; retrying");
             }
         }
@@ -273,6 +276,13 @@ async fn session_inner(
                     Ok(ServerMsg::Release) => {
                         tracing::info!(robot = %cfg.name, "e-stop released by the server");
                         let _ = onboard.tx.send(Command::Release);
+                    }
+                    Ok(ServerMsg::Teleop { v, omega, max_v, max_omega }) => {
+                        let _ = onboard.tx.send(Command::Teleop { cmd: Twist::new(v, omega), max: Twist::new(max_v, max_omega) });
+                    }
+                    Ok(ServerMsg::TeleopEnd) => {
+                        tracing::info!(robot = %cfg.name, "teleoperation ended by the server");
+                        let _ = onboard.tx.send(Command::TeleopEnd);
                     }
                     Ok(ServerMsg::Retry { trial_id, after_ms, message }) => {
                         // The first of a run of refusals sets the time; the

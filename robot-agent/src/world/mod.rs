@@ -97,6 +97,9 @@ pub trait World: Motors + Sensors {
     fn ground_truth(&self) -> Option<GroundTruth> {
         None
     }
+    /// No one commands the motors any longer (a drive ended): a simulated
+    /// robot is parked; a real base keeps its own brakes.
+    fn park(&mut self) {}
 }
 
 impl<W: World + ?Sized> Motors for Box<W> {
@@ -132,5 +135,8 @@ impl<W: World + ?Sized> World for Box<W> {
     }
     fn ground_truth(&self) -> Option<GroundTruth> {
         (**self).ground_truth()
+    }
+    fn park(&mut self) {
+        (**self).park()
     }
 }

@@ -129,6 +129,9 @@ impl World for SimWorld {
     fn now(&self) -> f64 {
         self.k as f64 * 1e-3
     }
+    fn park(&mut self) {
+        self.hold();
+    }
     fn advance_to(&mut self, t: f64) {
         let k_end = (t * 1000.0).round() as u64;
         while self.k < k_end {
