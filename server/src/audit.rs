@@ -40,6 +40,12 @@ pub enum Action {
     TrialForce,
     /// A robot sent to a path's start (`go-to-start`).
     GoToStart,
+    /// A driver took a robot's teleoperation lease.
+    TeleopTake,
+    /// Its driver released it (or their dashboard closed).
+    TeleopRelease,
+    /// An admin broke another driver's lease.
+    TeleopBreak,
     /// A robot's health crossed a threshold (`aros_agent::health`).
     HealthWarning,
     /// It is back within every threshold it had crossed.
@@ -71,6 +77,9 @@ impl Action {
             Action::RobotSettings => "robot_settings",
             Action::TrialForce => "trial_force",
             Action::GoToStart => "go_to_start",
+            Action::TeleopTake => "teleop_take",
+            Action::TeleopRelease => "teleop_release",
+            Action::TeleopBreak => "teleop_break",
             Action::HealthWarning => "health_warning",
             Action::HealthClear => "health_clear",
         }

@@ -48,6 +48,18 @@ pub enum LiveEvent {
     Trial { trial_id: i64, robot_id: Option<i64>, status: TrialStatus, reason: Option<String> },
     /// A robot's e-stop latch was set or released.
     Estop { robot_id: i64, estop: bool },
+    /// A robot's teleoperation lease was taken (`driver`) or ended (none).
+    Teleop {
+        robot_id: i64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        driver: Option<String>,
+    },
+    /// A message this dashboard sent was refused (sent to it alone): why.
+    Refused {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        robot_id: Option<i64>,
+        message: String,
+    },
     /// This dashboard fell behind and missed `skipped` events: it re-reads
     /// the state it shows (robots, latches, trials).
     Lagged { skipped: u64 },
@@ -67,7 +79,8 @@ pub enum LiveEvent {
 impl LiveEvent {
     /// Logs the events an operator would look for afterwards, with their
     /// ids as fields: a robot's link up or down, a trial's change of state,
-    /// an e-stop latched or released, a storage fault. Samples, statuses
+    /// an e-stop latched or released, a storage fault, a teleoperation
+    /// lease taken or ended. Samples, statuses
     /// and hellos are too many to log.
     pub fn log(&self) {
         match self {
@@ -81,7 +94,8 @@ impl LiveEvent {
             LiveEvent::Estop { robot_id, estop: false } => tracing::info!(robot_id, "e-stop released"),
             LiveEvent::Storage { part, fault: Some(f), pending_latches } => tracing::error!(part = ?part, fault = %f, pending_latches, "storage fault"),
             LiveEvent::Storage { part, fault: None, pending_latches } => tracing::info!(part = ?part, pending_latches, "storage recovered"),
-            LiveEvent::Hello { .. } | LiveEvent::Samples { .. } | LiveEvent::Status { .. } | LiveEvent::Lagged { .. } => {}
+            LiveEvent::Teleop { robot_id, driver } => tracing::info!(robot_id, driver = driver.as_deref().unwrap_or(""), "teleoperation lease"),
+            LiveEvent::Hello { .. } | LiveEvent::Samples { .. } | LiveEvent::Status { .. } | LiveEvent::Lagged { .. } | LiveEvent::Refused { .. } => {}
         }
     }
 }

@@ -11,6 +11,12 @@
 //! [`TOKEN_CHECK`] of its credential being revoked or signed out. An
 //! upgrade that sends an `Origin` other than this service's is refused
 //! ([`crate::http::csrf`]).
+//!
+//! A dashboard drives a robot whose lease its operator holds by sending
+//! `{"type": "teleop", "robot_id": ID, "v": V, "omega": W}` (m/s, rad/s) at
+//! 20 Hz ([`crate::api::teleop`]); a refused or malformed message is
+//! answered, to this dashboard alone, by a `refused` event naming why.
+//! When the socket closes, the leases it drove end and their robots stop.
 
 use crate::api::extract::principal;
 use crate::auth::{by_token, still_valid, Actor, Credential, Principal};
@@ -64,6 +70,14 @@ enum FirstMessage {
     Auth { token: String },
 }
 
+/// What a dashboard may send once authenticated.
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+enum ClientMessage {
+    /// A driver's twist for a robot it holds the lease of.
+    Teleop { robot_id: i64, v: f64, omega: f64 },
+}
+
 async fn close(mut socket: WebSocket, reason: &'static str) {
     let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_AUTH, reason: reason.into() }))).await;
 }
@@ -92,31 +106,61 @@ async fn stream(st: AppState, mut socket: WebSocket, actor: Option<Actor>) {
             None => return close(socket, "not authenticated: send {\"type\": \"auth\", \"token\": …} first, or sign in").await,
         },
     };
-    let credential: Credential = actor.credential;
+    let credential: Credential = actor.credential.clone();
     let mut rx = st.live.subscribe();
     // Other replicas publish their events while dashboards watch here.
     let _ = st.replicas.watching().await;
     let mut check = tokio::time::interval(TOKEN_CHECK);
+    let mut driving = crate::api::teleop::Driving::default();
+    let ended = drive_and_watch(&st, &mut socket, &actor, &credential, &mut rx, &mut check, &mut driving).await;
+    driving.close(&st, &actor).await;
+    if let Some(reason) = ended {
+        close(socket, reason).await;
+    }
+}
+
+/// The stream's loop; returns the reason to close with, if it is closed
+/// for its credential.
+async fn drive_and_watch(
+    st: &AppState,
+    socket: &mut WebSocket,
+    actor: &Actor,
+    credential: &Credential,
+    rx: &mut tokio::sync::broadcast::Receiver<LiveEvent>,
+    check: &mut tokio::time::Interval,
+    driving: &mut crate::api::teleop::Driving,
+) -> Option<&'static str> {
     loop {
         tokio::select! {
             _ = check.tick() => {
-                if matches!(still_valid(&st.pool, &credential).await, Ok(false)) {
-                    return close(socket, "the credential was revoked or signed out").await;
+                if matches!(still_valid(&st.pool, credential).await, Ok(false)) {
+                    return Some("the credential was revoked or signed out");
                 }
             }
             ev = rx.recv() => match ev {
                 Ok(event) => {
-                    if send(&mut socket, &event).await.is_err() {
-                        return;
+                    if send(socket, &event).await.is_err() {
+                        return None;
                     }
                 }
                 Err(RecvError::Lagged(skipped)) => {
-                    let _ = send(&mut socket, &LiveEvent::Lagged { skipped }).await;
+                    let _ = send(socket, &LiveEvent::Lagged { skipped }).await;
                 }
-                Err(RecvError::Closed) => return,
+                Err(RecvError::Closed) => return None,
             },
             msg = socket.recv() => match msg {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return None,
+                Some(Ok(Message::Text(text))) => {
+                    let answer = match serde_json::from_str::<ClientMessage>(&text) {
+                        Ok(ClientMessage::Teleop { robot_id, v, omega }) => driving.command(st, actor, robot_id, v, omega).await,
+                        Err(e) => Some(LiveEvent::Refused { robot_id: None, message: format!("not a message this socket takes ({e}); it takes {{\"type\": \"teleop\", \"robot_id\", \"v\", \"omega\"}}") }),
+                    };
+                    if let Some(a) = answer {
+                        if send(socket, &a).await.is_err() {
+                            return None;
+                        }
+                    }
+                }
                 _ => {}
             },
         }

@@ -17,6 +17,7 @@ pub mod retention;
 pub mod robots;
 pub mod session;
 pub mod simulations;
+pub mod teleop;
 pub mod tokens;
 pub mod trials;
 
@@ -178,6 +179,7 @@ pub fn router(state: AppState, dashboard: &crate::http::web::Dashboard) -> Route
         .route("/api/v1/robots/{id}", get(robots::get_one).patch(robots::update))
         .route("/api/v1/robots/{id}/readiness", get(robots::readiness))
         .route("/api/v1/robots/{id}/go-to-start", post(approach::go_to_start))
+        .route("/api/v1/robots/{id}/teleop", post(teleop::take).delete(teleop::release))
         .route("/api/v1/robots/{id}/estop", post(robots::estop))
         .route("/api/v1/robots/{id}/release", post(robots::release))
         .route("/api/v1/estop", post(robots::estop_all))

@@ -87,7 +87,7 @@ impl Modify for ErrorResponses {
         crate::api::health, crate::api::ready,
         crate::api::orchards::create, crate::api::orchards::list, crate::api::orchards::get_one,
         crate::api::paths::create, crate::api::paths::list, crate::api::paths::get_one,
-        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::update, crate::api::robots::readiness, crate::api::approach::go_to_start, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all, crate::api::robots::release_all,
+        crate::api::robots::register, crate::api::robots::list, crate::api::robots::get_one, crate::api::robots::update, crate::api::robots::readiness, crate::api::approach::go_to_start, crate::api::teleop::take, crate::api::teleop::release, crate::api::robots::estop, crate::api::robots::release, crate::api::robots::estop_all, crate::api::robots::release_all,
         crate::api::trials::create, crate::api::trials::list, crate::api::trials::get_one, crate::api::trials::annotate, crate::api::trials::stop, crate::api::trials::telemetry, crate::api::trials::series,
         crate::api::session::sign_in, crate::api::session::current, crate::api::session::sign_out,
         crate::api::operators::list, crate::api::operators::create, crate::api::operators::update, crate::api::operators::delete,

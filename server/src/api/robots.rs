@@ -68,6 +68,9 @@ pub struct Robot {
     pub status: RobotStatus,
     /// Its settings: the readiness checks' limits.
     pub settings: RobotSettings,
+    /// Who teleoperates it now, if anyone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub driver: Option<crate::api::teleop::Driver>,
 }
 
 /// An e-stop's result. The command went to the robot before anything was
@@ -140,18 +143,19 @@ pub async fn register(Admin(a): Admin, State(st): State<AppState>, ApiJson(r): A
     Ok((StatusCode::CREATED, ApiJson(RegisteredRobot { id, name: name.to_string(), token })))
 }
 
-/// `id, name, last_seen, estop, status, settings` of a robot.
-type RobotColumns = (i64, String, Option<f64>, i64, String, String);
+/// `id, name, last_seen, estop, status, settings, driver, driver_since,
+/// driver_seen` of a robot.
+type RobotColumns = (i64, String, Option<f64>, i64, String, String, Option<String>, Option<f64>, Option<f64>);
 
 /// The columns [`RobotColumns`] reads.
-const ROBOT_COLUMNS: &str = "id, name, last_seen, estop, status, settings";
+const ROBOT_COLUMNS: &str = "id, name, last_seen, estop, status, settings, driver, driver_since, driver_seen";
 
 /// Stored settings: the fields changed from their defaults, over the defaults.
-fn settings_of(text: &str) -> RobotSettings {
+pub(crate) fn settings_of(text: &str) -> RobotSettings {
     serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(text).ok().and_then(|m| RobotSettings::default().patched(&m).ok()).unwrap_or_default()
 }
 
-fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, status, settings): RobotColumns) -> Robot {
+fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, status, settings, driver, since, seen): RobotColumns) -> Robot {
     let status = serde_json::from_str::<LiveStatus>(&status).map(RobotStatus::Reported).unwrap_or(RobotStatus::None(NoStatus {}));
     Robot {
         id,
@@ -161,6 +165,7 @@ fn robot(online: &std::collections::HashSet<i64>, (id, name, last_seen, estop, s
         estop: estop != 0,
         status,
         settings: settings_of(&settings),
+        driver: crate::api::teleop::lease_of((driver, since, seen), now()),
     }
 }
 

@@ -302,8 +302,18 @@ pub(crate) async fn robot_name(st: &AppState, robot_id: i64) -> ApiResult<String
     robot.map(|(n,)| n).ok_or_else(|| ApiError::NotFound(format!("`robot_id`: no robot {robot_id}")))
 }
 
-/// 409 unless the robot may be driven: released and online.
+/// 409 unless the robot may be driven by a trial: released, online, and
+/// nobody teleoperating it.
 pub(crate) async fn can_drive(st: &AppState, robot_id: i64, name: &str) -> ApiResult<()> {
+    released_and_online(st, robot_id, name).await?;
+    if let Some(d) = crate::api::teleop::driver(st, robot_id).await? {
+        return Err(crate::api::teleop::driven_by(name, &d));
+    }
+    Ok(())
+}
+
+/// 409 unless the robot is released (no e-stop latch) and online.
+pub(crate) async fn released_and_online(st: &AppState, robot_id: i64, name: &str) -> ApiResult<()> {
     let (estop,): (i64,) = sqlx::query_as("SELECT estop FROM robots WHERE id = $1").bind(robot_id).fetch_one(&st.pool).await?;
     if estop != 0 || st.latches.pending_for(robot_id) {
         return Err(ApiError::Conflict(format!("robot {name} is e-stopped; release it first")));
