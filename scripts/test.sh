@@ -46,16 +46,17 @@ else
   echo "PostgreSQL did not start (above); its tests did not run"
   postgres=1
 fi
+# The Cyclone DDS peer and robot base (PyPI, in target/dds-venv): the browser's teleop test drives one, the ROS 2 tests below too.
+if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds, utm' 2>/dev/null; then
+  python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10' 'utm>=0.7'
+fi
 echo "== browser tests (web/tests)"
 # `cargo test` built the server binary (server/tests use it); building it
 # again with `-p` would re-resolve features and recompile half the tree.
 [ -x target/debug/aros-server ] || cargo build --locked --workspace --tests 2>&1 | tail -1
-(cd web && AROS_SERVER_BIN=../target/debug/aros-server node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
+(cd web && AROS_SERVER_BIN=../target/debug/aros-server AROS_DDS_PYTHON="$PWD/../target/dds-venv/bin/python" node --test --test-concurrency=1 tests/) 2>&1 | tee -a "$log"
 web=${PIPESTATUS[0]}
 echo "== ROS 2 (an Eclipse Cyclone DDS peer and robot base from PyPI, in target/dds-venv)"
-if [ ! -x target/dds-venv/bin/python ] || ! target/dds-venv/bin/python -c 'import cyclonedds, utm' 2>/dev/null; then
-  python3 -m venv target/dds-venv && target/dds-venv/bin/pip install -q --disable-pip-version-check 'cyclonedds>=0.10' 'utm>=0.7'
-fi
 # --workspace (not -p): the same feature resolution as `cargo test` above, so nothing is rebuilt.
 # The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
 AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked --no-fail-fast -- --ignored --test-threads 5 2>&1 | tee -a "$log"

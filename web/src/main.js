@@ -1,7 +1,7 @@
 // The AROS dashboard: sign-in with a name and password, the always-visible
 // e-stop and latch banner, and a hash router over the pages (fleet,
 // orchard, start trial, live trial and replay, trials list, comparison,
-// simulations, audit log, operator accounts). Each page renders into #view
+// simulations, audit log, operator accounts, teleoperation). Each page renders into #view
 // and returns a cleanup function that the router calls when the user leaves
 // it. Links and pages are shown by role: a viewer sees no start or release.
 
@@ -20,8 +20,9 @@ import * as compare from './pages/compare.js';
 import * as simulate from './pages/simulate.js';
 import * as audit from './pages/audit.js';
 import * as operators from './pages/operators.js';
+import * as drive from './pages/drive.js';
 
-const PAGES = { fleet, orchard, start, live, trials, compare, simulate, audit, operators };
+const PAGES = { fleet, orchard, start, live, trials, compare, simulate, audit, operators, drive };
 const view = document.getElementById('view');
 let cleanup = null;
 

@@ -4,7 +4,8 @@
 // sample of a running trial, e-stops, trial states). Pages subscribe to
 // changes and unsubscribe when they close. The socket authenticates with
 // the session cookie, reconnects with backoff, and the robot list is re-read
-// after every reconnect so nothing missed while offline stays stale. While
+// after every reconnect so nothing missed while offline stays stale. A
+// driver's twists go out on the same socket (`send`). While
 // the link is down, `store.connected` is false and `staleSince` says since
 // when: pages mark what they show as stale instead of "online". A `lagged`
 // event (this dashboard fell behind and skipped events) re-reads the robots
@@ -107,6 +108,9 @@ function apply(ev) {
   } else if (ev.type === 'estop' && r) {
     r.estop = ev.estop;
     r.latchEventAt = Date.now();
+  } else if (ev.type === 'teleop' && r) {
+    // A lease taken or ended: every card says who drives.
+    r.driver = ev.driver ? { name: ev.driver, since: Date.now() / 1000 } : undefined;
   } else if ((ev.type === 'robot' || ev.type === 'hello') && !r) {
     refreshRobots().catch(() => {});
   } else if (ev.type === 'lagged') {
@@ -155,6 +159,14 @@ export function connect() {
     if (session) retry = setTimeout(connect, backoff);
     backoff = Math.min(backoff * 2, 10000);
   };
+}
+
+/** Sends a message on the live socket (a driver's twist); false while it
+ * is not open. */
+export function send(msg) {
+  if (!socket || socket.readyState !== WebSocket.OPEN) return false;
+  socket.send(JSON.stringify(msg));
+  return true;
 }
 
 export function disconnect() {

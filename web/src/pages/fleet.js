@@ -1,9 +1,11 @@
 // Fleet: every robot with its link, e-stop, current trial, last pose, GNSS
 // fix quality and health (battery, computer, spool, link), updated live;
-// a health threshold crossed shows as a warning on its row. While the dashboard's link to the server
+// a health threshold crossed shows as a warning on its row. "Drive" opens
+// teleoperation (#/drive/ID) of an idle robot nobody else drives; a driven
+// robot's row says who drives it. While the dashboard's link to the server
 // is down every row reads "stale" and is dimmed: what it shows may be old.
 
-import { can, post } from '../api.js';
+import { can, post, session } from '../api.js';
 import { robotColor } from '../charts.js';
 import { hasEstimate, linkState, refreshRobots, store, subscribe } from '../store.js';
 import { deg, errorBox, fixName, fmt, h, when } from '../dom.js';
@@ -95,6 +97,9 @@ export function render(el) {
       healthKey: undefined,
       seen: cell('hide-narrow'),
       action: cell(),
+      slot: h('span'),
+      driver: h('span', { class: 'pill driven', hidden: true, dataset: { testid: `driver-${r.name}` } }),
+      driveLink: h('a', { class: 'button small', href: `#/drive/${r.id}`, hidden: true, dataset: { testid: `drive-${r.name}` } }, 'Drive'),
       estopButton: h(
         'button',
         {
@@ -113,7 +118,7 @@ export function render(el) {
     row.tr = h(
       'tr',
       { dataset: { testid: `robot-${r.name}` } },
-      h('td', {}, h('span', { class: 'swatch', style: `background:${robotColor(r.id)}` }), row.name),
+      h('td', {}, h('span', { class: 'swatch', style: `background:${robotColor(r.id)}` }), row.name, ' ', row.driver),
       h('td', {}, row.link),
       h('td', {}, row.estop),
       row.trial,
@@ -124,6 +129,7 @@ export function render(el) {
       row.seen,
       row.action,
     );
+    row.action.append(row.slot, ' ', row.driveLink);
     rows.set(r.id, row);
     return row;
   };
@@ -155,9 +161,13 @@ export function render(el) {
     }
     set(row.seen, when(r.last_seen));
     const action = r.estop ? (can('operator') ? releaseButton(r, 'fleet') : null) : row.estopButton;
-    if (action ? row.action.firstChild !== action || row.action.childNodes.length !== 1 : row.action.childNodes.length) {
-      row.action.replaceChildren(...(action ? [action] : []));
+    if (action ? row.slot.firstChild !== action || row.slot.childNodes.length !== 1 : row.slot.childNodes.length) {
+      row.slot.replaceChildren(...(action ? [action] : []));
     }
+    const driver = r.driver?.name;
+    row.driver.hidden = !driver;
+    set(row.driver, driver ? `driven by ${driver}` : '');
+    row.driveLink.hidden = !(can('operator') && link === 'online' && !r.estop && s.trial_id == null && (!driver || driver === session?.name));
     return row.tr;
   };
   const draw = () => {
