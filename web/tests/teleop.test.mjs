@@ -7,7 +7,7 @@
 // an Eclipse Cyclone DDS robot base (scripts/ros2_peer.py) behind a real
 // `aros-agent run --robot ros2`, where the twists are timed at the base:
 // p50/p99 from a key press in the browser to the base's /cmd_vel, and a
-// closed tab's stop within 300 ms. On a phone-sized screen the drive page
+// closed tab's stop within 300 ms, and the e-stop's zero while a key is held. On a phone-sized screen the drive page
 // is saved as a screenshot with AROS_SCREENSHOTS=DIR (drive-390.png).
 
 import { after, before, test } from 'node:test';
@@ -200,9 +200,25 @@ test(
         JSON.stringify(latencies),
       );
 
-      // The tab closes while ArrowUp is held: the base's next zero comes within 300 ms.
+      // An e-stop while ArrowUp is held: the base gets zero, and nothing else while latched.
       await vera.keyboard.down('ArrowUp');
-      await until(() => log.some((l) => l.cmd && l.cmd[0] > 0.1), 5000, 'driving before the close');
+      await until(() => log.some((l, i) => i >= log.length - 5 && l.cmd && l.cmd[0] > 0.1), 5000, 'driving before the e-stop');
+      assert.equal((await srv.api('POST', `/robots/${reg.body.id}/estop`)).status, 200);
+      const latched = log.length;
+      await until(() => log.slice(latched).some((l) => l.cmd && l.cmd[0] === 0), 3000, 'the e-stop at the base');
+      const zeroAt = log.slice(latched).findIndex((l) => l.cmd && l.cmd[0] === 0) + latched;
+      await vera.waitForTimeout(800);
+      assert.ok(
+        log.slice(zeroAt).every((l) => !l.cmd || (l.cmd[0] === 0 && l.cmd[1] === 0)),
+        'only zeros while latched, the key still held',
+      );
+      await vera.keyboard.up('ArrowUp');
+      assert.equal((await srv.api('POST', `/robots/${reg.body.id}/release`)).status, 200);
+
+      // The tab closes while ArrowUp is held: the base's next zero comes within 300 ms.
+      const released = log.length;
+      await vera.keyboard.down('ArrowUp');
+      await until(() => log.slice(released).some((l) => l.cmd && l.cmd[0] > 0.1), 5000, 'driving again before the close');
       const seen = log.length;
       const closed = Date.now();
       await vera.context().close();
