@@ -78,7 +78,7 @@ export function render(el, r) {
   const lease = h('p', { class: 'lease', role: 'status', dataset: { testid: 'lease' } }, 'Taking the lease…');
   const msg = h('div');
   const stick = joystick();
-  const readout = h('dl', { class: 'readout', dataset: { testid: 'drive-readout' } });
+  const readout = h('dl', { class: 'drive-readout', dataset: { testid: 'drive-readout' } });
   const held = new Set();
   let caps = null; // {max_v, max_omega} once the lease is ours
   let lastActive = 0;
