@@ -163,6 +163,10 @@ async fn one_driver_at_a_time_within_the_caps_and_every_stop_stops() {
         }
     }
     assert!(zeroed, "the e-stop wins over the driver's twists: {}", status(port).await);
+    let (code, _) = call_as(port, &vera, "POST", "/api/v1/robots/1/teleop", None).await;
+    assert_eq!(code, 200, "the driver renews the lease while the robot is e-stopped");
+    let (code, _) = call_as(port, &otto, "POST", "/api/v1/robots/1/teleop", None).await;
+    assert_eq!(code, 409);
     let (code, _) = call(port, "POST", "/api/v1/robots/1/release", None).await;
     assert_eq!(code, 200);
     drive(&mut ws, 1, 0.4, 0.0, 1.0).await;

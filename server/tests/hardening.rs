@@ -1013,11 +1013,22 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     std::fs::remove_file(&filler).unwrap();
     // The answers to the batches sent while it was full come first (more
     // retries among them): read them all before sending again.
-    while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {}
+    // As an agent does, send again what is not stored until all of it is
+    // acknowledged: the writer may still be backing off from the full
+    // disk when the first batches arrive (a retry, or no answer yet).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {}
+        let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
+        let stored = t["telemetry_samples"].as_u64().unwrap();
+        let (acked, retry) = send_samples(&mut ws, trial, stored, from - stored).await;
+        if (acked, &retry) == (Some(from - 1), &None) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "everything stored once the disk has room: acked {acked:?}, retry {retry:?}");
+    }
     let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
-    let stored = t["telemetry_samples"].as_u64().unwrap();
-    let (acked, retry) = send_samples(&mut ws, trial, stored, from - stored).await;
-    assert_eq!((acked, retry), (Some(from - 1), None));
+    assert_eq!(t["telemetry_samples"].as_u64(), Some(from), "every sample once");
     let deadline = Instant::now() + Duration::from_secs(20);
     while s.call("GET", "/api/v1/health/ready", None).await.0 != 200 {
         assert!(Instant::now() < deadline, "ready again once the disk has room");

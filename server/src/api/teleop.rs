@@ -97,6 +97,13 @@ async fn settings(st: &AppState, robot_id: i64) -> ApiResult<RobotSettings> {
     responses((status = 200, description = "The lease (taken again by its holder: the same lease)", body = TeleopLease), (status = 404, description = "No such robot", body = crate::error::ErrorBody), (status = 409, description = "Offline, e-stopped, running a trial, or driven by someone else (named)", body = crate::error::ErrorBody)))]
 pub async fn take(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<ApiJson<TeleopLease>> {
     let name = robot_name(&st, id).await?;
+    // Its driver renews a held lease whatever the robot's state (an
+    // e-stop stops the robot, not the lease).
+    if let Some(d) = driver(&st, id).await?.filter(|d| d.name == a.name) {
+        sqlx::query("UPDATE robots SET driver_seen = $1 WHERE id = $2 AND driver = $3").bind(now()).bind(id).bind(&a.name).execute(&st.pool).await?;
+        let (max_v, max_omega) = caps(&settings(&st, id).await?);
+        return Ok(ApiJson(TeleopLease { robot_id: id, driver: d, max_v, max_omega, rate_hz: 20.0 }));
+    }
     released_and_online(&st, id, &name).await?;
     let busy: Option<(i64,)> =
         sqlx::query_as("SELECT id FROM trials WHERE robot_id = $1 AND status IN ('queued', 'running') LIMIT 1").bind(id).fetch_optional(&st.pool).await?;
@@ -190,22 +197,36 @@ impl Driving {
     pub async fn command(&mut self, st: &AppState, actor: &Actor, robot_id: i64, v: f64, omega: f64) -> Option<LiveEvent> {
         let stale = self.robots.get(&robot_id).is_none_or(|p| p.checked.elapsed() >= RECHECK);
         if stale {
-            let allowed = permit(st, actor, robot_id).await;
-            let p = self.robots.entry(robot_id).or_insert(Permit { checked: Instant::now(), allowed: Ok((0.0, 0.0)), seen: Instant::now(), refused: None });
-            p.checked = Instant::now();
-            p.allowed = allowed;
+            let read = permit(st, actor, robot_id).await;
+            match (self.robots.get_mut(&robot_id), read) {
+                (Some(p), Ok(allowed)) => {
+                    p.checked = Instant::now();
+                    p.allowed = allowed;
+                }
+                // The lease could not be read now (a busy database): the
+                // last answer stands until the next read.
+                (Some(p), Err(_)) => p.checked = Instant::now(),
+                (None, read) => {
+                    let allowed = read.unwrap_or_else(|e| Err(e));
+                    self.robots.insert(robot_id, Permit { checked: Instant::now(), allowed, seen: Instant::now(), refused: None });
+                }
+            }
         }
         let p = self.robots.get_mut(&robot_id)?;
         match p.allowed.clone() {
             Ok((max_v, max_omega)) => {
                 if p.seen.elapsed() >= SEEN_EVERY {
+                    // Off the twists' path: a slow write never delays a command.
                     p.seen = Instant::now();
-                    let _ = sqlx::query("UPDATE robots SET driver_seen = $1 WHERE id = $2 AND driver = $3")
-                        .bind(now())
-                        .bind(robot_id)
-                        .bind(&actor.name)
-                        .execute(&st.pool)
-                        .await;
+                    let (pool, name) = (st.pool.clone(), actor.name.clone());
+                    tokio::spawn(async move {
+                        let _ = sqlx::query("UPDATE robots SET driver_seen = $1 WHERE id = $2 AND driver = $3")
+                            .bind(now())
+                            .bind(robot_id)
+                            .bind(name)
+                            .execute(&pool)
+                            .await;
+                    });
                 }
                 if !(v.is_finite() && omega.is_finite()) {
                     return Some(LiveEvent::Refused { robot_id: Some(robot_id), message: "`v` and `omega` must be finite numbers [m/s, rad/s]".into() });
@@ -233,19 +254,20 @@ impl Driving {
     }
 }
 
-/// Whether `actor` holds `robot_id`'s lease, with the robot's caps.
-async fn permit(st: &AppState, actor: &Actor, robot_id: i64) -> Result<(f64, f64), String> {
+/// Whether `actor` holds `robot_id`'s lease, with the robot's caps (or
+/// why not); the outer error when the database could not be read.
+async fn permit(st: &AppState, actor: &Actor, robot_id: i64) -> Result<Result<(f64, f64), String>, String> {
     let row: Option<(Option<String>, String)> = sqlx::query_as("SELECT driver, settings FROM robots WHERE id = $1")
         .bind(robot_id)
         .fetch_optional(&st.pool)
         .await
-        .map_err(|e| format!("the lease cannot be read now: {e}"))?;
-    match row {
+        .map_err(|e| format!("robot {robot_id}'s driver cannot be read now: {e}"))?;
+    Ok(match row {
         None => Err(format!("no robot {robot_id}")),
         Some((Some(d), settings)) if d == actor.name => Ok(caps(&crate::api::robots::settings_of(&settings))),
         Some((Some(d), _)) => Err(format!("robot {robot_id} is driven by {d}")),
         Some((None, _)) => Err(format!("take robot {robot_id}'s lease first (POST /api/v1/robots/{robot_id}/teleop)")),
-    }
+    })
 }
 
 #[cfg(test)]

@@ -160,7 +160,9 @@ export function render(el, r) {
     readout.replaceChildren(...rows.flatMap(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]));
   }
 
-  async function take(breaking = false) {
+  /** Takes the lease, or renews it (`renewing`: a failure that is not
+   * someone else's lease leaves the drive as it is). */
+  async function take(breaking = false, renewing = false) {
     try {
       if (breaking) await api('DELETE', `/robots/${id}/teleop`);
       const l = await post(`/robots/${id}/teleop`);
@@ -170,6 +172,7 @@ export function render(el, r) {
       breakButton.hidden = true;
       msg.replaceChildren();
     } catch (e) {
+      if (renewing && !/driven by/.test(e.message)) return;
       caps = null;
       lease.textContent = e.message;
       lease.className = 'lease bad';
@@ -203,11 +206,13 @@ export function render(el, r) {
   window.addEventListener('keyup', keyup);
   window.addEventListener('blur', blur);
   const loop = setInterval(() => tick(), PERIOD_MS);
-  const renew = setInterval(() => caps && take(), RENEW_MS);
+  const renew = setInterval(() => caps && take(false, true), RENEW_MS);
   const unsub = subscribe((ev) => {
     if (ev.type === 'refused' && (ev.robot_id === id || ev.robot_id == null)) {
       msg.replaceChildren(errorBox(ev));
-      if (/driven by|lease/.test(ev.message)) {
+      // The lease is gone (someone else drives, or it lapsed); other
+      // refusals (a database busy for a moment) leave it as it is.
+      if (/driven by|lease first/.test(ev.message)) {
         caps = null;
         lease.textContent = `${ev.message}.`;
         lease.className = 'lease bad';
