@@ -7,7 +7,7 @@
 # replica tests again on a real PostgreSQL (Debian's postgresql, installed with apt-get when missing, a throwaway
 # cluster in a temp dir: scripts/postgres.sh), and the deployment: TLS through Debian's nginx, /metrics read by
 # prometheus_client (PyPI), the .deb packages (cargo-deb) with their units checked by systemd-analyze and their
-# binaries started (scripts/packages.sh). This is the README's test command, and .ci/run calls exactly this script.
+# binaries started (scripts/packages.sh), and the MCAP export read by PyPI's mcap-ros2-support (target/mcap-venv). This is the README's test command, and .ci/run calls exactly this script.
 set -euo pipefail
 # A clean clone gains nothing from incremental artifacts, and they double the
 # target directory.
@@ -31,9 +31,13 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 log=$(mktemp)
 pg=$(mktemp -d)
 trap 'bash scripts/postgres.sh stop "$pg"; rm -rf "$log" "$pg"' EXIT
+# The independent MCAP reader (PyPI's mcap, mcap-ros2-support, jsonschema) that tests/mcap.rs checks the export with.
+if [ ! -x target/mcap-venv/bin/python ] || ! target/mcap-venv/bin/python -c 'import mcap_ros2, jsonschema' 2>/dev/null; then
+  python3 -m venv target/mcap-venv && target/mcap-venv/bin/pip install -q --disable-pip-version-check 'mcap>=1.2' 'mcap-ros2-support>=0.5' 'jsonschema>=4'
+fi
 set +e
 echo "== cargo test"
-cargo test --workspace --locked --no-fail-fast 2>&1 | tee "$log"
+AROS_MCAP_PYTHON="$PWD/target/mcap-venv/bin/python" cargo test --workspace --locked --no-fail-fast 2>&1 | tee "$log"
 rust=${PIPESTATUS[0]}
 echo "== PostgreSQL: the API, fleet and replica tests on a real server (scripts/postgres.sh)"
 if started=$(bash scripts/postgres.sh start "$pg"); then

@@ -281,7 +281,9 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
         .unwrap();
     let seqs: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(seqs, (0..local.records.len()).collect::<Vec<_>>());
-    // MCAP for Foxglove: seven JSON-schema channels, one message each per sample.
+    // MCAP in the ROS 2 profile (tests/mcap.rs reads it in depth): CDR
+    // channels with ros2msg schemas, Foxglove's as JSON; per-sample ones
+    // have a message per sample.
     let bytes = reqwest::Client::new()
         .get(format!("{}/api/v1/trials/{}/telemetry?format=mcap", s.base, ids[0]))
         .bearer_auth(&s.token)
@@ -294,13 +296,21 @@ async fn simulations_store_the_agents_metrics_and_telemetry_and_compare() {
     let mut topics = std::collections::BTreeMap::<String, usize>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        assert_eq!(m.channel.message_encoding, "json");
-        assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
-        serde_json::from_slice::<Value>(&m.data).unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        match m.channel.message_encoding.as_str() {
+            "cdr" => assert_eq!(schema.encoding, "ros2msg"),
+            "json" => {
+                assert_eq!(schema.encoding, "jsonschema");
+                serde_json::from_slice::<Value>(&m.data).unwrap();
+            }
+            other => panic!("{other}"),
+        }
         *topics.entry(m.channel.topic.clone()).or_default() += 1;
     }
-    assert_eq!(topics.len(), 7, "{topics:?}");
-    assert!(topics.values().all(|&n| n == local.records.len()));
+    assert_eq!(topics.len(), 10, "{topics:?}");
+    for t in ["/aros/odometry", "/tf", "/cmd_vel", "/aros/reference", "/aros/tracking_error", "/aros/ground_truth", "/aros/location", "/aros/record"] {
+        assert_eq!(topics[t], local.records.len(), "{t}");
+    }
     let (code, _) = s.op("GET", &format!("/api/v1/trials/{}/telemetry?format=xlsx", ids[0]), None).await;
     assert_eq!(code, 422);
     // Filters.

@@ -20,6 +20,8 @@
 
 pub mod agent;
 pub mod approach;
+pub mod bag;
+pub mod bag_records;
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod closed_loop;
@@ -43,6 +45,8 @@ pub mod reference;
 pub mod robot_settings;
 #[cfg(feature = "ros2")]
 pub mod ros2;
+pub mod ros2_msgs;
+pub mod ros2_schema;
 pub mod sensors;
 pub mod sim;
 pub mod sliding;

@@ -5,8 +5,9 @@
 //! * `aros-agent demo` runs the controllers in closed loop on the nominal model.
 //! * `aros-agent trial` runs one field trial against the mock motors.
 //! * `aros-agent compare` runs all six and prints the paper's tables.
+//! * `aros-agent metrics BAG` prints the same tables for any ROS 2 bag.
 
-use aros_agent::cli::{compare, config_file, credentials, demo, ocp, output, run};
+use aros_agent::cli::{compare, config_file, credentials, demo, metrics, ocp, output, run};
 use aros_agent::control::ControllerKind;
 use aros_agent::control::ControllerParams;
 use aros_agent::geometry::Pose;
@@ -163,6 +164,32 @@ enum Command {
         #[command(flatten)]
         field: FieldArgs,
     },
+    /// The paper's metrics for a ROS 2 bag (an MCAP file, or a rosbag2
+    /// directory of MCAP files) against a path, printed as `compare` does.
+    Metrics {
+        /// The bag: an .mcap file or a rosbag2 directory.
+        bag: std::path::PathBuf,
+        /// The path driven: AROS path JSON (`samples` and `segments`, or
+        /// `GET /api/v1/paths/{id}?full=true`'s `points`).
+        #[arg(long)]
+        path: std::path::PathBuf,
+        /// The pose: nav_msgs/msg/Odometry, geometry_msgs/msg/PoseStamped or
+        /// PoseWithCovarianceStamped, in the path's frame.
+        #[arg(long, default_value = "/aros/odometry")]
+        pose_topic: String,
+        /// The command: geometry_msgs/msg/Twist or TwistStamped.
+        #[arg(long, default_value = "/cmd_vel")]
+        cmd_topic: String,
+        /// The simulator's truth, when the bag has it (Odometry).
+        #[arg(long, default_value = "/aros/ground_truth")]
+        truth_topic: String,
+        /// The row's name in the tables.
+        #[arg(long, default_value = "bag")]
+        label: String,
+        /// Print compare's JSON instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
     /// Solve NMPC optimal control problems, one JSON object per stdin line.
     Ocp,
     /// Run controllers in closed loop on the nominal kinematic model.
@@ -303,6 +330,37 @@ fn main() -> ExitCode {
     aros_agent::logging::init(cli.log_format);
     match cli.command {
         Command::Ocp => run_ocp(),
+        Command::Metrics { bag, path, pose_topic, cmd_topic, truth_topic, label, json } => {
+            let topics = metrics::Topics { pose: pose_topic, cmd: cmd_topic, truth: truth_topic, ..Default::default() };
+            let result = metrics::load_path(&path).and_then(|p| {
+                let b = aros_agent::bag::Bag::open(&bag)?;
+                metrics::bag_metrics(&b, &p, &topics).map(|(r, m)| (p, r, m))
+            });
+            let (p, records, m) = match result {
+                Ok(x) => x,
+                Err(e) => return fail(e),
+            };
+            let summaries = vec![compare::summary_of(&label, &[m])];
+            if json {
+                let mut doc = compare::json_document(&summaries, 1, &TrialConfig::default(), &p);
+                doc["terrain"] = serde_json::Value::Null;
+                doc["plant"] = serde_json::Value::Null;
+                doc["bag"] = bag.display().to_string().into();
+                doc["samples"] = records.len().into();
+                println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+            } else {
+                println!(
+                    "{}: {} samples at 25 Hz ({:.1} s) against a path of {:.0} m, {:.0} s\n",
+                    bag.display(),
+                    records.len(),
+                    m.duration_s,
+                    p.length(),
+                    p.duration()
+                );
+                print!("{}", compare::tables(&summaries, 1));
+            }
+            ExitCode::SUCCESS
+        }
         Command::Run(args) => {
             let RunArgs {
                 config: _,

@@ -90,6 +90,13 @@ pub fn summarize(results: &[TrialResult], kinds: &[ControllerKind]) -> Vec<Contr
         .collect()
 }
 
+/// The summary of runs under one `label` that is not a controller's name
+/// (a bag's, `aros-agent metrics`).
+pub fn summary_of(label: &str, ms: &[TrialMetrics]) -> ControllerSummary {
+    let (mean, std) = mean_std(ms);
+    ControllerSummary { controller: label.to_string(), mean, std }
+}
+
 fn f(v: &Value, path: &[&str]) -> f64 {
     path.iter().fold(v, |v, k| &v[*k]).as_f64().unwrap_or(f64::NAN)
 }

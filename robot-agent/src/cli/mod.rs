@@ -5,6 +5,7 @@ pub mod compare;
 pub mod config_file;
 pub mod credentials;
 pub mod demo;
+pub mod metrics;
 pub mod ocp;
 pub mod output;
 pub mod run;

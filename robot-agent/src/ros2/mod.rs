@@ -3,7 +3,8 @@
 //! (`rt/` topics, `pkg::msg::dds_::Type_` types, CDR), so `ros2 topic echo`
 //! and rmw_cyclonedds / rmw_fastrtps peers see the topics.
 //!
-//! * [`msgs`]: the messages, in `.msg` field order.
+//! * [`msgs`]: the messages, in `.msg` field order ([`crate::ros2_msgs`],
+//!   compiled without the DDS stack too: the server writes them to MCAP).
 //! * [`topics`]: the interface's topic names, remappable.
 //! * [`convert`]: messages ↔ the loop's measurements (REP-103, REP-145).
 //! * [`bridge`]: the long-lived node: `/cmd_vel` out, `/odom`, `/imu/data`
@@ -13,7 +14,7 @@
 
 pub mod bridge;
 pub mod convert;
-pub mod msgs;
+pub use crate::ros2_msgs as msgs;
 pub mod topics;
 pub mod world;
 

@@ -207,7 +207,7 @@ impl Driving {
                 // last answer stands until the next read.
                 (Some(p), Err(_)) => p.checked = Instant::now(),
                 (None, read) => {
-                    let allowed = read.unwrap_or_else(|e| Err(e));
+                    let allowed = read.unwrap_or_else(Err);
                     self.robots.insert(robot_id, Permit { checked: Instant::now(), allowed, seen: Instant::now(), refused: None });
                 }
             }

@@ -424,15 +424,43 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
     let rows = crate::store::telemetry::load(&st.pool, id).await?;
     if fmt == "mcap" {
         let start = t.started_at.unwrap_or(t.created_at);
+        let info = export_info(&st, &t).await?;
         let bytes = blocking(move || {
             let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
-            crate::store::mcap_export::export(&records, start).map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
+            crate::store::mcap_export::export(std::io::Cursor::new(Vec::new()), &records, start, &info)
+                .map(std::io::Cursor::into_inner)
+                .map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
         })
         .await?;
         return Ok(([(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))], bytes).into_response());
     }
     let out = blocking(move || Ok(csv(rows))).await?;
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "csv"))], out).into_response())
+}
+
+/// What an MCAP export says of `t` besides its samples: the trial's
+/// settings as metadata, and its path's orchard.
+async fn export_info(st: &AppState, t: &Trial) -> ApiResult<crate::store::mcap_export::ExportInfo> {
+    let mut trial = std::collections::BTreeMap::new();
+    trial.insert("id".to_string(), t.id.to_string());
+    trial.insert("kind".into(), serde_json::to_value(t.kind).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default());
+    if let Some(r) = t.robot_id {
+        trial.insert("robot_id".into(), r.to_string());
+    }
+    trial.insert("path_id".into(), t.path_id.to_string());
+    trial.insert("controller".into(), t.controller.clone());
+    trial.insert("variant".into(), t.variant.clone());
+    if let Some(p) = &t.params {
+        trial.insert("params".into(), serde_json::to_string(p).unwrap_or_default());
+    }
+    trial.insert("config".into(), serde_json::to_string(&t.config).unwrap_or_default());
+    trial.insert("status".into(), t.status.as_str().to_string());
+    let orchard_id: Option<(Option<i64>,)> = sqlx::query_as("SELECT orchard_id FROM paths WHERE id = $1").bind(t.path_id).fetch_optional(&st.pool).await?;
+    let orchard = match orchard_id.and_then(|(o,)| o) {
+        Some(o) => Some(crate::api::orchards::load(st, o).await?),
+        None => None,
+    };
+    Ok(crate::store::mcap_export::ExportInfo { trial, orchard })
 }
 
 /// `attachment; filename="trial-<id>-<controller>.<ext>"`: six downloads of

@@ -432,7 +432,7 @@ export function render(el, r) {
           ` · ${label(x, rows)}: `,
           downloadLink(`/trials/${x.trial_id}/telemetry`, { format: 'csv' }, 'CSV'),
           ' ',
-          downloadLink(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }, 'MCAP'),
+          downloadLink(`/trials/${x.trial_id}/telemetry`, { format: 'mcap' }, 'MCAP (ROS 2)'),
         ),
       ),
     );

@@ -178,7 +178,7 @@ export function render(el, r) {
         ' · ',
         downloadLink(`/trials/${id}/telemetry`, { format: 'csv' }, 'CSV'),
         ' · ',
-        downloadLink(`/trials/${id}/telemetry`, { format: 'mcap' }, 'MCAP'),
+        downloadLink(`/trials/${id}/telemetry`, { format: 'mcap' }, 'MCAP (ROS 2)'),
         trial.status === 'completed' ? [' · ', h('a', { href: `#/compare?ids=${id}` }, 'Metrics')] : null,
       ),
     );

@@ -138,7 +138,7 @@ export function render(el, r) {
         {},
         downloadLink(`/trials/${t.id}/telemetry`, { format: 'csv' }, 'CSV'),
         ' ',
-        downloadLink(`/trials/${t.id}/telemetry`, { format: 'mcap' }, 'MCAP'),
+        downloadLink(`/trials/${t.id}/telemetry`, { format: 'mcap' }, 'MCAP (ROS 2)'),
       ),
     );
   };

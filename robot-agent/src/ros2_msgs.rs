@@ -1,8 +1,9 @@
-//! The ROS 2 messages the bridge speaks, as serde structs whose fields are
-//! in the `.msg` declaration order, so that CDR (XCDR1, little endian)
-//! serialises them exactly as rmw_cyclonedds and rmw_fastrtps do. Type
-//! names follow ROS 2's DDS mangling: `geometry_msgs/msg/Twist` is
-//! `geometry_msgs::msg::dds_::Twist_` (see [`super::type_name`]).
+//! The ROS 2 messages the bridge speaks and the MCAP export writes, as
+//! serde structs whose fields are in the `.msg` declaration order, so that
+//! CDR (XCDR1, little endian) serialises them exactly as rmw_cyclonedds and
+//! rmw_fastrtps do ([`to_cdr`]). Type names follow ROS 2's DDS mangling on
+//! the wire: `geometry_msgs/msg/Twist` is `geometry_msgs::msg::dds_::Twist_`.
+//! Their `.msg` definitions, for schemas: [`crate::ros2_schema`].
 
 use serde::{Deserialize, Serialize};
 
@@ -209,4 +210,85 @@ pub struct NavSatFix {
     pub position_covariance: [f64; 9],
     /// 0 unknown, 1 approximated, 2 diagonal known, 3 known.
     pub position_covariance_type: u8,
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+/// `geometry_msgs/msg/PoseWithCovarianceStamped` (nav2's `/amcl_pose`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovarianceStamped {
+    pub header: Header,
+    pub pose: PoseWithCovariance,
+}
+
+/// `geometry_msgs/msg/Transform`: `translation` of the child frame's origin
+/// in the parent frame, and its `rotation`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`: `header.frame_id` → `child_frame_id`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `aros_msgs/msg/TrackingError`, AROS's own: the tracking error of Eq. (5)
+/// in the robot frame, the reference's velocities, and the controller's
+/// step (its definition: [`crate::ros2_schema::TRACKING_ERROR`]).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrackingError {
+    pub header: Header,
+    /// x_e, y_e [m], θ_e [rad].
+    pub x_e: f64,
+    pub y_e: f64,
+    pub theta_e: f64,
+    /// v_r [m/s], ω_r [rad/s].
+    pub v_ref: f64,
+    pub omega_ref: f64,
+    /// `straight`, `small_turn` or `large_turn`.
+    pub segment: String,
+    /// The controller's status and its solve time [µs], whether it ran
+    /// at this sample, and its iterations.
+    pub status: String,
+    pub solve_us: f64,
+    pub control_step: bool,
+    pub iterations: u32,
+    /// The GNSS fix quality (GGA: 4 RTK fixed, 5 float, 0 none).
+    pub fix: u8,
+}
+
+/// A message as ROS 2 stores it outside DDS (rosbag2, MCAP `cdr`): the
+/// 4-byte encapsulation header of little-endian CDR (`00 01 00 00`), then
+/// the fields in `.msg` order, aligned from after the header.
+pub fn to_cdr<T: Serialize>(msg: &T) -> Result<Vec<u8>, cdr_encoding::Error> {
+    let body = cdr_encoding::to_vec::<T, byteorder::LittleEndian>(msg)?;
+    let mut out = Vec::with_capacity(body.len() + 4);
+    out.extend_from_slice(&[0, 1, 0, 0]);
+    out.extend_from_slice(&body);
+    Ok(out)
+}
+
+/// The message of `bytes` written by [`to_cdr`] (or any little-endian CDR
+/// writer): the encapsulation header checked, then the fields.
+pub fn from_cdr<'de, T: Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, cdr_encoding::Error> {
+    match bytes {
+        [0, 1, _, _, body @ ..] => cdr_encoding::from_bytes::<T, byteorder::LittleEndian>(body).map(|(m, _)| m),
+        _ => Err(cdr_encoding::Error::Message("not little-endian CDR: the encapsulation header is not 00 01".into())),
+    }
 }
