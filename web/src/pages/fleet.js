@@ -99,7 +99,7 @@ export function render(el) {
       action: cell(),
       slot: h('span'),
       driver: h('span', { class: 'pill driven', hidden: true, dataset: { testid: `driver-${r.name}` } }),
-      driveLink: h('a', { class: 'button small', href: `#/drive/${r.id}`, hidden: true, dataset: { testid: `drive-${r.name}` } }, 'Drive'),
+      driveLink: h('a', { class: 'button small', href: `#/drive/${r.id}`, style: 'visibility:hidden', dataset: { testid: `drive-${r.name}` } }, 'Drive'),
       estopButton: h(
         'button',
         {
@@ -167,7 +167,12 @@ export function render(el) {
     const driver = r.driver?.name;
     row.driver.hidden = !driver;
     set(row.driver, driver ? `driven by ${driver}` : '');
-    row.driveLink.hidden = !(can('operator') && link === 'online' && !r.estop && s.trial_id == null && (!driver || driver === session?.name));
+    // Hidden by visibility, never by removal: its space stays, so the
+    // row's E-stop never moves under a press as trials start and end.
+    const drivable = can('operator') && link === 'online' && !r.estop && s.trial_id == null && (!driver || driver === session?.name);
+    row.driveLink.style.visibility = drivable ? 'visible' : 'hidden';
+    row.driveLink.tabIndex = drivable ? 0 : -1;
+    row.driveLink.setAttribute('aria-hidden', String(!drivable));
     return row.tr;
   };
   const draw = () => {
