@@ -990,8 +990,11 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     }
     let mut from = 1000;
     let mut retry = None;
+    // The highest acknowledged seq: everything up to it is stored.
+    let mut mark = 999;
     for _ in 0..40 {
-        let (_, r) = send_samples(&mut ws, trial, from, 5000).await;
+        let (a, r) = send_samples(&mut ws, trial, from, 5000).await;
+        mark = a.map_or(mark, |a| a.max(mark));
         from += 5000;
         if r.is_some() {
             retry = r;
@@ -1013,16 +1016,21 @@ async fn a_full_disk_is_reported_the_estop_still_works_and_ingest_resumes() {
     std::fs::remove_file(&filler).unwrap();
     // The answers to the batches sent while it was full come first (more
     // retries among them): read them all before sending again.
-    // As an agent does, send again what is not stored until all of it is
-    // acknowledged: the writer may still be backing off from the full
-    // disk when the first batches arrive (a retry, or no answer yet).
+    // As an agent does, send again everything past the last ack until all
+    // of it is acknowledged. (Not from the stored count: a batch that failed
+    // on the full disk can leave a gap before rows a later batch stored,
+    // and the ack stays below the gap until it is filled.)
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {}
-        let (_, t) = s.call("GET", &format!("/api/v1/trials/{trial}"), None).await;
-        let stored = t["telemetry_samples"].as_u64().unwrap();
-        let (acked, retry) = send_samples(&mut ws, trial, stored, from - stored).await;
-        if (acked, &retry) == (Some(from - 1), &None) {
+        while let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["type"] == "ack" {
+                mark = mark.max(v["upto"].as_u64().unwrap_or(0));
+            }
+        }
+        let (acked, retry) = send_samples(&mut ws, trial, mark + 1, from - (mark + 1)).await;
+        mark = acked.map_or(mark, |a| a.max(mark));
+        if mark + 1 == from && retry.is_none() {
             break;
         }
         assert!(Instant::now() < deadline, "everything stored once the disk has room: acked {acked:?}, retry {retry:?}");
