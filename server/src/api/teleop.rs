@@ -71,11 +71,14 @@ pub(crate) fn lease_of((driver, since, seen): LeaseColumns, at: f64) -> Option<D
     (seen.unwrap_or(0.0) >= at - LEASE_LAPSE_S).then(|| Driver { name, since: since.unwrap_or(0.0) })
 }
 
+/// The stored lease of `robot_id` (None: no such robot).
+async fn lease_row(st: &AppState, robot_id: i64) -> ApiResult<Option<LeaseColumns>> {
+    Ok(sqlx::query_as("SELECT driver, driver_since, driver_seen FROM robots WHERE id = $1").bind(robot_id).fetch_optional(&st.pool).await?)
+}
+
 /// Who drives `robot_id` now, if anyone.
 pub(crate) async fn driver(st: &AppState, robot_id: i64) -> ApiResult<Option<Driver>> {
-    let row: Option<LeaseColumns> =
-        sqlx::query_as("SELECT driver, driver_since, driver_seen FROM robots WHERE id = $1").bind(robot_id).fetch_optional(&st.pool).await?;
-    Ok(row.and_then(|r| lease_of(r, now())))
+    Ok(lease_row(st, robot_id).await?.and_then(|r| lease_of(r, now())))
 }
 
 /// "driven by vera": the refusal of anything else while a lease is held.
@@ -158,8 +161,7 @@ async fn end(st: &AppState, id: i64, holder: &str) -> ApiResult<bool> {
     responses((status = 204, description = "No lease any longer"), (status = 403, description = "Someone else's lease, and not an admin", body = crate::error::ErrorBody), (status = 404, description = "No such robot", body = crate::error::ErrorBody)))]
 pub async fn release(Operator(a): Operator, State(st): State<AppState>, Path(id): Path<i64>) -> ApiResult<StatusCode> {
     let name = robot_name(&st, id).await?;
-    let row: LeaseColumns = sqlx::query_as("SELECT driver, driver_since, driver_seen FROM robots WHERE id = $1").bind(id).fetch_one(&st.pool).await?;
-    let Some(holder) = row.0 else {
+    let Some(holder) = lease_row(&st, id).await?.and_then(|r| r.0) else {
         return Ok(StatusCode::NO_CONTENT);
     };
     let (action, detail) = if holder == a.name {
