@@ -39,12 +39,14 @@ pub mod names;
 pub mod ocp;
 pub mod orchard;
 pub mod readiness;
+pub mod raw_input;
 pub mod record;
 pub mod reeds_shepp;
 pub mod reference;
 pub mod robot_settings;
 #[cfg(feature = "ros2")]
 pub mod ros2;
+pub mod ros2_convert;
 pub mod ros2_msgs;
 pub mod ros2_schema;
 pub mod sensors;

@@ -43,6 +43,10 @@ pub const MAX_AGENT_MESSAGE: usize = 4 << 20;
 pub struct Sample {
     pub seq: u64,
     pub record: TickRecord,
+    /// The messages the loop consumed and sent during this tick
+    /// ([`crate::raw_input`]); absent from agents that do not record them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<crate::raw_input::RawInput>,
 }
 
 /// The agent's live state, sent with every status.

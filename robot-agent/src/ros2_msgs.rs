@@ -248,6 +248,14 @@ pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
+/// `nmea_msgs/msg/Sentence`: one NMEA sentence as the receiver sent it
+/// (the `nmea_navsat_driver`'s raw output).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sentence {
+    pub header: Header,
+    pub sentence: String,
+}
+
 /// `aros_msgs/msg/TrackingError`, AROS's own: the tracking error of Eq. (5)
 /// in the robot frame, the reference's velocities, and the controller's
 /// step (its definition: [`crate::ros2_schema::TRACKING_ERROR`]).

@@ -2,7 +2,7 @@
 //! of a type, then each type it uses, once, after a line of 80 `=` and
 //! `MSG: pkg/Type` (the MCAP registry's ROS 2 profile, as rosbag2 writes
 //! it). The definitions are ROS 2's own (`builtin_interfaces`, `std_msgs`,
-//! `geometry_msgs`, `nav_msgs`, `sensor_msgs`, `tf2_msgs`), without their
+//! `geometry_msgs`, `nav_msgs`, `sensor_msgs`, `tf2_msgs`, `nmea_msgs`), without their
 //! comments and constants, in the field order of [`crate::ros2_msgs`];
 //! AROS's own `aros_msgs/TrackingError` is [`TRACKING_ERROR`].
 
@@ -61,6 +61,7 @@ const DEFS: &[(&str, &str)] = &[
          uint8 power_supply_technology\nbool present\nfloat32[] cell_voltage\nfloat32[] cell_temperature\nstring location\nstring serial_number",
     ),
     ("tf2_msgs/TFMessage", "geometry_msgs/TransformStamped[] transforms"),
+    ("nmea_msgs/Sentence", "std_msgs/Header header\nstring sentence"),
     ("aros_msgs/TrackingError", TRACKING_ERROR),
 ];
 

@@ -186,6 +186,10 @@ pub struct TrialRunner<W: World = SimWorld> {
     stall_controller: bool,
     stopped: Option<SafetyStop>,
     records: Vec<TickRecord>,
+    /// Whether the raw record is kept, and each record's inputs (by the
+    /// record's index) not yet taken ([`TrialRunner::take_inputs`]).
+    recording_inputs: bool,
+    inputs: Vec<(usize, Vec<crate::raw_input::RawInput>)>,
 }
 
 /// The mock robot of `cfg` at the start of `path`: plant, terrain over the
@@ -261,6 +265,8 @@ impl<W: World> TrialRunner<W> {
             stall_controller: false,
             stopped: None,
             records: Vec::with_capacity(steps as usize / 40 + 2),
+            recording_inputs: false,
+            inputs: Vec::new(),
             controller,
             cfg,
             path,
@@ -365,6 +371,19 @@ impl<W: World> TrialRunner<W> {
         &self.records
     }
 
+    /// Keeps the raw record from now on: every message the loop consumes
+    /// and every command it sends, each with the record of its tick.
+    pub fn record_inputs(&mut self) {
+        self.recording_inputs = true;
+        self.world.record_inputs();
+    }
+
+    /// The raw inputs recorded since the last call, each with the index
+    /// (in [`TrialRunner::records`]) of the record of its tick.
+    pub fn take_inputs(&mut self) -> Vec<(usize, Vec<crate::raw_input::RawInput>)> {
+        std::mem::take(&mut self.inputs)
+    }
+
     /// Runs the loop to `t_end` (or the end of the trial): the events of
     /// each due millisecond, the world advanced in between.
     pub fn advance_to(&mut self, t_end: f64) {
@@ -435,6 +454,12 @@ impl<W: World> TrialRunner<W> {
                 slip: truth.map(|g| g.slip),
                 reinitialised: control_ran && d.is_some_and(|d| d.reinitialised),
             });
+            if self.recording_inputs {
+                let inputs = self.world.take_inputs();
+                if !inputs.is_empty() {
+                    self.inputs.push((self.records.len() - 1, inputs));
+                }
+            }
         }
     }
 

@@ -86,8 +86,16 @@ impl Start {
         let first = self.path.samples[0].pose();
         let world = robot.world_at(&self.cfg, self.at.unwrap_or(first));
         let loc = Localizer::new(self.cfg.ekf.clone(), self.cfg.orchard.frame(), self.estimate.unwrap_or(first));
-        TrialRunner::with_localizer(self.cfg, Arc::new(self.path), world, loc)
+        let mut runner = TrialRunner::with_localizer(self.cfg, Arc::new(self.path), world, loc)?;
+        runner.record_inputs();
+        Ok(runner)
     }
+}
+
+/// A runner's raw inputs by the index of their record (the inputs of
+/// records sent already, on a resumed trial, are dropped with the map).
+fn inputs_by_record(inputs: Vec<(usize, Vec<crate::raw_input::RawInput>)>) -> std::collections::HashMap<usize, Vec<crate::raw_input::RawInput>> {
+    inputs.into_iter().collect()
 }
 
 /// Handle to the onboard thread.
@@ -208,8 +216,11 @@ fn replay(id: i64, robot: &Robot, st: Start, samples: u64) -> Option<Current> {
     let mut runner = st.runner(robot).ok()?;
     let n = usize::try_from(samples).ok()?;
     while runner.records().len() < n && !runner.is_done() {
-        let t = runner.time() + 0.2;
+        // Record i is the tick at i·MOTOR_DT: stop at the spool's last,
+        // so every input taken here is a spooled record's, spooled with it.
+        let t = (runner.time() + 0.2).min(n as f64 * crate::trial::MOTOR_DT);
         runner.advance_to(t);
+        drop(runner.take_inputs());
     }
     (runner.records().len() >= n).then(|| Current { id, runner, sent: n, published: 0, last_wall: Instant::now(), stop_reason: None })
 }
@@ -367,9 +378,10 @@ impl Loop {
         let Some(c) = self.cur.as_mut() else { return };
         let mut sp = self.spool.lock().expect("spool lock");
         let mut err = None;
-        for r in &c.runner.records()[c.sent..] {
+        let mut inputs = inputs_by_record(c.runner.take_inputs());
+        for (i, r) in c.runner.records().iter().enumerate().skip(c.sent) {
             // A failed push still keeps the record (in memory).
-            if let Err(e) = sp.push(c.id, *r) {
+            if let Err(e) = sp.push_with(c.id, *r, inputs.remove(&i).unwrap_or_default()) {
                 err.get_or_insert(e);
             }
             c.sent += 1;
@@ -506,8 +518,9 @@ impl Loop {
             _ => tracing::info!(trial_id = id, ?state, reason = reason.as_deref().unwrap_or(""), "trial ended"),
         }
         let mut sp = self.spool.lock().expect("spool lock");
-        for r in &cur.runner.records()[cur.sent..] {
-            let _ = sp.push(id, *r);
+        let mut inputs = inputs_by_record(cur.runner.take_inputs());
+        for (i, r) in cur.runner.records().iter().enumerate().skip(cur.sent) {
+            let _ = sp.push_with(id, *r, inputs.remove(&i).unwrap_or_default());
             cur.sent += 1;
         }
         let total = sp.total(id);

@@ -147,9 +147,14 @@ impl Spool {
     /// returns its seq. The record is always kept: when its file cannot be
     /// written the trial goes on in memory and the error is returned.
     pub fn push(&mut self, trial_id: i64, record: TickRecord) -> std::io::Result<u64> {
+        self.push_with(trial_id, record, Vec::new())
+    }
+
+    /// [`Self::push`], with the raw inputs of the record's tick.
+    pub fn push_with(&mut self, trial_id: i64, record: TickRecord, inputs: Vec<crate::raw_input::RawInput>) -> std::io::Result<u64> {
         let path = self.file(trial_id, "jsonl");
         let t = self.trials.entry(trial_id).or_default();
-        let s = Sample { seq: t.next_seq, record };
+        let s = Sample { seq: t.next_seq, record, inputs };
         let mut written = Ok(());
         if let Some(p) = path.filter(|_| !t.memory_only) {
             written = (|| {

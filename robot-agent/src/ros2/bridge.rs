@@ -13,6 +13,7 @@
 //! [`Ros2Bridge::halt_for`]).
 
 use super::convert::{self, Rejected};
+use crate::raw_input::RawMsg;
 use super::topics::Topics;
 use super::{msgs, OdometryPublisher, Ros2Error, Ros2Node};
 use crate::geometry::{Pose, Twist};
@@ -62,9 +63,21 @@ pub struct BaseState {
     pub imu: Option<Stamped<ImuSample>>,
     pub gnss: Option<Stamped<GnssObservation>>,
     pub battery: Option<Stamped<crate::health::Battery>>,
+    /// The newest slot's message as it came, for the raw record.
+    pub messages: Messages,
     pub stats: BridgeStats,
     /// The last refusal, for the operator.
     pub last_rejection: Option<String>,
+}
+
+/// The message each of [`BaseState`]'s slots was taken from (a GGA
+/// sentence is its slot's own value).
+#[derive(Debug, Default)]
+pub struct Messages {
+    pub odom: Option<msgs::Odometry>,
+    pub imu: Option<msgs::Imu>,
+    pub fix: Option<msgs::NavSatFix>,
+    pub battery: Option<msgs::BatteryState>,
 }
 
 impl BaseState {
@@ -209,13 +222,15 @@ impl Ros2Bridge {
 
     /// Publishes one velocity command. A command the middleware does not
     /// take is counted; the next motor tick sends again.
-    pub fn command(&self, cmd: Twist) {
+    /// Publishes `cmd` on `/cmd_vel`, and returns the message as published.
+    pub fn command(&self, cmd: Twist) -> RawMsg {
         let twist = convert::twist_msg(cmd);
-        let ok = match &self.command {
-            CommandPublisher::Twist(p) => p.publish(twist).is_ok(),
+        let (ok, sent) = match &self.command {
+            CommandPublisher::Twist(p) => (p.publish(twist.clone()).is_ok(), RawMsg::CmdVel(twist)),
             CommandPublisher::Stamped(p) => {
                 let header = msgs::Header { stamp: msgs::Time::from_secs(unix_now()), frame_id: self.topics.base_frame.clone() };
-                p.publish(msgs::TwistStamped { header, twist }).is_ok()
+                let m = msgs::TwistStamped { header, twist };
+                (p.publish(m.clone()).is_ok(), RawMsg::CmdVelStamped(m))
             }
         };
         let mut s = self.state();
@@ -223,11 +238,12 @@ impl Ros2Bridge {
         if !ok {
             s.stats.publish_errors += 1;
         }
+        sent
     }
 
     /// One zero twist, now.
     pub fn halt(&self) {
-        self.command(Twist::ZERO);
+        let _ = self.command(Twist::ZERO);
     }
 
     /// Zero twists every motor period for `duration` (on SIGINT/SIGTERM,
@@ -278,29 +294,29 @@ async fn read(inputs: Inputs, state: Arc<Mutex<BaseState>>, stop: Arc<AtomicBool
         tokio::select! {
             Some(r) = odom_s.next() => {
                 let mut s = lock();
-                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::odometry_twist(&m).map_err(|e: Rejected| e.to_string())) {
-                    Ok(tw) => { s.stats.odom += 1; stamp(&mut s.odom, tw); }
+                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::odometry_twist(&m).map(|v| (v, m)).map_err(|e: Rejected| e.to_string())) {
+                    Ok((tw, m)) => { s.stats.odom += 1; stamp(&mut s.odom, tw); s.messages.odom = Some(m); }
                     Err(e) => s.reject(&topics.odom, e),
                 }
             }
             Some(r) = imu_s.next() => {
                 let mut s = lock();
-                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::imu_sample(&m).map_err(|e| e.to_string())) {
-                    Ok(i) => { s.stats.imu += 1; stamp(&mut s.imu, i); }
+                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::imu_sample(&m).map(|v| (v, m)).map_err(|e| e.to_string())) {
+                    Ok((i, m)) => { s.stats.imu += 1; stamp(&mut s.imu, i); s.messages.imu = Some(m); }
                     Err(e) => s.reject(&topics.imu, e),
                 }
             }
             Some(r) = async { match fix_s.as_mut() { Some(f) => f.next().await, None => std::future::pending().await } } => {
                 let mut s = lock();
-                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::navsat_observation(&m).map_err(|e| e.to_string())) {
-                    Ok(g) => { s.stats.fix += 1; stamp(&mut s.gnss, g); }
+                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::navsat_observation(&m).map(|v| (v, m)).map_err(|e| e.to_string())) {
+                    Ok((g, m)) => { s.stats.fix += 1; stamp(&mut s.gnss, g); s.messages.fix = Some(m); }
                     Err(e) => s.reject(&topics.fix, e),
                 }
             }
             Some(r) = battery_s.next() => {
                 let mut s = lock();
-                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::battery(&m).map_err(|e| e.to_string())) {
-                    Ok(b) => { s.stats.battery += 1; stamp(&mut s.battery, b); }
+                match r.map_err(|e| format!("{e:?}")).and_then(|(m, _)| convert::battery(&m).map(|v| (v, m)).map_err(|e| e.to_string())) {
+                    Ok((b, m)) => { s.stats.battery += 1; stamp(&mut s.battery, b); s.messages.battery = Some(m); }
                     Err(e) => s.reject(&topics.battery, e),
                 }
             }

@@ -6,14 +6,16 @@
 //! * [`msgs`]: the messages, in `.msg` field order ([`crate::ros2_msgs`],
 //!   compiled without the DDS stack too: the server writes them to MCAP).
 //! * [`topics`]: the interface's topic names, remappable.
-//! * [`convert`]: messages ↔ the loop's measurements (REP-103, REP-145).
+//! * [`convert`]: messages ↔ the loop's measurements (REP-103, REP-145;
+//!   [`crate::ros2_convert`], compiled without the DDS stack: a record's
+//!   raw inputs are replayed through it).
 //! * [`bridge`]: the long-lived node: `/cmd_vel` out, `/odom`, `/imu/data`
 //!   and `/fix` (or NMEA straight from the receiver) in, and the EKF
 //!   estimate ([`OdometryPublisher`], `/aros/odometry`, `map` → `base_link`).
 //! * [`world`]: the bridge as one trial's `World`.
 
 pub mod bridge;
-pub mod convert;
+pub use crate::ros2_convert as convert;
 pub use crate::ros2_msgs as msgs;
 pub mod topics;
 pub mod world;

@@ -10,7 +10,8 @@
 use super::bridge::Ros2Bridge;
 use crate::geometry::Twist;
 use crate::motors::Motors;
-use crate::sensors::gnss::GnssReading;
+use crate::raw_input::{RawInput, RawMsg};
+use crate::sensors::gnss::{GnssObservation, GnssReading};
 use crate::sensors::imu::ImuSample;
 use crate::world::{Clock, SensorFault, Sensors, World};
 use std::sync::Arc;
@@ -22,16 +23,27 @@ pub struct Ros2World {
     seen_odom: u64,
     seen_imu: u64,
     seen_gnss: u64,
+    seen_battery: u64,
+    /// The raw record, when kept ([`World::record_inputs`]).
+    inputs: Option<Vec<RawInput>>,
 }
 
 impl Ros2World {
     /// A trial's world, its clock starting now.
     pub fn new(bridge: Arc<Ros2Bridge>) -> Self {
-        Self { bridge, t0: Instant::now(), seen_odom: 0, seen_imu: 0, seen_gnss: 0 }
+        Self { bridge, t0: Instant::now(), seen_odom: 0, seen_imu: 0, seen_gnss: 0, seen_battery: 0, inputs: None }
     }
 
     fn since_t0(&self, at: Instant) -> f64 {
         at.saturating_duration_since(self.t0).as_secs_f64()
+    }
+
+    /// Keeps `msg`, which arrived at `at`, when recording.
+    fn keep(&mut self, at: Instant, msg: Option<RawMsg>) {
+        let (t, arrived) = (self.t0.elapsed().as_secs_f64(), self.since_t0(at));
+        if let (Some(r), Some(msg)) = (&mut self.inputs, msg) {
+            r.push(RawInput { t, arrived, msg });
+        }
     }
 }
 
@@ -43,31 +55,46 @@ impl Drop for Ros2World {
 
 impl Motors for Ros2World {
     fn command(&mut self, cmd: Twist) {
-        self.bridge.command(cmd);
+        let sent = self.bridge.command(cmd);
+        self.keep(Instant::now(), Some(sent));
     }
     fn odometry(&mut self, _t: f64) -> Option<Twist> {
-        let s = self.bridge.state();
-        let o = s.odom.as_ref().filter(|o| o.seq > self.seen_odom)?;
-        self.seen_odom = o.seq;
-        Some(o.value)
+        let (at, value, msg) = {
+            let s = self.bridge.state();
+            let o = s.odom.as_ref().filter(|o| o.seq > self.seen_odom)?;
+            self.seen_odom = o.seq;
+            (o.at, o.value, self.inputs.is_some().then(|| s.messages.odom.clone().map(RawMsg::Odom)).flatten())
+        };
+        self.keep(at, msg);
+        Some(value)
     }
 }
 
 impl Sensors for Ros2World {
     fn imu(&mut self, _dt: f64) -> Option<ImuSample> {
-        let s = self.bridge.state();
-        let i = s.imu.as_ref().filter(|i| i.seq > self.seen_imu)?;
-        self.seen_imu = i.seq;
-        Some(i.value)
+        let (at, value, msg) = {
+            let s = self.bridge.state();
+            let i = s.imu.as_ref().filter(|i| i.seq > self.seen_imu)?;
+            self.seen_imu = i.seq;
+            (i.at, i.value, self.inputs.is_some().then(|| s.messages.imu.clone().map(RawMsg::Imu)).flatten())
+        };
+        self.keep(at, msg);
+        Some(value)
     }
     fn gnss(&mut self) -> Option<GnssReading> {
-        let (t, seq, observation) = {
+        let (t, seq, observation, fix) = {
             let s = self.bridge.state();
             let g = s.gnss.as_ref().filter(|g| g.seq > self.seen_gnss)?;
-            (g.at, g.seq, g.value.clone())
+            (g.at, g.seq, g.value.clone(), s.messages.fix.clone())
         };
         self.seen_gnss = seq;
-        Some(GnssReading { t: self.since_t0(t), observation })
+        let valid_t = self.since_t0(t);
+        let msg = match (&observation, fix) {
+            (GnssObservation::Gga(sentence), _) => Some(RawMsg::Gga { valid_t, sentence: sentence.clone() }),
+            (GnssObservation::Geodetic { .. }, fix) => fix.map(|fix| RawMsg::Fix { valid_t, fix }),
+        };
+        self.keep(t, msg);
+        Some(GnssReading { t: valid_t, observation })
     }
     fn sensor_fault(&self, timeout_s: f64) -> Option<SensorFault> {
         let s = self.bridge.state();
@@ -95,5 +122,20 @@ impl World for Ros2World {
     }
     fn clock(&self) -> Clock {
         Clock::Wall
+    }
+    fn record_inputs(&mut self) {
+        self.inputs.get_or_insert_with(Vec::new);
+    }
+    fn take_inputs(&mut self) -> Vec<RawInput> {
+        // Battery readings are the health's, not the loop's: each new one is kept as it is seen.
+        let battery = {
+            let s = self.bridge.state();
+            s.battery.as_ref().filter(|b| b.seq > self.seen_battery).map(|b| (b.at, b.seq, s.messages.battery.clone()))
+        };
+        if let Some((at, seq, msg)) = battery {
+            self.seen_battery = seq;
+            self.keep(at, msg.map(RawMsg::Battery));
+        }
+        self.inputs.as_mut().map(std::mem::take).unwrap_or_default()
     }
 }

@@ -100,6 +100,14 @@ pub trait World: Motors + Sensors {
     /// No one commands the motors any longer (a drive ended): a simulated
     /// robot is parked; a real base keeps its own brakes.
     fn park(&mut self) {}
+    /// From now on, keep every message the loop consumes and every
+    /// command it sends ([`crate::raw_input`]) for [`World::take_inputs`].
+    fn record_inputs(&mut self) {}
+    /// The messages kept since the last call, in the order the loop took
+    /// them; none unless [`World::record_inputs`] was called.
+    fn take_inputs(&mut self) -> Vec<crate::raw_input::RawInput> {
+        Vec::new()
+    }
 }
 
 impl<W: World + ?Sized> Motors for Box<W> {
@@ -138,5 +146,11 @@ impl<W: World + ?Sized> World for Box<W> {
     }
     fn park(&mut self) {
         (**self).park()
+    }
+    fn record_inputs(&mut self) {
+        (**self).record_inputs()
+    }
+    fn take_inputs(&mut self) -> Vec<crate::raw_input::RawInput> {
+        (**self).take_inputs()
     }
 }

@@ -32,6 +32,8 @@ pub struct SimWorld {
     /// The wheels are held (a parked robot): physics is not integrated
     /// until the next command.
     held: bool,
+    /// The sensors' messages and the commands, when recorded.
+    inputs: Option<crate::raw_input::SimInputs>,
 }
 
 impl SimWorld {
@@ -52,6 +54,7 @@ impl SimWorld {
             command_delay_ms: 0,
             in_transit: std::collections::VecDeque::new(),
             held: false,
+            inputs: None,
         };
         w.epoch();
         w
@@ -109,19 +112,35 @@ impl Motors for SimWorld {
         // Acted on before the next physics step, after the delay.
         self.held = false;
         self.in_transit.push_back((self.k + self.command_delay_ms, cmd));
+        let now = self.now();
+        if let Some(r) = &mut self.inputs {
+            r.command(now, cmd);
+        }
     }
     fn odometry(&mut self, t: f64) -> Option<crate::geometry::Twist> {
-        self.motors.odometry(t)
+        let o = self.motors.odometry(t);
+        if let (Some(r), Some(w)) = (&mut self.inputs, o) {
+            r.odometry(self.k as f64 * 1e-3, w);
+        }
+        o
     }
 }
 
 impl Sensors for SimWorld {
     fn imu(&mut self, dt: f64) -> Option<ImuSample> {
         let truth = *self.motors.truth();
-        Some(self.imu.sample(truth.pose.theta, truth.omega, dt, &mut self.rng))
+        let s = self.imu.sample(truth.pose.theta, truth.omega, dt, &mut self.rng);
+        if let Some(r) = &mut self.inputs {
+            r.imu(self.k as f64 * 1e-3, s);
+        }
+        Some(s)
     }
     fn gnss(&mut self) -> Option<GnssReading> {
-        self.pending_gga.take().map(|(t, s)| GnssReading { t, observation: GnssObservation::Gga(s) })
+        let g = self.pending_gga.take().map(|(t, s)| GnssReading { t, observation: GnssObservation::Gga(s) });
+        if let (Some(r), Some(g)) = (&mut self.inputs, &g) {
+            r.gnss(self.k as f64 * 1e-3, g);
+        }
+        g
     }
 }
 
@@ -131,6 +150,12 @@ impl World for SimWorld {
     }
     fn park(&mut self) {
         self.hold();
+    }
+    fn record_inputs(&mut self) {
+        self.inputs.get_or_insert_with(Default::default);
+    }
+    fn take_inputs(&mut self) -> Vec<crate::raw_input::RawInput> {
+        self.inputs.as_mut().map(|r| r.take()).unwrap_or_default()
     }
     fn advance_to(&mut self, t: f64) {
         let k_end = (t * 1000.0).round() as u64;

@@ -421,19 +421,27 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
     if fmt != "csv" && fmt != "mcap" {
         return Err(ApiError::Invalid(format!("`format`: `{}` is not supported; use csv or mcap", crate::error::clip(fmt))));
     }
-    let rows = crate::store::telemetry::load(&st.pool, id).await?;
     if fmt == "mcap" {
         let start = t.started_at.unwrap_or(t.created_at);
         let info = export_info(&st, &t).await?;
-        let bytes = blocking(move || {
-            let records: Vec<aros_agent::trial::TickRecord> = rows.into_iter().map(|(_, r)| r).collect();
-            crate::store::mcap_export::export(std::io::Cursor::new(Vec::new()), &records, start, &info)
-                .map(std::io::Cursor::into_inner)
-                .map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
+        let pool = st.pool.clone();
+        let file = blocking(move || {
+            crate::store::mcap_export::export_stored(&pool, id, start, info).map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
         })
         .await?;
-        return Ok(([(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))], bytes).into_response());
+        let len = file.metadata().map(|m| m.len()).ok();
+        let body = axum::body::Body::from_stream(tokio_util::io::ReaderStream::with_capacity(tokio::fs::File::from_std(file), 1 << 16));
+        let mut headers = vec![(header::CONTENT_TYPE, "application/x-mcap".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "mcap"))];
+        headers.extend(len.map(|n| (header::CONTENT_LENGTH, n.to_string())));
+        let mut resp = body.into_response();
+        for (k, v) in headers {
+            if let Ok(v) = header::HeaderValue::from_str(&v) {
+                resp.headers_mut().insert(k, v);
+            }
+        }
+        return Ok(resp);
     }
+    let rows = crate::store::telemetry::load(&st.pool, id).await?;
     let out = blocking(move || Ok(csv(rows))).await?;
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_string()), (header::CONTENT_DISPOSITION, attachment(&t, "csv"))], out).into_response())
 }
@@ -460,7 +468,9 @@ async fn export_info(st: &AppState, t: &Trial) -> ApiResult<crate::store::mcap_e
         Some(o) => Some(crate::api::orchards::load(st, o).await?),
         None => None,
     };
-    Ok(crate::store::mcap_export::ExportInfo { trial, orchard })
+    // The scene's path every 0.5 s (a deleted path leaves the scene its trees only).
+    let path = crate::api::paths::load(st, t.path_id).await.map(|(_, _, _, p)| p.samples.iter().step_by(12).map(|s| (s.x, s.y)).collect()).unwrap_or_default();
+    Ok(crate::store::mcap_export::ExportInfo { trial, orchard, path })
 }
 
 /// `attachment; filename="trial-<id>-<controller>.<ext>"`: six downloads of

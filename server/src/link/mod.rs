@@ -354,7 +354,11 @@ async fn on_message(st: &AppState, robot_id: i64, m: Incoming, out: &Outbox, pee
 /// resends only) in its transaction; the ack (and the live samples) follow
 /// the commit, in order, while the session reads on.
 async fn on_telemetry(st: &AppState, robot_id: i64, trial_id: i64, samples: Vec<Sample>, out: &Outbox) -> Result<(), Reply> {
-    let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, crate::store::telemetry::row::encode(&s.record)))).collect::<Result<Vec<_>, Reply>>()?;
+    let row = |s: &Sample| {
+        let inputs = (!s.inputs.is_empty()).then(|| serde_json::to_vec(&s.inputs).unwrap_or_default());
+        crate::store::telemetry::row::encode_with(&s.record, inputs.as_deref())
+    };
+    let rows = samples.iter().map(|s| Ok((checked_seq(s)?, s.record.t, row(s)))).collect::<Result<Vec<_>, Reply>>()?;
     let pending = st.ingest.submit(robot_id, trial_id, rows).await.map_err(|e| Reply::Error(e.to_string()))?;
     let live = (st.live.receiver_count() > 0 || st.replicas.watched()).then(|| samples.iter().map(|s| LiveSample::of(&s.record)).collect());
     out.push(trial_id, pending, live).await?;

@@ -14,6 +14,11 @@
 //! dictionary of their serde names, so a new enum variant needs no format
 //! change; the options and flags are one byte per sample.
 //!
+//! A sample's raw inputs (the messages its tick consumed and sent), when it
+//! has them, follow the columns: for each such sample (flagged
+//! [`HAS_INPUTS`]) their length, LEB128, then their JSON, deflated with the
+//! rest. A block without inputs is laid out as before.
+//!
 //! Measured on simulated 25 Hz trials of the orchard path (`tests` below):
 //! 67–72 bytes per sample, against 583–596 of JSON for the same records.
 
@@ -56,6 +61,8 @@ pub(super) const HAS_TWIST: u8 = 2;
 pub(super) const HAS_SLIP: u8 = 4;
 pub(super) const CONTROL_STEP: u8 = 8;
 pub(super) const REINITIALISED: u8 = 16;
+/// The sample has raw inputs ([`aros_agent::raw_input`], as JSON).
+pub(super) const HAS_INPUTS: u8 = 64;
 
 /// How a column's values are predicted before the XOR.
 #[derive(Clone, Copy)]
@@ -153,7 +160,14 @@ pub(super) fn put_varint(out: &mut Vec<u8>, mut v: u64) {
 
 /// Encodes consecutive samples (at most [`BLOCK_SAMPLES`]).
 pub fn encode(records: &[TickRecord]) -> Vec<u8> {
+    encode_with(records, &[])
+}
+
+/// Encodes consecutive samples with their raw inputs' JSON (`inputs[i]`
+/// is sample i's; missing entries are none).
+pub fn encode_with(records: &[TickRecord], inputs: &[Option<&[u8]>]) -> Vec<u8> {
     assert!(records.len() <= BLOCK_SAMPLES, "a block holds at most {BLOCK_SAMPLES} samples");
+    let input = |i: usize| inputs.get(i).copied().flatten();
     let n = records.len();
     let mut raw = Vec::with_capacity(n * (COLUMNS * 8 + 8) + 64);
     raw.push(VERSION);
@@ -171,7 +185,7 @@ pub fn encode(records: &[TickRecord]) -> Vec<u8> {
     raw.extend_from_slice(&seg);
     raw.extend_from_slice(&sta);
     raw.extend(records.iter().map(|r| r.fix));
-    raw.extend(records.iter().map(flags_of));
+    raw.extend(records.iter().enumerate().map(|(i, r)| flags_of(r) | if input(i).is_some() { HAS_INPUTS } else { 0 }));
     for r in records {
         put_varint(&mut raw, u64::from(r.iterations));
     }
@@ -185,6 +199,10 @@ pub fn encode(records: &[TickRecord]) -> Vec<u8> {
         for plane in 0..8 {
             raw.extend(xors.iter().map(|x| (x >> (8 * plane)) as u8));
         }
+    }
+    for bytes in (0..n).filter_map(input) {
+        put_varint(&mut raw, bytes.len() as u64);
+        raw.extend_from_slice(bytes);
     }
     let mut z = DeflateEncoder::new(Vec::with_capacity(raw.len() / 3), flate2::Compression::default());
     z.write_all(&raw).expect("deflate into memory");
@@ -255,6 +273,11 @@ fn pick<T: Copy>(dict: &[T], i: u8, field: &'static str) -> Result<T, BlockError
 
 /// Decodes a block back into its samples, bit for bit.
 pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
+    decode_with(block).map(|(records, _)| records)
+}
+
+/// A block's samples and each one's raw inputs' JSON, if it has any.
+pub fn decode_with(block: &[u8]) -> Result<(Vec<TickRecord>, Vec<Option<Vec<u8>>>), BlockError> {
     let mut raw = Vec::new();
     DeflateDecoder::new(block).read_to_end(&mut raw).map_err(|e| BlockError::Inflate(e.to_string()))?;
     let mut r = Reader { bytes: &raw, at: 0 };
@@ -281,7 +304,16 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
             values[i][c] = f64::from_bits(x ^ predict(predictor(c), &values, i, c).to_bits());
         }
     }
-    (0..n)
+    let inputs = (0..n)
+        .map(|i| {
+            if flags[i] & HAS_INPUTS == 0 {
+                return Ok(None);
+            }
+            let len = usize::try_from(r.varint("the inputs")?).map_err(|_| BlockError::Truncated("the inputs"))?;
+            Ok(Some(r.take(len, "the inputs")?.to_vec()))
+        })
+        .collect::<Result<Vec<_>, BlockError>>()?;
+    let records = (0..n)
         .map(|i| {
             let v = &values[i];
             let f = flags[i];
@@ -302,7 +334,8 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
                 reinitialised: f & REINITIALISED != 0,
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, BlockError>>()?;
+    Ok((records, inputs))
 }
 
 #[cfg(test)]
@@ -341,6 +374,37 @@ pub(super) mod tests {
             eprintln!("{controller}: {per:.1} bytes a sample in blocks, {json:.1} as JSON");
             assert!(per < 100.0, "{controller}: {per:.1} bytes a sample");
         }
+    }
+
+    /// A simulated robot's raw inputs (odometry, IMU, GGA and commands, as
+    /// the onboard agent records them) come back byte for byte, and cost a
+    /// fraction of their JSON once deflated with the block.
+    #[test]
+    fn raw_inputs_round_trip_and_compact() {
+        let cfg = TrialConfig::default();
+        let path = std::sync::Arc::new(aros_agent::orchard::Path::orchard(&cfg.orchard, &cfg.path));
+        let mut runner = aros_agent::trial::TrialRunner::new(cfg, path).unwrap();
+        runner.record_inputs();
+        runner.advance_to(60.0);
+        let records = runner.records().to_vec();
+        let mut inputs: Vec<Option<Vec<u8>>> = vec![None; records.len()];
+        for (i, list) in runner.take_inputs() {
+            inputs[i] = Some(serde_json::to_vec(&list).unwrap());
+        }
+        assert!(inputs.iter().filter(|i| i.is_some()).count() > records.len() * 9 / 10, "every tick sends a command");
+        let (mut bytes, mut json) = (0, 0);
+        for (chunk, ins) in records.chunks(BLOCK_SAMPLES).zip(inputs.chunks(BLOCK_SAMPLES)) {
+            let refs: Vec<Option<&[u8]>> = ins.iter().map(|i| i.as_deref()).collect();
+            let block = encode_with(chunk, &refs);
+            bytes += block.len();
+            json += ins.iter().flatten().map(Vec::len).sum::<usize>();
+            let (back, back_inputs) = decode_with(&block).unwrap();
+            assert_eq!(back_inputs, ins);
+            assert!(chunk.iter().zip(&back).all(|(a, b)| same_bits(a, b)));
+            assert_eq!(decode(&block).unwrap().len(), chunk.len());
+        }
+        eprintln!("with raw inputs: {:.1} bytes a sample in blocks, their JSON {:.1}", bytes as f64 / records.len() as f64, json as f64 / records.len() as f64);
+        assert!(bytes * 5 < json, "blocks {bytes} bytes, the inputs' JSON {json}");
     }
 
     /// Damaged or foreign blocks are refused with the reason, never a panic.

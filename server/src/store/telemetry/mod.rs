@@ -82,6 +82,89 @@ pub async fn load(pool: &Pool, trial_id: i64) -> Result<Vec<(i64, TickRecord)>, 
     decoded.unwrap_or_else(|e| Err(LoadError::Db(sqlx::Error::Protocol(format!("telemetry decoding panicked: {e}")))))
 }
 
+/// One stored sample with its raw inputs' JSON, if it has any.
+#[derive(Debug, Clone)]
+pub struct Stored {
+    pub seq: i64,
+    pub record: TickRecord,
+    pub inputs: Option<Vec<u8>>,
+}
+
+impl Stored {
+    /// The raw inputs, parsed (none when the sample has none).
+    pub fn raw_inputs(&self) -> Result<Vec<aros_agent::raw_input::RawInput>, serde_json::Error> {
+        self.inputs.as_deref().map_or(Ok(Vec::new()), serde_json::from_slice)
+    }
+}
+
+/// The trial's stored samples with seq in `from..from + limit`, with
+/// their raw inputs, in seq order (one read transaction): a page of a
+/// trial read without holding the rest of it ([`load`] holds it all).
+pub async fn load_page(pool: &Pool, trial_id: i64, from: i64, limit: i64) -> Result<Vec<Stored>, LoadError> {
+    let to = from.saturating_add(limit.max(1)) - 1;
+    let mut tx = pool.begin().await?;
+    repeatable(pool, &mut tx).await?;
+    let blocks: Vec<(i64, Vec<u8>)> = sqlx::query_as(
+        "SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 AND first_seq <= $3 AND first_seq + samples > $2 ORDER BY first_seq",
+    )
+    .bind(trial_id)
+    .bind(from)
+    .bind(to)
+    .fetch_all(&mut *tx)
+    .await?;
+    let rows = rows::read(&mut tx, trial_id, from, to, i64::MAX).await?;
+    tx.commit().await?;
+    let decoded = tokio::task::spawn_blocking(move || -> Result<Vec<Stored>, LoadError> {
+        let mut out = Vec::with_capacity(rows.len() + blocks.len() * block::BLOCK_SAMPLES);
+        for (first_seq, bytes) in &blocks {
+            let (records, inputs) = block::decode_with(bytes).map_err(|source| LoadError::Block { trial_id, first_seq: *first_seq, source })?;
+            for (i, (record, inputs)) in records.into_iter().zip(inputs).enumerate() {
+                let seq = first_seq + i as i64;
+                if (from..=to).contains(&seq) {
+                    out.push(Stored { seq, record, inputs });
+                }
+            }
+        }
+        out.extend(rows.iter().filter_map(|(seq, s)| row::split(s).ok().map(|(record, inputs)| Stored { seq: *seq, record, inputs: inputs.map(<[u8]>::to_vec) })));
+        out.sort_by_key(|s| s.seq);
+        out.dedup_by_key(|s| s.seq);
+        Ok(out)
+    })
+    .await;
+    decoded.unwrap_or_else(|e| Err(LoadError::Db(sqlx::Error::Protocol(format!("telemetry decoding panicked: {e}")))))
+}
+
+/// Every stored sample of the trial, a page at a time, in seq order: `each`
+/// is called with each page of up to [`block::BLOCK_SAMPLES`] samples.
+/// Memory holds one page.
+pub async fn for_each_page<E: From<LoadError>>(pool: &Pool, trial_id: i64, mut each: impl FnMut(Vec<Stored>) -> Result<(), E>) -> Result<(), E> {
+    let mut from = 0i64;
+    loop {
+        let page = load_page(pool, trial_id, from, block::BLOCK_SAMPLES as i64).await?;
+        let Some(last) = page.last().map(|s| s.seq) else {
+            // A whole page missing (rows may start past a gap): look past it once.
+            let (block,): (Option<i64>,) = sqlx::query_as("SELECT MIN(first_seq) FROM telemetry_blocks WHERE trial_id = $1 AND first_seq >= $2")
+                .bind(trial_id)
+                .bind(from)
+                .fetch_one(pool)
+                .await
+                .map_err(LoadError::from)?;
+            let mut conn = pool.acquire().await.map_err(LoadError::from)?;
+            let row = rows::read(&mut conn, trial_id, from, i64::MAX, 1).await.map_err(LoadError::from)?.first().map(|(seq, _)| *seq);
+            let next = [block, row].into_iter().flatten().min();
+            match next {
+                Some(n) if n > from => {
+                    from = n;
+                    continue;
+                }
+                _ => return Ok(()),
+            }
+        };
+        each(page)?;
+        from = last + 1;
+    }
+}
+
 /// Only the records, in seq order.
 pub async fn records(pool: &Pool, trial_id: i64) -> Result<Vec<TickRecord>, LoadError> {
     Ok(load(pool, trial_id).await?.into_iter().map(|(_, r)| r).collect())
@@ -100,8 +183,8 @@ pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
         let (run, next_after) = tokio::task::spawn_blocking(move || {
             let mut run = Vec::new();
             for (i, (seq, s)) in rows.iter().enumerate() {
-                match row::decode(s) {
-                    Ok(r) if *seq == first + i as i64 => run.push(r),
+                match row::split(s) {
+                    Ok((r, inputs)) if *seq == first + i as i64 => run.push((r, inputs.map(<[u8]>::to_vec))),
                     // A gap ends the run; a row that is no record stays a row.
                     Ok(_) => break,
                     Err(_) if run.is_empty() => return (run, *seq),
@@ -118,7 +201,12 @@ pub async fn compact(pool: &Pool, trial_id: i64) -> Result<usize, sqlx::Error> {
             continue;
         }
         let n = run.len() as i64;
-        let bytes = tokio::task::spawn_blocking(move || block::encode(&run)).await.map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
+        let bytes = tokio::task::spawn_blocking(move || {
+            let (records, inputs): (Vec<TickRecord>, Vec<Option<Vec<u8>>>) = run.into_iter().unzip();
+            block::encode_with(&records, &inputs.iter().map(|i| i.as_deref()).collect::<Vec<_>>())
+        })
+        .await
+        .map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
         let mut tx = pool.begin().await?;
         sqlx::query("INSERT INTO telemetry_blocks (trial_id, first_seq, samples, bytes) VALUES ($1, $2, $3, $4)")
             .bind(trial_id)

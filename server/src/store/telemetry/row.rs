@@ -20,6 +20,7 @@
 //! | 1–5 | solver iterations, LEB128 |
 //! | 1 + n, 1 + n | segment and status: serde name, length-prefixed |
 //! | 8 each | `t`; the reference's `t` if [`OWN_CLOCK`]; truth x, y, θ if present; twist v, ω if present; estimate x, y, θ; reference x, y, θ, v, ω; command v, ω; solve µs; slip if present (little-endian IEEE 754) |
+//! | 1–5 + n | the tick's raw inputs if [`HAS_INPUTS`]: their length, LEB128, then their JSON ([`aros_agent::raw_input`]) |
 //!
 //! Nothing changes on the wire (the agent still sends JSON, and the
 //! session already parses it to check it). [`decode`] reads the JSON rows
@@ -29,7 +30,7 @@
 //! SQLite's keeps its declared `TEXT`, since SQLite stores a BLOB as a BLOB
 //! whatever a column's affinity ([`super::rows::read`] reads both as bytes).
 
-use super::block::{flags_of, from_name, name_of, put_name, put_varint, BlockError, Reader, CONTROL_STEP, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED};
+use super::block::{flags_of, from_name, name_of, put_name, put_varint, BlockError, Reader, CONTROL_STEP, HAS_INPUTS, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED};
 use aros_agent::geometry::{Pose, Twist};
 use aros_agent::record::TickRecord;
 use aros_agent::reference::ReferenceSample;
@@ -40,9 +41,14 @@ pub const OWN_CLOCK: u8 = 32;
 
 /// A record's row.
 pub fn encode(r: &TickRecord) -> Vec<u8> {
-    let mut out = Vec::with_capacity(176);
+    encode_with(r, None)
+}
+
+/// A record's row with its tick's raw inputs (their JSON), if any.
+pub fn encode_with(r: &TickRecord, inputs: Option<&[u8]>) -> Vec<u8> {
+    let mut out = Vec::with_capacity(176 + inputs.map_or(0, <[u8]>::len));
     let own_clock = r.reference.t.to_bits() != r.t.to_bits();
-    let flags = flags_of(r) | if own_clock { OWN_CLOCK } else { 0 };
+    let flags = flags_of(r) | if own_clock { OWN_CLOCK } else { 0 } | if inputs.is_some() { HAS_INPUTS } else { 0 };
     out.extend([VERSION, flags, r.fix]);
     put_varint(&mut out, u64::from(r.iterations));
     for name in [name_of(&r.segment), name_of(&r.status)] {
@@ -64,14 +70,23 @@ pub fn encode(r: &TickRecord) -> Vec<u8> {
     if let Some(s) = r.slip {
         put(s);
     }
+    if let Some(i) = inputs {
+        put_varint(&mut out, i.len() as u64);
+        out.extend_from_slice(i);
+    }
     out
 }
 
 /// A row back into its record: this layout, or the JSON of older rows.
 pub fn decode(row: &[u8]) -> Result<TickRecord, BlockError> {
+    split(row).map(|(r, _)| r)
+}
+
+/// A row back into its record and its raw inputs' JSON, if it has any.
+pub fn split(row: &[u8]) -> Result<(TickRecord, Option<&[u8]>), BlockError> {
     match row.first() {
         Some(&VERSION) => {}
-        Some(b'{') => return serde_json::from_slice(row).map_err(|e| BlockError::Json(e.to_string())),
+        Some(b'{') => return serde_json::from_slice(row).map(|r| (r, None)).map_err(|e| BlockError::Json(e.to_string())),
         Some(&v) => return Err(BlockError::Version(v)),
         None => return Err(BlockError::Truncated("the version")),
     }
@@ -90,10 +105,16 @@ pub fn decode(row: &[u8]) -> Result<TickRecord, BlockError> {
         *x = r.f64("the values")?;
     }
     let slip = if flags & HAS_SLIP != 0 { Some(r.f64("the slip")?) } else { None };
+    let inputs = if flags & HAS_INPUTS != 0 {
+        let n = usize::try_from(r.varint("the inputs")?).map_err(|_| BlockError::Truncated("the inputs"))?;
+        Some(r.take(n, "the inputs")?)
+    } else {
+        None
+    };
     if r.at != row.len() {
         return Err(BlockError::Trailing(row.len() - r.at));
     }
-    Ok(TickRecord {
+    let record = TickRecord {
         t,
         truth,
         truth_twist,
@@ -108,7 +129,8 @@ pub fn decode(row: &[u8]) -> Result<TickRecord, BlockError> {
         iterations,
         slip,
         reinitialised: flags & REINITIALISED != 0,
-    })
+    };
+    Ok((record, inputs))
 }
 
 #[cfg(test)]
@@ -130,6 +152,22 @@ mod tests {
         let json = serde_json::to_string(&sim).unwrap().len();
         assert!(json > 3 * b.len(), "JSON {json} bytes");
         assert!(same_bits(&decode(&b).unwrap(), &sim) && same_bits(&decode(&a).unwrap(), &robot));
+    }
+
+    /// A row keeps its tick's raw inputs, byte for byte, and its record reads as before.
+    #[test]
+    fn raw_inputs_ride_in_the_row() {
+        let sim = aros_agent::trial::run_trial(&aros_agent::trial::TrialConfig::default(), &mut |_| {}).unwrap().records.swap_remove(9);
+        let inputs = br#"[{"t":0.36,"arrived":0.36,"topic":"cmd_vel","msg":{"linear":{"x":0.5,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0.1}}}]"#;
+        let row = encode_with(&sim, Some(inputs));
+        let (back, got) = split(&row).unwrap();
+        assert!(same_bits(&back, &sim));
+        assert_eq!(got, Some(&inputs[..]));
+        assert!(same_bits(&decode(&row).unwrap(), &sim));
+        assert_eq!(split(&encode(&sim)).unwrap().1, None);
+        for cut in 1..row.len() {
+            assert!(split(&row[..cut]).is_err(), "cut at {cut}");
+        }
     }
 
     /// Rows stored as JSON before this layout still read.

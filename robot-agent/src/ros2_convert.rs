@@ -16,7 +16,7 @@
 //!
 //! Every number must be finite; a message that is not is rejected, named.
 
-use super::msgs;
+use crate::ros2_msgs as msgs;
 use crate::geometry::Twist;
 use crate::sensors::gnss::GnssObservation;
 use crate::sensors::imu::ImuSample;
