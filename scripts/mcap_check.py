@@ -11,7 +11,7 @@ exported from @foxglove/schemas by the test).
 
 prints one JSON object: the profile, the metadata, and per topic its
 schema, encoding, message count, first and last log time [ns] and its first
-message decoded (field names and values); exits 1 with the reason on any
+message decoded (field names and values; NaN as null); exits 1 with the reason on any
 message that does not decode or validate.
 
     python3 scripts/mcap_check.py write-bag OUT
@@ -43,6 +43,8 @@ def plain(m, depth=0):
         return [plain(x, depth + 1) for x in m]
     if isinstance(m, bytes):
         return list(m)
+    if isinstance(m, float) and m != m:
+        return None  # NaN (a BatteryState's unknowns): JSON has no NaN
     return m
 
 

@@ -17,7 +17,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
-from ros2_msgs import (Header, Imu, NavSatFix, NavSatStatus, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+from ros2_msgs import (BatteryState, Header, Imu, NavSatFix, NavSatStatus, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
                        TwistStamped, TwistWithCovariance, Vector3)
 
 SIMCOE = (42 + 51 / 60 + 30.4562 / 3600, -(80 + 15 / 60 + 56.1024 / 3600))
@@ -121,6 +121,7 @@ def main(argv):
     imu_w = DataWriter(dp, Topic(dp, "rt/imu/data", Imu), qos=best_effort)
     fix_w = None if a.nmea_port else DataWriter(dp, Topic(dp, "rt/fix", NavSatFix), qos=reliable)
     nmea = NmeaServer(a.nmea_port) if a.nmea_port else None
+    battery_w = DataWriter(dp, Topic(dp, "rt/battery_state", BatteryState), qos=best_effort)
 
     cmd = {"v": 0.0, "w": 0.0, "at": 0.0, "n": 0}
     cmd_lock = threading.Lock()
@@ -227,6 +228,14 @@ def main(argv):
                                       latitude=lat, longitude=lon, altitude=215.0,
                                       position_covariance=[1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 4e-4], position_covariance_type=2))
             stats["fix"] += 1
+        if k % 200 == 100:
+            # 1 Hz, draining from 90 % at 0.01 % a second; 2 = discharging.
+            battery_w.write(BatteryState(header=Header(stamp=stamp(wall), frame_id="base_link"), voltage=25.2, temperature=float("nan"),
+                                         current=-8.0, charge=float("nan"), capacity=float("nan"), design_capacity=40.0,
+                                         percentage=max(0.0, 0.9 - 1e-4 * k * dt), power_supply_status=2, power_supply_health=1,
+                                         power_supply_technology=2, present=True, cell_voltage=[], cell_temperature=[],
+                                         location="base", serial_number=""))
+            stats["battery"] = stats.get("battery", 0) + 1
         if k % 40 == 0:
             d = None
             if path:

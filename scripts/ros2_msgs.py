@@ -3,7 +3,7 @@ definitions (field order is the CDR order) with ROS 2's DDS type names."""
 from dataclasses import dataclass
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int8, int32, uint8, uint16, uint32
+from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint8, uint16, uint32
 
 
 @dataclass
@@ -104,3 +104,23 @@ class NavSatFix(IdlStruct, typename="sensor_msgs::msg::dds_::NavSatFix_"):
     altitude: float64
     position_covariance: array[float64, 9]
     position_covariance_type: uint8
+
+
+@dataclass
+class BatteryState(IdlStruct, typename="sensor_msgs::msg::dds_::BatteryState_"):
+    header: Header
+    voltage: float32
+    temperature: float32
+    current: float32
+    charge: float32
+    capacity: float32
+    design_capacity: float32
+    percentage: float32
+    power_supply_status: uint8
+    power_supply_health: uint8
+    power_supply_technology: uint8
+    present: bool
+    cell_voltage: sequence[float32]
+    cell_temperature: sequence[float32]
+    location: str
+    serial_number: str

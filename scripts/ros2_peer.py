@@ -14,8 +14,9 @@ exits after COUNT messages or TIMEOUT_S seconds.
 is a skid-steer robot base like a diff_drive_controller robot: it
 subscribes /cmd_vel (Twist, or TwistStamped with --stamped), integrates a
 skid-steer with wheel slip, yaw skid and noise at 200 Hz, and publishes
-/odom at 50 Hz, /imu/data at 100 Hz and /fix at 5 Hz (or, with
---nmea-port, serves NMEA GGA on a loopback TCP port instead of /fix). Its
+/odom at 50 Hz, /imu/data at 100 Hz, /fix at 5 Hz (or, with
+--nmea-port, serves NMEA GGA on a loopback TCP port instead of /fix)
+and /battery_state at 1 Hz. Its
 ground truth is its own, in the orchard's map frame (the UTM grid shifted
 to --origin; PyPI `utm`). With --path FILE (a JSON list of [x, y]) it
 measures its cross-track error against that polyline. It prints JSON

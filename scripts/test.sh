@@ -63,7 +63,7 @@ web=${PIPESTATUS[0]}
 echo "== ROS 2 (an Eclipse Cyclone DDS peer and robot base from PyPI, in target/dds-venv)"
 # --workspace (not -p): the same feature resolution as `cargo test` above, so nothing is rebuilt.
 # The bridge's tests run real-time trials (the longest 5 min) side by side, each on its own ROS_DOMAIN_ID.
-AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked --no-fail-fast -- --ignored --test-threads 5 2>&1 | tee -a "$log"
+AROS_DDS_PYTHON="$PWD/target/dds-venv/bin/python" AROS_MCAP_PYTHON="$PWD/target/mcap-venv/bin/python" cargo test --workspace --test ros2_interop --test ros2_bridge --locked --no-fail-fast -- --ignored --test-threads 5 2>&1 | tee -a "$log"
 dds=${PIPESTATUS[0]}
 echo "== deployment: TLS through nginx, /metrics through Prometheus' parser, the .deb packages and their systemd units"
 # nginx and systemd-analyze from Debian, prometheus_client from PyPI (target/tools-venv), cargo-deb from crates.io (target/tools).

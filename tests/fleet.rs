@@ -237,6 +237,18 @@ async fn ten_server_and_ten_agent_kills_in_one_trial_lose_and_duplicate_nothing(
         tokio::time::sleep(Duration::from_millis(600)).await;
     }
     assert_completed_as_uninterrupted(port, id, ControllerKind::Smc, 9, Duration::from_secs(180)).await;
+    // The raw record rode with the samples through every kill: one command
+    // published per sample, and the sensors at their rates, none doubled.
+    let url = format!("http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry?format=mcap");
+    let bytes = reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap().bytes().await.unwrap();
+    let mut count = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *count.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    let n = count["/aros/record"];
+    assert_eq!(count["/cmd_vel"], n, "{count:?}");
+    let near = |topic: &str, per_sample: f64| (count[topic] as f64 - per_sample * n as f64).abs() <= 3.0;
+    assert!(near("/odom", 14.0 / 25.0) && near("/imu/data", 14.0 / 25.0) && near("/nmea_sentence", 0.2), "{n} samples: {count:?}");
     // The spool is empty once everything is acknowledged.
     let deadline = Instant::now() + Duration::from_secs(10);
     while std::fs::read_dir(&spool).map(|d| d.count()).unwrap_or(0) > 0 && Instant::now() < deadline {

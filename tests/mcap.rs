@@ -264,3 +264,111 @@ async fn a_third_party_bag_gets_the_metrics_a_hand_computation_gives() {
     let (_, e) = metrics_cli(&[rosbag.as_os_str(), "--path".as_ref(), path.as_os_str()]).unwrap_err();
     assert!(e.contains("storage `sqlite3`") && e.contains("ros2 bag convert"), "{e}");
 }
+
+/// A trial on a simulated robot's onboard agent (the demo fleet's) keeps
+/// the raw record: its wheel odometry and IMU at the EKF's 14 Hz, the GGA
+/// sentence at the receiver's 5 Hz with the fix decoded from it (and its
+/// track for Foxglove's map), and `/cmd_vel` as published at 25 Hz. The
+/// odometry is the loop's own input: its twist is what the wheels gave.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_simulated_robots_trial_exports_its_raw_sensors() {
+    let dir = temp_dir("mcap-raw");
+    let port = free_port();
+    let server = server(&dir.join("aros.db"), port, 1, 50.0);
+    let robots = wait_for(port, "/api/v1/robots", Duration::from_secs(30), |v| v[0]["link"] == "online").await;
+    let (_, paths) = call(port, "GET", "/api/v1/paths", None).await;
+    let short = paths.as_array().unwrap().iter().find(|p| p["name"].as_str().unwrap().contains("short")).unwrap()["id"].clone();
+    let t = start_when_ready(port, json!({"robot_id": robots[0]["id"], "path_id": short, "controller": "pd", "seed": 4})).await;
+    let id = t["id"].as_i64().unwrap();
+    let done = wait_for(port, &format!("/api/v1/trials/{id}"), Duration::from_secs(300), |v| v["status"] != "queued" && v["status"] != "running").await;
+    assert_eq!(done["status"], "completed", "{done}");
+    let url = format!("http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry?format=mcap");
+    let resp = reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    assert_eq!(resp.headers()["content-length"].to_str().unwrap().parse::<usize>().ok(), resp.content_length().map(|n| n as usize));
+    let bytes = resp.bytes().await.unwrap().to_vec();
+    let (_, path) = call(port, "GET", &format!("/api/v1/paths/{}?full=true", done["path_id"]), None).await;
+    drop(server);
+    let mut topics = BTreeMap::<String, Vec<mcap::Message>>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        topics.entry(m.channel.topic.clone()).or_default().push(m);
+    }
+    let n = topics["/aros/record"].len();
+    assert!(n > 500, "{n} samples");
+    let seconds = n as f64 * 0.04;
+    let rate = |t: &str| topics.get(t).map_or(0, Vec::len) as f64 / seconds;
+    eprintln!(
+        "simulated raw record over {seconds:.0} s: /odom {:.2} Hz, /imu/data {:.2} Hz, /nmea_sentence {:.2} Hz, /fix {:.2} Hz, /cmd_vel {:.2} Hz",
+        rate("/odom"),
+        rate("/imu/data"),
+        rate("/nmea_sentence"),
+        rate("/fix"),
+        rate("/cmd_vel")
+    );
+    for (t, hz, tol) in [("/odom", 14.0, 0.3), ("/imu/data", 14.0, 0.3), ("/nmea_sentence", 5.0, 0.1), ("/fix", 5.0, 0.1), ("/aros/gnss", 5.0, 0.1)] {
+        assert!((rate(t) - hz).abs() <= tol, "{t}: {:.2} Hz, expected {hz}", rate(t));
+    }
+    assert_eq!(topics["/cmd_vel"].len(), n, "one command published per 25 Hz tick");
+    let odom: Odometry = from_cdr(&topics["/odom"][5].data).unwrap();
+    assert_eq!((odom.header.frame_id.as_str(), odom.child_frame_id.as_str()), ("odom", "base_link"));
+    let fix: aros_agent::ros2_msgs::NavSatFix = from_cdr(&topics["/fix"][3].data).unwrap();
+    assert!((fix.latitude - 42.8).abs() < 0.5 && (fix.longitude + 80.3).abs() < 0.5, "near the orchard: {fix:?}");
+    let gga: aros_agent::ros2_msgs::Sentence = from_cdr(&topics["/nmea_sentence"][3].data).unwrap();
+    assert!(gga.sentence.starts_with("$GPGGA") || gga.sentence.starts_with("$GNGGA"), "{}", gga.sentence);
+    let tf: TfMessage = from_cdr(&topics["/tf"][n / 2].data).unwrap();
+    assert_eq!(
+        tf.transforms.iter().map(|t| (t.header.frame_id.as_str(), t.child_frame_id.as_str())).collect::<Vec<_>>(),
+        [("map", "odom"), ("odom", "base_link")]
+    );
+    // The chain ends where the estimate is: map → odom ∘ odom → base_link = map → base_link.
+    let odometry: Odometry = from_cdr(&topics["/aros/odometry"][n / 2].data).unwrap();
+    let (a, b) = (&tf.transforms[0].transform, &tf.transforms[1].transform);
+    let th = a.rotation.yaw();
+    let x = a.translation.x + th.cos() * b.translation.x - th.sin() * b.translation.y;
+    let y = a.translation.y + th.sin() * b.translation.x + th.cos() * b.translation.y;
+    assert!((x - odometry.pose.pose.position.x).abs() < 1e-9 && (y - odometry.pose.pose.position.y).abs() < 1e-9, "{x} {y} vs {odometry:?}");
+
+    // Re-estimation from the file: the recorded settings give back the
+    // recorded localization (the EKF starts from the first sample's estimate,
+    // not the robot's estimate before the trial); RTK fixes distrusted
+    // (σ 1 m against the default 7 mm) give a worse one, against the truth.
+    let file = dir.join("raw.mcap");
+    std::fs::write(&file, &bytes).unwrap();
+    let path_file = dir.join("path.json");
+    std::fs::write(&path_file, serde_json::to_vec(&path).unwrap()).unwrap();
+    let reestimate = |extra: &[&str]| {
+        let out =
+            std::process::Command::new(agent_binary()).arg("reestimate").arg(&file).arg("--path").arg(&path_file).args(extra).arg("--json").output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()
+    };
+    let loc = |doc: &Value, row: &str| doc["controllers"][row]["localization"]["position_rms_m"].as_f64().unwrap();
+    let same = reestimate(&[]);
+    let (recorded, again) = (loc(&same, "recorded"), loc(&same, "reestimated"));
+    eprintln!("localization rms against truth: {recorded:.4} m recorded, {again:.4} m re-estimated");
+    assert!((again - recorded).abs() <= 0.01 * recorded, "{recorded} m recorded, {again} m re-estimated");
+    let loose = reestimate(&["--ekf", r#"{"gnss_sigma_fixed": 1.0}"#]);
+    eprintln!("with RTK σ 1 m: {:.4} m", loc(&loose, "reestimated"));
+    assert!(loc(&loose, "reestimated") > 1.5 * recorded, "{} m with σ 1 m, {recorded} m recorded", loc(&loose, "reestimated"));
+    assert_eq!(loose["ekf"]["gnss_sigma_fixed"].as_f64(), Some(1.0));
+    let bad = std::process::Command::new(agent_binary())
+        .arg("reestimate")
+        .arg(&file)
+        .arg("--path")
+        .arg(&path_file)
+        .args(["--ekf", r#"{"gnss_sigma": 1}"#])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown field `gnss_sigma`"), "{}", String::from_utf8_lossy(&bad.stderr));
+
+    if let Ok(python) = std::env::var("AROS_MCAP_PYTHON") {
+        let out = std::process::Command::new(python).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/mcap_check.py")).arg(&file).output().unwrap();
+        assert!(out.status.success(), "the PyPI reader refused the file: {}", String::from_utf8_lossy(&out.stderr));
+        let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+        for t in ["/odom", "/imu/data", "/fix", "/nmea_sentence", "/cmd_vel", "/aros/gnss"] {
+            assert_eq!(report["topics"][t]["count"].as_u64(), Some(topics[t].len() as u64), "{t}");
+        }
+    }
+}

@@ -245,7 +245,9 @@ async fn a_trial_on_the_five_minute_path_drives_the_base_within_0_3_m() {
     assert!(m["rmse_truth"].is_null() && m["cross_track_truth"].is_null(), "a robot trial has no ground truth: {m}");
     eprintln!("bridged trial: RMSE sum {}, cross-track (EKF) rms {} m", m["rmse"]["sum"], m["cross_track"]["rms_m"]);
     let csv = telemetry_csv(rig.port, id).await;
-    assert!(csv.lines().count() > 300 * 25 - 50, "every 25 Hz sample is stored: {} lines", csv.lines().count());
+    let samples = csv.lines().count() - 1;
+    assert!(samples > 300 * 25 - 50, "every 25 Hz sample is stored: {samples} lines");
+    raw_record_in_mcap(rig.port, id, samples, &rig.dir).await;
     let Rig { base, .. } = rig;
     let s = base.finish();
     eprintln!("base: {s}");
@@ -254,6 +256,67 @@ async fn a_trial_on_the_five_minute_path_drives_the_base_within_0_3_m() {
     assert!(s["commands"].as_u64().unwrap() >= 300 * 25 - 100, "25 Hz commands: {}", s["commands"]);
     assert!(s["estimates"].as_u64().unwrap() >= 300 * 14 - 100, "the EKF estimate on /aros/odometry at 14 Hz: {}", s["estimates"]);
     assert_eq!((s["last_estimate"][0].as_str(), s["last_estimate"][1].as_str()), (Some("map"), Some("base_link")));
+}
+
+/// The trial's MCAP export, read by PyPI's ROS 2 reader (every message
+/// decoded by the file's own schemas): the raw record is there, each topic
+/// at the rate the loop consumed it: wheel odometry and the IMU at the
+/// EKF's 14 Hz (the base publishes 50 and 100 Hz; the loop takes the newest
+/// at each tick), the fix at the base's 5 Hz, the battery at its 1 Hz,
+/// `/cmd_vel` as published at 25 Hz; with the estimate's channels.
+async fn raw_record_in_mcap(port: u16, id: i64, samples: usize, dir: &std::path::Path) {
+    let Ok(python) = std::env::var("AROS_MCAP_PYTHON") else {
+        eprintln!("AROS_MCAP_PYTHON unset: the MCAP check is skipped (scripts/test.sh runs it)");
+        return;
+    };
+    let url = format!("http://127.0.0.1:{port}/api/v1/trials/{id}/telemetry?format=mcap");
+    let resp = reqwest::Client::new().get(url).bearer_auth(TOKEN).send().await.unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    let file = dir.join(format!("trial-{id}.mcap"));
+    std::fs::write(&file, resp.bytes().await.unwrap()).unwrap();
+    let out = Command::new(python).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/mcap_check.py")).arg(&file).output().unwrap();
+    assert!(out.status.success(), "the PyPI reader refused the file: {}", String::from_utf8_lossy(&out.stderr));
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let topic = |t: &str| report["topics"][t].clone();
+    let seconds = samples as f64 * 0.04;
+    let rate = |t: &str| topic(t)["count"].as_f64().unwrap_or(0.0) / seconds;
+    eprintln!(
+        "raw record over {seconds:.0} s: /odom {:.2} Hz, /imu/data {:.2} Hz, /fix {:.2} Hz, /battery_state {:.2} Hz, /cmd_vel {:.2} Hz",
+        rate("/odom"),
+        rate("/imu/data"),
+        rate("/fix"),
+        rate("/battery_state"),
+        rate("/cmd_vel")
+    );
+    for (t, hz, tol) in [("/odom", 14.0, 0.5), ("/imu/data", 14.0, 0.5), ("/fix", 5.0, 0.25), ("/battery_state", 1.0, 0.1), ("/cmd_vel", 25.0, 0.3)] {
+        assert!((rate(t) - hz).abs() <= tol, "{t}: {:.2} Hz, expected {hz} Hz: {}", rate(t), topic(t));
+    }
+    for (t, ty) in [
+        ("/odom", "nav_msgs/msg/Odometry"),
+        ("/imu/data", "sensor_msgs/msg/Imu"),
+        ("/fix", "sensor_msgs/msg/NavSatFix"),
+        ("/battery_state", "sensor_msgs/msg/BatteryState"),
+        ("/cmd_vel", "geometry_msgs/msg/Twist"),
+        ("/tf", "tf2_msgs/msg/TFMessage"),
+        ("/aros/odometry", "nav_msgs/msg/Odometry"),
+        ("/aros/tracking_error", "aros_msgs/msg/TrackingError"),
+    ] {
+        assert_eq!(topic(t)["schema"], ty, "{t}");
+    }
+    for t in ["/aros/odometry", "/tf", "/aros/reference", "/aros/tracking_error", "/aros/record"] {
+        assert_eq!(topic(t)["count"].as_u64(), Some(samples as u64), "{t}: one per sample");
+    }
+    assert!(report["topics"].get("/aros/ground_truth").is_none(), "a robot has no ground truth");
+    // The base's messages as they came: its frames and its covariances.
+    let odom = &topic("/odom")["first"];
+    assert_eq!((odom["header"]["frame_id"].as_str(), odom["child_frame_id"].as_str()), (Some("odom"), Some("base_link")), "{odom}");
+    assert_eq!(odom["twist"]["covariance"][0].as_f64(), Some(1e-4), "{odom}");
+    let fix = &topic("/fix")["first"];
+    assert_eq!((fix["status"]["status"].as_i64(), fix["position_covariance_type"].as_u64()), (Some(2), Some(2)), "{fix}");
+    assert!(fix["header"]["stamp"]["sec"].as_i64().unwrap() > 1_700_000_000, "the base's own stamp: {fix}");
+    let tf = &topic("/tf")["first"]["transforms"];
+    assert_eq!(tf[0]["child_frame_id"], "odom", "map → odom → base_link with wheel odometry: {tf}");
+    assert_eq!(tf[1]["header"]["frame_id"], "odom", "{tf}");
 }
 
 /// E-stop through the REST API: the base receives a zero twist. The

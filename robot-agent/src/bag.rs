@@ -26,10 +26,13 @@ pub struct Topic {
     pub messages: Vec<BagMessage>,
 }
 
-/// Every topic of a bag, by name.
+/// Every topic of a bag, by name, and its metadata records.
 #[derive(Debug, Clone, Default)]
 pub struct Bag {
     pub topics: BTreeMap<String, Topic>,
+    /// MCAP metadata records: name → key → value (AROS's `aros.trial`,
+    /// `aros.orchard`, `aros.software`).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
 }
 
 /// Why a bag could not be read.
@@ -119,7 +122,53 @@ impl Bag {
                 self.topics.entry(m.channel.topic.clone()).or_insert_with(|| Topic { ty, encoding: m.channel.message_encoding.clone(), messages: Vec::new() });
             t.messages.push(BagMessage { log_ns: m.log_time, data: m.data.into_owned() });
         }
+        for r in mcap::read::LinearReader::new(bytes).map_err(bad)? {
+            if let mcap::records::Record::Metadata(m) = r.map_err(bad)? {
+                self.metadata.entry(m.name).or_default().extend(m.metadata);
+            }
+        }
         Ok(())
+    }
+
+    /// The raw record in the bag ([`crate::raw_input`]): `/odom`,
+    /// `/imu/data`, and the GNSS as `/nmea_sentence` (GGA, valid at its
+    /// header stamp) or else `/fix` (valid at its arrival, as the live loop
+    /// takes it). Times on the trial's clock: seconds after `t0_ns`, each
+    /// message consumed at its log time. Topics the bag lacks are left out.
+    pub fn raw_inputs(&self, t0_ns: u64) -> Result<Vec<crate::raw_input::RawInput>, BagError> {
+        use crate::raw_input::{RawInput, RawMsg};
+        let secs = |ns: u64| (ns as f64 - t0_ns as f64) * 1e-9;
+        let stamp = |t: &msg::Time| (t.sec as f64 * 1e9 + t.nanosec as f64 - t0_ns as f64) * 1e-9;
+        let mut out = Vec::new();
+        let typed = |name: &str, ty: &'static str| -> Result<Option<&Topic>, BagError> {
+            match self.topics.get(name) {
+                None => Ok(None),
+                Some(t) if short(&t.ty) == short(ty) => Ok(Some(t)),
+                Some(t) => Err(BagError::Type { topic: name.into(), found: t.ty.clone(), expected: ty }),
+            }
+        };
+        let mut push = |ns: u64, msg: RawMsg| out.push(RawInput { t: secs(ns), arrived: secs(ns), msg });
+        if let Some(t) = typed("/odom", "nav_msgs/msg/Odometry")? {
+            for (ns, m) in self.decode::<msg::Odometry>("/odom", t)? {
+                push(ns, RawMsg::Odom(Box::new(m)));
+            }
+        }
+        if let Some(t) = typed("/imu/data", "sensor_msgs/msg/Imu")? {
+            for (ns, m) in self.decode::<msg::Imu>("/imu/data", t)? {
+                push(ns, RawMsg::Imu(Box::new(m)));
+            }
+        }
+        if let Some(t) = typed("/nmea_sentence", "nmea_msgs/msg/Sentence")? {
+            for (ns, m) in self.decode::<msg::Sentence>("/nmea_sentence", t)? {
+                push(ns, RawMsg::Gga { valid_t: stamp(&m.header.stamp), sentence: m.sentence });
+            }
+        } else if let Some(t) = typed("/fix", "sensor_msgs/msg/NavSatFix")? {
+            for (ns, m) in self.decode::<msg::NavSatFix>("/fix", t)? {
+                push(ns, RawMsg::Fix { valid_t: secs(ns), fix: m });
+            }
+        }
+        out.sort_by(|a, b| a.t.total_cmp(&b.t));
+        Ok(out)
     }
 
     /// The topic named `name`, or an error listing the ones there are.

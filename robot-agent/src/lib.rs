@@ -38,10 +38,11 @@ pub mod motors;
 pub mod names;
 pub mod ocp;
 pub mod orchard;
-pub mod readiness;
 pub mod raw_input;
+pub mod readiness;
 pub mod record;
 pub mod reeds_shepp;
+pub mod reestimate;
 pub mod reference;
 pub mod robot_settings;
 #[cfg(feature = "ros2")]

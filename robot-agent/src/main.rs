@@ -7,7 +7,7 @@
 //! * `aros-agent compare` runs all six and prints the paper's tables.
 //! * `aros-agent metrics BAG` prints the same tables for any ROS 2 bag.
 
-use aros_agent::cli::{compare, config_file, credentials, demo, metrics, ocp, output, run};
+use aros_agent::cli::{compare, config_file, credentials, demo, metrics, ocp, output, reestimate, run};
 use aros_agent::control::ControllerKind;
 use aros_agent::control::ControllerParams;
 use aros_agent::geometry::Pose;
@@ -190,6 +190,26 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the EKF again on a record's raw inputs (`/odom`, `/imu/data`,
+    /// `/nmea_sentence` or `/fix`) with other noise settings, and print the
+    /// record's metrics as recorded and as re-estimated.
+    Reestimate {
+        /// The bag: an AROS MCAP export (or any bag with those topics).
+        bag: std::path::PathBuf,
+        /// The path driven (as for `metrics`).
+        #[arg(long)]
+        path: std::path::PathBuf,
+        /// The EKF's settings to change, a JSON object of its fields
+        /// (`{"gnss_sigma_fixed": 0.05}`); the rest keep their defaults.
+        #[arg(long)]
+        ekf: Option<String>,
+        /// The recorded estimate (as for `metrics`).
+        #[arg(long, default_value = "/aros/odometry")]
+        pose_topic: String,
+        /// Print compare's JSON instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
     /// Solve NMPC optimal control problems, one JSON object per stdin line.
     Ocp,
     /// Run controllers in closed loop on the nominal kinematic model.
@@ -356,6 +376,37 @@ fn main() -> ExitCode {
                     m.duration_s,
                     p.length(),
                     p.duration()
+                );
+                print!("{}", compare::tables(&summaries, 1));
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Reestimate { bag, path, ekf, pose_topic, json } => {
+            let topics = metrics::Topics { pose: pose_topic, ..Default::default() };
+            let result = reestimate::ekf_settings(ekf.as_deref()).and_then(|params| {
+                let p = metrics::load_path(&path)?;
+                let b = aros_agent::bag::Bag::open(&bag).map_err(metrics::MetricsError::from)?;
+                reestimate::reestimate_bag(&b, &p, &topics, params).map(|r| (p, r))
+            });
+            let (p, [(records, recorded), (_, again)]) = match result {
+                Ok(x) => x,
+                Err(e) => return fail(e),
+            };
+            let summaries = vec![compare::summary_of("recorded", &[recorded]), compare::summary_of("reestimated", &[again])];
+            if json {
+                let mut doc = compare::json_document(&summaries, 1, &TrialConfig::default(), &p);
+                doc["terrain"] = serde_json::Value::Null;
+                doc["plant"] = serde_json::Value::Null;
+                doc["bag"] = bag.display().to_string().into();
+                doc["samples"] = records.len().into();
+                doc["ekf"] = serde_json::to_value(reestimate::ekf_settings(ekf.as_deref()).unwrap_or_default()).unwrap_or_default();
+                println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+            } else {
+                println!(
+                    "{}: {} samples at 25 Hz, re-estimated with the EKF's settings {}\n",
+                    bag.display(),
+                    records.len(),
+                    ekf.as_deref().unwrap_or("(defaults)")
                 );
                 print!("{}", compare::tables(&summaries, 1));
             }

@@ -36,14 +36,18 @@ pub struct RawInput {
     pub msg: RawMsg,
 }
 
-/// The message, by the topic it is recorded on.
+/// The message, by the topic it is recorded on. On the link, in the spool
+/// and in storage it is its CDR (ROS 2's own serialisation, as
+/// [`msgs::to_cdr`] writes it), base64 in JSON ([`Wire`]): lossless, NaN
+/// included, which a base's `BatteryState` uses for every unknown quantity
+/// and JSON cannot carry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "topic", content = "msg", rename_all = "snake_case")]
+#[serde(try_from = "Wire", into = "Wire")]
 pub enum RawMsg {
     /// `/odom`, `nav_msgs/msg/Odometry`.
-    Odom(msgs::Odometry),
+    Odom(Box<msgs::Odometry>),
     /// `/imu/data`, `sensor_msgs/msg/Imu`.
-    Imu(msgs::Imu),
+    Imu(Box<msgs::Imu>),
     /// `/fix`, `sensor_msgs/msg/NavSatFix`, with its time of validity on
     /// the trial's clock (a base's is its arrival).
     Fix { valid_t: f64, fix: msgs::NavSatFix },
@@ -57,6 +61,99 @@ pub enum RawMsg {
     CmdVel(msgs::Twist),
     /// `/cmd_vel` as published, `geometry_msgs/msg/TwistStamped`.
     CmdVelStamped(msgs::TwistStamped),
+}
+
+/// Which message a [`Wire`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum Kind {
+    Odom,
+    Imu,
+    Fix,
+    Gga,
+    Battery,
+    CmdVel,
+    CmdVelStamped,
+}
+
+/// A [`RawMsg`] as JSON: its kind, its CDR in base64, and the GNSS
+/// variants' time of validity (and a GGA's sentence, as text).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Wire {
+    topic: Kind,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    valid_t: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    sentence: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cdr: Option<String>,
+}
+
+/// Why a raw message on the wire is not one.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error("raw input `{0:?}`: `{1}` is missing")]
+    Missing(&'static str, &'static str),
+    #[error("raw input: `cdr` is not base64: {0}")]
+    Base64(String),
+    #[error("raw input: its CDR is not the message: {0}")]
+    Cdr(String),
+}
+
+impl From<RawMsg> for Wire {
+    fn from(m: RawMsg) -> Self {
+        use base64::Engine;
+        let cdr = |bytes: Result<Vec<u8>, cdr_encoding::Error>| bytes.ok().map(|b| base64::engine::general_purpose::STANDARD.encode(b));
+        let w = |topic, c| Wire { topic, valid_t: None, sentence: None, cdr: c };
+        match m {
+            RawMsg::Odom(x) => w(Kind::Odom, cdr(msgs::to_cdr(&x))),
+            RawMsg::Imu(x) => w(Kind::Imu, cdr(msgs::to_cdr(&x))),
+            RawMsg::Fix { valid_t, fix } => Wire { valid_t: Some(valid_t), ..w(Kind::Fix, cdr(msgs::to_cdr(&fix))) },
+            RawMsg::Gga { valid_t, sentence } => Wire { valid_t: Some(valid_t), sentence: Some(sentence), ..w(Kind::Gga, None) },
+            RawMsg::Battery(x) => w(Kind::Battery, cdr(msgs::to_cdr(&x))),
+            RawMsg::CmdVel(x) => w(Kind::CmdVel, cdr(msgs::to_cdr(&x))),
+            RawMsg::CmdVelStamped(x) => w(Kind::CmdVelStamped, cdr(msgs::to_cdr(&x))),
+        }
+    }
+}
+
+impl TryFrom<Wire> for RawMsg {
+    type Error = WireError;
+    fn try_from(w: Wire) -> Result<Self, WireError> {
+        use base64::Engine;
+        let kind = w.topic;
+        let bytes = || -> Result<Vec<u8>, WireError> {
+            let text = w.cdr.as_deref().ok_or(WireError::Missing(kind.name(), "cdr"))?;
+            base64::engine::general_purpose::STANDARD.decode(text).map_err(|e| WireError::Base64(e.to_string()))
+        };
+        fn de<T: serde::de::DeserializeOwned>(b: Vec<u8>) -> Result<T, WireError> {
+            msgs::from_cdr::<T>(&b).map_err(|e| WireError::Cdr(e.to_string()))
+        }
+        let valid_t = || w.valid_t.ok_or(WireError::Missing(kind.name(), "valid_t"));
+        Ok(match kind {
+            Kind::Odom => RawMsg::Odom(Box::new(de(bytes()?)?)),
+            Kind::Imu => RawMsg::Imu(Box::new(de(bytes()?)?)),
+            Kind::Fix => RawMsg::Fix { valid_t: valid_t()?, fix: de(bytes()?)? },
+            Kind::Gga => RawMsg::Gga { valid_t: valid_t()?, sentence: w.sentence.clone().ok_or(WireError::Missing(kind.name(), "sentence"))? },
+            Kind::Battery => RawMsg::Battery(de(bytes()?)?),
+            Kind::CmdVel => RawMsg::CmdVel(de(bytes()?)?),
+            Kind::CmdVelStamped => RawMsg::CmdVelStamped(de(bytes()?)?),
+        })
+    }
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Odom => "odom",
+            Kind::Imu => "imu",
+            Kind::Fix => "fix",
+            Kind::Gga => "gga",
+            Kind::Battery => "battery",
+            Kind::CmdVel => "cmd_vel",
+            Kind::CmdVelStamped => "cmd_vel_stamped",
+        }
+    }
 }
 
 impl RawMsg {
@@ -122,7 +219,7 @@ impl SimInputs {
             },
             twist: msgs::TwistWithCovariance { twist: ros2_convert::twist_msg(w), covariance: msgs::Covariance6::default() },
         };
-        self.inputs.push(RawInput { t, arrived: t, msg: RawMsg::Odom(m) });
+        self.inputs.push(RawInput { t, arrived: t, msg: RawMsg::Odom(Box::new(m)) });
     }
 
     pub fn imu(&mut self, t: f64, s: ImuSample) {
@@ -137,7 +234,7 @@ impl SimInputs {
             linear_acceleration: msgs::Vector3::default(),
             linear_acceleration_covariance: unknown,
         };
-        self.inputs.push(RawInput { t, arrived: t, msg: RawMsg::Imu(m) });
+        self.inputs.push(RawInput { t, arrived: t, msg: RawMsg::Imu(Box::new(m)) });
     }
 
     pub fn gnss(&mut self, t: f64, g: &GnssReading) {
@@ -272,8 +369,42 @@ mod tests {
         r.advance_to(0.2);
         assert_eq!(r.imu(0.0), Some(ImuSample { yaw_rate: -0.2, yaw: None }), "REP-145 −1: no yaw");
         let json = serde_json::to_string(&inputs[4]).unwrap();
-        assert!(json.contains(r#""topic":"cmd_vel""#), "{json}");
+        assert!(json.contains(r#""topic":"cmd_vel""#) && json.contains(r#""cdr":""#), "{json}");
         assert_eq!(serde_json::from_str::<RawInput>(&json).unwrap(), inputs[4]);
+    }
+
+    /// A base's battery reports unknown quantities as NaN: they come back
+    /// NaN through the link's JSON (its CDR), never `null`.
+    #[test]
+    fn nan_survives_the_wire() {
+        let b = msgs::BatteryState {
+            header: msgs::Header::default(),
+            voltage: 25.2,
+            temperature: f32::NAN,
+            current: -8.0,
+            charge: f32::NAN,
+            capacity: f32::NAN,
+            design_capacity: 40.0,
+            percentage: 0.8,
+            power_supply_status: 2,
+            power_supply_health: 1,
+            power_supply_technology: 2,
+            present: true,
+            cell_voltage: vec![],
+            cell_temperature: vec![],
+            location: "base".into(),
+            serial_number: String::new(),
+        };
+        let i = RawInput { t: 1.0, arrived: 0.99, msg: RawMsg::Battery(b) };
+        let json = serde_json::to_string(&i).unwrap();
+        assert!(!json.contains("null"), "{json}");
+        let back: RawInput = serde_json::from_str(&json).unwrap();
+        let RawMsg::Battery(b) = back.msg else { panic!("{json}") };
+        assert!(b.temperature.is_nan() && b.charge.is_nan() && b.voltage == 25.2 && b.percentage == 0.8);
+        let bad = r#"{"t":0,"arrived":0,"topic":"odom","cdr":"AAEAAA=="}"#;
+        assert!(serde_json::from_str::<RawInput>(bad).unwrap_err().to_string().contains("CDR is not the message"));
+        let missing = r#"{"t":0,"arrived":0,"topic":"fix"}"#;
+        assert!(serde_json::from_str::<RawInput>(missing).unwrap_err().to_string().contains("`valid_t` is missing"));
     }
 
     #[test]

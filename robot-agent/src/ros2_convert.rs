@@ -16,8 +16,8 @@
 //!
 //! Every number must be finite; a message that is not is rejected, named.
 
-use crate::ros2_msgs as msgs;
 use crate::geometry::Twist;
+use crate::ros2_msgs as msgs;
 use crate::sensors::gnss::GnssObservation;
 use crate::sensors::imu::ImuSample;
 

@@ -8,4 +8,5 @@ pub mod demo;
 pub mod metrics;
 pub mod ocp;
 pub mod output;
+pub mod reestimate;
 pub mod run;

@@ -13,10 +13,10 @@
 //! [`Ros2Bridge::halt_for`]).
 
 use super::convert::{self, Rejected};
-use crate::raw_input::RawMsg;
 use super::topics::Topics;
 use super::{msgs, OdometryPublisher, Ros2Error, Ros2Node};
 use crate::geometry::{Pose, Twist};
+use crate::raw_input::RawMsg;
 use crate::sensors::gnss::GnssObservation;
 use crate::sensors::gnss_input::GnssInput;
 use crate::sensors::imu::ImuSample;
@@ -226,7 +226,7 @@ impl Ros2Bridge {
     pub fn command(&self, cmd: Twist) -> RawMsg {
         let twist = convert::twist_msg(cmd);
         let (ok, sent) = match &self.command {
-            CommandPublisher::Twist(p) => (p.publish(twist.clone()).is_ok(), RawMsg::CmdVel(twist)),
+            CommandPublisher::Twist(p) => (p.publish(twist).is_ok(), RawMsg::CmdVel(twist)),
             CommandPublisher::Stamped(p) => {
                 let header = msgs::Header { stamp: msgs::Time::from_secs(unix_now()), frame_id: self.topics.base_frame.clone() };
                 let m = msgs::TwistStamped { header, twist };

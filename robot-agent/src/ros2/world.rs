@@ -63,7 +63,7 @@ impl Motors for Ros2World {
             let s = self.bridge.state();
             let o = s.odom.as_ref().filter(|o| o.seq > self.seen_odom)?;
             self.seen_odom = o.seq;
-            (o.at, o.value, self.inputs.is_some().then(|| s.messages.odom.clone().map(RawMsg::Odom)).flatten())
+            (o.at, o.value, self.inputs.is_some().then(|| s.messages.odom.clone().map(|m| RawMsg::Odom(Box::new(m)))).flatten())
         };
         self.keep(at, msg);
         Some(value)
@@ -76,7 +76,7 @@ impl Sensors for Ros2World {
             let s = self.bridge.state();
             let i = s.imu.as_ref().filter(|i| i.seq > self.seen_imu)?;
             self.seen_imu = i.seq;
-            (i.at, i.value, self.inputs.is_some().then(|| s.messages.imu.clone().map(RawMsg::Imu)).flatten())
+            (i.at, i.value, self.inputs.is_some().then(|| s.messages.imu.clone().map(|m| RawMsg::Imu(Box::new(m)))).flatten())
         };
         self.keep(at, msg);
         Some(value)

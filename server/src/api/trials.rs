@@ -426,7 +426,8 @@ pub async fn telemetry(_: Viewer, State(st): State<AppState>, Path(id): Path<i64
         let info = export_info(&st, &t).await?;
         let pool = st.pool.clone();
         let file = blocking(move || {
-            crate::store::mcap_export::export_stored(&pool, id, start, info).map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
+            crate::store::mcap_export::export_stored(&pool, id, start, info)
+                .map_err(|e| ApiError::Unavailable(format!("the MCAP file could not be written: {e}")))
         })
         .await?;
         let len = file.metadata().map(|m| m.len()).ok();

@@ -27,7 +27,7 @@
 //! | `/odom` | `nav_msgs/msg/Odometry` | wheel odometry as consumed (`odom` → `base_link`) |
 //! | `/imu/data` | `sensor_msgs/msg/Imu` | the IMU as consumed |
 //! | `/fix` | `sensor_msgs/msg/NavSatFix` | the GNSS fix as consumed; from a GGA sentence, decoded |
-//! | `/nmea_sentence` | `nmea_msgs/msg/Sentence` | the GGA sentence as it came |
+//! | `/nmea_sentence` | `nmea_msgs/msg/Sentence` | the GGA sentence as it came, stamped at its time of validity |
 //! | `/aros/gnss` | `foxglove.LocationFix` | the raw GNSS track, for Foxglove's map |
 //! | `/battery_state` | `sensor_msgs/msg/BatteryState` | the base's battery |
 //! | `/cmd_vel` | `geometry_msgs/msg/Twist` or `TwistStamped` | the command as published (instead of the record's) |
@@ -372,9 +372,11 @@ impl<W: Write + Seek> Exporter<W> {
                 self.cdr("/fix", "sensor_msgs/msg/NavSatFix", ns, fix)?;
                 self.gnss_track(ns, fix)
             }
-            RawMsg::Gga { sentence, .. } => {
-                self.cdr("/nmea_sentence", "nmea_msgs/msg/Sentence", ns, &msg::Sentence { header: header(ns, "gps"), sentence: sentence.clone() })?;
-                match navsat_of_gga(ns, sentence, &self.frame) {
+            RawMsg::Gga { valid_t, sentence } => {
+                // Stamped at the fix's time of validity, logged at its arrival.
+                let valid = self.ns_of(*valid_t);
+                self.cdr("/nmea_sentence", "nmea_msgs/msg/Sentence", ns, &msg::Sentence { header: header(valid, "gps"), sentence: sentence.clone() })?;
+                match navsat_of_gga(valid, sentence, &self.frame) {
                     Some(fix) => {
                         self.cdr("/fix", "sensor_msgs/msg/NavSatFix", ns, &fix)?;
                         self.gnss_track(ns, &fix)

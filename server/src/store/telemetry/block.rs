@@ -276,8 +276,11 @@ pub fn decode(block: &[u8]) -> Result<Vec<TickRecord>, BlockError> {
     decode_with(block).map(|(records, _)| records)
 }
 
+/// Each sample's raw inputs' JSON, if it has any.
+pub type InputsJson = Vec<Option<Vec<u8>>>;
+
 /// A block's samples and each one's raw inputs' JSON, if it has any.
-pub fn decode_with(block: &[u8]) -> Result<(Vec<TickRecord>, Vec<Option<Vec<u8>>>), BlockError> {
+pub fn decode_with(block: &[u8]) -> Result<(Vec<TickRecord>, InputsJson), BlockError> {
     let mut raw = Vec::new();
     DeflateDecoder::new(block).read_to_end(&mut raw).map_err(|e| BlockError::Inflate(e.to_string()))?;
     let mut r = Reader { bytes: &raw, at: 0 };

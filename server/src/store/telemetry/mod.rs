@@ -104,14 +104,13 @@ pub async fn load_page(pool: &Pool, trial_id: i64, from: i64, limit: i64) -> Res
     let to = from.saturating_add(limit.max(1)) - 1;
     let mut tx = pool.begin().await?;
     repeatable(pool, &mut tx).await?;
-    let blocks: Vec<(i64, Vec<u8>)> = sqlx::query_as(
-        "SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 AND first_seq <= $3 AND first_seq + samples > $2 ORDER BY first_seq",
-    )
-    .bind(trial_id)
-    .bind(from)
-    .bind(to)
-    .fetch_all(&mut *tx)
-    .await?;
+    let blocks: Vec<(i64, Vec<u8>)> =
+        sqlx::query_as("SELECT first_seq, bytes FROM telemetry_blocks WHERE trial_id = $1 AND first_seq <= $3 AND first_seq + samples > $2 ORDER BY first_seq")
+            .bind(trial_id)
+            .bind(from)
+            .bind(to)
+            .fetch_all(&mut *tx)
+            .await?;
     let rows = rows::read(&mut tx, trial_id, from, to, i64::MAX).await?;
     tx.commit().await?;
     let decoded = tokio::task::spawn_blocking(move || -> Result<Vec<Stored>, LoadError> {
@@ -125,7 +124,9 @@ pub async fn load_page(pool: &Pool, trial_id: i64, from: i64, limit: i64) -> Res
                 }
             }
         }
-        out.extend(rows.iter().filter_map(|(seq, s)| row::split(s).ok().map(|(record, inputs)| Stored { seq: *seq, record, inputs: inputs.map(<[u8]>::to_vec) })));
+        out.extend(
+            rows.iter().filter_map(|(seq, s)| row::split(s).ok().map(|(record, inputs)| Stored { seq: *seq, record, inputs: inputs.map(<[u8]>::to_vec) })),
+        );
         out.sort_by_key(|s| s.seq);
         out.dedup_by_key(|s| s.seq);
         Ok(out)

@@ -30,7 +30,9 @@
 //! SQLite's keeps its declared `TEXT`, since SQLite stores a BLOB as a BLOB
 //! whatever a column's affinity ([`super::rows::read`] reads both as bytes).
 
-use super::block::{flags_of, from_name, name_of, put_name, put_varint, BlockError, Reader, CONTROL_STEP, HAS_INPUTS, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED};
+use super::block::{
+    flags_of, from_name, name_of, put_name, put_varint, BlockError, Reader, CONTROL_STEP, HAS_INPUTS, HAS_SLIP, HAS_TRUTH, HAS_TWIST, REINITIALISED,
+};
 use aros_agent::geometry::{Pose, Twist};
 use aros_agent::record::TickRecord;
 use aros_agent::reference::ReferenceSample;
