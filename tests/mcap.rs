@@ -363,6 +363,28 @@ async fn a_simulated_robots_trial_exports_its_raw_sensors() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown field `gnss_sigma`"), "{}", String::from_utf8_lossy(&bad.stderr));
 
+    // Every topic the shipped Foxglove layout shows is in the file, and every
+    // plotted field is one of its message's.
+    let layout: Value = serde_json::from_str(include_str!("../docs/foxglove-layout.json")).unwrap();
+    let mut shown = Vec::new();
+    for panel in layout["configById"].as_object().unwrap().values() {
+        shown.extend(panel["topics"].as_object().into_iter().flat_map(|t| t.keys().cloned()));
+        shown.extend(panel["topicColors"].as_object().into_iter().flat_map(|t| t.keys().cloned()));
+        shown.extend(["followTopic", "topicToRender"].iter().filter_map(|k| panel[*k].as_str().map(str::to_string)));
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let (topic, field) = p["value"].as_str().unwrap().split_once('.').unwrap();
+            shown.push(topic.to_string());
+            let first = &topics[topic][0];
+            let fields = first.channel.schema.as_ref().map(|s| String::from_utf8_lossy(&s.data).into_owned()).unwrap_or_default();
+            let leaf = field.rsplit('.').next().unwrap();
+            assert!(fields.lines().any(|l| l.split_whitespace().nth(1) == Some(leaf)), "{topic}.{field}: no field `{leaf}` in its schema");
+        }
+    }
+    for t in &shown {
+        assert!(topics.contains_key(t), "the layout shows `{t}`, which the file does not have");
+    }
+    assert!(shown.len() >= 8, "{shown:?}");
+
     if let Ok(python) = std::env::var("AROS_MCAP_PYTHON") {
         let out = std::process::Command::new(python).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/mcap_check.py")).arg(&file).output().unwrap();
         assert!(out.status.success(), "the PyPI reader refused the file: {}", String::from_utf8_lossy(&out.stderr));
