@@ -228,6 +228,20 @@ pub fn clip(text: &str) -> String {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ApiJson<T>(pub T);
 
+/// An optional JSON body: none when the request has no body and no
+/// content type; otherwise it must be JSON, as [`ApiJson`] requires.
+impl<T: serde::de::DeserializeOwned, S: Send + Sync> axum::extract::OptionalFromRequest<S> for ApiJson<T> {
+    type Rejection = ApiError;
+    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Option<Self>, ApiError> {
+        let empty = req.headers().get(axum::http::header::CONTENT_LENGTH).is_some_and(|l| l == "0")
+            || (!req.headers().contains_key(axum::http::header::CONTENT_TYPE) && !req.headers().contains_key(axum::http::header::TRANSFER_ENCODING));
+        if empty {
+            return Ok(None);
+        }
+        <Self as axum::extract::FromRequest<S>>::from_request(req, state).await.map(Some)
+    }
+}
+
 impl<T: serde::de::DeserializeOwned, S: Send + Sync> axum::extract::FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
     async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {

@@ -338,6 +338,36 @@ test('a running trial stops from its live view', async () => {
   await page.waitForURL(/#\/live\/\d+/);
   const id = Number(/live\/(\d+)/.exec(page.url())[1]);
   await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'running', 20000, 'running');
+  // "Open in Foxglove": a single-use ticket, and Foxglove's app on the
+  // robot's foxglove.websocket.v1 socket, the ticket the URL's only secret.
+  // (The popup is not opened here: no other host is reached.)
+  await page.evaluate(() => {
+    window.open = () => null;
+  });
+  await page.click('[data-testid="open-foxglove"]');
+  await until(async () => (await page.locator('[data-testid="open-foxglove"]').getAttribute('data-url')) != null, 10000, 'a Foxglove URL');
+  const fox = new URL(await page.locator('[data-testid="open-foxglove"]').getAttribute('data-url'));
+  assert.equal(fox.origin, 'https://app.foxglove.dev');
+  assert.equal(fox.searchParams.get('ds'), 'foxglove-websocket');
+  const dsUrl = fox.searchParams.get('ds.url');
+  assert.match(dsUrl, /^ws:\/\/127\.0\.0\.1:\d+\/api\/v1\/foxglove\?robot_id=\d+&ticket=fgt_[0-9a-f]+$/);
+  const first = await page.evaluate(
+    (u) =>
+      new Promise((resolve, reject) => {
+        const ws = new WebSocket(u, ['foxglove.websocket.v1']);
+        const got = [];
+        ws.onmessage = (m) => {
+          got.push(JSON.parse(m.data).op);
+          if (got.length === 2) {
+            ws.close();
+            resolve({ protocol: ws.protocol, got });
+          }
+        };
+        ws.onerror = () => reject(new Error('the Foxglove socket refused the ticket'));
+      }),
+    dsUrl,
+  );
+  assert.deepEqual(first, { protocol: 'foxglove.websocket.v1', got: ['serverInfo', 'advertise'] });
   await page.click('#stop-trial');
   await until(async () => (await page.locator('[data-testid="trial-status"]').textContent()) === 'stopped', 10000, 'stopped on the page');
   assert.ok(await page.locator('#stop-trial').isDisabled());

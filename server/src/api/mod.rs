@@ -7,6 +7,7 @@ pub mod comparisons;
 pub mod controllers;
 pub mod conversions;
 pub mod extract;
+pub mod foxglove;
 pub mod geojson;
 pub mod live;
 pub mod openapi;
@@ -194,6 +195,8 @@ pub fn router(state: AppState, dashboard: &crate::http::web::Dashboard) -> Route
         .route("/api/v1/controllers/{name}/validate", post(controllers::validate))
         .route(crate::link::PATH, get(crate::api::agent::agent_ws))
         .route("/api/v1/live", get(live::live_ws))
+        .route("/api/v1/foxglove", get(foxglove::foxglove_ws))
+        .route("/api/v1/foxglove/tickets", post(foxglove::mint))
         .route("/api/v1/trials", get(trials::list).post(trials::create).delete(retention::delete_before))
         .route("/api/v1/trials/{id}", get(trials::get_one).patch(trials::annotate).delete(retention::delete_one))
         .route("/api/v1/trials/{id}/stop", post(trials::stop))

@@ -99,6 +99,8 @@ impl Modify for ErrorResponses {
         crate::api::simulations::create,
         crate::api::agent::agent_ws,
         crate::api::live::live_ws,
+        crate::api::foxglove::foxglove_ws,
+        crate::api::foxglove::mint,
     ),
     components(schemas(ErrorBody, crate::live_event::LiveEvent, crate::api::retention::Deleted, crate::api::tokens::TokenInfo, crate::api::tokens::IssueToken, crate::api::tokens::IssuedToken)),
     modifiers(&Bearer, &ErrorResponses)

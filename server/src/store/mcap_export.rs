@@ -123,19 +123,19 @@ fn time(ns: u64) -> msg::Time {
     msg::Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
 }
 
-fn header(ns: u64, frame: &str) -> msg::Header {
+pub(crate) fn header(ns: u64, frame: &str) -> msg::Header {
     msg::Header { stamp: time(ns), frame_id: frame.into() }
 }
 
-fn ros_pose(p: &Pose) -> msg::Pose {
+pub(crate) fn ros_pose(p: &Pose) -> msg::Pose {
     msg::Pose { position: msg::Vector3 { x: p.x, y: p.y, z: 0.0 }, orientation: msg::Quaternion::from_yaw(p.theta) }
 }
 
-fn twist(v: f64, omega: f64) -> msg::Twist {
+pub(crate) fn twist(v: f64, omega: f64) -> msg::Twist {
     msg::Twist { linear: msg::Vector3 { x: v, y: 0.0, z: 0.0 }, angular: msg::Vector3 { x: 0.0, y: 0.0, z: omega } }
 }
 
-fn odometry(ns: u64, p: &Pose, v: f64, omega: f64) -> msg::Odometry {
+pub(crate) fn odometry(ns: u64, p: &Pose, v: f64, omega: f64) -> msg::Odometry {
     msg::Odometry {
         header: header(ns, "map"),
         child_frame_id: "base_link".into(),
@@ -144,21 +144,21 @@ fn odometry(ns: u64, p: &Pose, v: f64, omega: f64) -> msg::Odometry {
     }
 }
 
-fn stamp(ns: u64) -> Value {
+pub(crate) fn stamp(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 
 /// A name as serde writes it (`small_t_turn`, `fallback_plan`).
-fn name<T: serde::Serialize>(v: &T) -> String {
+pub(crate) fn name<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
 }
 
-fn log(ns: u64, level: u8, message: String) -> Value {
+pub(crate) fn log(ns: u64, level: u8, message: String) -> Value {
     json!({"timestamp": stamp(ns), "level": level, "message": message, "name": "aros", "file": "", "line": 0})
 }
 
 /// The trees as cylinders and the path as a line strip, in `map`.
-fn scene(ns: u64, orchard: Option<&Orchard>, path: &[(f64, f64)]) -> Value {
+pub(crate) fn scene(ns: u64, orchard: Option<&Orchard>, path: &[(f64, f64)]) -> Value {
     let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
     let cylinders: Vec<Value> = orchard
         .map(|o| o.trees())
@@ -237,7 +237,7 @@ fn pose_of(p: &msg::Pose) -> Pose {
     Pose::new(p.position.x, p.position.y, p.orientation.yaw())
 }
 
-fn transform(ns: u64, parent: &str, child: &str, p: &Pose) -> msg::TransformStamped {
+pub(crate) fn transform(ns: u64, parent: &str, child: &str, p: &Pose) -> msg::TransformStamped {
     msg::TransformStamped {
         header: header(ns, parent),
         child_frame_id: child.into(),
@@ -280,7 +280,7 @@ fn navsat_of_gga(ns: u64, sentence: &str, frame: &aros_agent::sensors::gnss::Loc
     })
 }
 
-fn location_fix(ns: u64, frame: &str, lat: f64, lon: f64, alt: f64, cov: &[f64; 9], cov_type: u8) -> Value {
+pub(crate) fn location_fix(ns: u64, frame: &str, lat: f64, lon: f64, alt: f64, cov: &[f64; 9], cov_type: u8) -> Value {
     json!({"timestamp": stamp(ns), "frame_id": frame, "latitude": lat, "longitude": lon, "altitude": alt,
            "position_covariance": cov.to_vec(), "position_covariance_type": cov_type})
 }

@@ -8,6 +8,9 @@
 // scrubber, play at 1–50×, the robot moving on the orchard map along its
 // full-resolution trajectory, and a cursor at the same time on every chart.
 // The charts share their x-zoom; hovering one moves the cursor on all.
+// A robot's trial opens in Foxglove too: "Open in Foxglove" mints a
+// single-use ticket and opens Foxglove's app on this server's
+// foxglove.websocket.v1 socket for the robot.
 
 import { api, can, downloadLink, get, post } from '../api.js';
 import { chartTools, linkX, robotColor, setCursor, timeChart, xy } from '../charts.js';
@@ -159,6 +162,36 @@ export function render(el, r) {
   let series = null; // the stored telemetry, full resolution
   let replay = null;
 
+  // Foxglove's app on the robot's live socket. The window opens at the
+  // click (a popup opened after an await is blocked), then goes to
+  // Foxglove once the ticket is minted; the URL carries only the ticket,
+  // which the socket takes once within 60 s.
+  const foxgloveLink = (robot) => {
+    const a = h(
+      'a',
+      { href: '#', dataset: { testid: 'open-foxglove' }, title: 'Watch this robot live in Foxglove (foxglove.websocket.v1)' },
+      'Open in Foxglove',
+    );
+    a.addEventListener('click', async (ev) => {
+      ev.preventDefault();
+      const w = window.open('about:blank', '_blank');
+      try {
+        const t = await post('/foxglove/tickets', { robot_id: robot });
+        const ws = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}${t.url}`;
+        const url = `https://app.foxglove.dev/~/view?ds=foxglove-websocket&ds.url=${encodeURIComponent(ws)}`;
+        a.dataset.url = url;
+        if (w) {
+          w.opener = null;
+          w.location.href = url;
+        }
+      } catch (e) {
+        if (w) w.close();
+        a.replaceWith(errorBox(e));
+      }
+    });
+    return a;
+  };
+
   const robotName = () => store.robots.get(trial?.robot_id)?.name ?? (trial?.robot_id != null ? `robot ${trial.robot_id}` : 'simulator');
 
   const showHead = () => {
@@ -179,6 +212,7 @@ export function render(el, r) {
         downloadLink(`/trials/${id}/telemetry`, { format: 'csv' }, 'CSV'),
         ' · ',
         downloadLink(`/trials/${id}/telemetry`, { format: 'mcap' }, 'MCAP (ROS 2)'),
+        trial.robot_id != null ? [' · ', foxgloveLink(trial.robot_id)] : null,
         trial.status === 'completed' ? [' · ', h('a', { href: `#/compare?ids=${id}` }, 'Metrics')] : null,
       ),
     );
