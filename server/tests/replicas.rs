@@ -64,8 +64,17 @@ async fn an_operator_on_one_replica_runs_watches_and_estops_a_robot_held_by_anot
     let robots = wait_for(b, "/api/v1/robots", Duration::from_secs(30), |v| v[0]["link"] == "online").await;
     let robot = robots[0]["id"].as_i64().unwrap();
 
-    // B's live socket, then a trial started on B.
+    // B's live socket and a Foxglove client on B, then a trial started on B.
     let mut live = socket(b, "/api/v1/live", TOKEN).await;
+    let mut fox = {
+        let mut req = format!("ws://127.0.0.1:{b}/api/v1/foxglove?robot_id={robot}").into_client_request().unwrap();
+        req.headers_mut().insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        req.headers_mut().insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
+        tokio_tungstenite::connect_async(req).await.unwrap().0
+    };
+    let adv = next_where(&mut fox, Duration::from_secs(10), |v| v["op"] == "advertise").await.expect("advertise");
+    let odometry = adv["channels"].as_array().unwrap().iter().find(|c| c["topic"] == "/aros/odometry").unwrap()["id"].clone();
+    fox.send(Message::Text(json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": odometry}]}).to_string().into())).await.unwrap();
     // The demo robot is parked at the path's start: ready once its RTK fix has held.
     wait_for(b, &format!("/api/v1/robots/{robot}/readiness?path_id=2"), Duration::from_secs(30), |v| v["ready"] == true).await;
     let (code, t) = call(b, "POST", "/api/v1/trials", Some(json!({"robot_id": robot, "path_id": 2, "controller": "pd"}))).await;
@@ -79,6 +88,22 @@ async fn an_operator_on_one_replica_runs_watches_and_estops_a_robot_held_by_anot
     assert!(status.is_some(), "B's live socket saw no status of the trial running on A");
     let samples = next_where(&mut live, Duration::from_secs(10), |v| v["type"] == "samples" && v["trial_id"] == trial).await;
     assert!(samples.is_some_and(|s| !s["samples"].as_array().unwrap().is_empty()), "B's live socket saw no samples");
+    // ... and the Foxglove client on B gets the robot's estimate from A.
+    let frame = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(m)) = fox.next().await {
+            if let Message::Binary(b) = m {
+                return Some(b);
+            }
+        }
+        None
+    })
+    .await
+    .ok()
+    .flatten()
+    .expect("a Foxglove frame on B of the robot on A");
+    assert_eq!((frame[0], u32::from_le_bytes(frame[1..5].try_into().unwrap())), (1, 1), "Message Data of subscription 1");
+    let odom: aros_agent::ros2_msgs::Odometry = aros_agent::ros2_msgs::from_cdr(&frame[13..]).unwrap();
+    assert_eq!(odom.header.frame_id, "map");
     let running = wait_for(b, &format!("/api/v1/trials/{trial}"), Duration::from_secs(10), |v| v["status"] == "running").await;
     assert_eq!(running["robot_id"], robot);
 
