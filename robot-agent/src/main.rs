@@ -258,6 +258,17 @@ fn run_ocp() -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// `compare`'s JSON document for a bag's rows: no terrain or plant (a
+/// bag's world is not AROS's to say), the bag and its sample count.
+fn bag_document(summaries: &[compare::ControllerSummary], path: &Path, bag: &std::path::Path, samples: usize) -> serde_json::Value {
+    let mut doc = compare::json_document(summaries, 1, &TrialConfig::default(), path);
+    doc["terrain"] = serde_json::Value::Null;
+    doc["plant"] = serde_json::Value::Null;
+    doc["bag"] = bag.display().to_string().into();
+    doc["samples"] = samples.into();
+    doc
+}
+
 fn fail(msg: impl std::fmt::Display) -> ExitCode {
     eprintln!("aros-agent: {msg}");
     ExitCode::from(2)
@@ -362,11 +373,7 @@ fn main() -> ExitCode {
             };
             let summaries = vec![compare::summary_of(&label, &[m])];
             if json {
-                let mut doc = compare::json_document(&summaries, 1, &TrialConfig::default(), &p);
-                doc["terrain"] = serde_json::Value::Null;
-                doc["plant"] = serde_json::Value::Null;
-                doc["bag"] = bag.display().to_string().into();
-                doc["samples"] = records.len().into();
+                let doc = bag_document(&summaries, &p, &bag, records.len());
                 println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
             } else {
                 println!(
@@ -394,11 +401,7 @@ fn main() -> ExitCode {
             };
             let summaries = vec![compare::summary_of("recorded", &[recorded]), compare::summary_of("reestimated", &[again])];
             if json {
-                let mut doc = compare::json_document(&summaries, 1, &TrialConfig::default(), &p);
-                doc["terrain"] = serde_json::Value::Null;
-                doc["plant"] = serde_json::Value::Null;
-                doc["bag"] = bag.display().to_string().into();
-                doc["samples"] = records.len().into();
+                let mut doc = bag_document(&summaries, &p, &bag, records.len());
                 doc["ekf"] = serde_json::to_value(reestimate::ekf_settings(ekf.as_deref()).unwrap_or_default()).unwrap_or_default();
                 println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
             } else {
